@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Set up everything the XT28 stack needs, idempotently: the Debian library that
+# open3d needs, a virtual environment in .venv with the pinned requirements and
+# the four xt28_* packages installed in editable mode.  Re-running is cheap: a
+# stamp keyed on the requirement files skips pip when nothing changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$(pwd)
+VENV="${XT28_VENV:-$ROOT/.venv}"
+PY="${PYTHON:-python3}"
+
+say() { echo "[setup] $*" >&2; }
+
+# 1. open3d imports only with libusb-1.0-0 (Debian).
+if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+  say "installing the Debian package libusb-1.0-0 (needed by open3d)"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq >/dev/null && $SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null
+fi
+
+# 2. The virtual environment.
+if [ ! -x "$VENV/bin/python" ]; then
+  say "creating the virtual environment $VENV"
+  "$PY" -m venv "$VENV"
+fi
+touch "$VENV/COLCON_IGNORE"  # keep colcon out of the venv
+
+stamp_src=$(cat requirements.txt constraints.txt xt28_*/setup.py | sha256sum | cut -c1-16)
+STAMP="$VENV/.xt28-setup-$stamp_src"
+if [ ! -f "$STAMP" ]; then
+  say "installing pinned requirements (first run takes a few minutes)"
+  "$VENV/bin/python" -m pip install -q torch==2.13.0
+  "$VENV/bin/python" -m pip install -q -r requirements.txt -c constraints.txt
+  say "installing the xt28 packages (editable)"
+  for pkg in xt28_msgs_py xt28_sim xt28_policy xt28_waypoints; do
+    "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$pkg"
+  done
+  rm -f "$VENV"/.xt28-setup-*
+  touch "$STAMP"
+fi
+say "ready: $VENV"

@@ -1,0 +1,26 @@
+from setuptools import find_packages, setup
+
+PACKAGE = "xt28_policy"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    package_data={PACKAGE: ["data/**/*"]},
+    include_package_data=True,
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="XT28 maintainers",
+    maintainer_email="maintainers@xt28.dev",
+    description="PPO controller of the Xt28: model, training, curriculum, export, evaluation and the policy node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+
+        ],
+    },
+)

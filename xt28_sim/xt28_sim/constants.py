@@ -1,0 +1,171 @@
+"""Every number that describes the Xt28 forwarder, in one place.
+
+Sources are given per constant:
+  [P]   the reference paper (Wiberg et al., "Control of rough terrain vehicles
+        using deep reinforcement learning"), section in brackets;
+  [S]   ../shared/SPEC.md, our distillation of the paper;
+  [E]   an engineering estimate for a dimension the paper does not give, with
+        the reasoning next to it.
+
+Coordinates: the *layout frame* has its origin at the centre of the middle
+frame at the height of the suspension-arm hinges, x forward, y left, z up
+(REP-103).  The simulator's base link is the front frame, whose link frame is
+the *reference frame* of the paper: 30 cm behind the cabin [P III-A, Fig. 1].
+Joint and link names and their order are defined here only; every other module
+(and the ROS side, through xt28_msgs_py) reads them from here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+GRAVITY_MPS2 = 9.81
+
+# --------------------------------------------------------------------------
+# Rates [P IV, S 2]: physics at 60 Hz, controller at 12 Hz.
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Physics and control rates; the env, the sim node and the policy node read these."""
+
+    physics_hz: float = 60.0  # [P IV] simulation rate
+    control_hz: float = 12.0  # [P IV] f_control
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / self.physics_hz
+
+    @property
+    def control_dt_s(self) -> float:
+        return 1.0 / self.control_hz
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step (5)."""
+        return int(round(self.physics_hz / self.control_hz))
+
+
+RATES = Rates()
+
+# --------------------------------------------------------------------------
+# Names and order.  The action vector, the joint-state message and the
+# observation all use these orders.
+# --------------------------------------------------------------------------
+WHEEL_POSITIONS = ("front_left", "front_right", "middle_left", "middle_right", "rear_left", "rear_right")
+FRAMES = ("front", "middle", "rear")
+ARTICULATION_JOINTS = ("articulation_front", "articulation_rear")
+SUSPENSION_JOINTS = tuple(f"suspension_{w}" for w in WHEEL_POSITIONS)
+WHEEL_JOINTS = tuple(f"wheel_{w}" for w in WHEEL_POSITIONS)
+ACTUATED_JOINTS = ARTICULATION_JOINTS + SUSPENSION_JOINTS + WHEEL_JOINTS  # 14, action order
+N_WHEELS = len(WHEEL_POSITIONS)
+N_ACTIONS = len(ACTUATED_JOINTS)
+#: Slices of the 14-vector action (and of JointState order).
+ACTION_ARTICULATION = slice(0, 2)
+ACTION_SUSPENSION = slice(2, 8)
+ACTION_WHEELS = slice(8, 14)
+
+# --------------------------------------------------------------------------
+# Masses [P III-A: 16 800 kg in all; the split is [E], from the Xt28's layout:
+# the front frame carries cabin, engine and hydraulics, the middle frame the
+# crane base and bunk front, the rear frame the rear bunk; each wheel station is
+# a pendulum arm with a hub motor and a 710/45-26.5-size tyre].
+# --------------------------------------------------------------------------
+MASS_FRONT_FRAME_KG = 6500.0
+MASS_MIDDLE_FRAME_KG = 4000.0
+MASS_REAR_FRAME_KG = 3300.0
+MASS_ARM_KG = 200.0
+MASS_WHEEL_KG = 300.0
+TOTAL_MASS_KG = (
+    MASS_FRONT_FRAME_KG + MASS_MIDDLE_FRAME_KG + MASS_REAR_FRAME_KG + N_WHEELS * (MASS_ARM_KG + MASS_WHEEL_KG)
+)
+assert abs(TOTAL_MASS_KG - 16800.0) < 1e-6, TOTAL_MASS_KG
+MAX_BUNK_LOAD_KG = 10000.0  # [P VI-D] domain test: 10 000 kg on the load bunk
+
+# --------------------------------------------------------------------------
+# Dimensions [E].
+# --------------------------------------------------------------------------
+WHEEL_RADIUS_M = 0.65  # [E] 710/45-26.5 forestry tyre: ~1.3 m outer diameter
+TRACK_WIDTH_M = 2.2  # [E] wheel-centre spacing; ~2.9 m over the tyres of the real machine
+LEVELLING_LIMIT_DEG = 27.5  # [P VI-A] max side slope that allows complete levelling
+#: Vertical wheel travel needed to level the chassis on the limit slope:
+#: the wheel centres lie on a plane parallel to the slope, so the left/right
+#: height difference is track * tan(slope).  "about 1 m" in [P III-A].
+WHEEL_TRAVEL_M = TRACK_WIDTH_M * math.tan(math.radians(LEVELLING_LIMIT_DEG))  # 1.145 m
+
+ARM_LENGTH_M = 1.0  # [E] hinge-to-wheel-centre length of the pendulum arm (arms trail)
+ARM_ANGLE_MIN_RAD = math.radians(-25.0)  # [E] arm swung up (wheel above the hinge)
+#: The lower stop follows from the travel: L (sin(max) - sin(min)) = travel.
+ARM_ANGLE_MAX_RAD = math.asin(WHEEL_TRAVEL_M / ARM_LENGTH_M + math.sin(ARM_ANGLE_MIN_RAD))
+
+# Axle (wheel-centre) x positions at mid travel, and the frames around them
+# [E]: ~6.8 m front-to-rear axle spacing over three frames.
+AXLE_X_M = {"front": 3.4, "middle": 0.0, "rear": -3.4}
+ARTICULATION_X_M = {"articulation_front": 1.7, "articulation_rear": -1.7}
+ARTICULATION_LIMIT_RAD = math.radians(30.0)  # [E] each joint +-30 deg: ~6.3 m turning radius
+ARTICULATION_MAX_SPEED_RADPS = 0.35  # [E] hydraulic steering, ~3 s lock to lock
+ARTICULATION_GAIN_PER_S = 3.0  # P gain: target speed = gain * angle error
+
+#: Chassis boxes in the layout frame: (x_min, x_max, half_width, z_min, z_max) [E].
+FRAME_BOX_M = {
+    "front": (1.8, 5.0, 0.7, -0.25, 0.75),
+    "middle": (-1.6, 1.6, 0.7, -0.25, 0.55),
+    "rear": (-4.9, -1.8, 0.7, -0.25, 0.55),
+}
+#: Centre of mass of each frame in the layout frame [E]: the front frame's is
+#: raised by cabin and engine, the others sit near the frame's middle.
+FRAME_COM_M = {"front": (3.3, 0.0, 0.55), "middle": (0.0, 0.0, 0.35), "rear": (-3.3, 0.0, 0.3)}
+CABIN_X_M = (3.2, 4.9)  # [E] cabin on the front frame (visual)
+#: The paper's reference frame: 30 cm behind the cabin [P Fig. 1], on the
+#: front frame, at hinge height.
+REFERENCE_X_M = CABIN_X_M[0] - 0.3
+#: The load bunk: a load sits on the middle frame, 1.2 m above the hinges [E].
+BUNK_LOAD_POSITION_M = (-0.8, 0.0, 1.2)
+
+# --------------------------------------------------------------------------
+# Suspension actuator geometry [E]: a linear hydraulic cylinder from a chassis
+# pin C to a pin on the arm at distance a from the arm hinge.  In the arm's
+# x-z plane (x forward, z up, hinge at the origin), the arm points backwards
+# and down at angle theta: pin A = a * (-cos theta, -sin theta).
+# --------------------------------------------------------------------------
+ACTUATOR_CHASSIS_PIN_M = (-0.2, 0.8)  # C = (x, z) relative to the arm hinge
+ACTUATOR_ARM_PIN_M = 0.5  # a
+ACTUATOR_FORCE_LIMIT_N = 270e3  # [P III-A] linear suspension actuators
+PISTON_MAX_SPEED_MPS = 0.25  # [E] cylinder speed
+PISTON_GAIN_PER_S = 4.0  # P gain: target piston speed = gain * position error
+
+#: Arm hinge positions in the layout frame: the arm trails, so the hinge is
+#: ahead of the axle by L cos(mid angle).
+ARM_ANGLE_MID_RAD = 0.5 * (ARM_ANGLE_MIN_RAD + ARM_ANGLE_MAX_RAD)
+
+
+def _hinge_x(axle: str) -> float:
+    return AXLE_X_M[axle] + ARM_LENGTH_M * math.cos(ARM_ANGLE_MID_RAD)
+
+
+ARM_HINGE_M = {
+    w: (_hinge_x(w.split("_")[0]), (0.5 if w.endswith("left") else -0.5) * TRACK_WIDTH_M, 0.0)
+    for w in WHEEL_POSITIONS
+}
+WHEEL_FRAME = {w: w.split("_")[0] for w in WHEEL_POSITIONS}  # which frame carries each arm
+
+# --------------------------------------------------------------------------
+# Motors [P III-A, S 2].
+# --------------------------------------------------------------------------
+ARTICULATION_TORQUE_LIMIT_NM = 50e3
+WHEEL_TORQUE_LIMIT_NM = 20e3
+WHEEL_SPEED_LIMIT_RADPS = 1.5  # torque clamped above this speed [P III-B]
+
+# --------------------------------------------------------------------------
+# Ground contact.
+# --------------------------------------------------------------------------
+DEFAULT_FRICTION = 0.7  # [P VI-D] training friction
+SIDEWALL_ANGLE_RAD = math.radians(60.0)  # [P IV-B] contact < 60 deg from the axle = sidewall
+ROLL_LIMIT_RAD = math.radians(25.0)  # [P V] termination
+#: Ground clearance at mid travel on flat ground: wheel centre height minus the
+#: drop from the hinge to the frame bottom.
+GROUND_CLEARANCE_M = WHEEL_RADIUS_M + ARM_LENGTH_M * math.sin(ARM_ANGLE_MID_RAD) + min(
+    b[3] for b in FRAME_BOX_M.values()
+)

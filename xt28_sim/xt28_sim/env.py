@@ -1,0 +1,358 @@
+"""``Xt28Env``: the Gymnasium environment of the Xt28 driving to a target pose.
+
+## Description
+A 16.8 t six-wheeled forwarder with two frame-articulation joints, six actively
+articulated suspensions and six individually torqued wheels must reach a target
+pose 20 m away over rough terrain, with little slip, roll and energy
+(Wiberg et al., "Control of rough terrain vehicles using deep reinforcement learning").
+
+## Action Space
+``Box(-1, 1, (14,), float32)`` in the order of ``constants.ACTUATED_JOINTS``:
+2 articulation target angles (x 30 deg), 6 piston target positions (-1
+retracted ... 1 extended), 6 wheel torques (x 20 kN m).  Held for one control
+step (1/12 s = 5 physics steps at 60 Hz).
+
+## Observation Space
+``Box(-inf, inf, (634,), float32)``; layout in :mod:`xt28_sim.observation`.
+
+## Rewards
+The paper's formula, term by term in :mod:`xt28_sim.reward`; every term is in
+``info["reward_terms"]`` each step.  At the episode's end ``info`` also has
+``episode_return``, ``max_return`` and ``normalised_return``.
+
+## Starting State
+The vehicle is dropped at x0, y0 in [-1, 1] m about the terrain centre with a
+random heading, settles with its wheels braked, then a simple suspension
+controller (levelling plus a random offset per wheel) acts for 1 s of
+simulated time.  The target is 20 m away at an angle from a quadratic
+distribution on [-phi_max, phi_max]; its heading is uniform within +-phi_max/2
+of the direction to it.
+
+## Episode End
+Terminated: ``target_reached`` (0.3 m, 9 deg), ``passed_target``,
+``roll_limit`` (> 25 deg), ``chassis_contact``, ``fell_through`` (through the
+height field), ``off_terrain``.  Truncated: ``time_limit`` (400 steps, 500 in
+lesson 4).  ``info["reason"]`` says which.
+
+## Arguments
+``gymnasium.make("Xt28-v0", lesson=1, terrain=None, friction=0.7, load_kg=0,
+start=None, target=None, terrain_seed=0, max_steps=None, phi_max=None)``;
+``reset(seed=..., options={"start": Pose2D, "target": Pose2D})`` overrides per episode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from xt28_sim import constants as C
+from xt28_sim import episode as E
+from xt28_sim import observation as O
+from xt28_sim import reward as Rw
+from xt28_sim import sensors, world
+from xt28_sim import suspension as S
+from xt28_sim.errors import ActionError, ConfigError, require
+from xt28_sim.lessons import Lesson, get_lesson
+from xt28_sim.terrain import Terrain, boulders_between
+from xt28_sim.vehicle import POWER_BOUND_W, Vehicle, VehicleParams
+
+SETTLE_S = 0.5  # braked drop before the suspension controller
+SUSPENSION_WARMUP_S = 1.0  # [P V] the simple suspension controller acts for 1 s
+EDGE_MARGIN_M = 8.0  # closer than this to the terrain's edge ends the episode (off_terrain)
+
+
+@dataclass
+class VehicleSnapshot:
+    """Everything measured on the vehicle after a control step (world frame unless noted)."""
+
+    ref_xyz: np.ndarray
+    R: np.ndarray
+    roll: float
+    pitch: float
+    yaw: float
+    body_velocity: np.ndarray  # reference-frame velocity in the body frame [m/s]
+    speed: float
+    articulation: np.ndarray
+    piston_length: np.ndarray
+    slip: np.ndarray
+    slip_angle: np.ndarray
+    wheel_load: np.ndarray  # normalised by weight
+    wheel_centres: np.ndarray
+    n_sidewall: int
+    chassis_contact: bool
+    fell_through: bool
+    heightmap_m: np.ndarray = field(repr=False)
+
+
+class Xt28Env(gym.Env):
+    """The Xt28 driving to a target pose; see the module docstring."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": C.RATES.control_hz}
+
+    def __init__(
+        self,
+        lesson: int = 1,
+        terrain: Terrain | None = None,
+        friction: float = C.DEFAULT_FRICTION,
+        load_kg: float = 0.0,
+        start: E.Pose2D | None = None,
+        target: E.Pose2D | None = None,
+        terrain_seed: int = 0,
+        max_steps: int | None = None,
+        phi_max: float | None = None,
+        render_mode: str | None = None,
+    ):
+        super().__init__()
+        self.lesson: Lesson = get_lesson(lesson)
+        self.params = VehicleParams(friction=float(friction), load_kg=float(load_kg))
+        require(
+            terrain is None or isinstance(terrain, Terrain),
+            ConfigError,
+            f"terrain must be an xt28_sim.terrain.Terrain or None, got {type(terrain).__name__}",
+        )
+        for name, pose in (("start", start), ("target", target)):
+            require(
+                pose is None or isinstance(pose, E.Pose2D),
+                ConfigError,
+                f"{name} must be an xt28_sim.episode.Pose2D(x, y, heading) or None, got {pose!r}",
+            )
+        self.max_steps = int(max_steps) if max_steps is not None else self.lesson.max_steps
+        require(self.max_steps > 0, ConfigError, f"max_steps must be a positive integer, got {max_steps!r}")
+        self.phi_max = float(phi_max) if phi_max is not None else self.lesson.phi_max_rad
+        require(
+            0.0 <= self.phi_max <= math.pi, ConfigError, f"phi_max must be in [0, pi] rad, got {phi_max!r}"
+        )
+        require(
+            render_mode is None or render_mode in self.metadata["render_modes"],
+            ConfigError,
+            f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}",
+        )
+        self.render_mode = render_mode
+        self._fixed_start, self._fixed_target = start, target
+
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (C.N_ACTIONS,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (O.OBS_SIZE,), np.float32)
+
+        self.cid = world.connect()
+        self._lesson_terrain = terrain is None  # lesson boulders only on the lesson's own terrain
+        self.base_terrain = terrain if terrain is not None else self.lesson.base_terrain(
+            np.random.default_rng(terrain_seed)
+        )
+        self.terrain = self.base_terrain  # with this episode's boulders rasterised
+        self.ground, _ = world.build_heightfield(self.cid, self.base_terrain, visual=render_mode is not None)
+        # boulders that belong to the terrain itself stay for good; lesson boulders come per episode
+        self._terrain_boulder_bodies = world.add_boulders(self.cid, self.base_terrain.boulders)
+        self._boulder_bodies: list[int] = []
+        self.vehicle = Vehicle(self.cid, self.params)
+        self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
+        self._work_max_j = POWER_BOUND_W * C.RATES.control_dt_s
+        self._obs = np.zeros(O.OBS_SIZE, dtype=np.float32)
+        self.start = self.target = None
+        self.snapshot: VehicleSnapshot | None = None
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"start", "target"}
+        require(not unknown, ConfigError, f"reset options: unknown keys {sorted(unknown)}; allowed: start, target")
+        rng = self.np_random
+        start = options.get("start", self._fixed_start) or E.sample_start(rng, self.base_terrain.centre_xy)
+        target = options.get("target", self._fixed_target) or E.sample_target(rng, start, self.phi_max)
+        self.start, self.target = start, target
+
+        world.remove_bodies(self.cid, self._boulder_bodies)
+        boulders = []
+        for group in self.lesson.boulders if self._lesson_terrain else ():
+            boulders += boulders_between(
+                rng, self.base_terrain, (start.x, start.y), (target.x, target.y), group.count,
+                group.size_range_m, group.height_range_m,
+            )
+        self._boulder_bodies = world.add_boulders(self.cid, boulders)
+        self.terrain = self.base_terrain.with_boulders(boulders) if boulders else self.base_terrain
+
+        self._drop_and_settle(start, rng)
+        self.snapshot = self._measure()
+        _, _, self._d = E.target_in_frame(target, self.snapshot.ref_xyz[:2], self.snapshot.yaw)
+        self.d0 = self._d
+        self.k_tar = Rw.target_bonus(self.d0)
+        self.max_return = Rw.max_return(self.d0)
+        self.steps = 0
+        self.episode_return = 0.0
+        return self._observe(), {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0}
+
+    def _drop_and_settle(self, start: E.Pose2D, rng: np.random.Generator) -> None:
+        v = self.vehicle
+        # wheel centres at mid stroke relative to the reference frame, rotated by the start heading
+        c, s = math.cos(start.heading), math.sin(start.heading)
+        drop = float(S.wheel_drop(C.ARM_ANGLE_MID_RAD))
+        ground = []
+        for w in C.WHEEL_POSITIONS:
+            hx, hy, _ = C.ARM_HINGE_M[w]
+            lx = hx - C.ARM_LENGTH_M * math.cos(C.ARM_ANGLE_MID_RAD) - C.REFERENCE_X_M
+            ground.append(float(self.terrain.height_at(start.x + c * lx - s * hy, start.y + s * lx + c * hy)))
+        z = max(ground) + C.WHEEL_RADIUS_M + drop + 0.05
+        v.reset(np.array([start.x, start.y, z]), start.heading)
+        v.set_brake(True)
+        mid = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
+        v.set_targets(np.zeros(2), np.full(C.N_WHEELS, mid), np.zeros(C.N_WHEELS))
+        for _ in range(int(SETTLE_S * C.RATES.control_hz)):
+            v.step()
+        # the simple suspension controller: level roll and pitch, plus a random offset per wheel
+        offset = rng.uniform(-0.15, 0.15, C.N_WHEELS) * S.PISTON_STROKE_M
+        left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
+        front = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
+        for _ in range(int(SUSPENSION_WARMUP_S * C.RATES.control_hz)):
+            _, R, _, _ = v.base_frame()
+            roll, pitch, _ = sensors.roll_pitch_yaw(R)
+            # roll > 0 lifts the left side: extend the right, retract the left (and alike for pitch)
+            level = -0.5 * C.TRACK_WIDTH_M * math.sin(roll) * left + 3.4 * math.sin(pitch) * front
+            v.set_targets(np.zeros(2), mid + offset + 0.5 * level, np.zeros(C.N_WHEELS))
+            v.step()
+        v.set_brake(False)
+        v.set_targets(np.zeros(2), v.piston_lengths, np.zeros(C.N_WHEELS))
+
+    # ------------------------------------------------------------------- step
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        require(
+            a.shape == (C.N_ACTIONS,),
+            ActionError,
+            f"action must have shape ({C.N_ACTIONS},) in the order {C.ACTUATED_JOINTS[0]}..., got shape {a.shape}",
+        )
+        require(
+            bool(np.all(np.isfinite(a))),
+            ActionError,
+            f"action must be finite; got NaN/inf at indices {np.flatnonzero(~np.isfinite(a)).tolist()}",
+        )
+        self.vehicle.set_action(a)
+        readings = self.vehicle.step()
+        snap = self._measure()
+        self.snapshot = snap
+        d_prev = self._d
+        local, psi, d = E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
+        self._d = d
+        reached = Rw.target_reached(d, psi)
+        inputs = Rw.RewardInputs(
+            d_prev_m=d_prev, d_m=d, heading_error_rad=psi, reached=reached, roll_rad=snap.roll,
+            speed_mps=snap.speed, wheel_loads=snap.wheel_load, slip=snap.slip, slip_angle=snap.slip_angle,
+            work_j=readings.work_j, work_max_j=self._work_max_j, n_sidewall=snap.n_sidewall, k_tar=self.k_tar,
+        )
+        reward, terms = Rw.compute(inputs)
+        self.steps += 1
+        self.episode_return += reward
+
+        reason = self._end_reason(reached, snap)
+        terminated = reason not in (E.RUNNING, E.TIME_LIMIT)
+        truncated = reason == E.TIME_LIMIT
+        info = {
+            "reason": reason,
+            "reward_terms": terms,
+            "distance_m": d,
+            "heading_error_rad": psi,
+            "work_j": readings.work_j,
+            "n_sidewall": snap.n_sidewall,
+            "roll_rad": snap.roll,
+            "speed_mps": snap.speed,
+            "slip": snap.slip.copy(),
+            "wheel_load": snap.wheel_load.copy(),
+            "is_success": reason == E.TARGET_REACHED,
+        }
+        if terminated or truncated:
+            info.update(
+                episode_return=self.episode_return,
+                max_return=self.max_return,
+                normalised_return=self.episode_return / self.max_return,
+                episode_steps=self.steps,
+            )
+        return self._observe(), float(reward), terminated, truncated, info
+
+    def _end_reason(self, reached: bool, snap: VehicleSnapshot) -> str:
+        if snap.fell_through:
+            return E.FELL_THROUGH
+        if reached:
+            return E.TARGET_REACHED
+        if snap.chassis_contact:
+            return E.CHASSIS_CONTACT
+        if E.rolled_over(snap.roll):
+            return E.ROLL_LIMIT
+        if E.passed_target(self.target, snap.ref_xyz[:2]):
+            return E.PASSED_TARGET
+        x0, x1, y0, y1 = self.terrain.extent
+        x, y = snap.ref_xyz[:2]
+        if min(x - x0, x1 - x, y - y0, y1 - y) < EDGE_MARGIN_M:
+            return E.OFF_TERRAIN
+        if self.steps >= self.max_steps:
+            return E.TIME_LIMIT
+        return E.RUNNING
+
+    # ---------------------------------------------------------------- sensing
+    def _measure(self) -> VehicleSnapshot:
+        v = self.vehicle
+        pos, R, vel, _ = v.base_frame()
+        roll, pitch, yaw = sensors.roll_pitch_yaw(R)
+        centres, axles, wvel, wang = v.wheel_states()
+        slip, slip_angle = sensors.wheel_slip(wvel, axles, wang)
+        loads = np.zeros(C.N_WHEELS)
+        chassis = False
+        side_pts, side_idx = [], []
+        wheel_index = {link: k for k, link in enumerate(v.wheel_links)}
+        for cp in v.contacts():
+            link = cp[3]
+            k = wheel_index.get(link)
+            if k is None:
+                chassis = chassis or link in v.chassis_links
+                continue
+            loads[k] += cp[9]
+            side_pts.append(cp[5])
+            side_idx.append(k)
+        n_side = 0
+        if side_pts:
+            idx = np.asarray(side_idx)
+            flags = sensors.is_sidewall(np.asarray(side_pts), centres[idx], axles[idx])
+            n_side = len(set(idx[flags].tolist()))  # wheels with a sidewall contact
+        # one terrain query for the height map (600), the wheels (6) and the reference point (1)
+        hx, hy = sensors.heightmap_points(pos[:2], yaw)
+        z = self.terrain.height_at(
+            np.concatenate((hx.ravel(), centres[:, 0], pos[:1])), np.concatenate((hy.ravel(), centres[:, 1], pos[1:2]))
+        )
+        n_hm = hx.size
+        fell = bool(np.any(centres[:, 2] < z[n_hm : n_hm + C.N_WHEELS] - 0.25 * C.WHEEL_RADIUS_M))
+        heightmap = (z[:n_hm] - z[-1]).reshape(hx.shape)
+        return VehicleSnapshot(
+            ref_xyz=pos, R=R, roll=roll, pitch=pitch, yaw=yaw, body_velocity=R.T @ vel,
+            speed=float(np.linalg.norm(vel)), articulation=v.q[0:2].copy(), piston_length=v.piston_lengths,
+            slip=slip, slip_angle=slip_angle, wheel_load=loads / self._weight_n, wheel_centres=centres,
+            n_sidewall=n_side, chassis_contact=chassis, fell_through=fell, heightmap_m=heightmap,
+        )
+
+    def _observe(self) -> np.ndarray:
+        snap = self.snapshot
+        local, psi, _ = E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
+        return O.assemble(
+            target_xy=local, target_heading=psi, linear_velocity=snap.body_velocity,
+            roll_pitch=np.array([snap.roll, snap.pitch]), articulation=snap.articulation,
+            piston_length=snap.piston_length, slip=snap.slip, slip_angle=snap.slip_angle,
+            wheel_load=snap.wheel_load, heightmap_m=snap.heightmap_m, out=self._obs,
+        ).copy()
+
+    # -------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from xt28_sim.render import render_vehicle
+
+        return render_vehicle(self)
+
+    def close(self):
+        if getattr(self, "cid", None) is not None:
+            try:
+                import pybullet as p
+
+                p.disconnect(self.cid)
+            except Exception:  # already gone
+                pass
+            self.cid = None

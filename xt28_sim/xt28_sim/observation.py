@@ -1,0 +1,136 @@
+"""The 634-value observation: its one layout (order, units, scaling), shared by env and ROS.
+
+Layout version 1.  Each field is given in physical units to :func:`assemble`,
+which scales it as listed and writes it at its place:
+
+=====  =====================  =====  ==============================  =========================
+index  field                  size   physical input                  stored as
+=====  =====================  =====  ==============================  =========================
+0      target_xy              2      target x, y in the reference    metres / 20 (r_0)
+                                     frame (heading-aligned) [m]
+2      target_heading         1      heading error Psi [rad]         Psi / pi, in [-1, 1)
+3      linear_velocity        3      reference-frame velocity in     m/s
+                                     the body frame [m/s]
+6      roll_pitch             2      roll, pitch in the world [rad]  rad
+8      articulation           2      articulation angles [rad]       angle / 30 deg
+10     piston                 6      piston displacement from mid    displacement / half stroke
+                                     stroke [m]                      (-1 retracted, 1 extended)
+16     slip                   6      longitudinal slip [-]           as is, in [-1, 1]
+22     slip_angle             6      slip angle [rad]                rad
+28     wheel_load             6      normal load / vehicle weight    as is (1/6 each when even)
+34     heightmap              600    (30, 20) heights relative to    clip +-2.5 m, map to [0, 1]
+                                     the terrain under the ref. [m]  (row-major, front row
+                                                                     first, left column first)
+=====  =====================  =====  ==============================  =========================
+
+3 + 3 + 2 + 2 + 6 + 6 + 6 + 6 + 600 = 634.  Wheel order: constants.WHEEL_POSITIONS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from xt28_sim import constants as C
+from xt28_sim import suspension as S
+from xt28_sim.errors import Xt28SimError, require
+from xt28_sim.sensors import HEIGHTMAP_SHAPE, scale_heightmap
+
+LAYOUT_VERSION = 1
+TARGET_DISTANCE_SCALE_M = 20.0  # r_0
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    size: int
+    unit: str
+    scaling: str
+
+
+FIELDS: tuple[Field, ...] = (
+    Field("target_xy", 2, "m", "/ 20 m"),
+    Field("target_heading", 1, "rad", "/ pi"),
+    Field("linear_velocity", 3, "m/s", "1"),
+    Field("roll_pitch", 2, "rad", "1"),
+    Field("articulation", 2, "rad", "/ articulation limit (30 deg)"),
+    Field("piston", 6, "m", "/ half piston stroke, from mid stroke"),
+    Field("slip", 6, "-", "1"),
+    Field("slip_angle", 6, "rad", "1"),
+    Field("wheel_load", 6, "weight", "1"),
+    Field("heightmap", HEIGHTMAP_SHAPE[0] * HEIGHTMAP_SHAPE[1], "m", "clip +-2.5 m -> [0, 1]"),
+)
+
+
+def _slices() -> dict[str, slice]:
+    out, i = {}, 0
+    for f in FIELDS:
+        out[f.name] = slice(i, i + f.size)
+        i += f.size
+    return out
+
+
+SLICES: dict[str, slice] = _slices()
+OBS_SIZE = sum(f.size for f in FIELDS)
+N_PROPRIOCEPTIVE = SLICES["heightmap"].start  # 34 values before the height map
+assert OBS_SIZE == 634, OBS_SIZE
+
+PISTON_MID_M = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
+
+
+class ObservationError(Xt28SimError, ValueError):
+    """An observation part has the wrong shape or is not finite."""
+
+
+def assemble(
+    *,
+    target_xy: np.ndarray,
+    target_heading: float,
+    linear_velocity: np.ndarray,
+    roll_pitch: np.ndarray,
+    articulation: np.ndarray,
+    piston_length: np.ndarray,
+    slip: np.ndarray,
+    slip_angle: np.ndarray,
+    wheel_load: np.ndarray,
+    heightmap_m: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """The (634,) float32 observation from its parts in physical units (see the module table).
+
+    ``piston_length`` is the absolute piston length [m]; ``heightmap_m`` the
+    (30, 20) relative heights [m].
+    """
+    parts = {
+        "target_xy": np.asarray(target_xy, dtype=float) / TARGET_DISTANCE_SCALE_M,
+        "target_heading": np.asarray([target_heading], dtype=float) / np.pi,
+        "linear_velocity": np.asarray(linear_velocity, dtype=float),
+        "roll_pitch": np.asarray(roll_pitch, dtype=float),
+        "articulation": np.asarray(articulation, dtype=float) / C.ARTICULATION_LIMIT_RAD,
+        "piston": (np.asarray(piston_length, dtype=float) - PISTON_MID_M) / (0.5 * S.PISTON_STROKE_M),
+        "slip": np.asarray(slip, dtype=float),
+        "slip_angle": np.asarray(slip_angle, dtype=float),
+        "wheel_load": np.asarray(wheel_load, dtype=float),
+        "heightmap": scale_heightmap(np.asarray(heightmap_m, dtype=float)).ravel(),
+    }
+    obs = np.empty(OBS_SIZE, dtype=np.float32) if out is None else out
+    for f in FIELDS:
+        v = parts[f.name].ravel()
+        require(
+            v.size == f.size,
+            ObservationError,
+            f"observation field '{f.name}' needs {f.size} values, got {v.size}",
+        )
+        obs[SLICES[f.name]] = v
+    require(bool(np.all(np.isfinite(obs))), ObservationError, "observation has non-finite values")
+    return obs
+
+
+def split(obs: np.ndarray) -> dict[str, np.ndarray]:
+    """The stored (scaled) fields of an observation, by name (the height map as (30, 20))."""
+    obs = np.asarray(obs)
+    require(obs.shape[-1] == OBS_SIZE, ObservationError, f"observation must have {OBS_SIZE} values, got {obs.shape}")
+    out = {f.name: obs[..., SLICES[f.name]] for f in FIELDS}
+    out["heightmap"] = out["heightmap"].reshape(*obs.shape[:-1], *HEIGHTMAP_SHAPE)
+    return out

@@ -1,0 +1,152 @@
+"""The paper's reward [P IV-B, SPEC section 5] as named terms, composed as in its formula:
+
+    r = r_tar + r_prog * r_roll * r_speed * r_forces * (r_head + r_slip_par + r_slip_perp) / 3
+        + r_energy + r_side
+
+Every term is a small function of physical quantities; :func:`compute` returns
+the total and the dict of terms (the env reports it in ``info["reward_terms"]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from xt28_sim.constants import RATES
+
+TARGET_DISTANCE_M = 0.3  # target reached: closer than 0.3 m ...
+TARGET_HEADING_RAD = np.radians(9.0)  # ... and 9 deg
+K_TAR_FRACTION = 0.05  # k_tar = 5 % of the maximum undiscounted return
+K_D_M = 5.0
+ROLL_FREE_RAD = np.radians(5.0)
+K_ROLL_RAD = np.pi / 16
+V_LIM_MPS = 0.8
+K_SPEED = 2.0
+K_FORCES = 0.1
+K_SLIP = 0.3
+K_ALPHA = 6.0
+K_ENERGY = -1.0
+K_SIDEWALL = -0.2
+
+
+@dataclass(frozen=True)
+class RewardInputs:
+    """What one control step's reward depends on.
+
+    Attributes:
+        d_prev_m, d_m: horizontal distance to the target before and after the step [m].
+        heading_error_rad: Psi, target heading minus vehicle heading [rad].
+        reached: the target was reached this step.
+        roll_rad: chassis roll [rad].
+        speed_mps: |v| of the reference frame [m/s].
+        wheel_loads: (6,) normal loads over vehicle weight [-].
+        slip: (6,) longitudinal slip [-]; slip_angle: (6,) [rad].
+        work_j: work of all actuated joints over the step [J]; work_max_j: its upper bound [J].
+        n_sidewall: sidewall contacts this step.
+        k_tar: the target bonus of this episode.
+    """
+
+    d_prev_m: float
+    d_m: float
+    heading_error_rad: float
+    reached: bool
+    roll_rad: float
+    speed_mps: float
+    wheel_loads: np.ndarray
+    slip: np.ndarray
+    slip_angle: np.ndarray
+    work_j: float
+    work_max_j: float
+    n_sidewall: int
+    k_tar: float
+
+
+def _gauss(x: float | np.ndarray, k: float) -> float | np.ndarray:
+    return np.exp(-0.5 * (np.asarray(x) / k) ** 2)
+
+
+def r_tar(i: RewardInputs) -> float:
+    return i.k_tar if i.reached else 0.0
+
+
+def r_prog(i: RewardInputs) -> float:
+    return (i.d_prev_m - i.d_m) * RATES.control_hz
+
+
+def r_head(i: RewardInputs) -> float:
+    return float(_gauss(i.heading_error_rad, max(i.d_m, 1e-9) / K_D_M))
+
+
+def r_roll(i: RewardInputs) -> float:
+    return float(_gauss(i.roll_rad, K_ROLL_RAD)) if abs(i.roll_rad) > ROLL_FREE_RAD else 1.0
+
+
+def r_speed(i: RewardInputs) -> float:
+    return float(min(1.0, np.exp(K_SPEED * (V_LIM_MPS - abs(i.speed_mps)))))
+
+
+def r_forces(i: RewardInputs) -> float:
+    return float(_gauss(np.std(i.wheel_loads), K_FORCES))
+
+
+def r_slip_par(i: RewardInputs) -> float:
+    return float(np.prod(_gauss(i.slip, K_SLIP)))
+
+
+def r_slip_perp(i: RewardInputs) -> float:
+    alpha = np.clip(i.slip_angle, -np.pi / K_ALPHA, np.pi / K_ALPHA)
+    return float(np.prod(0.5 * np.cos(K_ALPHA * alpha) + 0.5))
+
+
+def r_energy(i: RewardInputs) -> float:
+    return K_ENERGY * i.work_j / i.work_max_j
+
+
+def r_side(i: RewardInputs) -> float:
+    return K_SIDEWALL * i.n_sidewall
+
+
+TERMS = {
+    "r_tar": r_tar,
+    "r_prog": r_prog,
+    "r_head": r_head,
+    "r_roll": r_roll,
+    "r_speed": r_speed,
+    "r_forces": r_forces,
+    "r_slip_par": r_slip_par,
+    "r_slip_perp": r_slip_perp,
+    "r_energy": r_energy,
+    "r_side": r_side,
+}
+
+
+def compute(i: RewardInputs) -> tuple[float, dict[str, float]]:
+    """The step reward and every term (each term's value, before composition)."""
+    t = {name: float(fn(i)) for name, fn in TERMS.items()}
+    total = (
+        t["r_tar"]
+        + t["r_prog"]
+        * t["r_roll"]
+        * t["r_speed"]
+        * t["r_forces"]
+        * (t["r_head"] + t["r_slip_par"] + t["r_slip_perp"])
+        / 3.0
+        + t["r_energy"]
+        + t["r_side"]
+    )
+    return total, t
+
+
+def max_return(d0_m: float) -> float:
+    """Maximum undiscounted return: d_0 f_control + k_tar, with k_tar 5 % of it."""
+    return d0_m * RATES.control_hz / (1.0 - K_TAR_FRACTION)
+
+
+def target_bonus(d0_m: float) -> float:
+    """k_tar = 0.05 / 0.95 * d_0 * f_control."""
+    return K_TAR_FRACTION * max_return(d0_m)
+
+
+def target_reached(d_m: float, heading_error_rad: float) -> bool:
+    return d_m < TARGET_DISTANCE_M and abs(heading_error_rad) < TARGET_HEADING_RAD

@@ -1,0 +1,97 @@
+"""Sensor models as pure functions of the vehicle's kinematic state (no PyBullet here).
+
+Definitions (SPEC section 3), per wheel:
+
+* longitudinal slip ``lambda = (v_fwd - omega R) / max(|v_fwd|, v_eps)``, where
+  ``v_fwd`` is the wheel centre's speed along the wheel's rolling direction and
+  ``omega R`` the tyre surface speed; the guard ``v_eps`` keeps it finite at
+  standstill, and it is clipped to [-1, 1] (a locked or spinning wheel);
+* slip angle ``alpha = atan2(v_lat, max(|v_fwd|, v_eps))``: the angle between
+  the wheel's direction and its travel, 0 at standstill;
+* normal load: the sum of the contact normal forces on the wheel, over the
+  vehicle's weight;
+* a sidewall contact: a contact point whose direction from the wheel centre is
+  less than 60 deg from the rotation axis [P IV-B].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from xt28_sim import constants as C
+
+SLIP_SPEED_GUARD_MPS = 0.1  # v_eps
+_COS2_SIDEWALL = np.cos(C.SIDEWALL_ANGLE_RAD) ** 2
+Z_UP = np.array([0.0, 0.0, 1.0])
+
+# Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells.
+HEIGHTMAP_SHAPE = (30, 20)
+HEIGHTMAP_CELL_M = 0.5
+HEIGHTMAP_RANGE_M = 2.5  # heights clipped to +-2.5 m (the 5 m terrain height range), then mapped to [0, 1]
+#: Cell-centre offsets in the vehicle's heading frame: row i is x = 7.25 - 0.5 i
+#: (front row first), column j is y = 4.75 - 0.5 j (left column first).
+HEIGHTMAP_X_M = (HEIGHTMAP_SHAPE[0] - 1) / 2 * HEIGHTMAP_CELL_M - HEIGHTMAP_CELL_M * np.arange(HEIGHTMAP_SHAPE[0])
+HEIGHTMAP_Y_M = (HEIGHTMAP_SHAPE[1] - 1) / 2 * HEIGHTMAP_CELL_M - HEIGHTMAP_CELL_M * np.arange(HEIGHTMAP_SHAPE[1])
+_HM_X, _HM_Y = np.meshgrid(HEIGHTMAP_X_M, HEIGHTMAP_Y_M, indexing="ij")  # (30, 20)
+
+
+def wheel_frames(axles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal rolling direction and horizontal axle direction (6, 3) from world axle vectors (6, 3)."""
+    ax, ay = axles[:, 0], axles[:, 1]
+    n = np.sqrt(ax * ax + ay * ay)
+    zero = np.zeros_like(ax)
+    fwd = np.stack((ay / n, -ax / n, zero), axis=1)  # axle x up
+    lat = np.stack((ax / n, ay / n, zero), axis=1)  # up x forward
+    return fwd, lat
+
+
+def wheel_slip(
+    velocities: np.ndarray, axles: np.ndarray, angular_velocities: np.ndarray, radius_m: float = C.WHEEL_RADIUS_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """Longitudinal slip (6,) [-] and slip angle (6,) [rad] of each wheel.
+
+    Args:
+        velocities: (6, 3) wheel-centre velocities in the world [m/s].
+        axles: (6, 3) unit rotation axes in the world (pointing left).
+        angular_velocities: (6, 3) wheel angular velocities in the world [rad/s].
+    """
+    fwd, lat = wheel_frames(axles)
+    v_fwd = (velocities * fwd).sum(axis=1)
+    v_lat = (velocities * lat).sum(axis=1)
+    surface = (angular_velocities * axles).sum(axis=1) * radius_m
+    guard = np.maximum(np.abs(v_fwd), SLIP_SPEED_GUARD_MPS)
+    slip = np.clip((v_fwd - surface) / guard, -1.0, 1.0)
+    angle = np.arctan2(v_lat, guard)
+    return slip, angle
+
+
+def is_sidewall(contact_points: np.ndarray, centres: np.ndarray, axles: np.ndarray) -> np.ndarray:
+    """Whether each contact point (n, 3) on a wheel (centre (n, 3), axle (n, 3)) is on the sidewall."""
+    rel = contact_points - centres
+    along = (rel * axles).sum(axis=1)  # axles are unit vectors
+    # |cos(angle to the axis)| > cos 60 deg, without the square roots
+    return along * along > _COS2_SIDEWALL * (rel * rel).sum(axis=1)
+
+
+def heightmap_points(ref_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """World x, y (30, 20) of the local height map's cell centres around ``ref_xy`` with heading ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return ref_xy[0] + c * _HM_X - s * _HM_Y, ref_xy[1] + s * _HM_X + c * _HM_Y
+
+
+def scale_heightmap(relative_m: np.ndarray) -> np.ndarray:
+    """Relative heights [m] -> [0, 1]: clip to +-2.5 m, map linearly (0.5 = level with the vehicle)."""
+    return (np.clip(relative_m, -HEIGHTMAP_RANGE_M, HEIGHTMAP_RANGE_M) + HEIGHTMAP_RANGE_M) / (2 * HEIGHTMAP_RANGE_M)
+
+
+def roll_pitch_yaw(R: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw [rad] (intrinsic z-y-x, i.e. world-frame roll and pitch) of a rotation matrix."""
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    roll = float(np.arctan2(R[2, 1], R[2, 2]))
+    return roll, pitch, yaw
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angle wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi

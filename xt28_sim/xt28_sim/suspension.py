@@ -1,0 +1,62 @@
+"""Suspension actuator kinematics: piston length <-> arm angle, and the lever arm.
+
+Each wheel hangs on a pendulum arm hinged to the chassis.  A linear cylinder
+joins a chassis pin ``C`` to a pin on the arm at distance ``a`` from the hinge.
+With the arm at angle ``theta`` below the horizontal (pointing backwards), the
+arm pin is ``A(theta) = a (-cos theta, -sin theta)`` in the arm's x-z plane and
+the piston length is ``s(theta) = |C - A(theta)|``.  By virtual work, a
+cylinder force ``F`` gives the hinge torque ``F * ds/dtheta``, so the 270 kN
+force limit becomes a torque limit through the lever arm ``ds/dtheta``.
+All functions are vectorised over numpy arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from xt28_sim import constants as C
+
+_CX, _CZ = C.ACTUATOR_CHASSIS_PIN_M
+_A = C.ACTUATOR_ARM_PIN_M
+
+
+def piston_length(theta: np.ndarray | float) -> np.ndarray:
+    """Piston length [m] at arm angle ``theta`` [rad]."""
+    theta = np.asarray(theta, dtype=float)
+    dx = _CX + _A * np.cos(theta)
+    dz = _CZ + _A * np.sin(theta)
+    return np.hypot(dx, dz)
+
+
+def lever_arm(theta: np.ndarray | float) -> np.ndarray:
+    """ds/dtheta [m/rad]: hinge torque per unit cylinder force at ``theta``."""
+    theta = np.asarray(theta, dtype=float)
+    dx = _CX + _A * np.cos(theta)
+    dz = _CZ + _A * np.sin(theta)
+    return (-dx * _A * np.sin(theta) + dz * _A * np.cos(theta)) / np.hypot(dx, dz)
+
+
+# A dense table inverts s(theta) (monotone over the range, checked below).
+_THETA_TABLE = np.linspace(C.ARM_ANGLE_MIN_RAD, C.ARM_ANGLE_MAX_RAD, 2001)
+_S_TABLE = piston_length(_THETA_TABLE)
+if not np.all(np.diff(_S_TABLE) > 0):
+    raise AssertionError("suspension geometry: piston length must grow with arm angle over the range")
+
+PISTON_MIN_M = float(_S_TABLE[0])  # fully retracted: wheel at its highest
+PISTON_MAX_M = float(_S_TABLE[-1])  # fully extended: wheel at its lowest
+PISTON_STROKE_M = PISTON_MAX_M - PISTON_MIN_M
+
+
+def arm_angle(s: np.ndarray | float) -> np.ndarray:
+    """Arm angle [rad] for piston length ``s`` [m], clipped to the stroke."""
+    return np.interp(np.asarray(s, dtype=float), _S_TABLE, _THETA_TABLE)
+
+
+def torque_limit(theta: np.ndarray | float) -> np.ndarray:
+    """Hinge torque limit [N m] from the cylinder force limit at ``theta``."""
+    return C.ACTUATOR_FORCE_LIMIT_N * np.abs(lever_arm(theta))
+
+
+def wheel_drop(theta: np.ndarray | float) -> np.ndarray:
+    """Wheel centre below the hinge [m] (negative: above)."""
+    return C.ARM_LENGTH_M * np.sin(np.asarray(theta, dtype=float))
