@@ -20,9 +20,9 @@ import time
 import numpy as np
 import psutil
 import pybullet
-from xt28_sim.env import Xt28Env
 
 from xt28_sim import vehicle as vehicle_module
+from xt28_sim.env import Xt28Env
 
 
 class _TimedPyBullet:

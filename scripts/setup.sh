@@ -25,7 +25,7 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 touch "$VENV/COLCON_IGNORE"  # keep colcon out of the venv
 
-stamp_src=$(cat requirements.txt constraints.txt xt28_*/setup.py | sha256sum | cut -c1-16)
+stamp_src=$(cat requirements.txt constraints.txt xt28_*/setup.py scripts/setup.sh | sha256sum | cut -c1-16)
 STAMP="$VENV/.xt28-setup-$stamp_src"
 if [ ! -f "$STAMP" ]; then
   say "installing pinned requirements (first run takes a few minutes)"
@@ -38,4 +38,9 @@ if [ ! -f "$STAMP" ]; then
   rm -f "$VENV"/.xt28-setup-*
   touch "$STAMP"
 fi
+# Plain path entries for the four packages: run from the repository root, the
+# same-named ROS package folders would otherwise be imported as empty namespace
+# packages ahead of pip's editable finder.
+SITE=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+for pkg in xt28_msgs_py xt28_sim xt28_policy xt28_waypoints; do echo "$ROOT/$pkg"; done > "$SITE/xt28_paths.pth"
 say "ready: $VENV"

@@ -20,9 +20,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "xt28-demo = xt28_sim.demo:main",
             "xt28-render = xt28_sim.render:main",
-            "xt28-dem = xt28_sim.scan.cli:main"
+            "xt28-dem = xt28_sim.scan.cli:main",
+            "sim_node = xt28_sim.sim_node:main",
         ],
     },
 )

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import Delaunay
+
 from xt28_sim.scan.dem_build import DemConfig, GridSpec, build_dem
 from xt28_sim.scan.ground import GroundConfig, ground_points
 from xt28_sim.terrain import Terrain

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scan_helpers import make_las, make_plane_points, scan_path
+
 from xt28_sim.dem import load_dem
 from xt28_sim.scan.cli import main
 

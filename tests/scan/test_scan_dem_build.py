@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scan_helpers import make_plane_points
+
 from xt28_sim.errors import ScanError
 from xt28_sim.scan.dem_build import DemConfig, GridSpec, build_dem, dedupe_xy
 

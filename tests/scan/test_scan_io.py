@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scan_helpers import make_las, make_plane_points
+
 from xt28_sim.errors import ScanError
 from xt28_sim.scan.io import read_cloud
 

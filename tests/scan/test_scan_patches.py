@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from xt28_sim.dem import Dem, load_dem
 from xt28_sim.errors import ScanError
 from xt28_sim.scan import load_shipped, manifest, shipped_terrain_path, terrains_dir

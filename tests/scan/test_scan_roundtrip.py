@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 import pytest
+
 from xt28_sim.dem import load_dem, load_terrain, save_dem
 from xt28_sim.scan.dem_build import DemConfig
 from xt28_sim.scan.pipeline import dem_from_cloud

@@ -40,6 +40,8 @@ class ClassicalConfig:
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
         lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).
         level_gain: piston change per control step per radian of roll or pitch (normalised stroke).
+        ride_height: the mean piston position levelling is pulled towards (normalised, 0 = mid stroke).
+        ride_gain: how strongly, per control step.
     """
 
     cruise_speed_mps: float = 0.78
@@ -49,6 +51,8 @@ class ClassicalConfig:
     lookahead_min_m: float = 6.0
     lookahead_fraction: float = 0.2
     level_gain: float = 0.6
+    ride_height: float = 0.3
+    ride_gain: float = 0.1
 
 
 class ClassicalController:
@@ -92,8 +96,10 @@ class ClassicalController:
         split = np.clip(curvature * 0.5 * C.TRACK_WIDTH_M, -0.5, 0.5)
         wheels = np.clip(torque * (1.0 - split * _LEFT), -1.0, 1.0)
 
-        # --- levelling: integrate roll and pitch into the piston targets
+        # --- levelling: integrate roll and pitch into the piston targets, pulled gently
+        # towards a raised ride height (ground clearance) so that levelling never sits the frame down
         piston = f["piston"] + cfg.level_gain * (-roll * _LEFT + pitch * _FRONT)
+        piston += cfg.ride_gain * (cfg.ride_height - piston)
         piston = np.clip(piston, -1.0, 1.0)
 
         return np.concatenate(([art, art], piston, wheels)).astype(np.float32)

@@ -109,10 +109,12 @@ ARTICULATION_MAX_SPEED_RADPS = 0.35  # [E] hydraulic steering, ~3 s lock to lock
 ARTICULATION_GAIN_PER_S = 3.0  # P gain: target speed = gain * angle error
 
 #: Chassis boxes in the layout frame: (x_min, x_max, half_width, z_min, z_max) [E].
+#: The frames sit just below the arm hinges (the arms hang on the frame sides),
+#: which gives ~0.78 m ground clearance at mid stroke and ~1.3 m fully extended.
 FRAME_BOX_M = {
-    "front": (1.8, 5.0, 0.7, -0.25, 0.75),
-    "middle": (-1.6, 1.6, 0.7, -0.25, 0.55),
-    "rear": (-4.9, -1.8, 0.7, -0.25, 0.55),
+    "front": (1.8, 5.0, 0.7, -0.05, 0.95),
+    "middle": (-1.6, 1.6, 0.7, -0.05, 0.75),
+    "rear": (-4.9, -1.8, 0.7, -0.05, 0.75),
 }
 #: Centre of mass of each frame in the layout frame [E]: the front frame's is
 #: raised by cabin and engine, the others sit near the frame's middle.
@@ -121,8 +123,8 @@ CABIN_X_M = (3.2, 4.9)  # [E] cabin on the front frame (visual)
 #: The paper's reference frame: 30 cm behind the cabin [P Fig. 1], on the
 #: front frame, at hinge height.
 REFERENCE_X_M = CABIN_X_M[0] - 0.3
-#: The load bunk: a load sits on the middle frame, 1.2 m above the hinges [E].
-BUNK_LOAD_POSITION_M = (-0.8, 0.0, 1.2)
+#: The load bunk: a load sits on the middle frame, 1.3 m above the hinges [E].
+BUNK_LOAD_POSITION_M = (-0.8, 0.0, 1.3)
 
 # --------------------------------------------------------------------------
 # Suspension actuator geometry [E]: a linear hydraulic cylinder from a chassis

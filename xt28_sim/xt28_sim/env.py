@@ -61,6 +61,8 @@ from xt28_sim.vehicle import POWER_BOUND_W, Vehicle, VehicleParams
 
 SETTLE_S = 0.5  # braked drop before the suspension controller
 SUSPENSION_WARMUP_S = 1.0  # [P V] the simple suspension controller acts for 1 s
+CONTACT_DISTANCE_M = 1e-3  # a contact point counts when the bodies are closer than this (PyBullet also
+#                            reports points up to ~2 cm apart, inside its contact margin)
 EDGE_MARGIN_M = 8.0  # closer than this to the terrain's edge ends the episode (off_terrain)
 
 
@@ -178,8 +180,10 @@ class Xt28Env(gym.Env):
         self.snapshot = self._measure()
         _, _, self._d = E.target_in_frame(target, self.snapshot.ref_xyz[:2], self.snapshot.yaw)
         self.d0 = self._d
-        self.k_tar = Rw.target_bonus(self.d0)
-        self.max_return = Rw.max_return(self.d0)
+        # (a target closer than the tolerance would make the maximum return ~0: floor d0 there)
+        d0 = max(self.d0, Rw.TARGET_DISTANCE_M)
+        self.k_tar = Rw.target_bonus(d0)
+        self.max_return = Rw.max_return(d0)
         self.steps = 0
         self.episode_return = 0.0
         return self._observe(), {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0}
@@ -201,8 +205,9 @@ class Xt28Env(gym.Env):
         v.set_targets(np.zeros(2), np.full(C.N_WHEELS, mid), np.zeros(C.N_WHEELS))
         for _ in range(int(SETTLE_S * C.RATES.control_hz)):
             v.step()
-        # the simple suspension controller: level roll and pitch, plus a random offset per wheel
-        offset = rng.uniform(-0.15, 0.15, C.N_WHEELS) * S.PISTON_STROKE_M
+        # the simple suspension controller: level roll and pitch about a raised ride height,
+        # plus a random offset per wheel
+        offset = (0.1 + rng.uniform(-0.1, 0.1, C.N_WHEELS)) * S.PISTON_STROKE_M
         left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
         front = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
         for _ in range(int(SUSPENSION_WARMUP_S * C.RATES.control_hz)):
@@ -301,6 +306,8 @@ class Xt28Env(gym.Env):
         side_pts, side_idx = [], []
         wheel_index = {link: k for k, link in enumerate(v.wheel_links)}
         for cp in v.contacts():
+            if cp[8] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
+                continue
             link = cp[3]
             k = wheel_index.get(link)
             if k is None:

@@ -15,9 +15,9 @@ Control (SPEC section 2):
 * suspension: P controller on the *piston length* (converted to an arm speed
   through the lever arm), 270 kN cylinder force as a torque limit through the
   lever arm at the current angle;
-* wheels: the commanded torque, re-applied at every 60 Hz physics step and set
-  to zero while the wheel turns faster than 1.5 rad/s in the torque's
-  direction (so it accelerates no further).
+* wheels: the commanded torque, set at every 60 Hz physics step, clamped so
+  that the wheel accelerates no further once it turns at 1.5 rad/s (see
+  :meth:`Vehicle.step`).
 The P controllers update their motor speed targets at the 12 Hz control rate.
 """
 
@@ -348,9 +348,14 @@ class Vehicle:
     def step(self, substeps: int = C.RATES.substeps) -> StepReadings:
         """Advance ``substeps`` physics steps under the current commands.
 
-        At every physics step the wheel torques are (re)applied, each set to zero
-        while its wheel turns faster than 1.5 rad/s in the torque's direction, and
-        the work of all 14 motors is integrated.
+        The wheel motors are set at every physics step.  A wheel already faster
+        than 1.5 rad/s in the torque's direction gets zero torque (the clamp);
+        otherwise its motor is a velocity motor aiming at +-1.5 rad/s with the
+        commanded torque as its force limit: below the limit it applies exactly
+        the commanded torque, and it cannot push the wheel past the limit within
+        a physics step (at 60 Hz a spinning wheel would otherwise overshoot by
+        ~2.5 rad/s before a sampled clamp could act).  The work of all 14
+        motors, |torque x speed| dt, is integrated at every physics step.
         """
         cid, body, wheels, joints = self.cid, self.body, self.wheel_links, self.joints
         dt = C.RATES.physics_dt_s
@@ -361,32 +366,35 @@ class Vehicle:
         speeds = self.qd[8:14].tolist()
         work = 0.0
         max_w = 0.0
-        torque = [0.0] * C.N_WHEELS
-        set_motors, step_sim, get_states, torque_mode = (
-            p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.TORQUE_CONTROL
+        set_motors, step_sim, get_states, velocity_mode = (
+            p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.VELOCITY_CONTROL
         )
+        forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
         for _ in range(substeps):
             if not braked:
-                torque = [
-                    0.0 if (w > limit and t > 0.0) or (w < -limit and t < 0.0) else t
-                    for t, w in zip(command, speeds, strict=True)
-                ]
-                set_motors(body, wheels, torque_mode, forces=torque, physicsClientId=cid)
+                targets, forces = [], []
+                for t, w in zip(command, speeds, strict=True):
+                    if (w > limit and t > 0.0) or (w < -limit and t < 0.0) or t == 0.0:
+                        targets.append(0.0)
+                        forces.append(0.0)
+                    else:
+                        targets.append(limit if t > 0.0 else -limit)
+                        forces.append(abs(t))
+                set_motors(body, wheels, velocity_mode, targetVelocities=targets, forces=forces, physicsClientId=cid)
             step_sim(physicsClientId=cid)
             states = get_states(body, joints, physicsClientId=cid)
             speeds = [s[1] for s in states[8:]]
-            if braked:
-                power = sum([abs(s[1] * s[3]) for s in states])
-            else:
-                power = sum([abs(s[1] * s[3]) for s in states[:8]]) + sum(
-                    [abs(w * t) for w, t in zip(speeds, torque, strict=True)]
-                )
-            work += power * dt
+            # (a motor with zero force reports its last torque: count it as zero)
+            work += (
+                sum([abs(s[1] * s[3]) for s in states[:8]])
+                + sum([abs(s[1] * s[3]) for s, f in zip(states[8:], forces, strict=True) if f > 0.0])
+            ) * dt
             max_w = max(max_w, max(map(abs, speeds)))
-        self.applied_wheel_torque = np.array(torque)
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
         self.tau = np.array([s[3] for s in states])
+        self.tau[8:14] = np.where(np.asarray(forces) > 0.0, self.tau[8:14], 0.0)
+        self.applied_wheel_torque = self.tau[8:14].copy()
         return StepReadings(work_j=work, max_wheel_speed_radps=max_w)
 
     # --------------------------------------------------------------- readings

@@ -1,0 +1,48 @@
+"""Builders shared by the simulation tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+
+from xt28_sim import constants as C
+from xt28_sim import sensors, world
+from xt28_sim import suspension as S
+from xt28_sim.terrain import Terrain, flat_terrain
+from xt28_sim.vehicle import Vehicle, VehicleParams
+
+MID_PISTON = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
+
+
+def make_vehicle(terrain: Terrain | None = None, yaw: float = 0.0, xy=(0.0, 0.0), **params) -> tuple[int, Vehicle]:
+    """A world with ``terrain`` (flat by default) and the vehicle dropped, braked, settled at ``xy``."""
+    terrain = terrain or flat_terrain(size_m=40.0)
+    cid = world.connect()
+    world.build_heightfield(cid, terrain)
+    v = Vehicle(cid, VehicleParams(**params))
+    z = float(terrain.height_at(*xy)) + C.WHEEL_RADIUS_M + float(S.wheel_drop(C.ARM_ANGLE_MID_RAD)) + 0.6
+    v.reset(np.array([xy[0], xy[1], z]), yaw)
+    v.set_brake(True)
+    run(v, 1.5)
+    return cid, v
+
+
+def run(v: Vehicle, seconds: float) -> None:
+    for _ in range(int(round(seconds * C.RATES.control_hz))):
+        v.step()
+
+
+def wheel_loads(v: Vehicle) -> np.ndarray:
+    loads = np.zeros(C.N_WHEELS)
+    for cp in v.contacts():
+        if cp[3] in v.wheel_links:
+            loads[v.wheel_links.index(cp[3])] += cp[9]
+    return loads
+
+
+def roll_pitch_yaw(v: Vehicle) -> tuple[float, float, float]:
+    return sensors.roll_pitch_yaw(v.base_frame()[1])
+
+
+def disconnect(cid: int) -> None:
+    p.disconnect(cid)

@@ -1,0 +1,134 @@
+"""Reward terms and slip definitions against hand-worked values."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from xt28_sim import reward as R
+from xt28_sim import sensors
+
+EVEN = np.full(6, 1.0 / 6.0)
+
+
+def _inputs(**overrides) -> R.RewardInputs:
+    base = dict(
+        d_prev_m=10.0, d_m=9.95, heading_error_rad=0.0, reached=False, roll_rad=0.0, speed_mps=0.6,
+        wheel_loads=EVEN, slip=np.zeros(6), slip_angle=np.zeros(6), work_j=0.0, work_max_j=1000.0,
+        n_sidewall=0, k_tar=12.6,
+    )
+    base.update(overrides)
+    return R.RewardInputs(**base)
+
+
+def test_progress_is_distance_gained_times_control_rate():
+    assert R.r_prog(_inputs()) == pytest.approx(0.05 * 12.0)
+
+
+def test_heading_term_tightens_near_the_target():
+    # Psi = 0.2 rad at d = 5 m: exp(-0.5 (0.2 / 1)^2); at d = 1 m: exp(-0.5 (0.2 / 0.2)^2)
+    assert R.r_head(_inputs(heading_error_rad=0.2, d_m=5.0)) == pytest.approx(math.exp(-0.02))
+    assert R.r_head(_inputs(heading_error_rad=0.2, d_m=1.0)) == pytest.approx(math.exp(-0.5))
+
+
+def test_roll_term_is_one_below_5_degrees_then_gaussian():
+    assert R.r_roll(_inputs(roll_rad=math.radians(4.9))) == 1.0
+    phi = math.radians(10.0)
+    assert R.r_roll(_inputs(roll_rad=-phi)) == pytest.approx(math.exp(-0.5 * (phi / (math.pi / 16)) ** 2))
+
+
+def test_speed_term_decays_above_the_limit():
+    assert R.r_speed(_inputs(speed_mps=0.5)) == 1.0
+    assert R.r_speed(_inputs(speed_mps=1.0)) == pytest.approx(math.exp(2 * (0.8 - 1.0)))
+
+
+def test_forces_term_from_the_std_of_normalised_loads():
+    assert R.r_forces(_inputs()) == pytest.approx(1.0)
+    loads = np.array([0.3, 0.3, 0.1, 0.1, 0.1, 0.1])  # std = 0.0942809
+    assert R.r_forces(_inputs(wheel_loads=loads)) == pytest.approx(math.exp(-0.5 * (0.0942809 / 0.1) ** 2), rel=1e-5)
+
+
+def test_slip_terms_are_products_over_wheels():
+    slip = np.array([0.3, 0, 0, 0, 0, -0.3])
+    assert R.r_slip_par(_inputs(slip=slip)) == pytest.approx(math.exp(-0.5) ** 2)
+    alpha = np.array([math.pi / 12, 0, 0, 0, 0, 1.0])  # 15 deg -> 0.5; 1 rad is clipped to pi/6 -> 0
+    assert R.r_slip_perp(_inputs(slip_angle=alpha)) == pytest.approx(0.0, abs=1e-12)
+    alpha[-1] = 0.0
+    assert R.r_slip_perp(_inputs(slip_angle=alpha)) == pytest.approx(0.5 * math.cos(math.pi / 2) + 0.5)
+
+
+def test_energy_and_sidewall_penalties():
+    assert R.r_energy(_inputs(work_j=250.0)) == pytest.approx(-0.25)
+    assert R.r_side(_inputs(n_sidewall=3)) == pytest.approx(-0.6)
+
+
+def test_target_bonus_and_composition():
+    i = _inputs(reached=True, heading_error_rad=0.1, d_m=0.2, d_prev_m=0.25, roll_rad=math.radians(8),
+                speed_mps=0.9, work_j=100.0, n_sidewall=1)
+    total, t = R.compute(i)
+    expected = (
+        12.6
+        + t["r_prog"] * t["r_roll"] * t["r_speed"] * t["r_forces"]
+        * (t["r_head"] + t["r_slip_par"] + t["r_slip_perp"]) / 3
+        - 0.1
+        - 0.2
+    )
+    assert t["r_tar"] == 12.6
+    assert total == pytest.approx(expected)
+    assert set(t) == {"r_tar", "r_prog", "r_head", "r_roll", "r_speed", "r_forces", "r_slip_par", "r_slip_perp",
+                      "r_energy", "r_side"}
+
+
+def test_max_return_and_target_bonus():
+    # d0 = 20 m: d0 f = 240; k_tar = 0.05 / 0.95 * 240; max = 240 + k_tar
+    assert R.target_bonus(20.0) == pytest.approx(0.05 / 0.95 * 240.0)
+    assert R.max_return(20.0) == pytest.approx(240.0 + 0.05 / 0.95 * 240.0)
+    assert R.target_bonus(20.0) / R.max_return(20.0) == pytest.approx(0.05)
+
+
+def test_target_reached_needs_distance_and_heading():
+    assert R.target_reached(0.29, math.radians(8.9))
+    assert not R.target_reached(0.31, 0.0)
+    assert not R.target_reached(0.1, math.radians(9.1))
+
+
+def _wheel(v_fwd: float, v_lat: float, omega: float):
+    """One wheel (and five copies) with its axle along +y, moving (v_fwd, v_lat), spinning omega."""
+    vel = np.tile([v_fwd, v_lat, 0.0], (6, 1))
+    axles = np.tile([0.0, 1.0, 0.0], (6, 1))
+    ang = np.tile([0.0, omega, 0.0], (6, 1))
+    return vel, axles, ang
+
+
+def test_longitudinal_slip_definition():
+    r = 0.65
+    # driving 1 m/s with the tyre surface at 1.1 m/s: (1 - 1.1) / 1 = -0.1
+    slip, angle = sensors.wheel_slip(*_wheel(1.0, 0.0, 1.1 / r), radius_m=r)
+    assert slip[0] == pytest.approx(-0.1)
+    assert angle[0] == pytest.approx(0.0)
+    # locked wheel sliding: (1 - 0) / 1 = 1
+    assert sensors.wheel_slip(*_wheel(1.0, 0.0, 0.0), radius_m=r)[0][0] == pytest.approx(1.0)
+    # standstill, wheel spinning: guarded denominator, clipped to -1
+    assert sensors.wheel_slip(*_wheel(0.0, 0.0, 2.0), radius_m=r)[0][0] == pytest.approx(-1.0)
+    # standstill at rest: no slip
+    assert sensors.wheel_slip(*_wheel(0.0, 0.0, 0.0), radius_m=r)[0][0] == 0.0
+
+
+def test_slip_angle_definition():
+    slip, angle = sensors.wheel_slip(*_wheel(1.0, 0.2, 1.0 / 0.65))
+    assert angle[0] == pytest.approx(math.atan2(0.2, 1.0))
+    assert slip[0] == pytest.approx(0.0, abs=1e-12)
+    # reversing: the angle is measured against the wheel's line, not its forward direction
+    assert sensors.wheel_slip(*_wheel(-1.0, 0.2, -1.0 / 0.65))[1][0] == pytest.approx(math.atan2(0.2, 1.0))
+
+
+def test_sidewall_rule_is_60_degrees_from_the_axle():
+    centres = np.zeros((3, 3))
+    axles = np.tile([0.0, 1.0, 0.0], (3, 1))
+    bottom = [0.0, 0.0, -0.65]
+    at_59 = [0.0, 0.65 * math.cos(math.radians(59)), -0.65 * math.sin(math.radians(59))]
+    at_61 = [0.0, 0.65 * math.cos(math.radians(61)), -0.65 * math.sin(math.radians(61))]
+    flags = sensors.is_sidewall(np.array([bottom, at_59, at_61]), centres, axles)
+    assert flags.tolist() == [False, True, False]

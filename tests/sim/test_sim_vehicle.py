@@ -1,0 +1,134 @@
+"""The vehicle model: mass, loads at rest, driving, steering, the wheel-speed clamp, the pistons."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+from sim_helpers import MID_PISTON, disconnect, make_vehicle, roll_pitch_yaw, run, wheel_loads
+
+from xt28_sim import constants as C
+from xt28_sim import suspension as S
+from xt28_sim.errors import ConfigError
+from xt28_sim.vehicle import Vehicle, VehicleParams
+
+
+@pytest.fixture
+def flat():
+    cid, v = make_vehicle()
+    yield v
+    disconnect(cid)
+
+
+def test_total_mass_is_16800_kg_and_load_adds_on_top():
+    for load in (0.0, 10000.0):
+        cid, v = make_vehicle(load_kg=load)
+        n = p.getNumJoints(v.body, physicsClientId=cid)
+        mass = sum(p.getDynamicsInfo(v.body, j, physicsClientId=cid)[0] for j in range(-1, n))
+        assert mass == pytest.approx(16800.0 + load)
+        disconnect(cid)
+
+
+def test_wheel_loads_at_rest_sum_to_weight(flat):
+    loads = wheel_loads(flat)
+    weight = C.TOTAL_MASS_KG * C.GRAVITY_MPS2
+    assert loads.sum() == pytest.approx(weight, rel=0.02)
+    assert np.all(loads > 0.05 * weight / 6)  # every wheel carries load
+
+
+def test_equal_forward_torque_drives_straight(flat):
+    v = flat
+    x0, y0 = v.base_frame()[0][:2]
+    _, _, yaw0 = roll_pitch_yaw(v)
+    v.set_brake(False)
+    a = np.zeros(14)
+    a[C.ACTION_SUSPENSION] = 0.0
+    a[C.ACTION_WHEELS] = 0.4
+    v.set_action(a)
+    run(v, 8.0)
+    x1, y1 = v.base_frame()[0][:2]
+    _, _, yaw1 = roll_pitch_yaw(v)
+    assert x1 - x0 > 4.0  # it drove forward
+    assert abs(y1 - y0) < 0.05 * (x1 - x0)  # and straight
+    assert abs(yaw1 - yaw0) < math.radians(2.0)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_articulation_turns_left_for_positive_angles(flat, sign):
+    v = flat
+    _, _, yaw0 = roll_pitch_yaw(v)
+    v.set_brake(False)
+    a = np.zeros(14)
+    a[C.ACTION_ARTICULATION] = sign
+    a[C.ACTION_WHEELS] = 0.4
+    v.set_action(a)
+    run(v, 10.0)
+    _, _, yaw1 = roll_pitch_yaw(v)
+    assert np.allclose(v.q[0:2], sign * C.ARTICULATION_LIMIT_RAD, atol=0.03)
+    turned = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
+    assert sign * turned > math.radians(20.0)
+
+
+def test_wheel_torque_clamp_holds_speed_limit(flat):
+    v = flat
+    v.set_brake(False)
+    a = np.zeros(14)
+    a[C.ACTION_WHEELS] = 1.0  # full torque: would accelerate far beyond 1.5 rad/s
+    v.set_action(a)
+    limit = C.WHEEL_SPEED_LIMIT_RADPS
+    top, late = 0.0, 0.0
+    for k in range(int(8 * C.RATES.control_hz)):
+        top = max(top, v.step().max_wheel_speed_radps)
+        if k > 4 * C.RATES.control_hz:
+            late = max(late, float(np.abs(v.qd[8:14]).max()))
+    assert top > 0.95 * limit  # it reached the limit ...
+    assert top < 1.12 * limit  # ... overshot only in the launch transient (the body's own inertia) ...
+    assert late < 1.03 * limit  # ... and was held there
+    assert v.base_frame()[2][0] < 1.03 * limit * C.WHEEL_RADIUS_M
+
+
+def test_piston_reaches_its_target_within_limits(flat):
+    v = flat
+    for command in (0.5, -0.3, 1.0, -1.0):
+        a = np.zeros(14)
+        a[C.ACTION_SUSPENSION] = command
+        v.set_action(a)
+        run(v, 6.0)
+        target = S.PISTON_MIN_M + 0.5 * (command + 1.0) * S.PISTON_STROKE_M
+        lengths = v.piston_lengths
+        assert np.all(lengths >= S.PISTON_MIN_M - 0.01) and np.all(lengths <= S.PISTON_MAX_M + 0.01)
+        assert np.allclose(lengths, target, atol=0.02), (command, lengths, target)
+
+
+def test_suspension_torque_limit_follows_the_lever_arm():
+    theta = np.linspace(C.ARM_ANGLE_MIN_RAD, C.ARM_ANGLE_MAX_RAD, 7)
+    # virtual work: torque = F ds/dtheta, checked against a finite difference
+    ds = (S.piston_length(theta + 1e-6) - S.piston_length(theta - 1e-6)) / 2e-6
+    assert np.allclose(S.torque_limit(theta), 270e3 * np.abs(ds), rtol=1e-5)
+    assert np.allclose(S.arm_angle(S.piston_length(theta)), theta, atol=1e-4)
+
+
+def test_geometry_allows_levelling_to_27_5_degrees():
+    travel = C.ARM_LENGTH_M * (math.sin(C.ARM_ANGLE_MAX_RAD) - math.sin(C.ARM_ANGLE_MIN_RAD))
+    assert math.degrees(math.atan(travel / C.TRACK_WIDTH_M)) == pytest.approx(27.5, abs=1e-6)
+    assert 0.9 < travel < 1.3  # "about 1 m" [P III-A]
+    assert MID_PISTON == pytest.approx(0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M))
+
+
+@pytest.mark.parametrize("bad", [dict(friction=-0.1), dict(friction=float("nan")), dict(load_kg=-1.0),
+                                 dict(load_kg=20000.0)])
+def test_bad_domain_parameters_are_refused_by_name(bad):
+    field = next(iter(bad))
+    with pytest.raises(ConfigError, match=field):
+        VehicleParams(**bad)
+
+
+def test_vehicle_builds_in_its_own_client():
+    cid = p.connect(p.DIRECT)
+    v = Vehicle(cid)
+    assert len(v.joints) == 14 and len(set(v.joints)) == 14
+    names = [p.getJointInfo(v.body, j, physicsClientId=cid)[1].decode() for j in v.joints]
+    assert names == [f"joint{k + 1}" for k in range(14)]
+    p.disconnect(cid)
