@@ -6,4 +6,4 @@ bash scripts/setup.sh
 . "${XT28_VENV:-.venv}/bin/activate"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
 ruff check .
-python -m pytest "$@"
+python -m pytest -q "$@"
