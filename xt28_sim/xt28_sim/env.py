@@ -149,6 +149,7 @@ class Xt28Env(gym.Env):
         self._terrain_boulder_bodies = world.add_boulders(self.cid, self.base_terrain.boulders)
         self._boulder_bodies: list[int] = []
         self.vehicle = Vehicle(self.cid, self.params)
+        self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
         self._work_max_j = POWER_BOUND_W * C.RATES.control_dt_s
         self._obs = np.zeros(O.OBS_SIZE, dtype=np.float32)
@@ -223,16 +224,15 @@ class Xt28Env(gym.Env):
     # ------------------------------------------------------------------- step
     def step(self, action):
         a = np.asarray(action, dtype=np.float64)
-        require(
-            a.shape == (C.N_ACTIONS,),
-            ActionError,
-            f"action must have shape ({C.N_ACTIONS},) in the order {C.ACTUATED_JOINTS[0]}..., got shape {a.shape}",
-        )
-        require(
-            bool(np.all(np.isfinite(a))),
-            ActionError,
-            f"action must be finite; got NaN/inf at indices {np.flatnonzero(~np.isfinite(a)).tolist()}",
-        )
+        if a.shape != (C.N_ACTIONS,):
+            raise ActionError(
+                f"action must have shape ({C.N_ACTIONS},) in the order {', '.join(C.ACTUATED_JOINTS)}; "
+                f"got shape {a.shape}"
+            )
+        if not np.isfinite(a).all():
+            raise ActionError(
+                f"action must be finite; got NaN/inf at indices {np.flatnonzero(~np.isfinite(a)).tolist()}"
+            )
         self.vehicle.set_action(a)
         readings = self.vehicle.step()
         snap = self._measure()
@@ -301,17 +301,16 @@ class Xt28Env(gym.Env):
         roll, pitch, yaw = sensors.roll_pitch_yaw(R)
         centres, axles, wvel, wang = v.wheel_states()
         slip, slip_angle = sensors.wheel_slip(wvel, axles, wang)
-        loads = np.zeros(C.N_WHEELS)
+        loads = [0.0] * C.N_WHEELS
         chassis = False
         side_pts, side_idx = [], []
-        wheel_index = {link: k for k, link in enumerate(v.wheel_links)}
+        wheel_index, chassis_links = self._wheel_index, v.chassis_links
         for cp in v.contacts():
             if cp[8] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
                 continue
-            link = cp[3]
-            k = wheel_index.get(link)
+            k = wheel_index.get(cp[3])
             if k is None:
-                chassis = chassis or link in v.chassis_links
+                chassis = chassis or cp[3] in chassis_links
                 continue
             loads[k] += cp[9]
             side_pts.append(cp[5])
@@ -327,12 +326,12 @@ class Xt28Env(gym.Env):
             np.concatenate((hx.ravel(), centres[:, 0], pos[:1])), np.concatenate((hy.ravel(), centres[:, 1], pos[1:2]))
         )
         n_hm = hx.size
-        fell = bool(np.any(centres[:, 2] < z[n_hm : n_hm + C.N_WHEELS] - 0.25 * C.WHEEL_RADIUS_M))
+        fell = bool((centres[:, 2] < z[n_hm : n_hm + C.N_WHEELS] - 0.25 * C.WHEEL_RADIUS_M).any())
         heightmap = (z[:n_hm] - z[-1]).reshape(hx.shape)
         return VehicleSnapshot(
             ref_xyz=pos, R=R, roll=roll, pitch=pitch, yaw=yaw, body_velocity=R.T @ vel,
-            speed=float(np.linalg.norm(vel)), articulation=v.q[0:2].copy(), piston_length=v.piston_lengths,
-            slip=slip, slip_angle=slip_angle, wheel_load=loads / self._weight_n, wheel_centres=centres,
+            speed=math.sqrt(float(vel @ vel)), articulation=v.q[0:2].copy(), piston_length=v.piston_lengths,
+            slip=slip, slip_angle=slip_angle, wheel_load=np.array(loads) / self._weight_n, wheel_centres=centres,
             n_sidewall=n_side, chassis_contact=chassis, fell_through=fell, heightmap_m=heightmap,
         )
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from xt28_sim import constants as C
 from xt28_sim import suspension as S
-from xt28_sim.errors import Xt28SimError, require
+from xt28_sim.errors import Xt28SimError
 from xt28_sim.sensors import HEIGHTMAP_SHAPE, scale_heightmap
 
 LAYOUT_VERSION = 1
@@ -117,20 +117,20 @@ def assemble(
     obs = np.empty(OBS_SIZE, dtype=np.float32) if out is None else out
     for f in FIELDS:
         v = parts[f.name].ravel()
-        require(
-            v.size == f.size,
-            ObservationError,
-            f"observation field '{f.name}' needs {f.size} values, got {v.size}",
-        )
+        if v.size != f.size:
+            raise ObservationError(f"observation field '{f.name}' needs {f.size} values, got {v.size}")
         obs[SLICES[f.name]] = v
-    require(bool(np.all(np.isfinite(obs))), ObservationError, "observation has non-finite values")
+    if not np.isfinite(obs).all():
+        bad = [f.name for f in FIELDS if not np.isfinite(obs[SLICES[f.name]]).all()]
+        raise ObservationError(f"observation has non-finite values in {bad}")
     return obs
 
 
 def split(obs: np.ndarray) -> dict[str, np.ndarray]:
     """The stored (scaled) fields of an observation, by name (the height map as (30, 20))."""
     obs = np.asarray(obs)
-    require(obs.shape[-1] == OBS_SIZE, ObservationError, f"observation must have {OBS_SIZE} values, got {obs.shape}")
+    if obs.shape[-1:] != (OBS_SIZE,):
+        raise ObservationError(f"observation must have {OBS_SIZE} values in its last axis, got shape {obs.shape}")
     out = {f.name: obs[..., SLICES[f.name]] for f in FIELDS}
     out["heightmap"] = out["heightmap"].reshape(*obs.shape[:-1], *HEIGHTMAP_SHAPE)
     return out

@@ -421,12 +421,10 @@ class Vehicle:
     def wheel_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Wheel centres (6, 3), axle directions (6, 3), linear velocities (6, 3), angular velocities (6, 3)."""
         states = p.getLinkStates(self.body, self.wheel_links, computeLinkVelocity=1, physicsClientId=self.cid)
-        pos = np.array([s[0] for s in states])
-        x, y, z, w = np.array([s[1] for s in states]).T
+        flat = np.array([(*s[0], *s[1], *s[6], *s[7]) for s in states])  # (6, 13)
+        pos, (x, y, z, w), vel, ang = flat[:, 0:3], flat[:, 3:7].T, flat[:, 7:10], flat[:, 10:13]
         # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
         axles = np.stack((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)), axis=1)
-        vel = np.array([s[6] for s in states])
-        ang = np.array([s[7] for s in states])
         return pos, axles, vel, ang
 
     def contacts(self) -> tuple:
