@@ -8,8 +8,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>xt28_msgs_py</exec_depend>
   <exec_depend>xt28_sim</exec_depend>
+  <exec_depend>xt28_msgs_py</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

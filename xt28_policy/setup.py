@@ -24,6 +24,7 @@ setup(
             "xt28-train = xt28_policy.train:main",
             "xt28-evaluate = xt28_policy.evaluate:main",
             "policy_node = xt28_policy.policy_node:main",
+            "xt28-experiments = xt28_policy.experiments.cli:main",
         ],
     },
 )

@@ -7,13 +7,19 @@
   <maintainer email="maintainers@xt28.dev">XT28 maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- sim_node also needs xt28_msgs_py at run time; it is not declared here because
+       xt28_msgs_py depends on xt28_sim (joint names, observation layout): a cycle. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>xt28_msgs_py</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -20,7 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "waypoint_node = xt28_waypoints.waypoint_node:main",
         ],
     },
 )

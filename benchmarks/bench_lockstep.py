@@ -1,0 +1,158 @@
+"""Speed of the ROS stack in one process: lockstep rate, and the real-time mode's 12 Hz period jitter.
+
+Runs the simulator, policy ("classical") and waypoint nodes in one executor on
+lesson-1 terrain along ``lesson1_straight.yaml`` and prints:
+
+* core only: control steps per wall second of SimCore.advance + observation + actor, no ROS;
+* lockstep: control steps per wall second through the three nodes (startup excluded), and the
+  ratio to real time (12 control steps per second); targets >= 240 steps/s, >= 20x;
+* realtime: the wall-clock intervals between the simulator's 12 Hz state publications over
+  ``--realtime-s`` seconds: jitter = |interval - 1/12 s|, p50 / p99 / max (target p99 < 5 ms);
+* the load average before and after (the machine may be shared).
+
+    python benchmarks/bench_lockstep.py [--steps 600] [--realtime-s 20] [--executor single|events|both]
+                                        [--fifo]
+
+``--fifo`` runs the realtime part under SCHED_FIFO priority 10 (needs CAP_SYS_NICE): on a
+machine shared with other work it separates the stack's own jitter from the scheduler's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from xt28_policy.actor import load_actor  # noqa: E402
+from xt28_policy.policy_node import PolicyNode  # noqa: E402
+from xt28_sim import constants as C  # noqa: E402
+from xt28_sim.sim_core import SimConfig, SimCore  # noqa: E402
+from xt28_sim.sim_node import SimNode  # noqa: E402
+from xt28_waypoints.route import load_route, routes_dir  # noqa: E402
+from xt28_waypoints.waypoint_node import WaypointNode  # noqa: E402
+
+ROUTE = routes_dir() / "lesson1_straight.yaml"
+CONFIG = SimConfig(start_x=-14.0, target_x=3.0)
+
+
+def _executor(kind: str, ctx: Context):
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=ctx)
+    return SingleThreadedExecutor(context=ctx)
+
+
+def bench_core(core: SimCore, steps: int) -> float:
+    """Control steps per second of the core with observation and actor, no ROS."""
+    core.reset()
+    actor = load_actor("classical")
+    env = core.env
+    env.target = load_route(ROUTE).waypoints[0].pose
+    t = time.perf_counter()
+    for _ in range(steps):
+        core.submit(actor(env._observe()))
+        core.advance()
+    return steps / (time.perf_counter() - t)
+
+
+def _stack(ctx: Context, core: SimCore, mode: str, rtf: float = 1.0) -> list:
+    params = [Parameter("mode", value=mode), Parameter("real_time_factor", value=rtf)]
+    sim = SimNode(core, context=ctx, parameter_overrides=params)
+    policy = PolicyNode(context=ctx)
+    waypoints = WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(ROUTE))])
+    return [sim, policy, waypoints]
+
+
+def bench_lockstep(core: SimCore, steps: int, executor_kind: str, domain: int) -> float:
+    core.reset()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        nodes = _stack(ctx, core, "lockstep")
+        ex = _executor(executor_kind, ctx)
+        for n in nodes:
+            ex.add_node(n)
+        first = core.steps
+        while core.steps < first + 10:  # discovery and the first commands: not timed
+            ex.spin_once(timeout_sec=0.01)
+        s0, t0 = core.steps, time.perf_counter()
+        while core.steps < s0 + steps:
+            ex.spin_once(timeout_sec=0.01)
+        rate = (core.steps - s0) / (time.perf_counter() - t0)
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+        return rate
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def bench_realtime(core: SimCore, seconds: float, executor_kind: str, domain: int) -> np.ndarray:
+    """Jitter [s] of the 12 Hz state publications in realtime mode."""
+    core.reset()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        nodes = _stack(ctx, core, "realtime")
+        sim = nodes[0]
+        ex = _executor(executor_kind, ctx)
+        for n in nodes:
+            ex.add_node(n)
+        t_end = time.perf_counter() + seconds + 1.0
+        while time.perf_counter() < t_end:
+            ex.spin_once(timeout_sec=0.01)
+        times = np.array(sim.publish_wall_times)
+        times = times[times > times[0] + 1.0]  # skip the first second (discovery)
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+        return np.abs(np.diff(times) - C.RATES.control_dt_s)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=600, help="lockstep control steps to time")
+    ap.add_argument("--realtime-s", type=float, default=20.0, help="seconds of realtime mode to time (0: skip)")
+    ap.add_argument("--executor", choices=("single", "events", "both"), default="both")
+    ap.add_argument("--fifo", action="store_true", help="realtime part under SCHED_FIFO priority 10")
+    args = ap.parse_args()
+    load0 = os.getloadavg()
+    print(f"load average before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} on {os.cpu_count()} CPUs")
+    core = SimCore(CONFIG)
+    domain = 1 + os.getpid() % 200
+    rate = bench_core(core, args.steps)
+    print(f"core only (advance + observation + actor, no ROS): {rate:7.1f} control steps/s")
+    kinds = ("single", "events") if args.executor == "both" else (args.executor,)
+    for kind in kinds:
+        rate = bench_lockstep(core, args.steps, kind, domain)
+        print(f"lockstep, 3 nodes, {kind:6s} executor: {rate:7.1f} control steps/s = "
+              f"{rate / C.RATES.control_hz:5.1f}x real time (targets: >= 240 steps/s, >= 20x)")
+    if args.realtime_s > 0:
+        if args.fifo:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            print("realtime part under SCHED_FIFO 10")
+        for kind in kinds:
+            jitter = bench_realtime(core, args.realtime_s, kind, domain)
+            print(f"realtime, {kind:6s} executor: {jitter.size} control periods, jitter p50 "
+                  f"{np.percentile(jitter, 50) * 1e3:.2f} ms, p99 {np.percentile(jitter, 99) * 1e3:.2f} ms, "
+                  f"max {jitter.max() * 1e3:.2f} ms (target p99 < 5 ms)")
+    load1 = os.getloadavg()
+    print(f"load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
+    core.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,176 @@
+"""The simulator node alone against a fake peer: topics, types, QoS, lockstep, commands, reset, parameters, realtime."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import Peer, spin_until, stamp
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image, Imu, JointState
+from std_srvs.srv import Trigger
+
+from xt28_msgs_py import conventions as K
+from xt28_msgs_py import convert as X
+from xt28_sim.sim_core import SimConfig
+from xt28_sim.sim_node import SimNode
+
+DRIVE = np.r_[0.0, 0.0, np.zeros(6), np.full(6, 0.5)]
+STREAMS = {
+    K.TOPIC_JOINT_STATES: JointState, K.TOPIC_IMU: Imu, K.TOPIC_ODOM: Odometry,
+    K.TOPIC_WHEEL_CONTACT: JointState, K.TOPIC_ELEVATION: Image,
+}
+
+
+def _sim(ctx, core, **params) -> SimNode:
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return SimNode(core, context=ctx, parameter_overrides=overrides)
+
+
+def _peer(ctx, executor) -> Peer:
+    peer = Peer(ctx)
+    for topic, t in STREAMS.items():
+        peer.listen(t, topic, K.SENSOR_QOS)
+    peer.listen(Clock, K.TOPIC_CLOCK, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    peer.listen(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS)
+    executor.add_node(peer)
+    return peer
+
+
+def test_topics_types_and_qos(ros_context, executor, fresh_core):
+    sim = _sim(ros_context, fresh_core)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    reliable = peer.listen(Imu, K.TOPIC_IMU, QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE), "reliable")
+    spin_until(executor, lambda: all(peer.got[t] for t in STREAMS) and peer.got[K.TOPIC_CLOCK], what="the streams")
+    types = dict(peer.get_topic_names_and_types())
+    expected = {K.resolved(t): f"{c.__module__.split('.')[0]}/msg/{c.__name__}" for t, c in STREAMS.items()}
+    expected.update({"/clock": "rosgraph_msgs/msg/Clock", "/xt28/cmd": "sensor_msgs/msg/JointState",
+                     "/xt28/sim/status": "diagnostic_msgs/msg/DiagnosticArray"})
+    for topic, type_name in expected.items():
+        assert types[topic] == [type_name], topic
+    for topic in STREAMS:
+        (info,) = peer.get_publishers_info_by_topic(K.resolved(topic))
+        assert info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT, topic
+    (cmd_sub,) = peer.get_subscriptions_info_by_topic("/xt28/cmd")
+    assert cmd_sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    assert reliable == []  # a reliable subscriber does not match the best-effort sensor publishers
+    js = peer.got[K.TOPIC_JOINT_STATES][-1]
+    assert list(js.name) == list(K.JOINT_NAMES) and len(js.position) == len(js.velocity) == len(js.effort) == 14
+    img = peer.got[K.TOPIC_ELEVATION][-1]
+    assert (img.height, img.width, img.encoding, img.header.frame_id) == (30, 20, "32FC1", "base_footprint")
+    assert peer.got[K.TOPIC_ODOM][-1].header.frame_id == "odom"
+    for topic in STREAMS:  # every stream is stamped with the same sim time
+        assert stamp(peer.got[topic][-1]) == fresh_core.time_ns
+
+
+def test_lockstep_advances_one_control_period_per_command(ros_context, executor, fresh_core):
+    sim = _sim(ros_context, fresh_core)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    cmd = peer.publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
+    joints, clocks = peer.got[K.TOPIC_JOINT_STATES], peer.got[K.TOPIC_CLOCK]
+    spin_until(executor, lambda: joints and sim.count_publishers(K.TOPIC_COMMAND) == 1, what="state and match")
+    t0 = fresh_core.time_ns
+    for k in range(1, 6):
+        cmd.publish(X.command_msg(fresh_core.time_ns, DRIVE))
+        spin_until(executor, lambda k=k: stamp(joints[-1]) == t0 + k * K.CONTROL_PERIOD_NS, what=f"state {k}")
+    assert fresh_core.steps == 5
+    spin_until(executor, lambda: X.time_to_ns(clocks[-1].clock) == t0 + 5 * K.CONTROL_PERIOD_NS, what="/clock")
+    # a command that does not answer the latest state is stale: counted, no step
+    cmd.publish(X.command_msg(t0, DRIVE))
+    spin_until(executor, lambda: fresh_core.counters.stale == 1, what="stale count")
+    assert fresh_core.steps == 5 and fresh_core.counters.accepted == 5
+
+
+def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executor, fresh_core):
+    sim = _sim(ros_context, fresh_core)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    cmd = peer.publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
+    spin_until(executor, lambda: sim.count_publishers(K.TOPIC_COMMAND) == 1, what="command match")
+    bad = [
+        JointState(name=list(K.JOINT_NAMES), position=[0.0] * 13 + [float("nan")]),
+        JointState(position=[0.5] * 13),
+        JointState(name=["x"] * 14, position=[0.0] * 14),
+    ]
+    for k, msg in enumerate(bad, start=1):
+        msg.header.stamp = X.ns_to_time(fresh_core.time_ns)
+        cmd.publish(msg)
+        spin_until(executor, lambda k=k: fresh_core.steps == k, what=f"step {k}")
+    c = fresh_core.counters
+    assert (c.rejected_non_finite, c.rejected_length, c.rejected_names, c.accepted) == (1, 1, 1, 0)
+    assert not np.any(np.isnan(fresh_core.env.vehicle.action))
+    # the status stream carries the counts
+    for _ in range(12 - fresh_core.steps % 12):
+        cmd.publish(X.command_msg(fresh_core.time_ns, DRIVE))
+        n = fresh_core.steps
+        spin_until(executor, lambda n=n: fresh_core.steps == n + 1, what="step")
+    status = peer.got[K.TOPIC_SIM_STATUS]
+    spin_until(executor, lambda: status, what="status")
+    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    assert (values["rejected_non_finite"], values["rejected_length"], values["rejected_names"]) == ("1", "1", "1")
+
+
+def test_reset_service_restarts_the_episode(ros_context, executor, fresh_core):
+    sim = _sim(ros_context, fresh_core)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    for _ in range(3):
+        fresh_core.submit(DRIVE)
+        fresh_core.advance()
+    client = peer.create_client(Trigger, K.SERVICE_RESET)
+    spin_until(executor, client.service_is_ready, what="reset service")
+    future = client.call_async(Trigger.Request())
+    spin_until(executor, future.done, what="reset reply")
+    assert future.result().success and "seed 0" in future.result().message
+    assert fresh_core.steps == 0
+    np.testing.assert_allclose(fresh_core.state.position[:2], [fresh_core.config.start_x, 0.0], atol=0.1)
+
+
+def test_parameters_are_declared_from_the_config(ros_context, executor, fresh_core):
+    sim = _sim(ros_context, fresh_core, heartbeat_s=0.5)
+    for f in dataclasses.fields(SimConfig):
+        assert sim.has_parameter(f.name), f.name
+        assert sim.describe_parameter(f.name).description == f.metadata["doc"]
+    assert sim.get_parameter("heartbeat_s").value == 0.5 and sim.config.heartbeat_s == 0.5
+    assert sim.get_parameter("start_x").value == fresh_core.config.start_x
+    with pytest.raises(Exception, match="mode must be one of"):
+        _sim(ros_context, fresh_core, mode="warp")
+    with pytest.raises(Exception, match="use_sim_time"):
+        _sim(ros_context, fresh_core, use_sim_time=True)
+
+
+def test_parameters_build_the_simulation(ros_context):
+    sim = SimNode(context=ros_context, parameter_overrides=[
+        Parameter("friction", value=0.5), Parameter("load_kg", value=2000.0), Parameter("terrain_seed", value=3),
+        Parameter("start_heading", value=1.0)])
+    try:
+        assert sim.core.env.params.friction == 0.5 and sim.core.env.params.load_kg == 2000.0
+        assert sim.core.state.yaw == pytest.approx(1.0, abs=0.05)
+    finally:
+        sim.core.close()
+        sim.destroy_node()
+
+
+def test_realtime_mode_rates_in_sim_time_and_watchdog(ros_context, executor, fresh_core):
+    """Realtime at 4x: /clock at every 60 Hz physics step, sensors at 12 Hz; no command -> braked, logged once."""
+    sim = _sim(ros_context, fresh_core, mode="realtime", real_time_factor=4.0)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    clocks, joints = peer.got[K.TOPIC_CLOCK], peer.got[K.TOPIC_JOINT_STATES]
+    spin_until(executor, lambda: len(joints) >= 15, timeout_s=15.0, what="15 control periods")
+    clock_ns = np.array([X.time_to_ns(c.clock) for c in clocks])
+    assert np.all(np.diff(clock_ns) > 0)
+    # 60 Hz of sim time: every physics step of a control period shows on /clock
+    phases = set(((clock_ns % K.CONTROL_PERIOD_NS) // K.PHYSICS_PERIOD_NS).tolist())
+    assert phases == {0, 1, 2, 3, 4}
+    assert len(clocks) >= 4 * len(joints)  # (the peer keeps 100: none dropped on its side)
+    state_steps = np.diff([stamp(m) for m in joints])
+    assert np.all(state_steps % K.CONTROL_PERIOD_NS == 0) and np.median(state_steps) == K.CONTROL_PERIOD_NS
+    assert fresh_core.watchdog_active and fresh_core.state.braked and fresh_core.counters.watchdog_trips == 1

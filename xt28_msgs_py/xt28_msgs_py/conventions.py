@@ -1,0 +1,127 @@
+"""What every node of the Xt28 stack agrees on: names, frames, QoS and orders.
+
+Topic names are relative: the nodes live in the namespace :data:`NAMESPACE`
+(``/xt28``), so ``joint_states`` resolves to ``/xt28/joint_states``; remap the
+namespace (``--ros-args -r __ns:=/robot2``) to run several vehicles.  ``/clock``
+is absolute.  The table of topics with types, rates, QoS, units and frames is
+``docs/ros.md``.
+
+Frames (REP-103/105): ``map`` (world-fixed; targets and routes), ``odom``
+(the simulator's ground truth, identical to ``map``: the transform
+map -> odom is the identity and no tf is published), ``base_link`` (the
+paper's reference frame on the front frame, 30 cm behind the cabin, x forward,
+y left, z up) and ``base_footprint`` (base_link's origin with the vehicle's
+heading only: the local elevation grid's frame).
+
+Joint names and their order come from :mod:`xt28_sim.constants`; they are
+never re-typed here.
+"""
+
+from __future__ import annotations
+
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from xt28_sim import constants as C
+
+NAMESPACE = "/xt28"
+
+# ------------------------------------------------------------------ topics
+TOPIC_CLOCK = "/clock"
+TOPIC_JOINT_STATES = "joint_states"
+TOPIC_IMU = "imu"
+TOPIC_ODOM = "odom"
+TOPIC_WHEEL_CONTACT = "wheel_contact"
+TOPIC_ELEVATION = "elevation"
+TOPIC_COMMAND = "cmd"
+TOPIC_TARGET = "target"
+TOPIC_ROUTE_PROGRESS = "route/progress"
+TOPIC_SIM_STATUS = "sim/status"
+TOPIC_POLICY_STATUS = "policy/status"
+SERVICE_RESET = "sim/reset"
+
+NODE_SIM = "xt28_sim"
+NODE_POLICY = "xt28_policy"
+NODE_WAYPOINTS = "xt28_waypoints"
+
+
+def resolved(name: str, namespace: str = NAMESPACE) -> str:
+    """The absolute name of a relative topic or service in ``namespace`` (absolute names unchanged)."""
+    return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
+
+
+# ------------------------------------------------------------------ frames
+FRAME_MAP = "map"
+FRAME_ODOM = "odom"
+FRAME_BASE = "base_link"
+FRAME_FOOTPRINT = "base_footprint"
+TARGET_FRAMES = (FRAME_MAP, FRAME_ODOM)  # map == odom in the simulator
+
+# ------------------------------------------------------------------ joints
+#: sensor_msgs/JointState order of ``joint_states`` and of the command: 2 articulation, 6 suspension arms, 6 wheels.
+JOINT_NAMES: tuple[str, ...] = C.ACTUATED_JOINTS
+#: Order of ``wheel_contact``.
+WHEEL_NAMES: tuple[str, ...] = C.WHEEL_JOINTS
+
+# ------------------------------------------------------------------ command
+#: A command's ``velocity`` entry on a wheel joint at or above this asks for the wheel brakes (safe stop).
+BRAKE_REQUEST_THRESHOLD = 0.5
+REJECT_LENGTH = "wrong_length"
+REJECT_NAMES = "wrong_names"
+REJECT_NONFINITE = "non_finite"
+REJECT_STALE = "stale"
+CLAMPED = "clamped"
+
+# ------------------------------------------------------------------ QoS
+#: Sensor streams: best effort, keep the last few (a reliable subscriber does not match these publishers).
+SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: Commands: reliable, volatile.
+COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: The current target: reliable and transient local (a late joiner gets the latest target at once).
+TARGET_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: Route progress: reliable, transient local, the last 20 (every arrival is delivered).
+PROGRESS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: Node status (diagnostics): reliable, volatile.
+STATUS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: /clock: reliable publisher, depth 1 (rclpy's time source subscribes best effort, which matches).
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+# ------------------------------------------------------------------ time
+#: Control period in integer nanoseconds: sim time advances by exactly this per control step, and an
+#: rclpy timer of period ``RATES.control_dt_s`` ticks at exactly these instants.
+CONTROL_PERIOD_NS = int(C.RATES.control_dt_s * 1e9)
+PHYSICS_PERIOD_NS = CONTROL_PERIOD_NS // C.RATES.substeps
+
+
+# ------------------------------------------------------------------ QoS events
+def stream_publisher_events() -> PublisherEventCallbacks:
+    """Event callbacks for the high-rate stream publishers: none.
+
+    rclpy's default incompatible-QoS handlers are waitables that every executor
+    wait rebuilds; on the 12 Hz x 6 streams they cost ~10 % of the lockstep
+    rate.  A mismatched subscriber still gets the warning from its own handler.
+    """
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def stream_subscription_events() -> SubscriptionEventCallbacks:
+    """Event callbacks for subscriptions to the simulator's streams: none (see :func:`stream_publisher_events`)."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)

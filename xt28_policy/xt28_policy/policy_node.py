@@ -1,0 +1,172 @@
+"""The policy node: the actor at 12 Hz on sim time, from the latest messages to a command (thin: mapping only).
+
+Subscribes to the simulator's streams (joint states, IMU, odometry, wheel
+contact, elevation grid; best effort) and the current target (reliable,
+transient local); a 12 Hz timer on sim time (``use_sim_time`` is true unless
+overridden) assembles the 634-value observation with
+:func:`xt28_msgs_py.observation.assemble_from_messages` and publishes the
+command on ``cmd``, stamped with the stamp of the state it answers.
+
+With ``sync_inputs`` (default) a tick at sim time t acts as soon as every
+sensor stream has a message stamped >= t (the simulator publishes its state
+just before the /clock that triggers the tick, but delivery order is not
+guaranteed); a tick whose inputs never all arrive is acted on at the next tick
+with what there is.  Freshness and the safe stop: :mod:`xt28_policy.policy_core`.
+Parameters: the fields of :class:`~xt28_policy.policy_core.PolicyConfig`.
+"""
+
+from __future__ import annotations
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, Imu, JointState
+
+from xt28_msgs_py import conventions as K
+from xt28_msgs_py import convert as X
+from xt28_msgs_py.errors import Xt28MsgsError
+from xt28_msgs_py.observation import ObservationInputs, assemble_from_messages
+from xt28_msgs_py.params import declare_config, use_sim_time_by_default
+from xt28_policy.actor import Actor
+from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore
+from xt28_sim import constants as C
+from xt28_sim.errors import Xt28SimError
+
+SENSORS = {
+    "joint_states": (JointState, K.TOPIC_JOINT_STATES),
+    "imu": (Imu, K.TOPIC_IMU),
+    "odom": (Odometry, K.TOPIC_ODOM),
+    "wheel_contact": (JointState, K.TOPIC_WHEEL_CONTACT),
+    "elevation": (Image, K.TOPIC_ELEVATION),
+}
+
+
+class PolicyNode(Node):
+    """ROS 2 node running an actor; see the module docstring.
+
+    Args:
+        actor: an actor object (tests: a fake implementing the interface); default ``load_actor(actor param)``.
+        **kwargs: passed to ``rclpy.node.Node``; ``use_sim_time`` defaults to true.
+    """
+
+    def __init__(self, actor: Actor | None = None, *, node_name: str = K.NODE_POLICY,
+                 namespace: str = K.NAMESPACE, parameter_overrides: list[Parameter] | None = None, **kwargs):
+        super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, **kwargs)
+        use_sim_time_by_default(self)
+        self.config: PolicyConfig = declare_config(self, PolicyConfig)
+        self.core = PolicyCore(self.config, actor)
+        self._latest: dict[str, object] = {k: None for k in SENSORS}
+        self._target: PoseStamped | None = None
+        for key, (msg_type, topic) in SENSORS.items():
+            self.create_subscription(msg_type, topic, lambda m, k=key: self._on_input(k, m), K.SENSOR_QOS,
+                                     event_callbacks=K.stream_subscription_events())
+        self.create_subscription(PoseStamped, K.TOPIC_TARGET, self._on_target, K.TARGET_QOS)
+        self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
+        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS)
+        self._pending: int | None = None  # tick [ns] not acted on yet
+        self._last_reason = ""
+        self.commands_sent = 0
+        self.timer = self.create_timer(C.RATES.control_dt_s, self._on_tick)
+        self.get_logger().info(f"xt28 policy: actor '{self.core.actor.name}' at {C.RATES.control_hz:g} Hz on "
+                               f"{'sim' if self.get_parameter('use_sim_time').value else 'wall'} time")
+
+    # ------------------------------------------------------------------ inputs
+    def _on_input(self, key: str, msg) -> None:
+        self._latest[key] = msg
+        if self._pending is not None:
+            self._try_act(force=False)
+
+    def _on_target(self, msg: PoseStamped) -> None:
+        self._target = msg
+        if self._pending is not None:
+            self._try_act(force=False)
+
+    def _stamps(self) -> dict[str, int | None]:
+        return {k: None if m is None else X.time_to_ns(m.header.stamp) for k, m in self._latest.items()}
+
+    # ------------------------------------------------------------------ control
+    def _on_tick(self) -> None:
+        if self._pending is not None:  # the previous tick's inputs never all arrived: act on what there is
+            self._try_act(force=True)
+        self._pending = self.get_clock().now().nanoseconds
+        self._try_act(force=False)
+
+    def _try_act(self, force: bool) -> None:
+        tick = self._pending
+        stamps = self._stamps()
+        kind, why = self.core.input_problem(tick, stamps)  # the target is latched: it has no age
+        if kind == "" and self._target is None:
+            kind, why = "wait", "waiting for a target"
+        if kind == "wait":
+            self._report("waiting", why, DiagnosticStatus.OK)
+            if force:
+                self._pending = None
+            return
+        q = None
+        if self._latest["joint_states"] is not None:
+            try:
+                q = X.joint_state_arrays(self._latest["joint_states"])[0]
+            except Xt28MsgsError:
+                q = None
+        if kind == "stale":
+            self._publish(self.core.safe_stop(q, why), max(stamps.values()))
+            return
+        if self.config.sync_inputs and not force and min(stamps.values()) < tick:
+            return  # this tick's state is still on its way
+        try:
+            obs = assemble_from_messages(ObservationInputs(target=self._target, **self._latest))
+        except (Xt28MsgsError, Xt28SimError) as e:
+            decision = self.core.safe_stop(q, f"observation not assembled: {e}")
+        else:
+            decision = self.core.act(obs, q)
+        self._publish(decision, stamps["joint_states"])
+
+    def _publish(self, decision: Decision, stamp_ns: int) -> None:
+        self._pending = None
+        self._pub_cmd.publish(X.command_msg(stamp_ns, decision.action, brake=decision.brake))
+        self.commands_sent += 1
+        if decision.brake:
+            self._report("safe stop", decision.reason, DiagnosticStatus.WARN)
+        else:
+            self._report("driving", "", DiagnosticStatus.OK)
+
+    def _report(self, state: str, why: str, level: int) -> None:
+        """Log and publish a status when what the node does, or why, changes."""
+        text = f"{state}: {why}" if why else state
+        if text == self._last_reason:
+            return
+        self._last_reason = text
+        if level == DiagnosticStatus.OK:  # (rclpy: one severity per call site)
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
+        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: policy", message=text,
+                                  hardware_id="xt28_policy",
+                                  values=[KeyValue(key="safe_stops", value=str(self.core.safe_stops)),
+                                          KeyValue(key="commands", value=str(self.commands_sent))])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_status.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run xt28_policy policy_node [--ros-args -p actor:=classical]``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PolicyNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

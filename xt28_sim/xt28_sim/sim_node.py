@@ -1,0 +1,234 @@
+"""The simulator node: :class:`~xt28_sim.sim_core.SimCore` behind ROS topics (thin: mapping only).
+
+Publishes ``/clock`` and the sensor streams (joint states, IMU, odometry,
+wheel contact, elevation grid; see ``docs/ros.md``), takes commands on
+``cmd`` and offers the ``sim/reset`` service (std_srvs/Trigger).  Parameters:
+the fields of :class:`~xt28_sim.sim_core.SimConfig`.
+
+Modes:
+
+* ``lockstep``: each command that answers the latest state (its stamp equals
+  the state's) advances exactly one control period, then the new state and
+  ``/clock`` are published.  An invalid command (NaN/inf, wrong length or
+  names) still advances the period but is not applied: the last valid command
+  is held and the watchdog keeps counting.  A command with another stamp is
+  stale: counted and ignored.  With no command for ``heartbeat_s`` of wall
+  time the latest state is published again (late joiners).
+* ``realtime``: a steady wall-clock timer at 60 Hz x ``real_time_factor``
+  publishes ``/clock`` at every physics step; at the first physics step of
+  each control period the core integrates that period's five 60 Hz steps
+  under the latest valid command (zero-order hold at 12 Hz, as in training),
+  and the resulting state is published when the clock reaches its stamp.
+
+The simulator is the clock source: it runs on wall time (``use_sim_time`` must stay false).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Image, Imu, JointState
+from std_srvs.srv import Trigger
+
+from xt28_msgs_py import conventions as K
+from xt28_msgs_py import convert as X
+from xt28_msgs_py.errors import CommandError
+from xt28_msgs_py.params import declare_config
+from xt28_sim import constants as C
+from xt28_sim.errors import Xt28SimError
+from xt28_sim.sim_core import SimConfig, SimCore, SimState
+
+STATUS_EVERY_STEPS = int(C.RATES.control_hz)  # 1 Hz of sim time
+MAX_CATCH_UP_STEPS = C.RATES.substeps  # realtime: physics steps run at most per timer callback
+
+
+class SimNodeError(Xt28SimError):
+    """The simulator node is misconfigured."""
+
+
+class SimNode(Node):
+    """ROS 2 node around a :class:`SimCore`; see the module docstring.
+
+    Args:
+        core: an existing core (tests, benchmarks); its environment and start are used, while the node's
+            parameters still choose mode, pacing and heartbeat.  Default: one built from the parameters.
+        **kwargs: passed to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ...).
+    """
+
+    def __init__(self, core: SimCore | None = None, *, node_name: str = K.NODE_SIM,
+                 namespace: str = K.NAMESPACE, **kwargs):
+        super().__init__(node_name, namespace=namespace, **kwargs)
+        self.config: SimConfig = declare_config(self, SimConfig, core.config if core is not None else None)
+        if self.get_parameter("use_sim_time").value:
+            raise SimNodeError("the simulator publishes /clock: run it with use_sim_time:=false")
+        self.core = core if core is not None else SimCore(self.config)
+        self.lockstep = self.config.mode == "lockstep"
+        quiet = {"event_callbacks": K.stream_publisher_events()}
+        self._pub_clock = self.create_publisher(ClockMsg, K.TOPIC_CLOCK, K.CLOCK_QOS, **quiet)
+        self._pub_joints = self.create_publisher(JointState, K.TOPIC_JOINT_STATES, K.SENSOR_QOS, **quiet)
+        self._pub_imu = self.create_publisher(Imu, K.TOPIC_IMU, K.SENSOR_QOS, **quiet)
+        self._pub_odom = self.create_publisher(Odometry, K.TOPIC_ODOM, K.SENSOR_QOS, **quiet)
+        self._pub_wheels = self.create_publisher(JointState, K.TOPIC_WHEEL_CONTACT, K.SENSOR_QOS, **quiet)
+        self._pub_elevation = self.create_publisher(Image, K.TOPIC_ELEVATION, K.SENSOR_QOS, **quiet)
+        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS)
+        self.create_subscription(JointState, K.TOPIC_COMMAND, self._on_command, K.COMMAND_QOS)
+        self.create_service(Trigger, K.SERVICE_RESET, self._on_reset)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._logged_rejects: set[str] = set()
+        self._last_publish_wall = 0.0
+        #: wall times [s, perf_counter] of the latest state publications (realtime jitter measurements)
+        self.publish_wall_times: deque[float] = deque(maxlen=10_000)
+        if self.lockstep:
+            self.create_timer(self.config.heartbeat_s, self._on_heartbeat, clock=self._steady)
+        else:
+            self._phase = 0  # physics steps since the last published state (0-4)
+            self._ticks = 0
+            self._wall0 = time.perf_counter()
+            period = C.RATES.physics_dt_s / self.config.real_time_factor
+            self.create_timer(period, self._on_realtime_tick, clock=self._steady)
+        self._publish_state(self.core.state)
+        self.get_logger().info(
+            f"xt28 simulator: {self.config.mode}, lesson {self.core.env.lesson.number}, "
+            f"terrain '{self.core.env.base_terrain.name}', mu={self.core.env.params.friction}, "
+            f"load {self.core.env.params.load_kg:.0f} kg"
+        )
+
+    # ------------------------------------------------------------------ time
+    @property
+    def clock_ns(self) -> int:
+        """The sim time last published on /clock [ns]."""
+        if self.lockstep:
+            return self.core.time_ns
+        base = self.core.time_ns - (K.CONTROL_PERIOD_NS if self._phase > 0 else 0)
+        return base + self._phase * K.PHYSICS_PERIOD_NS
+
+    # ------------------------------------------------------------------ commands
+    def _on_command(self, msg: JointState) -> None:
+        core = self.core
+        stamp = X.time_to_ns(msg.header.stamp)
+        if self.lockstep and stamp != core.time_ns:
+            core.count_rejected(K.REJECT_STALE)
+            self._log_reject(K.REJECT_STALE, f"stamp {stamp} ns does not answer the state at {core.time_ns} ns")
+            return
+        try:
+            action, brake = X.command_arrays(msg)
+        except CommandError as e:
+            core.count_rejected(e.reason)
+            self._log_reject(e.reason, str(e))
+        else:
+            outcome = core.submit(action, brake=brake, received_ns=None if self.lockstep else self.clock_ns)
+            if outcome == K.CLAMPED:
+                self._log_reject(K.CLAMPED, "command values outside [-1, 1] were clamped")
+        if self.lockstep:
+            self._step_and_publish()
+
+    def _log_reject(self, reason: str, text: str) -> None:
+        if reason not in self._logged_rejects:  # once per kind; the counters say how often
+            self._logged_rejects.add(reason)
+            self.get_logger().warning(f"command {reason}: {text} (counted in sim/status; logged once)")
+
+    # ------------------------------------------------------------------ stepping
+    def _step_and_publish(self) -> None:
+        self._advance()
+        self._publish_state(self.core.state)
+
+    def _advance(self) -> None:
+        _, event = self.core.advance()
+        if event == "watchdog_tripped":
+            self.get_logger().warning(
+                f"watchdog: no valid command for {self.config.watchdog_timeout_s:.2f} s of sim time: "
+                "wheels braked, articulation and suspensions held"
+            )
+            self._publish_status()
+        elif event == "watchdog_released":
+            self.get_logger().info("watchdog released: valid commands again")
+        if self.core.steps % STATUS_EVERY_STEPS == 0:
+            self._publish_status()
+
+    def _on_heartbeat(self) -> None:
+        if time.perf_counter() - self._last_publish_wall >= self.config.heartbeat_s:
+            self._publish_state(self.core.state)
+
+    def _on_realtime_tick(self) -> None:
+        # physics steps due by now (a callback within half a step of its slot counts for it)
+        due = round((time.perf_counter() - self._wall0) * self.config.real_time_factor * C.RATES.physics_hz)
+        for _ in range(min(due - self._ticks, MAX_CATCH_UP_STEPS)):
+            self._ticks += 1
+            self._phase += 1
+            if self._phase == 1:
+                self._advance()  # integrate this control period under the latest valid command
+            if self._phase == C.RATES.substeps:
+                self._phase = 0
+                self._publish_state(self.core.state)
+            else:
+                self._pub_clock.publish(X.clock_msg(self.clock_ns))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        state = self.core.reset()
+        if self.lockstep:
+            self._publish_state(state)
+        cfg = self.core.config
+        response.success = True
+        response.message = (f"reset to start ({cfg.start_x:.2f}, {cfg.start_y:.2f}, {cfg.start_heading:.3f} rad), "
+                            f"seed {cfg.seed}, sim time {state.stamp_ns * 1e-9:.3f} s")
+        self.get_logger().info(response.message)
+        return response
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_state(self, s: SimState) -> None:
+        """Sensor streams first, then /clock, all stamped ``s.stamp_ns``."""
+        t = s.stamp_ns
+        self._pub_joints.publish(X.joint_state_msg(t, s.q, s.qd, s.tau))
+        self._pub_imu.publish(X.imu_msg(t, s.quaternion, s.angular_velocity, s.linear_acceleration))
+        self._pub_odom.publish(X.odometry_msg(t, s.position, s.quaternion, s.linear_velocity, s.angular_velocity))
+        self._pub_wheels.publish(X.wheel_contact_msg(t, s.slip, s.slip_angle, s.wheel_load))
+        self._pub_elevation.publish(X.elevation_msg(t, s.heightmap_m))
+        self._pub_clock.publish(X.clock_msg(t))
+        self._last_publish_wall = time.perf_counter()
+        self.publish_wall_times.append(self._last_publish_wall)
+
+    def _publish_status(self) -> None:
+        s, c = self.core.state, self.core.counters
+        values = {
+            "mode": self.config.mode, "sim_time_s": f"{s.stamp_ns * 1e-9:.3f}", "steps": str(self.core.steps),
+            "accepted": str(c.accepted), "clamped": str(c.clamped), "rejected_length": str(c.rejected_length),
+            "rejected_non_finite": str(c.rejected_non_finite), "rejected_names": str(c.rejected_names),
+            "stale": str(c.stale), "watchdog_trips": str(c.watchdog_trips), "watchdog": str(s.watchdog),
+            "braked": str(s.braked), "speed_mps": f"{s.speed:.3f}", "roll_rad": f"{s.roll:.4f}",
+        }
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if s.watchdog else DiagnosticStatus.OK, name=f"{self.get_name()}: simulator",
+            message="watchdog: vehicle held" if s.watchdog else "running", hardware_id="xt28_sim",
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = X.ns_to_time(s.stamp_ns)
+        self._pub_status.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run xt28_sim sim_node [--ros-args -p mode:=realtime -p terrain:=forest_route ...]``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.core.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,240 @@
+"""Routes: an ordered list of target poses in the map frame, read from a file, and their sequencing (no ROS).
+
+File formats (by extension):
+
+YAML (``.yaml``/``.yml``; JSON, a subset of YAML, also reads as ``.json``)::
+
+    frame_id: map            # optional; must be "map"
+    name: two straight legs  # optional
+    waypoints:
+      - {x: 3.0, y: 0.0, heading_deg: 0.0}
+      - {x: 18.0, y: 0.0, heading_deg: 0.0, tolerance_m: 0.5, tolerance_deg: 12.0}
+
+CSV (``.csv``): a header line ``x,y,heading_deg[,tolerance_m[,tolerance_deg]]``,
+then one waypoint per line; blank lines and lines starting with ``#`` are skipped.
+
+Fields: ``x``, ``y`` [m] and ``heading_deg`` [deg, counter-clockwise from +x]
+are required; ``tolerance_m`` (default 0.3 m) and ``tolerance_deg`` (default
+9 deg) are the arrival tolerances, the paper's success criterion.  A malformed
+file raises :class:`RouteFileError` naming the file, the line and the field.
+
+Sequencing (:class:`RouteTracker`): the current waypoint is *reached* when the
+vehicle is within its distance and heading tolerances; it is *missed* when
+the vehicle has passed it (beyond the line through it across its heading, by
+its distance tolerance: :func:`xt28_sim.episode.passed_target`).  Either way
+the next waypoint becomes current; after the last the route is complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from xt28_sim.episode import Pose2D, passed_target, target_in_frame
+from xt28_sim.reward import TARGET_DISTANCE_M, TARGET_HEADING_RAD
+
+DEFAULT_TOLERANCE_M = TARGET_DISTANCE_M  # 0.3 m
+DEFAULT_TOLERANCE_DEG = float(math.degrees(TARGET_HEADING_RAD))  # 9 deg
+REQUIRED = ("x", "y", "heading_deg")
+OPTIONAL = ("tolerance_m", "tolerance_deg")
+REACHED = "reached"
+MISSED = "missed"
+
+
+class Xt28WaypointsError(Exception):
+    """Root of every error raised by xt28_waypoints."""
+
+
+class RouteFileError(Xt28WaypointsError, ValueError):
+    """A route file is missing or malformed; the message names the file, line and field."""
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A target pose in the map frame with its arrival tolerances."""
+
+    x: float
+    y: float
+    heading_rad: float
+    tolerance_m: float = DEFAULT_TOLERANCE_M
+    tolerance_rad: float = float(TARGET_HEADING_RAD)
+
+    @property
+    def pose(self) -> Pose2D:
+        return Pose2D(self.x, self.y, self.heading_rad)
+
+
+@dataclass(frozen=True)
+class Route:
+    waypoints: tuple[Waypoint, ...]
+    name: str = ""
+    frame_id: str = "map"
+
+    def __len__(self) -> int:
+        return len(self.waypoints)
+
+
+def _number(where: str, key: str, value, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise RouteFileError(f"{where}: field '{key}' must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise RouteFileError(f"{where}: field '{key}' must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise RouteFileError(f"{where}: field '{key}' must be > 0, got {value!r}")
+    return v
+
+
+def _waypoint(where: str, entry: dict) -> Waypoint:
+    if not isinstance(entry, dict):
+        raise RouteFileError(f"{where}: a waypoint must be a mapping with {', '.join(REQUIRED)}, got {entry!r}")
+    unknown = sorted(set(entry) - set(REQUIRED) - set(OPTIONAL))
+    if unknown:
+        raise RouteFileError(f"{where}: unknown field '{unknown[0]}'; allowed: {', '.join(REQUIRED + OPTIONAL)}")
+    for key in REQUIRED:
+        if key not in entry or entry[key] is None:
+            raise RouteFileError(f"{where}: field '{key}' is missing")
+    x, y, h = (_number(where, k, entry[k]) for k in REQUIRED)
+    tol_m = _number(where, "tolerance_m", entry.get("tolerance_m", DEFAULT_TOLERANCE_M), positive=True)
+    tol_deg = _number(where, "tolerance_deg", entry.get("tolerance_deg", DEFAULT_TOLERANCE_DEG), positive=True)
+    return Waypoint(x, y, math.radians(h), tol_m, math.radians(tol_deg))
+
+
+def _load_yaml(path: Path, text: str) -> Route:
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f"line {mark.line + 1}" if mark is not None else "?"
+        raise RouteFileError(f"{path}:{line}: not valid YAML/JSON: {getattr(e, 'problem', e)}") from e
+    if not isinstance(root, yaml.MappingNode):
+        raise RouteFileError(f"{path}: line 1: the file must be a mapping with a 'waypoints' list")
+    data = yaml.safe_load(text)
+    nodes = {k.value: v for k, v in root.value}
+    if "waypoints" not in nodes:
+        raise RouteFileError(f"{path}: line 1: field 'waypoints' is missing")
+    frame = data.get("frame_id", "map")
+    if frame != "map":
+        line = nodes["frame_id"].start_mark.line + 1
+        raise RouteFileError(f"{path}: line {line}: field 'frame_id' must be 'map', got {frame!r}")
+    wp_node = nodes["waypoints"]
+    if not isinstance(wp_node, yaml.SequenceNode) or not wp_node.value:
+        raise RouteFileError(f"{path}: line {wp_node.start_mark.line + 1}: field 'waypoints' must be a non-empty list")
+    waypoints = tuple(
+        _waypoint(f"{path}: line {node.start_mark.line + 1} (waypoint {i})", entry)
+        for i, (node, entry) in enumerate(zip(wp_node.value, data["waypoints"], strict=True))
+    )
+    return Route(waypoints, name=str(data.get("name", path.stem)), frame_id=frame)
+
+
+def _load_csv(path: Path, text: str) -> Route:
+    rows = [(n + 1, line) for n, line in enumerate(text.splitlines())
+            if line.strip() and not line.lstrip().startswith("#")]
+    if not rows:
+        raise RouteFileError(f"{path}: line 1: empty; expected a header 'x,y,heading_deg' and waypoints")
+    header_line, header = rows[0]
+    columns = [c.strip() for c in next(csv.reader([header]))]
+    for key in REQUIRED:
+        if key not in columns:
+            raise RouteFileError(f"{path}: line {header_line}: header has no field '{key}' (got {columns})")
+    waypoints = []
+    for i, (n, line) in enumerate(rows[1:]):
+        cells = [c.strip() for c in next(csv.reader([line]))]
+        where = f"{path}: line {n} (waypoint {i})"
+        if len(cells) != len(columns):
+            raise RouteFileError(f"{where}: {len(cells)} fields, the header has {len(columns)}")
+        entry = {}
+        for key, cell in zip(columns, cells, strict=True):
+            if cell == "" and key in OPTIONAL:
+                continue
+            try:
+                entry[key] = float(cell)
+            except ValueError:
+                raise RouteFileError(f"{where}: field '{key}' must be a number, got {cell!r}") from None
+        waypoints.append(_waypoint(where, entry))
+    if not waypoints:
+        raise RouteFileError(f"{path}: line {header_line}: no waypoints after the header")
+    return Route(tuple(waypoints), name=path.stem)
+
+
+def load_route(path: str | Path) -> Route:
+    """The route in a YAML, JSON or CSV file (see the module docstring); raises :class:`RouteFileError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise RouteFileError(f"{path}: route file not found")
+    text = path.read_text()
+    suffix = path.suffix.lower()
+    if suffix in (".yaml", ".yml", ".json"):
+        return _load_yaml(path, text)
+    if suffix == ".csv":
+        return _load_csv(path, text)
+    raise RouteFileError(f"{path}: unknown route format '{suffix}'; use .yaml, .yml, .json or .csv")
+
+
+def routes_dir() -> Path:
+    """The example routes shipped with the package (``xt28_waypoints/data/routes``)."""
+    return Path(__file__).resolve().parent / "data" / "routes"
+
+
+@dataclass(frozen=True)
+class Event:
+    """A waypoint was reached or missed (``kind``), at sim time ``stamp_ns``, with the vehicle's distance to it."""
+
+    kind: str
+    index: int
+    stamp_ns: int
+    distance_m: float
+    heading_error_rad: float
+
+
+class RouteTracker:
+    """Sequences a route's waypoints from the vehicle's pose; see the module docstring."""
+
+    def __init__(self, route: Route):
+        if not len(route):
+            raise RouteFileError("a route needs at least one waypoint")
+        self.route = route
+        self.index = 0
+        self.events: list[Event] = []
+        self.distance_m = math.inf
+        self.heading_error_rad = 0.0
+
+    @property
+    def complete(self) -> bool:
+        return self.index >= len(self.route)
+
+    @property
+    def current(self) -> Waypoint | None:
+        return None if self.complete else self.route.waypoints[self.index]
+
+    @property
+    def reached(self) -> int:
+        return sum(e.kind == REACHED for e in self.events)
+
+    @property
+    def missed(self) -> int:
+        return sum(e.kind == MISSED for e in self.events)
+
+    def update(self, ref_xy: np.ndarray, yaw: float, stamp_ns: int = 0) -> Event | None:
+        """Check the current waypoint against the vehicle pose (map frame); the event if it advanced."""
+        wp = self.current
+        if wp is None:
+            return None
+        _, psi, d = target_in_frame(wp.pose, np.asarray(ref_xy, dtype=float), float(yaw))
+        self.distance_m, self.heading_error_rad = d, psi
+        kind = None
+        if d < wp.tolerance_m and abs(psi) < wp.tolerance_rad:
+            kind = REACHED
+        elif passed_target(wp.pose, ref_xy, margin_m=wp.tolerance_m):
+            kind = MISSED
+        if kind is None:
+            return None
+        event = Event(kind, self.index, int(stamp_ns), d, psi)
+        self.events.append(event)
+        self.index += 1
+        return event

@@ -1,0 +1,138 @@
+"""The waypoint node: sequences a route's targets from the vehicle's odometry (thin: mapping only).
+
+Reads the route file (parameter ``route_file``; format in
+:mod:`xt28_waypoints.route`) at start and refuses a malformed one with the
+file, line and field named.  Publishes the current target on ``target``
+(geometry_msgs/PoseStamped in map, reliable + transient local), advances when
+it is reached or passed (:class:`~xt28_waypoints.route.RouteTracker`), logs
+each event, and publishes progress on ``route/progress``
+(diagnostic_msgs/DiagnosticArray, one status with keys ``index``,
+``waypoints``, ``reached``, ``missed``, ``complete``, ``event``,
+``distance_m``, ``heading_error_deg``) on every event and at ``progress_hz``
+of sim time.  When the route is complete the last target stays published and
+the progress says ``complete: true``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from xt28_msgs_py import conventions as K
+from xt28_msgs_py import convert as X
+from xt28_msgs_py.params import declare_config, use_sim_time_by_default
+from xt28_waypoints.route import Event, RouteFileError, RouteTracker, Xt28WaypointsError, load_route
+
+
+def _p(default, doc: str):
+    return field(default=default, metadata={"doc": doc})
+
+
+@dataclass(frozen=True)
+class WaypointConfig:
+    """Waypoint node configuration; one ROS parameter per field."""
+
+    route_file: str = _p("", "path of the route file (.yaml, .json or .csv)")
+    progress_hz: float = _p(1.0, "rate of the periodic progress message [Hz of sim time]")
+
+    def __post_init__(self) -> None:
+        if not self.progress_hz > 0:
+            raise Xt28WaypointsError(f"progress_hz must be > 0 Hz, got {self.progress_hz}")
+
+
+class WaypointNode(Node):
+    """ROS 2 node sequencing a route; raises :class:`RouteFileError` at construction for a bad route file."""
+
+    def __init__(self, *, node_name: str = K.NODE_WAYPOINTS, namespace: str = K.NAMESPACE,
+                 parameter_overrides: list[Parameter] | None = None, **kwargs):
+        super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, **kwargs)
+        use_sim_time_by_default(self)
+        self.config: WaypointConfig = declare_config(self, WaypointConfig)
+        if not self.config.route_file:
+            raise RouteFileError("parameter route_file is empty: give the path of a route file (.yaml/.json/.csv)")
+        self.tracker = RouteTracker(load_route(self.config.route_file))
+        self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS)
+        self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
+        self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS)
+        self.create_timer(1.0 / self.config.progress_hz, lambda: self._publish_progress(None))
+        self._stamp_ns = 0
+        route = self.tracker.route
+        self.get_logger().info(f"route '{route.name}': {len(route)} waypoints from {self.config.route_file}")
+        self._publish_target()
+        self._publish_progress(None)
+
+    def _publish_target(self) -> None:
+        wp = self.tracker.current
+        if wp is not None:
+            self._pub_target.publish(X.target_msg(self.get_clock().now().nanoseconds, wp.pose))
+
+    def _on_odom(self, msg: Odometry) -> None:
+        if self.tracker.complete:
+            return
+        position, quaternion, _, _ = X.odometry_arrays(msg)
+        self._stamp_ns = X.time_to_ns(msg.header.stamp)
+        event = self.tracker.update(position[:2], X.yaw_from_quaternion(quaternion), self._stamp_ns)
+        if event is None:
+            return
+        n = len(self.tracker.route)
+        self.get_logger().info(
+            f"waypoint {event.index + 1}/{n} {event.kind} at t={event.stamp_ns * 1e-9:.2f} s "
+            f"(distance {event.distance_m:.2f} m, heading error {math.degrees(event.heading_error_rad):.1f} deg)"
+        )
+        if self.tracker.complete:
+            self.get_logger().info(f"route complete: {self.tracker.reached} reached, {self.tracker.missed} missed")
+        else:
+            self._publish_target()
+        self._publish_progress(event)
+
+    def _publish_progress(self, event: Event | None) -> None:
+        t = self.tracker
+        values = {
+            "index": str(t.index), "waypoints": str(len(t.route)), "reached": str(t.reached), "missed": str(t.missed),
+            "complete": str(t.complete).lower(), "event": f"{event.kind} {event.index}" if event else "",
+            "distance_m": f"{t.distance_m:.3f}", "heading_error_deg": f"{math.degrees(t.heading_error_rad):.2f}",
+        }
+        text = "route complete" if t.complete else f"to waypoint {t.index + 1}/{len(t.route)}"
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if t.missed else DiagnosticStatus.OK, name=f"{self.get_name()}: route",
+            message=text, hardware_id="xt28_waypoints", values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = X.ns_to_time(self._stamp_ns if event else self.get_clock().now().nanoseconds)
+        self._pub_progress.publish(msg)
+
+
+def progress_values(msg: DiagnosticArray) -> dict[str, str]:
+    """The key/values of a route progress message."""
+    return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run xt28_waypoints waypoint_node --ros-args -p route_file:=route.yaml``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = WaypointNode()
+        rclpy.spin(node)
+    except Xt28WaypointsError as e:
+        print(f"xt28_waypoints: {e}", file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
