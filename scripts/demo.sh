@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The main job: set up (idempotent), then run the demo drive.
+# The main job: set up (idempotent), then drive the forest route through the ROS 2 stack
+# (simulator, waypoint, policy and recorder nodes, lockstep), recording it to MCAP.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 . "${XT28_VENV:-.venv}/bin/activate"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
-xt28-demo "$@"
+xt28-bringup "$@"

@@ -6,6 +6,7 @@ YAML (``.yaml``/``.yml``; JSON, a subset of YAML, also reads as ``.json``)::
 
     frame_id: map            # optional; must be "map"
     name: two straight legs  # optional
+    start: {x: -14.0, y: 0.0, heading_deg: 0.0}   # optional: where the vehicle starts
     waypoints:
       - {x: 3.0, y: 0.0, heading_deg: 0.0}
       - {x: 18.0, y: 0.0, heading_deg: 0.0, tolerance_m: 0.5, tolerance_deg: 12.0}
@@ -74,6 +75,7 @@ class Route:
     waypoints: tuple[Waypoint, ...]
     name: str = ""
     frame_id: str = "map"
+    start: Pose2D | None = None  # where the vehicle starts (YAML ``start``), if the file says
 
     def __len__(self) -> int:
         return len(self.waypoints)
@@ -129,7 +131,12 @@ def _load_yaml(path: Path, text: str) -> Route:
         _waypoint(f"{path}: line {node.start_mark.line + 1} (waypoint {i})", entry)
         for i, (node, entry) in enumerate(zip(wp_node.value, data["waypoints"], strict=True))
     )
-    return Route(waypoints, name=str(data.get("name", path.stem)), frame_id=frame)
+    start = None
+    if data.get("start") is not None:
+        where = f"{path}: line {nodes['start'].start_mark.line + 1} (start)"
+        s = _waypoint(where, data["start"])
+        start = Pose2D(s.x, s.y, s.heading_rad)
+    return Route(waypoints, name=str(data.get("name", path.stem)), frame_id=frame, start=start)
 
 
 def _load_csv(path: Path, text: str) -> Route:

@@ -128,6 +128,9 @@ def main(args: list[str] | None = None) -> None:
         sys.exit(2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:  # rclpy can fail inside a take while SIGINT shuts the context down
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -1,0 +1,219 @@
+"""Bring-up: simulator, waypoint, policy and recorder nodes together, driving a route and recording it.
+
+    xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy classical|FILE] [--out RUN.mcap]
+                 [--mode lockstep|realtime] [--processes] [--max-sim-s 900]
+
+In one process (default) the four nodes share one executor (composition); with
+``--processes`` each runs as its own process (the installed console scripts,
+talking over loopback, as the containers do).  The run ends when the route is
+complete, after ``--max-sim-s`` of simulated time, or on Ctrl-C; the recording
+is finished in every case.  Then the summary of the recording is printed and
+the report figure written next to it (``xt28-report``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from xt28_waypoints.route import Xt28WaypointsError, load_route, routes_dir
+
+DEFAULT_ROUTE = "forest_route.yaml"
+DEFAULT_TERRAIN = "forest_route"
+
+
+def default_policy() -> str:
+    """The shipped trained actor when the package has one, else the classical controller."""
+    try:
+        from xt28_policy.export import shipped_actor_path  # the trained policy, once it is shipped
+
+        path = shipped_actor_path()
+        if path is not None and Path(path).is_file():
+            return str(path)
+    except ImportError:
+        pass
+    return "classical"
+
+
+@dataclass(frozen=True)
+class BringupConfig:
+    """What to run: the route, the terrain, the actor, the recording and how."""
+
+    route: Path
+    terrain: str = DEFAULT_TERRAIN
+    policy: str = "classical"
+    out: Path = Path("out/route.mcap")
+    mode: str = "lockstep"
+    max_sim_s: float = 900.0
+    seed: int = 0
+    friction: float = 0.7
+    load_kg: float = 0.0
+    lesson: int = 4  # with terrain "": the lesson's procedural terrain
+
+
+    def sim_parameters(self) -> dict:
+        route = load_route(self.route)
+        start = route.start
+        if start is None:
+            raise Xt28WaypointsError(f"{self.route}: the route has no 'start'; add start: {{x, y, heading_deg}}")
+        first = route.waypoints[0].pose
+        return dict(
+            mode=self.mode, lesson=self.lesson, terrain=self.terrain, seed=self.seed,
+            friction=self.friction, load_kg=self.load_kg, start_x=start.x, start_y=start.y,
+            start_heading=start.heading, target_x=first.x, target_y=first.y, target_heading=first.heading,
+        )
+
+
+def run_in_process(cfg: BringupConfig, progress=print) -> dict:
+    """The four nodes in one executor until the route is complete (or the time is up); returns a result dict."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from xt28_msgs_py import conventions as K
+    from xt28_msgs_py.recorder_node import RecorderNode
+    from xt28_policy.policy_node import PolicyNode
+    from xt28_sim.sim_node import SimNode
+    from xt28_waypoints.waypoint_node import WaypointNode, progress_values
+
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    executor = SingleThreadedExecutor(context=ctx)
+    nodes = []
+    status = {"complete": False, "events": []}
+    try:
+        recorder = RecorderNode(context=ctx, parameter_overrides=[Parameter("output", value=str(cfg.out))])
+        nodes.append(recorder)
+        params = [Parameter(k, value=v) for k, v in cfg.sim_parameters().items()]
+        sim = SimNode(context=ctx, parameter_overrides=params)
+        nodes.append(sim)
+        nodes.append(WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(cfg.route))]))
+        nodes.append(PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy)]))
+        listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx)
+        nodes.append(listener)
+
+        def on_progress(msg: DiagnosticArray) -> None:
+            values = progress_values(msg)
+            if values.get("event") and values["event"] not in status["events"]:
+                status["events"].append(values["event"])
+                progress(f"xt28-bringup: waypoint {values['event']} at t={sim.core.steps / 12.0:.1f} s "
+                         f"({values.get('reached', '?')} reached, {values.get('missed', '?')} missed)")
+            status["complete"] = values.get("complete") == "true"
+
+        listener.create_subscription(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, on_progress, K.PROGRESS_QOS)
+        for node in nodes:
+            executor.add_node(node)
+        wall = time.perf_counter()
+        max_steps = int(cfg.max_sim_s * 12.0)
+        try:
+            while not status["complete"] and sim.core.steps < max_steps:
+                executor.spin_once(timeout_sec=0.05)
+            for _ in range(50):  # let the last progress and status messages reach the recorder
+                executor.spin_once(timeout_sec=0.01)
+        except KeyboardInterrupt:
+            progress("xt28-bringup: interrupted; finishing the recording")
+        status.update(steps=sim.core.steps, wall_s=time.perf_counter() - wall)
+    finally:
+        for node in reversed(nodes):
+            executor.remove_node(node)
+            node.destroy_node()  # the recorder finishes its file here
+        rclpy.try_shutdown(context=ctx)
+    return status
+
+
+def run_processes(cfg: BringupConfig, progress=print) -> dict:
+    """Each node as its own process (the installed executables) on loopback; the same ending rules.
+
+    Each process logs to ``<out>.<node>.log`` beside the recording.
+    """
+    from xt28_msgs_py.run_log import load_run
+
+    def ros_args(params: dict) -> list[str]:
+        out = ["--ros-args"]
+        for k, v in params.items():
+            value = f"'{v}'" if isinstance(v, str) else str(v).lower() if isinstance(v, bool) else repr(v)
+            out += ["-p", f"{k}:={value}"]  # YAML values: strings quoted (an empty one too)
+        return out
+
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    commands = {  # node: (installed executable, its module, parameters)
+        "recorder": ("recorder_node", "xt28_msgs_py.recorder_node", {"output": str(cfg.out)}),
+        "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters()),
+        "waypoints": ("waypoint_node", "xt28_waypoints.waypoint_node", {"route_file": str(cfg.route)}),
+        "policy": ("policy_node", "xt28_policy.policy_node", {"actor": cfg.policy}),
+    }
+    logs = {name: cfg.out.with_suffix(f".{name}.log") for name in commands}
+    procs = {}
+    bindir = Path(sys.executable).parent
+    for name, (exe, module, params) in commands.items():
+        installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
+        command = [installed] if installed else [sys.executable, "-m", module]
+        with open(logs[name], "w") as log:
+            procs[name] = subprocess.Popen([*command, *ros_args(params)], stdout=log, stderr=subprocess.STDOUT)
+    wall = time.perf_counter()
+    complete = False
+    try:
+        while time.perf_counter() - wall < cfg.max_sim_s:
+            text = logs["waypoints"].read_text()
+            if "route complete" in text:
+                complete = True
+                break
+            if any(p.poll() is not None for p in procs.values()):
+                break
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        progress("xt28-bringup: interrupted; finishing the recording")
+    finally:
+        for p in reversed(list(procs.values())):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in reversed(list(procs.values())):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    run = load_run(cfg.out)
+    return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
+            "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
+    parser.add_argument("--terrain", default=DEFAULT_TERRAIN, help="shipped terrain name or DEM file")
+    parser.add_argument("--policy", default=None, help="'classical' or an exported actor (default: the shipped one)")
+    parser.add_argument("--out", type=Path, default=Path("out/route.mcap"), help="MCAP recording to write")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
+    parser.add_argument("--max-sim-s", type=float, default=900.0, help="stop after this much simulated time [s]")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    try:
+        cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=args.policy or default_policy(),
+                            out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed)
+        route = load_route(cfg.route)
+        print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
+              f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}")
+        result = (run_processes if args.processes else run_in_process)(cfg)
+    except (Xt28WaypointsError, OSError, ValueError) as exc:
+        print(f"xt28-bringup: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
+          f"after {result.get('steps', 0) / 12.0:.1f} s simulated, {result['wall_s']:.1f} s wall")
+    from xt28_msgs_py import report
+
+    return report.main([str(cfg.out), "--terrain", cfg.terrain, "--route", str(cfg.route)])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
