@@ -98,9 +98,10 @@ STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-#: /clock: reliable publisher, depth 1 (rclpy's time source subscribes best effort, which matches).
+#: /clock: reliable publisher, depth 10 so that bursts (the realtime catch-up) are not dropped;
+#: rclpy's time source subscribes best effort, which matches.
 CLOCK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 
