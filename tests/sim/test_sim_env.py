@@ -240,3 +240,23 @@ def test_domain_parameters_reach_the_physics():
     assert mu == pytest.approx(0.3)
     assert env.snapshot.wheel_load.sum() == pytest.approx(1.0, abs=0.05)  # normalised by the loaded weight
     env.close()
+
+
+def test_set_target_starts_a_new_episode_from_where_the_vehicle_stands():
+    env = _make_env()
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(DRIVE)
+    ref, yaw = env.snapshot.ref_xyz.copy(), env.snapshot.yaw
+    target = E.Pose2D(float(ref[0]) + 3.0, float(ref[1]) + 4.0, 0.5)  # 5 m away
+    obs = env.set_target(target)
+    assert env.d0 == pytest.approx(5.0) and env.max_return == pytest.approx(5.0 * 12 / 0.95)
+    assert env.k_tar == pytest.approx(0.05 * env.max_return)
+    assert (env.steps, env.episode_return) == (0, 0.0)
+    np.testing.assert_allclose(env.snapshot.ref_xyz, ref)  # the vehicle was not touched
+    local = O.split(obs)["target_xy"] * 20.0
+    c, s = math.cos(yaw), math.sin(yaw)
+    assert local == pytest.approx([3.0 * c + 4.0 * s, -3.0 * s + 4.0 * c], abs=1e-4)
+    with pytest.raises(ConfigError, match="Pose2D"):
+        env.set_target((1.0, 2.0, 0.0))
+    env.close()

@@ -179,6 +179,19 @@ class Xt28Env(gym.Env):
 
         self._drop_and_settle(start, rng)
         self.snapshot = self._measure()
+        obs = self.set_target(target)
+        return obs, {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0}
+
+    def set_target(self, target: E.Pose2D) -> np.ndarray:
+        """Start a new episode towards ``target`` from where the vehicle is now (no drop, no settling).
+
+        Sets the distance d_0, the target bonus, the maximum return and zeroes the
+        step and return counters; returns the observation towards the new target.
+        A route is driven as a sequence of such episodes.
+        """
+        if not isinstance(target, E.Pose2D):
+            raise ConfigError(f"target must be an xt28_sim.episode.Pose2D(x, y, heading), got {target!r}")
+        self.target = target
         _, _, self._d = E.target_in_frame(target, self.snapshot.ref_xyz[:2], self.snapshot.yaw)
         self.d0 = self._d
         # (a target closer than the tolerance would make the maximum return ~0: floor d0 there)
@@ -187,7 +200,7 @@ class Xt28Env(gym.Env):
         self.max_return = Rw.max_return(d0)
         self.steps = 0
         self.episode_return = 0.0
-        return self._observe(), {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0}
+        return self._observe()
 
     def _drop_and_settle(self, start: E.Pose2D, rng: np.random.Generator) -> None:
         v = self.vehicle

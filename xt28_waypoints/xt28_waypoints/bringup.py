@@ -29,17 +29,23 @@ DEFAULT_ROUTE = "forest_route.yaml"
 DEFAULT_TERRAIN = "forest_route"
 
 
-def default_policy() -> str:
-    """The shipped trained actor when the package has one, else the classical controller."""
-    try:
-        from xt28_policy.export import shipped_actor_path  # the trained policy, once it is shipped
+#: The actor the bring-up drives with by default: the best controller the project has.  The shipped
+#: PPO policy (``xt28_policy/data/policy/policy.pt``, ``--policy shipped``) has not yet learnt to drive
+#: (see the README's training section), so the classical controller it is, until a trained one beats it.
+DEFAULT_POLICY = "classical"
+SHIPPED = "shipped"
 
-        path = shipped_actor_path()
-        if path is not None and Path(path).is_file():
-            return str(path)
-    except ImportError:
-        pass
-    return "classical"
+
+def resolve_policy(spec: str) -> str:
+    """``"shipped"`` -> the path of the shipped exported actor; anything else as given."""
+    if spec != SHIPPED:
+        return spec
+    import xt28_policy
+
+    path = Path(xt28_policy.__file__).parent / "data" / "policy" / "policy.pt"
+    if not path.is_file():
+        raise Xt28WaypointsError(f"--policy shipped: no shipped actor at {path}")
+    return str(path)
 
 
 @dataclass(frozen=True)
@@ -190,7 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
     parser.add_argument("--terrain", default=DEFAULT_TERRAIN, help="shipped terrain name or DEM file")
-    parser.add_argument("--policy", default=None, help="'classical' or an exported actor (default: the shipped one)")
+    parser.add_argument("--policy", default=DEFAULT_POLICY,
+                        help="'classical' (default: the best the project has), 'shipped' (the shipped PPO actor) "
+                             "or an exported actor file")
     parser.add_argument("--out", type=Path, default=Path("out/route.mcap"), help="MCAP recording to write")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
@@ -199,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     try:
-        cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=args.policy or default_policy(),
+        cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=resolve_policy(args.policy),
                             out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed)
         route = load_route(cfg.route)
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
