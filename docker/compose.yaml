@@ -34,7 +34,7 @@ services:
     <<: *ros
     command: [ros2, run, xt28_sim, sim_node, --ros-args,
               -p, mode:=realtime, -p, terrain:=forest_route,
-              -p, start_x:=-30.0, -p, start_y:=-30.0, -p, start_heading:=0.7853982]  # the route's start
+              -p, start_x:=-26.0, -p, start_y:=-24.0, -p, start_heading:=0.7853982]  # the route's start
 
   policy:
     <<: *ros

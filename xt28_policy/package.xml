@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>xt28_sim</exec_depend>
   <exec_depend>xt28_msgs_py</exec_depend>
+  <exec_depend>xt28_waypoints</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

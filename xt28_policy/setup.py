@@ -21,6 +21,7 @@ setup(
     entry_points={
         "console_scripts": [
             "xt28-demo = xt28_policy.demo:main",
+            "xt28-bringup = xt28_policy.bringup:main",
             "xt28-train = xt28_policy.train:main",
             "xt28-evaluate = xt28_policy.evaluate:main",
             "policy_node = xt28_policy.policy_node:main",

@@ -12,7 +12,6 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>xt28_sim</exec_depend>
   <exec_depend>xt28_msgs_py</exec_depend>
-  <exec_depend>xt28_policy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -21,7 +21,6 @@ setup(
     entry_points={
         "console_scripts": [
             "waypoint_node = xt28_waypoints.waypoint_node:main",
-            "xt28-bringup = xt28_waypoints.bringup:main",
         ],
     },
 )

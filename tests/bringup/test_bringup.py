@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from xt28_waypoints.bringup import BringupConfig, main, run_in_process, run_processes
+from xt28_policy.bringup import BringupConfig, main, run_in_process, run_processes
 from xt28_waypoints.route import routes_dir
 
 ROUTE = routes_dir() / "lesson1_straight.yaml"

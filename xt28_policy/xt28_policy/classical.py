@@ -2,15 +2,27 @@
 
 * Steering: pure pursuit along the line through the target with its heading
   (so that the vehicle arrives aligned), both articulation joints at the same
-  angle, the angle from the pursuit curvature.
-* Speed: a P controller on the forward speed with a slope feed-forward, equal
-  torque per side, split between inner and outer wheels by the turn radius
-  (an electronic differential).
-* Suspension: levelling from roll and pitch, as an integrator on the piston
-  positions the vehicle observes.
+  angle, the angle from the pursuit curvature.  Obstacle avoidance from the
+  local height map: the map is detrended (least-squares plane), cells that stand
+  out (higher than :attr:`ClassicalConfig.obstacle_height_m` above the plane)
+  *and* are steep (a step to a neighbour steeper than ``obstacle_slope``) are
+  obstacles; when the corridor along the pursuit arc holds one, the clear arc of
+  curvature closest to it is taken instead.  A smooth 1 m bump is not an obstacle.
+* Speed: a P controller on the forward speed with a feed-forward against the
+  ground's slope along the heading (fitted to the height map; it brakes
+  downhill), a cap on the torque, a slower speed when no arc is clear; torque
+  split by the turn radius (an electronic differential), drive torque cut on
+  wheels that spin (traction control), braking torque cut on wheels that lock
+  (anti-lock, down to ``abs_floor``).  A missed target (behind us) is driven
+  past at creep speed: the vehicle cannot reverse.
+* Suspension: levelling of roll, as an integrator on the piston positions the
+  vehicle observes, pulled towards a raised ride height.  Tried and dropped:
+  levelling pitch as well (on an 18 deg slope it unloads wheels and cost a
+  third of the return), load equalisation and a load-proportional torque split
+  (the per-step wheel loads are too noisy for a memoryless controller).
 
 It implements the actor interface (``__call__(obs) -> action``), so the same
-code runs in the Gymnasium env, the evaluation and the ROS policy node.
+code runs in the Gymnasium env, the evaluation, the experiments and the ROS policy node.
 """
 
 from __future__ import annotations
@@ -22,11 +34,16 @@ import numpy as np
 
 from xt28_sim import constants as C
 from xt28_sim import observation as O
+from xt28_sim import sensors
 
 _LEFT = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
 _FRONT = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
 #: distance between the articulation joints' pivot and the axles [m]: the pursuit's wheelbase
 _HALF_BASE_M = C.AXLE_X_M["front"] - C.ARTICULATION_X_M["articulation_front"]
+#: the tightest curvature two equal articulation angles at their limit give [1/m]
+_KAPPA_MAX = math.tan(0.5 * C.ARTICULATION_LIMIT_RAD) / _HALF_BASE_M
+_HM_X, _HM_Y = np.meshgrid(sensors.HEIGHTMAP_X_M, sensors.HEIGHTMAP_Y_M, indexing="ij")  # (30, 20) [m]
+_PLANE_PINV = np.linalg.pinv(np.column_stack([_HM_X.ravel(), _HM_Y.ravel(), np.ones(_HM_X.size)]))
 
 
 @dataclass(frozen=True)
@@ -37,31 +54,116 @@ class ClassicalConfig:
         cruise_speed_mps: speed far from the target (below the 0.8 m/s reward limit).
         approach_gain_per_s: desired speed = gain * distance near the target [1/s].
         min_speed_mps: creep speed on the last metres.
+        blocked_speed_mps: speed when no arc ahead is clear of obstacles.
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
+        torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward.
         lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).
-        level_gain: piston change per control step per radian of roll or pitch (normalised stroke).
+        level_gain: piston change per control step per radian of roll (normalised stroke).
+        pitch_level_gain: the same per radian of pitch.
         ride_height: the mean piston position levelling is pulled towards (normalised, 0 = mid stroke).
         ride_gain: how strongly, per control step.
+        slip_limit: wheel spin (negative slip) beyond which a wheel's drive torque is cut.
+        traction_min_speed_mps: no torque cut below this forward speed (slip is ill-conditioned there).
+        abs_floor: the least fraction of its braking torque a locking wheel keeps (1: no anti-lock).
+        obstacle_height_m: height above the height map's plane that makes a steep cell an obstacle [m].
+        obstacle_slope: height step to a neighbouring cell per metre that makes a high cell an obstacle [-].
+        corridor_half_width_m: half width of the swept corridor checked for obstacles [m].
+        avoid_range_m: (near, far) arc length checked ahead [m]; avoid_min_distance_m: no avoidance closer to
+            the target than this [m].
+        n_arcs: candidate curvatures between the articulation limits.
     """
 
-    cruise_speed_mps: float = 0.78
+    cruise_speed_mps: float = 0.76
     approach_gain_per_s: float = 0.5
     min_speed_mps: float = 0.2
-    speed_gain: float = 1.2
+    blocked_speed_mps: float = 0.3
+    speed_gain: float = 2.0
+    torque_limit: float = 0.6
     lookahead_min_m: float = 6.0
     lookahead_fraction: float = 0.2
     level_gain: float = 0.6
+    pitch_level_gain: float = 0.0
     ride_height: float = 0.3
     ride_gain: float = 0.1
+    slip_limit: float = 0.15
+    traction_min_speed_mps: float = 0.3
+    abs_floor: float = 0.4
+    obstacle_height_m: float = 0.5
+    obstacle_slope: float = 0.7
+    corridor_half_width_m: float = 1.9
+    avoid_range_m: tuple[float, float] = (0.0, 7.25)
+    avoid_min_distance_m: float = 4.0
+    n_arcs: int = 21
+
+
+def _arc_reach(cfg: ClassicalConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate curvatures (n,) [1/m] and, per candidate, the arc length (n, 30, 20) [m] at which its
+    corridor first covers each height-map cell (inf: never within ``avoid_range_m``)."""
+    kappas = np.linspace(-_KAPPA_MAX, _KAPPA_MAX, cfg.n_arcs)
+    s = np.arange(cfg.avoid_range_m[0], cfg.avoid_range_m[1] + 1e-9, 0.25)
+    reach = np.full((cfg.n_arcs, *_HM_X.shape), np.inf)
+    for k, kap in enumerate(kappas):
+        if abs(kap) < 1e-6:
+            px, py = s, np.zeros_like(s)
+        else:
+            px, py = np.sin(kap * s) / kap, (1.0 - np.cos(kap * s)) / kap
+        inside = (_HM_X[..., None] - px) ** 2 + (_HM_Y[..., None] - py) ** 2 < cfg.corridor_half_width_m**2
+        first = np.argmax(inside, axis=-1)
+        reach[k] = np.where(inside.any(axis=-1), s[first], np.inf)
+    return kappas, reach
+
+
+def _heights_m(heightmap01: np.ndarray) -> np.ndarray:
+    return (np.asarray(heightmap01, dtype=float).reshape(_HM_X.shape) * 2.0 - 1.0) * sensors.HEIGHTMAP_RANGE_M
+
+
+def ground_plane(heightmap01: np.ndarray) -> np.ndarray:
+    """Least-squares plane of the (scaled, [0, 1]) height map: (dh/dx forward, dh/dy left, offset [m])."""
+    return _PLANE_PINV @ _heights_m(heightmap01).ravel()
+
+
+def obstacle_cells(heightmap01: np.ndarray, cfg: ClassicalConfig) -> np.ndarray:
+    """(30, 20) bool: cells of the (scaled, [0, 1]) height map that are obstacles (high above its plane, steep)."""
+    h = _heights_m(heightmap01)
+    a, b, c = ground_plane(heightmap01)
+    high = h - (a * _HM_X + b * _HM_Y + c) > cfg.obstacle_height_m
+    step = np.zeros_like(h)
+    dx, dy = np.abs(np.diff(h, axis=0)), np.abs(np.diff(h, axis=1))
+    step[1:] = np.maximum(step[1:], dx)
+    step[:-1] = np.maximum(step[:-1], dx)
+    step[:, 1:] = np.maximum(step[:, 1:], dy)
+    step[:, :-1] = np.maximum(step[:, :-1], dy)
+    return high & (step > cfg.obstacle_slope * sensors.HEIGHTMAP_CELL_M)
 
 
 class ClassicalController:
-    """Pure pursuit + speed control + levelling; ``controller(obs) -> (14,) action in [-1, 1]``."""
+    """Pure pursuit with obstacle avoidance + speed control + levelling; ``controller(obs) -> (14,) action``."""
 
     name = "classical (pure pursuit + speed P + levelling)"
 
     def __init__(self, config: ClassicalConfig = ClassicalConfig()):
         self.config = config
+        self._kappas, self._reach = _arc_reach(config)
+
+    def steer(self, curvature: float, heightmap01: np.ndarray, distance_m: float) -> tuple[float, bool]:
+        """The curvature to drive: ``curvature`` if its corridor is clear, else the closest clear one,
+        else (blocked) the one that runs longest before it meets an obstacle.
+
+        Returns (curvature [1/m], blocked: no candidate is clear).
+        """
+        if distance_m < self.config.avoid_min_distance_m:
+            return curvature, False
+        obstacles = obstacle_cells(heightmap01, self.config)
+        if not obstacles.any():
+            return curvature, False
+        first_hit = np.where(obstacles, self._reach, np.inf).min(axis=(1, 2))  # (n,) [m]
+        nearest = int(np.argmin(np.abs(self._kappas - curvature)))
+        if np.isinf(first_hit[nearest]):
+            return curvature, False
+        clear = np.flatnonzero(np.isinf(first_hit))
+        if clear.size == 0:
+            return float(self._kappas[int(np.argmax(first_hit))]), True
+        return float(self._kappas[clear[np.argmin(np.abs(self._kappas[clear] - curvature))]]), False
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)
@@ -75,30 +177,46 @@ class ClassicalController:
         roll, pitch = (float(a) for a in f["roll_pitch"])
         d = math.hypot(tx, ty)
 
-        # --- steering: pure pursuit along the line through the target with its heading;
-        # the look-ahead point is ahead of our projection on that line, never past the target
+        # --- steering: pure pursuit along the line through the target with its heading; the
+        # look-ahead point is ahead of our projection on that line and may lie beyond the target,
+        # so that the vehicle settles on the line and arrives aligned with the target heading
         hx, hy = math.cos(psi), math.sin(psi)
         along = -(tx * hx + ty * hy)  # our position on the line, < 0 before the target
-        ahead = min(along + max(cfg.lookahead_min_m, cfg.lookahead_fraction * d), 0.0)
+        ahead = along + max(cfg.lookahead_min_m, cfg.lookahead_fraction * d)
         cx, cy = tx + ahead * hx, ty + ahead * hy
         look2 = max(cx * cx + cy * cy, 1e-6)
-        curvature = 2.0 * cy / look2  # pure pursuit: kappa = 2 y / L^2
+        curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
         # two equal articulation angles g give a radius R = b cot(g / 2) ... solve for g
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
         art = np.clip(gamma / C.ARTICULATION_LIMIT_RAD, -1.0, 1.0)
 
-        # --- speed: P on forward speed + feed-forward against the slope, electronic differential
+        # --- speed: P on forward speed + feed-forward against the slope (brakes downhill)
         v_des = max(cfg.min_speed_mps, min(cfg.cruise_speed_mps, cfg.approach_gain_per_s * d))
-        if cx < 0:  # target behind: stop
-            v_des = 0.0
-        slope_ff = -math.sin(pitch) * (C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / C.N_WHEELS)
-        torque = cfg.speed_gain * (v_des - v_fwd) + slope_ff / C.WHEEL_TORQUE_LIMIT_NM
+        if blocked:
+            v_des = min(v_des, cfg.blocked_speed_mps)
+        if tx < 0:  # target missed (behind us, we cannot reverse): creep on past it rather than stall
+            v_des = cfg.min_speed_mps
+        # the ground's slope along our heading from the height map (the chassis pitch also holds
+        # the suspension's pose)
+        grade = float(ground_plane(f["heightmap"])[0])
+        slope_ff = grade / math.sqrt(1.0 + grade * grade) * (
+            C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / C.N_WHEELS)
+        torque = float(np.clip(cfg.speed_gain * (v_des - v_fwd), -cfg.torque_limit, cfg.torque_limit))
+        torque += slope_ff / C.WHEEL_TORQUE_LIMIT_NM
+        # electronic differential, traction control
         split = np.clip(curvature * 0.5 * C.TRACK_WIDTH_M, -0.5, 0.5)
-        wheels = np.clip(torque * (1.0 - split * _LEFT), -1.0, 1.0)
+        # traction control cuts the drive torque of a spinning wheel (slip < 0), never the braking
+        # (cutting it downhill lets the vehicle run away), nor near standstill (slip is ill-conditioned)
+        grip = np.clip(1.0 - (-f["slip"] - cfg.slip_limit) / cfg.slip_limit, 0.2, 1.0)
+        if torque < 0.0:  # braking: an anti-lock cut, milder
+            grip = np.clip(1.0 - (f["slip"] - cfg.slip_limit) / cfg.slip_limit, cfg.abs_floor, 1.0)
+        if abs(v_fwd) < cfg.traction_min_speed_mps:
+            grip[:] = 1.0
+        wheels = np.clip(torque * (1.0 - split * _LEFT) * grip, -1.0, 1.0)
 
-        # --- levelling: integrate roll and pitch into the piston targets, pulled gently
-        # towards a raised ride height (ground clearance) so that levelling never sits the frame down
-        piston = f["piston"] + cfg.level_gain * (-roll * _LEFT + pitch * _FRONT)
+        # --- suspension: integrate roll and pitch into the piston targets, pulled gently towards a
+        # raised ride height (ground clearance) so that levelling never sits the frame down
+        piston = f["piston"] + (-cfg.level_gain * roll * _LEFT + cfg.pitch_level_gain * pitch * _FRONT)
         piston += cfg.ride_gain * (cfg.ride_height - piston)
         piston = np.clip(piston, -1.0, 1.0)
 

@@ -1,0 +1,114 @@
+"""The parts of the experiment suite: statistics, seeds, terrains, the route's target switch, figures, the baseline."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from xt28_policy.classical import ClassicalController, obstacle_cells
+from xt28_policy.experiments import common, figures, slopes
+from xt28_policy.experiments.common import EpisodeResult, ExperimentError
+from xt28_sim import observation as O
+from xt28_sim import sensors
+from xt28_sim.episode import Pose2D
+
+START, TARGET = Pose2D(0.0, 0.0, 0.0), Pose2D(20.0, 0.0, 0.0)
+
+
+def _make_result(**overrides) -> EpisodeResult:
+    n = 5
+    fields = dict(case="c", index=0, seed=1, start=START, target=TARGET, reason="target_reached",
+                  normalised_return=0.5, episode_return=100.0, max_return=200.0, steps=n, roll_deg_mean=1.0,
+                  roll_deg_max=2.0, speed_max_mps=0.7, slip_max=np.zeros(6), slip_mean=np.zeros(6),
+                  xy=np.column_stack([np.linspace(0, 20, n + 1), np.zeros(n + 1)]),
+                  cum_norm=np.linspace(0, 0.5, n + 1), value=None, terms=np.zeros((n, 3)))
+    fields.update(overrides)
+    return EpisodeResult(**fields)
+
+
+def test_success_and_statistics_from_reasons():
+    rs = [_make_result(reason="target_reached", normalised_return=0.6),
+          _make_result(reason="chassis_contact", normalised_return=0.2),
+          _make_result(reason="target_reached", normalised_return=0.7),
+          _make_result(reason="time_limit", normalised_return=0.5)]
+    assert common.success_pct(rs) == "50.0 % (2/4)"
+    assert common.fmt_pm(r.normalised_return for r in rs) == "0.50 ± 0.19"  # population std of .6 .2 .7 .5
+    assert common.reasons(rs) == {"target_reached": 2, "chassis_contact": 1, "time_limit": 1}
+
+
+def test_seeds_are_stable_and_distinct():
+    assert common.episode_seed(0, "18deg", 3) == common.episode_seed(0, "18deg", 3)
+    seeds = {common.episode_seed(0, c, k) for c in ("18deg", "27deg") for k in range(40)}
+    assert len(seeds) == 80
+
+
+def test_ring_set_has_equally_spaced_headings_and_20m_targets():
+    eps = slopes.ring_set(0, "x", 40)
+    assert [round(e.start.heading, 6) for e in eps] == [round(2 * math.pi * k / 40, 6) for k in range(40)]
+    for e in eps:
+        assert max(abs(e.start.x), abs(e.start.y)) <= 1.0
+        assert math.hypot(e.target.x - e.start.x, e.target.y - e.start.y) == pytest.approx(20.0)
+        bearing = math.atan2(e.target.y - e.start.y, e.target.x - e.start.x)
+        assert abs(math.remainder(bearing - e.start.heading, 2 * math.pi)) <= slopes.RING_PHI_MAX_RAD + 1e-9
+    # the same poses on every terrain (only the case label and reset seeds differ)
+    other = slopes.ring_set(0, "y", 40)
+    assert [e.target for e in eps] == [e.target for e in other]
+
+
+def test_unknown_terrain_key_names_it():
+    with pytest.raises(ExperimentError, match="martian:1"):
+        common.build_terrain("martian:1")
+    with pytest.raises(ExperimentError, match="shipped:nowhere"):
+        common.build_terrain("shipped:nowhere")
+
+
+def test_paths_figure_with_and_without_the_critic(tmp_path):
+    terrain = common.build_terrain("plane:5")
+    plain = [_make_result(), _make_result(reason="time_limit")]
+    figures.paths_figure(tmp_path / "a.png", terrain, plain, "t")
+    valued = [_make_result(value=np.linspace(10, 0, 6)) for _ in range(2)]
+    figures.paths_figure(tmp_path / "b.png", terrain, valued, "t")
+    assert (tmp_path / "a.png").stat().st_size > 1000
+    assert (tmp_path / "b.png").stat().st_size > (tmp_path / "a.png").stat().st_size  # two panels
+
+
+def _heightmap01(h_m: np.ndarray) -> np.ndarray:
+    return np.asarray(sensors.scale_heightmap(h_m))
+
+
+def _grid() -> tuple[np.ndarray, np.ndarray]:
+    return np.meshgrid(sensors.HEIGHTMAP_X_M, sensors.HEIGHTMAP_Y_M, indexing="ij")
+
+
+def test_classical_sees_a_boulder_but_not_a_smooth_bump_or_a_slope():
+    X, Y = _grid()
+    cfg = ClassicalController().config
+    boulder = np.where((X - 4) ** 2 + Y**2 < 1.2**2, 1.2 * np.sqrt(np.clip(1 - ((X - 4) ** 2 + Y**2) / 1.44, 0, 1)), 0)
+    assert obstacle_cells(_heightmap01(boulder), cfg).any()
+    bump = np.exp(-0.5 * ((X - 4) ** 2 + Y**2) / 2.0**2)
+    assert not obstacle_cells(_heightmap01(bump), cfg).any()
+    slope = math.tan(math.radians(18)) * X
+    assert not obstacle_cells(_heightmap01(slope), cfg).any()
+
+
+def test_classical_steers_around_a_boulder_straight_ahead():
+    ctl = ClassicalController()
+    X, Y = _grid()
+    boulder = np.where((X - 6.5) ** 2 + (Y - 0.3) ** 2 < 1.0, 1.3, 0.0)  # seen at the map's far edge
+    kappa, blocked = ctl.steer(0.0, _heightmap01(boulder), 15.0)
+    assert not blocked and abs(kappa) > 0.02
+    assert ctl.steer(0.0, _heightmap01(np.zeros_like(X)), 15.0) == (0.0, False)
+
+
+def test_classical_keeps_the_actor_interface():
+    ctl = ClassicalController()
+    obs = np.zeros(O.OBS_SIZE, dtype=np.float32)
+    obs[0] = 1.0  # target 20 m ahead
+    obs[O.SLICES["heightmap"]] = 0.5
+    a = ctl(obs)
+    assert a.shape == (14,) and a.dtype == np.float32 and np.all(np.abs(a) <= 1)
+    assert a[8:].min() > 0  # drives forward
+    assert ctl(np.stack([obs, obs])).shape == (2, 14)
+    assert ctl.name.startswith("classical")

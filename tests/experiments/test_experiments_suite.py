@@ -1,0 +1,161 @@
+"""The experiment suite in --quick mode: every experiment runs, writes its table and figures, numbers from episodes.
+
+One module-scoped quick run of all six experiments with the classical controller
+(one worker, tiny episode counts, short episodes) feeds most tests; the
+determinism test reruns the cheapest experiment twice, once with two workers.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from xt28_policy.experiments import cli
+from xt28_policy.experiments.report import generate
+from xt28_policy.experiments.runner import EXPERIMENTS
+
+FIGURES = {
+    "bump": ["bump_snapshots.png", "bump_slip.png"],
+    "slopes": ["slopes_topview.png"],
+    "boulders": ["boulders_paths.png"],
+    "rough": ["rough_paths.png"],
+    "route": ["route.png"],
+    "domain": ["domain_return.png", "domain_reward_terms.png"],
+}
+
+
+def _read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _summary(root: Path, name: str) -> dict:
+    return json.loads((root / name / "classical" / "summary.json").read_text())
+
+
+def _metric(summary: dict, key: str) -> str:
+    return next(m["value"] for m in summary["metrics"] if m["key"] == key)
+
+
+@pytest.fixture(scope="module")
+def quick_all(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("results")
+    rc = cli.main(["all", "--actor", "classical", "--quick", "--workers", "1", "--seed", "0", "--out", str(out)])
+    assert rc == 0
+    return out
+
+
+def test_every_experiment_writes_its_table_figures_and_summary(quick_all):
+    for name in EXPERIMENTS:
+        folder = quick_all / name / "classical"
+        s = _summary(quick_all, name)
+        assert s["quick"] and s["seed"] == 0 and s["metrics"], name
+        assert (folder / "table.md").read_text().count("\n|") >= 2, name
+        for fig in FIGURES[name]:
+            assert (folder / fig).stat().st_size > 1000, (name, fig)
+        assert s["command"].startswith(f"xt28-experiments run {name} --actor classical")
+    assert json.loads((quick_all / "suite.json").read_text())["wall_s"] > 0
+
+
+@pytest.mark.parametrize("name", ["boulders", "rough"])
+def test_success_and_reasons_are_counted_from_the_episodes(quick_all, name):
+    rows = _read_csv(quick_all / name / "classical" / "episodes.csv")
+    assert len(rows) == 2
+    n_ok = sum(r["reason"] == "target_reached" for r in rows)
+    assert _metric(_summary(quick_all, name), "success").endswith(f"({n_ok}/2)")
+    for reason in {r["reason"] for r in rows}:
+        assert f"{reason} {sum(r['reason'] == reason for r in rows)}" in _metric(_summary(quick_all, name), "reasons")
+
+
+def test_slopes_cover_both_planes_with_equally_spaced_headings(quick_all):
+    rows = _read_csv(quick_all / "slopes" / "classical" / "episodes.csv")
+    assert sorted({r["case"] for r in rows}) == ["18deg", "27deg"]
+    headings = sorted({round(float(r["start_heading"]), 4) for r in rows})
+    assert headings == [0.0, 3.1416]  # 2 pi k / 2
+    for r in rows:  # targets 20 m from the start
+        d = ((float(r["target_x"]) - float(r["start_x"])) ** 2 + (float(r["target_y"]) - float(r["start_y"])) ** 2)
+        assert abs(d**0.5 - 20.0) < 1e-2
+
+
+def test_route_legs_and_domain_cases_come_from_what_ran(quick_all):
+    legs = _read_csv(quick_all / "route" / "classical" / "legs.csv")
+    reached = sum(int(r["reached"]) for r in legs)
+    assert _metric(_summary(quick_all, "route"), "reached") == f"{reached} / 2"
+    cases = _read_csv(quick_all / "domain" / "classical" / "cases.csv")
+    assert [(float(c["mu"]), float(c["load_kg"])) for c in cases] == [(0.3, 0.0), (0.7, 0.0), (0.3, 1e4), (0.7, 1e4)]
+    episodes = _read_csv(quick_all / "domain" / "classical" / "episodes.csv")
+    for c in cases:
+        label = f"mu{float(c['mu']):.1f}_load{float(c['load_kg']):.0f}"
+        rets = [float(e["normalised_return"]) for e in episodes if e["case"] == label]
+        assert abs(sum(rets) / len(rets) - float(c["return_mean"])) < 1e-3
+
+
+def test_bump_slip_per_wheel_table(quick_all):
+    rows = _read_csv(quick_all / "bump" / "classical" / "slip_per_wheel.csv")
+    assert len(rows) == 6
+    top = max(float(r["slip_max_pct"]) for r in rows)
+    assert abs(float(_metric(_summary(quick_all, "bump"), "slip_max").rstrip(" %")) - top) < 0.01
+
+
+def test_report_puts_paper_policy_and_baseline_side_by_side(quick_all, tmp_path):
+    out = generate(quick_all, tmp_path / "RESULTS.md")
+    text = out.read_text()
+    for name, exp in EXPERIMENTS.items():
+        assert exp.title in text, name
+    assert "| metric | paper | trained policy | classical baseline |" in text
+    assert "92.5 %" in text and "0.60 ± 0.12" in text  # paper values
+    assert "xt28-experiments run slopes --actor classical --seed 0 --quick" in text
+    assert "/slopes/classical/slopes_topview.png)" in text
+    assert str(quick_all) not in text and str(Path.cwd()) not in text  # no absolute paths of this machine
+
+
+def test_same_seed_same_table_any_workers(tmp_path):
+    tables = []
+    for k, workers in enumerate((1, 2)):
+        out = tmp_path / f"r{k}"
+        assert cli.main(["run", "slopes", "--actor", "classical", "--quick", "--workers", str(workers),
+                         "--seed", "5", "--out", str(out)]) == 0
+        folder = out / "slopes" / "classical"
+        tables.append(((folder / "table.md").read_text(), (folder / "episodes.csv").read_text()))
+    assert tables[0] == tables[1]
+
+
+def test_unknown_experiment_exits_non_zero_naming_it():
+    proc = subprocess.run([sys.executable, "-m", "xt28_policy.experiments.cli", "run", "nope", "--quick"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "unknown experiment 'nope'" in proc.stderr and "slopes" in proc.stderr
+
+
+def test_policy_file_of_the_wrong_format_is_refused(tmp_path, capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    bad.with_suffix(".json").write_text(json.dumps({"format": "something-else"}))
+    rc = cli.main(["run", "slopes", "--actor", str(bad), "--quick", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "bad.json" in err and "xt28-actor" in err
+
+
+def test_missing_actor_file_is_refused(tmp_path, capsys):
+    rc = cli.main(["run", "slopes", "--actor", str(tmp_path / "none.pt"), "--quick", "--out", str(tmp_path / "r")])
+    assert rc == 2
+    assert "none.pt" in capsys.readouterr().err
+
+
+def test_missing_terrain_is_refused(tmp_path, capsys):
+    rc = cli.main(["run", "rough", "--actor", "classical", "--quick", "--terrain", "no_such_patch",
+                   "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "no_such_patch" in err
+
+
+def test_report_without_results_is_refused(tmp_path, capsys):
+    assert cli.main(["report", "--results", str(tmp_path / "empty"), "--out", str(tmp_path / "R.md")]) == 2
+    assert "empty" in capsys.readouterr().err

@@ -1,0 +1,40 @@
+"""Fixtures of the policy tests: one small SB3 PPO on a single in-process env (no subprocesses), torch on 1 thread.
+
+The tests keep CPU use modest (other work shares the 2 cores): one thread, small
+horizons and minibatches through config overrides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+torch.set_num_threads(1)
+
+#: tiny PPO settings for tests (the paper's are the defaults)
+SMALL = dict(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
+
+
+def make_obs(n: int, seed: int = 0) -> np.ndarray:
+    """(n, 634) float32 plausible observations: small proprioceptive values, height map in [0, 1]."""
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(0.0, 0.3, (n, 634)).astype(np.float32)
+    obs[:, 34:] = rng.uniform(0.3, 0.7, (n, 600))
+    return obs
+
+
+@pytest.fixture(scope="session")
+def small_model():
+    """A freshly initialised PPO (paper network, tiny horizon) on one lesson-1 env, trained one update."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.config import PPOConfig
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    model = make_ppo(venv, PPOConfig().replace(**SMALL), lesson=1, seed=0)
+    model.learn(64)
+    yield model
+    venv.close()

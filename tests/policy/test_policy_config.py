@@ -1,0 +1,53 @@
+"""The config's defaults are the paper's [SPEC section 7]; overrides are checked."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from xt28_policy.config import PPOConfig, RunConfig, config_from_dict
+from xt28_policy.errors import PolicyConfigError, Xt28PolicyError
+
+#: SPEC section 7, as written there
+SPEC_7 = dict(
+    n_envs=10, n_steps=1280, batch_size=800, n_epochs=10, gamma=0.99, gae_lambda=0.95, clip_range=0.2,
+    clip_range_vf=0.2, vf_coef=0.5, ent_coef=0.01, learning_rates=(2.5e-4, 1e-4, 1e-4, 1e-5),
+    cnn_channels=(16, 32), cnn_kernel=3, cnn_features=64, pi_layers=(128, 128), vf_layers=(128, 128),
+)
+
+
+def test_defaults_equal_spec_section_7():
+    cfg = PPOConfig()
+    assert {k: getattr(cfg, k) for k in SPEC_7} == SPEC_7
+    assert [cfg.learning_rate(L) for L in (1, 2, 3, 4)] == [2.5e-4, 1e-4, 1e-4, 1e-5]
+    run = RunConfig()
+    assert (run.eval_every_steps, run.eval_episodes) == (25_000, 20)
+
+
+def test_config_is_frozen_and_documented():
+    cfg = PPOConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.n_steps = 3
+    for cls in (PPOConfig, RunConfig):
+        for f in dataclasses.fields(cls):
+            assert f"{f.name}:" in cls.__doc__, f"{cls.__name__}.{f.name} has no docstring entry"
+
+
+def test_replace_and_round_trip():
+    cfg = PPOConfig().replace(n_steps=64, batch_size=32)
+    assert (cfg.n_steps, cfg.batch_size, cfg.n_epochs) == (64, 32, 10)
+    assert config_from_dict(PPOConfig, cfg.to_dict()) == cfg
+
+
+@pytest.mark.parametrize("bad", [dict(n_stepz=3), dict(n_steps=0), dict(learning_rates=(1e-4,)),
+                                 dict(head_activation="sigmoid")])
+def test_bad_overrides_name_the_field(bad):
+    with pytest.raises(PolicyConfigError, match=next(iter(bad)).rstrip("z")) as e:
+        PPOConfig().replace(**bad)
+    assert isinstance(e.value, Xt28PolicyError)
+
+
+def test_learning_rate_of_unknown_lesson():
+    with pytest.raises(PolicyConfigError, match="lesson must be one of"):
+        PPOConfig().learning_rate(5)

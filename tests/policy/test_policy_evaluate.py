@@ -1,0 +1,50 @@
+"""Evaluation: deterministic episodes on the held-out terrain, the summary and the files of xt28-evaluate."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from xt28_policy.envs import MAX_TRAIN_ENVS, eval_terrain_seed
+from xt28_policy.errors import PolicyConfigError
+from xt28_policy.evaluate import Episode, LessonResult, evaluate_spec, format_table, main
+
+
+def _result() -> LessonResult:
+    eps = (Episode(0, "target_reached", 0.6, 200, True), Episode(1, "time_limit", 0.2, 400, False),
+           Episode(2, "time_limit", 0.1, 400, False), Episode(3, "roll_limit", -0.1, 50, False))
+    return LessonResult(1, 10_001, eps)
+
+
+def test_summary_hand_worked():
+    r = _result()
+    assert r.success_rate == 0.25
+    assert r.return_mean == pytest.approx(0.2)
+    assert r.return_std == pytest.approx(np.std([0.6, 0.2, 0.1, -0.1]))
+    assert r.reasons == {"time_limit": 2, "target_reached": 1, "roll_limit": 1}
+    assert "| 1 | 4 | 25 % | 0.200 ±" in format_table("x", [r])
+
+
+def test_eval_terrain_is_kept_apart():
+    assert eval_terrain_seed(1) == 10_001 and eval_terrain_seed(4) == 10_004
+    assert eval_terrain_seed(1) >= MAX_TRAIN_ENVS
+    with pytest.raises(PolicyConfigError, match="eval terrain seed base"):
+        eval_terrain_seed(1, base=5)
+
+
+def test_classical_episode_is_deterministic():
+    a, b = (evaluate_spec("classical", 1, n_episodes=1) for _ in range(2))
+    assert a.episodes == b.episodes and a.terrain_seed == 10_001
+
+
+def test_cli_writes_json_csv_md(tmp_path, capsys):
+    assert main(["classical", "--lessons", "1", "--episodes", "1", "--out", str(tmp_path)]) == 0
+    assert "| lesson |" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "evaluation.json").read_text())["lessons"][0]
+    assert summary["lesson"] == 1 and summary["n_episodes"] == 1 and len(summary["episodes"]) == 1
+    rows = list(csv.DictReader(open(tmp_path / "evaluation.csv")))
+    assert rows[0]["seed"] == "0" and rows[0]["reason"] == summary["episodes"][0]["reason"]
+    assert (tmp_path / "evaluation.md").read_text().startswith("Actor: classical")

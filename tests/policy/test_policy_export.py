@@ -1,0 +1,133 @@
+"""Export round trip: the exported actor equals SB3's deterministic policy; bad files fail clearly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import make_obs
+
+from xt28_policy.actor import Actor, load_actor
+from xt28_policy.config import PPOConfig
+from xt28_policy.errors import ExportError, LayoutVersionError, Xt28PolicyError
+from xt28_policy.export import NETWORK_KEYS, load_exported, save_exported
+from xt28_sim.observation import LAYOUT_VERSION
+
+
+def _export(model, tmp_path, name="actor"):
+    network = {k: getattr(PPOConfig(), k) for k in NETWORK_KEYS}
+    return save_exported(tmp_path / f"{name}.pt", model.policy.state_dict(), network,
+                         dict(lesson=1, num_timesteps=int(model.num_timesteps)))
+
+
+def test_model_has_the_paper_network(small_model):
+    policy = small_model.policy
+    assert policy.share_features_extractor
+    assert policy.features_extractor.features_dim == 64 + 34
+    conv = [m for m in policy.features_extractor.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size) for c in conv] == [(16, (3, 3)), (32, (3, 3))]
+    assert policy.action_net.out_features == 14 and policy.value_net.out_features == 1
+    assert [m.out_features for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] == [128, 128]
+    assert [m.out_features for m in policy.mlp_extractor.value_net if isinstance(m, torch.nn.Linear)] == [128, 128]
+    assert policy.log_std.shape == (14,)  # state-independent sigma
+
+
+def test_exported_actor_equals_deterministic_policy(small_model, tmp_path):
+    actor = load_exported(_export(small_model, tmp_path))
+    assert isinstance(actor, Actor)
+    obs = make_obs(32)
+    obs[0, :34] *= 20  # drive some actions into the clip
+    expected, _ = small_model.predict(obs, deterministic=True)
+    got = actor(obs)
+    assert got.shape == (32, 14) and got.dtype == np.float32
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    single = actor(obs[3])
+    assert single.shape == (14,)
+    np.testing.assert_allclose(single, expected[3], atol=1e-5)
+    assert np.all(np.abs(got) <= 1.0)
+
+
+def test_exported_value_equals_critic(small_model, tmp_path):
+    actor = load_exported(_export(small_model, tmp_path))
+    obs = make_obs(8, seed=1)
+    with torch.no_grad():
+        expected = small_model.policy.predict_values(torch.as_tensor(obs)).numpy()[:, 0]
+    np.testing.assert_allclose(actor.value(obs), expected, atol=1e-5)
+    assert isinstance(actor.value(obs[0]), float)
+
+
+def test_metadata_and_load_actor(small_model, tmp_path):
+    path = _export(small_model, tmp_path)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert (meta["layout_version"], meta["obs_size"], meta["action_size"]) == (LAYOUT_VERSION, 634, 14)
+    assert meta["weights"] == "actor.pt" and len(meta["action_order"]) == 14
+    actor = load_actor(path.with_suffix(".json"))  # the .json path works as well
+    assert actor(make_obs(1)[0]).shape == (14,)
+
+
+def test_loading_needs_no_unpickling(small_model, tmp_path):
+    state = torch.load(_export(small_model, tmp_path), weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in state.values())
+
+
+def test_wrong_layout_version_names_file_and_versions(small_model, tmp_path):
+    path = _export(small_model, tmp_path)
+    meta_path = path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    meta["layout_version"] = LAYOUT_VERSION + 41
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(LayoutVersionError) as e:
+        load_exported(path)
+    msg = str(e.value)
+    assert str(meta_path) in msg
+    assert f"version {LAYOUT_VERSION + 41}" in msg and f"expects version {LAYOUT_VERSION}" in msg
+    assert isinstance(e.value, Xt28PolicyError)
+
+
+def test_missing_and_corrupt_files(small_model, tmp_path):
+    with pytest.raises(ExportError, match="not found"):
+        load_exported(tmp_path / "nothing.pt")
+    path = _export(small_model, tmp_path)
+    path.write_bytes(b"not a torch file")
+    with pytest.raises(ExportError, match="do not load"):
+        load_exported(path)
+
+
+def test_bad_observation_shape(small_model, tmp_path):
+    actor = load_exported(_export(small_model, tmp_path))
+    with pytest.raises(ExportError, match=r"\(634,\) or \(n, 634\)"):
+        actor(np.zeros(633, dtype=np.float32))
+
+
+def test_export_module_does_not_import_sb3():
+    import subprocess
+    import sys
+
+    code = ("import sys; import xt28_policy.export, xt28_policy.actor; "
+            "bad = [m for m in sys.modules if m.startswith(('stable_baselines3', 'xt28_policy.train', "
+            "'xt28_policy.model', 'xt28_policy.callbacks'))]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd="/")
+
+
+def test_bfloat16_updates_keep_float32_rollouts_and_export(tmp_path):
+    """update_dtype="bfloat16" changes only the update's CNN; predict and the export stay float32 and equal."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    venv = DummyVecEnv([lambda: make_env(1, 1)])
+    try:
+        model = make_ppo(venv, PPOConfig(update_dtype="bfloat16").replace(n_steps=64, batch_size=64, n_epochs=1))
+        assert model.policy.features_extractor.update_bfloat16
+        model.learn(64)
+        obs = make_obs(8)
+        model.policy.set_training_mode(True)
+        with torch.no_grad():
+            assert model.policy.extract_features(torch.as_tensor(obs)).dtype == torch.float32
+        np.testing.assert_allclose(load_exported(_export(model, tmp_path))(obs),
+                                   model.predict(obs, deterministic=True)[0], atol=1e-5)
+    finally:
+        venv.close()

@@ -1,0 +1,184 @@
+"""The training callback: evaluation every N steps, best policy per lesson, checkpoints, metrics, publishing.
+
+It acts at the start of each rollout (just after a PPO update), so each
+checkpoint and evaluation sees a freshly updated policy, and at the end of the lesson.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from xt28_policy import curriculum as K
+from xt28_policy.config import PPOConfig, RunConfig
+from xt28_policy.envs import eval_terrain_seed, make_env
+from xt28_policy.evaluate import LessonResult, run_episodes
+from xt28_policy.export import NETWORK_KEYS, save_exported
+from xt28_policy.report import append_metrics, publish
+
+
+class CurriculumCallback(BaseCallback):
+    """Evaluate, checkpoint and keep the best policy of one lesson of a run.
+
+    Args:
+        run_dir: the run directory (layout in :mod:`xt28_policy.curriculum`).
+        state: the curriculum state at the start of this session's lesson.
+        ppo, run: the configs (written into exports).
+        n_envs: training environments.
+        publish_dir: folder the best policy and metrics are copied to after each evaluation (None: not copied).
+    """
+
+    def __init__(self, run_dir: Path, state: K.CurriculumState, ppo: PPOConfig, run: RunConfig, n_envs: int,
+                 publish_dir: Path | None = None):
+        super().__init__()
+        self.run_dir, self.state, self.ppo, self.run, self.n_envs = Path(run_dir), state, ppo, run, n_envs
+        self.publish_dir = publish_dir
+        self.lesson = state.lesson
+        self.dir = K.lesson_dir(self.run_dir, self.lesson)
+        (self.dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        self._eval_env = None
+        self._session_t0 = time.monotonic()
+        self._wall0 = state.train_wall_s
+        self._last_ckpt = -1
+
+    # ----------------------------------------------------------- bookkeeping
+    def wall_s(self) -> float:
+        """Training wall time of all sessions of this run so far [s]."""
+        return self._wall0 + time.monotonic() - self._session_t0
+
+    def _save_state(self) -> None:
+        self.state = self.state.with_(train_wall_s=self.wall_s())
+        K.save_state(self.run_dir, self.state)
+
+    def _on_training_start(self) -> None:
+        self._t_start = self.model.num_timesteps
+        self._last_ckpt = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        t = self.model.num_timesteps
+        if t - self.state.last_eval_timesteps >= self.run.eval_every_steps:
+            self.evaluate()
+        if t - self._last_ckpt >= self.run.checkpoint_every_steps:
+            self.checkpoint()
+
+    def _on_training_end(self) -> None:
+        t = self.model.num_timesteps
+        if t > self.state.last_eval_timesteps:
+            self.evaluate()
+        self.checkpoint()
+        self.model.save(self.dir / "final.zip")
+        if self._eval_env is not None:
+            self._eval_env.close()
+            self._eval_env = None
+
+    def checkpoint(self) -> Path:
+        t = self.model.num_timesteps
+        path = K.checkpoint_path(self.run_dir, self.lesson, t)
+        tmp = path.with_name(f".{path.stem}.tmp.zip")
+        self.model.save(tmp)
+        os.replace(tmp, path)
+        K.prune_checkpoints(self.run_dir, self.lesson, self.run.keep_checkpoints)
+        self._last_ckpt = t
+        self._save_state()
+        return path
+
+    # ------------------------------------------------------------ evaluation
+    def _actor(self, obs: np.ndarray) -> np.ndarray:
+        return self.model.predict(obs, deterministic=True)[0]
+
+    def evaluate(self) -> LessonResult:
+        """20 deterministic episodes on the lesson's held-out terrain; keeps best.zip; appends metrics.csv."""
+        t0 = time.monotonic()
+        ts = eval_terrain_seed(self.lesson, self.run.eval_terrain_seed_base)
+        if self._eval_env is None:
+            self._eval_env = make_env(self.lesson, ts, eval_patch=True)
+        result = LessonResult(self.lesson, ts, tuple(run_episodes(self._actor, self._eval_env,
+                                                                  range(self.run.eval_episodes))))
+        t = self.model.num_timesteps
+        summary = result.summary()
+        summary.update(timesteps=t, lesson_timesteps=t - self.state.lesson_start_timesteps)
+        prev = self.state.best.get(str(self.lesson))
+        is_best = prev is None or K.score(summary) > K.score(prev)
+        if is_best:
+            self._save_best(summary)
+        self.state = self.state.with_(last_eval_timesteps=t)
+        self._save_state()
+        buf = list(self.model.ep_info_buffer)
+        train_nr = [e["normalised_return"] for e in buf if "normalised_return" in e]
+        elapsed = max(time.monotonic() - self._session_t0, 1e-9)
+        rate = (t - self._t_start) / elapsed
+        row = dict(lesson=self.lesson, timesteps=t, lesson_timesteps=summary["lesson_timesteps"],
+                   train_wall_s=f"{self.wall_s():.1f}", steps_per_s=f"{rate:.1f}",
+                   success_rate=f"{result.success_rate:.4f}", normalised_return_mean=f"{result.return_mean:.4f}",
+                   normalised_return_std=f"{result.return_std:.4f}", mean_steps=f"{summary['mean_steps']:.1f}",
+                   reasons=";".join(f"{k}:{v}" for k, v in result.reasons.items()),
+                   train_success_rate=_mean(self.model.ep_success_buffer),
+                   train_normalised_return_mean=_mean(train_nr),
+                   train_episode_return_mean=_mean([e["r"] for e in buf]), is_best=int(is_best))
+        append_metrics(self.run_dir / "metrics.csv", row)
+        for key in ("success_rate", "normalised_return_mean", "normalised_return_std", "mean_steps"):
+            self.logger.record(f"eval/{key}", float(summary[key]))
+        if self.publish_dir is not None:
+            publish(self.run_dir, self.publish_dir)
+        left = self.state.lesson_end_timesteps - t
+        eta = f"{left / rate / 3600:.2f} h" if rate > 0 else "?"
+        print(f"[eval] lesson {self.lesson} step {t}: success {100 * result.success_rate:.0f} %, "
+              f"return {result.return_mean:.3f} ± {result.return_std:.3f}, ends {result.reasons}"
+              f"{' (new best)' if is_best else ''}; {rate:.0f} steps/s, lesson ETA {eta}, "
+              f"eval took {time.monotonic() - t0:.1f} s", flush=True)
+        return result
+
+    def _save_best(self, summary: dict) -> None:
+        t = summary["timesteps"]
+        tmp = self.dir / ".best.tmp.zip"
+        self.model.save(tmp)
+        os.replace(tmp, self.dir / "best.zip")
+        network = {k: getattr(self.ppo, k) for k in NETWORK_KEYS}
+        short = {k: v for k, v in summary.items() if k != "episodes"}
+        save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(
+            lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
+            cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short))
+        (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
+        best = dict(self.state.best)
+        best[str(self.lesson)] = {k: short[k] for k in ("timesteps", "success_rate", "normalised_return_mean")}
+        self.state = self.state.with_(best=best)
+
+
+def _mean(values) -> str:
+    values = list(values)
+    return f"{float(np.mean(values)):.4f}" if values and not math.isnan(float(np.mean(values))) else ""
+
+
+class TorchThreadsCallback(BaseCallback):
+    """One torch thread while collecting rollouts, ``update_threads`` for the PPO update.
+
+    During rollouts the env processes need the cores and the policy sees a batch of
+    ``n_envs`` observations: torch's thread pool then costs more than it gains
+    (measured on 2 cores: 1 ms per forward with one thread, 40 ms with two).
+    """
+
+    def __init__(self, update_threads: int):
+        super().__init__()
+        self.update_threads = update_threads
+
+    def _on_rollout_start(self) -> None:
+        import torch
+
+        torch.set_num_threads(1)
+
+    def _on_rollout_end(self) -> None:
+        import torch
+
+        torch.set_num_threads(self.update_threads)
+
+    def _on_step(self) -> bool:
+        return True

@@ -1,0 +1,147 @@
+"""Hyperparameters of the paper [P IV-A, V; SPEC section 7] and the run schedule, as frozen dataclasses.
+
+Our reading of "horizon 1280": SB3's ``n_steps`` is counted *per environment*, so
+one rollout is ``n_steps * n_envs`` = 1280 x 10 = 12 800 control steps, cut into
+minibatches of 800 (16 per epoch, 10 epochs).  With fewer environments (the CLI's
+``--n-envs``) the horizon per environment stays 1280; SB3 then takes a last,
+smaller minibatch when ``n_steps * n_envs`` is not a multiple of 800.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from xt28_policy.errors import PolicyConfigError, require
+
+LESSONS = (1, 2, 3, 4)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO and network of SPEC section 7 (defaults = the paper).
+
+    Attributes:
+        n_envs: parallel environments, each on its own terrain (the paper: 10).
+        n_steps: horizon per environment per rollout [control steps] (SB3 ``n_steps``).
+        batch_size: minibatch size [samples].
+        n_epochs: passes over each rollout.
+        gamma: discount factor per control step (1/12 s).
+        gae_lambda: GAE lambda.
+        clip_range: PPO clip of the policy ratio.
+        clip_range_vf: clip of the value update around the old value (the paper clips both).
+        vf_coef: value loss coefficient.
+        ent_coef: entropy bonus coefficient.
+        max_grad_norm: gradient norm clip (the paper is silent; SB3's default).
+        learning_rates: Adam step size per lesson 1..4.
+        log_std_init: initial log sigma of the state-independent diagonal Gaussian.
+        cnn_channels: filters of the two 3x3 convolutions over the (1, 30, 20) height map.
+        cnn_kernel: convolution kernel size [cells].
+        cnn_features: width of the FC layer after the convolutions (ReLU).
+        pi_layers: hidden widths of the actor head (after concatenation with the 34 other values).
+        vf_layers: hidden widths of the critic head.
+        head_activation: activation of the head layers ("tanh", SB3's default, or "relu").
+        ortho_init: SB3's orthogonal initialisation.
+        update_dtype: precision of the height-map CNN during PPO updates: "float32" (the paper's) or
+            "bfloat16" (CPU autocast of the convolutions and FC 64 only, ~3x faster on CPUs with AVX-512 BF16;
+            the heads, log-probabilities, losses and weights stay float32; rollouts, evaluation and the
+            exported actor always run in float32).
+    """
+
+    n_envs: int = 10
+    n_steps: int = 1280
+    batch_size: int = 800
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    clip_range_vf: float = 0.2
+    vf_coef: float = 0.5
+    ent_coef: float = 0.01
+    max_grad_norm: float = 0.5
+    learning_rates: tuple[float, float, float, float] = (2.5e-4, 1e-4, 1e-4, 1e-5)
+    log_std_init: float = 0.0
+    cnn_channels: tuple[int, int] = (16, 32)
+    cnn_kernel: int = 3
+    cnn_features: int = 64
+    pi_layers: tuple[int, ...] = (128, 128)
+    vf_layers: tuple[int, ...] = (128, 128)
+    head_activation: str = "tanh"
+    ortho_init: bool = True
+    update_dtype: str = "float32"
+
+    def __post_init__(self):
+        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "cnn_kernel", "cnn_features"):
+            v = getattr(self, name)
+            require(isinstance(v, int) and v > 0, PolicyConfigError, f"{name} must be a positive int, got {v!r}")
+        require(len(self.learning_rates) == len(LESSONS) and all(lr > 0 for lr in self.learning_rates),
+                PolicyConfigError, f"learning_rates must be 4 positive step sizes (lessons 1-4), "
+                f"got {self.learning_rates!r}")
+        require(self.update_dtype in ("float32", "bfloat16"), PolicyConfigError,
+                f"update_dtype must be 'float32' or 'bfloat16', got {self.update_dtype!r}")
+        require(self.head_activation in ("tanh", "relu"), PolicyConfigError,
+                f"head_activation must be 'tanh' or 'relu', got {self.head_activation!r}")
+
+    def learning_rate(self, lesson: int) -> float:
+        """Adam step size of a lesson (1-4)."""
+        require(lesson in LESSONS, PolicyConfigError, f"lesson must be one of {LESSONS}, got {lesson!r}")
+        return self.learning_rates[lesson - 1]
+
+    def replace(self, **overrides) -> PPOConfig:
+        """A copy with some fields changed (unknown names raise)."""
+        return _replace(self, overrides)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Schedule of a training run (evaluation, checkpoints, seeds).
+
+    Attributes:
+        steps_per_lesson: training budget of each lesson [control steps].
+        eval_every_steps: deterministic evaluation period [control steps] (the paper: 25 k).
+        eval_episodes: episodes per evaluation, seeds 0..n-1 (the paper: 20).
+        eval_terrain_seed_base: the evaluation terrain of lesson L has terrain_seed base + L,
+            kept apart from the training terrains (seeds 0..n_envs-1).
+        checkpoint_every_steps: checkpoint period [control steps].
+        keep_checkpoints: how many periodic checkpoints to keep per lesson (best.zip is always kept).
+        seed: seed of the policy initialisation and the episode seeds.
+        torch_threads: threads of the PPO update in the main process.
+    """
+
+    steps_per_lesson: int = 5_000_000
+    eval_every_steps: int = 25_000
+    eval_episodes: int = 20
+    eval_terrain_seed_base: int = 10_000
+    checkpoint_every_steps: int = 25_000
+    keep_checkpoints: int = 3
+    seed: int = 0
+    torch_threads: int = 2
+
+    def __post_init__(self):
+        for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
+                     "keep_checkpoints", "torch_threads"):
+            v = getattr(self, name)
+            require(isinstance(v, int) and v > 0, PolicyConfigError, f"{name} must be a positive int, got {v!r}")
+
+    def replace(self, **overrides) -> RunConfig:
+        return _replace(self, overrides)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _replace(cfg, overrides: dict):
+    names = {f.name for f in dataclasses.fields(cfg)}
+    unknown = sorted(set(overrides) - names)
+    require(not unknown, PolicyConfigError, f"unknown {type(cfg).__name__} fields {unknown}; known: {sorted(names)}")
+    return dataclasses.replace(cfg, **overrides)
+
+
+def config_from_dict(cls, data: dict):
+    """A config from its ``to_dict()`` (JSON turns tuples into lists; they are turned back)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in fields}
+    return cls(**kwargs)

@@ -1,0 +1,164 @@
+"""Deterministic evaluation of an actor per lesson: success rate, normalised return, episode-end reasons.
+
+    xt28-evaluate classical --lessons 1 2 --episodes 20 --workers 2 --out runs/eval_classical
+    xt28-evaluate xt28_policy/xt28_policy/data/policy/policy.pt --lessons 1
+
+Episodes use the lesson's evaluation terrain (``terrain_seed = 10 000 + lesson``, kept
+apart from training) and the fixed episode seeds ``0 .. n-1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from xt28_policy.envs import eval_terrain_seed, make_env
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One evaluation episode: its seed, end reason, normalised return and length [control steps]."""
+
+    seed: int
+    reason: str
+    normalised_return: float
+    steps: int
+    success: bool
+
+
+@dataclass(frozen=True)
+class LessonResult:
+    """Evaluation of one lesson."""
+
+    lesson: int
+    terrain_seed: int
+    episodes: tuple[Episode, ...] = field(repr=False)
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean([e.success for e in self.episodes]))
+
+    @property
+    def return_mean(self) -> float:
+        return float(np.mean([e.normalised_return for e in self.episodes]))
+
+    @property
+    def return_std(self) -> float:
+        return float(np.std([e.normalised_return for e in self.episodes]))
+
+    @property
+    def reasons(self) -> dict[str, int]:
+        return dict(Counter(e.reason for e in self.episodes).most_common())
+
+    def summary(self) -> dict:
+        """JSON-ready summary with the episodes."""
+        return dict(lesson=self.lesson, terrain_seed=self.terrain_seed, n_episodes=len(self.episodes),
+                    success_rate=self.success_rate, normalised_return_mean=self.return_mean,
+                    normalised_return_std=self.return_std,
+                    mean_steps=float(np.mean([e.steps for e in self.episodes])),
+                    reasons=self.reasons, episodes=[asdict(e) for e in self.episodes])
+
+
+def run_episodes(actor, env, seeds) -> list[Episode]:
+    """Roll the actor out deterministically in ``env``, one episode per seed."""
+    out = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        while True:
+            obs, _, terminated, truncated, info = env.step(np.asarray(actor(obs), dtype=np.float32).reshape(-1))
+            if terminated or truncated:
+                break
+        out.append(Episode(int(seed), info["reason"], float(info["normalised_return"]), int(info["episode_steps"]),
+                           bool(info["is_success"])))
+    return out
+
+
+def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int]) -> list[Episode]:
+    import torch
+
+    from xt28_policy.actor import load_actor
+
+    torch.set_num_threads(1)
+    env = make_env(lesson, terrain_seed, eval_patch=True)
+    try:
+        return run_episodes(load_actor(spec), env, seeds)
+    finally:
+        env.close()
+
+
+def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int = 1, seed_base: int = 10_000
+                  ) -> LessonResult:
+    """Evaluate an actor spec ("classical" or an exported file) on a lesson, episodes split over processes."""
+    ts = eval_terrain_seed(lesson, seed_base)
+    seeds = list(range(n_episodes))
+    if workers <= 1:
+        episodes = _worker(spec, lesson, ts, seeds)
+    else:
+        chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+        with ProcessPoolExecutor(len(chunks), mp_context=get_context("forkserver")) as pool:
+            parts = pool.map(_worker, [spec] * len(chunks), [lesson] * len(chunks), [ts] * len(chunks), chunks)
+            episodes = sorted((e for p in parts for e in p), key=lambda e: e.seed)
+    return LessonResult(lesson, ts, tuple(episodes))
+
+
+def format_table(name: str, results: list[LessonResult]) -> str:
+    """A markdown table of the results."""
+    lines = [f"Actor: {name}", "",
+             "| lesson | episodes | success | normalised return | episode ends |", "|---|---|---|---|---|"]
+    for r in results:
+        reasons = ", ".join(f"{k} {v}" for k, v in r.reasons.items())
+        lines.append(f"| {r.lesson} | {len(r.episodes)} | {100 * r.success_rate:.0f} % | "
+                     f"{r.return_mean:.3f} ± {r.return_std:.3f} | {reasons} |")
+    return "\n".join(lines)
+
+
+def write_results(out_dir: Path, name: str, results: list[LessonResult]) -> None:
+    """``evaluation.json`` (summaries + episodes), ``evaluation.csv`` (one row per episode), ``evaluation.md``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "evaluation.json").write_text(json.dumps(
+        {"actor": name, "lessons": [r.summary() for r in results]}, indent=1))
+    with open(out_dir / "evaluation.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["lesson", "seed", "reason", "normalised_return", "steps", "success"])
+        for r in results:
+            for e in r.episodes:
+                w.writerow([r.lesson, e.seed, e.reason, f"{e.normalised_return:.6f}", e.steps, int(e.success)])
+    (out_dir / "evaluation.md").write_text(format_table(name, results) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="xt28-evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("actor", help='"classical" or the path of an exported actor (.pt or its .json)')
+    p.add_argument("--lessons", type=int, nargs="+", default=[1], choices=[1, 2, 3, 4])
+    p.add_argument("--episodes", type=int, default=20, help="episodes per lesson (seeds 0..n-1)")
+    p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel")
+    p.add_argument("--out", type=Path, default=None, help="folder for evaluation.json/.csv/.md")
+    a = p.parse_args(argv)
+    from xt28_policy.actor import load_actor
+
+    name = load_actor(a.actor).name
+    results = []
+    for lesson in a.lessons:
+        results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers))
+        r = results[-1]
+        print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
+              f"± {r.return_std:.3f}", flush=True)
+    print(format_table(name, results))
+    if a.out is not None:
+        write_results(a.out, name, results)
+        print(f"wrote {a.out}/evaluation.json, evaluation.csv, evaluation.md")
+    return 0 if all(math.isfinite(r.return_mean) for r in results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,60 @@
+"""The contract between the runner and an experiment module: its context in, its metrics and files out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from xt28_policy.experiments.common import EpisodeResult
+
+
+@dataclass(frozen=True)
+class Context:
+    """What an experiment run is given.
+
+    Attributes:
+        actor_spec: ``"classical"`` or the path of an exported actor.
+        quick: few episodes and cases, short episodes (tests, development).
+        workers: processes running episodes in parallel.
+        seed: the run seed every start, target and reset seed derives from.
+        out_dir: folder of this experiment and actor (figures and CSVs go there).
+        terrain: a shipped terrain name replacing the experiment's scanned one (None: its own).
+    """
+
+    actor_spec: str
+    quick: bool
+    workers: int
+    seed: int
+    out_dir: Path
+    terrain: str | None = None
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One row of an experiment's table: a key, what it measures, the value measured, and the paper's value."""
+
+    key: str
+    label: str
+    value: str
+    paper: str = "—"
+
+
+@dataclass
+class Outcome:
+    """What an experiment returns to the runner.
+
+    Attributes:
+        metrics: the table rows, in order.
+        episodes: every episode run (written to ``episodes.csv``).
+        tables: extra CSV tables, name -> rows (dicts with the same keys).
+        figures: file names (in ``out_dir``) of the figures written.
+        notes: setup details worth a line in the report.
+        n_episodes: episodes (or route legs) run, when not ``len(episodes)``.
+    """
+
+    metrics: list[Metric]
+    episodes: list[EpisodeResult] = field(default_factory=list)
+    tables: dict[str, list[dict]] = field(default_factory=dict)
+    figures: list[str] = field(default_factory=list)
+    notes: str = ""
+    n_episodes: int | None = None

@@ -1,0 +1,147 @@
+"""``xt28-experiments``: run the paper's experiments, all of them, or write the report.
+
+    xt28-experiments run NAME [--actor classical|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
+    xt28-experiments all [--actor classical|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
+    xt28-experiments report [--results DIR] [--out docs/RESULTS.md]
+    xt28-experiments list
+
+NAME: bump, slopes, boulders, rough, route, domain.  ``all`` without --actor runs the
+classical baseline and, when one is exported in xt28_policy/data/policy, the trained policy.
+Exit status: 0 done, 2 bad input (unknown experiment, bad actor file, missing terrain).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from xt28_policy.errors import Xt28PolicyError
+from xt28_policy.experiments import report
+from xt28_policy.experiments.runner import (
+    DEFAULT_OUT,
+    EXPERIMENTS,
+    describe_actor,
+    display_path,
+    find_policy,
+    run_experiment,
+)
+from xt28_sim.errors import Xt28SimError
+
+PROG = "xt28-experiments"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for cmd in ("run", "all"):
+        s = sub.add_parser(cmd, help="run one experiment" if cmd == "run" else "run every experiment")
+        if cmd == "run":
+            s.add_argument("name", help=f"one of {', '.join(EXPERIMENTS)}")
+        s.add_argument("--actor", default=None,
+                       help='"classical" or the path of an exported actor (.pt/.json); default: classical'
+                            + (" (+ the exported policy when present)" if cmd == "all" else ""))
+        s.add_argument("--quick", action="store_true", help="few episodes and cases, short episodes")
+        s.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: cores)")
+        s.add_argument("--seed", type=int, default=0, help="run seed (starts, targets, reset seeds)")
+        s.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results folder (default docs/results)")
+        s.add_argument("--terrain", default=None, help="shipped terrain replacing rough/route/domain's own")
+    r = sub.add_parser("report", help="write docs/RESULTS.md from the results")
+    r.add_argument("--results", type=Path, default=DEFAULT_OUT)
+    r.add_argument("--out", type=Path, default=report.DEFAULT_REPORT)
+    sub.add_parser("list", help="list the experiments")
+    return p
+
+
+def _print_summary(s: dict) -> None:
+    print(f"== {s['experiment']}: {s['title']} — {s['actor']['name']} ({s['n_episodes']} episodes, "
+          f"{s['wall_s']:.0f} s)")
+    for m in s["metrics"]:
+        print(f"   {m['label']}: {m['value']}   [paper: {m['paper']}]")
+    print(f"   figures: {', '.join(s['figures'])}; command: {s['command']}", flush=True)
+
+
+@contextmanager
+def _snapshot(spec: str):
+    """``spec`` itself for the classical controller; for an exported actor, a private copy of its two files,
+    so that a training run exporting a newer policy meanwhile cannot change the actor half-way."""
+    path = Path(spec)
+    if spec == "classical" or not path.with_suffix(".json").is_file() or not path.with_suffix(".pt").is_file():
+        yield spec  # (a missing or malformed file is reported by describe_actor, naming it)
+        return
+    with tempfile.TemporaryDirectory(prefix="xt28-actor-") as tmp:
+        for suffix in (".pt", ".json"):
+            shutil.copy2(path.with_suffix(suffix), Path(tmp) / path.with_suffix(suffix).name)
+        yield str(Path(tmp) / path.with_suffix(".pt").name)
+
+
+def _actors(arg: str | None, cmd: str) -> list[str]:
+    if arg is not None:
+        return [arg]
+    policy = find_policy() if cmd == "all" else None
+    return ["classical", *([str(policy)] if policy else [])]
+
+
+def _run(a: argparse.Namespace) -> int:
+    names = [a.name] if a.cmd == "run" else list(EXPERIMENTS)
+    if a.cmd == "run" and a.name not in EXPERIMENTS:
+        print(f"{PROG}: error: unknown experiment '{a.name}'; expected one of {', '.join(EXPERIMENTS)}",
+              file=sys.stderr)
+        return 2
+    if a.workers < 1:
+        print(f"{PROG}: error: --workers must be >= 1, got {a.workers}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    per_actor = {}
+    for spec in _actors(a.actor, a.cmd):
+        t_actor = time.perf_counter()
+        describe_actor(spec)  # a bad actor fails here, named as given
+        with _snapshot(spec) as frozen:
+            info = describe_actor(frozen)
+            info["spec"] = display_path(spec)
+            for name in names:
+                terrain = a.terrain if name in ("rough", "route", "domain") else None
+                _print_summary(run_experiment(name, frozen, a.quick, a.workers, a.seed, a.out, terrain, info, spec))
+        per_actor[info["spec"]] = round(time.perf_counter() - t_actor, 1)
+        print(f"{PROG}: {info['spec']}: {len(names)} experiment(s) in {per_actor[info['spec']] / 60:.1f} min",
+              flush=True)
+    wall = time.perf_counter() - t0
+    if a.cmd == "all":
+        cmd = " ".join([PROG, "all", *(["--actor", info["spec"]] if a.actor else []), *(["--quick"] if a.quick else []),
+                        "--workers", str(a.workers), "--seed", str(a.seed)])
+        a.out.mkdir(parents=True, exist_ok=True)
+        (a.out / report.SUITE_FILE).write_text(json.dumps({
+            "command": cmd, "wall_s": round(wall, 1), "wall_s_per_actor": per_actor, "cpus": os.cpu_count(),
+            "workers": a.workers,
+            "note": "shared with other work on the machine (a training run); wall time is not a clean benchmark",
+        }, indent=1) + "\n")
+    print(f"{PROG}: {len(names)} experiment(s) done in {wall:.0f} s wall time ({wall / 60:.1f} min) "
+          f"on {os.cpu_count()} cores, {a.workers} workers")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
+    try:
+        if a.cmd == "list":
+            for name, e in EXPERIMENTS.items():
+                print(f"{name:10s} {e.title} (paper Sec. {e.section})")
+            return 0
+        if a.cmd == "report":
+            out = report.generate(a.results, a.out)
+            print(f"wrote {out}")
+            return 0
+        return _run(a)
+    except (Xt28PolicyError, Xt28SimError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

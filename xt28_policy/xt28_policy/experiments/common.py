@@ -1,0 +1,303 @@
+"""What every experiment shares: environment specs, seeded episode specs, rollouts and the process pool.
+
+An experiment is a list of *groups*: one :class:`EnvSpec` (terrain, friction,
+load, episode length) and the :class:`EpisodeSpec` s run in it, each with an
+explicit start and target pose and its own reset seed.  Episodes are cut into
+tasks of :data:`CHUNK` consecutive episodes; each task builds a fresh env and
+runs its episodes in order.  PyBullet keeps a little state across resets (the
+contact solver's warm start), so an episode's numbers depend on what ran before
+it in the same env; with fixed chunks they depend on the seed only, never on
+``--workers`` or on which process ran which task.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from functools import lru_cache
+from multiprocessing import get_context
+
+import numpy as np
+
+from xt28_policy.errors import Xt28PolicyError
+from xt28_sim import episode as E
+
+CHUNK = 20  # episodes per task (one fresh env each); fixed so that results do not depend on --workers
+SLIP_MIN_SPEED_MPS = 0.2  # slip statistics leave out slower steps
+TRACE_TERMS = ("r_energy", "r_slip_par", "r_slip_perp")  # reward terms kept per step (domain figure)
+
+
+class ExperimentError(Xt28PolicyError, ValueError):
+    """An experiment name, option, terrain or actor given to the experiment suite is not usable."""
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """How to build the env of a group of episodes.
+
+    Attributes:
+        terrain: terrain key, see :func:`build_terrain` (``"plane:18"``, ``"bump:1"``,
+            ``"boulders:<seed>"``, ``"shipped:<name>"``).
+        friction: tyre-ground friction coefficient mu [-].
+        load_kg: static load on the bunk [kg].
+        max_steps: truncation [control steps].
+        lesson: the env's lesson preset (only its defaults matter: the terrain is given).
+        render: build the visual height field (rgb_array rendering).
+    """
+
+    terrain: str
+    friction: float = 0.7
+    load_kg: float = 0.0
+    max_steps: int = 500
+    lesson: int = 4
+    render: bool = False
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode: its case label, index within the case, reset seed, start and target poses (world frame)."""
+
+    case: str
+    index: int
+    seed: int
+    start: E.Pose2D
+    target: E.Pose2D
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode measured.
+
+    Attributes:
+        reason: episode-end reason (``xt28_sim.episode.END_REASONS``); success = ``target_reached``.
+        normalised_return: episode return / maximum return.
+        roll_deg_mean, roll_deg_max: mean and max |roll| over the steps [deg].
+        speed_max_mps: top speed of the reference frame [m/s].
+        slip_max, slip_mean: (6,) max and mean |longitudinal slip| per wheel [-], over the steps faster
+            than :data:`SLIP_MIN_SPEED_MPS` (all steps if none is).
+        xy: (n + 1, 2) reference-frame path [m] (the settled start first).
+        cum_norm: (n + 1,) cumulative reward / maximum return.
+        value: (n + 1,) the critic's estimate per observation, or None when the actor has no critic.
+        terms: (n, 3) the :data:`TRACE_TERMS` per step.
+    """
+
+    case: str
+    index: int
+    seed: int
+    start: E.Pose2D
+    target: E.Pose2D
+    reason: str
+    normalised_return: float
+    episode_return: float
+    max_return: float
+    steps: int
+    roll_deg_mean: float
+    roll_deg_max: float
+    speed_max_mps: float
+    slip_max: np.ndarray = field(repr=False)
+    slip_mean: np.ndarray = field(repr=False)
+    xy: np.ndarray = field(repr=False)
+    cum_norm: np.ndarray = field(repr=False)
+    value: np.ndarray | None = field(repr=False)
+    terms: np.ndarray = field(repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.reason == E.TARGET_REACHED
+
+    def row(self) -> dict:
+        """One CSV row (scalars only)."""
+        return {
+            "case": self.case, "index": self.index, "seed": self.seed,
+            "start_x": f"{self.start.x:.3f}", "start_y": f"{self.start.y:.3f}",
+            "start_heading": f"{self.start.heading:.4f}", "target_x": f"{self.target.x:.3f}",
+            "target_y": f"{self.target.y:.3f}", "target_heading": f"{self.target.heading:.4f}",
+            "reason": self.reason, "success": int(self.success),
+            "normalised_return": f"{self.normalised_return:.5f}", "steps": self.steps,
+            "roll_deg_mean": f"{self.roll_deg_mean:.3f}", "roll_deg_max": f"{self.roll_deg_max:.3f}",
+            "speed_max_mps": f"{self.speed_max_mps:.3f}",
+            "slip_max": f"{float(np.max(self.slip_max)):.5f}", "slip_mean": f"{float(np.mean(self.slip_mean)):.5f}",
+        }
+
+
+def episode_seed(seed: int, case: str, index: int) -> int:
+    """A reset seed from the run seed, the case label and the episode index (stable across runs and machines)."""
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(case.encode()), int(index)]).generate_state(1)[0])
+
+
+def case_rng(seed: int, label: str) -> np.random.Generator:
+    """A generator for drawing a case's start/target poses, from the run seed and a label."""
+    return np.random.default_rng([int(seed), zlib.crc32(label.encode())])
+
+
+# ---------------------------------------------------------------------------- terrains
+def boulder_terrain(seed: int):
+    """Level Perlin ground (lesson 1) with boulders fixed in it, as in lessons 2-3 [P VI-B].
+
+    Boulders fill the annulus 5-17 m around the centre, where the 20 m episodes
+    from the centre drive: 8 impassable ones (lesson 3's group), 12 of lesson 2's
+    sizes and 12 small ones; the start box and the target ring stay clear.
+    """
+    from xt28_sim.lessons import IMPASSABLE, SMALL, get_lesson
+    from xt28_sim.terrain import BOULDER_HEIGHT_RANGE_M, BOULDER_SIZE_RANGE_M, sample_boulder
+
+    rng = np.random.default_rng([int(seed), 7])
+    base = get_lesson(1).base_terrain(rng)
+    boulders = []
+    for count, sizes, heights in ((8, IMPASSABLE.size_range_m, IMPASSABLE.height_range_m),
+                                  (12, BOULDER_SIZE_RANGE_M, BOULDER_HEIGHT_RANGE_M),
+                                  (12, SMALL.size_range_m, SMALL.height_range_m)):
+        for _ in range(count):
+            r, a = math.sqrt(rng.uniform(5.0**2, 17.0**2)), rng.uniform(0.0, 2.0 * math.pi)
+            boulders.append(sample_boulder(rng, r * math.cos(a), r * math.sin(a), base, sizes, heights))
+    out = base.with_boulders(boulders)
+    out.name = f"boulders_{seed}"
+    return out
+
+
+@lru_cache(maxsize=4)
+def build_terrain(key: str):
+    """The terrain of a key (cached per process).
+
+    ``plane:<deg>`` an even plane rising towards +x; ``bump:<height m>`` flat with one
+    Gaussian bump at the origin; ``boulders:<seed>`` :func:`boulder_terrain`;
+    ``shipped:<name>`` a shipped scanned DEM (``xt28_sim.scan.shipped``).
+
+    Raises:
+        ExperimentError: the key is malformed or names a terrain that does not exist.
+    """
+    from xt28_sim.errors import Xt28SimError
+    from xt28_sim.terrain import gaussian_bump_terrain, plane_terrain
+
+    kind, _, arg = str(key).partition(":")
+    try:
+        if kind == "plane":
+            return plane_terrain(float(arg), 0.0)
+        if kind == "bump":
+            return gaussian_bump_terrain(float(arg))
+        if kind == "boulders":
+            return boulder_terrain(int(arg))
+        if kind == "shipped":
+            from xt28_sim.scan.shipped import load_shipped
+
+            return load_shipped(arg)
+    except (Xt28SimError, ValueError, OSError) as exc:
+        raise ExperimentError(f"terrain '{key}' cannot be built: {exc}") from exc
+    raise ExperimentError(
+        f"unknown terrain key '{key}'; expected plane:<deg>, bump:<m>, boulders:<seed> or shipped:<name>"
+    )
+
+
+def make_env(spec: EnvSpec):
+    """A fresh ``Xt28Env`` for ``spec``."""
+    from xt28_sim.env import Xt28Env
+
+    return Xt28Env(lesson=spec.lesson, terrain=build_terrain(spec.terrain), friction=spec.friction,
+                   load_kg=spec.load_kg, max_steps=spec.max_steps, render_mode="rgb_array" if spec.render else None)
+
+
+# ---------------------------------------------------------------------------- rollouts
+def rollout(env, actor, spec: EpisodeSpec, on_step=None) -> EpisodeResult:
+    """Run one episode of ``actor`` in ``env`` from ``spec``'s start to its target; ``on_step(env, info)`` per step."""
+    obs, info0 = env.reset(seed=spec.seed, options={"start": spec.start, "target": spec.target})
+    has_value = callable(getattr(actor, "value", None))
+    xy, cum, values, terms, roll, speed, slip = [env.snapshot.ref_xyz[:2].copy()], [0.0], [], [], [], [], []
+    if has_value:
+        values.append(float(actor.value(obs)))
+    total = 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(np.asarray(actor(obs), dtype=np.float32).reshape(-1))
+        total += reward
+        xy.append(env.snapshot.ref_xyz[:2].copy())
+        cum.append(total / env.max_return)
+        if has_value:
+            values.append(float(actor.value(obs)))
+        terms.append([info["reward_terms"][k] for k in TRACE_TERMS])
+        roll.append(abs(info["roll_rad"]))
+        speed.append(info["speed_mps"])
+        slip.append(np.abs(info["slip"]))
+        if on_step is not None:
+            on_step(env, info)
+        if terminated or truncated:
+            break
+    slip_a = np.asarray(slip)
+    moving = np.asarray(speed) > SLIP_MIN_SPEED_MPS
+    if moving.any():  # slip is ill-conditioned near standstill (its denominator is guarded there)
+        slip_a = slip_a[moving]
+    return EpisodeResult(
+        case=spec.case, index=spec.index, seed=spec.seed, start=spec.start, target=spec.target,
+        reason=info["reason"], normalised_return=float(info["normalised_return"]),
+        episode_return=float(info["episode_return"]), max_return=float(info["max_return"]),
+        steps=int(info["episode_steps"]), roll_deg_mean=float(np.degrees(np.mean(roll))),
+        roll_deg_max=float(np.degrees(np.max(roll))), speed_max_mps=float(np.max(speed)),
+        slip_max=slip_a.max(axis=0), slip_mean=slip_a.mean(axis=0), xy=np.asarray(xy), cum_norm=np.asarray(cum),
+        value=np.asarray(values) if has_value else None, terms=np.asarray(terms),
+    )
+
+
+_ACTORS: dict[str, object] = {}
+
+
+def actor_in_process(spec: str):
+    """The actor of ``spec`` loaded once per process (torch held to one thread)."""
+    if spec not in _ACTORS:
+        from xt28_policy.actor import load_actor
+
+        if spec != "classical":
+            import torch
+
+            torch.set_num_threads(1)
+        _ACTORS[spec] = load_actor(spec)
+    return _ACTORS[spec]
+
+
+def _task(actor_spec: str, env_spec: EnvSpec, episodes: list[EpisodeSpec]) -> list[EpisodeResult]:
+    actor = actor_in_process(actor_spec)
+    env = make_env(env_spec)
+    try:
+        return [rollout(env, actor, ep) for ep in episodes]
+    finally:
+        env.close()
+
+
+def run_groups(actor_spec: str, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int = 1
+               ) -> list[EpisodeResult]:
+    """Run every group's episodes (in tasks of :data:`CHUNK`, ``workers`` processes); results in input order."""
+    tasks = [(env_spec, eps[i:i + CHUNK]) for env_spec, eps in groups for i in range(0, len(eps), CHUNK)]
+    if workers <= 1 or len(tasks) <= 1:
+        parts = [_task(actor_spec, s, eps) for s, eps in tasks]
+    else:
+        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=get_context("forkserver")) as pool:
+            parts = list(pool.map(_task, [actor_spec] * len(tasks), [t[0] for t in tasks], [t[1] for t in tasks]))
+    return [r for part in parts for r in part]
+
+
+# ---------------------------------------------------------------------------- statistics
+def mean_std(values) -> tuple[float, float]:
+    """Mean and population standard deviation (nan, nan for no values)."""
+    a = np.asarray(list(values), dtype=float)
+    return (float(a.mean()), float(a.std())) if a.size else (math.nan, math.nan)
+
+
+def fmt_pm(values, digits: int = 2, scale: float = 1.0, unit: str = "") -> str:
+    """``"0.64 ± 0.09"`` of the values (times ``scale``), with an optional unit."""
+    m, s = mean_std(np.asarray(list(values), dtype=float) * scale)
+    return f"{m:.{digits}f} ± {s:.{digits}f}{unit}"
+
+
+def success_pct(results: list[EpisodeResult]) -> str:
+    """Success rate counted from the episode-end reasons, e.g. ``"92.5 % (37/40)"``."""
+    n_ok = sum(r.reason == E.TARGET_REACHED for r in results)
+    return f"{100.0 * n_ok / max(len(results), 1):.1f} % ({n_ok}/{len(results)})"
+
+
+def reasons(results: list[EpisodeResult]) -> dict[str, int]:
+    """Episode-end reason counts in ``END_REASONS`` order (zero counts left out)."""
+    counts = {k: sum(r.reason == k for r in results) for k in E.END_REASONS}
+    return {k: v for k, v in counts.items() if v}
+
+
+def fmt_reasons(results: list[EpisodeResult]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in reasons(results).items())

@@ -1,0 +1,73 @@
+"""Obstacle perception [P VI-B]: procedural boulders and the scanned patch with the densest large boulders.
+
+Both use the slopes' start/target set (:func:`xt28_policy.experiments.slopes.ring_set`).
+
+* ``boulders``: level Perlin ground (lesson 1) with 32 semi-ellipsoids fixed in the
+  terrain (8 impassable of lesson 3, 12 of lesson 2's sizes, 12 small), see
+  :func:`xt28_policy.experiments.common.boulder_terrain`.
+* ``rough``: our shipped ``rough_bcts_4`` patch (``load_shipped("rough")``), 70 m x 70 m.
+
+Figures as the paper's: paths coloured by normalised cumulative reward and,
+when the actor has a critic (``actor.value``), by its value estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from xt28_policy.experiments import figures as F
+from xt28_policy.experiments.base import Context, Metric, Outcome
+from xt28_policy.experiments.common import (
+    EnvSpec,
+    build_terrain,
+    fmt_pm,
+    fmt_reasons,
+    run_groups,
+    success_pct,
+)
+from xt28_policy.experiments.slopes import ring_set
+
+BOULDER_TERRAIN_SEED = 3
+ROUGH_TERRAIN = "rough_bcts_4"
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """Attributes: n_episodes: starts (equally spaced headings); max_steps: truncation [control steps]."""
+
+    n_episodes: int = 40
+    max_steps: int = 500
+
+
+FULL = ObstacleConfig()
+QUICK = ObstacleConfig(n_episodes=2, max_steps=30)
+
+
+def _run(ctx: Context, name: str, terrain_key: str, paper: dict[str, str], title: str) -> Outcome:
+    cfg = QUICK if ctx.quick else FULL
+    terrain = build_terrain(terrain_key)  # fails early, naming the terrain, when it does not exist
+    results = run_groups(ctx.actor_spec, [(EnvSpec(terrain_key, max_steps=cfg.max_steps),
+                                           ring_set(ctx.seed, name, cfg.n_episodes, terrain.centre_xy))], ctx.workers)
+    fig = f"{name}_paths.png"
+    F.paths_figure(ctx.out_dir / fig, terrain, results, title)
+    has_value = bool(results) and results[0].value is not None
+    metrics = [
+        Metric("success", "success", success_pct(results), paper["success"]),
+        Metric("return", "normalised return", fmt_pm(r.normalised_return for r in results), paper["return"]),
+        Metric("reasons", "episode ends", fmt_reasons(results), paper.get("reasons", "—")),
+        Metric("roll", "mean roll", fmt_pm((r.roll_deg_mean for r in results), unit="°")),
+    ]
+    note = (f"terrain `{terrain_key}`; {cfg.n_episodes} starts as in the slopes experiment; {cfg.max_steps} steps "
+            f"max; paths coloured by cumulative reward{' and by the critic' if has_value else ' (no critic)'}.")
+    return Outcome(metrics, results, figures=[fig], notes=note)
+
+
+def run_boulders(ctx: Context) -> Outcome:
+    return _run(ctx, "boulders", f"boulders:{BOULDER_TERRAIN_SEED}",
+                {"success": "90 %", "return": "0.62 ± 0.15", "reasons": "4 chassis contacts"}, "procedural boulders")
+
+
+def run_rough(ctx: Context) -> Outcome:
+    return _run(ctx, "rough", f"shipped:{ctx.terrain or ROUGH_TERRAIN}",
+                {"success": "70 %", "return": "0.48 ± 0.14", "reasons": "mostly chassis contacts"},
+                "scanned rough patch")

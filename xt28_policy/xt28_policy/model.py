@@ -1,0 +1,76 @@
+"""The SB3 side of the actor-critic: the shared features extractor and PPO built from :class:`PPOConfig`."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env import VecEnv
+
+from xt28_policy.config import PPOConfig
+from xt28_policy.networks import ACTIVATIONS, HeightmapFeatures
+
+
+class Xt28FeaturesExtractor(BaseFeaturesExtractor):
+    """SB3 wrapper of :class:`HeightmapFeatures`, shared by actor and critic: (n, 634) -> (n, 98) float32.
+
+    With ``update_bfloat16`` the CNN runs under CPU bfloat16 autocast while the module
+    is in training mode (SB3's PPO update only); its output is cast back to float32.
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, cnn_channels: tuple[int, int] = (16, 32),
+                 cnn_kernel: int = 3, cnn_features: int = 64, update_bfloat16: bool = False):
+        net = HeightmapFeatures(tuple(cnn_channels), cnn_kernel, cnn_features)
+        super().__init__(observation_space, net.features_dim)
+        self.net = net
+        self.update_bfloat16 = update_bfloat16
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        if self.update_bfloat16 and self.training:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return self.net(observations).float()
+        return self.net(observations)
+
+
+def policy_kwargs(cfg: PPOConfig) -> dict:
+    """``policy_kwargs`` of SB3's ``ActorCriticPolicy`` for the paper's network."""
+    return dict(
+        features_extractor_class=Xt28FeaturesExtractor,
+        features_extractor_kwargs=dict(cnn_channels=tuple(cfg.cnn_channels), cnn_kernel=cfg.cnn_kernel,
+                                       cnn_features=cfg.cnn_features,
+                                       update_bfloat16=cfg.update_dtype == "bfloat16"),
+        share_features_extractor=True,
+        net_arch=dict(pi=list(cfg.pi_layers), vf=list(cfg.vf_layers)),
+        activation_fn=ACTIVATIONS[cfg.head_activation],
+        log_std_init=cfg.log_std_init,
+        ortho_init=cfg.ortho_init,
+    )
+
+
+def make_ppo(env: VecEnv, cfg: PPOConfig, lesson: int = 1, seed: int | None = 0, tensorboard_log: str | None = None,
+             verbose: int = 0) -> PPO:
+    """A fresh PPO with the paper's hyperparameters and the lesson's step size."""
+    return PPO(
+        "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps, batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+        clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm,
+        policy_kwargs=policy_kwargs(cfg), seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
+    )
+
+
+def set_learning_rate(model: PPO, lr: float) -> None:
+    """Give a loaded model a lesson's constant step size (SB3 applies it to Adam at each update)."""
+    from stable_baselines3.common.utils import ConstantSchedule
+
+    model.learning_rate = lr
+    model.lr_schedule = ConstantSchedule(lr)
+    for group in model.policy.optimizer.param_groups:
+        group["lr"] = lr
+
+
+def set_update_dtype(model: PPO, update_dtype: str) -> None:
+    """Switch the CNN's precision in PPO updates ("float32" or "bfloat16"), e.g. for a resumed model."""
+    for extractor in {id(e): e for e in (model.policy.features_extractor, model.policy.pi_features_extractor,
+                                          model.policy.vf_features_extractor)}.values():
+        extractor.update_bfloat16 = update_dtype == "bfloat16"

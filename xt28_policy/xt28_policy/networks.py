@@ -1,0 +1,78 @@
+"""The actor-critic's torch modules [SPEC section 7], free of Stable-Baselines3.
+
+Both the SB3 model (:mod:`xt28_policy.model`) and the exported actor
+(:mod:`xt28_policy.export`) are built from these, so the parameter names match.
+
+    obs (n, 634) --> heightmap obs[:, 34:] as (n, 1, 30, 20) --> conv 16 3x3 --> ReLU
+                     --> conv 32 3x3 --> ReLU --> flatten --> FC 64 --> ReLU --+
+                 --> obs[:, :34] --------------------------------------------+--> features (n, 98)
+    features --> FC 128 --> FC 128 --> linear 14   (actor: action mean)
+    features --> FC 128 --> FC 128 --> linear 1    (critic: value)
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from xt28_sim.observation import N_PROPRIOCEPTIVE, OBS_SIZE
+from xt28_sim.sensors import HEIGHTMAP_SHAPE
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+class HeightmapFeatures(nn.Module):
+    """(n, 634) observations -> (n, cnn_features + 34) features: CNN over the height map, concatenated."""
+
+    def __init__(self, cnn_channels: tuple[int, int] = (16, 32), kernel: int = 3, cnn_features: int = 64):
+        super().__init__()
+        c1, c2 = cnn_channels
+        rows, cols = HEIGHTMAP_SHAPE
+        self.cnn = nn.Sequential(
+            nn.Conv2d(1, c1, kernel), nn.ReLU(), nn.Conv2d(c1, c2, kernel), nn.ReLU(), nn.Flatten(),
+        )
+        flat = c2 * (rows - 2 * (kernel - 1)) * (cols - 2 * (kernel - 1))
+        self.fc = nn.Sequential(nn.Linear(flat, cnn_features), nn.ReLU())
+        self.features_dim = cnn_features + N_PROPRIOCEPTIVE
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        hm = obs[:, N_PROPRIOCEPTIVE:OBS_SIZE].reshape(-1, 1, *HEIGHTMAP_SHAPE)
+        return torch.cat((self.fc(self.cnn(hm)), obs[:, :N_PROPRIOCEPTIVE]), dim=1)
+
+
+def mlp(in_dim: int, layers: tuple[int, ...], activation: str) -> nn.Sequential:
+    """Linear + activation per hidden width, as SB3's ``MlpExtractor`` builds it (same parameter names)."""
+    mods: list[nn.Module] = []
+    for width in layers:
+        mods += [nn.Linear(in_dim, width), ACTIVATIONS[activation]()]
+        in_dim = width
+    return nn.Sequential(*mods)
+
+
+class ActorCritic(nn.Module):
+    """The deterministic actor (mean of the Gaussian, clipped to [-1, 1]) and the critic.
+
+    Parameter names follow SB3's ``ActorCriticPolicy``: ``features_extractor.net.*``,
+    ``mlp_extractor.policy_net.*``, ``mlp_extractor.value_net.*``, ``action_net.*``, ``value_net.*``.
+    """
+
+    def __init__(self, n_actions: int, cnn_channels: tuple[int, int], cnn_kernel: int, cnn_features: int,
+                 pi_layers: tuple[int, ...], vf_layers: tuple[int, ...], head_activation: str):
+        super().__init__()
+        self.features_extractor = nn.Module()
+        self.features_extractor.net = HeightmapFeatures(tuple(cnn_channels), cnn_kernel, cnn_features)
+        dim = self.features_extractor.net.features_dim
+        self.mlp_extractor = nn.Module()
+        self.mlp_extractor.policy_net = mlp(dim, tuple(pi_layers), head_activation)
+        self.mlp_extractor.value_net = mlp(dim, tuple(vf_layers), head_activation)
+        self.action_net = nn.Linear(pi_layers[-1] if pi_layers else dim, n_actions)
+        self.value_net = nn.Linear(vf_layers[-1] if vf_layers else dim, 1)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """(n, 634) -> (n, 14) actions in [-1, 1]."""
+        mean = self.action_net(self.mlp_extractor.policy_net(self.features_extractor.net(obs)))
+        return torch.clamp(mean, -1.0, 1.0)
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """(n, 634) -> (n,) the critic's estimate of the discounted return."""
+        return self.value_net(self.mlp_extractor.value_net(self.features_extractor.net(obs)))[:, 0]
