@@ -42,8 +42,8 @@ def _check_recording(path: Path) -> Counter:
     # every state goes out on all six streams; the recorder may join (best-effort discovery) after the
     # very first one went out on some of them, never later
     states = [counts[t] for t in STATE_TOPICS]
-    assert max(states) - min(states) <= 1 and min(states) > 300
-    assert counts["/xt28/cmd"] > 300 and counts["/xt28/target"] >= 2 and counts["/xt28/route/progress"] >= 2
+    assert max(states) - min(states) <= 1 and min(states) > 200  # (the route takes 250-550 steps)
+    assert counts["/xt28/cmd"] > 200 and counts["/xt28/target"] >= 2 and counts["/xt28/route/progress"] >= 2
     return counts
 
 
