@@ -328,16 +328,15 @@ class Vehicle:
             -C.ARTICULATION_MAX_SPEED_RADPS, C.ARTICULATION_MAX_SPEED_RADPS,
         )
         theta = q[2:8]
-        lever = S.lever_arm(theta)
+        length, lever = S.piston_length(theta), S.lever_arm(theta)
         piston_speed = np.clip(
-            C.PISTON_GAIN_PER_S * (self._piston_target - S.piston_length(theta)),
-            -C.PISTON_MAX_SPEED_MPS, C.PISTON_MAX_SPEED_MPS,
+            C.PISTON_GAIN_PER_S * (self._piston_target - length), -C.PISTON_MAX_SPEED_MPS, C.PISTON_MAX_SPEED_MPS
         )
-        speeds = np.concatenate((art_speed, piston_speed / lever))
-        limits = np.concatenate(([C.ARTICULATION_TORQUE_LIMIT_NM] * 2, C.ACTUATOR_FORCE_LIMIT_N * np.abs(lever)))
+        speeds = [*art_speed.tolist(), *(piston_speed / lever).tolist()]
+        limits = [C.ARTICULATION_TORQUE_LIMIT_NM] * 2 + (C.ACTUATOR_FORCE_LIMIT_N * np.abs(lever)).tolist()
         p.setJointMotorControlArray(
             self.body, self.joints[:8], p.VELOCITY_CONTROL,
-            targetVelocities=speeds.tolist(), forces=limits.tolist(), physicsClientId=self.cid,
+            targetVelocities=speeds, forces=limits, physicsClientId=self.cid,
         )
         if self.braked:  # hold the wheels with the motors' full torque
             p.setJointMotorControlArray(
@@ -370,17 +369,19 @@ class Vehicle:
             p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.VELOCITY_CONTROL
         )
         forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
+        sent = None  # the clamp pattern last sent: velocity motors keep their settings between steps
         for _ in range(substeps):
             if not braked:
-                targets, forces = [], []
-                for t, w in zip(command, speeds, strict=True):
-                    if (w > limit and t > 0.0) or (w < -limit and t < 0.0) or t == 0.0:
-                        targets.append(0.0)
-                        forces.append(0.0)
-                    else:
-                        targets.append(limit if t > 0.0 else -limit)
-                        forces.append(abs(t))
-                set_motors(body, wheels, velocity_mode, targetVelocities=targets, forces=forces, physicsClientId=cid)
+                clamped = tuple(
+                    (w > limit and t > 0.0) or (w < -limit and t < 0.0) for t, w in zip(command, speeds, strict=True)
+                )
+                if clamped != sent:
+                    targets = [0.0 if c or t == 0.0 else (limit if t > 0.0 else -limit)
+                               for c, t in zip(clamped, command, strict=True)]
+                    forces = [0.0 if c else abs(t) for c, t in zip(clamped, command, strict=True)]
+                    set_motors(body, wheels, velocity_mode, targetVelocities=targets, forces=forces,
+                               physicsClientId=cid)
+                    sent = clamped
             step_sim(physicsClientId=cid)
             states = get_states(body, joints, physicsClientId=cid)
             speeds = [s[1] for s in states[8:]]
