@@ -27,14 +27,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from xt28_msgs_py import conventions as K
 from xt28_msgs_py.mcap_record import DEFAULT_CHUNK_SIZE, Recorder, RecordingError
 from xt28_msgs_py.params import declare_config, param
+from xt28_msgs_py.spin import run_node
 
 NODE_RECORDER = "xt28_recorder"
 
@@ -222,24 +221,8 @@ def main(args: list[str] | None = None) -> None:
     if "-h" in plain or "--help" in plain:
         _print_help()
         return
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:  # rclpy can fail inside a take while SIGINT shuts the context down
-        if rclpy.ok():
-            raise
-    except RecordingError as e:
-        print(f"recorder_node: {e}", file=sys.stderr)
-        sys.exit(2)
-    finally:
-        if node is not None:
-            node.close(to_stderr=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(RecorderNode, args=args, prog="recorder_node", fatal=(RecordingError,),
+             on_exit=lambda node: node.close(to_stderr=True))
 
 
 if __name__ == "__main__":

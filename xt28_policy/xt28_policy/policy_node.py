@@ -17,11 +17,9 @@ Parameters: the fields of :class:`~xt28_policy.policy_core.PolicyConfig`.
 
 from __future__ import annotations
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, Imu, JointState
@@ -31,8 +29,9 @@ from xt28_msgs_py import convert as X
 from xt28_msgs_py.errors import Xt28MsgsError
 from xt28_msgs_py.observation import ObservationInputs, assemble_from_messages
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
+from xt28_msgs_py.spin import run_node
 from xt28_policy.actor import Actor
-from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore
+from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore, PolicyNodeError
 from xt28_sim import constants as C
 from xt28_sim.errors import Xt28SimError
 
@@ -155,20 +154,7 @@ class PolicyNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """``ros2 run xt28_policy policy_node [--ros-args -p actor:=classical]``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:  # rclpy can fail inside a take while SIGINT shuts the context down
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PolicyNode, args=args, prog="policy_node", fatal=(PolicyNodeError, Xt28SimError))
 
 
 if __name__ == "__main__":

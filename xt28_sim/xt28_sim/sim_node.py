@@ -28,11 +28,9 @@ from __future__ import annotations
 import time
 from collections import deque
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu, JointState
@@ -42,6 +40,7 @@ from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
 from xt28_msgs_py.errors import CommandError
 from xt28_msgs_py.params import declare_config
+from xt28_msgs_py.spin import run_node
 from xt28_sim import constants as C
 from xt28_sim.errors import Xt28SimError
 from xt28_sim.sim_core import SimConfig, SimCore, SimState
@@ -216,21 +215,7 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """``ros2 run xt28_sim sim_node [--ros-args -p mode:=realtime -p terrain:=forest_route ...]``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:  # rclpy can fail inside a take while SIGINT shuts the context down
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.core.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(SimNode, args=args, prog="sim_node", fatal=(Xt28SimError,), on_exit=lambda node: node.core.close())
 
 
 if __name__ == "__main__":

@@ -16,20 +16,18 @@ the progress says ``complete: true``.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
+from xt28_msgs_py.spin import run_node
 from xt28_waypoints.route import Event, RouteFileError, RouteTracker, Xt28WaypointsError, load_route
 
 
@@ -118,23 +116,7 @@ def progress_values(msg: DiagnosticArray) -> dict[str, str]:
 
 def main(args: list[str] | None = None) -> None:
     """``ros2 run xt28_waypoints waypoint_node --ros-args -p route_file:=route.yaml``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = WaypointNode()
-        rclpy.spin(node)
-    except Xt28WaypointsError as e:
-        print(f"xt28_waypoints: {e}", file=sys.stderr)
-        sys.exit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:  # rclpy can fail inside a take while SIGINT shuts the context down
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(WaypointNode, args=args, prog="waypoint_node", fatal=(Xt28WaypointsError,))
 
 
 if __name__ == "__main__":
