@@ -1,56 +1,12 @@
-"""Fixtures of the recording tests: isolated rclpy contexts, executors, spin-until, message builders.
-
-Every ROS test gets its own ``rclpy.Context`` on its own domain id with
-localhost-only discovery; waiting is "spin until a predicate holds, with a
-timeout", never ``time.sleep``.
-"""
+"""Fixtures of the recording tests: the colcon workspace built once (the rclpy context and executor:
+tests/conftest.py)."""
 
 from __future__ import annotations
 
-import itertools
-import os
 import sys
-from collections.abc import Iterator
 
 import pytest
-
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from ws_helpers import REPO  # noqa: E402
-
-_domains = itertools.count()
-
-
-def _domain_id() -> int:
-    # distinct per test in this process, unlikely to collide with other processes' tests (tests/ros uses 1-200)
-    return 201 + (os.getpid() * 7 + next(_domains)) % 30
-
-
-@pytest.fixture
-def ros_context() -> Iterator[Context]:
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=_domain_id())
-    try:
-        yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
-
-
-@pytest.fixture
-def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
-    ex = SingleThreadedExecutor(context=ros_context)
-    try:
-        yield ex
-    finally:
-        for node in list(ex.get_nodes()):
-            ex.remove_node(node)
-            node.destroy_node()
-        ex.shutdown()
-
+from ws_helpers import REPO
 
 
 # ------------------------------------------------------------------ the colcon workspace, built once

@@ -11,20 +11,16 @@ description, reads the values back (overrides from the command line or
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, TypeVar
+from typing import TypeVar
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from xt28_msgs_py.errors import ParameterError
+from xt28_sim.fields import param  # noqa: F401  (re-exported: the field of every node config)
 
 T = TypeVar("T")
-
-
-def param(default: Any, doc: str) -> Any:
-    """A dataclass field with a default and a doc (shown as the ROS parameter's description)."""
-    return dataclasses.field(default=default, metadata={"doc": doc})
 
 
 def declare_config(node: Node, cls: type[T], defaults: T | None = None) -> T:

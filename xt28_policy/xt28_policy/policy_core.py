@@ -12,7 +12,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from xt28_policy.actor import Actor, load_actor
 from xt28_policy.errors import Xt28PolicyError, require
 from xt28_sim import constants as C
 from xt28_sim import suspension as S
+from xt28_sim.fields import param
 from xt28_sim.observation import OBS_SIZE
 
 CONTROL_PERIOD_NS = int(C.RATES.control_dt_s * 1e9)
@@ -29,17 +30,14 @@ class PolicyNodeError(Xt28PolicyError, ValueError):
     """The policy node's configuration is out of its domain."""
 
 
-def _p(default, doc: str):
-    return field(default=default, metadata={"doc": doc})
-
 
 @dataclass(frozen=True)
 class PolicyConfig:
     """Policy node configuration; the node declares one ROS parameter per field."""
 
-    actor: str = _p("classical", "'classical' or the path of an exported actor file")
-    stale_periods: float = _p(3.0, "inputs older than this many control periods at a tick -> safe stop")
-    sync_inputs: bool = _p(True, "wait, within a tick, for the inputs stamped at the tick (lockstep determinism)")
+    actor: str = param("classical", "'classical' or the path of an exported actor file")
+    stale_periods: float = param(3.0, "inputs older than this many control periods at a tick -> safe stop")
+    sync_inputs: bool = param(True, "wait, within a tick, for the inputs stamped at the tick (lockstep determinism)")
 
     def __post_init__(self) -> None:
         require(isinstance(self.actor, str) and bool(self.actor), PolicyNodeError,

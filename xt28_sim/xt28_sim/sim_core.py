@@ -31,6 +31,7 @@ from xt28_sim import suspension as S
 from xt28_sim.env import Xt28Env
 from xt28_sim.episode import Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
+from xt28_sim.fields import param
 from xt28_sim.lessons import LESSONS
 from xt28_sim.terrain import Terrain
 
@@ -50,30 +51,27 @@ class SimCoreError(Xt28SimError):
     """The simulator core cannot be built from its configuration (terrain, pose)."""
 
 
-def _p(default, doc: str):
-    return field(default=default, metadata={"doc": doc})
-
 
 @dataclass(frozen=True)
 class SimConfig:
     """Simulator configuration; the sim node declares one ROS parameter per field."""
 
-    mode: str = _p("lockstep", "lockstep: one control period per command; realtime: 60 Hz paced to the wall clock")
-    lesson: int = _p(1, "curriculum lesson 1-4 (terrain generator and lesson boulders)")
-    terrain: str = _p("", "'' = the lesson's procedural terrain; a shipped terrain name (forest_route); a DEM path")
-    terrain_seed: int = _p(0, "seed of the procedural terrain")
-    friction: float = _p(C.DEFAULT_FRICTION, "tyre-ground friction coefficient mu [-]")
-    load_kg: float = _p(0.0, "load on the bunk [kg], 0-10000")
-    start_x: float = _p(0.0, "start x of base_link in map [m]")
-    start_y: float = _p(0.0, "start y of base_link in map [m]")
-    start_heading: float = _p(0.0, "start heading [rad]")
-    target_x: float = _p(20.0, "episode target x [m]: only places lesson 2-3 boulders between start and it")
-    target_y: float = _p(0.0, "episode target y [m]")
-    target_heading: float = _p(0.0, "episode target heading [rad]")
-    seed: int = _p(0, "episode seed (suspension warm-up offsets, lesson boulders)")
-    watchdog_timeout_s: float = _p(0.25, "no valid command for this long (sim time) -> wheels braked [s]")
-    real_time_factor: float = _p(1.0, "realtime mode: sim seconds per wall second")
-    heartbeat_s: float = _p(0.25, "lockstep: re-publish the latest state after this much wall time without command [s]")
+    mode: str = param("lockstep", "lockstep: one control period per command; realtime: 60 Hz paced to the wall clock")
+    lesson: int = param(1, "curriculum lesson 1-4 (terrain generator and lesson boulders)")
+    terrain: str = param("", "'' = the lesson's procedural terrain; a shipped terrain name (forest_route); a DEM path")
+    terrain_seed: int = param(0, "seed of the procedural terrain")
+    friction: float = param(C.DEFAULT_FRICTION, "tyre-ground friction coefficient mu [-]")
+    load_kg: float = param(0.0, "load on the bunk [kg], 0-10000")
+    start_x: float = param(0.0, "start x of base_link in map [m]")
+    start_y: float = param(0.0, "start y of base_link in map [m]")
+    start_heading: float = param(0.0, "start heading [rad]")
+    target_x: float = param(20.0, "episode target x [m]: only places lesson 2-3 boulders between start and it")
+    target_y: float = param(0.0, "episode target y [m]")
+    target_heading: float = param(0.0, "episode target heading [rad]")
+    seed: int = param(0, "episode seed (suspension warm-up offsets, lesson boulders)")
+    watchdog_timeout_s: float = param(0.25, "no valid command for this long (sim time) -> wheels braked [s]")
+    real_time_factor: float = param(1.0, "realtime mode: sim seconds per wall second")
+    heartbeat_s: float = param(0.25, "lockstep: re-publish the latest state after this wall time without command [s]")
 
     def __post_init__(self) -> None:
         require(self.mode in MODES, ConfigError, f"mode must be one of {MODES}, got {self.mode!r}")

@@ -16,7 +16,7 @@ the progress says ``complete: true``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
@@ -28,19 +28,16 @@ from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
+from xt28_sim.fields import param
 from xt28_waypoints.route import Event, RouteFileError, RouteTracker, Xt28WaypointsError, load_route
-
-
-def _p(default, doc: str):
-    return field(default=default, metadata={"doc": doc})
 
 
 @dataclass(frozen=True)
 class WaypointConfig:
     """Waypoint node configuration; one ROS parameter per field."""
 
-    route_file: str = _p("", "path of the route file (.yaml, .json or .csv)")
-    progress_hz: float = _p(1.0, "rate of the periodic progress message [Hz of sim time]")
+    route_file: str = param("", "path of the route file (.yaml, .json or .csv)")
+    progress_hz: float = param(1.0, "rate of the periodic progress message [Hz of sim time]")
 
     def __post_init__(self) -> None:
         if not self.progress_hz > 0:

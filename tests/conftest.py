@@ -1,0 +1,52 @@
+"""Fixtures shared by every test folder: an isolated rclpy context per test and its executor.
+
+Every ROS test gets its own ``rclpy.Context`` on its own domain id with
+localhost-only discovery, so tests neither see each other's nodes nor those of
+other processes on the machine; waiting is "spin until a predicate holds, with
+a timeout", never ``time.sleep``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import sys
+from collections.abc import Iterator
+
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+_domains = itertools.count()
+
+
+def _domain_id() -> int:
+    # distinct per test in this process, and unlikely to collide with another process's tests
+    return 1 + (os.getpid() * 13 + next(_domains)) % 230
+
+
+@pytest.fixture
+def ros_context() -> Iterator[Context]:
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=_domain_id())
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown()
