@@ -88,3 +88,22 @@ def test_physics_height_field_matches_the_grid(shape):
     import pybullet as p
 
     p.disconnect(cid)
+
+
+def test_boulder_mesh_is_closed_and_wound_outward():
+    from scipy.spatial import ConvexHull
+
+    b = T.Boulder(x=0.0, y=0.0, base_z=0.0, semi_a=1.2, semi_b=0.7, height=0.9, yaw=0.4)
+    verts, tris = b.mesh_vertices(), T.Boulder.mesh_triangles()
+    assert tris.min() == 0 and tris.max() == len(verts) - 1
+    assert len(tris) == 2 * len(verts) - 4  # a closed triangulated surface of genus 0
+    edges = {}
+    for a, c, d in tris:  # every directed edge once, and its reverse once: closed and consistently wound
+        for e in ((a, c), (c, d), (d, a)):
+            edges[e] = edges.get(e, 0) + 1
+    assert all(n == 1 for n in edges.values()) and all((j, i) in edges for i, j in edges)
+    centre = verts.mean(axis=0)
+    normals = np.cross(verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]])
+    assert (np.einsum("ij,ij->i", normals, verts[tris].mean(axis=1) - centre) > 0).all()
+    # the same solid as its convex hull
+    assert np.isclose(ConvexHull(verts).area, 0.5 * np.linalg.norm(normals, axis=1).sum())

@@ -286,7 +286,7 @@ class Xt28Env(gym.Env):
                 normalised_return=self.episode_return / self.max_return,
                 episode_steps=self.steps,
             )
-        return self._observe(), float(reward), terminated, truncated, info
+        return self._observe((local, psi)), float(reward), terminated, truncated, info
 
     def _end_reason(self, reached: bool, snap: VehicleSnapshot) -> str:
         if snap.fell_through:
@@ -348,9 +348,10 @@ class Xt28Env(gym.Env):
             n_sidewall=n_side, chassis_contact=chassis, fell_through=fell, heightmap_m=heightmap,
         )
 
-    def _observe(self) -> np.ndarray:
+    def _observe(self, target_local: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+        """The observation of the latest snapshot; ``target_local``: the target in its frame, if computed."""
         snap = self.snapshot
-        local, psi, _ = E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
+        local, psi = target_local or E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)[:2]
         return O.assemble(
             target_xy=local, target_heading=psi, linear_velocity=snap.body_velocity,
             roll_pitch=np.array([snap.roll, snap.pitch]), articulation=snap.articulation,

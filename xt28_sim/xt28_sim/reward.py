@@ -9,11 +9,13 @@ the total and the dict of terms (the env reports it in ``info["reward_terms"]``)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from xt28_sim.constants import RATES
+from xt28_sim.sensors import clip
 
 TARGET_DISTANCE_M = 0.3  # target reached: closer than 0.3 m ...
 TARGET_HEADING_RAD = np.radians(9.0)  # ... and 9 deg
@@ -87,16 +89,18 @@ def r_speed(i: RewardInputs) -> float:
 
 
 def r_forces(i: RewardInputs) -> float:
-    return float(_gauss(np.std(i.wheel_loads), K_FORCES))
+    loads = np.asarray(i.wheel_loads, dtype=float)
+    dev = loads - loads.sum() / loads.size  # np.std's own steps, without its wrapper
+    return float(_gauss(math.sqrt((dev * dev).sum() / loads.size), K_FORCES))
 
 
 def r_slip_par(i: RewardInputs) -> float:
-    return float(np.prod(_gauss(i.slip, K_SLIP)))
+    return math.prod(_gauss(i.slip, K_SLIP).tolist())
 
 
 def r_slip_perp(i: RewardInputs) -> float:
-    alpha = np.clip(i.slip_angle, -np.pi / K_ALPHA, np.pi / K_ALPHA)
-    return float(np.prod(0.5 * np.cos(K_ALPHA * alpha) + 0.5))
+    alpha = clip(np.asarray(i.slip_angle, dtype=float), -np.pi / K_ALPHA, np.pi / K_ALPHA)
+    return math.prod((0.5 * np.cos(K_ALPHA * alpha) + 0.5).tolist())
 
 
 def r_energy(i: RewardInputs) -> float:

@@ -16,6 +16,8 @@ Definitions (SPEC section 3), per wheel:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from xt28_sim import constants as C
@@ -35,13 +37,18 @@ HEIGHTMAP_Y_M = (HEIGHTMAP_SHAPE[1] - 1) / 2 * HEIGHTMAP_CELL_M - HEIGHTMAP_CELL
 _HM_X, _HM_Y = np.meshgrid(HEIGHTMAP_X_M, HEIGHTMAP_Y_M, indexing="ij")  # (30, 20)
 
 
+def clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``np.clip`` for the hot path: the same values (max then min), without its Python wrapper's cost."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def wheel_frames(axles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal rolling direction and horizontal axle direction (6, 3) from world axle vectors (6, 3)."""
     ax, ay = axles[:, 0], axles[:, 1]
     n = np.sqrt(ax * ax + ay * ay)
-    zero = np.zeros_like(ax)
-    fwd = np.stack((ay / n, -ax / n, zero), axis=1)  # axle x up
-    lat = np.stack((ax / n, ay / n, zero), axis=1)  # up x forward
+    fwd, lat = np.zeros((len(ax), 3)), np.zeros((len(ax), 3))
+    fwd[:, 0], fwd[:, 1] = ay / n, -ax / n  # axle x up
+    lat[:, 0], lat[:, 1] = ax / n, ay / n  # up x forward
     return fwd, lat
 
 
@@ -60,7 +67,7 @@ def wheel_slip(
     v_lat = (velocities * lat).sum(axis=1)
     surface = (angular_velocities * axles).sum(axis=1) * radius_m
     guard = np.maximum(np.abs(v_fwd), SLIP_SPEED_GUARD_MPS)
-    slip = np.clip((v_fwd - surface) / guard, -1.0, 1.0)
+    slip = clip((v_fwd - surface) / guard, -1.0, 1.0)
     angle = np.arctan2(v_lat, guard)
     return slip, angle
 
@@ -81,17 +88,19 @@ def heightmap_points(ref_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, np.nda
 
 def scale_heightmap(relative_m: np.ndarray) -> np.ndarray:
     """Relative heights [m] -> [0, 1]: clip to +-2.5 m, map linearly (0.5 = level with the vehicle)."""
-    return (np.clip(relative_m, -HEIGHTMAP_RANGE_M, HEIGHTMAP_RANGE_M) + HEIGHTMAP_RANGE_M) / (2 * HEIGHTMAP_RANGE_M)
+    return (clip(relative_m, -HEIGHTMAP_RANGE_M, HEIGHTMAP_RANGE_M) + HEIGHTMAP_RANGE_M) / (2 * HEIGHTMAP_RANGE_M)
 
 
 def roll_pitch_yaw(R: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch, yaw [rad] (intrinsic z-y-x, i.e. world-frame roll and pitch) of a rotation matrix."""
     yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    pitch = math.asin(max(-1.0, min(1.0, -float(R[2, 0]))))
     roll = float(np.arctan2(R[2, 1], R[2, 2]))
     return roll, pitch, yaw
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle wrapped to [-pi, pi)."""
+    """Angle wrapped to [-pi, pi) (a float for a Python or numpy scalar, else an array)."""
+    if isinstance(a, float):  # (Python's float % rounds exactly as numpy's remainder)
+        return (a + math.pi) % (2 * math.pi) - math.pi
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi

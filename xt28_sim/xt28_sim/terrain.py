@@ -94,14 +94,28 @@ class Terrain:
     def height_at(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Bilinearly interpolated height [m] at world x, y (clamped to the grid's edge)."""
         rows, cols = self.heights.shape
-        fx = np.clip((np.asarray(x, dtype=float) - self.origin_xy[0]) / self.resolution_m, 0.0, cols - 1.000001)
-        fy = np.clip((np.asarray(y, dtype=float) - self.origin_xy[1]) / self.resolution_m, 0.0, rows - 1.000001)
+        fx = np.minimum(np.maximum((np.asarray(x, dtype=float) - self.origin_xy[0]) / self.resolution_m, 0.0),
+                        cols - 1.000001)
+        fy = np.minimum(np.maximum((np.asarray(y, dtype=float) - self.origin_xy[1]) / self.resolution_m, 0.0),
+                        rows - 1.000001)
         ix, iy = fx.astype(np.intp), fy.astype(np.intp)
         tx, ty = fx - ix, fy - iy
-        h = self.heights
-        return (h[iy, ix] * (1 - tx) + h[iy, ix + 1] * tx) * (1 - ty) + (
-            h[iy + 1, ix] * (1 - tx) + h[iy + 1, ix + 1] * tx
-        ) * ty
+        sx = 1 - tx
+        # the four corners by flat index into the (contiguous) grid: the same values as h[iy, ix] etc.
+        flat = self._flat_heights()
+        k = iy * cols + ix
+        h00, h01 = flat.take(k), flat.take(k + 1)
+        k += cols
+        h10, h11 = flat.take(k), flat.take(k + 1)
+        return (h00 * sx + h01 * tx) * (1 - ty) + (h10 * sx + h11 * tx) * ty
+
+    def _flat_heights(self) -> np.ndarray:
+        """``heights`` as one contiguous row (a view; rebuilt when ``heights`` is replaced)."""
+        cached = self.__dict__.get("_flat")
+        if cached is None or cached[0] is not self.heights:
+            cached = (self.heights, np.ascontiguousarray(self.heights).reshape(-1))
+            self.__dict__["_flat"] = cached
+        return cached[1]
 
     def with_boulders(self, boulders: list["Boulder"]) -> "Terrain":
         """A copy whose grid also holds ``boulders`` (rasterised), and which lists them with its own."""
@@ -182,6 +196,32 @@ class Boulder:
             u, v = self.semi_a * math.cos(az), self.semi_b * math.sin(az)
             verts.append((c * u - s * v, s * u + c * v, -sink_m))
         return np.asarray(verts)
+
+    @staticmethod
+    def mesh_triangles(n_around: int = 16, n_up: int = 5) -> np.ndarray:
+        """Triangles (M, 3) over :meth:`mesh_vertices`' vertices, counter-clockwise seen from outside.
+
+        Vertex order: ``n_up`` rings of ``n_around`` (azimuth counter-clockwise seen
+        from above, ring 0 at the base), the top, the sunken ring.  The surface is
+        closed: M = 2 N - 4 for N vertices.
+        """
+        n = n_around
+        top = n_up * n
+        sunk = top + 1
+
+        def ring(k: int, m: int) -> int:
+            return k * n + m % n
+
+        tris = []
+        for m in range(n):
+            for k in range(n_up - 1):  # the sides, ring k up to ring k + 1
+                lower, upper = (ring(k, m), ring(k, m + 1)), (ring(k + 1, m), ring(k + 1, m + 1))
+                tris += [(lower[0], lower[1], upper[1]), (lower[0], upper[1], upper[0])]
+            tris.append((ring(n_up - 1, m), ring(n_up - 1, m + 1), top))  # the cap
+            b0, b1 = sunk + m, sunk + (m + 1) % n  # the skirt down to the sunken ring
+            tris += [(b0, b1, ring(0, m + 1)), (b0, ring(0, m + 1), ring(0, m))]
+        tris += [(sunk, sunk + m + 1, sunk + m) for m in range(1, n - 1)]  # the bottom, seen from below
+        return np.asarray(tris, dtype=np.int64)
 
 
 def sample_boulder(

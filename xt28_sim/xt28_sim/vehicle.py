@@ -29,6 +29,7 @@ import numpy as np
 import pybullet as p
 
 from xt28_sim import constants as C
+from xt28_sim import sensors
 from xt28_sim import suspension as S
 from xt28_sim.errors import ConfigError, require
 
@@ -286,7 +287,7 @@ class Vehicle:
 
     def set_action(self, action: np.ndarray) -> None:
         """Map a validated action in [-1, 1]^14 to the controllers' targets and the wheel torques."""
-        a = np.clip(action, -1.0, 1.0)
+        a = sensors.clip(action, -1.0, 1.0)
         self.action = a
         self._art_target = a[C.ACTION_ARTICULATION] * C.ARTICULATION_LIMIT_RAD
         self._piston_target = S.PISTON_MIN_M + 0.5 * (a[C.ACTION_SUSPENSION] + 1.0) * S.PISTON_STROKE_M
@@ -323,13 +324,13 @@ class Vehicle:
         with gain x dt = 0.25-0.33 (stable, no overshoot).
         """
         q = self.q
-        art_speed = np.clip(
+        art_speed = sensors.clip(
             C.ARTICULATION_GAIN_PER_S * (self._art_target - q[0:2]),
             -C.ARTICULATION_MAX_SPEED_RADPS, C.ARTICULATION_MAX_SPEED_RADPS,
         )
         theta = q[2:8]
         length, lever = S.piston_length(theta), S.lever_arm(theta)
-        piston_speed = np.clip(
+        piston_speed = sensors.clip(
             C.PISTON_GAIN_PER_S * (self._piston_target - length), -C.PISTON_MAX_SPEED_MPS, C.PISTON_MAX_SPEED_MPS
         )
         speeds = [*art_speed.tolist(), *(piston_speed / lever).tolist()]
@@ -425,7 +426,8 @@ class Vehicle:
         flat = np.array([(*s[0], *s[1], *s[6], *s[7]) for s in states])  # (6, 13)
         pos, (x, y, z, w), vel, ang = flat[:, 0:3], flat[:, 3:7].T, flat[:, 7:10], flat[:, 10:13]
         # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
-        axles = np.stack((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)), axis=1)
+        axles = np.empty((len(states), 3))
+        axles[:, 0], axles[:, 1], axles[:, 2] = 2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)
         return pos, axles, vel, ang
 
     def contacts(self) -> tuple:

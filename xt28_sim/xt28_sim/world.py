@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet as p
-from scipy.spatial import ConvexHull
 
 from xt28_sim.constants import RATES
 from xt28_sim.terrain import Boulder, Terrain
@@ -76,25 +75,14 @@ def add_boulders(cid: int, boulders: list[Boulder]) -> list[int]:
     for b in boulders:
         verts = b.mesh_vertices()
         col = p.createCollisionShape(p.GEOM_MESH, vertices=verts.tolist(), physicsClientId=cid)
-        hull = ConvexHull(verts)
         vis = p.createVisualShape(
-            p.GEOM_MESH, vertices=verts.tolist(), indices=_outward(hull).ravel().tolist(),
+            p.GEOM_MESH, vertices=verts.tolist(), indices=Boulder.mesh_triangles().ravel().tolist(),
             rgbaColor=[0.45, 0.45, 0.47, 1.0], physicsClientId=cid,
         )
         body = p.createMultiBody(0, col, vis, basePosition=[b.x, b.y, b.base_z], physicsClientId=cid)
         p.changeDynamics(body, -1, lateralFriction=GROUND_FRICTION_FACTOR, restitution=0.0, physicsClientId=cid)
         ids.append(body)
     return ids
-
-
-def _outward(hull: ConvexHull) -> np.ndarray:
-    """Hull triangles (n, 3) wound counter-clockwise seen from outside."""
-    tris = hull.simplices.copy()
-    pts = hull.points
-    normals = np.cross(pts[tris[:, 1]] - pts[tris[:, 0]], pts[tris[:, 2]] - pts[tris[:, 0]])
-    flip = np.einsum("ij,ij->i", normals, hull.equations[:, :3]) < 0
-    tris[flip] = tris[flip][:, ::-1]
-    return tris
 
 
 def remove_bodies(cid: int, bodies: list[int]) -> None:
