@@ -32,11 +32,14 @@ class CurriculumCallback(BaseCallback):
         ppo, run: the configs (written into exports).
         n_envs: training environments.
         publish_dir: folder the best policy and metrics are copied to after each evaluation (None: not copied).
+        init: the run's warm-start record (``init.json``), written into every export; None for a random start.
+        evaluate_first: evaluate before the first update (a warm-started network is a candidate best policy).
     """
 
     def __init__(self, run_dir: Path, state: K.CurriculumState, ppo: PPOConfig, run: RunConfig, n_envs: int,
-                 publish_dir: Path | None = None):
+                 publish_dir: Path | None = None, init: dict | None = None, evaluate_first: bool = False):
         super().__init__()
+        self.init, self.evaluate_first = init, evaluate_first
         self.run_dir, self.state, self.ppo, self.run, self.n_envs = Path(run_dir), state, ppo, run, n_envs
         self.publish_dir = publish_dir
         self.lesson = state.lesson
@@ -59,6 +62,8 @@ class CurriculumCallback(BaseCallback):
     def _on_training_start(self) -> None:
         self._t_start = self.model.num_timesteps
         self._last_ckpt = self.model.num_timesteps
+        if self.evaluate_first:
+            self.evaluate()
 
     def _on_step(self) -> bool:
         return True
@@ -146,11 +151,20 @@ class CurriculumCallback(BaseCallback):
         short = {k: v for k, v in summary.items() if k != "episodes"}
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
-            cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short))
+            cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
+            init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)
         best[str(self.lesson)] = {k: short[k] for k in ("timesteps", "success_rate", "normalised_return_mean")}
         self.state = self.state.with_(best=best)
+
+
+def _init_summary(init: dict | None) -> dict:
+    """What an export says about where its first network came from."""
+    if init is None:
+        return dict(kind="random")
+    keys = ("teacher", "steps", "episodes", "teacher_success_rate", "teacher_return", "action_mse", "wall_s")
+    return dict(kind="behaviour_cloning", **{k: init[k] for k in keys if k in init})
 
 
 def _mean(values) -> str:

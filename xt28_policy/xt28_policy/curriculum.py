@@ -2,7 +2,8 @@
 
 Run directory::
 
-    run.json                    lessons, steps per lesson, n_envs, PPOConfig, RunConfig (fixed at creation)
+    run.json                    lessons, steps per lesson, n_envs, PPOConfig, RunConfig, init (fixed at creation)
+    init.json                   the behaviour-cloning warm start, when the run began with one
     state.json                  current lesson, its first timestep, training wall time so far, best per lesson
     metrics.csv                 one row per evaluation (all lessons)
     tb/                         TensorBoard events (SB3 logger + evaluations)
@@ -106,6 +107,17 @@ def load_run_info(run_dir: Path) -> dict:
     path = Path(run_dir) / "run.json"
     require(path.is_file(), CheckpointError, f"'{path}' not found: '{run_dir}' is not a training run directory")
     return json.loads(path.read_text())
+
+
+def save_init(run_dir: Path, info: dict) -> None:
+    """Record the warm start the run's first network came from (see :mod:`xt28_policy.imitation`)."""
+    _write_json(Path(run_dir) / "init.json", info)
+
+
+def load_init(run_dir: Path) -> dict | None:
+    """The run's warm start record, None when its first network was random."""
+    path = Path(run_dir) / "init.json"
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def checkpoint_path(run_dir: Path, lesson: int, timesteps: int) -> Path:

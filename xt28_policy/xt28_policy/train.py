@@ -48,8 +48,12 @@ def _logger(run_dir: Path):
 def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = None, lessons: tuple[int, ...] = LESSONS,
           resume: bool = False, publish_dir: Path | None = None, progress_bar: bool = True,
           n_envs: int | None = None, subprocess: bool = True, steps_per_lesson: int | None = None,
-          update_dtype: str | None = None, torch_threads: int | None = None):
+          update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
+          imitation=None):
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
+
+    ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
+    classical controller (:mod:`xt28_policy.imitation`, settings ``imitation``); ``None`` from a random one.
 
     On resume the configs come from the run's ``run.json``; ``n_envs``, ``update_dtype``, ``torch_threads``
     and ``steps_per_lesson`` may be changed (the latter for the lessons not finished yet).
@@ -61,12 +65,16 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
 
     from xt28_policy.callbacks import CurriculumCallback, TorchThreadsCallback
     from xt28_policy.envs import make_vec_env
+    from xt28_policy.imitation import ImitationConfig, warm_start
     from xt28_policy.model import make_ppo, set_learning_rate, set_update_dtype
 
     run_dir = Path(run_dir)
     ppo, run = ppo or PPOConfig(), run or RunConfig()
+    require(init in (None, "classical"), PolicyConfigError, f"init must be None or 'classical', got {init!r}")
     if resume:
         info = K.load_run_info(run_dir)
+        init = info.get("init")
+        imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
         ppo = config_from_dict(PPOConfig, info["ppo"])
         run = config_from_dict(RunConfig, info["run"])
         if torch_threads is not None:
@@ -85,9 +93,11 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
                 f"lessons must be a non-empty sequence of {LESSONS}, got {lessons!r}")
         n_envs = n_envs or ppo.n_envs
+        imitation = (imitation or ImitationConfig()) if init else None
         run_dir.mkdir(parents=True, exist_ok=True)
         state = K.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
         K.save_run_info(run_dir, dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(),
+                                      init=init, imitation=imitation.to_dict() if imitation else None,
                                       created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
         K.save_state(run_dir, state)
     torch.set_num_threads(run.torch_threads)
@@ -101,8 +111,14 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         first_step = K.checkpoint_timesteps(ckpt) if ckpt else state.lesson_start_timesteps
         venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess)
         try:
+            warm = None
             if start is None:
                 model = make_ppo(venv, ppo, lesson, seed=run.seed)
+                if init == "classical":
+                    warm = warm_start(model, lesson, imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed)
+                    K.save_init(run_dir, warm)
+                    state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
+                    K.save_state(run_dir, state)
             else:
                 model = _load_model(start, venv, lr)
                 if ckpt is None:  # a new lesson from the previous one's best: the step count goes on
@@ -113,7 +129,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
             print(f"[train] lesson {lesson} (lr {lr:g}, {n_envs} envs) from "
                   f"{start if start else 'a fresh network'} at step {model.num_timesteps}; "
                   f"lesson ends at step {state.lesson_end_timesteps}", flush=True)
-            callback = CurriculumCallback(run_dir, state, ppo, run, n_envs, publish_dir)
+            callback = CurriculumCallback(run_dir, state, ppo, run, n_envs, publish_dir, init=K.load_init(run_dir),
+                                          evaluate_first=warm is not None)
             remaining = state.lesson_end_timesteps - model.num_timesteps
             if remaining > 0:
                 callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
@@ -160,6 +177,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--update-dtype", choices=["float32", "bfloat16"], default=None,
                    help="precision of the height-map CNN in PPO updates (default float32; bfloat16: ~3x faster "
                         "updates on AVX-512 BF16 CPUs, see PPOConfig.update_dtype); may change on --resume")
+    p.add_argument("--init", choices=["random", "classical"], default="random",
+                   help="start of the first lesson's network: random (the paper's) or a behaviour-cloning warm start "
+                        "on the classical controller (see xt28_policy.imitation); fixed at the run's creation")
+    p.add_argument("--init-steps", type=int, default=None,
+                   help="control steps of classical demonstrations for --init classical "
+                        "(default ImitationConfig.steps)")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
@@ -179,7 +202,12 @@ def main(argv: list[str] | None = None) -> int:
                     eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
                     checkpoint_every_steps=a.checkpoint_every, seed=a.seed,
                     torch_threads=a.threads or min(RunConfig.torch_threads, os.cpu_count() or 1))
-    train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish,
+    from xt28_policy.imitation import ImitationConfig
+
+    init = None if a.init == "random" else a.init
+    imitation = ImitationConfig(**({} if a.init_steps is None else dict(steps=a.init_steps))) if init else None
+    train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
+          imitation=imitation,
           progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
           steps_per_lesson=a.steps_per_lesson if a.resume else None, update_dtype=a.update_dtype if a.resume else None,
           torch_threads=a.threads if a.resume else None)

@@ -1,0 +1,91 @@
+"""The behaviour-cloning warm start: demonstrations, pretraining, and a run that starts from it."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import SMALL
+
+from xt28_policy import curriculum as K
+from xt28_policy.classical import ClassicalController
+from xt28_policy.config import PPOConfig, RunConfig
+from xt28_policy.errors import PolicyConfigError
+from xt28_policy.export import load_exported
+from xt28_policy.imitation import Demonstrations, ImitationConfig, collect, discounted_returns, pretrain
+from xt28_policy.train import train
+
+
+def test_discounted_returns_by_hand():
+    np.testing.assert_allclose(discounted_returns(np.array([1.0, 2.0, 3.0]), 0.5),
+                               [1 + 0.5 * 2 + 0.25 * 3, 2 + 0.5 * 3, 3.0])
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(PolicyConfigError, match="steps"):
+        ImitationConfig(steps=0)
+    with pytest.raises(PolicyConfigError, match="noise_std"):
+        ImitationConfig(noise_std=-1.0)
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return collect(1, ImitationConfig(steps=300, noise_std=0.2), n_envs=1, workers=1, progress=False)
+
+
+def test_demonstrations_label_the_classical_action(demos):
+    assert len(demos) >= 300 and demos.obs.shape == (len(demos), 634) and demos.actions.shape == (len(demos), 14)
+    assert demos.episodes >= 1 and np.isfinite(demos.returns).all()
+    # labels are the teacher's clean action of the recorded observation, also in the noisy episodes
+    teacher = ClassicalController()
+    for i in (0, len(demos) // 2, len(demos) - 1):
+        np.testing.assert_allclose(demos.actions[i], teacher(demos.obs[i]), atol=1e-6)
+
+
+def test_pretraining_fits_the_teacher_and_sets_sigma(small_model, demos):
+    policy = type(small_model.policy)(**small_model.policy._get_constructor_parameters())
+    policy.load_state_dict(small_model.policy.state_dict())
+    obs = torch.as_tensor(demos.obs)
+
+    def mse() -> float:
+        with torch.no_grad():
+            mean = policy.get_distribution(obs).distribution.mean
+        return float(torch.mean((mean - torch.as_tensor(demos.actions)) ** 2))
+
+    before = mse()
+    cfg = ImitationConfig(epochs=15, batch_size=64, log_std=-1.3)
+    losses = pretrain(policy, demos, cfg, progress=False)
+    after = mse()
+    assert after < 0.5 * before and losses["action_mse"] < before
+    np.testing.assert_allclose(policy.log_std.detach().numpy(), -1.3)
+
+
+def test_pretraining_needs_a_minibatch(small_model):
+    tiny = Demonstrations(np.zeros((3, 634), np.float32), np.zeros((3, 14), np.float32), np.zeros(3, np.float32),
+                          1, 0.0, 0.0)
+    with pytest.raises(PolicyConfigError, match="minibatch"):
+        pretrain(small_model.policy, tiny, ImitationConfig(batch_size=64))
+
+
+def test_run_from_a_warm_start_records_it(tmp_path):
+    run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
+                    torch_threads=1)
+    imitation = ImitationConfig(steps=200, epochs=2, batch_size=64)
+    train(tmp_path, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
+          init="classical", imitation=imitation)
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["init"] == "classical" and info["imitation"]["steps"] == 200
+    warm = K.load_init(tmp_path)
+    assert warm["teacher"] == "classical" and warm["steps"] >= 200
+    rows = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert rows[1].split(",")[1] == "0"  # the warm-started network is evaluated before the first update
+    meta = load_exported(K.lesson_dir(tmp_path, 1) / "best_policy.pt").metadata
+    assert meta["init"]["kind"] == "behaviour_cloning" and meta["init"]["teacher"] == "classical"
+    assert K.load_state(tmp_path).train_wall_s >= warm["wall_s"]
+
+
+def test_unknown_init_is_refused(tmp_path):
+    with pytest.raises(PolicyConfigError, match="init"):
+        train(tmp_path, PPOConfig().replace(**SMALL), RunConfig(), lessons=(1,), init="expert")
