@@ -8,6 +8,9 @@ lesson-1 terrain along ``lesson1_straight.yaml`` and prints:
   ratio to real time (12 control steps per second); targets >= 240 steps/s, >= 20x;
 * realtime: the wall-clock intervals between the simulator's 12 Hz state publications over
   ``--realtime-s`` seconds: jitter = |interval - 1/12 s|, p50 / p99 / max (target p99 < 5 ms);
+* the machine's floor under that figure: the same jitter of a plain Python loop that only waits for
+  12 Hz deadlines (``threading.Event.wait``, no ROS, no physics) for as long: what the operating
+  system and the virtual machine's scheduling alone give a 12 Hz loop here;
 * the load average before and after (the machine may be shared).
 
     python benchmarks/bench_lockstep.py [--steps 600] [--realtime-s 20] [--executor single|events|both]
@@ -122,6 +125,24 @@ def bench_realtime(core: SimCore, seconds: float, executor_kind: str, domain: in
         rclpy.try_shutdown(context=ctx)
 
 
+def bench_wait_loop(seconds: float) -> np.ndarray:
+    """Jitter [s] of a plain loop waiting for 12 Hz deadlines (the scheduler's floor; no ROS, no work)."""
+    import threading
+
+    period, ev = C.RATES.control_dt_s, threading.Event()
+    t0 = time.perf_counter()
+    times = []
+    for k in range(1, int(seconds / period) + 1):
+        ev.wait(max(0.0, t0 + k * period - time.perf_counter()))
+        times.append(time.perf_counter())
+    return np.abs(np.diff(times) - period)
+
+
+def _jitter_line(jitter: np.ndarray) -> str:
+    return (f"{jitter.size} control periods, jitter p50 {np.percentile(jitter, 50) * 1e3:.2f} ms, "
+            f"p99 {np.percentile(jitter, 99) * 1e3:.2f} ms, max {jitter.max() * 1e3:.2f} ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=600, help="lockstep control steps to time")
@@ -146,9 +167,8 @@ def main() -> None:
             print("realtime part under SCHED_FIFO 10")
         for kind in kinds:
             jitter = bench_realtime(core, args.realtime_s, kind, domain)
-            print(f"realtime, {kind:6s} executor: {jitter.size} control periods, jitter p50 "
-                  f"{np.percentile(jitter, 50) * 1e3:.2f} ms, p99 {np.percentile(jitter, 99) * 1e3:.2f} ms, "
-                  f"max {jitter.max() * 1e3:.2f} ms (target p99 < 5 ms)")
+            print(f"realtime, {kind:6s} executor: {_jitter_line(jitter)} (target p99 < 5 ms)")
+        print(f"machine floor, plain 12 Hz wait loop: {_jitter_line(bench_wait_loop(args.realtime_s))}")
     load1 = os.getloadavg()
     print(f"load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     core.close()
