@@ -41,7 +41,7 @@ def test_replace_and_round_trip():
 
 
 @pytest.mark.parametrize("bad", [dict(n_stepz=3), dict(n_steps=0), dict(learning_rates=(1e-4,)),
-                                 dict(head_activation="sigmoid")])
+                                 dict(head_activation="sigmoid"), dict(target_kl=0.0)])
 def test_bad_overrides_name_the_field(bad):
     with pytest.raises(PolicyConfigError, match=next(iter(bad)).rstrip("z")) as e:
         PPOConfig().replace(**bad)
@@ -51,3 +51,17 @@ def test_bad_overrides_name_the_field(bad):
 def test_learning_rate_of_unknown_lesson():
     with pytest.raises(PolicyConfigError, match="lesson must be one of"):
         PPOConfig().learning_rate(5)
+
+
+def test_target_kl_reaches_sb3():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    assert PPOConfig().target_kl is None  # the paper is silent: SB3's default, every epoch runs
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        assert make_ppo(venv, PPOConfig().replace(target_kl=0.02)).target_kl == 0.02
+    finally:
+        venv.close()

@@ -84,8 +84,9 @@ def test_resume_continues_step_count_and_lesson(trained, tmp_path):
     K.save_state(run_dir, K.load_state(run_dir).with_(index=1, lesson_start_timesteps=lesson2_start,
                                                       steps_per_lesson=2 * STEPS))
     latest = max(t for t, _ in K.checkpoints(run_dir, 2))
-    model = train(run_dir, resume=True, progress_bar=False, subprocess=False)
+    model = train(run_dir, resume=True, progress_bar=False, subprocess=False, target_kl=0.05)
     assert K.load_state(run_dir).finished
+    assert model.target_kl == 0.05 and json.loads((run_dir / "run.json").read_text())["ppo"]["target_kl"] == 0.05
     assert model.num_timesteps >= lesson2_start + 2 * STEPS > latest  # continued from the checkpoint, not from 0
     rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
     steps = [int(r["timesteps"]) for r in rows]

@@ -33,6 +33,10 @@ class PPOConfig:
         vf_coef: value loss coefficient.
         ent_coef: entropy bonus coefficient.
         max_grad_norm: gradient norm clip (the paper is silent; SB3's default).
+        target_kl: stop an update's epochs early once the approximate KL divergence to the rollout's policy
+            exceeds 1.5 x this (SB3's ``target_kl``); None: always all epochs (the paper is silent; SB3's
+            default).  A warm-started policy with a small sigma saw KL 0.07-0.14 and 60 % clipped samples per
+            update without it.
         learning_rates: Adam step size per lesson 1..4.
         log_std_init: initial log sigma of the state-independent diagonal Gaussian.
         cnn_channels: filters of the two 3x3 convolutions over the (1, 30, 20) height map.
@@ -59,6 +63,7 @@ class PPOConfig:
     vf_coef: float = 0.5
     ent_coef: float = 0.01
     max_grad_norm: float = 0.5
+    target_kl: float | None = None
     learning_rates: tuple[float, float, float, float] = (2.5e-4, 1e-4, 1e-4, 1e-5)
     log_std_init: float = 0.0
     cnn_channels: tuple[int, int] = (16, 32)
@@ -77,6 +82,8 @@ class PPOConfig:
         require(len(self.learning_rates) == len(LESSONS) and all(lr > 0 for lr in self.learning_rates),
                 PolicyConfigError, f"learning_rates must be 4 positive step sizes (lessons 1-4), "
                 f"got {self.learning_rates!r}")
+        require(self.target_kl is None or self.target_kl > 0, PolicyConfigError,
+                f"target_kl must be None or > 0, got {self.target_kl!r}")
         require(self.update_dtype in ("float32", "bfloat16"), PolicyConfigError,
                 f"update_dtype must be 'float32' or 'bfloat16', got {self.update_dtype!r}")
         require(self.head_activation in ("tanh", "relu"), PolicyConfigError,

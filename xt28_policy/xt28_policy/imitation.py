@@ -45,7 +45,10 @@ class ImitationConfig:
         batch_size: minibatch size [samples].
         learning_rate: Adam step size.
         value_coef: weight of the value loss against the action loss.
-        log_std: the policy's log sigma after pretraining (PPO explores with it).
+        log_std: the policy's log sigma after pretraining (PPO explores with it).  The paper's reward is very
+            sensitive to action noise: the cloned policy's return on a lesson-1 training terrain was +45
+            deterministic, +7 with sigma 0.05, -12 with sigma 0.1 and -31 with sigma 0.2 (energy and the two
+            slip products); with a negative return, ending the episode early is what PPO learns.  Hence 0.05.
         gamma: discount of the value targets (PPO's).
     """
 
@@ -55,7 +58,7 @@ class ImitationConfig:
     batch_size: int = 256
     learning_rate: float = 1e-3
     value_coef: float = 0.5
-    log_std: float = -1.6
+    log_std: float = -3.0
     gamma: float = 0.99
 
     def __post_init__(self):

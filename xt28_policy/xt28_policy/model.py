@@ -55,6 +55,7 @@ def make_ppo(env: VecEnv, cfg: PPOConfig, lesson: int = 1, seed: int | None = 0,
         "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps, batch_size=cfg.batch_size,
         n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
         clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm,
+        target_kl=cfg.target_kl,
         policy_kwargs=policy_kwargs(cfg), seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
     )
 

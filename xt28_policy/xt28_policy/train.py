@@ -49,7 +49,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
           resume: bool = False, publish_dir: Path | None = None, progress_bar: bool = True,
           n_envs: int | None = None, subprocess: bool = True, steps_per_lesson: int | None = None,
           update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
-          imitation=None):
+          imitation=None, target_kl: float | None = None):
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
 
     ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
@@ -83,8 +83,10 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         if steps_per_lesson is not None:  # a longer (or shorter) budget for the lessons not finished yet
             state = state.with_(steps_per_lesson=int(steps_per_lesson))
         n_envs = n_envs or info["n_envs"]
-        if update_dtype is not None and update_dtype != ppo.update_dtype:
-            ppo = ppo.replace(update_dtype=update_dtype)
+        changes = {k: v for k, v in dict(update_dtype=update_dtype, target_kl=target_kl).items()
+                   if v is not None and v != getattr(ppo, k)}
+        if changes:
+            ppo = ppo.replace(**changes)
             K.save_run_info(run_dir, {**info, "ppo": ppo.to_dict()})
     else:
         require(not (run_dir / "state.json").exists(), CheckpointError,
@@ -125,6 +127,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
                     model.num_timesteps = state.lesson_start_timesteps
             set_learning_rate(model, lr)
             set_update_dtype(model, ppo.update_dtype)
+            model.target_kl = ppo.target_kl
             model.set_logger(_logger(run_dir))
             print(f"[train] lesson {lesson} (lr {lr:g}, {n_envs} envs) from "
                   f"{start if start else 'a fresh network'} at step {model.num_timesteps}; "
@@ -183,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--init-steps", type=int, default=None,
                    help="control steps of classical demonstrations for --init classical "
                         "(default ImitationConfig.steps)")
+    p.add_argument("--init-log-std", type=float, default=None,
+                   help="log sigma of the policy after the warm start (default ImitationConfig.log_std)")
+    p.add_argument("--target-kl", type=float, default=None,
+                   help="early stop of an update's epochs at 1.5 x this approximate KL (default: none, the paper's "
+                        "silence = SB3's default); may change on --resume")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
@@ -197,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
                  if v is not None}
     if a.update_dtype is not None and not a.resume:
         overrides["update_dtype"] = a.update_dtype
+    if a.target_kl is not None and not a.resume:
+        overrides["target_kl"] = a.target_kl
     ppo = PPOConfig().replace(**overrides)
     run = RunConfig(steps_per_lesson=a.steps_per_lesson or RunConfig.steps_per_lesson,
                     eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
@@ -205,11 +215,13 @@ def main(argv: list[str] | None = None) -> int:
     from xt28_policy.imitation import ImitationConfig
 
     init = None if a.init == "random" else a.init
-    imitation = ImitationConfig(**({} if a.init_steps is None else dict(steps=a.init_steps))) if init else None
+    warm = {k: v for k, v in dict(steps=a.init_steps, log_std=a.init_log_std).items() if v is not None}
+    imitation = ImitationConfig(**warm) if init else None
     train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
           imitation=imitation,
           progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
           steps_per_lesson=a.steps_per_lesson if a.resume else None, update_dtype=a.update_dtype if a.resume else None,
+          target_kl=a.target_kl if a.resume else None,
           torch_threads=a.threads if a.resume else None)
     return 0
 
