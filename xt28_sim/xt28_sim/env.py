@@ -308,6 +308,12 @@ class Xt28Env(gym.Env):
         return E.RUNNING
 
     # ---------------------------------------------------------------- sensing
+    def measure(self) -> VehicleSnapshot:
+        """Measure the vehicle as it is now into :attr:`snapshot` (for drivers that step the vehicle
+        themselves, such as the simulator node's core) and return it."""
+        self.snapshot = self._measure()
+        return self.snapshot
+
     def _measure(self) -> VehicleSnapshot:
         v = self.vehicle
         pos, R, vel, _ = v.base_frame()

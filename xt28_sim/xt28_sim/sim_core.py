@@ -7,7 +7,7 @@ It owns one environment (terrain, vehicle, physics client) and exposes:
   rejected, counted and never applied) and hold it;
 * :meth:`SimCore.advance`: one control period (5 physics steps at 60 Hz)
   under the held command, exactly what ``Xt28Env.step`` does to the vehicle
-  (``Vehicle.set_action`` + ``Vehicle.step`` + ``Xt28Env._measure``), with the
+  (``Vehicle.set_action`` + ``Vehicle.step`` + ``Xt28Env.measure``), with the
   command watchdog: no valid command for ``watchdog_timeout_s`` of sim time ->
   wheels braked, articulation and suspensions held where they are;
 * :attr:`SimCore.state`: a :class:`SimState`, everything the node publishes.
@@ -297,7 +297,7 @@ class SimCore:
                 v.set_brake(True)
             v.set_action(self._held)
             v.step(substeps - before)
-        self.env.snapshot = self.env._measure()
+        self.env.measure()
         self.time_ns += CONTROL_PERIOD_NS
         self.steps += 1
         self.state = self._make_state()
