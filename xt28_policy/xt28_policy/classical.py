@@ -57,7 +57,9 @@ class ClassicalConfig:
         blocked_speed_mps: speed when no arc ahead is clear of obstacles.
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
         torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward.
-        lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).
+        lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).  With a
+            6 m minimum the vehicle reached the target line too late: 0.5-0.9 m to the side at its closest, 6 of 20
+            lesson-1 evaluation episodes reached; with 3 m all 20 (4 m: 19).
         level_gain: piston change per control step per radian of roll (normalised stroke).
         pitch_level_gain: the same per radian of pitch.
         ride_height: the mean piston position levelling is pulled towards (normalised, 0 = mid stroke).
@@ -79,7 +81,7 @@ class ClassicalConfig:
     blocked_speed_mps: float = 0.3
     speed_gain: float = 2.0
     torque_limit: float = 0.6
-    lookahead_min_m: float = 6.0
+    lookahead_min_m: float = 3.0
     lookahead_fraction: float = 0.2
     level_gain: float = 0.6
     pitch_level_gain: float = 0.0
