@@ -44,7 +44,7 @@ def test_demonstrations_label_the_classical_action(demos):
         np.testing.assert_allclose(demos.actions[i], teacher(demos.obs[i]), atol=1e-6)
 
 
-def test_pretraining_fits_the_teacher_and_sets_sigma(small_model, demos):
+def test_pretraining_fits_the_teacher(small_model, demos):
     policy = type(small_model.policy)(**small_model.policy._get_constructor_parameters())
     policy.load_state_dict(small_model.policy.state_dict())
     obs = torch.as_tensor(demos.obs)
@@ -55,11 +55,39 @@ def test_pretraining_fits_the_teacher_and_sets_sigma(small_model, demos):
         return float(torch.mean((mean - torch.as_tensor(demos.actions)) ** 2))
 
     before = mse()
-    cfg = ImitationConfig(epochs=15, batch_size=64, log_std=-1.3)
+    cfg = ImitationConfig(epochs=15, batch_size=64)
     losses = pretrain(policy, demos, cfg, progress=False)
     after = mse()
     assert after < 0.5 * before and losses["action_mse"] < before
+
+
+def test_warm_start_sets_sigma(small_model):
+    from types import SimpleNamespace
+
+    from xt28_policy.imitation import warm_start
+
+    policy = type(small_model.policy)(**small_model.policy._get_constructor_parameters())
+    policy.load_state_dict(small_model.policy.state_dict())
+    cfg = ImitationConfig(steps=100, epochs=1, batch_size=32, log_std=-1.3, dagger_rounds=0)
+    record = warm_start(SimpleNamespace(policy=policy), 1, cfg, n_envs=1, workers=1)
     np.testing.assert_allclose(policy.log_std.detach().numpy(), -1.3)
+    assert record["dagger"] == [] and record["steps"] >= 100
+
+
+def test_dagger_round_drives_with_the_clone(small_model, demos):
+    from xt28_policy.config import PPOConfig
+    from xt28_policy.export import NETWORK_KEYS, actor_state_dict
+    from xt28_policy.imitation import _student
+
+    network = {k: getattr(PPOConfig(), k) for k in NETWORK_KEYS}
+    spec = (network, actor_state_dict(small_model.policy.state_dict()))
+    clone = _student(spec)
+    expected = small_model.predict(demos.obs[:1], deterministic=True)[0][0]
+    np.testing.assert_allclose(clone(demos.obs[0]), expected, atol=1e-5)
+    new = collect(1, ImitationConfig(steps=100, noise_std=0.0), n_envs=1, workers=1, progress=False, student=spec)
+    teacher = ClassicalController()
+    assert len(new) >= 100
+    np.testing.assert_allclose(new.actions[-1], teacher(new.obs[-1]), atol=1e-6)  # labels stay the teacher's
 
 
 def test_pretraining_needs_a_minibatch(small_model):
@@ -72,13 +100,14 @@ def test_pretraining_needs_a_minibatch(small_model):
 def test_run_from_a_warm_start_records_it(tmp_path):
     run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
                     torch_threads=1)
-    imitation = ImitationConfig(steps=200, epochs=2, batch_size=64)
+    imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=1, dagger_steps=100, dagger_epochs=1)
     train(tmp_path, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
           init="classical", imitation=imitation)
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["init"] == "classical" and info["imitation"]["steps"] == 200
     warm = K.load_init(tmp_path)
-    assert warm["teacher"] == "classical" and warm["steps"] >= 200
+    assert warm["teacher"] == "classical" and warm["steps"] >= 300  # the demonstrations + one DAgger round
+    assert len(warm["dagger"]) == 1 and warm["dagger"][0]["steps"] >= 100
     rows = (tmp_path / "metrics.csv").read_text().splitlines()
     assert rows[1].split(",")[1] == "0"  # the warm-started network is evaluated before the first update
     meta = load_exported(K.lesson_dir(tmp_path, 1) / "best_policy.pt").metadata

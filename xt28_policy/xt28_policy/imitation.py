@@ -14,8 +14,12 @@ instead, and PPO then optimises the paper's reward from there:
    the label is always the controller's clean action.  Rewards give the
    discounted return-to-go of every step.
 2. :func:`pretrain`: fit the SB3 policy's action mean to the labels (MSE) and
-   its value head to the returns (MSE), through the shared CNN, with Adam; then
-   set the Gaussian's log sigma to ``log_std``.
+   its value head to the returns (MSE), through the shared CNN, with Adam.
+3. DAgger rounds: roll the *cloned* policy out (deterministic), label the states
+   it reaches with the controller's action, add them to the data and fit again.
+   A clone trained on the controller's own states alone drifts where the
+   controller never goes: close to the target, 0.3 m and 9 deg decide.
+   Then set the Gaussian's log sigma to ``log_std``.
 
 ``xt28-train --init classical`` runs both before lesson 1 and records it in the
 run's ``run.json`` and in every exported policy's metadata (``"init"``).
@@ -50,6 +54,9 @@ class ImitationConfig:
             deterministic, +7 with sigma 0.05, -12 with sigma 0.1 and -31 with sigma 0.2 (energy and the two
             slip products); with a negative return, ending the episode early is what PPO learns.  Hence 0.05.
         gamma: discount of the value targets (PPO's).
+        dagger_rounds: rounds of rolling out the clone and labelling its states (0: plain cloning).
+        dagger_steps: control steps collected per round.
+        dagger_epochs: passes over the aggregated data after each round.
     """
 
     steps: int = 60_000
@@ -60,9 +67,16 @@ class ImitationConfig:
     value_coef: float = 0.5
     log_std: float = -3.0
     gamma: float = 0.99
+    dagger_rounds: int = 2
+    dagger_steps: int = 20_000
+    dagger_epochs: int = 4
 
     def __post_init__(self):
-        for name in ("steps", "epochs", "batch_size"):
+        for name in ("dagger_rounds",):
+            v = getattr(self, name)
+            require(isinstance(v, int) and v >= 0, PolicyConfigError, f"imitation {name} must be an int >= 0, "
+                                                                      f"got {v!r}")
+        for name in ("steps", "epochs", "batch_size", "dagger_steps", "dagger_epochs"):
             v = getattr(self, name)
             require(isinstance(v, int) and v > 0, PolicyConfigError, f"imitation {name} must be a positive int, "
                                                                      f"got {v!r}")
@@ -98,13 +112,33 @@ def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
     return out
 
 
+def _student(spec: tuple):
+    """The clone in a worker process: an :class:`ActorCritic` from (network kwargs, state dict)."""
+    import torch
+
+    from xt28_policy.networks import ActorCritic
+    from xt28_sim import constants as C
+
+    torch.set_num_threads(1)
+    network, state = spec
+    module = ActorCritic(C.N_ACTIONS, **network).eval()
+    module.load_state_dict(state)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return module(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+    return act
+
+
 def _collect_worker(args: tuple) -> tuple:
-    lesson, terrain_seed, steps, noise_std, gamma, seed = args
+    lesson, terrain_seed, steps, noise_std, gamma, seed, student = args
     from xt28_policy.classical import ClassicalController
     from xt28_policy.envs import make_env
 
     env = make_env(lesson, terrain_seed)
     teacher = ClassicalController()
+    behaviour = _student(student) if student is not None else None
     rng = np.random.default_rng(seed)
     obs_l, act_l, ret_l, ends = [], [], [], []
     episode = 0
@@ -115,7 +149,9 @@ def _collect_worker(args: tuple) -> tuple:
             o_ep, a_ep, r_ep = [], [], []
             while True:
                 label = np.asarray(teacher(obs), dtype=np.float32)
-                act = label + rng.normal(0.0, noise_std, label.shape).astype(np.float32) if noisy else label
+                act = label if behaviour is None else np.asarray(behaviour(obs), dtype=np.float32)
+                if noisy:
+                    act = act + rng.normal(0.0, noise_std, act.shape).astype(np.float32)
                 o_ep.append(obs)
                 a_ep.append(label)
                 obs, r, terminated, truncated, info = env.step(np.clip(act, -1.0, 1.0))
@@ -147,11 +183,15 @@ class _InProcess:
 
 
 def collect(lesson: int, config: ImitationConfig, n_envs: int, workers: int, seed: int = 0,
-            progress: bool = True) -> Demonstrations:
-    """Classical rollouts on the training terrains 0..n_envs-1 of ``lesson`` (see the module docstring)."""
+            progress: bool = True, student: tuple | None = None, steps: int | None = None) -> Demonstrations:
+    """Rollouts on the training terrains 0..n_envs-1 of ``lesson``, labelled by the classical controller.
+
+    ``student``: None to drive with the controller itself, else (network kwargs, ActorCritic state dict) of the
+    clone that drives (a DAgger round); ``steps``: how many (default ``config.steps``).
+    """
     require(isinstance(n_envs, int) and n_envs > 0, PolicyConfigError, f"n_envs must be a positive int, got {n_envs!r}")
-    per_env = math.ceil(config.steps / n_envs)
-    jobs = [(lesson, i, per_env, config.noise_std, config.gamma, seed * 1000 + i) for i in range(n_envs)]
+    per_env = math.ceil((config.steps if steps is None else steps) / n_envs)
+    jobs = [(lesson, i, per_env, config.noise_std, config.gamma, seed * 1000 + i, student) for i in range(n_envs)]
     t0 = time.monotonic()
     parts = []
     workers = max(1, min(workers, n_envs))
@@ -206,19 +246,44 @@ def pretrain(policy, demos: Demonstrations, config: ImitationConfig, seed: int =
             print(f"[imitation] epoch {epoch + 1}/{config.epochs}: action MSE {losses['action_mse']:.4f}, "
                   f"value MSE {losses['value_mse']:.3f} ({time.monotonic() - t0:.0f} s)", flush=True)
     policy.set_training_mode(False)
-    with torch.no_grad():
-        policy.log_std.fill_(config.log_std)
     return losses
 
 
-def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers: int, seed: int = 0) -> dict:
-    """Collect classical demonstrations and pretrain ``model.policy`` on them; returns what to record."""
+def _merge(a: Demonstrations, b: Demonstrations) -> Demonstrations:
+    return Demonstrations(np.concatenate((a.obs, b.obs)), np.concatenate((a.actions, b.actions)),
+                          np.concatenate((a.returns, b.returns)), a.episodes + b.episodes,
+                          b.success_rate, b.normalised_return_mean)
+
+
+def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers: int, seed: int = 0,
+               network: dict | None = None) -> dict:
+    """Collect classical demonstrations, pretrain ``model.policy`` on them, run the DAgger rounds and set
+    sigma; returns what to record.  ``network``: the :data:`~xt28_policy.export.NETWORK_KEYS` of the
+    model's config (needed for the DAgger rounds, whose workers rebuild the clone)."""
+    import torch
+
+    from xt28_policy.export import actor_state_dict
+
     t0 = time.monotonic()
     demos = collect(lesson, config, n_envs, workers, seed)
+    teacher_success, teacher_return = demos.success_rate, demos.normalised_return_mean
     print(f"[imitation] {len(demos)} steps in {demos.episodes} episodes: teacher success "
-          f"{demos.success_rate:.0%} (noisy half included), return {demos.normalised_return_mean:.3f}", flush=True)
+          f"{teacher_success:.0%} (noisy half included), return {teacher_return:.3f}", flush=True)
     losses = pretrain(model.policy, demos, config, seed)
+    rounds = []
+    for k in range(config.dagger_rounds if network is not None else 0):
+        student = (network, actor_state_dict(model.policy.state_dict()))
+        new = collect(lesson, config, n_envs, workers, seed + 1 + k, student=student, steps=config.dagger_steps)
+        rounds.append(dict(steps=len(new), episodes=new.episodes, clone_success_rate=new.success_rate,
+                           clone_return=new.normalised_return_mean))
+        print(f"[imitation] DAgger round {k + 1}: the clone drove {len(new)} steps, success "
+              f"{new.success_rate:.0%} (noisy half included), return {new.normalised_return_mean:.3f}", flush=True)
+        demos = _merge(demos, new)
+        losses = pretrain(model.policy, demos, ImitationConfig(**{**config.to_dict(), "epochs": config.dagger_epochs}),
+                          seed + 1 + k)
+    with torch.no_grad():
+        model.policy.log_std.fill_(config.log_std)
     # PPO's optimiser keeps no state from the pretraining (its own Adam starts fresh)
     return dict(teacher="classical", lesson=lesson, steps=len(demos), episodes=demos.episodes,
-                teacher_success_rate=demos.success_rate, teacher_return=demos.normalised_return_mean,
+                teacher_success_rate=teacher_success, teacher_return=teacher_return, dagger=rounds,
                 wall_s=time.monotonic() - t0, config=config.to_dict(), **losses)

@@ -65,6 +65,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
 
     from xt28_policy.callbacks import CurriculumCallback, TorchThreadsCallback
     from xt28_policy.envs import make_vec_env
+    from xt28_policy.export import NETWORK_KEYS
     from xt28_policy.imitation import ImitationConfig, warm_start
     from xt28_policy.model import make_ppo, set_learning_rate, set_update_dtype
 
@@ -117,7 +118,9 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
             if start is None:
                 model = make_ppo(venv, ppo, lesson, seed=run.seed)
                 if init == "classical":
-                    warm = warm_start(model, lesson, imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed)
+                    network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
+                    warm = warm_start(model, lesson, imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed,
+                                      network=network)
                     K.save_init(run_dir, warm)
                     state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
                     K.save_state(run_dir, state)
