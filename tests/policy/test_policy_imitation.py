@@ -102,7 +102,7 @@ def test_run_from_a_warm_start_records_it(tmp_path):
                     torch_threads=1)
     imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=1, dagger_steps=100, dagger_epochs=1)
     train(tmp_path, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
-          init="classical", imitation=imitation)
+          init="classical", imitation=imitation, publish_dir=tmp_path / "pub")
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["init"] == "classical" and info["imitation"]["steps"] == 200
     warm = K.load_init(tmp_path)
@@ -113,6 +113,7 @@ def test_run_from_a_warm_start_records_it(tmp_path):
     meta = load_exported(K.lesson_dir(tmp_path, 1) / "best_policy.pt").metadata
     assert meta["init"]["kind"] == "behaviour_cloning" and meta["init"]["teacher"] == "classical"
     assert K.load_state(tmp_path).train_wall_s >= warm["wall_s"]
+    assert "behaviour cloning of the classical controller" in (tmp_path / "pub" / "evaluation.md").read_text()
 
 
 def test_unknown_init_is_refused(tmp_path):

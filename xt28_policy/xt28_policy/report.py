@@ -123,13 +123,24 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None) -> Path:
     return dest / "policy.pt"
 
 
+def init_line(meta: dict) -> str:
+    """Where an exported policy's first network came from, in words (its metadata's ``init``)."""
+    init = meta.get("init") or {"kind": "random"}
+    if init.get("kind") != "behaviour_cloning":
+        return "a randomly initialised network (the paper's start)"
+    return (f"a warm start: behaviour cloning of the {init.get('teacher')} controller on {init.get('steps')} "
+            f"labelled steps ({init.get('episodes')} episodes, DAgger rounds included; "
+            f"{float(init.get('wall_s', 0)) / 60:.1f} min), then PPO")
+
+
 def _evaluation_md(meta: dict, ev: dict) -> str:
     reasons = ", ".join(f"{k} {v}" for k, v in ev.get("reasons", {}).items())
     return (
         "# Shipped Xt28 PPO policy\n\n"
-        f"- lesson {meta.get('lesson')}, {meta.get('num_timesteps')} training steps, "
+        f"- lesson {meta.get('lesson')}, {meta.get('num_timesteps')} PPO training steps, "
         f"{float(meta.get('train_wall_s', 0)) / 3600:.2f} h training wall time, {meta.get('n_envs')} envs, "
         f"{meta.get('cores', '?')} CPU cores\n"
+        f"- started from {init_line(meta)}\n"
         f"- evaluation: lesson {ev.get('lesson')}, terrain seed {ev.get('terrain_seed')} (not used in training), "
         f"{ev.get('n_episodes')} deterministic episodes (seeds 0..{int(ev.get('n_episodes', 1)) - 1})\n\n"
         "| success | normalised return | mean steps | episode ends |\n|---|---|---|---|\n"
