@@ -13,10 +13,12 @@ from xt28_waypoints.route import (
     DEFAULT_TOLERANCE_M,
     MISSED,
     REACHED,
+    TIMED_OUT,
     Route,
     RouteFileError,
     RouteTracker,
     Waypoint,
+    Xt28WaypointsError,
     load_route,
     routes_dir,
 )
@@ -94,3 +96,20 @@ def test_tracker_advances_when_a_waypoint_is_passed_and_missed():
     assert t.update(np.array([10.2, 2.0]), 0.0) is None  # beside it, not beyond by 0.3 m
     e = t.update(np.array([10.5, 2.0]), 0.0)
     assert e.kind == MISSED and e.index == 0 and t.current.x == 20.0 and t.missed == 1
+
+
+def test_tracker_times_out_a_waypoint_the_vehicle_stalls_beside():
+    t = RouteTracker(_route(), timeout_s=10.0)
+    s = 1_000_000_000
+    assert t.update(np.array([0.0, 0.0]), 0.0, stamp_ns=5 * s) is None  # the clock starts at the first update
+    assert t.update(np.array([9.5, 0.6]), 0.0, stamp_ns=14 * s) is None  # stalled beside it, 9 s
+    e = t.update(np.array([9.5, 0.6]), 0.0, stamp_ns=15 * s)
+    assert (e.kind, e.index) == (TIMED_OUT, 0) and t.missed == 1 and t.current.x == 20.0
+    assert t.update(np.array([9.5, 0.6]), 0.0, stamp_ns=24 * s) is None  # the next one's 10 s start now
+    assert t.update(np.array([9.5, 0.6]), 0.0, stamp_ns=25 * s).kind == TIMED_OUT and t.complete
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_tracker_refuses_a_bad_timeout(bad):
+    with pytest.raises(Xt28WaypointsError, match="timeout_s"):
+        RouteTracker(_route(), timeout_s=bad)

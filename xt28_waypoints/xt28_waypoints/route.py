@@ -22,8 +22,10 @@ file raises :class:`RouteFileError` naming the file, the line and the field.
 Sequencing (:class:`RouteTracker`): the current waypoint is *reached* when the
 vehicle is within its distance and heading tolerances; it is *missed* when
 the vehicle has passed it (beyond the line through it across its heading, by
-its distance tolerance: :func:`xt28_sim.episode.passed_target`).  Either way
-the next waypoint becomes current; after the last the route is complete.
+its distance tolerance: :func:`xt28_sim.episode.passed_target`); it has *timed
+out* (and counts as missed) when neither happened within ``timeout_s`` of sim
+time after it became current, e.g. a controller that stalls beside it.  Either
+way the next waypoint becomes current; after the last the route is complete.
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ REQUIRED = ("x", "y", "heading_deg")
 OPTIONAL = ("tolerance_m", "tolerance_deg")
 REACHED = "reached"
 MISSED = "missed"
+TIMED_OUT = "timed_out"
+#: default time a waypoint may stay current: the route experiment's truncation of a leg, 400 control steps
+DEFAULT_TIMEOUT_S = 400 / 12.0
 
 
 class Xt28WaypointsError(Exception):
@@ -190,7 +195,8 @@ def routes_dir() -> Path:
 
 @dataclass(frozen=True)
 class Event:
-    """A waypoint was reached or missed (``kind``), at sim time ``stamp_ns``, with the vehicle's distance to it."""
+    """A waypoint was reached, missed or timed out (``kind``), at sim time ``stamp_ns``, with the vehicle's
+    distance to it."""
 
     kind: str
     index: int
@@ -202,10 +208,14 @@ class Event:
 class RouteTracker:
     """Sequences a route's waypoints from the vehicle's pose; see the module docstring."""
 
-    def __init__(self, route: Route):
+    def __init__(self, route: Route, timeout_s: float = DEFAULT_TIMEOUT_S):
         if not len(route):
             raise RouteFileError("a route needs at least one waypoint")
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise Xt28WaypointsError(f"timeout_s must be a finite time > 0 s, got {timeout_s!r}")
         self.route = route
+        self.timeout_ns = int(round(timeout_s * 1e9))
+        self._current_since_ns: int | None = None  # sim time the current waypoint became current
         self.index = 0
         self.events: list[Event] = []
         self.distance_m = math.inf
@@ -225,13 +235,16 @@ class RouteTracker:
 
     @property
     def missed(self) -> int:
-        return sum(e.kind == MISSED for e in self.events)
+        """Waypoints passed or timed out."""
+        return sum(e.kind in (MISSED, TIMED_OUT) for e in self.events)
 
     def update(self, ref_xy: np.ndarray, yaw: float, stamp_ns: int = 0) -> Event | None:
         """Check the current waypoint against the vehicle pose (map frame); the event if it advanced."""
         wp = self.current
         if wp is None:
             return None
+        if self._current_since_ns is None:
+            self._current_since_ns = int(stamp_ns)
         _, psi, d = target_in_frame(wp.pose, np.asarray(ref_xy, dtype=float), float(yaw))
         self.distance_m, self.heading_error_rad = d, psi
         kind = None
@@ -239,9 +252,12 @@ class RouteTracker:
             kind = REACHED
         elif passed_target(wp.pose, ref_xy, margin_m=wp.tolerance_m):
             kind = MISSED
+        elif int(stamp_ns) - self._current_since_ns >= self.timeout_ns:
+            kind = TIMED_OUT
         if kind is None:
             return None
         event = Event(kind, self.index, int(stamp_ns), d, psi)
         self.events.append(event)
         self.index += 1
+        self._current_since_ns = int(stamp_ns)
         return event

@@ -29,7 +29,14 @@ from xt28_msgs_py import convert as X
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
 from xt28_sim.fields import param
-from xt28_waypoints.route import Event, RouteFileError, RouteTracker, Xt28WaypointsError, load_route
+from xt28_waypoints.route import (
+    DEFAULT_TIMEOUT_S,
+    Event,
+    RouteFileError,
+    RouteTracker,
+    Xt28WaypointsError,
+    load_route,
+)
 
 
 @dataclass(frozen=True)
@@ -38,10 +45,14 @@ class WaypointConfig:
 
     route_file: str = param("", "path of the route file (.yaml, .json or .csv)")
     progress_hz: float = param(1.0, "rate of the periodic progress message [Hz of sim time]")
+    waypoint_timeout_s: float = param(DEFAULT_TIMEOUT_S, "sim time a waypoint may stay current before it counts as "
+                                      "missed (timed_out) [s]; default: the route experiment's 400 steps per leg")
 
     def __post_init__(self) -> None:
         if not self.progress_hz > 0:
             raise Xt28WaypointsError(f"progress_hz must be > 0 Hz, got {self.progress_hz}")
+        if not self.waypoint_timeout_s > 0:
+            raise Xt28WaypointsError(f"waypoint_timeout_s must be > 0 s, got {self.waypoint_timeout_s}")
 
 
 class WaypointNode(Node):
@@ -54,7 +65,7 @@ class WaypointNode(Node):
         self.config: WaypointConfig = declare_config(self, WaypointConfig)
         if not self.config.route_file:
             raise RouteFileError("parameter route_file is empty: give the path of a route file (.yaml/.json/.csv)")
-        self.tracker = RouteTracker(load_route(self.config.route_file))
+        self.tracker = RouteTracker(load_route(self.config.route_file), self.config.waypoint_timeout_s)
         self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS)
         self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
         self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS)
