@@ -107,3 +107,42 @@ def test_export_best_cli(trained, tmp_path):
     run_dir, _ = trained
     assert main(["--export-best", str(run_dir), "--publish", str(tmp_path / "out")]) == 0
     assert load_exported(tmp_path / "out" / "policy.pt").metadata["lesson"] == 2
+
+
+def test_critic_warmup_freezes_the_actor_and_the_cnn():
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.callbacks import CriticWarmupCallback
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        model = make_ppo(venv, PPOConfig().replace(**{**SMALL, "n_envs": 1}), seed=0)
+        before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        warmup = CriticWarmupCallback(until_timesteps=10_000)
+        model.learn(128, callback=warmup)  # two updates, both inside the warm-up
+        after = model.policy.state_dict()
+        frozen = [k for k in before if k.startswith(("features_extractor.", "mlp_extractor.policy_net.", "action_net.",
+                                                     "log_std"))]
+        learnt = [k for k in before if k.startswith(("mlp_extractor.value_net.", "value_net."))]
+        assert frozen and learnt
+        assert all(torch.equal(before[k], after[k]) for k in frozen)
+        assert any(not torch.equal(before[k], after[k]) for k in learnt)
+        assert all(p.requires_grad for p in model.policy.parameters())  # released at the end of training
+    finally:
+        venv.close()
+
+
+def test_learning_rates_and_warmup_change_on_resume(trained, tmp_path):
+    import shutil
+
+    src, _ = trained
+    run_dir = tmp_path / "run"
+    shutil.copytree(src, run_dir)
+    K.save_state(run_dir, K.load_state(run_dir).with_(index=1, steps_per_lesson=2 * STEPS))
+    train(run_dir, resume=True, progress_bar=False, subprocess=False, learning_rates=(1e-5, 2e-5, 3e-5, 4e-5),
+          critic_warmup_steps=64)
+    ppo = json.loads((run_dir / "run.json").read_text())["ppo"]
+    assert ppo["learning_rates"] == [1e-5, 2e-5, 3e-5, 4e-5] and ppo["critic_warmup_steps"] == 64

@@ -172,6 +172,38 @@ def _mean(values) -> str:
     return f"{float(np.mean(values)):.4f}" if values and not math.isnan(float(np.mean(values))) else ""
 
 
+class CriticWarmupCallback(BaseCallback):
+    """Freeze the shared CNN and the actor (mean and log sigma) until ``until_timesteps``: only the critic learns."""
+
+    def __init__(self, until_timesteps: int):
+        super().__init__()
+        self.until = until_timesteps
+        self.frozen = False
+
+    def _actor_parameters(self):
+        policy = self.model.policy
+        for module in (policy.features_extractor, policy.mlp_extractor.policy_net, policy.action_net):
+            yield from module.parameters()
+        yield policy.log_std
+
+    def _set(self, frozen: bool) -> None:
+        for p in self._actor_parameters():
+            p.requires_grad_(not frozen)
+        if frozen != self.frozen:
+            print(f"[train] critic warm-up {'on: actor and CNN frozen' if frozen else 'over: all parameters learn'} "
+                  f"at step {self.model.num_timesteps}", flush=True)
+        self.frozen = frozen
+
+    def _on_rollout_end(self) -> None:  # just before the update
+        self._set(self.model.num_timesteps < self.until)
+
+    def _on_training_end(self) -> None:
+        self._set(False)
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class TorchThreadsCallback(BaseCallback):
     """One torch thread while collecting rollouts, ``update_threads`` for the PPO update.
 

@@ -38,6 +38,9 @@ class PPOConfig:
             default).  A warm-started policy with a small sigma saw KL 0.07-0.14 and 60 % clipped samples per
             update without it.
         learning_rates: Adam step size per lesson 1..4.
+        critic_warmup_steps: control steps at the start of a run's first lesson during which only the critic
+            learns (the shared CNN and the actor are frozen): a warm-started actor is not moved by the
+            advantages of a critic that does not know its returns yet.  0: off (the paper's: it starts at random).
         log_std_init: initial log sigma of the state-independent diagonal Gaussian.
         cnn_channels: filters of the two 3x3 convolutions over the (1, 30, 20) height map.
         cnn_kernel: convolution kernel size [cells].
@@ -65,6 +68,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     target_kl: float | None = None
     learning_rates: tuple[float, float, float, float] = (2.5e-4, 1e-4, 1e-4, 1e-5)
+    critic_warmup_steps: int = 0
     log_std_init: float = 0.0
     cnn_channels: tuple[int, int] = (16, 32)
     cnn_kernel: int = 3
@@ -82,6 +86,8 @@ class PPOConfig:
         require(len(self.learning_rates) == len(LESSONS) and all(lr > 0 for lr in self.learning_rates),
                 PolicyConfigError, f"learning_rates must be 4 positive step sizes (lessons 1-4), "
                 f"got {self.learning_rates!r}")
+        require(isinstance(self.critic_warmup_steps, int) and self.critic_warmup_steps >= 0, PolicyConfigError,
+                f"critic_warmup_steps must be an int >= 0, got {self.critic_warmup_steps!r}")
         require(self.target_kl is None or self.target_kl > 0, PolicyConfigError,
                 f"target_kl must be None or > 0, got {self.target_kl!r}")
         require(self.update_dtype in ("float32", "bfloat16"), PolicyConfigError,

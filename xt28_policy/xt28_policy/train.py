@@ -49,7 +49,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
           resume: bool = False, publish_dir: Path | None = None, progress_bar: bool = True,
           n_envs: int | None = None, subprocess: bool = True, steps_per_lesson: int | None = None,
           update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
-          imitation=None, target_kl: float | None = None):
+          imitation=None, target_kl: float | None = None, learning_rates: tuple | None = None,
+          critic_warmup_steps: int | None = None):
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
 
     ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
@@ -63,7 +64,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
     """
     import torch
 
-    from xt28_policy.callbacks import CurriculumCallback, TorchThreadsCallback
+    from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
     from xt28_policy.envs import make_vec_env
     from xt28_policy.export import NETWORK_KEYS
     from xt28_policy.imitation import ImitationConfig, warm_start
@@ -84,7 +85,9 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         if steps_per_lesson is not None:  # a longer (or shorter) budget for the lessons not finished yet
             state = state.with_(steps_per_lesson=int(steps_per_lesson))
         n_envs = n_envs or info["n_envs"]
-        changes = {k: v for k, v in dict(update_dtype=update_dtype, target_kl=target_kl).items()
+        changes = {k: v for k, v in dict(update_dtype=update_dtype, target_kl=target_kl,
+                                         learning_rates=None if learning_rates is None else tuple(learning_rates),
+                                         critic_warmup_steps=critic_warmup_steps).items()
                    if v is not None and v != getattr(ppo, k)}
         if changes:
             ppo = ppo.replace(**changes)
@@ -140,6 +143,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
             remaining = state.lesson_end_timesteps - model.num_timesteps
             if remaining > 0:
                 callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
+                if state.index == 0 and ppo.critic_warmup_steps > 0:
+                    callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
                 model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
                 state = callback.state
             state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s())
@@ -194,6 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target-kl", type=float, default=None,
                    help="early stop of an update's epochs at 1.5 x this approximate KL (default: none, the paper's "
                         "silence = SB3's default); may change on --resume")
+    p.add_argument("--learning-rates", type=float, nargs=4, default=None, metavar=("L1", "L2", "L3", "L4"),
+                   help="Adam step size per lesson (default the paper's 2.5e-4 1e-4 1e-4 1e-5); may change on --resume")
+    p.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
+                   help="control steps at the start of the first lesson in which only the critic learns "
+                        "(default 0); may change on --resume")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
@@ -208,8 +218,11 @@ def main(argv: list[str] | None = None) -> int:
                  if v is not None}
     if a.update_dtype is not None and not a.resume:
         overrides["update_dtype"] = a.update_dtype
-    if a.target_kl is not None and not a.resume:
-        overrides["target_kl"] = a.target_kl
+    for name in ("target_kl", "learning_rates", "critic_warmup"):
+        value = getattr(a, name)
+        if value is not None and not a.resume:
+            overrides["critic_warmup_steps" if name == "critic_warmup" else name] = (
+                tuple(value) if name == "learning_rates" else value)
     ppo = PPOConfig().replace(**overrides)
     run = RunConfig(steps_per_lesson=a.steps_per_lesson or RunConfig.steps_per_lesson,
                     eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
@@ -225,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
           progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
           steps_per_lesson=a.steps_per_lesson if a.resume else None, update_dtype=a.update_dtype if a.resume else None,
           target_kl=a.target_kl if a.resume else None,
+          learning_rates=a.learning_rates if a.resume else None,
+          critic_warmup_steps=a.critic_warmup if a.resume else None,
           torch_threads=a.threads if a.resume else None)
     return 0
 
