@@ -79,6 +79,20 @@ def _section(name: str, runs: dict[str, dict], rel: str) -> list[str]:
     return lines
 
 
+def _policy_line(policy: Path | None) -> str:
+    """The shipped policy in words: file, lesson, PPO steps and where its network started."""
+    if policy is None:
+        return "not trained yet"
+    from xt28_policy.report import init_line
+
+    try:
+        meta = json.loads(policy.with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return f"`{policy.name}` in xt28_policy/data/policy"
+    return (f"`{policy.name}` in xt28_policy/data/policy: lesson {meta.get('lesson')}, "
+            f"{int(meta.get('num_timesteps') or 0):,} PPO steps, started from {init_line(meta)}")
+
+
 def generate(results: Path = DEFAULT_OUT, out: Path = DEFAULT_REPORT) -> Path:
     """Write the report ``out`` from the summaries under ``results``.
 
@@ -100,7 +114,7 @@ def generate(results: Path = DEFAULT_OUT, out: Path = DEFAULT_REPORT) -> Path:
         "learning\" (Sec. VI; SPEC section 8).  Success = `target_reached` (0.3 m, 9°), counted from the",
         "episode-end reasons; returns are undiscounted and normalised by the maximum return, mean ± std over episodes.",
         "",
-        f"Trained policy: {'`' + policy.name + '` in xt28_policy/data/policy' if policy else 'not trained yet'}.",
+        f"Trained policy: {_policy_line(policy)}.",
         "Classical baseline: `xt28_policy.classical` (pure pursuit along the target line, speed P with slope",
         "feed-forward, traction control, roll levelling, obstacle avoidance from the height map; see its docstring).",
         "",
