@@ -122,7 +122,11 @@ def test_critic_warmup_freezes_the_actor_and_the_cnn():
         model = make_ppo(venv, PPOConfig().replace(**{**SMALL, "n_envs": 1}), seed=0)
         before = {k: v.clone() for k, v in model.policy.state_dict().items()}
         warmup = CriticWarmupCallback(until_timesteps=10_000)
+        clip_vf = model.clip_range_vf
+        seen = []
+        model.train = (lambda train: lambda: (seen.append(model.clip_range_vf), train())[1])(model.train)
         model.learn(128, callback=warmup)  # two updates, both inside the warm-up
+        assert seen == [None, None] and model.clip_range_vf is clip_vf  # value clip off in the warm-up only
         after = model.policy.state_dict()
         frozen = [k for k in before if k.startswith(("features_extractor.", "mlp_extractor.policy_net.", "action_net.",
                                                      "log_std"))]

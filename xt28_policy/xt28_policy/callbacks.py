@@ -173,12 +173,18 @@ def _mean(values) -> str:
 
 
 class CriticWarmupCallback(BaseCallback):
-    """Freeze the shared CNN and the actor (mean and log sigma) until ``until_timesteps``: only the critic learns."""
+    """Freeze the shared CNN and the actor (mean and log sigma) until ``until_timesteps``: only the critic learns.
+
+    The value clip is off meanwhile: it lets the value move by at most ``clip_range_vf`` (0.2) per update,
+    while a warm-started critic is off by several units of return (measured: explained variance -0.6 to
+    -2 after 50 k steps of warm-up with the clip, so the advantages PPO then followed were noise).
+    """
 
     def __init__(self, until_timesteps: int):
         super().__init__()
         self.until = until_timesteps
         self.frozen = False
+        self._clip_range_vf = None
 
     def _actor_parameters(self):
         policy = self.model.policy
@@ -189,6 +195,10 @@ class CriticWarmupCallback(BaseCallback):
     def _set(self, frozen: bool) -> None:
         for p in self._actor_parameters():
             p.requires_grad_(not frozen)
+        if frozen and not self.frozen:
+            self._clip_range_vf, self.model.clip_range_vf = self.model.clip_range_vf, None
+        elif not frozen and self.frozen:
+            self.model.clip_range_vf = self._clip_range_vf
         if frozen != self.frozen:
             print(f"[train] critic warm-up {'on: actor and CNN frozen' if frozen else 'over: all parameters learn'} "
                   f"at step {self.model.num_timesteps}", flush=True)
