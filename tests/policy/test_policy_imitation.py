@@ -119,3 +119,10 @@ def test_run_from_a_warm_start_records_it(tmp_path):
 def test_unknown_init_is_refused(tmp_path):
     with pytest.raises(PolicyConfigError, match="init"):
         train(tmp_path, PPOConfig().replace(**SMALL), RunConfig(), lessons=(1,), init="expert")
+
+
+def test_demonstrations_from_several_lessons():
+    demos = collect((1, 4), ImitationConfig(steps=200, noise_std=0.0), n_envs=1, workers=1, progress=False)
+    assert len(demos) >= 200 and demos.episodes >= 2
+    with pytest.raises(PolicyConfigError, match="lessons"):
+        ImitationConfig(lessons=(5,))

@@ -57,6 +57,8 @@ class ImitationConfig:
         dagger_rounds: rounds of rolling out the clone and labelling its states (0: plain cloning).
         dagger_steps: control steps collected per round.
         dagger_epochs: passes over the aggregated data after each round.
+        lessons: the lessons whose training terrains the demonstrations come from, the steps split evenly
+            (None: the run's first lesson only).  E.g. (1, 4): Perlin ground and the scanned forest patches.
     """
 
     steps: int = 60_000
@@ -70,6 +72,7 @@ class ImitationConfig:
     dagger_rounds: int = 2
     dagger_steps: int = 20_000
     dagger_epochs: int = 4
+    lessons: tuple[int, ...] | None = None
 
     def __post_init__(self):
         for name in ("dagger_rounds",):
@@ -80,6 +83,8 @@ class ImitationConfig:
             v = getattr(self, name)
             require(isinstance(v, int) and v > 0, PolicyConfigError, f"imitation {name} must be a positive int, "
                                                                      f"got {v!r}")
+        require(self.lessons is None or (len(self.lessons) > 0 and all(L in (1, 2, 3, 4) for L in self.lessons)),
+                PolicyConfigError, f"imitation lessons must be None or lessons among 1-4, got {self.lessons!r}")
         require(self.noise_std >= 0 and self.learning_rate > 0 and 0 < self.gamma <= 1, PolicyConfigError,
                 f"imitation noise_std >= 0, learning_rate > 0, gamma in (0, 1] expected, got {self!r}")
 
@@ -182,16 +187,21 @@ class _InProcess:
         return map(fn, jobs)
 
 
-def collect(lesson: int, config: ImitationConfig, n_envs: int, workers: int, seed: int = 0,
+def collect(lesson: int | tuple[int, ...], config: ImitationConfig, n_envs: int, workers: int, seed: int = 0,
             progress: bool = True, student: tuple | None = None, steps: int | None = None) -> Demonstrations:
-    """Rollouts on the training terrains 0..n_envs-1 of ``lesson``, labelled by the classical controller.
+    """Rollouts on the training terrains 0..n_envs-1 of ``lesson`` (or of each of several lessons, the steps
+    split evenly), labelled by the classical controller.
 
     ``student``: None to drive with the controller itself, else (network kwargs, ActorCritic state dict) of the
     clone that drives (a DAgger round); ``steps``: how many (default ``config.steps``).
     """
     require(isinstance(n_envs, int) and n_envs > 0, PolicyConfigError, f"n_envs must be a positive int, got {n_envs!r}")
-    per_env = math.ceil((config.steps if steps is None else steps) / n_envs)
-    jobs = [(lesson, i, per_env, config.noise_std, config.gamma, seed * 1000 + i, student) for i in range(n_envs)]
+    lessons = (lesson,) if isinstance(lesson, int) else tuple(lesson)
+    per_env = math.ceil((config.steps if steps is None else steps) / (n_envs * len(lessons)))
+    # (one lesson: the seeds of the single-lesson version, so that its runs stay reproducible)
+    jobs = [(L, i, per_env, config.noise_std, config.gamma, seed * 1000 + (100 * L if len(lessons) > 1 else 0) + i,
+             student) for L in lessons for i in range(n_envs)]
+    n_envs = len(jobs)
     t0 = time.monotonic()
     parts = []
     workers = max(1, min(workers, n_envs))
@@ -265,7 +275,8 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     from xt28_policy.export import actor_state_dict
 
     t0 = time.monotonic()
-    demos = collect(lesson, config, n_envs, workers, seed)
+    lessons = tuple(config.lessons) if config.lessons else (lesson,)
+    demos = collect(lessons, config, n_envs, workers, seed)
     teacher_success, teacher_return = demos.success_rate, demos.normalised_return_mean
     print(f"[imitation] {len(demos)} steps in {demos.episodes} episodes: teacher success "
           f"{teacher_success:.0%} (noisy half included), return {teacher_return:.3f}", flush=True)
@@ -273,7 +284,7 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     rounds = []
     for k in range(config.dagger_rounds if network is not None else 0):
         student = (network, actor_state_dict(model.policy.state_dict()))
-        new = collect(lesson, config, n_envs, workers, seed + 1 + k, student=student, steps=config.dagger_steps)
+        new = collect(lessons, config, n_envs, workers, seed + 1 + k, student=student, steps=config.dagger_steps)
         rounds.append(dict(steps=len(new), episodes=new.episodes, clone_success_rate=new.success_rate,
                            clone_return=new.normalised_return_mean))
         print(f"[imitation] DAgger round {k + 1}: the clone drove {len(new)} steps, success "
@@ -284,6 +295,6 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     with torch.no_grad():
         model.policy.log_std.fill_(config.log_std)
     # PPO's optimiser keeps no state from the pretraining (its own Adam starts fresh)
-    return dict(teacher="classical", lesson=lesson, steps=len(demos), episodes=demos.episodes,
+    return dict(teacher="classical", lesson=lesson, lessons=list(lessons), steps=len(demos), episodes=demos.episodes,
                 teacher_success_rate=teacher_success, teacher_return=teacher_return, dagger=rounds,
                 wall_s=time.monotonic() - t0, config=config.to_dict(), **losses)

@@ -194,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--init-steps", type=int, default=None,
                    help="control steps of classical demonstrations for --init classical "
                         "(default ImitationConfig.steps)")
+    p.add_argument("--init-lessons", type=int, nargs="+", default=None, choices=list(LESSONS),
+                   help="lessons whose training terrains the warm start's demonstrations come from (default: the "
+                        "first lesson of the run)")
     p.add_argument("--init-log-std", type=float, default=None,
                    help="log sigma of the policy after the warm start (default ImitationConfig.log_std)")
     p.add_argument("--target-kl", type=float, default=None,
@@ -231,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     from xt28_policy.imitation import ImitationConfig
 
     init = None if a.init == "random" else a.init
-    warm = {k: v for k, v in dict(steps=a.init_steps, log_std=a.init_log_std).items() if v is not None}
+    warm = {k: v for k, v in dict(steps=a.init_steps, log_std=a.init_log_std,
+                                  lessons=tuple(a.init_lessons) if a.init_lessons else None).items() if v is not None}
     imitation = ImitationConfig(**warm) if init else None
     train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
           imitation=imitation,
