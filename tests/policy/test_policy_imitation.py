@@ -126,3 +126,50 @@ def test_demonstrations_from_several_lessons():
     assert len(demos) >= 200 and demos.episodes >= 2
     with pytest.raises(PolicyConfigError, match="lessons"):
         ImitationConfig(lessons=(5,))
+
+
+def test_run_from_an_exported_policy_continues_its_network(tmp_path):
+    first = tmp_path / "first"
+    run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
+                    torch_threads=1)
+    imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=0)
+    train(first, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
+          init="classical", imitation=imitation)
+    exported = K.lesson_dir(first, 1) / "best_policy.pt"
+    second = tmp_path / "second"
+    model = train(second, PPOConfig().replace(**SMALL), run.replace(steps_per_lesson=64), lessons=(1,),
+                  progress_bar=False, subprocess=False, init=str(exported), imitation=ImitationConfig(log_std=-2.0))
+    warm = K.load_init(second)
+    assert warm["exported"] == str(exported) and warm["kind"] == "behaviour_cloning"
+    meta = load_exported(K.lesson_dir(second, 1) / "best_policy.pt").metadata
+    assert meta["init"]["exported"] == str(exported)
+    assert model.num_timesteps >= 64
+    # the loaded network acts as the export does, with the new sigma
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+    from xt28_policy.train import _start_from_export
+
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        fresh = make_ppo(venv, PPOConfig().replace(**SMALL))
+        _start_from_export(fresh, exported, ImitationConfig(log_std=-2.0))
+        obs = np.random.default_rng(0).uniform(0.3, 0.7, (4, 634)).astype(np.float32)
+        np.testing.assert_allclose(fresh.predict(obs, deterministic=True)[0], load_exported(exported)(obs), atol=1e-5)
+        np.testing.assert_allclose(fresh.policy.log_std.detach().numpy(), -2.0)
+    finally:
+        venv.close()
+
+
+def test_an_exported_policy_of_another_network_is_refused(tmp_path):
+    first = tmp_path / "first"
+    run = RunConfig(steps_per_lesson=64, eval_every_steps=64, eval_episodes=1, checkpoint_every_steps=64,
+                    torch_threads=1)
+    train(first, PPOConfig().replace(**SMALL, pi_layers=(32,)), run, lessons=(1,), progress_bar=False,
+          subprocess=False)
+    from xt28_policy.errors import CheckpointError
+
+    with pytest.raises((CheckpointError, RuntimeError)):
+        train(tmp_path / "second", PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False,
+              subprocess=False, init=str(K.lesson_dir(first, 1) / "best_policy.pt"), imitation=ImitationConfig())

@@ -163,8 +163,9 @@ def _init_summary(init: dict | None) -> dict:
     """What an export says about where its first network came from."""
     if init is None:
         return dict(kind="random")
-    keys = ("teacher", "steps", "episodes", "teacher_success_rate", "teacher_return", "action_mse", "wall_s")
-    return dict(kind="behaviour_cloning", **{k: init[k] for k in keys if k in init})
+    keys = ("teacher", "steps", "episodes", "teacher_success_rate", "teacher_return", "action_mse", "wall_s",
+            "exported", "exported_lesson", "exported_timesteps")
+    return dict(kind=init.get("kind", "behaviour_cloning"), **{k: init[k] for k in keys if k in init})
 
 
 def _mean(values) -> str:

@@ -126,9 +126,11 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None) -> Path:
 def init_line(meta: dict) -> str:
     """Where an exported policy's first network came from, in words (its metadata's ``init``)."""
     init = meta.get("init") or {"kind": "random"}
+    via = (f"the exported policy {Path(init['exported']).name} (lesson {init.get('exported_lesson')}, "
+           f"{init.get('exported_timesteps')} PPO steps), itself from " if init.get("exported") else "")
     if init.get("kind") != "behaviour_cloning":
-        return "a randomly initialised network (the paper's start)"
-    return (f"a warm start: behaviour cloning of the {init.get('teacher')} controller on {init.get('steps')} "
+        return f"{via}a randomly initialised network (the paper's start)"
+    return (f"{via}a warm start: behaviour cloning of the {init.get('teacher')} controller on {init.get('steps')} "
             f"labelled steps ({init.get('episodes')} episodes, DAgger rounds included; "
             f"{float(init.get('wall_s', 0)) / 60:.1f} min), then PPO")
 

@@ -54,7 +54,9 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
 
     ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
-    classical controller (:mod:`xt28_policy.imitation`, settings ``imitation``); ``None`` from a random one.
+    classical controller (:mod:`xt28_policy.imitation`, settings ``imitation``); the path of an exported
+    policy (``.pt``) starts it from that policy's actor and critic (log sigma from ``imitation.log_std``,
+    fresh Adam state); ``None`` from a random network.
 
     On resume the configs come from the run's ``run.json``; ``n_envs``, ``update_dtype``, ``torch_threads``
     and ``steps_per_lesson`` may be changed (the latter for the lessons not finished yet).
@@ -72,7 +74,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
 
     run_dir = Path(run_dir)
     ppo, run = ppo or PPOConfig(), run or RunConfig()
-    require(init in (None, "classical"), PolicyConfigError, f"init must be None or 'classical', got {init!r}")
+    require(init in (None, "classical") or str(init).endswith(".pt"), PolicyConfigError,
+            f"init must be None, 'classical' or an exported policy (.pt), got {init!r}")
     if resume:
         info = K.load_run_info(run_dir)
         init = info.get("init")
@@ -127,6 +130,9 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
                     K.save_init(run_dir, warm)
                     state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
                     K.save_state(run_dir, state)
+                elif init is not None:
+                    warm = _start_from_export(model, Path(init), imitation)
+                    K.save_init(run_dir, warm)
             else:
                 model = _load_model(start, venv, lr)
                 if ckpt is None:  # a new lesson from the previous one's best: the step count goes on
@@ -152,6 +158,27 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         finally:
             venv.close()
     return model
+
+
+def _start_from_export(model, path: Path, imitation) -> dict:
+    """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
+    import torch
+
+    from xt28_policy.export import load_exported
+
+    exported = load_exported(path)
+    missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
+    require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
+                                   for k in missing), CheckpointError,
+            f"'{path}' does not fit this run's network (missing {missing}, unexpected {unexpected})")
+    with torch.no_grad():
+        model.policy.log_std.fill_(imitation.log_std)
+    source = exported.metadata.get("init") or {"kind": "random"}
+    print(f"[train] first network from the exported policy {path} (lesson {exported.metadata.get('lesson')}, "
+          f"{exported.metadata.get('num_timesteps')} steps), log sigma {imitation.log_std}", flush=True)
+    return {**{k: v for k, v in source.items() if k != "kind"}, "kind": source.get("kind", "random"),
+            "exported": str(path), "exported_lesson": exported.metadata.get("lesson"),
+            "exported_timesteps": exported.metadata.get("num_timesteps"), "wall_s": source.get("wall_s", 0.0)}
 
 
 def export_best(run_dir: Path, dest: Path = PACKAGE_POLICY_DIR, lesson: int | None = None) -> Path:
@@ -188,9 +215,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--update-dtype", choices=["float32", "bfloat16"], default=None,
                    help="precision of the height-map CNN in PPO updates (default float32; bfloat16: ~3x faster "
                         "updates on AVX-512 BF16 CPUs, see PPOConfig.update_dtype); may change on --resume")
-    p.add_argument("--init", choices=["random", "classical"], default="random",
-                   help="start of the first lesson's network: random (the paper's) or a behaviour-cloning warm start "
-                        "on the classical controller (see xt28_policy.imitation); fixed at the run's creation")
+    p.add_argument("--init", default="random", metavar="random|classical|FILE.pt",
+                   help="start of the first lesson's network: random (the paper's), classical (a behaviour-cloning "
+                        "warm start on the classical controller, see xt28_policy.imitation) or an exported policy "
+                        "(e.g. the shipped xt28_policy/xt28_policy/data/policy/policy.pt, to continue from it); fixed "
+                        "at the run's creation")
     p.add_argument("--init-steps", type=int, default=None,
                    help="control steps of classical demonstrations for --init classical "
                         "(default ImitationConfig.steps)")
@@ -234,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     from xt28_policy.imitation import ImitationConfig
 
     init = None if a.init == "random" else a.init
+    if init not in (None, "classical") and not Path(init).is_file():
+        p.error(f"--init: '{init}' is neither random, classical nor an exported policy file (.pt)")
     warm = {k: v for k, v in dict(steps=a.init_steps, log_std=a.init_log_std,
                                   lessons=tuple(a.init_lessons) if a.init_lessons else None).items() if v is not None}
     imitation = ImitationConfig(**warm) if init else None
