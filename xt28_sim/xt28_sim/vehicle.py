@@ -329,7 +329,7 @@ class Vehicle:
             -C.ARTICULATION_MAX_SPEED_RADPS, C.ARTICULATION_MAX_SPEED_RADPS,
         )
         theta = q[2:8]
-        length, lever = S.piston_length(theta), S.lever_arm(theta)
+        length, lever = S.length_and_lever(theta)
         piston_speed = sensors.clip(
             C.PISTON_GAIN_PER_S * (self._piston_target - length), -C.PISTON_MAX_SPEED_MPS, C.PISTON_MAX_SPEED_MPS
         )
@@ -371,9 +371,11 @@ class Vehicle:
         )
         forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
         sent = None  # the clamp pattern last sent: velocity motors keep their settings between steps
+        unclamped = (False,) * C.N_WHEELS
+        fastest = max(map(abs, speeds))
         for _ in range(substeps):
             if not braked:
-                clamped = tuple(
+                clamped = unclamped if fastest <= limit else tuple(
                     (w > limit and t > 0.0) or (w < -limit and t < 0.0) for t, w in zip(command, speeds, strict=True)
                 )
                 if clamped != sent:
@@ -391,7 +393,8 @@ class Vehicle:
                 sum([abs(s[1] * s[3]) for s in states[:8]])
                 + sum([abs(s[1] * s[3]) for s, f in zip(states[8:], forces, strict=True) if f > 0.0])
             ) * dt
-            max_w = max(max_w, max(map(abs, speeds)))
+            fastest = max(map(abs, speeds))
+            max_w = max(max_w, fastest)
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
         self.tau = np.array([s[3] for s in states])
