@@ -18,7 +18,8 @@ STATE_TOPICS = ["/clock", "/xt28/joint_states", "/xt28/imu", "/xt28/odom", "/xt2
 
 
 def _config(tmp_path: Path, name: str) -> BringupConfig:
-    return BringupConfig(route=ROUTE, terrain="", lesson=1, out=tmp_path / f"{name}.mcap", max_sim_s=90.0)
+    return BringupConfig(route=ROUTE, terrain="", lesson=1, policy="classical", out=tmp_path / f"{name}.mcap",
+                         max_sim_s=90.0)
 
 
 def _counts_rosbags(path: Path) -> Counter:

@@ -1,6 +1,6 @@
 """Bring-up: simulator, waypoint, policy and recorder nodes together, driving a route and recording it.
 
-    xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy classical|FILE] [--out RUN.mcap]
+    xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy shipped|classical|FILE] [--out RUN.mcap]
                  [--mode lockstep|realtime] [--processes] [--max-sim-s 900]
 
 In one process (default) the four nodes share one executor (composition); with
@@ -29,10 +29,9 @@ DEFAULT_ROUTE = "forest_route.yaml"
 DEFAULT_TERRAIN = "forest_route"
 
 
-#: The actor the bring-up drives with by default: the best controller the project has.  The shipped
-#: PPO policy (``xt28_policy/data/policy/policy.pt``, ``--policy shipped``) has not yet learnt to drive
-#: (see the README's training section), so the classical controller it is, until a trained one beats it.
-DEFAULT_POLICY = "classical"
+#: The actor the bring-up drives with by default: the shipped policy (``xt28_policy/data/policy/policy.pt``).
+#: ``--policy classical`` drives the same route with the classical controller, for comparison.
+DEFAULT_POLICY = "shipped"
 SHIPPED = "shipped"
 
 
@@ -54,7 +53,7 @@ class BringupConfig:
 
     route: Path
     terrain: str = DEFAULT_TERRAIN
-    policy: str = "classical"
+    policy: str = DEFAULT_POLICY  # "shipped", "classical" or an exported actor file
     out: Path = Path("out/route.mcap")
     mode: str = "lockstep"
     max_sim_s: float = 900.0
@@ -63,6 +62,9 @@ class BringupConfig:
     load_kg: float = 0.0
     lesson: int = 4  # with terrain "": the lesson's procedural terrain
 
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "policy", resolve_policy(self.policy))
 
     def sim_parameters(self) -> dict:
         route = load_route(self.route)
@@ -197,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
     parser.add_argument("--terrain", default=DEFAULT_TERRAIN, help="shipped terrain name or DEM file")
     parser.add_argument("--policy", default=DEFAULT_POLICY,
-                        help="'classical' (default: the best the project has), 'shipped' (the shipped PPO actor) "
+                        help="'shipped' (default: the shipped PPO actor), 'classical' (the classical controller) "
                              "or an exported actor file")
     parser.add_argument("--out", type=Path, default=Path("out/route.mcap"), help="MCAP recording to write")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
