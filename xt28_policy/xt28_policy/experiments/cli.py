@@ -98,6 +98,7 @@ def _run(a: argparse.Namespace) -> int:
         print(f"{PROG}: error: --workers must be >= 1, got {a.workers}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
     per_actor = {}
     for spec in _actors(a.actor, a.cmd):
         t_actor = time.perf_counter()
@@ -119,7 +120,8 @@ def _run(a: argparse.Namespace) -> int:
         (a.out / report.SUITE_FILE).write_text(json.dumps({
             "command": cmd, "wall_s": round(wall, 1), "wall_s_per_actor": per_actor, "cpus": os.cpu_count(),
             "workers": a.workers,
-            "note": "shared with other work on the machine (a training run); wall time is not a clean benchmark",
+            "note": f"load average {load0:.2f} at the start, {os.getloadavg()[0]:.2f} at the end "
+                    f"(1-min; above {os.cpu_count()} the machine was shared)",
         }, indent=1) + "\n")
     print(f"{PROG}: {len(names)} experiment(s) done in {wall:.0f} s wall time ({wall / 60:.1f} min) "
           f"on {os.cpu_count()} cores, {a.workers} workers")
