@@ -77,6 +77,12 @@ N_PROPRIOCEPTIVE = SLICES["heightmap"].start  # 34 values before the height map
 assert OBS_SIZE == 634, OBS_SIZE
 
 PISTON_MID_M = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
+#: (name, slice, size) of each field, in order
+_PLACES = tuple((f.name, SLICES[f.name], f.size) for f in FIELDS)
+# assemble() builds its parts in this order: keep it FIELDS' order
+if tuple(f.name for f in FIELDS) != ("target_xy", "target_heading", "linear_velocity", "roll_pitch", "articulation",
+                                     "piston", "slip", "slip_angle", "wheel_load", "heightmap"):
+    raise AssertionError("observation FIELDS changed order: update assemble() (and LAYOUT_VERSION)")
 
 
 class ObservationError(Xt28SimError, ValueError):
@@ -102,24 +108,24 @@ def assemble(
     ``piston_length`` is the absolute piston length [m]; ``heightmap_m`` the
     (30, 20) relative heights [m].
     """
-    parts = {
-        "target_xy": np.asarray(target_xy, dtype=float) / TARGET_DISTANCE_SCALE_M,
-        "target_heading": np.asarray([target_heading], dtype=float) / np.pi,
-        "linear_velocity": np.asarray(linear_velocity, dtype=float),
-        "roll_pitch": np.asarray(roll_pitch, dtype=float),
-        "articulation": np.asarray(articulation, dtype=float) / C.ARTICULATION_LIMIT_RAD,
-        "piston": (np.asarray(piston_length, dtype=float) - PISTON_MID_M) / (0.5 * S.PISTON_STROKE_M),
-        "slip": np.asarray(slip, dtype=float),
-        "slip_angle": np.asarray(slip_angle, dtype=float),
-        "wheel_load": np.asarray(wheel_load, dtype=float),
-        "heightmap": scale_heightmap(np.asarray(heightmap_m, dtype=float)).ravel(),
-    }
+    parts = (  # in the order of FIELDS
+        np.asarray(target_xy, dtype=float) / TARGET_DISTANCE_SCALE_M,
+        np.asarray([target_heading], dtype=float) / np.pi,
+        np.asarray(linear_velocity, dtype=float),
+        np.asarray(roll_pitch, dtype=float),
+        np.asarray(articulation, dtype=float) / C.ARTICULATION_LIMIT_RAD,
+        (np.asarray(piston_length, dtype=float) - PISTON_MID_M) / (0.5 * S.PISTON_STROKE_M),
+        np.asarray(slip, dtype=float),
+        np.asarray(slip_angle, dtype=float),
+        np.asarray(wheel_load, dtype=float),
+        scale_heightmap(np.asarray(heightmap_m, dtype=float)),
+    )
     obs = np.empty(OBS_SIZE, dtype=np.float32) if out is None else out
-    for f in FIELDS:
-        v = parts[f.name].ravel()
-        if v.size != f.size:
-            raise ObservationError(f"observation field '{f.name}' needs {f.size} values, got {v.size}")
-        obs[SLICES[f.name]] = v
+    for (name, where, size), part in zip(_PLACES, parts, strict=True):
+        v = part.ravel()
+        if v.size != size:
+            raise ObservationError(f"observation field '{name}' needs {size} values, got {v.size}")
+        obs[where] = v
     if not np.isfinite(obs).all():
         bad = [f.name for f in FIELDS if not np.isfinite(obs[SLICES[f.name]]).all()]
         raise ObservationError(f"observation has non-finite values in {bad}")

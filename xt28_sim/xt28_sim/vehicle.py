@@ -387,14 +387,20 @@ class Vehicle:
                     sent = clamped
             step_sim(physicsClientId=cid)
             states = get_states(body, joints, physicsClientId=cid)
-            speeds = [s[1] for s in states[8:]]
+            wheel_states = states[8:]
+            speeds = [s[1] for s in wheel_states]
             # (a motor with zero force reports its last torque: count it as zero)
-            work += (
-                sum([abs(s[1] * s[3]) for s in states[:8]])
-                + sum([abs(s[1] * s[3]) for s, f in zip(states[8:], forces, strict=True) if f > 0.0])
-            ) * dt
+            joint_work = 0.0
+            for s in states[:8]:
+                joint_work += abs(s[1] * s[3])
+            wheel_work = 0.0
+            for s, f in zip(wheel_states, forces, strict=True):
+                if f > 0.0:
+                    wheel_work += abs(s[1] * s[3])
+            work += (joint_work + wheel_work) * dt
             fastest = max(map(abs, speeds))
-            max_w = max(max_w, fastest)
+            if fastest > max_w:
+                max_w = fastest
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
         self.tau = np.array([s[3] for s in states])
