@@ -39,7 +39,7 @@ services:
   policy:
     <<: *ros
     depends_on: [sim]
-    command: [ros2, run, xt28_policy, policy_node, --ros-args, -p, "actor:=${XT28_ACTOR:-classical}"]
+    command: [ros2, run, xt28_policy, policy_node, --ros-args, -p, "actor:=${XT28_ACTOR:-shipped}"]
 
   waypoints:
     <<: *ros

@@ -131,3 +131,12 @@ def test_bfloat16_updates_keep_float32_rollouts_and_export(tmp_path):
                                    model.predict(obs, deterministic=True)[0], atol=1e-5)
     finally:
         venv.close()
+
+
+def test_the_shipped_policy_loads_by_name():
+    from xt28_policy.actor import SHIPPED_POLICY
+
+    actor = load_actor("shipped")
+    assert actor.source == SHIPPED_POLICY and actor.metadata["layout_version"] == 1
+    assert actor.metadata["evaluation"]["success_rate"] >= 0.9  # the lesson-1 target the README reports
+    assert actor(np.full(634, 0.5, np.float32)).shape == (14,)

@@ -6,6 +6,7 @@ the ROS policy node all take an actor; none of them imports the trainer.
 
 ``load_actor(spec)`` accepts:
   * ``"classical"``: the classical controller (:mod:`xt28_policy.classical`);
+  * ``"shipped"``: the policy shipped with the package (``xt28_policy/data/policy/policy.pt``);
   * a path to an exported actor file (:mod:`xt28_policy.export`).
 """
 
@@ -25,10 +26,14 @@ class Actor(Protocol):
 
 
 CLASSICAL = "classical"
+SHIPPED = "shipped"
+SHIPPED_POLICY = Path(__file__).resolve().parent / "data" / "policy" / "policy.pt"
 
 
 def load_actor(spec: str | Path) -> Actor:
-    """An actor from ``"classical"`` or the path of an exported actor file."""
+    """An actor from ``"classical"``, ``"shipped"`` or the path of an exported actor file."""
+    if str(spec) == SHIPPED:
+        spec = SHIPPED_POLICY
     if str(spec) == CLASSICAL:
         from xt28_policy.classical import ClassicalController
 

@@ -35,13 +35,14 @@ class PolicyNodeError(Xt28PolicyError, ValueError):
 class PolicyConfig:
     """Policy node configuration; the node declares one ROS parameter per field."""
 
-    actor: str = param("classical", "'classical' or the path of an exported actor file")
+    actor: str = param("classical", "'classical', 'shipped' (the package's trained policy) or the path of an "
+                                    "exported actor file")
     stale_periods: float = param(3.0, "inputs older than this many control periods at a tick -> safe stop")
     sync_inputs: bool = param(True, "wait, within a tick, for the inputs stamped at the tick (lockstep determinism)")
 
     def __post_init__(self) -> None:
         require(isinstance(self.actor, str) and bool(self.actor), PolicyNodeError,
-                "actor must be 'classical' or the path of an exported actor file")
+                "actor must be 'shipped', 'classical' or the path of an exported actor file")
         require(self.stale_periods > 0, PolicyNodeError, f"stale_periods must be > 0, got {self.stale_periods}")
 
 

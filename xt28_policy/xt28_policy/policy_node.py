@@ -153,7 +153,7 @@ class PolicyNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """``ros2 run xt28_policy policy_node [--ros-args -p actor:=classical]``."""
+    """``ros2 run xt28_policy policy_node [--ros-args -p actor:=shipped|classical|FILE.pt]``."""
     run_node(PolicyNode, args=args, prog="policy_node", fatal=(PolicyNodeError, Xt28SimError))
 
 
