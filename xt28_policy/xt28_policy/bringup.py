@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_waypoints.route import Xt28WaypointsError, load_route, routes_dir
 
 DEFAULT_ROUTE = "forest_route.yaml"
@@ -32,19 +33,15 @@ DEFAULT_TERRAIN = "forest_route"
 #: The actor the bring-up drives with by default: the shipped policy (``xt28_policy/data/policy/policy.pt``).
 #: ``--policy classical`` drives the same route with the classical controller, for comparison.
 DEFAULT_POLICY = "shipped"
-SHIPPED = "shipped"
 
 
 def resolve_policy(spec: str) -> str:
     """``"shipped"`` -> the path of the shipped exported actor; anything else as given."""
     if spec != SHIPPED:
         return spec
-    import xt28_policy
-
-    path = Path(xt28_policy.__file__).parent / "data" / "policy" / "policy.pt"
-    if not path.is_file():
-        raise Xt28WaypointsError(f"--policy shipped: no shipped actor at {path}")
-    return str(path)
+    if not SHIPPED_POLICY.is_file():
+        raise Xt28WaypointsError(f"--policy shipped: no shipped actor at {SHIPPED_POLICY}")
+    return str(SHIPPED_POLICY)
 
 
 @dataclass(frozen=True)
