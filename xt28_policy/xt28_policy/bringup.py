@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     try:
-        cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=resolve_policy(args.policy),
+        cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=args.policy,
                             out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed)
         route = load_route(cfg.route)
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "

@@ -248,13 +248,12 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--run-dir is required (or --export-best RUN_DIR)")
     overrides = {k: v for k, v in dict(n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs).items()
                  if v is not None}
-    if a.update_dtype is not None and not a.resume:
-        overrides["update_dtype"] = a.update_dtype
-    for name in ("target_kl", "learning_rates", "critic_warmup"):
-        value = getattr(a, name)
-        if value is not None and not a.resume:
-            overrides["critic_warmup_steps" if name == "critic_warmup" else name] = (
-                tuple(value) if name == "learning_rates" else value)
+    # PPOConfig fields that a resume may change too (train() takes them by the same names)
+    changeable = {k: v for k, v in dict(update_dtype=a.update_dtype, target_kl=a.target_kl,
+                                        learning_rates=tuple(a.learning_rates) if a.learning_rates else None,
+                                        critic_warmup_steps=a.critic_warmup).items() if v is not None}
+    if not a.resume:
+        overrides.update(changeable)
     ppo = PPOConfig().replace(**overrides)
     run = RunConfig(steps_per_lesson=a.steps_per_lesson or RunConfig.steps_per_lesson,
                     eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
@@ -271,11 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
           imitation=imitation,
           progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
-          steps_per_lesson=a.steps_per_lesson if a.resume else None, update_dtype=a.update_dtype if a.resume else None,
-          target_kl=a.target_kl if a.resume else None,
-          learning_rates=a.learning_rates if a.resume else None,
-          critic_warmup_steps=a.critic_warmup if a.resume else None,
-          torch_threads=a.threads if a.resume else None)
+          steps_per_lesson=a.steps_per_lesson if a.resume else None, torch_threads=a.threads if a.resume else None,
+          **(changeable if a.resume else {}))
     return 0
 
 
