@@ -8,7 +8,13 @@ For lessons 1 and 3 it runs episodes of random actions and reports
   * the ratio env / bare (target >= 75 %), and the process's resident memory
     (target < 400 MB).
 
-    python benchmarks/bench_env.py [--steps 3000]
+Each lesson is run ``--repeats`` times over the same episodes (same seeds, so
+the same work); the figures are the medians of the runs, since this machine's
+scheduling pauses (tens of ms, about twice a second) land at random in the
+physics or in the Python around it.  The ratio's range over the runs is
+printed beside it.
+
+    python benchmarks/bench_env.py [--steps 3000] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+import types
 
 import numpy as np
 import psutil
@@ -25,19 +32,25 @@ from xt28_sim import vehicle as vehicle_module
 from xt28_sim.env import Xt28Env
 
 
-class _TimedPyBullet:
-    """pybullet, with stepSimulation timed (installed in the vehicle module only)."""
+class _TimedPyBullet(types.SimpleNamespace):
+    """pybullet's functions, with stepSimulation timed (installed in the vehicle module only).
+
+    A namespace holding the module's own attributes, so that every other call
+    the vehicle makes costs what it costs with the module itself.
+    """
 
     def __init__(self):
+        super().__init__(**vars(pybullet))
         self.seconds = 0.0
+        step = pybullet.stepSimulation
+        clock = time.perf_counter
 
-    def stepSimulation(self, **kwargs):  # noqa: N802 - pybullet's name
-        t = time.perf_counter()
-        pybullet.stepSimulation(**kwargs)
-        self.seconds += time.perf_counter() - t
+        def timed_step(**kwargs):
+            t = clock()
+            step(**kwargs)
+            self.seconds += clock() - t
 
-    def __getattr__(self, name):
-        return getattr(pybullet, name)
+        self.stepSimulation = timed_step
 
 
 def run(lesson: int, steps: int, seed: int = 0) -> dict:
@@ -76,16 +89,25 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=3000, help="control steps per lesson")
+    parser.add_argument("--steps", type=int, default=3000, help="control steps per lesson and run")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per lesson (the same episodes each time)")
     args = parser.parse_args()
+    if args.steps < 1 or args.repeats < 1:
+        parser.error(f"--steps and --repeats must be at least 1; got {args.steps} and {args.repeats}")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
-    print(f"{'lesson':>6} {'env steps/s':>12} {'bare physics steps/s':>21} {'env/bare':>9} {'RSS MB':>7}")
+    print(f"median of {args.repeats} runs of {args.steps} steps; env/bare range in brackets")
+    print(
+        f"{'lesson':>6} {'env steps/s':>12} {'bare physics steps/s':>21} {'env/bare':>9} {'(range)':>13} {'RSS MB':>7}"
+    )
     for lesson in (1, 3):
-        r = run(lesson, args.steps)
+        runs = [run(lesson, args.steps) for _ in range(args.repeats)]
+        med = {k: float(np.median([r[k] for r in runs])) for k in ("env_steps_per_s", "bare_steps_per_s", "ratio")}
+        lo, hi = min(r["ratio"] for r in runs), max(r["ratio"] for r in runs)
         print(
-            f"{r['lesson']:>6} {r['env_steps_per_s']:>12.0f} {r['bare_steps_per_s']:>21.0f} "
-            f"{100 * r['ratio']:>8.0f}% {r['rss_mb']:>7.0f}"
+            f"{lesson:>6} {med['env_steps_per_s']:>12.0f} {med['bare_steps_per_s']:>21.0f} "
+            f"{100 * med['ratio']:>8.1f}% {f'({100 * lo:.1f}-{100 * hi:.1f})':>13} "
+            f"{runs[0]['rss_mb']:>7.0f}"  # after the lesson's first env: what one env process holds
         )
 
 

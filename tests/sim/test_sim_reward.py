@@ -132,3 +132,32 @@ def test_sidewall_rule_is_60_degrees_from_the_axle():
     at_61 = [0.0, 0.65 * math.cos(math.radians(61)), -0.65 * math.sin(math.radians(61))]
     flags = sensors.is_sidewall(np.array([bottom, at_59, at_61]), centres, axles)
     assert flags.tolist() == [False, True, False]
+
+
+def test_sensors_take_arrays_or_row_lists_alike():
+    """The per-wheel loops accept (n, 3) arrays or lists of (x, y, z) rows, with the same values."""
+    rng = np.random.default_rng(3)
+    vel, ang = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
+    axles = rng.normal(size=(6, 3))
+    axles /= np.linalg.norm(axles, axis=1, keepdims=True)
+    a_slip, a_angle = sensors.wheel_slip(vel, axles, ang)
+    l_slip, l_angle = sensors.wheel_slip(vel.tolist(), [tuple(r) for r in axles.tolist()], ang.tolist())
+    assert np.array_equal(a_slip, l_slip) and np.array_equal(a_angle, l_angle)
+    points, centres = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    assert np.array_equal(
+        sensors.is_sidewall(points, centres, axles[:4]),
+        sensors.is_sidewall(points.tolist(), centres.tolist(), axles[:4].tolist()),
+    )
+    with pytest.raises(ValueError):  # one centre short
+        sensors.is_sidewall(points, centres[:3], axles[:4])
+
+
+def test_heightmap_points_into_given_arrays_equal_the_allocating_call():
+    x, y = sensors.heightmap_points(np.array([3.0, -2.0]), 0.7)
+    out = (np.empty(sensors.HEIGHTMAP_SHAPE), np.empty(sensors.HEIGHTMAP_SHAPE))
+    got = sensors.heightmap_points(np.array([3.0, -2.0]), 0.7, out=out)
+    assert got[0] is out[0] and np.array_equal(got[0], x) and np.array_equal(got[1], y)
+    # the cell 7.25 m ahead and 4.75 m to the left, heading 0.7 rad
+    c, s = math.cos(0.7), math.sin(0.7)
+    assert x[0, 0] == pytest.approx(3.0 + c * 7.25 - s * 4.75)
+    assert y[0, 0] == pytest.approx(-2.0 + s * 7.25 + c * 4.75)

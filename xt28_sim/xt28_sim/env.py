@@ -144,6 +144,7 @@ class Xt28Env(gym.Env):
             np.random.default_rng(terrain_seed)
         )
         self.terrain = self.base_terrain  # with this episode's boulders rasterised
+        self._extent = self.base_terrain.extent  # (each episode's copy with boulders has the same grid)
         self.ground, _ = world.build_heightfield(self.cid, self.base_terrain, visual=render_mode is not None)
         # boulders that belong to the terrain itself stay for good; lesson boulders come per episode
         self._terrain_boulder_bodies = world.add_boulders(self.cid, self.base_terrain.boulders)
@@ -151,8 +152,10 @@ class Xt28Env(gym.Env):
         self.vehicle = Vehicle(self.cid, self.params)
         self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
+        # one terrain query per step: the height map's cells, the wheels and the reference point
+        n_query = sensors.HEIGHTMAP_SHAPE[0] * sensors.HEIGHTMAP_SHAPE[1] + C.N_WHEELS + 1
+        self._query_x, self._query_y = np.empty(n_query), np.empty(n_query)
         self._work_max_j = POWER_BOUND_W * C.RATES.control_dt_s
-        self._obs = np.zeros(O.OBS_SIZE, dtype=np.float32)
         self.start = self.target = None
         self.snapshot: VehicleSnapshot | None = None
 
@@ -297,10 +300,10 @@ class Xt28Env(gym.Env):
             return E.CHASSIS_CONTACT
         if E.rolled_over(snap.roll):
             return E.ROLL_LIMIT
-        if E.passed_target(self.target, snap.ref_xyz[:2]):
+        x, y = snap.ref_xyz[:2].tolist()
+        if E.passed_target(self.target, (x, y)):
             return E.PASSED_TARGET
-        x0, x1, y0, y1 = self.terrain.extent
-        x, y = snap.ref_xyz[:2]
+        x0, x1, y0, y1 = self._extent
         if min(x - x0, x1 - x, y - y0, y1 - y) < EDGE_MARGIN_M:
             return E.OFF_TERRAIN
         if self.steps >= self.max_steps:
@@ -318,8 +321,9 @@ class Xt28Env(gym.Env):
         v = self.vehicle
         pos, R, vel, _ = v.base_frame()
         roll, pitch, yaw = sensors.roll_pitch_yaw(R)
-        centres, axles, wvel, wang = v.wheel_states()
+        centre_rows, axles, wvel, wang = v.wheel_states()
         slip, slip_angle = sensors.wheel_slip(wvel, axles, wang)
+        centres = np.array(centre_rows)
         loads = [0.0] * C.N_WHEELS
         chassis = False
         side_pts, side_idx = [], []
@@ -336,17 +340,19 @@ class Xt28Env(gym.Env):
             side_idx.append(k)
         n_side = 0
         if side_pts:
-            idx = np.asarray(side_idx)
-            flags = sensors.is_sidewall(np.asarray(side_pts), centres[idx], axles[idx])
-            n_side = len(set(idx[flags].tolist()))  # wheels with a sidewall contact
+            flags = sensors.is_sidewall(side_pts, [centre_rows[k] for k in side_idx], [axles[k] for k in side_idx])
+            n_side = len({k for k, f in zip(side_idx, flags.tolist(), strict=True) if f})  # wheels with one
         # one terrain query for the height map (600), the wheels (6) and the reference point (1)
-        hx, hy = sensors.heightmap_points(pos[:2], yaw)
-        z = self.terrain.height_at(
-            np.concatenate((hx.ravel(), centres[:, 0], pos[:1])), np.concatenate((hy.ravel(), centres[:, 1], pos[1:2]))
-        )
-        n_hm = hx.size
-        fell = bool((centres[:, 2] < z[n_hm : n_hm + C.N_WHEELS] - 0.25 * C.WHEEL_RADIUS_M).any())
-        heightmap = (z[:n_hm] - z[-1]).reshape(hx.shape)
+        qx, qy = self._query_x, self._query_y
+        n_hm = sensors.HEIGHTMAP_SHAPE[0] * sensors.HEIGHTMAP_SHAPE[1]
+        sensors.heightmap_points(pos[:2], yaw, out=(qx[:n_hm].reshape(sensors.HEIGHTMAP_SHAPE),
+                                                    qy[:n_hm].reshape(sensors.HEIGHTMAP_SHAPE)))
+        qx[n_hm:-1], qy[n_hm:-1] = centres[:, 0], centres[:, 1]
+        qx[-1], qy[-1] = pos[0], pos[1]
+        z = self.terrain.height_at(qx, qy)
+        ground = z[n_hm : n_hm + C.N_WHEELS].tolist()
+        fell = any(c[2] < g - 0.25 * C.WHEEL_RADIUS_M for c, g in zip(centre_rows, ground, strict=True))
+        heightmap = (z[:n_hm] - z[-1]).reshape(sensors.HEIGHTMAP_SHAPE)
         return VehicleSnapshot(
             ref_xyz=pos, R=R, roll=roll, pitch=pitch, yaw=yaw, body_velocity=R.T @ vel,
             speed=math.sqrt(float(vel @ vel)), articulation=v.q[0:2].copy(), piston_length=v.piston_lengths,
@@ -362,8 +368,8 @@ class Xt28Env(gym.Env):
             target_xy=local, target_heading=psi, linear_velocity=snap.body_velocity,
             roll_pitch=np.array([snap.roll, snap.pitch]), articulation=snap.articulation,
             piston_length=snap.piston_length, slip=snap.slip, slip_angle=snap.slip_angle,
-            wheel_load=snap.wheel_load, heightmap_m=snap.heightmap_m, out=self._obs,
-        ).copy()
+            wheel_load=snap.wheel_load, heightmap_m=snap.heightmap_m,
+        )
 
     # -------------------------------------------------------------- rendering
     def render(self):

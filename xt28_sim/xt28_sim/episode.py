@@ -68,10 +68,10 @@ def sample_target(
 
 def target_in_frame(target: Pose2D, ref_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, float, float]:
     """Target x, y in the heading-aligned reference frame [m], heading error Psi [rad], distance d [m]."""
-    d = np.asarray([target.x - ref_xy[0], target.y - ref_xy[1]])
+    dx, dy = target.x - float(ref_xy[0]), target.y - float(ref_xy[1])
     c, s = math.cos(yaw), math.sin(yaw)
-    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
-    return local, float(wrap_angle(target.heading - yaw)), float(np.hypot(*d))
+    local = np.array([c * dx + s * dy, -s * dx + c * dy])
+    return local, float(wrap_angle(target.heading - yaw)), float(np.hypot(dx, dy))
 
 
 def passed_target(target: Pose2D, ref_xy: np.ndarray, margin_m: float = TARGET_DISTANCE_M) -> bool:

@@ -65,7 +65,9 @@ class RewardInputs:
 
 
 def _gauss(x: float | np.ndarray, k: float) -> float | np.ndarray:
-    return np.exp(-0.5 * (np.asarray(x) / k) ** 2)
+    """exp(-(x / k)^2 / 2), elementwise."""
+    t = x / k if isinstance(x, float) else np.asarray(x) / k
+    return np.exp(-0.5 * (t * t))
 
 
 def r_tar(i: RewardInputs) -> float:
@@ -89,9 +91,16 @@ def r_speed(i: RewardInputs) -> float:
 
 
 def r_forces(i: RewardInputs) -> float:
-    loads = np.asarray(i.wheel_loads, dtype=float)
-    dev = loads - loads.sum() / loads.size  # np.std's own steps, without its wrapper
-    return float(_gauss(math.sqrt((dev * dev).sum() / loads.size), K_FORCES))
+    # np.std's steps on six floats, summed in order as numpy sums them (Python >= 3.12's sum() does not)
+    loads = np.asarray(i.wheel_loads, dtype=float).tolist()
+    mean = 0.0
+    for f in loads:
+        mean += f
+    mean /= len(loads)
+    variance = 0.0
+    for f in loads:
+        variance += (f - mean) * (f - mean)
+    return float(_gauss(math.sqrt(variance / len(loads)), K_FORCES))
 
 
 def r_slip_par(i: RewardInputs) -> float:

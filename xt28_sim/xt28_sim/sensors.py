@@ -23,7 +23,7 @@ import numpy as np
 from xt28_sim import constants as C
 
 SLIP_SPEED_GUARD_MPS = 0.1  # v_eps
-_COS2_SIDEWALL = np.cos(C.SIDEWALL_ANGLE_RAD) ** 2
+_COS2_SIDEWALL = float(np.cos(C.SIDEWALL_ANGLE_RAD) ** 2)
 Z_UP = np.array([0.0, 0.0, 1.0])
 
 # Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells.
@@ -42,14 +42,10 @@ def clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.minimum(np.maximum(x, lo), hi)
 
 
-def wheel_frames(axles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Horizontal rolling direction and horizontal axle direction (6, 3) from world axle vectors (6, 3)."""
-    ax, ay = axles[:, 0], axles[:, 1]
-    n = np.sqrt(ax * ax + ay * ay)
-    fwd, lat = np.zeros((len(ax), 3)), np.zeros((len(ax), 3))
-    fwd[:, 0], fwd[:, 1] = ay / n, -ax / n  # axle x up
-    lat[:, 0], lat[:, 1] = ax / n, ay / n  # up x forward
-    return fwd, lat
+def _rows(a) -> list:
+    """The rows of an (n, 3) array (or a sequence of 3-sequences) as Python lists: on six wheels
+    a loop over floats is several times faster than numpy's per-call cost, with the same values."""
+    return a.tolist() if isinstance(a, np.ndarray) else a
 
 
 def wheel_slip(
@@ -57,33 +53,55 @@ def wheel_slip(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Longitudinal slip (6,) [-] and slip angle (6,) [rad] of each wheel.
 
-    Args:
-        velocities: (6, 3) wheel-centre velocities in the world [m/s].
-        axles: (6, 3) unit rotation axes in the world (pointing left).
-        angular_velocities: (6, 3) wheel angular velocities in the world [rad/s].
+    Args (each an (n, 3) array or a list of n (x, y, z) rows):
+        velocities: wheel-centre velocities in the world [m/s].
+        axles: unit rotation axes in the world (pointing left).
+        angular_velocities: wheel angular velocities in the world [rad/s].
+
+    The rolling direction is the horizontal axle x up, the lateral direction the
+    horizontal axle; the surface speed is the spin about the axle times the radius.
     """
-    fwd, lat = wheel_frames(axles)
-    v_fwd = (velocities * fwd).sum(axis=1)
-    v_lat = (velocities * lat).sum(axis=1)
-    surface = (angular_velocities * axles).sum(axis=1) * radius_m
-    guard = np.maximum(np.abs(v_fwd), SLIP_SPEED_GUARD_MPS)
-    slip = clip((v_fwd - surface) / guard, -1.0, 1.0)
-    angle = np.arctan2(v_lat, guard)
-    return slip, angle
+    slip, v_lat, guard = [], [], []
+    for (vx, vy, _), (ax, ay, az), (wx, wy, wz) in zip(
+        _rows(velocities), _rows(axles), _rows(angular_velocities), strict=True
+    ):
+        n = math.sqrt(ax * ax + ay * ay)
+        v_fwd = vx * (ay / n) + vy * (-ax / n)
+        g = max(abs(v_fwd), SLIP_SPEED_GUARD_MPS)
+        surface = (wx * ax + wy * ay + wz * az) * radius_m
+        slip.append(min(max((v_fwd - surface) / g, -1.0), 1.0))
+        v_lat.append(vx * (ax / n) + vy * (ay / n))
+        guard.append(g)
+    return np.array(slip), np.arctan2(v_lat, guard)
 
 
 def is_sidewall(contact_points: np.ndarray, centres: np.ndarray, axles: np.ndarray) -> np.ndarray:
-    """Whether each contact point (n, 3) on a wheel (centre (n, 3), axle (n, 3)) is on the sidewall."""
-    rel = contact_points - centres
-    along = (rel * axles).sum(axis=1)  # axles are unit vectors
-    # |cos(angle to the axis)| > cos 60 deg, without the square roots
-    return along * along > _COS2_SIDEWALL * (rel * rel).sum(axis=1)
+    """Whether each contact point (n, 3) on a wheel (centre (n, 3), unit axle (n, 3)) is on the sidewall."""
+    flags = []
+    for (px, py, pz), (cx, cy, cz), (ax, ay, az) in zip(_rows(contact_points), _rows(centres), _rows(axles),
+                                                        strict=True):
+        rx, ry, rz = px - cx, py - cy, pz - cz
+        along = rx * ax + ry * ay + rz * az
+        # |cos(angle to the axis)| > cos 60 deg, without the square roots
+        flags.append(along * along > _COS2_SIDEWALL * (rx * rx + ry * ry + rz * rz))
+    return np.array(flags, dtype=bool)
 
 
-def heightmap_points(ref_xy: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
-    """World x, y (30, 20) of the local height map's cell centres around ``ref_xy`` with heading ``yaw``."""
+def heightmap_points(
+    ref_xy: np.ndarray, yaw: float, out: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """World x, y (30, 20) of the local height map's cell centres around ``ref_xy`` with heading ``yaw``
+    (written into ``out``, two (30, 20) arrays, if given)."""
     c, s = np.cos(yaw), np.sin(yaw)
-    return ref_xy[0] + c * _HM_X - s * _HM_Y, ref_xy[1] + s * _HM_X + c * _HM_Y
+    x, y = (np.empty(HEIGHTMAP_SHAPE), np.empty(HEIGHTMAP_SHAPE)) if out is None else out
+    # x = ref_x + c X - s Y and y = ref_y + s X + c Y, evaluated in that order
+    np.multiply(c, _HM_X, out=x)
+    x += ref_xy[0]
+    x -= s * _HM_Y
+    np.multiply(s, _HM_X, out=y)
+    y += ref_xy[1]
+    y += c * _HM_Y
+    return x, y
 
 
 def scale_heightmap(relative_m: np.ndarray) -> np.ndarray:

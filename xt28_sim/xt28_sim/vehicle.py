@@ -129,6 +129,7 @@ class Vehicle:
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
+        self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
 
     # ------------------------------------------------------------------ build
     def _build(self) -> int:
@@ -312,9 +313,15 @@ class Vehicle:
     def read_joints(self) -> None:
         """Refresh joint positions, speeds and motor torques (ACTUATED_JOINTS order)."""
         states = p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
+        self._store_readings(states, [s[3] for s in states])
+
+    def _store_readings(self, states: list, tau: list) -> None:
+        """Keep joint positions, speeds and the motor torques ``tau``, and the piston lengths and
+        lever arms at those positions (the controllers and the observation both need them)."""
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
-        self.tau = np.array([s[3] for s in states])
+        self.tau = np.array(tau)
+        self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
 
     def _apply_joint_controllers(self) -> None:
         """P controllers of articulation and suspension, from the latest joint readings.
@@ -328,8 +335,7 @@ class Vehicle:
             C.ARTICULATION_GAIN_PER_S * (self._art_target - q[0:2]),
             -C.ARTICULATION_MAX_SPEED_RADPS, C.ARTICULATION_MAX_SPEED_RADPS,
         )
-        theta = q[2:8]
-        length, lever = S.length_and_lever(theta)
+        length, lever = self._piston_length, self._lever
         piston_speed = sensors.clip(
             C.PISTON_GAIN_PER_S * (self._piston_target - length), -C.PISTON_MAX_SPEED_MPS, C.PISTON_MAX_SPEED_MPS
         )
@@ -401,10 +407,11 @@ class Vehicle:
             fastest = max(map(abs, speeds))
             if fastest > max_w:
                 max_w = fastest
-        self.q = np.array([s[0] for s in states])
-        self.qd = np.array([s[1] for s in states])
-        self.tau = np.array([s[3] for s in states])
-        self.tau[8:14] = np.where(np.asarray(forces) > 0.0, self.tau[8:14], 0.0)
+        tau = [s[3] for s in states]
+        for k, f in enumerate(forces, start=8):
+            if not f > 0.0:
+                tau[k] = 0.0
+        self._store_readings(states, tau)
         self.applied_wheel_torque = self.tau[8:14].copy()
         return StepReadings(work_j=work, max_wheel_speed_radps=max_w)
 
@@ -412,7 +419,7 @@ class Vehicle:
     @property
     def piston_lengths(self) -> np.ndarray:
         """(6,) piston lengths [m] in wheel order."""
-        return S.piston_length(self.q[2:8])
+        return self._piston_length.copy()
 
     def base_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Reference frame: position (3,), rotation (3, 3) world-from-body, linear and angular velocity (3,)."""
@@ -429,15 +436,16 @@ class Vehicle:
         vel = np.asarray(v) + np.array(w_cross_r)
         return pos, R, vel, w
 
-    def wheel_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Wheel centres (6, 3), axle directions (6, 3), linear velocities (6, 3), angular velocities (6, 3)."""
+    def wheel_states(self) -> tuple[list, list, list, list]:
+        """Per wheel, in wheel order: centre, axle direction (unit, pointing left), linear and angular
+        velocity, each a list of six (x, y, z) tuples in the world frame."""
         states = p.getLinkStates(self.body, self.wheel_links, computeLinkVelocity=1, physicsClientId=self.cid)
-        flat = np.array([(*s[0], *s[1], *s[6], *s[7]) for s in states])  # (6, 13)
-        pos, (x, y, z, w), vel, ang = flat[:, 0:3], flat[:, 3:7].T, flat[:, 7:10], flat[:, 10:13]
-        # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
-        axles = np.empty((len(states), 3))
-        axles[:, 0], axles[:, 1], axles[:, 2] = 2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)
-        return pos, axles, vel, ang
+        axles = []
+        for s in states:
+            x, y, z, w = s[1]
+            # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
+            axles.append((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
+        return [s[0] for s in states], axles, [s[6] for s in states], [s[7] for s in states]
 
     def contacts(self) -> tuple:
         """All contact points of the vehicle with anything else (PyBullet tuples)."""
