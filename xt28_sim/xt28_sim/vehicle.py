@@ -330,17 +330,15 @@ class Vehicle:
         within their torque limits in between, which is a discrete P controller
         with gain x dt = 0.25-0.33 (stable, no overshoot).
         """
-        q = self.q
-        art_speed = sensors.clip(
-            C.ARTICULATION_GAIN_PER_S * (self._art_target - q[0:2]),
-            -C.ARTICULATION_MAX_SPEED_RADPS, C.ARTICULATION_MAX_SPEED_RADPS,
-        )
-        length, lever = self._piston_length, self._lever
-        piston_speed = sensors.clip(
-            C.PISTON_GAIN_PER_S * (self._piston_target - length), -C.PISTON_MAX_SPEED_MPS, C.PISTON_MAX_SPEED_MPS
-        )
-        speeds = [*art_speed.tolist(), *(piston_speed / lever).tolist()]
-        limits = [C.ARTICULATION_TORQUE_LIMIT_NM] * 2 + (C.ACTUATOR_FORCE_LIMIT_N * np.abs(lever)).tolist()
+        # (on two and six floats: Python arithmetic, the same values as numpy's, at a fraction of its cost)
+        k_art, v_art = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_MAX_SPEED_RADPS
+        k_pis, v_pis = C.PISTON_GAIN_PER_S, C.PISTON_MAX_SPEED_MPS
+        lever = self._lever.tolist()
+        speeds = [min(max(k_art * (t - a), -v_art), v_art)
+                  for t, a in zip(self._art_target.tolist(), self.q[0:2].tolist(), strict=True)]
+        speeds += [min(max(k_pis * (t - s), -v_pis), v_pis) / m  # piston speed -> arm angular speed
+                   for t, s, m in zip(self._piston_target.tolist(), self._piston_length.tolist(), lever, strict=True)]
+        limits = [C.ARTICULATION_TORQUE_LIMIT_NM] * 2 + [C.ACTUATOR_FORCE_LIMIT_N * abs(m) for m in lever]
         p.setJointMotorControlArray(
             self.body, self.joints[:8], p.VELOCITY_CONTROL,
             targetVelocities=speeds, forces=limits, physicsClientId=self.cid,
@@ -376,18 +374,22 @@ class Vehicle:
             p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.VELOCITY_CONTROL
         )
         forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
+        # per wheel: the torque's direction, and its unclamped motor (aim at +-limit, force |torque|)
+        sign = [1.0 if t > 0.0 else (-1.0 if t < 0.0 else 0.0) for t in command]
+        drive_target = [g * limit for g in sign]
+        drive_force = [abs(t) for t in command]
         sent = None  # the clamp pattern last sent: velocity motors keep their settings between steps
         unclamped = (False,) * C.N_WHEELS
         fastest = max(map(abs, speeds))
         for _ in range(substeps):
             if not braked:
+                # clamped: already faster than the limit in the torque's direction
                 clamped = unclamped if fastest <= limit else tuple(
-                    (w > limit and t > 0.0) or (w < -limit and t < 0.0) for t, w in zip(command, speeds, strict=True)
+                    w * g > limit for w, g in zip(speeds, sign, strict=True)
                 )
                 if clamped != sent:
-                    targets = [0.0 if c or t == 0.0 else (limit if t > 0.0 else -limit)
-                               for c, t in zip(clamped, command, strict=True)]
-                    forces = [0.0 if c else abs(t) for c, t in zip(clamped, command, strict=True)]
+                    targets = [0.0 if c else v for c, v in zip(clamped, drive_target, strict=True)]
+                    forces = [0.0 if c else f for c, f in zip(clamped, drive_force, strict=True)]
                     set_motors(body, wheels, velocity_mode, targetVelocities=targets, forces=forces,
                                physicsClientId=cid)
                     sent = clamped
