@@ -12,7 +12,8 @@ Each lesson is run ``--repeats`` times over the same episodes (same seeds, so
 the same work); the figures are the medians of the runs, since this machine's
 scheduling pauses (tens of ms, about twice a second) land at random in the
 physics or in the Python around it.  The ratio's range over the runs is
-printed beside it.
+printed beside it.  Each lesson runs in a fresh process on the same core, and
+its memory is read after its first run: what one env process holds.
 
     python benchmarks/bench_env.py [--steps 3000] [--repeats 3]
 """
@@ -20,9 +21,11 @@ printed beside it.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import time
 import types
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import psutil
@@ -87,6 +90,10 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
         env.close()
 
 
+def run_repeated(lesson: int, steps: int, repeats: int) -> list[dict]:
+    return [run(lesson, steps) for _ in range(repeats)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="control steps per lesson and run")
@@ -101,7 +108,9 @@ def main() -> None:
         f"{'lesson':>6} {'env steps/s':>12} {'bare physics steps/s':>21} {'env/bare':>9} {'(range)':>13} {'RSS MB':>7}"
     )
     for lesson in (1, 3):
-        runs = [run(lesson, args.steps) for _ in range(args.repeats)]
+        # each lesson in a fresh process (on the same core), so that its memory is one env's
+        with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            runs = pool.submit(run_repeated, lesson, args.steps, args.repeats).result()
         med = {k: float(np.median([r[k] for r in runs])) for k in ("env_steps_per_s", "bare_steps_per_s", "ratio")}
         lo, hi = min(r["ratio"] for r in runs), max(r["ratio"] for r in runs)
         print(
