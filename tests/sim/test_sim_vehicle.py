@@ -71,6 +71,26 @@ def test_articulation_turns_left_for_positive_angles(flat, sign):
     assert sign * turned > math.radians(20.0)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_articulation_end_stop_holds_against_six_times_the_drive_torque(sign):
+    """At full lock, a yaw torque of 300 kN m (the drive has 50) on the rear frame, on frictionless
+    ground, presses the rear joint against its stop: it holds within a degree."""
+    cid, v = make_vehicle(friction=0.0)
+    try:
+        a = np.zeros(14)
+        a[C.ACTION_ARTICULATION] = sign
+        v.set_action(a)
+        run(v, 3.0)
+        worst = 0.0
+        for _ in range(120):  # 2 s of physics steps, the torque applied at each
+            p.applyExternalTorque(v.body, v.rear, [0.0, 0.0, -sign * 3.0e5], p.WORLD_FRAME, physicsClientId=cid)
+            v.step(substeps=1)
+            worst = max(worst, sign * float(v.q[1]))
+        assert worst < C.ARTICULATION_LIMIT_RAD + math.radians(1.0)
+    finally:
+        disconnect(cid)
+
+
 def test_wheel_torque_clamp_holds_speed_limit(flat):
     v = flat
     v.set_brake(False)

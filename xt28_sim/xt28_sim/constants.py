@@ -107,6 +107,11 @@ ARTICULATION_X_M = {"articulation_front": 1.7, "articulation_rear": -1.7}
 ARTICULATION_LIMIT_RAD = math.radians(30.0)  # [E] each joint +-30 deg: ~6.3 m turning radius
 ARTICULATION_MAX_SPEED_RADPS = 0.35  # [E] hydraulic steering, ~3 s lock to lock
 ARTICULATION_GAIN_PER_S = 3.0  # P gain: target speed = gain * angle error
+#: Mechanical end stops of the articulation and suspension joints: the most torque a joint limit
+#: may apply [N m] (PyBullet's jointLimitForce).  [E] steel stops are rigid: well above anything
+#: the vehicle can put on them (its weight at the lever of its length, 165 kN x 10 m ~ 1.7 MN m); PyBullet's
+#: default is far weaker: a 100 kN m yaw torque on the rear frame swung the joint past 290 deg.
+END_STOP_TORQUE_NM = 1.0e7
 
 #: Chassis boxes in the layout frame: (x_min, x_max, half_width, z_min, z_max) [E].
 #: The frames sit just below the arm hinges (the arms hang on the frame sides),

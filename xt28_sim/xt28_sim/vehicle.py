@@ -252,14 +252,16 @@ class Vehicle:
         # Arms and load carry mass but touch nothing: the wheels and frames are the contact geometry.
         for link_id in (*self.arm_links, *(() if self.load_link is None else (self.load_link,))):
             p.setCollisionFilterGroupMask(body, link_id, 0, 0, physicsClientId=cid)
+        # joint limits as rigid end stops (C.END_STOP_TORQUE_NM)
         for j in (self.middle, self.rear):
             p.changeDynamics(
                 body, j, jointLowerLimit=-C.ARTICULATION_LIMIT_RAD, jointUpperLimit=C.ARTICULATION_LIMIT_RAD,
-                physicsClientId=cid,
+                jointLimitForce=C.END_STOP_TORQUE_NM, physicsClientId=cid,
             )
         for j in self.arm_links:
             p.changeDynamics(
-                body, j, jointLowerLimit=C.ARM_ANGLE_MIN_RAD, jointUpperLimit=C.ARM_ANGLE_MAX_RAD, physicsClientId=cid
+                body, j, jointLowerLimit=C.ARM_ANGLE_MIN_RAD, jointUpperLimit=C.ARM_ANGLE_MAX_RAD,
+                jointLimitForce=C.END_STOP_TORQUE_NM, physicsClientId=cid,
             )
         # Wheels are torque-driven: switch off their default velocity motors.
         p.setJointMotorControlArray(
