@@ -153,8 +153,10 @@ class Xt28Env(gym.Env):
         self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
         # one terrain query per step: the height map's cells, the wheels and the reference point
-        n_query = sensors.HEIGHTMAP_SHAPE[0] * sensors.HEIGHTMAP_SHAPE[1] + C.N_WHEELS + 1
+        n_query = sensors.HEIGHTMAP_CELLS + C.N_WHEELS + 1
         self._query_x, self._query_y = np.empty(n_query), np.empty(n_query)
+        self._query_cells = tuple(q[: sensors.HEIGHTMAP_CELLS].reshape(sensors.HEIGHTMAP_SHAPE)  # views
+                                  for q in (self._query_x, self._query_y))
         self._work_max_j = POWER_BOUND_W * C.RATES.control_dt_s
         self.start = self.target = None
         self.snapshot: VehicleSnapshot | None = None
@@ -342,11 +344,8 @@ class Xt28Env(gym.Env):
         if side_pts:
             flags = sensors.is_sidewall(side_pts, [centre_rows[k] for k in side_idx], [axles[k] for k in side_idx])
             n_side = len({k for k, f in zip(side_idx, flags.tolist(), strict=True) if f})  # wheels with one
-        # one terrain query for the height map (600), the wheels (6) and the reference point (1)
-        qx, qy = self._query_x, self._query_y
-        n_hm = sensors.HEIGHTMAP_SHAPE[0] * sensors.HEIGHTMAP_SHAPE[1]
-        sensors.heightmap_points(pos[:2], yaw, out=(qx[:n_hm].reshape(sensors.HEIGHTMAP_SHAPE),
-                                                    qy[:n_hm].reshape(sensors.HEIGHTMAP_SHAPE)))
+        qx, qy, n_hm = self._query_x, self._query_y, sensors.HEIGHTMAP_CELLS
+        sensors.heightmap_points(pos[:2], yaw, out=self._query_cells)
         qx[n_hm:-1], qy[n_hm:-1] = centres[:, 0], centres[:, 1]
         qx[-1], qy[-1] = pos[0], pos[1]
         z = self.terrain.height_at(qx, qy)

@@ -35,7 +35,7 @@ import numpy as np
 from xt28_sim import constants as C
 from xt28_sim import suspension as S
 from xt28_sim.errors import Xt28SimError
-from xt28_sim.sensors import HEIGHTMAP_SHAPE, scale_heightmap
+from xt28_sim.sensors import HEIGHTMAP_CELLS, HEIGHTMAP_SHAPE, scale_heightmap
 
 LAYOUT_VERSION = 1
 TARGET_DISTANCE_SCALE_M = 20.0  # r_0
@@ -59,7 +59,7 @@ FIELDS: tuple[Field, ...] = (
     Field("slip", 6, "-", "1"),
     Field("slip_angle", 6, "rad", "1"),
     Field("wheel_load", 6, "weight", "1"),
-    Field("heightmap", HEIGHTMAP_SHAPE[0] * HEIGHTMAP_SHAPE[1], "m", "clip +-2.5 m -> [0, 1]"),
+    Field("heightmap", HEIGHTMAP_CELLS, "m", "clip +-2.5 m -> [0, 1]"),
 )
 
 

@@ -28,6 +28,7 @@ Z_UP = np.array([0.0, 0.0, 1.0])
 
 # Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells.
 HEIGHTMAP_SHAPE = (30, 20)
+HEIGHTMAP_CELLS = HEIGHTMAP_SHAPE[0] * HEIGHTMAP_SHAPE[1]
 HEIGHTMAP_CELL_M = 0.5
 HEIGHTMAP_RANGE_M = 2.5  # heights clipped to +-2.5 m (the 5 m terrain height range), then mapped to [0, 1]
 #: Cell-centre offsets in the vehicle's heading frame: row i is x = 7.25 - 0.5 i
