@@ -94,18 +94,23 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
         s = fresh_core.state
         if not history or history[-1].stamp_ns != s.stamp_ns:
             history.append(s)
-        return s.watchdog and s.stamp_ns - history[0].stamp_ns > 10**9  # one more second of sim time
+        return s.watchdog and s.stamp_ns - history[0].stamp_ns > 3 * 10**9  # (the sprung chassis rocks ~1 s)
 
-    spin_until(executor, record, timeout_s=20.0, what="the watchdog and a second of braking")
+    spin_until(executor, record, timeout_s=20.0, what="the watchdog and three seconds of braking")
     last_cmd, trip_start = fresh_core.last_command_ns, fresh_core.watchdog_tripped_ns
     # braked at the first 60 Hz physics step 0.25 s after the last valid command
     assert 0 <= trip_start - (last_cmd + 250_000_000) + PHYSICS_PERIOD_NS // 2 <= PHYSICS_PERIOD_NS
     at_trip = next(s for s in reversed(history) if s.stamp_ns <= trip_start)
-    rest = next(s for s in history if s.stamp_ns > trip_start and s.speed < REST_MPS)
+    rest = next((s for s in history if s.stamp_ns > trip_start and s.speed < REST_MPS), None)
+    assert rest is not None, [round(s.speed, 3) for s in history if s.stamp_ns > trip_start]
     braking_s = (rest.stamp_ns - trip_start) * 1e-9
     braking_m = float(np.linalg.norm(rest.position[:2] - at_trip.position[:2]))
     v = at_trip.speed
     assert v > 0.4 and braking_s < 1.0, braking_s
     assert braking_m < v * v / (2 * 1.0) + 0.05  # decelerating at 1 m/s^2 or more
-    assert all(s.speed < REST_MPS for s in history if s.stamp_ns >= rest.stamp_ns)  # and it stays at rest
+    # and it stays where it stopped: the sprung chassis rocks back once the brake torque, which reacts on the
+    # trailing arms and swings them ~3 deg on their springs, eases at the stop (measured: the reference frame
+    # moves ~6 cm and returns, at up to 0.4 m/s), but the vehicle does not creep away
+    drift = [float(np.linalg.norm(s.position[:2] - rest.position[:2])) for s in history if s.stamp_ns >= rest.stamp_ns]
+    assert max(drift) < 0.1 and drift[-1] < 0.05, np.round(drift, 3)
     assert fresh_core.counters.watchdog_trips == trips_before + 1 and sim.core.state.braked

@@ -23,7 +23,7 @@ def make_vehicle(terrain: Terrain | None = None, yaw: float = 0.0, xy=(0.0, 0.0)
     z = float(terrain.height_at(*xy)) + C.WHEEL_RADIUS_M + float(S.wheel_drop(C.ARM_ANGLE_MID_RAD)) + 0.6
     v.reset(np.array([xy[0], xy[1], z]), yaw)
     v.set_brake(True)
-    run(v, 1.5)
+    run(v, 3.0)  # the 0.6 m drop and the sprung chassis' bounce on its suspension die out
     return cid, v
 
 

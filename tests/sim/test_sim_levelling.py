@@ -22,7 +22,8 @@ def level_on_side_slope(incline_deg: float, seconds: float = 10.0) -> float:
     offset = 0.0
     for _ in range(int(seconds * C.RATES.control_hz)):
         roll, _, _ = roll_pitch_yaw(v)
-        offset = float(np.clip(offset + 0.5 * roll, -0.5 * S.PISTON_STROKE_M, 0.5 * S.PISTON_STROKE_M))
+        # an integrator on roll; a gain of 0.5 per step made the sprung chassis (about 2 Hz) oscillate +-5 deg
+        offset = float(np.clip(offset + 0.2 * roll, -0.5 * S.PISTON_STROKE_M, 0.5 * S.PISTON_STROKE_M))
         v.set_targets(np.zeros(2), MID_PISTON - offset * LEFT, np.zeros(C.N_WHEELS))
         v.step()
     roll = abs(roll_pitch_yaw(v)[0])

@@ -94,12 +94,16 @@ def test_target_reached_needs_distance_and_heading():
     assert not R.target_reached(0.1, math.radians(9.1))
 
 
+UP = (0.0, 0.0, 1.0)
+
+
 def _wheel(v_fwd: float, v_lat: float, omega: float):
-    """One wheel (and five copies) with its axle along +y, moving (v_fwd, v_lat), spinning omega."""
+    """One wheel (and five copies) with its axle along +y on level ground, moving (v_fwd, v_lat), spinning
+    omega; returns (velocities, axles, angular velocities, contact normals)."""
     vel = np.tile([v_fwd, v_lat, 0.0], (6, 1))
     axles = np.tile([0.0, 1.0, 0.0], (6, 1))
     ang = np.tile([0.0, omega, 0.0], (6, 1))
-    return vel, axles, ang
+    return vel, axles, ang, [UP] * 6
 
 
 def test_longitudinal_slip_definition():
@@ -134,14 +138,50 @@ def test_sidewall_rule_is_60_degrees_from_the_axle():
     assert flags.tolist() == [False, True, False]
 
 
+def test_slip_on_an_incline_is_along_the_slope_and_zero_when_rolling():
+    """On an 18 deg plane the wheel rolls along the slope: its 3-D velocity, not the horizontal part,
+    is the forward speed (the horizontal reading gave 1 - 1/cos 18 deg = -5.1 % without any slip)."""
+    t = math.radians(18.0)
+    r = 0.65
+    n = (-math.sin(t), 0.0, math.cos(t))  # the plane rises towards +x
+    v = 1.0 * np.array([math.cos(t), 0.0, math.sin(t)])  # 1 m/s up the slope
+    slip, angle = sensors.wheel_slip([v], [(0.0, 1.0, 0.0)], [(0.0, 1.0 / r, 0.0)], [n], radius_m=r)
+    assert slip[0] == pytest.approx(0.0, abs=1e-12) and angle[0] == pytest.approx(0.0, abs=1e-12)
+    # the same wheel with its tread 10 % slower than the ground: +10 % slip
+    slip, _ = sensors.wheel_slip([v], [(0.0, 1.0, 0.0)], [(0.0, 0.9 / r, 0.0)], [n], radius_m=r)
+    assert slip[0] == pytest.approx(0.1)
+
+
+def test_a_sphere_touching_off_its_equator_rolls_on_the_smaller_circle():
+    """A rolling sphere wheel whose contact is 20 deg off the tread's middle plane (a side slope under a
+    level axle) travels omega R cos 20 deg per second: that is no slip."""
+    b, r = math.radians(20.0), 0.65
+    n = (0.0, math.sin(b), math.cos(b))  # normal tilted towards the axle
+    v = (2.0 * r * math.cos(b), 0.0, 0.0)
+    slip, _ = sensors.wheel_slip([v], [(0.0, 1.0, 0.0)], [(0.0, 2.0, 0.0)], [n], radius_m=r)
+    assert slip[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_wheel_without_contact_has_no_slip():
+    """An airborne driven wheel spins freely: no slip and no slip angle (its zero load says it is in the air)."""
+    vel, axles, ang, normals = _wheel(0.5, 0.3, 1.5)
+    normals[2] = None
+    slip, angle = sensors.wheel_slip(vel, axles, ang, normals)
+    assert slip[2] == 0.0 and angle[2] == 0.0
+    assert slip[0] != 0.0 and angle[0] != 0.0
+
+
 def test_sensors_take_arrays_or_row_lists_alike():
     """The per-wheel loops accept (n, 3) arrays or lists of (x, y, z) rows, with the same values."""
     rng = np.random.default_rng(3)
     vel, ang = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
     axles = rng.normal(size=(6, 3))
     axles /= np.linalg.norm(axles, axis=1, keepdims=True)
-    a_slip, a_angle = sensors.wheel_slip(vel, axles, ang)
-    l_slip, l_angle = sensors.wheel_slip(vel.tolist(), [tuple(r) for r in axles.tolist()], ang.tolist())
+    normals = rng.normal(size=(6, 3)) + [0.0, 0.0, 3.0]
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    a_slip, a_angle = sensors.wheel_slip(vel, axles, ang, normals)
+    l_slip, l_angle = sensors.wheel_slip(vel.tolist(), [tuple(r) for r in axles.tolist()], ang.tolist(),
+                                         [tuple(r) for r in normals.tolist()])
     assert np.array_equal(a_slip, l_slip) and np.array_equal(a_angle, l_angle)
     points, centres = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
     assert np.array_equal(

@@ -143,6 +143,31 @@ ACTUATOR_FORCE_LIMIT_N = 270e3  # [P III-A] linear suspension actuators
 PISTON_MAX_SPEED_MPS = 0.25  # [E] cylinder speed
 PISTON_GAIN_PER_S = 4.0  # P gain: target piston speed = gain * position error
 
+# Suspension compliance [E].  The cylinders are hydro-pneumatic: each one's oil column is sprung by
+# the gas of an accumulator, so the piston follows its servo reference through a spring and an
+# orifice, not rigidly.  Without it six position-held wheels under one chassis that is rigid in roll
+# and pitch are over-constrained: three or four of them carry the machine and the rest hang.
+# The paper's wheels are rigid spheres [P III-A]; the tyres' own compliance (in series) is lumped in here.
+#: Piston area: the 270 kN force limit at a 25 MPa system pressure (a 117 mm bore) [E].
+SUSPENSION_PISTON_AREA_M2 = ACTUATOR_FORCE_LIMIT_N / 25e6
+#: Gas spring: stiffness n p A^2 / V of the accumulator's gas (polytropic exponent n = 1.4 for
+#: nitrogen in fast strokes) at the cylinders' typical static pressure (the level machine's static
+#: cylinder forces are 30-75 kN, i.e. 3-7 MPa on this area) and 0.4 L of gas per cylinder [E].
+SUSPENSION_GAS_EXPONENT = 1.4
+SUSPENSION_STATIC_PRESSURE_PA = 5.5e6
+SUSPENSION_GAS_VOLUME_M3 = 0.4e-3
+SUSPENSION_STIFFNESS_N_PER_M = (
+    SUSPENSION_GAS_EXPONENT * SUSPENSION_STATIC_PRESSURE_PA * SUSPENSION_PISTON_AREA_M2**2 / SUSPENSION_GAS_VOLUME_M3
+)  # 2.2e6 N/m at the piston; ~4e5 N/m at the wheel (the lever ratio ds/dz is 0.42-0.55)
+#: Orifice damping: a damping ratio of 0.3 for the sprung mass on one wheel (13.8 t / 6 above the
+#: arms), taken at the piston through the mid-stroke lever ratio (0.456) [E]: 2 zeta sqrt(k m).
+SUSPENSION_DAMPING_RATIO = 0.3
+SUSPENSION_DAMPING_N_S_PER_M = (
+    2.0 * SUSPENSION_DAMPING_RATIO
+    * math.sqrt(SUSPENSION_STIFFNESS_N_PER_M * (MASS_FRONT_FRAME_KG + MASS_MIDDLE_FRAME_KG + MASS_REAR_FRAME_KG)
+                / N_WHEELS / 0.456**2)
+)
+
 #: Arm hinge positions in the layout frame: the arm trails, so the hinge is
 #: ahead of the axle by L cos(mid angle).
 ARM_ANGLE_MID_RAD = 0.5 * (ARM_ANGLE_MIN_RAD + ARM_ANGLE_MAX_RAD)

@@ -23,10 +23,16 @@ The paper's formula, term by term in :mod:`xt28_sim.reward`; every term is in
 ## Starting State
 The vehicle is dropped at x0, y0 in [-1, 1] m about the terrain centre with a
 random heading, settles with its wheels braked, then a simple suspension
-controller (levelling plus a random offset per wheel) acts for 1 s of
-simulated time.  The target is 20 m away at an angle from a quadratic
-distribution on [-phi_max, phi_max]; its heading is uniform within +-phi_max/2
-of the direction to it.
+controller (levelling about a random ride height and attitude) acts for 1 s of
+simulated time, and the sprung chassis comes to rest for 1 s, still braked.
+The target is 20 m away at an angle from a quadratic distribution on
+[-phi_max, phi_max]; its heading is uniform within +-phi_max/2 of the
+direction to it.  A sampled start that is already past a limit once
+settled (chassis contact, roll beyond 25 deg) is sampled again, up to 20 times,
+so that no episode ends at its first step; a start given in ``options`` is kept
+and ``info["start_problem"]`` names what is wrong with it (else None).  Each
+reset builds the vehicle body anew, so that a seed gives the same episode in a
+fresh env and after any other episodes.
 
 ## Episode End
 Terminated: ``target_reached`` (0.3 m, 9 deg), ``passed_target``,
@@ -47,6 +53,7 @@ from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
+import pybullet as p
 
 from xt28_sim import constants as C
 from xt28_sim import episode as E
@@ -57,12 +64,15 @@ from xt28_sim import suspension as S
 from xt28_sim.errors import ActionError, ConfigError, require
 from xt28_sim.lessons import Lesson, get_lesson
 from xt28_sim.terrain import Terrain, boulders_between
-from xt28_sim.vehicle import POWER_BOUND_W, Vehicle, VehicleParams
+from xt28_sim.vehicle import CONTACT_DISTANCE_M, POWER_BOUND_W, Vehicle, VehicleParams
 
 SETTLE_S = 0.5  # braked drop before the suspension controller
 SUSPENSION_WARMUP_S = 1.0  # [P V] the simple suspension controller acts for 1 s
-CONTACT_DISTANCE_M = 1e-3  # a contact point counts when the bodies are closer than this (PyBullet also
-#                            reports points up to ~2 cm apart, inside its contact margin)
+#: still braked, the warm-up's pistons held: the sprung chassis (about 2 Hz, damping ratio 0.3) comes to rest
+SETTLE_AFTER_WARMUP_S = 1.0
+#: sampled starts tried per reset before giving up: a start that is already past a limit after settling
+#: (chassis contact, roll beyond 25 deg, through the height field) is sampled again
+START_ATTEMPTS = 20
 EDGE_MARGIN_M = 8.0  # closer than this to the terrain's edge ends the episode (off_terrain)
 
 
@@ -168,11 +178,35 @@ class Xt28Env(gym.Env):
         unknown = set(options) - {"start", "target"}
         require(not unknown, ConfigError, f"reset options: unknown keys {sorted(unknown)}; allowed: start, target")
         rng = self.np_random
-        start = options.get("start", self._fixed_start) or E.sample_start(rng, self.base_terrain.centre_xy)
-        target = options.get("target", self._fixed_target) or E.sample_target(rng, start, self.phi_max)
+        given_start = options.get("start", self._fixed_start)
+        given_target = options.get("target", self._fixed_target)
+        for attempt in range(1, START_ATTEMPTS + 1):  # noqa: B007 - attempt is reported afterwards
+            start = given_start or E.sample_start(rng, self.base_terrain.centre_xy)
+            target = given_target or E.sample_target(rng, start, self.phi_max)
+            self._start_at(start, target, rng)
+            problem = self._start_problem(self.snapshot)
+            if problem is None or given_start is not None:
+                break  # (a start the caller gave is kept as it is; info["start_problem"] says what is wrong)
+        else:
+            raise ConfigError(
+                f"no start on terrain '{self.base_terrain.name}' settles within the episode limits: "
+                f"{START_ATTEMPTS} sampled starts all ended in {problem}"
+            )
         self.start, self.target = start, target
+        obs = self.set_target(target)
+        return obs, {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0,
+                     "start_attempts": attempt, "start_problem": problem}
 
+    def _start_at(self, start: E.Pose2D, target: E.Pose2D, rng: np.random.Generator) -> None:
+        """Place this episode's boulders, drop the vehicle at ``start``, settle it and measure it."""
+        # A new vehicle body every episode: PyBullet keeps the contact pairs, their caches and warm starts
+        # of a body across resets (restoreState does not clear them), so that an episode's trajectory
+        # depended on the episodes before it in the same env.  With the old bodies removed, a collision
+        # pass to drop what they left in the pair cache, and the body built anew, it does not (tested).
         world.remove_bodies(self.cid, self._boulder_bodies)
+        self.vehicle.remove()
+        p.performCollisionDetection(physicsClientId=self.cid)
+        self.vehicle = Vehicle(self.cid, self.params, shapes=self.vehicle.shapes)
         boulders = []
         for group in self.lesson.boulders if self._lesson_terrain else ():
             boulders += boulders_between(
@@ -181,11 +215,21 @@ class Xt28Env(gym.Env):
             )
         self._boulder_bodies = world.add_boulders(self.cid, boulders)
         self.terrain = self.base_terrain.with_boulders(boulders) if boulders else self.base_terrain
-
         self._drop_and_settle(start, rng)
+        self.vehicle.sense_now()
         self.snapshot = self._measure()
-        obs = self.set_target(target)
-        return obs, {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0}
+
+    @staticmethod
+    def _start_problem(snap: VehicleSnapshot) -> str | None:
+        """Why a settled start cannot begin an episode (it would end at its first step), or None."""
+        if snap.fell_through:
+            return E.FELL_THROUGH
+        if snap.chassis_contact:
+            return E.CHASSIS_CONTACT
+        if E.rolled_over(snap.roll):
+            return E.ROLL_LIMIT
+        return None
+
 
     def set_target(self, target: E.Pose2D) -> np.ndarray:
         """Start a new episode towards ``target`` from where the vehicle is now (no drop, no settling).
@@ -224,20 +268,34 @@ class Xt28Env(gym.Env):
         v.set_targets(np.zeros(2), np.full(C.N_WHEELS, mid), np.zeros(C.N_WHEELS))
         for _ in range(int(SETTLE_S * C.RATES.control_hz)):
             v.step()
-        # the simple suspension controller: level roll and pitch about a raised ride height,
-        # plus a random offset per wheel
-        offset = (0.1 + rng.uniform(-0.1, 0.1, C.N_WHEELS)) * S.PISTON_STROKE_M
+        # the simple suspension controller: level roll about a random ride height and attitude
+        offset = self._warmup_offsets(rng)
         left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
-        front = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
         for _ in range(int(SUSPENSION_WARMUP_S * C.RATES.control_hz)):
             _, R, _, _ = v.base_frame()
-            roll, pitch, _ = sensors.roll_pitch_yaw(R)
-            # roll > 0 lifts the left side: extend the right, retract the left (and alike for pitch)
-            level = -0.5 * C.TRACK_WIDTH_M * math.sin(roll) * left + 3.4 * math.sin(pitch) * front
+            roll, _, _ = sensors.roll_pitch_yaw(R)
+            # roll > 0 lifts the left side: extend the right, retract the left
+            level = -0.5 * C.TRACK_WIDTH_M * math.sin(roll) * left
             v.set_targets(np.zeros(2), mid + offset + 0.5 * level, np.zeros(C.N_WHEELS))
             v.step()
+        for _ in range(int(SETTLE_AFTER_WARMUP_S * C.RATES.control_hz)):  # the sprung mass comes to rest
+            v.step()
         v.set_brake(False)
-        v.set_targets(np.zeros(2), v.piston_lengths, np.zeros(C.N_WHEELS))
+        v.set_targets(np.zeros(2), v.servo_reference, np.zeros(C.N_WHEELS))
+
+    @staticmethod
+    def _warmup_offsets(rng: np.random.Generator) -> np.ndarray:
+        """(6,) piston offsets [m] of the start's suspension warm-up, which varies the initial configuration
+        [P V]: a ride height raised by 0-20 % of the stroke, a pitch trim of up to +-5 % between the front
+        and rear axles, a roll trim of up to +-3 % and +-2 % per wheel.  The trims are mostly an attitude
+        (offsets linear in the wheel's position), which the chassis follows without unloading a wheel;
+        independent offsets of +-10 % per wheel (up to 12 cm at the wheel) lifted wheels off level ground.
+        Pitch is not levelled: on an 18 deg slope that pitched the chassis' nose into the ground."""
+        front = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
+        left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
+        ride, pitch, roll = rng.uniform(0.0, 0.2), rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03)
+        each = rng.uniform(-0.02, 0.02, C.N_WHEELS)
+        return (ride + pitch * front + roll * left + each) * S.PISTON_STROKE_M
 
     # ------------------------------------------------------------------- step
     def step(self, action):
@@ -323,27 +381,25 @@ class Xt28Env(gym.Env):
         v = self.vehicle
         pos, R, vel, _ = v.base_frame()
         roll, pitch, yaw = sensors.roll_pitch_yaw(R)
-        centre_rows, axles, wvel, wang = v.wheel_states()
-        slip, slip_angle = sensors.wheel_slip(wvel, axles, wang)
+        wheels = v.take_wheel_readings()  # loads, slip, slip angle: means over the sub-steps
+        centre_rows, axles, _, _ = v.last_wheel_states
         centres = np.array(centre_rows)
-        loads = [0.0] * C.N_WHEELS
-        chassis = False
+        # sidewall contacts: of the last sub-step's contact points, per wheel with one
         side_pts, side_idx = [], []
-        wheel_index, chassis_links = self._wheel_index, v.chassis_links
-        for cp in v.contacts():
+        wheel_index = self._wheel_index
+        for cp in v.last_contacts:
             if cp[8] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
                 continue
             k = wheel_index.get(cp[3])
-            if k is None:
-                chassis = chassis or cp[3] in chassis_links
-                continue
-            loads[k] += cp[9]
-            side_pts.append(cp[5])
-            side_idx.append(k)
+            if k is not None:
+                side_pts.append(cp[5])
+                side_idx.append(k)
         n_side = 0
         if side_pts:
             flags = sensors.is_sidewall(side_pts, [centre_rows[k] for k in side_idx], [axles[k] for k in side_idx])
             n_side = len({k for k, f in zip(side_idx, flags.tolist(), strict=True) if f})  # wheels with one
+        chassis = wheels.chassis_contact
+        slip, slip_angle, loads = wheels.slip, wheels.slip_angle, wheels.load_n
         qx, qy, n_hm = self._query_x, self._query_y, sensors.HEIGHTMAP_CELLS
         sensors.heightmap_points(pos[:2], yaw, out=self._query_cells)
         qx[n_hm:-1], qy[n_hm:-1] = centres[:, 0], centres[:, 1]
@@ -355,7 +411,7 @@ class Xt28Env(gym.Env):
         return VehicleSnapshot(
             ref_xyz=pos, R=R, roll=roll, pitch=pitch, yaw=yaw, body_velocity=R.T @ vel,
             speed=math.sqrt(float(vel @ vel)), articulation=v.q[0:2].copy(), piston_length=v.piston_lengths,
-            slip=slip, slip_angle=slip_angle, wheel_load=np.array(loads) / self._weight_n, wheel_centres=centres,
+            slip=slip, slip_angle=slip_angle, wheel_load=loads / self._weight_n, wheel_centres=centres,
             n_sidewall=n_side, chassis_contact=chassis, fell_through=fell, heightmap_m=heightmap,
         )
 

@@ -3,13 +3,24 @@
 Definitions (SPEC section 3), per wheel:
 
 * longitudinal slip ``lambda = (v_fwd - omega R) / max(|v_fwd|, v_eps)``, where
-  ``v_fwd`` is the wheel centre's speed along the wheel's rolling direction and
-  ``omega R`` the tyre surface speed; the guard ``v_eps`` keeps it finite at
-  standstill, and it is clipped to [-1, 1] (a locked or spinning wheel);
-* slip angle ``alpha = atan2(v_lat, max(|v_fwd|, v_eps))``: the angle between
-  the wheel's direction and its travel, 0 at standstill;
+  ``v_fwd`` is the wheel centre's 3-D velocity relative to the (static) ground
+  along the rolling direction ``e = axle x n`` (``n`` the contact normal: the
+  rolling direction lies in the contact plane, so on a slope the speed along
+  the slope counts, not its horizontal part) and ``omega R`` the tyre surface
+  speed at the contact point relative to the wheel centre, ``R omega . (n x e)``
+  (the spin about the axle times the radius where the contact is under the
+  tread's middle; a sphere touching off its equator rolls on a smaller circle);
+  the guard ``v_eps`` keeps
+  it finite at standstill, and it is clipped to [-1, 1] (a locked or spinning wheel);
+* slip angle ``alpha = atan2(v_lat, max(|v_fwd|, v_eps))``, ``v_lat`` along
+  ``n x e`` (the axle's direction in the contact plane): the angle between the
+  wheel's direction and its travel, 0 at standstill;
+* a wheel without ground contact has slip and slip angle 0 (its load of 0 says
+  that it is in the air): a free wheel's spin is not slip against the ground;
 * normal load: the sum of the contact normal forces on the wheel, over the
   vehicle's weight;
+* the vehicle reports loads, slip and slip angle as the mean over a control
+  period's physics sub-steps (:meth:`xt28_sim.vehicle.Vehicle.take_wheel_readings`);
 * a sidewall contact: a contact point whose direction from the wheel centre is
   less than 60 deg from the rotation axis [P IV-B].
 """
@@ -50,30 +61,44 @@ def _rows(a) -> list:
 
 
 def wheel_slip(
-    velocities: np.ndarray, axles: np.ndarray, angular_velocities: np.ndarray, radius_m: float = C.WHEEL_RADIUS_M
-) -> tuple[np.ndarray, np.ndarray]:
-    """Longitudinal slip (6,) [-] and slip angle (6,) [rad] of each wheel.
+    velocities, axles, angular_velocities, normals, radius_m: float = C.WHEEL_RADIUS_M
+) -> tuple[list[float], list[float]]:
+    """Longitudinal slip [-] and slip angle [rad] of each wheel, as two lists (module docstring).
 
-    Args (each an (n, 3) array or a list of n (x, y, z) rows):
-        velocities: wheel-centre velocities in the world [m/s].
-        axles: unit rotation axes in the world (pointing left).
-        angular_velocities: wheel angular velocities in the world [rad/s].
-
-    The rolling direction is the horizontal axle x up, the lateral direction the
-    horizontal axle; the surface speed is the spin about the axle times the radius.
+    Args (each a sequence of n (x, y, z) rows, or an (n, 3) array, world frame):
+        velocities: wheel-centre velocities [m/s].
+        axles: unit rotation axes (pointing left).
+        angular_velocities: wheel angular velocities [rad/s].
+        normals: per wheel the unit contact normal (pointing out of the ground), or None for a
+            wheel without contact (its slip and slip angle are 0).
     """
-    slip, v_lat, guard = [], [], []
-    for (vx, vy, _), (ax, ay, az), (wx, wy, wz) in zip(
-        _rows(velocities), _rows(axles), _rows(angular_velocities), strict=True
+    slip, angle = [], []
+    for (vx, vy, vz), (ax, ay, az), (wx, wy, wz), n in zip(
+        _rows(velocities), _rows(axles), _rows(angular_velocities), _rows(normals), strict=True
     ):
-        n = math.sqrt(ax * ax + ay * ay)
-        v_fwd = vx * (ay / n) + vy * (-ax / n)
+        if n is None:
+            slip.append(0.0)
+            angle.append(0.0)
+            continue
+        nx, ny, nz = n
+        ex, ey, ez = ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx  # rolling direction axle x n
+        norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if norm < 1e-6:  # the axle along the normal: the wheel lies on its side, nothing rolls
+            slip.append(0.0)
+            angle.append(0.0)
+            continue
+        ex, ey, ez = ex / norm, ey / norm, ez / norm
+        lx, ly, lz = ny * ez - nz * ey, nz * ex - nx * ez, nx * ey - ny * ex  # n x e: lateral, in the plane
+        v_fwd = vx * ex + vy * ey + vz * ez
+        v_lat = vx * lx + vy * ly + vz * lz
         g = max(abs(v_fwd), SLIP_SPEED_GUARD_MPS)
-        surface = (wx * ax + wy * ay + wz * az) * radius_m
+        # the tyre's speed at the contact point -R n relative to the centre, along e: R omega . (n x e);
+        # for a spin w about the axle that is w R cos(beta), beta the contact's angle off the tread's
+        # middle plane (a sphere rolls on a smaller circle where it touches off its equator)
+        surface = (wx * lx + wy * ly + wz * lz) * radius_m
         slip.append(min(max((v_fwd - surface) / g, -1.0), 1.0))
-        v_lat.append(vx * (ax / n) + vy * (ay / n))
-        guard.append(g)
-    return np.array(slip), np.arctan2(v_lat, guard)
+        angle.append(math.atan2(v_lat, g))
+    return slip, angle
 
 
 def is_sidewall(contact_points: np.ndarray, centres: np.ndarray, axles: np.ndarray) -> np.ndarray:

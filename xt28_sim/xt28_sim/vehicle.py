@@ -12,17 +12,33 @@ Control (SPEC section 2):
 * articulation: P controller on the angle, target speed capped, 50 kN m; the
   joint axes point down, so that positive angles on both joints turn the
   vehicle left (counter-clockwise, REP-103);
-* suspension: P controller on the *piston length* (converted to an arm speed
-  through the lever arm), 270 kN cylinder force as a torque limit through the
-  lever arm at the current angle;
+* suspension: hydro-pneumatic cylinders.  A P controller moves each cylinder's
+  servo reference ``s_ref`` towards the commanded piston length (speed = gain x
+  error, capped at 0.25 m/s), and the cylinder pushes with
+  ``F = F_hold(theta) + k (s_ref - s) - c ds/dt``, clipped to the 270 kN limit:
+  the gas spring ``k`` and orifice damping ``c`` of ``constants`` (the piston
+  follows its reference compliantly, as a sprung cylinder does), and the hold
+  force ``F_hold`` that carries the wheel's level static load
+  (:func:`suspension.hold_torque_scale`), so that the level machine at rest
+  stands with its pistons at their references.  The force acts on the arm as
+  the hinge torque ``F ds/dtheta`` (virtual work), set at every 60 Hz physics
+  step (an explicit law: stable at 60 Hz with a wide margin, see
+  :func:`suspension_step_margin`);
 * wheels: the commanded torque, set at every 60 Hz physics step, clamped so
   that the wheel accelerates no further once it turns at 1.5 rad/s (see
   :meth:`Vehicle.step`).
-The P controllers update their motor speed targets at the 12 Hz control rate.
+The articulation's P controller updates its motor speed targets at the 12 Hz
+control rate; the suspension's runs at every physics step.
+
+Sensing (:meth:`Vehicle.take_wheel_readings`): wheel loads, longitudinal slip and
+slip angle are read at every physics sub-step from the contact points (normal
+forces and normals) and the wheels' 3-D velocities (definitions in
+:mod:`xt28_sim.sensors`), and reported as their means over the control period.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,12 +103,58 @@ class VehicleParams:
         return C.TOTAL_MASS_KG + self.load_kg
 
 
+#: A contact point counts when the bodies are closer than this [m] (PyBullet also reports points up to
+#: ~2 cm apart, inside its contact margin).
+CONTACT_DISTANCE_M = 1e-3
+# The cylinder pin geometry (suspension module), for the per-step law on floats.
+_PIN_CX, _PIN_CZ = C.ACTUATOR_CHASSIS_PIN_M
+_PIN_A = C.ACTUATOR_ARM_PIN_M
+_PISTON_GAIN_DT = C.PISTON_GAIN_PER_S * C.RATES.physics_dt_s  # the P controller per physics step
+_PISTON_STEP_MAX_M = C.PISTON_MAX_SPEED_MPS * C.RATES.physics_dt_s
+_K_SPRING, _C_DAMPER = C.SUSPENSION_STIFFNESS_N_PER_M, C.SUSPENSION_DAMPING_N_S_PER_M
+
+
+def suspension_step_margin(dt_s: float = C.RATES.physics_dt_s) -> float:
+    """Stability margin of the explicit suspension law at the physics step: the worst case over the
+    stroke of 4 - (a + 2 b) for a wheel in the air (its arm swinging freely on the gas spring), with
+    a = k_theta dt^2 / I and b = c_theta dt / I, k_theta and c_theta the spring and damper through the
+    lever arm squared and I the arm and wheel's inertia about the hinge.  Semi-implicit Euler on
+    x'' = -(k x + c x') / I is stable for 0 < b < 2 and a + 2 b < 4 (Jury's test); > 0 means stable."""
+    inertia = C.MASS_WHEEL_KG * C.ARM_LENGTH_M**2 + C.MASS_ARM_KG * C.ARM_LENGTH_M**2 / 3.0
+    lever = S.lever_arm(S._THETA_TABLE)
+    a = C.SUSPENSION_STIFFNESS_N_PER_M * lever**2 * dt_s**2 / inertia
+    b = C.SUSPENSION_DAMPING_N_S_PER_M * lever**2 * dt_s / inertia
+    if np.any(b >= 2.0):
+        return float(2.0 - b.max())
+    return float(np.min(4.0 - (a + 2.0 * b)))
+
+
 @dataclass
 class StepReadings:
     """What the actuators did over one control step (accumulated over the physics sub-steps)."""
 
     work_j: float  # sum over joints and sub-steps of |torque * speed| * dt [J]
     max_wheel_speed_radps: float  # largest |wheel joint speed| seen in the step
+
+
+@dataclass
+class WheelReadings:
+    """The wheels' contact with the ground, as means over the physics sub-steps of a control period.
+
+    Attributes:
+        load_n: (6,) normal load [N] (0 for a sub-step without contact).
+        slip: (6,) longitudinal slip [-]; slip_angle: (6,) [rad] (0 without contact).
+        in_contact: (6,) share of the sub-steps with ground contact [0-1].
+        chassis_contact: a chassis frame touched something in one of the sub-steps.
+        substeps: how many sub-steps the means are over.
+    """
+
+    load_n: np.ndarray
+    slip: np.ndarray
+    slip_angle: np.ndarray
+    in_contact: np.ndarray
+    chassis_contact: bool
+    substeps: int
 
 
 def _quat(yaw: float) -> list[float]:
@@ -102,9 +164,13 @@ def _quat(yaw: float) -> list[float]:
 class Vehicle:
     """The Xt28 multibody in a PyBullet client; see the module docstring for links and control."""
 
-    def __init__(self, cid: int, params: VehicleParams = VehicleParams()):
+    def __init__(self, cid: int, params: VehicleParams = VehicleParams(), shapes: dict | None = None):
+        """``shapes``: the collision and visual shapes of an earlier Vehicle in the same client, to build a
+        new body from (PyBullet keeps every shape it creates until the client disconnects)."""
         self.cid = cid
         self.params = params
+        #: the shape ids this body was built from, reusable by a next Vehicle in the same client
+        self.shapes: dict = {} if shapes is None else shapes
         self.body = self._build()
         # PyBullet names joints "joint<k>" by creation order k (1-based) but
         # renumbers links depth-first: map creation order -> link index.
@@ -119,24 +185,47 @@ class Vehicle:
         self.wheel_links = tuple(order[k] for k in WHEEL_LINKS)
         self.chassis_links = (BASE, self.middle, self.rear)
         self.load_link = order.get(LOAD_LINK)
+        self._wheel_index = {link: k for k, link in enumerate(self.wheel_links)}
         self._configure()
         self.action = np.zeros(C.N_ACTIONS)
         self._art_target = np.zeros(2)
         self._piston_target = np.full(C.N_WHEELS, S.piston_length(C.ARM_ANGLE_MID_RAD))
+        #: the cylinders' servo references s_ref [m] (module docstring), one per wheel
+        self._servo_ref = self._piston_target.tolist()
+        #: (N_i - m_hang g) L per wheel: the hold torque is this times cos(theta) [N m]
+        self._hold = S.hold_torque_scale(params.load_kg).tolist()
+        #: level static loads [N] and their share of the weight, wheel order
+        self.static_loads_n = S.static_wheel_loads(params.load_kg)
+        self.static_loads = self.static_loads_n / (params.total_mass_kg * C.GRAVITY_MPS2)
         self._wheel_torque = np.zeros(C.N_WHEELS)
         self.applied_wheel_torque = np.zeros(C.N_WHEELS)
+        self.suspension_force_n = np.zeros(C.N_WHEELS)
         self.braked = False
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
         self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
+        self._arm_states = [(0.0, 0.0)] * C.N_WHEELS
+        self._last_forces = [0.0] * C.N_WHEELS
+        self._clear_sensing()
+        self.last_contacts: tuple = ()
+        self.last_wheel_states: tuple[list, list, list, list] = ([], [], [], [])
 
     # ------------------------------------------------------------------ build
     def _build(self) -> int:
         cid = self.cid
         lay = C.FRAME_BOX_M
+        shapes = self.shapes
+
+        def cached(key: str, make):
+            if key not in shapes:
+                shapes[key] = make()
+            return shapes[key]
 
         def box(frame: str, visual_rgba=(0.85, 0.6, 0.1, 1.0)) -> tuple[int, int]:
+            return cached(f"box_{frame}", lambda: _box(frame, visual_rgba))
+
+        def _box(frame: str, visual_rgba) -> tuple[int, int]:
             x0, x1, hw, z0, z1 = lay[frame]
             half = [0.5 * (x1 - x0), hw, 0.5 * (z1 - z0)]
             centre = (np.array([0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)]) - _FRAME_ORIGIN[frame]).tolist()
@@ -154,29 +243,30 @@ class Vehicle:
         cab_half = [0.5 * (C.CABIN_X_M[1] - C.CABIN_X_M[0]), 0.65, 0.75]
         cab_centre = [0.5 * sum(C.CABIN_X_M) - _REF[0], 0.0, z1 + 0.75]
         frame_centre = [0.5 * (x0 + x1) - _REF[0], 0.0, 0.5 * (z0 + z1)]
-        front_vis = p.createVisualShapeArray(
+        front_vis = cached("front_visual", lambda: p.createVisualShapeArray(
             shapeTypes=[p.GEOM_BOX, p.GEOM_BOX],
             halfExtents=[[0.5 * (x1 - x0), hw, 0.5 * (z1 - z0)], cab_half],
             visualFramePositions=[frame_centre, cab_centre],
             rgbaColors=[[0.85, 0.6, 0.1, 1.0], [0.3, 0.45, 0.6, 1.0]],
             physicsClientId=cid,
-        )
+        ))
         mid_col, mid_vis = box("middle")
         rear_col, rear_vis = box("rear")
 
         arm_half = [0.5 * C.ARM_LENGTH_M, 0.1, 0.1]
         arm_centre = [-0.5 * C.ARM_LENGTH_M, 0.0, 0.0]
-        arm_col = p.createCollisionShape(
+        arm_col = cached("arm_collision", lambda: p.createCollisionShape(
             p.GEOM_BOX, halfExtents=arm_half, collisionFramePosition=arm_centre, physicsClientId=cid
-        )
-        arm_vis = p.createVisualShape(
+        ))
+        arm_vis = cached("arm_visual", lambda: p.createVisualShape(
             p.GEOM_BOX, halfExtents=arm_half, visualFramePosition=arm_centre, rgbaColor=[0.2, 0.2, 0.2, 1],
             physicsClientId=cid,
-        )
-        wheel_col = p.createCollisionShape(p.GEOM_SPHERE, radius=C.WHEEL_RADIUS_M, physicsClientId=cid)
-        wheel_vis = p.createVisualShape(
+        ))
+        wheel_col = cached("wheel_collision", lambda: p.createCollisionShape(
+            p.GEOM_SPHERE, radius=C.WHEEL_RADIUS_M, physicsClientId=cid))
+        wheel_vis = cached("wheel_visual", lambda: p.createVisualShape(
             p.GEOM_SPHERE, radius=C.WHEEL_RADIUS_M, rgbaColor=[0.1, 0.1, 0.1, 1], physicsClientId=cid
-        )
+        ))
 
         masses, cols, viss, pos, inertial, parents, types, axes = [], [], [], [], [], [], [], []
 
@@ -212,10 +302,11 @@ class Vehicle:
             )
         if self.params.load_kg > 0:
             load_half = [1.5, 0.9, 0.5]
-            load_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=load_half, physicsClientId=cid)
-            load_vis = p.createVisualShape(
+            load_col = cached("load_collision", lambda: p.createCollisionShape(
+                p.GEOM_BOX, halfExtents=load_half, physicsClientId=cid))
+            load_vis = cached("load_visual", lambda: p.createVisualShape(
                 p.GEOM_BOX, halfExtents=load_half, rgbaColor=[0.55, 0.35, 0.2, 1], physicsClientId=cid
-            )
+            ))
             link(
                 self.params.load_kg, load_col, load_vis, np.array(C.BUNK_LOAD_POSITION_M) - fo["middle"], [0, 0, 0],
                 MIDDLE + 1, p.JOINT_FIXED, [0, 0, 1],
@@ -263,9 +354,10 @@ class Vehicle:
                 body, j, jointLowerLimit=C.ARM_ANGLE_MIN_RAD, jointUpperLimit=C.ARM_ANGLE_MAX_RAD,
                 jointLimitForce=C.END_STOP_TORQUE_NM, physicsClientId=cid,
             )
-        # Wheels are torque-driven: switch off their default velocity motors.
+        # Wheels and suspension arms are torque-driven: switch off their default velocity motors.
         p.setJointMotorControlArray(
-            body, self.wheel_links, p.VELOCITY_CONTROL, forces=[0.0] * C.N_WHEELS, physicsClientId=cid
+            body, self.wheel_links + self.arm_links, p.VELOCITY_CONTROL, forces=[0.0] * (2 * C.N_WHEELS),
+            physicsClientId=cid,
         )
 
     # --------------------------------------------------------------- commands
@@ -284,9 +376,11 @@ class Vehicle:
             p.resetJointState(body, j, float(q0[k]), 0.0, physicsClientId=cid)
         self._art_target[:] = 0.0
         self._piston_target[:] = piston
+        self._servo_ref = np.asarray(piston, dtype=float).tolist()
         self._wheel_torque[:] = 0.0
         self.action[:] = 0.0
         self.read_joints()
+        self._clear_sensing()
 
     def set_action(self, action: np.ndarray) -> None:
         """Map a validated action in [-1, 1]^14 to the controllers' targets and the wheel torques."""
@@ -320,30 +414,26 @@ class Vehicle:
     def _store_readings(self, states: list, tau: list) -> None:
         """Keep joint positions, speeds and the motor torques ``tau``, and the piston lengths and
         lever arms at those positions (the controllers and the observation both need them)."""
+        self._arm_states = [(s[0], s[1]) for s in states[2:8]]
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
         self.tau = np.array(tau)
         self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
 
     def _apply_joint_controllers(self) -> None:
-        """P controllers of articulation and suspension, from the latest joint readings.
+        """The articulation's P controller, from the latest joint readings (and the wheel brakes).
 
-        They run at the control rate (12 Hz): the motors hold the commanded speed
+        It runs at the control rate (12 Hz): the motors hold the commanded speed
         within their torque limits in between, which is a discrete P controller
-        with gain x dt = 0.25-0.33 (stable, no overshoot).
+        with gain x dt = 0.25 (stable, no overshoot).
         """
-        # (on two and six floats: Python arithmetic, the same values as numpy's, at a fraction of its cost)
+        # (on two floats: Python arithmetic, the same values as numpy's, at a fraction of its cost)
         k_art, v_art = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_MAX_SPEED_RADPS
-        k_pis, v_pis = C.PISTON_GAIN_PER_S, C.PISTON_MAX_SPEED_MPS
-        lever = self._lever.tolist()
         speeds = [min(max(k_art * (t - a), -v_art), v_art)
                   for t, a in zip(self._art_target.tolist(), self.q[0:2].tolist(), strict=True)]
-        speeds += [min(max(k_pis * (t - s), -v_pis), v_pis) / m  # piston speed -> arm angular speed
-                   for t, s, m in zip(self._piston_target.tolist(), self._piston_length.tolist(), lever, strict=True)]
-        limits = [C.ARTICULATION_TORQUE_LIMIT_NM] * 2 + [C.ACTUATOR_FORCE_LIMIT_N * abs(m) for m in lever]
         p.setJointMotorControlArray(
-            self.body, self.joints[:8], p.VELOCITY_CONTROL,
-            targetVelocities=speeds, forces=limits, physicsClientId=self.cid,
+            self.body, self.joints[:2], p.VELOCITY_CONTROL, targetVelocities=speeds,
+            forces=[C.ARTICULATION_TORQUE_LIMIT_NM] * 2, physicsClientId=self.cid,
         )
         if self.braked:  # hold the wheels with the motors' full torque
             p.setJointMotorControlArray(
@@ -351,19 +441,44 @@ class Vehicle:
                 forces=[C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS, physicsClientId=self.cid,
             )
 
+    def _suspension_torques(self, arm_states, targets: list[float]) -> list[float]:
+        """The cylinders' hinge torques [N m] at the arms' states (PyBullet joint-state tuples), after
+        moving the servo references one physics step towards the ``targets`` [m] (module docstring)."""
+        step_max = _PISTON_STEP_MAX_M
+        gain_dt, k, c, f_max = _PISTON_GAIN_DT, _K_SPRING, _C_DAMPER, C.ACTUATOR_FORCE_LIMIT_N
+        cx, cz, a = _PIN_CX, _PIN_CZ, _PIN_A
+        refs, hold, cos, sin = self._servo_ref, self._hold, math.cos, math.sin
+        torques, forces = [], []
+        for i in range(C.N_WHEELS):
+            theta, theta_dot = arm_states[i][0], arm_states[i][1]
+            cos_t, sin_t = cos(theta), sin(theta)
+            dx, dz = cx + a * cos_t, cz + a * sin_t
+            length = (dx * dx + dz * dz) ** 0.5
+            lever = a * (dz * cos_t - dx * sin_t) / length  # ds/dtheta
+            move = gain_dt * (targets[i] - refs[i])  # the P controller's piston speed x dt, capped
+            ref = refs[i] + (step_max if move > step_max else (-step_max if move < -step_max else move))
+            refs[i] = ref
+            force = hold[i] * cos_t / lever + k * (ref - length) - c * lever * theta_dot
+            force = f_max if force > f_max else (-f_max if force < -f_max else force)
+            forces.append(force)
+            torques.append(force * lever)
+        self._last_forces = forces
+        return torques
+
     def step(self, substeps: int = C.RATES.substeps) -> StepReadings:
         """Advance ``substeps`` physics steps under the current commands.
 
-        The wheel motors are set at every physics step.  A wheel already faster
-        than 1.5 rad/s in the torque's direction gets zero torque (the clamp);
-        otherwise its motor is a velocity motor aiming at +-1.5 rad/s with the
-        commanded torque as its force limit: below the limit it applies exactly
-        the commanded torque, and it cannot push the wheel past the limit within
-        a physics step (at 60 Hz a spinning wheel would otherwise overshoot by
-        ~2.5 rad/s before a sampled clamp could act).  The work of all 14
-        motors, |torque x speed| dt, is integrated at every physics step.
+        At every physics step: the suspension law sets the arms' torques
+        (:meth:`_suspension_torques`); the wheel motors are set (a wheel already
+        faster than 1.5 rad/s in the torque's direction gets zero torque, the
+        clamp; otherwise its motor is a velocity motor aiming at +-1.5 rad/s with
+        the commanded torque as its force limit: below the limit it applies
+        exactly the commanded torque, and it cannot push the wheel past the limit
+        within a physics step); after the step the work of all 14 actuators,
+        |torque x speed| dt, is integrated and the wheels' contact is sensed
+        (:meth:`take_wheel_readings`).
         """
-        cid, body, wheels, joints = self.cid, self.body, self.wheel_links, self.joints
+        cid, body, wheels, joints, arms = self.cid, self.body, self.wheel_links, self.joints, self.arm_links
         dt = C.RATES.physics_dt_s
         limit = C.WHEEL_SPEED_LIMIT_RADPS
         braked = self.braked
@@ -372,8 +487,8 @@ class Vehicle:
         speeds = self.qd[8:14].tolist()
         work = 0.0
         max_w = 0.0
-        set_motors, step_sim, get_states, velocity_mode = (
-            p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.VELOCITY_CONTROL
+        set_motors, step_sim, get_states, velocity_mode, torque_mode = (
+            p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.VELOCITY_CONTROL, p.TORQUE_CONTROL
         )
         forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
         # per wheel: the torque's direction, and its unclamped motor (aim at +-limit, force |torque|)
@@ -383,7 +498,12 @@ class Vehicle:
         sent = None  # the clamp pattern last sent: velocity motors keep their settings between steps
         unclamped = (False,) * C.N_WHEELS
         fastest = max(map(abs, speeds))
+        arm_states = self._arm_states
+        piston_targets = self._piston_target.tolist()
+        states = None
         for _ in range(substeps):
+            arm_torques = self._suspension_torques(arm_states, piston_targets)
+            set_motors(body, arms, torque_mode, forces=arm_torques, physicsClientId=cid)
             if not braked:
                 # clamped: already faster than the limit in the torque's direction
                 clamped = unclamped if fastest <= limit else tuple(
@@ -397,29 +517,117 @@ class Vehicle:
                     sent = clamped
             step_sim(physicsClientId=cid)
             states = get_states(body, joints, physicsClientId=cid)
+            arm_states = states[2:8]
             wheel_states = states[8:]
             speeds = [s[1] for s in wheel_states]
             # (a motor with zero force reports its last torque: count it as zero)
-            joint_work = 0.0
-            for s in states[:8]:
-                joint_work += abs(s[1] * s[3])
-            wheel_work = 0.0
+            joint_work = abs(states[0][1] * states[0][3]) + abs(states[1][1] * states[1][3])
+            for s, t in zip(arm_states, arm_torques, strict=True):
+                joint_work += abs(s[1] * t)
             for s, f in zip(wheel_states, forces, strict=True):
                 if f > 0.0:
-                    wheel_work += abs(s[1] * s[3])
-            work += (joint_work + wheel_work) * dt
+                    joint_work += abs(s[1] * s[3])
+            work += joint_work * dt
             fastest = max(map(abs, speeds))
             if fastest > max_w:
                 max_w = fastest
-        tau = [s[3] for s in states]
-        for k, f in enumerate(forces, start=8):
-            if not f > 0.0:
-                tau[k] = 0.0
-        self._store_readings(states, tau)
+            self._sense()
+        if states is not None:
+            tau = [s[3] for s in states]
+            tau[2:8] = arm_torques
+            for k, f in enumerate(forces, start=8):
+                if not f > 0.0:
+                    tau[k] = 0.0
+            self._store_readings(states, tau)
+            self.suspension_force_n = np.array(self._last_forces)
         self.applied_wheel_torque = self.tau[8:14].copy()
         return StepReadings(work_j=work, max_wheel_speed_radps=max_w)
 
+    # ---------------------------------------------------------------- sensing
+    def _clear_sensing(self) -> None:
+        self._acc_n = 0
+        self._acc_load = [0.0] * C.N_WHEELS
+        self._acc_slip = [0.0] * C.N_WHEELS
+        self._acc_angle = [0.0] * C.N_WHEELS
+        self._acc_contact = [0] * C.N_WHEELS
+        self._acc_chassis = False
+
+    def _sense(self) -> None:
+        """Read the contacts and the wheels' motion now and add them to the control period's means."""
+        cid, body = self.cid, self.body
+        contacts = p.getContactPoints(bodyA=body, physicsClientId=cid)
+        links = p.getLinkStates(body, self.wheel_links, computeLinkVelocity=1, physicsClientId=cid)
+        wheel_index = self._wheel_index
+        load = [0.0] * C.N_WHEELS
+        nx, ny, nz = [0.0] * C.N_WHEELS, [0.0] * C.N_WHEELS, [0.0] * C.N_WHEELS
+        chassis = False
+        for cp in contacts:
+            if cp[8] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
+                continue
+            k = wheel_index.get(cp[3])
+            if k is None:
+                if not chassis and cp[3] in self.chassis_links:
+                    chassis = True
+                continue
+            f = cp[9]
+            n = cp[7]  # contactNormalOnB: out of the ground, towards the wheel
+            load[k] += f
+            nx[k] += f * n[0]
+            ny[k] += f * n[1]
+            nz[k] += f * n[2]
+        normals, axles = [], []
+        acc_load, acc_contact = self._acc_load, self._acc_contact
+        for k in range(C.N_WHEELS):
+            f = load[k]
+            if f > 0.0:
+                m = (nx[k] * nx[k] + ny[k] * ny[k] + nz[k] * nz[k]) ** 0.5
+                normals.append((nx[k] / m, ny[k] / m, nz[k] / m))
+                acc_load[k] += f
+                acc_contact[k] += 1
+            else:
+                normals.append(None)
+            x, y, z, w = links[k][1]
+            # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
+            axles.append((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
+        velocities, spins = [st[6] for st in links], [st[7] for st in links]
+        slip, angle = sensors.wheel_slip(velocities, axles, spins, normals)
+        acc_slip, acc_angle = self._acc_slip, self._acc_angle
+        for k in range(C.N_WHEELS):
+            acc_slip[k] += slip[k]
+            acc_angle[k] += angle[k]
+        self._acc_n += 1
+        if chassis:
+            self._acc_chassis = True
+        self.last_contacts = contacts
+        self.last_wheel_states = ([st[0] for st in links], axles, velocities, spins)
+
+    def sense_now(self) -> None:
+        """Start the wheel readings afresh from the vehicle as it is now (after a reset or settling)."""
+        self._clear_sensing()
+        self._sense()
+
+    def take_wheel_readings(self) -> WheelReadings:
+        """The means of loads, slip and slip angle over the physics sub-steps since the last call (or
+        since :meth:`sense_now`), and whether a chassis frame touched anything; starts the next period."""
+        if self._acc_n == 0:
+            self._sense()
+        n = self._acc_n
+        out = WheelReadings(
+            load_n=np.array(self._acc_load) / n, slip=np.array(self._acc_slip) / n,
+            slip_angle=np.array(self._acc_angle) / n, in_contact=np.array(self._acc_contact) / n,
+            chassis_contact=self._acc_chassis, substeps=n,
+        )
+        self._clear_sensing()
+        return out
+
     # --------------------------------------------------------------- readings
+    @property
+    def servo_reference(self) -> np.ndarray:
+        """(6,) the cylinders' servo references s_ref [m]: the piston lengths they would hold with their
+        level static loads (a command that holds the suspension as it is targets these, not the
+        momentary piston lengths, which give way under load)."""
+        return np.array(self._servo_ref)
+
     @property
     def piston_lengths(self) -> np.ndarray:
         """(6,) piston lengths [m] in wheel order."""

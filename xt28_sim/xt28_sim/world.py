@@ -15,11 +15,12 @@ from xt28_sim.terrain import Boulder, Terrain
 #: PyBullet's friction is the product of the two bodies' coefficients; the
 #: ground has 1 so that the wheels' coefficient is the contact's mu.
 GROUND_FRICTION_FACTOR = 1.0
-#: Solver settings: 30 iterations with an early exit once the residual is small
-#: (measured: wheel loads still sum to the weight within 1 % at rest, and the
-#: step costs about a third less than the default 50 iterations).
-SOLVER_ITERATIONS = 30
-SOLVER_RESIDUAL = 1e-3
+#: Solver settings: PyBullet's 50 iterations, with an early exit only once the residual is 1e-6.
+#: The friction of a rolling wheel converges slowly: with 30 iterations and an exit at 1e-3 (a third
+#: cheaper) wheels in contact read 7 % slip while rolling straight on lesson-1 ground with next to no
+#: torque (stick-slip of an unconverged friction impulse at every physics step); with these 0.7 %.
+SOLVER_ITERATIONS = 50
+SOLVER_RESIDUAL = 1e-6
 
 
 def connect() -> int:
