@@ -18,8 +18,8 @@
 * Suspension: levelling of roll, as an integrator on the piston positions the
   vehicle observes, pulled towards a raised ride height.  Tried and dropped:
   levelling pitch as well (on an 18 deg slope it unloads wheels and cost a
-  third of the return), load equalisation and a load-proportional torque split
-  (the per-step wheel loads are too noisy for a memoryless controller).
+  third of the return) and load equalisation.  The drive torque is shared in
+  proportion to the wheel loads (the loads are means over the physics sub-steps).
 
 It implements the actor interface (``__call__(obs) -> action``), so the same
 code runs in the Gymnasium env, the evaluation, the experiments and the ROS policy node.
@@ -56,7 +56,8 @@ class ClassicalConfig:
         min_speed_mps: creep speed on the last metres.
         blocked_speed_mps: speed when no arc ahead is clear of obstacles.
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
-        torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward.
+        torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward (at 0.6 the launch
+            from standstill, 0.67 g, spun the wheels: 64-98 % slip in the first control step).
         lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).  With a
             6 m minimum the vehicle reached the target line too late: 0.5-0.9 m to the side at its closest, 6 of 20
             lesson-1 evaluation episodes reached; with 3 m all 20 (4 m: 19).
@@ -73,6 +74,12 @@ class ClassicalConfig:
         avoid_range_m: (near, far) arc length checked ahead [m]; avoid_min_distance_m: no avoidance closer to
             the target than this [m].
         n_arcs: candidate curvatures between the articulation limits.
+        load_split: 0 shares the drive torque equally, 1 in proportion to the wheel loads (a light wheel downhill
+            locked under an equal share of the braking: 42 % slip on the rear wheels of an 18 deg plane).
+        steer_rate_radps: the fastest the articulation is swung [rad/s]: each joint's swing moves the front
+            and rear axles sideways at 1.7 m x its rate, which rigid wheels take as slip angle.  The default,
+            the joint's top speed, sets no limit: measured on lesson 1 (10 episodes), 0.06 rad/s cost 30 % of the
+            successes and 0.02 all of them (it cannot line up with the target in time), for a smaller slip angle.
     """
 
     cruise_speed_mps: float = 0.76
@@ -80,7 +87,7 @@ class ClassicalConfig:
     min_speed_mps: float = 0.2
     blocked_speed_mps: float = 0.3
     speed_gain: float = 2.0
-    torque_limit: float = 0.6
+    torque_limit: float = 0.3
     lookahead_min_m: float = 3.0
     lookahead_fraction: float = 0.2
     level_gain: float = 0.6
@@ -96,6 +103,8 @@ class ClassicalConfig:
     avoid_range_m: tuple[float, float] = (0.0, 7.25)
     avoid_min_distance_m: float = 4.0
     n_arcs: int = 21
+    steer_rate_radps: float = C.ARTICULATION_MAX_SPEED_RADPS
+    load_split: float = 1.0
 
 
 def _arc_reach(cfg: ClassicalConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +199,13 @@ class ClassicalController:
         curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
         # two equal articulation angles g give a radius R = b cot(g / 2) ... solve for g
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
-        art = np.clip(gamma / C.ARTICULATION_LIMIT_RAD, -1.0, 1.0)
+        art = float(np.clip(gamma / C.ARTICULATION_LIMIT_RAD, -1.0, 1.0))
+        # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
+        # the target stays within rate / gain of the present angle (rigid wheels scrub sideways while the
+        # frames swing: 1.7 m x the joint rate across the direction of travel)
+        now = float(np.mean(f["articulation"]))
+        band = cfg.steer_rate_radps / (C.ARTICULATION_GAIN_PER_S * C.ARTICULATION_LIMIT_RAD)
+        art = min(max(art, now - band), now + band)
 
         # --- speed: P on forward speed + feed-forward against the slope (brakes downhill)
         v_des = max(cfg.min_speed_mps, min(cfg.cruise_speed_mps, cfg.approach_gain_per_s * d))
@@ -214,7 +229,11 @@ class ClassicalController:
             grip = np.clip(1.0 - (f["slip"] - cfg.slip_limit) / cfg.slip_limit, cfg.abs_floor, 1.0)
         if abs(v_fwd) < cfg.traction_min_speed_mps:
             grip[:] = 1.0
-        wheels = np.clip(torque * (1.0 - split * _LEFT) * grip, -1.0, 1.0)
+        # torque shared in proportion to the wheels' loads (each wheel's share of the traction it has)
+        loads = np.clip(f["wheel_load"], 0.0, None)
+        share = loads / loads.mean() if loads.sum() > 0.0 else np.ones(C.N_WHEELS)
+        share = 1.0 + cfg.load_split * (share - 1.0)
+        wheels = np.clip(torque * (1.0 - split * _LEFT) * grip * share, -1.0, 1.0)
 
         # --- suspension: integrate roll and pitch into the piston targets, pulled gently towards a
         # raised ride height (ground clearance) so that levelling never sits the frame down
