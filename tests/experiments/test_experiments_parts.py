@@ -112,3 +112,38 @@ def test_classical_keeps_the_actor_interface():
     assert a[8:].min() > 0  # drives forward
     assert ctl(np.stack([obs, obs])).shape == (2, 14)
     assert ctl.name.startswith("classical")
+
+
+def test_results_do_not_depend_on_how_episodes_are_cut_into_tasks():
+    """Each episode depends on its seed, start and target only: one env for all or one env each, the same."""
+    spec = common.EnvSpec("plane:5", max_steps=12)
+    eps = [common.EpisodeSpec("c", k, common.episode_seed(0, "c", k), Pose2D(0.0, 0.0, 0.3 * k),
+                              Pose2D(20.0 * math.cos(0.3 * k), 20.0 * math.sin(0.3 * k), 0.3 * k)) for k in range(3)]
+    together = common.run_groups("classical", [(spec, eps)], workers=1, chunk=3)
+    apart = common.run_groups("classical", [(spec, eps)], workers=1, chunk=1)
+    assert [r.episode_return for r in together] == [r.episode_return for r in apart]
+    assert all(np.array_equal(a.xy, b.xy) for a, b in zip(together, apart, strict=True))
+
+
+def test_a_start_past_a_limit_is_turned_not_run_into_a_one_step_episode(monkeypatch):
+    """A start whose settled vehicle already touches the ground is tried again turned by 1/8 of a turn,
+    start and target together, and the result records what was driven."""
+    env = common.make_env(common.EnvSpec("plane:0", max_steps=3))
+    try:
+        real = env._start_problem
+        headings = []
+
+        def fails_at_first(snap):
+            headings.append(snap.yaw)
+            return "chassis_contact" if len(headings) == 1 else real(snap)
+
+        monkeypatch.setattr(env, "_start_problem", fails_at_first)
+        spec = common.EpisodeSpec("c", 0, 5, START, TARGET)
+        result = common.rollout(env, ClassicalController(), spec)
+    finally:
+        env.close()
+    assert len(headings) == 2
+    assert result.start.heading == pytest.approx(math.pi / 4)
+    assert (result.target.x, result.target.y) == pytest.approx((20 * math.cos(math.pi / 4), 20 * math.sin(math.pi / 4)))
+    assert result.target.heading == pytest.approx(math.pi / 4)
+    assert result.steps == 3

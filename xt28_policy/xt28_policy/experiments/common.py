@@ -2,12 +2,12 @@
 
 An experiment is a list of *groups*: one :class:`EnvSpec` (terrain, friction,
 load, episode length) and the :class:`EpisodeSpec` s run in it, each with an
-explicit start and target pose and its own reset seed.  Episodes are cut into
-tasks of :data:`CHUNK` consecutive episodes; each task builds a fresh env and
-runs its episodes in order.  PyBullet keeps a little state across resets (the
-contact solver's warm start), so an episode's numbers depend on what ran before
-it in the same env; with fixed chunks they depend on the seed only, never on
-``--workers`` or on which process ran which task.
+explicit start and target pose and its own reset seed.  A group's episodes are
+cut into about as many tasks as there are workers; each task builds a fresh env
+and runs its episodes in order.  An episode's numbers depend on its seed, start
+and target only: the env builds the vehicle anew at every reset, so what ran
+before in the same env does not matter, nor how the episodes were cut into tasks
+or which process ran them (tested).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 from xt28_policy.errors import Xt28PolicyError
 from xt28_sim import episode as E
 
-CHUNK = 20  # episodes per task (one fresh env each); fixed so that results do not depend on --workers
+MIN_TASK_EPISODES = 10  # a task builds an env (a second or two for a 700 x 700 height field): not fewer episodes
 SLIP_MIN_SPEED_MPS = 0.2  # slip statistics leave out slower steps
 TRACE_TERMS = ("r_energy", "r_slip_par", "r_slip_perp")  # reward terms kept per step (domain figure)
 
@@ -199,9 +199,33 @@ def make_env(spec: EnvSpec):
 
 
 # ---------------------------------------------------------------------------- rollouts
+START_TURNS = 8  # a start past a limit once settled is tried again turned by 1/8 of a turn, up to 7 times
+
+
+def turned(spec: EpisodeSpec, angle_rad: float) -> EpisodeSpec:
+    """``spec`` with its start heading and its target turned by ``angle_rad`` about the start point (the
+    same episode relative to the vehicle: 20 m ahead at the same bearing and relative heading)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    dx, dy = spec.target.x - spec.start.x, spec.target.y - spec.start.y
+    start = E.Pose2D(spec.start.x, spec.start.y, spec.start.heading + angle_rad)
+    target = E.Pose2D(spec.start.x + c * dx - s * dy, spec.start.y + s * dx + c * dy, spec.target.heading + angle_rad)
+    return EpisodeSpec(spec.case, spec.index, spec.seed, start, target)
+
+
 def rollout(env, actor, spec: EpisodeSpec, on_step=None) -> EpisodeResult:
-    """Run one episode of ``actor`` in ``env`` from ``spec``'s start to its target; ``on_step(env, info)`` per step."""
-    obs, info0 = env.reset(seed=spec.seed, options={"start": spec.start, "target": spec.target})
+    """Run one episode of ``actor`` in ``env`` from ``spec``'s start to its target; ``on_step(env, info)`` per step.
+
+    A start that is past an episode limit once settled (chassis contact or roll beyond 25 deg, e.g. on
+    a steep patch of a scanned terrain) would end the episode at its first step: it is tried again turned
+    by 1/8 of a turn about the start point, start and target together (:func:`turned`), up to seven times;
+    the result records the start and target driven.
+    """
+    for k in range(START_TURNS):
+        tried = turned(spec, 2.0 * math.pi * k / START_TURNS) if k else spec
+        obs, info0 = env.reset(seed=spec.seed, options={"start": tried.start, "target": tried.target})
+        if info0.get("start_problem") is None:
+            break
+    spec = tried
     has_value = callable(getattr(actor, "value", None))
     xy, cum, values, terms, roll, speed, slip = [env.snapshot.ref_xyz[:2].copy()], [0.0], [], [], [], [], []
     if has_value:
@@ -262,10 +286,17 @@ def _task(actor_spec: str, env_spec: EnvSpec, episodes: list[EpisodeSpec]) -> li
         env.close()
 
 
-def run_groups(actor_spec: str, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int = 1
-               ) -> list[EpisodeResult]:
-    """Run every group's episodes (in tasks of :data:`CHUNK`, ``workers`` processes); results in input order."""
-    tasks = [(env_spec, eps[i:i + CHUNK]) for env_spec, eps in groups for i in range(0, len(eps), CHUNK)]
+def run_groups(actor_spec: str, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int = 1,
+               chunk: int | None = None) -> list[EpisodeResult]:
+    """Run every group's episodes in ``workers`` processes; results in input order.
+
+    ``chunk``: episodes per task (one env each); by default a group is cut into about ``workers`` tasks
+    of at least :data:`MIN_TASK_EPISODES`.  The results do not depend on it.
+    """
+    tasks = []
+    for env_spec, eps in groups:
+        size = chunk or max(MIN_TASK_EPISODES, math.ceil(len(eps) / max(1, workers)))
+        tasks += [(env_spec, eps[i:i + size]) for i in range(0, len(eps), size)]
     if workers <= 1 or len(tasks) <= 1:
         parts = [_task(actor_spec, s, eps) for s, eps in tasks]
     else:

@@ -13,13 +13,17 @@ DEFAULT_REPORT = Path("docs/RESULTS.md")
 TAGS = ("policy", "classical")
 SUITE_FILE = "suite.json"
 CAVEATS = (
-    "Episodes are cut into fixed chunks of 20, each run in a fresh env: PyBullet keeps some solver state across "
-    "resets, so an episode's numbers depend on what ran before it in the same env; with fixed chunks the tables "
-    "depend on the seed only, not on `--workers`.",
-    "Wheel loads from PyBullet's contact points flicker from step to step (rigid sphere wheels on a triangulated "
-    "height field): wheels read unloaded or locked for single steps, which drives r_slip∥ (a product over the six "
-    "wheels) and r_forces down; on rough ground it is where the classical controller loses most of its return "
-    "(r_slip∥ averaged 0.01-0.06 per step over sample episodes on the scanned site).",
+    "Wheel loads, slip and slip angle are means over each control period's five physics sub-steps; slip is "
+    "measured along the slope (axle x contact normal) and is 0 for a wheel in the air.  The wheels are rigid "
+    "spheres on a rigid, triangulated height field, as in the paper: while the articulation swings, the front "
+    "and rear axles move sideways at 1.7 m x the joint rate, which rigid wheels take as slip angle (and, at "
+    "the friction limit, as longitudinal slip); this is where the classical controller's steering loses its "
+    "r_slip factors on rough ground (driving straight on lesson-1 ground, wheels slip 0.2 %).",
+    "The suspension is hydro-pneumatic (`xt28_sim.constants`): the pistons follow their commands through gas "
+    "springs, so that every wheel stays loaded on rough ground when the suspension yields to it, as the "
+    "classical controller's does; held at fixed lengths the stiff cylinders still lift wheels off rough ground.",
+    "Each episode's numbers depend on its seed, start and target only (the vehicle body is built anew at "
+    "every reset); they do not depend on `--workers`.",
     "The setup choices the paper leaves open (start/target sets, boulder layout, route, bump width) are listed "
     "under each experiment and in the docstrings of `xt28_policy.experiments`.",
 )
