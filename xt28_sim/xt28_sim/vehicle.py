@@ -23,7 +23,12 @@ Control (SPEC section 2):
   stands with its pistons at their references.  The force acts on the arm as
   the hinge torque ``F ds/dtheta`` (virtual work), set at every 60 Hz physics
   step (an explicit law: stable at 60 Hz with a wide margin, see
-  :func:`suspension_step_margin`);
+  :func:`suspension_step_margin`).  Not PyBullet's position motor, although it
+  is implicit: its gains shape a velocity-level constraint row that rejects the
+  contact impulses up to its force limit, so that it stays rigid against the
+  ground (measured, pistons held on lesson-1 ground, a straight drive at
+  0.5 m/s: 43-48 % zero-load wheel readings with gains 0.02-0.1 / 0.2-1 and the
+  270 kN limit through the lever, against 10 % with this law);
 * wheels: the commanded torque, set at every 60 Hz physics step, clamped so
   that the wheel accelerates no further once it turns at 1.5 rad/s (see
   :meth:`Vehicle.step`).
