@@ -82,7 +82,7 @@ def _hold_action(env: Xt28Env) -> np.ndarray:
     from xt28_sim import suspension as S
 
     a = np.zeros(C.N_ACTIONS)
-    a[C.ACTION_SUSPENSION] = 2.0 * (env.vehicle.servo_reference - S.PISTON_MIN_M) / S.PISTON_STROKE_M - 1.0
+    a[C.ACTION_SUSPENSION] = S.piston_action(env.vehicle.servo_reference)
     return np.clip(a, -1.0, 1.0)
 
 

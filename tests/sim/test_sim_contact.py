@@ -37,7 +37,7 @@ def _drive(env: Xt28Env, steps: int, seed: int = 0, options: dict | None = None)
     out = {"load": [], "slip": [], "speed": [], "r_forces": [], "r_slip_par": [], "ends": None}
     for _ in range(steps):
         snap = env.snapshot
-        observed = 2.0 * (snap.piston_length - S.PISTON_MIN_M) / S.PISTON_STROKE_M - 1.0
+        observed = S.piston_action(snap.piston_length)
         hold = observed + 0.1 * (0.0 - observed)
         torque = float(np.clip(2.0 * (SPEED_MPS - snap.body_velocity[0]), -0.3, 0.3))
         # on a slope, hold the grade: m g sin(pitch) R / 6 per wheel
@@ -90,7 +90,7 @@ def test_at_rest_on_level_ground_every_wheel_carries_its_static_load_steadily():
     try:
         env.reset(seed=0, options={"start": E.Pose2D(0, 0, 0), "target": E.Pose2D(20, 0, 0)})
         hold = np.zeros(C.N_ACTIONS, dtype=np.float32)
-        hold[C.ACTION_SUSPENSION] = 2.0 * (env.vehicle.servo_reference - S.PISTON_MIN_M) / S.PISTON_STROKE_M - 1.0
+        hold[C.ACTION_SUSPENSION] = S.piston_action(env.vehicle.servo_reference)
         loads = []
         for _ in range(60):
             env.step(hold)

@@ -66,7 +66,7 @@ def hold_action(q: np.ndarray | None) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         a[C.ACTION_ARTICULATION] = q[C.ACTION_ARTICULATION] / C.ARTICULATION_LIMIT_RAD
         piston = S.piston_length(q[C.ACTION_SUSPENSION])
-        a[C.ACTION_SUSPENSION] = 2.0 * (piston - S.PISTON_MIN_M) / S.PISTON_STROKE_M - 1.0
+        a[C.ACTION_SUSPENSION] = S.piston_action(piston)
     a = np.where(np.isfinite(a), a, 0.0)
     return np.clip(a, -1.0, 1.0)
 

@@ -218,7 +218,7 @@ class SimCore:
         v = self.env.vehicle
         a = np.zeros(C.N_ACTIONS)
         a[C.ACTION_ARTICULATION] = v.q[C.ACTION_ARTICULATION] / C.ARTICULATION_LIMIT_RAD
-        a[C.ACTION_SUSPENSION] = 2.0 * (v.servo_reference - S.PISTON_MIN_M) / S.PISTON_STROKE_M - 1.0
+        a[C.ACTION_SUSPENSION] = S.piston_action(v.servo_reference)
         return np.clip(a, -1.0, 1.0)
 
     @property

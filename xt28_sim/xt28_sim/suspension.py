@@ -62,6 +62,16 @@ def arm_angle(s: np.ndarray | float) -> np.ndarray:
     return np.interp(np.asarray(s, dtype=float), _S_TABLE, _THETA_TABLE)
 
 
+def piston_action(length_m: np.ndarray | float) -> np.ndarray:
+    """The normalised action [-1, 1] that commands piston length ``length_m`` [m] (-1 retracted, 1 extended)."""
+    return 2.0 * (np.asarray(length_m, dtype=float) - PISTON_MIN_M) / PISTON_STROKE_M - 1.0
+
+
+def piston_length_of_action(action: np.ndarray | float) -> np.ndarray:
+    """The piston length [m] a normalised action [-1, 1] commands (the inverse of :func:`piston_action`)."""
+    return PISTON_MIN_M + 0.5 * (np.asarray(action, dtype=float) + 1.0) * PISTON_STROKE_M
+
+
 def torque_limit(theta: np.ndarray | float) -> np.ndarray:
     """Hinge torque limit [N m] from the cylinder force limit at ``theta``."""
     return C.ACTUATOR_FORCE_LIMIT_N * np.abs(lever_arm(theta))

@@ -149,17 +149,13 @@ class WheelReadings:
     Attributes:
         load_n: (6,) normal load [N] (0 for a sub-step without contact).
         slip: (6,) longitudinal slip [-]; slip_angle: (6,) [rad] (0 without contact).
-        in_contact: (6,) share of the sub-steps with ground contact [0-1].
         chassis_contact: a chassis frame touched something in one of the sub-steps.
-        substeps: how many sub-steps the means are over.
     """
 
     load_n: np.ndarray
     slip: np.ndarray
     slip_angle: np.ndarray
-    in_contact: np.ndarray
     chassis_contact: bool
-    substeps: int
 
 
 def _quat(yaw: float) -> list[float]:
@@ -204,14 +200,12 @@ class Vehicle:
         self.static_loads = self.static_loads_n / (params.total_mass_kg * C.GRAVITY_MPS2)
         self._wheel_torque = np.zeros(C.N_WHEELS)
         self.applied_wheel_torque = np.zeros(C.N_WHEELS)
-        self.suspension_force_n = np.zeros(C.N_WHEELS)
         self.braked = False
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
         self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
         self._arm_states = [(0.0, 0.0)] * C.N_WHEELS
-        self._last_forces = [0.0] * C.N_WHEELS
         self._clear_sensing()
         self.last_contacts: tuple = ()
         self.last_wheel_states: tuple[list, list, list, list] = ([], [], [], [])
@@ -392,7 +386,7 @@ class Vehicle:
         a = sensors.clip(action, -1.0, 1.0)
         self.action = a
         self._art_target = a[C.ACTION_ARTICULATION] * C.ARTICULATION_LIMIT_RAD
-        self._piston_target = S.PISTON_MIN_M + 0.5 * (a[C.ACTION_SUSPENSION] + 1.0) * S.PISTON_STROKE_M
+        self._piston_target = S.piston_length_of_action(a[C.ACTION_SUSPENSION])
         self._wheel_torque = a[C.ACTION_WHEELS] * C.WHEEL_TORQUE_LIMIT_NM
 
     def set_targets(self, articulation_rad: np.ndarray, piston_m: np.ndarray, wheel_torque_nm: np.ndarray) -> None:
@@ -453,7 +447,7 @@ class Vehicle:
         gain_dt, k, c, f_max = _PISTON_GAIN_DT, _K_SPRING, _C_DAMPER, C.ACTUATOR_FORCE_LIMIT_N
         cx, cz, a = _PIN_CX, _PIN_CZ, _PIN_A
         refs, hold, cos, sin = self._servo_ref, self._hold, math.cos, math.sin
-        torques, forces = [], []
+        torques = []
         for i in range(C.N_WHEELS):
             theta, theta_dot = arm_states[i][0], arm_states[i][1]
             cos_t, sin_t = cos(theta), sin(theta)
@@ -465,9 +459,7 @@ class Vehicle:
             refs[i] = ref
             force = hold[i] * cos_t / lever + k * (ref - length) - c * lever * theta_dot
             force = f_max if force > f_max else (-f_max if force < -f_max else force)
-            forces.append(force)
             torques.append(force * lever)
-        self._last_forces = forces
         return torques
 
     def step(self, substeps: int = C.RATES.substeps) -> StepReadings:
@@ -544,7 +536,6 @@ class Vehicle:
                 if not f > 0.0:
                     tau[k] = 0.0
             self._store_readings(states, tau)
-            self.suspension_force_n = np.array(self._last_forces)
         self.applied_wheel_torque = self.tau[8:14].copy()
         return StepReadings(work_j=work, max_wheel_speed_radps=max_w)
 
@@ -554,7 +545,6 @@ class Vehicle:
         self._acc_load = [0.0] * C.N_WHEELS
         self._acc_slip = [0.0] * C.N_WHEELS
         self._acc_angle = [0.0] * C.N_WHEELS
-        self._acc_contact = [0] * C.N_WHEELS
         self._acc_chassis = False
 
     def _sense(self) -> None:
@@ -581,14 +571,13 @@ class Vehicle:
             ny[k] += f * n[1]
             nz[k] += f * n[2]
         normals, axles = [], []
-        acc_load, acc_contact = self._acc_load, self._acc_contact
+        acc_load = self._acc_load
         for k in range(C.N_WHEELS):
             f = load[k]
             if f > 0.0:
                 m = (nx[k] * nx[k] + ny[k] * ny[k] + nz[k] * nz[k]) ** 0.5
                 normals.append((nx[k] / m, ny[k] / m, nz[k] / m))
                 acc_load[k] += f
-                acc_contact[k] += 1
             else:
                 normals.append(None)
             x, y, z, w = links[k][1]
@@ -619,8 +608,7 @@ class Vehicle:
         n = self._acc_n
         out = WheelReadings(
             load_n=np.array(self._acc_load) / n, slip=np.array(self._acc_slip) / n,
-            slip_angle=np.array(self._acc_angle) / n, in_contact=np.array(self._acc_contact) / n,
-            chassis_contact=self._acc_chassis, substeps=n,
+            slip_angle=np.array(self._acc_angle) / n, chassis_contact=self._acc_chassis,
         )
         self._clear_sensing()
         return out
@@ -652,17 +640,6 @@ class Vehicle:
         w_cross_r = [w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0]]
         vel = np.asarray(v) + np.array(w_cross_r)
         return pos, R, vel, w
-
-    def wheel_states(self) -> tuple[list, list, list, list]:
-        """Per wheel, in wheel order: centre, axle direction (unit, pointing left), linear and angular
-        velocity, each a list of six (x, y, z) tuples in the world frame."""
-        states = p.getLinkStates(self.body, self.wheel_links, computeLinkVelocity=1, physicsClientId=self.cid)
-        axles = []
-        for s in states:
-            x, y, z, w = s[1]
-            # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
-            axles.append((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
-        return [s[0] for s in states], axles, [s[6] for s in states], [s[7] for s in states]
 
     def contacts(self) -> tuple:
         """All contact points of the vehicle with anything else (PyBullet tuples)."""
