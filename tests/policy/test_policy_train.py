@@ -1,4 +1,4 @@
-"""A short curriculum run end to end (logs, checkpoints, export, publish) and resume."""
+"""A short curriculum run end to end (logs, run state, export, publish) and resume, exact to the metrics."""
 
 from __future__ import annotations
 
@@ -10,12 +10,16 @@ import pytest
 from conftest import SMALL, make_obs
 
 from xt28_policy import curriculum as K
+from xt28_policy import run_state as RS
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.errors import CheckpointError
 from xt28_policy.export import load_exported
+from xt28_policy.stop import StopRequest
 from xt28_policy.train import main, train
 
-STEPS = 256
+STEPS = 256  # per lesson: 2 rollouts of 2 envs x 64 steps
+#: metrics.csv columns that measure the machine, not the run
+WALL_COLUMNS = ("train_wall_s", "steps_per_s")
 
 
 def _run(**overrides) -> RunConfig:
@@ -33,6 +37,110 @@ def trained(tmp_path_factory):
     return run_dir, model
 
 
+@pytest.fixture(scope="module")
+def interrupted(tmp_path_factory):
+    """The same run in three sessions: stopped at step 128 (lesson 1), at 384 (lesson 2), then to its end.
+
+    Returns the finished run's folder, its last model and copies of the folder after each stop.
+    """
+    import shutil
+
+    run_dir = tmp_path_factory.mktemp("interrupted") / "run"
+    copies = {}
+    first = train(run_dir, PPOConfig().replace(**SMALL), _run(), lessons=(1, 2), publish_dir=run_dir / "pub",
+                  progress_bar=False, subprocess=False, stop=StopRequest(at_timesteps=128))
+    assert first.num_timesteps < 2 * 128  # stopped (SB3 had taken one more step, not saved)
+    copies[128] = run_dir.with_name("at128")
+    shutil.copytree(run_dir, copies[128])
+    train(run_dir, resume=True, publish_dir=run_dir / "pub", progress_bar=False, subprocess=False,
+          stop=StopRequest(at_timesteps=384))
+    copies[384] = run_dir.with_name("at384")
+    shutil.copytree(run_dir, copies[384])
+    model = train(run_dir, resume=True, publish_dir=run_dir / "pub", progress_bar=False, subprocess=False)
+    return run_dir, model, copies
+
+
+def _metrics(run_dir) -> list[dict]:
+    rows = csv.DictReader(open(run_dir / "metrics.csv"))
+    return [{k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in rows]
+
+
+def test_resumed_run_equals_uninterrupted_run(trained, interrupted):
+    """Stopped twice (once in each lesson, episodes in progress) and resumed: the same run, to the metrics."""
+    run_dir, model = trained
+    resumed_dir, resumed, copies = interrupted
+    assert K.load_state(copies[128]).index == 0 and K.load_state(copies[384]).index == 1
+    assert RS.load(copies[128])["model"]["num_timesteps"] == 128
+    assert all(len(e["actions"]) == 64 for e in RS.load(copies[128])["envs"])  # the episodes were in progress
+    assert _metrics(resumed_dir) == _metrics(run_dir)
+    assert resumed.num_timesteps == model.num_timesteps
+    ours, theirs = resumed.policy.state_dict(), model.policy.state_dict()
+    assert all(torch_equal(ours[k], theirs[k]) for k in theirs)
+    assert [r["train_episode_return_mean"] for r in _metrics(resumed_dir)] == \
+        [r["train_episode_return_mean"] for r in _metrics(run_dir)]
+    # an SB3 log per lesson and session: (1), (1, 2), (2)
+    assert sorted(p.name for p in (resumed_dir / "logs").iterdir()) == [f"session_{k}" for k in range(4)]
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+
+    return torch.equal(a, b)
+
+
+def test_run_state_is_one_compact_file(interrupted):
+    _, _, copies = interrupted
+    payload = RS.load(copies[384])
+    assert payload["curriculum"]["index"] == 1 and payload["info"]["lessons"] == [1, 2]
+    assert payload["best_policy"]["lesson"] == 2 or payload["best_policy"]["lesson"] == 1
+    assert {"torch", "numpy", "python"} <= set(payload["rng"]) and len(payload["envs"]) == SMALL["n_envs"]
+    assert set(payload["model"]) >= {"policy", "optimizer", "num_timesteps", "n_updates", "ep_info_buffer"}
+    assert RS.path(copies[384]).stat().st_size < 25e6
+    assert not list(copies[384].rglob("*.zip"))  # nothing else is kept per checkpoint
+
+
+def test_resume_with_other_n_envs_starts_fresh_episodes(interrupted, tmp_path, capsys):
+    import shutil
+
+    _, _, copies = interrupted
+    run_dir = tmp_path / "run"
+    shutil.copytree(copies[384], run_dir)
+    model = train(run_dir, resume=True, progress_bar=False, subprocess=False, n_envs=1)
+    assert K.load_state(run_dir).finished and model.num_timesteps >= 2 * STEPS
+    assert "episodes start anew" in capsys.readouterr().out
+
+
+def test_broken_run_state_is_one_clear_error(interrupted, tmp_path):
+    import shutil
+
+    _, _, copies = interrupted
+    run_dir = tmp_path / "run"
+    shutil.copytree(copies[384], run_dir)
+    RS.path(run_dir).write_bytes(RS.path(run_dir).read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="run_state.pt' is not a readable run state"):
+        train(run_dir, resume=True, progress_bar=False, subprocess=False)
+
+
+def test_stop_request_on_signal_and_time():
+    import os
+    import signal
+    import time
+
+    stop = StopRequest(after_s=0.05)
+    assert stop.reason(0) is None
+    time.sleep(0.06)
+    assert "session time" in stop.reason(0)
+    stop = StopRequest()
+    with stop.on_signals():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)
+        assert stop.reason(0) == "SIGTERM received"
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
 def test_run_writes_logs_checkpoints_and_exports(trained):
     run_dir, model = trained
     assert model.num_timesteps >= 2 * STEPS
@@ -42,11 +150,12 @@ def test_run_writes_logs_checkpoints_and_exports(trained):
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     assert (run_dir / "logs" / "session_0" / "progress.csv").stat().st_size > 0
     for lesson in (1, 2):
-        d = K.lesson_dir(run_dir, lesson)
-        assert K.latest_checkpoint(run_dir, lesson) is not None
-        assert (d / "best.zip").is_file() and (d / "final.zip").is_file() and (d / "best_policy.pt").is_file()
+        assert (K.lesson_dir(run_dir, lesson) / "best_policy.pt").is_file()
     state = K.load_state(run_dir)
     assert state.finished and set(state.best) == {"1", "2"}
+    payload = RS.load(run_dir)  # between lessons (here: after the last): no model, the best policy kept
+    assert payload["model"] is None and payload["best_policy"]["lesson"] == 2
+    assert K.state_from_dict(payload["curriculum"]) == state
     assert state.lesson_start_timesteps == model.num_timesteps  # lesson 2 continued lesson 1's step count
 
 
@@ -61,38 +170,39 @@ def test_published_artefacts(trained):
     assert json.loads((pub / "evaluation.json").read_text())["lesson"] == 2
 
 
-def test_best_export_equals_best_checkpoint(trained):
-    from stable_baselines3 import PPO
+def test_best_export_equals_best_policy_of_the_run_state(trained):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
 
     run_dir, _ = trained
-    d = K.lesson_dir(run_dir, 1)
-    best = PPO.load(d / "best.zip", device="cpu")
-    obs = make_obs(16)
-    np.testing.assert_allclose(load_exported(d / "best_policy.pt")(obs), best.predict(obs, deterministic=True)[0],
-                               atol=1e-5)
+    venv = DummyVecEnv([lambda: make_env(2, 0)])
+    try:
+        best = make_ppo(venv, PPOConfig().replace(**{**SMALL, "n_envs": 1}), seed=0)
+        best.policy.load_state_dict(RS.load(run_dir)["best_policy"]["state_dict"])
+        obs = make_obs(16)
+        np.testing.assert_allclose(load_exported(K.lesson_dir(run_dir, 2) / "best_policy.pt")(obs),
+                                   best.predict(obs, deterministic=True)[0], atol=1e-5)
+    finally:
+        venv.close()
 
 
-def test_resume_continues_step_count_and_lesson(trained, tmp_path):
+def test_resume_changes_target_kl_and_continues_the_lesson(interrupted, tmp_path):
     import shutil
 
-    src, _ = trained
+    _, _, copies = interrupted
     run_dir = tmp_path / "run"
-    shutil.copytree(src, run_dir)
-    # as if killed in lesson 2 with half of a 2 x 256-step budget done: the state still in lesson 2
-    rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
-    lesson2_start = next(int(r["timesteps"]) - int(r["lesson_timesteps"]) for r in rows if r["lesson"] == "2")
-    K.save_state(run_dir, K.load_state(run_dir).with_(index=1, lesson_start_timesteps=lesson2_start,
-                                                      steps_per_lesson=2 * STEPS))
-    latest = max(t for t, _ in K.checkpoints(run_dir, 2))
+    shutil.copytree(copies[384], run_dir)
     model = train(run_dir, resume=True, progress_bar=False, subprocess=False, target_kl=0.05)
     assert K.load_state(run_dir).finished
     assert model.target_kl == 0.05 and json.loads((run_dir / "run.json").read_text())["ppo"]["target_kl"] == 0.05
-    assert model.num_timesteps >= lesson2_start + 2 * STEPS > latest  # continued from the checkpoint, not from 0
+    assert model.num_timesteps == 2 * STEPS  # continued from step 384, not from 0
     rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
     steps = [int(r["timesteps"]) for r in rows]
     assert steps == sorted(steps) and steps[-1] == model.num_timesteps
-    assert int(rows[-1]["lesson"]) == 2 and int(rows[-1]["lesson_timesteps"]) >= 2 * STEPS
-    assert (run_dir / "logs" / "session_2").is_dir()  # a new SB3 log per session, the old ones kept
+    assert int(rows[-1]["lesson"]) == 2 and int(rows[-1]["lesson_timesteps"]) == STEPS
+    assert (run_dir / "logs" / "session_3").is_dir()  # a new SB3 log per session, the old ones kept
 
 
 def test_new_run_refuses_existing_and_resume_needs_run(trained, tmp_path):
@@ -139,13 +249,12 @@ def test_critic_warmup_freezes_the_actor_and_the_cnn():
         venv.close()
 
 
-def test_learning_rates_and_warmup_change_on_resume(trained, tmp_path):
+def test_learning_rates_and_warmup_change_on_resume(interrupted, tmp_path):
     import shutil
 
-    src, _ = trained
+    _, _, copies = interrupted
     run_dir = tmp_path / "run"
-    shutil.copytree(src, run_dir)
-    K.save_state(run_dir, K.load_state(run_dir).with_(index=1, steps_per_lesson=2 * STEPS))
+    shutil.copytree(copies[384], run_dir)
     train(run_dir, resume=True, progress_bar=False, subprocess=False, learning_rates=(1e-5, 2e-5, 3e-5, 4e-5),
           critic_warmup_steps=64)
     ppo = json.loads((run_dir / "run.json").read_text())["ppo"]

@@ -2,6 +2,8 @@
 
 It acts at the start of each rollout (just after a PPO update), so each
 checkpoint and evaluation sees a freshly updated policy, and at the end of the lesson.
+A session may end early there too (:class:`~xt28_policy.stop.StopRequest`: a wall time, a step,
+SIGINT or SIGTERM), with the run's state saved, so that ``--resume`` continues it exactly.
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from xt28_policy import curriculum as K
+from xt28_policy import run_state as RS
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, run_episodes
 from xt28_policy.export import NETWORK_KEYS, save_exported
 from xt28_policy.report import append_metrics, publish
+from xt28_policy.stop import StopRequest
 
 
 class CurriculumCallback(BaseCallback):
@@ -31,20 +35,28 @@ class CurriculumCallback(BaseCallback):
         state: the curriculum state at the start of this session's lesson.
         ppo, run: the configs (written into exports).
         n_envs: training environments.
+        venv: the training envs (their episodes in progress are part of each checkpoint).
+        info: the run's ``run.json`` content (part of each checkpoint).
+        best_policy: the lesson's best policy so far (``{"lesson", "state_dict"}``), None if there is none yet.
         publish_dir: folder the best policy and metrics are copied to after each evaluation (None: not copied).
         init: the run's warm-start record (``init.json``), written into every export; None for a random start.
         evaluate_first: evaluate before the first update (a warm-started network is a candidate best policy).
+        stop: when to end this session early (None: at the lesson's end only).
     """
 
     def __init__(self, run_dir: Path, state: K.CurriculumState, ppo: PPOConfig, run: RunConfig, n_envs: int,
-                 publish_dir: Path | None = None, init: dict | None = None, evaluate_first: bool = False):
+                 venv, info: dict, best_policy: dict | None = None, publish_dir: Path | None = None,
+                 init: dict | None = None, evaluate_first: bool = False, stop: StopRequest | None = None):
         super().__init__()
         self.init, self.evaluate_first = init, evaluate_first
         self.run_dir, self.state, self.ppo, self.run, self.n_envs = Path(run_dir), state, ppo, run, n_envs
+        self.venv, self.info, self.best_policy = venv, info, best_policy
         self.publish_dir = publish_dir
+        self.stop = stop or StopRequest()
+        self.stopped: str | None = None  # why the session ended early
         self.lesson = state.lesson
         self.dir = K.lesson_dir(self.run_dir, self.lesson)
-        (self.dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        self.dir.mkdir(parents=True, exist_ok=True)
         self._eval_env = None
         self._session_t0 = time.monotonic()
         self._wall0 = state.train_wall_s
@@ -66,42 +78,43 @@ class CurriculumCallback(BaseCallback):
             self.evaluate()
 
     def _on_step(self) -> bool:
-        return True
+        return self.stopped is None  # False ends learn() (the step just taken is not saved: the checkpoint was)
 
     def _on_rollout_start(self) -> None:
         t = self.model.num_timesteps
-        if t - self.state.last_eval_timesteps >= self.run.eval_every_steps:
+        evaluated = t - self.state.last_eval_timesteps >= self.run.eval_every_steps
+        if evaluated:
             self.evaluate()
-        if t - self._last_ckpt >= self.run.checkpoint_every_steps:
+        stop = self.stop.reason(t)
+        if evaluated or stop or t - self._last_ckpt >= self.run.checkpoint_every_steps:
             self.checkpoint()
+        if stop:
+            self.stopped = stop
+            print(f"[train] {stop}: session ends at step {t}, state saved in {RS.path(self.run_dir)}; "
+                  f"continue with xt28-train --run-dir {self.run_dir} --resume", flush=True)
 
     def _on_training_end(self) -> None:
-        t = self.model.num_timesteps
-        if t > self.state.last_eval_timesteps:
+        if self.stopped is None and self.model.num_timesteps > self.state.last_eval_timesteps:
             self.evaluate()
-        self.checkpoint()
-        self.model.save(self.dir / "final.zip")
         if self._eval_env is not None:
             self._eval_env.close()
             self._eval_env = None
 
     def checkpoint(self) -> Path:
-        t = self.model.num_timesteps
-        path = K.checkpoint_path(self.run_dir, self.lesson, t)
-        tmp = path.with_name(f".{path.stem}.tmp.zip")
-        self.model.save(tmp)
-        os.replace(tmp, path)
-        K.prune_checkpoints(self.run_dir, self.lesson, self.run.keep_checkpoints)
-        self._last_ckpt = t
-        self._save_state()
-        return path
+        """Save the run's whole state (:mod:`xt28_policy.run_state`) and ``state.json``; replaces the last one."""
+        self._last_ckpt = self.model.num_timesteps
+        self.state = self.state.with_(train_wall_s=self.wall_s())
+        payload = RS.capture(self.model, self.venv, K.state_dict(self.state), self.info, self.best_policy)
+        out = RS.save(self.run_dir, payload)
+        K.save_state(self.run_dir, self.state)
+        return out
 
     # ------------------------------------------------------------ evaluation
     def _actor(self, obs: np.ndarray) -> np.ndarray:
         return self.model.predict(obs, deterministic=True)[0]
 
     def evaluate(self) -> LessonResult:
-        """20 deterministic episodes on the lesson's held-out terrain; keeps best.zip; appends metrics.csv."""
+        """20 deterministic episodes on the lesson's held-out terrain; keeps the best policy; appends metrics.csv."""
         t0 = time.monotonic()
         ts = eval_terrain_seed(self.lesson, self.run.eval_terrain_seed_base)
         if self._eval_env is None:
@@ -144,9 +157,7 @@ class CurriculumCallback(BaseCallback):
 
     def _save_best(self, summary: dict) -> None:
         t = summary["timesteps"]
-        tmp = self.dir / ".best.tmp.zip"
-        self.model.save(tmp)
-        os.replace(tmp, self.dir / "best.zip")
+        self.best_policy = dict(lesson=self.lesson, state_dict=RS.policy_copy(self.model))
         network = {k: getattr(self.ppo, k) for k in NETWORK_KEYS}
         short = {k: v for k, v in summary.items() if k != "episodes"}
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(

@@ -118,8 +118,8 @@ class RunConfig:
         eval_episodes: episodes per evaluation, seeds 0..n-1 (the paper: 20).
         eval_terrain_seed_base: the evaluation terrain of lesson L has terrain_seed base + L,
             kept apart from the training terrains (seeds 0..n_envs-1).
-        checkpoint_every_steps: checkpoint period [control steps].
-        keep_checkpoints: how many periodic checkpoints to keep per lesson (best.zip is always kept).
+        checkpoint_every_steps: period of saving the run's state, ``run_state.pt`` [control steps] (it is also
+            saved after every evaluation and when a session stops early).
         seed: seed of the policy initialisation and the episode seeds.
         torch_threads: threads of the PPO update in the main process.
     """
@@ -129,13 +129,12 @@ class RunConfig:
     eval_episodes: int = 20
     eval_terrain_seed_base: int = 10_000
     checkpoint_every_steps: int = 25_000
-    keep_checkpoints: int = 3
     seed: int = 0
     torch_threads: int = 2
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
-                     "keep_checkpoints", "torch_threads"):
+                     "torch_threads"):
             v = getattr(self, name)
             require(isinstance(v, int) and v > 0, PolicyConfigError, f"{name} must be a positive int, got {v!r}")
 

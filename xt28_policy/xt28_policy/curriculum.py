@@ -1,17 +1,22 @@
-"""The curriculum's bookkeeping: run-directory layout, the JSON state that resume reads, checkpoints.
+"""The curriculum's bookkeeping: run-directory layout, the curriculum state, legacy checkpoints.
 
 Run directory::
 
+    run_state.pt                the run's whole state, replaced at every checkpoint: what --resume reads
+                                (:mod:`xt28_policy.run_state`)
     run.json                    lessons, steps per lesson, n_envs, PPOConfig, RunConfig, init (fixed at creation)
     init.json                   the behaviour-cloning warm start, when the run began with one
     state.json                  current lesson, its first timestep, training wall time so far, best per lesson
+                                (a readable copy of what run_state.pt holds)
     metrics.csv                 one row per evaluation (all lessons)
+    learning_curve.png          its plot (``xt28_policy.report.plot_learning_curve``)
     tb/                         TensorBoard events (SB3 logger + evaluations)
     logs/session_<k>/           SB3 progress.csv of each session (a resumed run starts a new one)
-    lesson<L>/checkpoints/      ckpt_<timesteps>.zip, the latest few
-    lesson<L>/best.zip          best policy of the lesson by (success rate, normalised return)
-    lesson<L>/best_policy.pt    its export (+ .json), and best.json: its evaluation
-    lesson<L>/final.zip         the policy at the end of the lesson's budget
+    lesson<L>/best_policy.pt    the lesson's best policy by (success rate, normalised return), exported
+                                (+ .json), and best.json: its evaluation
+
+Runs from before ``run_state.pt`` kept SB3 checkpoints in ``lesson<L>/checkpoints/ckpt_<timesteps>.zip``;
+``--resume`` still starts from the latest of those once (the episodes in progress then start anew).
 """
 
 from __future__ import annotations
@@ -79,10 +84,19 @@ def _write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def save_state(run_dir: Path, state: CurriculumState) -> None:
+def state_dict(state: CurriculumState) -> dict:
+    """The state as plain JSON types (what state.json and run_state.pt hold)."""
     d = asdict(state)
     d["lessons"] = list(state.lessons)
-    _write_json(Path(run_dir) / "state.json", d)
+    return d
+
+
+def state_from_dict(d: dict) -> CurriculumState:
+    return CurriculumState(**{**d, "lessons": tuple(d["lessons"]), "best": dict(d.get("best") or {})})
+
+
+def save_state(run_dir: Path, state: CurriculumState) -> None:
+    _write_json(Path(run_dir) / "state.json", state_dict(state))
 
 
 def load_state(run_dir: Path) -> CurriculumState:
@@ -94,9 +108,7 @@ def load_state(run_dir: Path) -> CurriculumState:
     path = Path(run_dir) / "state.json"
     require(path.is_file(), CheckpointError,
             f"'{path}' not found: '{run_dir}' is not a training run directory (start one with xt28-train --run-dir)")
-    d = json.loads(path.read_text())
-    d["lessons"] = tuple(d["lessons"])
-    return CurriculumState(**d)
+    return state_from_dict(json.loads(path.read_text()))
 
 
 def save_run_info(run_dir: Path, info: dict) -> None:
@@ -120,10 +132,6 @@ def load_init(run_dir: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def checkpoint_path(run_dir: Path, lesson: int, timesteps: int) -> Path:
-    return lesson_dir(run_dir, lesson) / "checkpoints" / f"ckpt_{timesteps:010d}.zip"
-
-
 def checkpoint_timesteps(path: Path) -> int:
     """The ``num_timesteps`` in a checkpoint's name (``ckpt_<timesteps>.zip``)."""
     m = _CKPT.search(Path(path).name)
@@ -132,7 +140,7 @@ def checkpoint_timesteps(path: Path) -> int:
 
 
 def checkpoints(run_dir: Path, lesson: int) -> list[tuple[int, Path]]:
-    """(timesteps, path) of a lesson's periodic checkpoints, oldest first."""
+    """(timesteps, path) of a lesson's legacy SB3 checkpoints (runs from before run_state.pt), oldest first."""
     folder = lesson_dir(run_dir, lesson) / "checkpoints"
     found = [(int(m.group(1)), p) for p in folder.glob("ckpt_*.zip") if (m := _CKPT.search(p.name))]
     return sorted(found)
@@ -141,23 +149,6 @@ def checkpoints(run_dir: Path, lesson: int) -> list[tuple[int, Path]]:
 def latest_checkpoint(run_dir: Path, lesson: int) -> Path | None:
     found = checkpoints(run_dir, lesson)
     return found[-1][1] if found else None
-
-
-def prune_checkpoints(run_dir: Path, lesson: int, keep: int) -> None:
-    """Delete all but the ``keep`` latest periodic checkpoints of a lesson."""
-    for _, path in checkpoints(run_dir, lesson)[:-keep]:
-        path.unlink(missing_ok=True)
-
-
-def start_policy(run_dir: Path, state: CurriculumState) -> Path | None:
-    """The policy the current lesson starts from: the previous lesson's best (else final), None for the first."""
-    if state.index == 0:
-        return None
-    prev = lesson_dir(run_dir, state.lessons[state.index - 1])
-    for name in ("best.zip", "final.zip"):
-        if (prev / name).is_file():
-            return prev / name
-    raise CheckpointError(f"lesson {state.lessons[state.index - 1]} left neither best.zip nor final.zip in '{prev}'")
 
 
 def score(summary: dict) -> tuple[float, float]:

@@ -8,9 +8,13 @@ instead of a training one.
 
 from __future__ import annotations
 
+import copy
+import multiprocessing
+import signal
 from collections.abc import Callable
 
 import gymnasium as gym
+import numpy as np
 
 from xt28_policy.errors import PolicyConfigError, require
 
@@ -25,8 +29,6 @@ def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False) -> gym.En
     if lesson == 4 and eval_patch:
         from pathlib import Path
 
-        import numpy as np
-
         from xt28_sim.scan.shipped import load_shipped, manifest
 
         names = [Path(e["file"]).stem for e in manifest()["eval"]]
@@ -35,9 +37,64 @@ def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False) -> gym.En
     return Xt28Env(lesson=lesson, terrain_seed=terrain_seed)
 
 
+class EpisodeReplay(gym.Wrapper):
+    """Remembers how the episode in progress began and the actions since, so that it can be rebuilt exactly.
+
+    ``Xt28Env`` is deterministic given how an episode begins (the reset's seed, or the state of its
+    random generator when reset without one) and the actions that follow, whatever episodes came before
+    (tested bit for bit).  :meth:`snapshot` is that record (small: one action per control step of the
+    current episode); :meth:`restore` in a fresh env replays it and returns the observation the
+    interrupted env would have returned last.  A resumed training run uses it to continue the episodes
+    that were in progress at its checkpoint (:mod:`xt28_policy.run_state`).
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._start: dict | None = None
+        self._actions: list[np.ndarray] = []
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        rng = None if seed is not None else copy.deepcopy(self.env.unwrapped.np_random.bit_generator.state)
+        self._start = dict(seed=seed, rng=rng, options=copy.deepcopy(options))
+        self._actions = []
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        self._actions.append(np.array(action, dtype=np.float32, copy=True))
+        return self.env.step(action)
+
+    def snapshot(self) -> dict:
+        """How the current episode began and its actions so far (plain types and one float32 array)."""
+        require(self._start is not None, PolicyConfigError, "snapshot before the first reset: no episode to record")
+        actions = np.stack(self._actions) if self._actions else np.zeros((0, *self.action_space.shape), np.float32)
+        return dict(self._start, actions=actions)
+
+    def restore(self, snapshot: dict) -> np.ndarray:
+        """Rebuild a :meth:`snapshot`'s episode in this env; returns its latest observation.
+
+        Raises:
+            PolicyConfigError: the snapshot's episode ends before its last action (it came from another env).
+        """
+        if snapshot["seed"] is None:
+            self.env.unwrapped.np_random.bit_generator.state = copy.deepcopy(snapshot["rng"])
+        obs, _ = self.reset(seed=snapshot["seed"], options=copy.deepcopy(snapshot["options"]))
+        if snapshot["seed"] is None:
+            self._start["rng"] = copy.deepcopy(snapshot["rng"])
+        actions = np.asarray(snapshot["actions"], dtype=np.float32)
+        for k, action in enumerate(actions):
+            obs, _, terminated, truncated, _ = self.step(action)
+            require(not (terminated or truncated), PolicyConfigError,
+                    f"episode snapshot does not fit this env: it ended at action {k + 1} of {len(actions)}")
+        return obs
+
+
 def _env_fn(lesson: int, terrain_seed: int) -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
-        return make_env(lesson, terrain_seed)
+        if multiprocessing.parent_process() is not None:
+            # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
+            # (at a rollout boundary, state saved); the env processes end when it closes them
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return EpisodeReplay(make_env(lesson, terrain_seed))
 
     return _make
 
@@ -45,7 +102,8 @@ def _env_fn(lesson: int, terrain_seed: int) -> Callable[[], gym.Env]:
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess.
 
-    Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.
+    Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
+    :class:`EpisodeReplay` (``venv.env_method("snapshot")`` / ``"restore"``).
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 

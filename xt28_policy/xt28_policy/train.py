@@ -1,26 +1,33 @@
 """``xt28-train``: PPO over the four-lesson curriculum [SPEC section 7], resumable, publishing its best policy.
 
     xt28-train --run-dir runs/lesson1 --lessons 1 --n-envs 2 --publish xt28_policy/xt28_policy/data/policy
-    xt28-train --run-dir runs/lesson1 --resume            # after an interruption: same lesson, steps continue
+    xt28-train --run-dir runs/lesson1 --resume            # after an interruption: continues exactly
+    xt28-train --run-dir runs/lesson1 --resume --stop-after-h 2.5   # a session of 2.5 h, state saved at its end
     xt28-train --export-best runs/lesson1                 # copy its best policy + metrics into data/policy
 
 The loop, per lesson: build the lesson's envs (one terrain each) -> start from the
-latest checkpoint of this lesson if there is one (resume), else from the previous
-lesson's best policy, else a fresh network -> set the lesson's step size ->
-``learn`` until the lesson's budget, evaluating every 25 k steps and keeping the
-best policy -> next lesson.
+run's saved state if it is in this lesson (resume), else from the previous lesson's
+best policy, else a fresh network -> set the lesson's step size -> ``learn`` until
+the lesson's budget, evaluating every 25 k steps and keeping the best policy -> next
+lesson.  The run's whole state is one file, ``run_state.pt``, replaced at every
+checkpoint and evaluation; Ctrl-C (SIGINT) or SIGTERM end a session at the next
+rollout boundary with it saved.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from xt28_policy import curriculum as K
+from xt28_policy import run_state as RS
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
+from xt28_policy.stop import StopRequest
 
 #: where the shipped policy lives (package data)
 PACKAGE_POLICY_DIR = Path(__file__).resolve().parent / "data" / "policy"
@@ -45,12 +52,28 @@ def _logger(run_dir: Path):
                                 TensorBoardOutputFormat(str(run_dir / "tb"))])
 
 
+@dataclass
+class _Plan:
+    """What a session runs: the run's configs and where it stands (mutated lesson by lesson)."""
+
+    run_dir: Path
+    info: dict  # run.json's content
+    ppo: PPOConfig
+    run: RunConfig
+    n_envs: int
+    init: str | None
+    imitation: object | None
+    state: K.CurriculumState
+    payload: dict | None = None  # the run state read at resume (its model: mid-lesson), None once used
+    best_policy: dict | None = None  # the latest lesson's best policy, {"lesson", "state_dict"}
+
+
 def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = None, lessons: tuple[int, ...] = LESSONS,
           resume: bool = False, publish_dir: Path | None = None, progress_bar: bool = True,
           n_envs: int | None = None, subprocess: bool = True, steps_per_lesson: int | None = None,
           update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
           imitation=None, target_kl: float | None = None, learning_rates: tuple | None = None,
-          critic_warmup_steps: int | None = None):
+          critic_warmup_steps: int | None = None, stop: StopRequest | None = None):
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
 
     ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
@@ -58,106 +81,164 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
     policy (``.pt``) starts it from that policy's actor and critic (log sigma from ``imitation.log_std``,
     fresh Adam state); ``None`` from a random network.
 
-    On resume the configs come from the run's ``run.json``; ``n_envs``, ``update_dtype``, ``torch_threads``
-    and ``steps_per_lesson`` may be changed (the latter for the lessons not finished yet).
+    On resume everything comes from the run's ``run_state.pt`` (configs, curriculum position, weights,
+    Adam, random generators, the episodes in progress): the run continues as if never stopped.
+    ``n_envs``, ``update_dtype``, ``torch_threads``, ``steps_per_lesson`` (for the lessons not finished),
+    ``target_kl``, ``learning_rates`` and ``critic_warmup_steps`` may be changed then; a changed ``n_envs``
+    starts fresh episodes.  ``stop`` ends the session early at a rollout boundary, state saved; SIGINT and
+    SIGTERM do the same.
 
     Raises:
         CheckpointError: resume without a run there, or a new run where one already is.
     """
     import torch
 
+    run_dir = Path(run_dir)
+    if resume:
+        changes = dict(update_dtype=update_dtype, target_kl=target_kl, critic_warmup_steps=critic_warmup_steps,
+                       learning_rates=None if learning_rates is None else tuple(learning_rates))
+        plan = _plan_resume(run_dir, n_envs, steps_per_lesson, torch_threads, changes)
+    else:
+        plan = _plan_new(run_dir, ppo or PPOConfig(), run or RunConfig(), lessons, n_envs, init, imitation)
+    torch.set_num_threads(plan.run.torch_threads)
+    stop = stop or StopRequest()
+    model = None
+    with stop.on_signals():
+        while not plan.state.finished:
+            model, stopped = _run_lesson(plan, subprocess, publish_dir, progress_bar, stop)
+            if stopped:
+                break
+    return model
+
+
+def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, init, imitation) -> _Plan:
+    from xt28_policy.imitation import ImitationConfig
+
+    require(init in (None, "classical") or str(init).endswith(".pt"), PolicyConfigError,
+            f"init must be None, 'classical' or an exported policy (.pt), got {init!r}")
+    require(not (run_dir / "state.json").exists() and not RS.path(run_dir).exists(), CheckpointError,
+            f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
+    lessons = tuple(lessons)
+    require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
+            f"lessons must be a non-empty sequence of {LESSONS}, got {lessons!r}")
+    n_envs = n_envs or ppo.n_envs
+    imitation = (imitation or ImitationConfig()) if init else None
+    run_dir.mkdir(parents=True, exist_ok=True)
+    state = K.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
+    info = dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(), init=init,
+                imitation=imitation.to_dict() if imitation else None,
+                created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    K.save_run_info(run_dir, info)
+    K.save_state(run_dir, state)
+    return _Plan(run_dir, info, ppo, run, n_envs, init, imitation, state)
+
+
+def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes: dict) -> _Plan:
+    from xt28_policy.imitation import ImitationConfig
+
+    payload = RS.load(run_dir)
+    info = payload["info"] if payload else K.load_run_info(run_dir)
+    state = K.state_from_dict(payload["curriculum"]) if payload else K.load_state(run_dir)
+    imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
+    ppo = config_from_dict(PPOConfig, info["ppo"])
+    run = config_from_dict(RunConfig, info["run"])
+    if torch_threads is not None:
+        run = run.replace(torch_threads=int(torch_threads))
+    if steps_per_lesson is not None:  # a longer (or shorter) budget for the lessons not finished yet
+        state = state.with_(steps_per_lesson=int(steps_per_lesson))
+    changes = {k: v for k, v in changes.items() if v is not None and v != getattr(ppo, k)}
+    if changes:
+        ppo = ppo.replace(**changes)
+        info = {**info, "ppo": ppo.to_dict()}
+        K.save_run_info(run_dir, info)
+    best = payload.get("best_policy") if payload else None
+    return _Plan(run_dir, info, ppo, run, n_envs or info["n_envs"], info.get("init"), imitation, state,
+                 payload=payload if payload and payload["model"] is not None else None, best_policy=best)
+
+
+def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, stop: StopRequest):
+    """Train the current lesson of ``plan`` to its budget (or to ``stop``); returns (model, stopped early)."""
     from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
     from xt28_policy.envs import make_vec_env
     from xt28_policy.export import NETWORK_KEYS
-    from xt28_policy.imitation import ImitationConfig, warm_start
+    from xt28_policy.imitation import warm_start
     from xt28_policy.model import make_ppo, set_learning_rate, set_update_dtype
 
-    run_dir = Path(run_dir)
-    ppo, run = ppo or PPOConfig(), run or RunConfig()
-    require(init in (None, "classical") or str(init).endswith(".pt"), PolicyConfigError,
-            f"init must be None, 'classical' or an exported policy (.pt), got {init!r}")
-    if resume:
-        info = K.load_run_info(run_dir)
-        init = info.get("init")
-        imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
-        ppo = config_from_dict(PPOConfig, info["ppo"])
-        run = config_from_dict(RunConfig, info["run"])
-        if torch_threads is not None:
-            run = run.replace(torch_threads=int(torch_threads))
-        state = K.load_state(run_dir)
-        if steps_per_lesson is not None:  # a longer (or shorter) budget for the lessons not finished yet
-            state = state.with_(steps_per_lesson=int(steps_per_lesson))
-        n_envs = n_envs or info["n_envs"]
-        changes = {k: v for k, v in dict(update_dtype=update_dtype, target_kl=target_kl,
-                                         learning_rates=None if learning_rates is None else tuple(learning_rates),
-                                         critic_warmup_steps=critic_warmup_steps).items()
-                   if v is not None and v != getattr(ppo, k)}
-        if changes:
-            ppo = ppo.replace(**changes)
-            K.save_run_info(run_dir, {**info, "ppo": ppo.to_dict()})
-    else:
-        require(not (run_dir / "state.json").exists(), CheckpointError,
-                f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
-        lessons = tuple(lessons)
-        require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
-                f"lessons must be a non-empty sequence of {LESSONS}, got {lessons!r}")
-        n_envs = n_envs or ppo.n_envs
-        imitation = (imitation or ImitationConfig()) if init else None
-        run_dir.mkdir(parents=True, exist_ok=True)
-        state = K.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
-        K.save_run_info(run_dir, dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(),
-                                      init=init, imitation=imitation.to_dict() if imitation else None,
-                                      created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
-        K.save_state(run_dir, state)
-    torch.set_num_threads(run.torch_threads)
-    model = None
-    while not state.finished:
-        lesson = state.lesson
-        lr = ppo.learning_rate(lesson)
-        ckpt = K.latest_checkpoint(run_dir, lesson)
-        start = ckpt or K.start_policy(run_dir, state)
-        # episode seeds differ per session: seed + the step this session starts at
-        first_step = K.checkpoint_timesteps(ckpt) if ckpt else state.lesson_start_timesteps
-        venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess)
-        try:
-            warm = None
-            if start is None:
-                model = make_ppo(venv, ppo, lesson, seed=run.seed)
-                if init == "classical":
-                    network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
-                    warm = warm_start(model, lesson, imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed,
-                                      network=network)
-                    K.save_init(run_dir, warm)
-                    state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
-                    K.save_state(run_dir, state)
-                elif init is not None:
-                    warm = _start_from_export(model, Path(init), imitation)
-                    K.save_init(run_dir, warm)
+    run_dir, ppo, run, state, n_envs = plan.run_dir, plan.ppo, plan.run, plan.state, plan.n_envs
+    lesson = state.lesson
+    lr = ppo.learning_rate(lesson)
+    saved = plan.payload
+    legacy = None if saved is not None or RS.path(run_dir).is_file() else K.latest_checkpoint(run_dir, lesson)
+    # episode seeds differ per session: seed + the step this session starts at (a saved state restores its own)
+    first_step = (saved["model"]["num_timesteps"] if saved else K.checkpoint_timesteps(legacy) if legacy
+                  else state.lesson_start_timesteps)
+    venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess)
+    try:
+        warm = None
+        if legacy is not None:
+            model = _load_model(legacy, venv, lr)
+            source = f"{legacy} (a checkpoint from before run_state.pt: episodes start anew)"
+        else:
+            model = make_ppo(venv, ppo, lesson, seed=run.seed)
+            venv.seed(run.seed + first_step)  # (SB3 seeded the envs with the bare seed)
+            if saved is not None:
+                RS.restore_model(model, saved)
+                exact = RS.restore_envs(model, venv, saved)
+                source = (f"{RS.path(run_dir)}" + ("" if exact else f" (saved with {len(saved['envs'])} envs, now "
+                                                   f"{n_envs}: episodes start anew, not an exact continuation)"))
+            elif state.index > 0:
+                previous = state.lessons[state.index - 1]
+                best = plan.best_policy
+                require(best is not None and best["lesson"] == previous, CheckpointError,
+                        f"'{run_dir}': lesson {previous} left no best policy in {RS.FILE} to start lesson {lesson}")
+                model.policy.load_state_dict(best["state_dict"])
+                model.num_timesteps = state.lesson_start_timesteps  # the step count goes on
+                source = f"lesson {previous}'s best policy (fresh Adam state)"
+            elif plan.init == "classical":
+                network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
+                warm = warm_start(model, lesson, plan.imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed,
+                                  network=network)
+                K.save_init(run_dir, warm)
+                state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
+                K.save_state(run_dir, state)
+                source = "a behaviour-cloning warm start"
+            elif plan.init is not None:
+                warm = _start_from_export(model, Path(plan.init), plan.imitation)
+                K.save_init(run_dir, warm)
+                source = f"the exported policy {plan.init}"
             else:
-                model = _load_model(start, venv, lr)
-                if ckpt is None:  # a new lesson from the previous one's best: the step count goes on
-                    model.num_timesteps = state.lesson_start_timesteps
-            set_learning_rate(model, lr)
-            set_update_dtype(model, ppo.update_dtype)
-            model.target_kl = ppo.target_kl
-            model.set_logger(_logger(run_dir))
-            print(f"[train] lesson {lesson} (lr {lr:g}, {n_envs} envs) from "
-                  f"{start if start else 'a fresh network'} at step {model.num_timesteps}; "
-                  f"lesson ends at step {state.lesson_end_timesteps}", flush=True)
-            callback = CurriculumCallback(run_dir, state, ppo, run, n_envs, publish_dir, init=K.load_init(run_dir),
-                                          evaluate_first=warm is not None)
-            remaining = state.lesson_end_timesteps - model.num_timesteps
-            if remaining > 0:
-                callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
-                if state.index == 0 and ppo.critic_warmup_steps > 0:
-                    callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
-                model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
-                state = callback.state
-            state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s())
-            K.save_state(run_dir, state)
-        finally:
-            venv.close()
-    return model
+                source = "a fresh network"
+        set_learning_rate(model, lr)
+        set_update_dtype(model, ppo.update_dtype)
+        model.target_kl = ppo.target_kl
+        model.set_logger(_logger(run_dir))
+        print(f"[train] lesson {lesson} (lr {lr:g}, {n_envs} envs) from {source} at step {model.num_timesteps}; "
+              f"lesson ends at step {state.lesson_end_timesteps}", flush=True)
+        best = plan.best_policy if plan.best_policy is not None and plan.best_policy["lesson"] == lesson else None
+        callback = CurriculumCallback(run_dir, state, ppo, run, n_envs, venv, plan.info, best, publish_dir,
+                                      init=K.load_init(run_dir), evaluate_first=warm is not None, stop=stop)
+        remaining = state.lesson_end_timesteps - model.num_timesteps
+        if remaining > 0:
+            callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
+            if state.index == 0 and ppo.critic_warmup_steps > 0:
+                callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
+            if saved is not None:
+                RS.restore_rng(saved)  # the last thing before learn: nothing may draw from them in between
+            model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
+            state = callback.state
+        plan.payload, plan.best_policy = None, callback.best_policy
+        if legacy is not None and RS.path(run_dir).is_file():  # replaced by run_state.pt
+            shutil.rmtree(legacy.parent, ignore_errors=True)
+        if callback.stopped:
+            plan.state = state
+            return model, True
+        state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s())
+        RS.save(run_dir, RS.between_lessons(K.state_dict(state), plan.info, plan.best_policy))
+        K.save_state(run_dir, state)
+        plan.state = state
+        return model, False
+    finally:
+        venv.close()
 
 
 def _start_from_export(model, path: Path, imitation) -> dict:
@@ -236,6 +317,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
                    help="control steps at the start of the first lesson in which only the critic learns "
                         "(default 0); may change on --resume")
+    p.add_argument("--stop-after-h", type=float, default=None, metavar="HOURS",
+                   help="end this session at the first rollout boundary after HOURS of wall time, with the run's "
+                        "state saved (for sessions that are killed after a fixed time; SIGINT/SIGTERM do the same "
+                        "at any time)")
+    p.add_argument("--stop-at-step", type=int, default=None, metavar="STEP",
+                   help="end this session at the first rollout boundary at or after this step, state saved")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
@@ -246,6 +333,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.run_dir is None:
         p.error("--run-dir is required (or --export-best RUN_DIR)")
+    if a.stop_after_h is not None and not a.stop_after_h > 0:
+        p.error(f"--stop-after-h must be a positive number of hours, got {a.stop_after_h}")
+    stop = StopRequest(after_s=None if a.stop_after_h is None else 3600.0 * a.stop_after_h,
+                       at_timesteps=a.stop_at_step)
     overrides = {k: v for k, v in dict(n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs).items()
                  if v is not None}
     # PPOConfig fields that a resume may change too (train() takes them by the same names)
@@ -271,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
           imitation=imitation,
           progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
           steps_per_lesson=a.steps_per_lesson if a.resume else None, torch_threads=a.threads if a.resume else None,
-          **(changeable if a.resume else {}))
+          stop=stop, **(changeable if a.resume else {}))
     return 0
 
 
