@@ -121,6 +121,22 @@ def test_broken_run_state_is_one_clear_error(interrupted, tmp_path):
         train(run_dir, resume=True, progress_bar=False, subprocess=False)
 
 
+def test_domain_randomisation_switch_reaches_the_training_envs():
+    from xt28_policy.envs import make_vec_env
+
+    for randomise in (False, True):
+        venv = make_vec_env(1, 2, seed=3, subprocess=False, randomise=randomise)
+        try:
+            venv.reset()
+            drawn = [(info["friction"], info["load_kg"]) for info in venv.venv.reset_infos]  # (under the VecMonitor)
+        finally:
+            venv.close()
+        if randomise:
+            assert len(set(drawn)) == 2 and all(0.4 <= mu <= 1.1 and 0 <= kg <= 1e4 for mu, kg in drawn)
+        else:
+            assert drawn == [(0.7, 0.0)] * 2
+
+
 def test_stop_request_on_signal_and_time():
     import os
     import signal

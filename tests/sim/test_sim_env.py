@@ -242,6 +242,41 @@ def test_domain_parameters_reach_the_physics():
     env.close()
 
 
+def test_domain_randomisation_draws_each_episode_and_drives_that_vehicle():
+    """Friction and load drawn per episode reach the body; the wheels carry the drawn weight while driving."""
+    import pybullet as p
+
+    from xt28_sim.env import DomainRandomisation
+
+    env = Xt28Env(lesson=1, terrain=FLAT, randomise=DomainRandomisation())
+    drawn = []
+    for seed in range(3):
+        _, info = env.reset(seed=seed)
+        mu, load = info["friction"], info["load_kg"]
+        assert 0.4 <= mu <= 1.1 and 0.0 <= load <= C.MAX_BUNK_LOAD_KG
+        body, cid = env.vehicle.body, env.cid
+        links = range(-1, p.getNumJoints(body, physicsClientId=cid))
+        masses = [p.getDynamicsInfo(body, k, physicsClientId=cid)[0] for k in links]
+        assert sum(masses) == pytest.approx(C.TOTAL_MASS_KG + load, rel=1e-6)
+        assert p.getDynamicsInfo(body, env.vehicle.wheel_links[0], physicsClientId=cid)[1] == pytest.approx(mu)
+        sums = []
+        for _ in range(36):  # 3 s driving straight
+            _, _, terminated, truncated, _ = env.step(DRIVE)
+            assert not (terminated or truncated)
+            sums.append(env.snapshot.wheel_load.sum())
+        assert np.mean(sums[12:]) == pytest.approx(1.0, abs=0.05)  # normalised by the drawn weight
+        drawn.append((mu, load))
+    assert len(set(drawn)) == 3
+    again = Xt28Env(lesson=1, terrain=FLAT, randomise=DomainRandomisation())
+    assert (again.reset(seed=1)[1]["friction"], again.reset(seed=1)[1]["load_kg"]) == drawn[1]
+    env.close()
+    again.close()
+    with pytest.raises(ConfigError, match=r"DomainRandomisation\.friction"):
+        DomainRandomisation(friction=(1.0, 0.5))
+    with pytest.raises(ConfigError, match=r"DomainRandomisation\.load_kg"):
+        DomainRandomisation(load_kg=(0.0, 2e4))
+
+
 def test_set_target_starts_a_new_episode_from_where_the_vehicle_stands():
     env = _make_env()
     env.reset(seed=0)

@@ -122,6 +122,9 @@ class RunConfig:
             saved after every evaluation and when a session stops early).
         seed: seed of the policy initialisation and the episode seeds.
         torch_threads: threads of the PPO update in the main process.
+        domain_randomisation: draw friction (mu 0.4-1.1) and bunk load (0-10 t) anew for every training
+            episode (our deviation: the paper trains at mu 0.7 unloaded and tests the rest); the evaluation
+            during training stays at mu 0.7, unloaded.
     """
 
     steps_per_lesson: int = 5_000_000
@@ -131,6 +134,7 @@ class RunConfig:
     checkpoint_every_steps: int = 25_000
     seed: int = 0
     torch_threads: int = 2
+    domain_randomisation: bool = False
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",

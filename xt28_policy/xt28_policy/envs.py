@@ -22,9 +22,13 @@ from xt28_policy.errors import PolicyConfigError, require
 MAX_TRAIN_ENVS = 1000
 
 
-def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False) -> gym.Env:
-    """One ``Xt28Env`` of a lesson on the terrain of ``terrain_seed`` (lesson 4 + eval_patch: an eval scan)."""
-    from xt28_sim.env import Xt28Env
+def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False, randomise: bool = False) -> gym.Env:
+    """One ``Xt28Env`` of a lesson on the terrain of ``terrain_seed`` (lesson 4 + eval_patch: an eval scan).
+
+    ``randomise``: friction and bunk load drawn anew every episode (``xt28_sim.env.DomainRandomisation``'s
+    default ranges, mu 0.4-1.1, 0-10 t); else the paper's mu 0.7, unloaded.
+    """
+    from xt28_sim.env import DomainRandomisation, Xt28Env
 
     if lesson == 4 and eval_patch:
         from pathlib import Path
@@ -34,7 +38,7 @@ def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False) -> gym.En
         names = [Path(e["file"]).stem for e in manifest()["eval"]]
         name = names[int(np.random.default_rng(terrain_seed).integers(len(names)))]
         return Xt28Env(lesson=lesson, terrain=load_shipped(name))
-    return Xt28Env(lesson=lesson, terrain_seed=terrain_seed)
+    return Xt28Env(lesson=lesson, terrain_seed=terrain_seed, randomise=DomainRandomisation() if randomise else None)
 
 
 class EpisodeReplay(gym.Wrapper):
@@ -88,19 +92,21 @@ class EpisodeReplay(gym.Wrapper):
         return obs
 
 
-def _env_fn(lesson: int, terrain_seed: int) -> Callable[[], gym.Env]:
+def _env_fn(lesson: int, terrain_seed: int, randomise: bool) -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
             # (at a rollout boundary, state saved); the env processes end when it closes them
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return EpisodeReplay(make_env(lesson, terrain_seed))
+        return EpisodeReplay(make_env(lesson, terrain_seed, randomise=randomise))
 
     return _make
 
 
-def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True):
+def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess.
+
+    ``randomise``: domain randomisation in every env (see :func:`make_env`).
 
     Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
     :class:`EpisodeReplay` (``venv.env_method("snapshot")`` / ``"restore"``).
@@ -109,7 +115,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
 
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
-    fns = [_env_fn(lesson, i) for i in range(n_envs)]
+    fns = [_env_fn(lesson, i, randomise) for i in range(n_envs)]
     venv = SubprocVecEnv(fns, start_method="forkserver") if subprocess and n_envs > 1 else DummyVecEnv(fns)
     venv.seed(seed)
     return VecMonitor(venv, info_keywords=("normalised_return", "reason"))

@@ -172,7 +172,8 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     # episode seeds differ per session: seed + the step this session starts at (a saved state restores its own)
     first_step = (saved["model"]["num_timesteps"] if saved else K.checkpoint_timesteps(legacy) if legacy
                   else state.lesson_start_timesteps)
-    venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess)
+    venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
+                        randomise=run.domain_randomisation)
     try:
         warm = None
         if legacy is not None:
@@ -314,6 +315,9 @@ def main(argv: list[str] | None = None) -> int:
                         "silence = SB3's default); may change on --resume")
     p.add_argument("--learning-rates", type=float, nargs=4, default=None, metavar=("L1", "L2", "L3", "L4"),
                    help="Adam step size per lesson (default the paper's 2.5e-4 1e-4 1e-4 1e-5); may change on --resume")
+    p.add_argument("--domain-randomisation", action="store_true",
+                   help="draw friction (0.4-1.1) and bunk load (0-10 t) anew for every training episode (our "
+                        "deviation; the paper trains at 0.7, unloaded); fixed at the run's creation")
     p.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
                    help="control steps at the start of the first lesson in which only the critic learns "
                         "(default 0); may change on --resume")
@@ -349,6 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     run = RunConfig(steps_per_lesson=a.steps_per_lesson or RunConfig.steps_per_lesson,
                     eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
                     checkpoint_every_steps=a.checkpoint_every, seed=a.seed,
+                    domain_randomisation=a.domain_randomisation,
                     torch_threads=a.threads or min(RunConfig.torch_threads, os.cpu_count() or 1))
     from xt28_policy.imitation import ImitationConfig
 

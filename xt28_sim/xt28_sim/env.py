@@ -42,14 +42,17 @@ lesson 4).  ``info["reason"]`` says which.
 
 ## Arguments
 ``gymnasium.make("Xt28-v0", lesson=1, terrain=None, friction=0.7, load_kg=0,
-start=None, target=None, terrain_seed=0, max_steps=None, phi_max=None)``;
-``reset(seed=..., options={"start": Pose2D, "target": Pose2D})`` overrides per episode.
+start=None, target=None, terrain_seed=0, max_steps=None, phi_max=None,
+randomise=None)``; ``reset(seed=..., options={"start": Pose2D, "target": Pose2D})``
+overrides per episode.  ``randomise=DomainRandomisation()`` draws friction
+(0.4-1.1) and bunk load (0-10 t) anew for every episode instead (our deviation
+for training, off by default; the episode's values are in the reset's ``info``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gymnasium as gym
 import numpy as np
@@ -99,6 +102,29 @@ class VehicleSnapshot:
     heightmap_m: np.ndarray = field(repr=False)
 
 
+@dataclass(frozen=True)
+class DomainRandomisation:
+    """Per-episode ranges of the domain, each drawn uniformly at reset (the paper trains at mu 0.7, unloaded).
+
+    Attributes:
+        friction: range of the tyre-ground friction coefficient mu [-].
+        load_kg: range of the bunk load [kg].
+    """
+
+    friction: tuple[float, float] = (0.4, 1.1)
+    load_kg: tuple[float, float] = (0.0, C.MAX_BUNK_LOAD_KG)
+
+    def __post_init__(self):
+        for name, (lo, hi), top in (("friction", self.friction, np.inf), ("load_kg", self.load_kg,
+                                                                          C.MAX_BUNK_LOAD_KG)):
+            require(np.isfinite(lo) and 0.0 <= lo <= hi <= top, ConfigError,
+                    f"DomainRandomisation.{name} must be a range (low, high) with 0 <= low <= high <= {top:g}, "
+                    f"got {(lo, hi)!r}")
+
+    def draw(self, rng: np.random.Generator) -> VehicleParams:
+        return VehicleParams(friction=float(rng.uniform(*self.friction)), load_kg=float(rng.uniform(*self.load_kg)))
+
+
 class Xt28Env(gym.Env):
     """The Xt28 driving to a target pose; see the module docstring."""
 
@@ -116,10 +142,14 @@ class Xt28Env(gym.Env):
         max_steps: int | None = None,
         phi_max: float | None = None,
         render_mode: str | None = None,
+        randomise: DomainRandomisation | None = None,
     ):
         super().__init__()
         self.lesson: Lesson = get_lesson(lesson)
         self.params = VehicleParams(friction=float(friction), load_kg=float(load_kg))
+        require(randomise is None or isinstance(randomise, DomainRandomisation), ConfigError,
+                f"randomise must be an xt28_sim.env.DomainRandomisation or None, got {randomise!r}")
+        self.randomise = randomise
         require(
             terrain is None or isinstance(terrain, Terrain),
             ConfigError,
@@ -178,6 +208,8 @@ class Xt28Env(gym.Env):
         unknown = set(options) - {"start", "target"}
         require(not unknown, ConfigError, f"reset options: unknown keys {sorted(unknown)}; allowed: start, target")
         rng = self.np_random
+        if self.randomise is not None:  # (drawn first: the rest of the episode's draws stay as they were)
+            self._set_params(self.randomise.draw(rng))
         given_start = options.get("start", self._fixed_start)
         given_target = options.get("target", self._fixed_target)
         for attempt in range(1, START_ATTEMPTS + 1):  # noqa: B007 - attempt is reported afterwards
@@ -195,7 +227,13 @@ class Xt28Env(gym.Env):
         self.start, self.target = start, target
         obs = self.set_target(target)
         return obs, {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0,
-                     "start_attempts": attempt, "start_problem": problem}
+                     "start_attempts": attempt, "start_problem": problem, "friction": self.params.friction,
+                     "load_kg": self.params.load_kg}
+
+    def _set_params(self, params: VehicleParams) -> None:
+        """The domain of the next vehicle body (built at every start)."""
+        self.params = replace(params)
+        self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
 
     def _start_at(self, start: E.Pose2D, target: E.Pose2D, rng: np.random.Generator) -> None:
         """Place this episode's boulders, drop the vehicle at ``start``, settle it and measure it."""
@@ -207,6 +245,8 @@ class Xt28Env(gym.Env):
         self.vehicle.remove()
         p.performCollisionDetection(physicsClientId=self.cid)
         self.vehicle = Vehicle(self.cid, self.params, shapes=self.vehicle.shapes)
+        # (a bunk load is a link of its own: the wheels' link indices depend on whether there is one)
+        self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         boulders = []
         for group in self.lesson.boulders if self._lesson_terrain else ():
             boulders += boulders_between(
