@@ -21,7 +21,6 @@ setup(
     entry_points={
         "console_scripts": [
             "recorder_node = xt28_msgs_py.recorder_node:main",
-            "xt28-report = xt28_msgs_py.report:main",
             "xt28-mcap-recover = xt28_msgs_py.recovery:main",
         ],
     },

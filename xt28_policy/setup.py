@@ -26,6 +26,7 @@ setup(
             "xt28-evaluate = xt28_policy.evaluate:main",
             "policy_node = xt28_policy.policy_node:main",
             "xt28-experiments = xt28_policy.experiments.cli:main",
+            "xt28-report = xt28_policy.recording_report:main",
         ],
     },
 )

@@ -7,9 +7,8 @@
   <maintainer email="maintainers@xt28.dev">XT28 maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- sim_node also needs xt28_msgs_py at run time; it is not declared here because
-       xt28_msgs_py depends on xt28_sim (joint names, observation layout): a cycle. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>xt28_msgs_py</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

@@ -39,7 +39,8 @@ def test_success_and_statistics_from_reasons():
 
 
 def test_seeds_are_stable_and_distinct():
-    assert common.episode_seed(0, "18deg", 3) == common.episode_seed(0, "18deg", 3)
+    # pinned: the same in every process and on every machine (not Python's salted hash)
+    assert common.episode_seed(0, "18deg", 3) == 771441904
     seeds = {common.episode_seed(0, c, k) for c in ("18deg", "27deg") for k in range(40)}
     assert len(seeds) == 80
 

@@ -6,22 +6,12 @@ horizons and minibatches through config overrides.
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
 torch.set_num_threads(1)
 
-#: tiny PPO settings for tests (the paper's are the defaults)
-SMALL = dict(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
-
-
-def make_obs(n: int, seed: int = 0) -> np.ndarray:
-    """(n, 634) float32 plausible observations: small proprioceptive values, height map in [0, 1]."""
-    rng = np.random.default_rng(seed)
-    obs = rng.normal(0.0, 0.3, (n, 634)).astype(np.float32)
-    obs[:, 34:] = rng.uniform(0.3, 0.7, (n, 600))
-    return obs
+from policy_helpers import SMALL  # noqa: E402  (the helpers live in a module of their own)
 
 
 @pytest.fixture(scope="session")

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import make_obs
+from policy_helpers import make_obs
 
 from xt28_policy.actor import Actor, load_actor
 from xt28_policy.config import PPOConfig

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import SMALL
+from policy_helpers import SMALL
 
 from xt28_policy import curriculum as K
 from xt28_policy.classical import ClassicalController

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SMALL, make_obs
+from policy_helpers import SMALL, make_obs
 
 from xt28_policy import curriculum as K
 from xt28_policy import run_state as RS

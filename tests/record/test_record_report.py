@@ -11,8 +11,8 @@ import pytest
 from record_helpers import DT_NS, NS, write_synthetic_run
 
 from xt28_msgs_py import conventions as K
-from xt28_msgs_py.report import main, mechanical_energy_j, summarise
 from xt28_msgs_py.run_log import load_run
+from xt28_policy.recording_report import main, mechanical_energy_j, summarise
 
 STEPS = 121
 SPAN_S = (STEPS - 1) * DT_NS * 1e-9  # 10 s of sim time at 12 Hz

@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
 from xt28_msgs_py.errors import CommandError, MessageError
-from xt28_msgs_py.observation import ObservationInputs, assemble_from_messages
+from xt28_policy.ros_observation import ObservationInputs, assemble_from_messages
 from xt28_sim import constants as C
 from xt28_sim.episode import Pose2D
 from xt28_sim.sensors import HEIGHTMAP_SHAPE

@@ -7,6 +7,7 @@ import pybullet as p
 import pytest
 
 from xt28_sim.dem import load_dem, load_terrain, save_dem
+from xt28_sim.files import user_file_mode
 from xt28_sim.scan.dem_build import DemConfig
 from xt28_sim.scan.pipeline import dem_from_cloud
 from xt28_sim.terrain import Terrain
@@ -29,6 +30,7 @@ def test_file_round_trip_keeps_heights_origin_resolution(tmp_path, patch):
     assert back.crs == "EPSG:2154" and "lidaRtRee" in back.source
     assert back.stats == patch.stats and np.array_equal(back.far_mask, patch.far_mask)
     assert not list(tmp_path.glob("*.tmp"))
+    assert path.stat().st_mode & 0o777 == user_file_mode()  # the user's umask, not mkstemp's 0600
 
 
 def _heightfield(cid: int, terrain: Terrain) -> None:

@@ -13,8 +13,9 @@ paper's reference frame on the front frame, 30 cm behind the cabin, x forward,
 y left, z up) and ``base_footprint`` (base_link's origin with the vehicle's
 heading only: the local elevation grid's frame).
 
-Joint names and their order come from :mod:`xt28_sim.constants`; they are
-never re-typed here.
+Joint names and their order, the control period and the command outcomes come
+from :mod:`xt28_msgs_py.layout` (ROS-free, so that the simulator's core and the
+trainer share them without rclpy); they are never re-typed here.
 """
 
 from __future__ import annotations
@@ -22,7 +23,17 @@ from __future__ import annotations
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from xt28_sim import constants as C
+from xt28_msgs_py import layout as L
+from xt28_msgs_py.layout import (  # noqa: F401 - re-exported: part of what every node agrees on
+    BRAKE_REQUEST_THRESHOLD,
+    CLAMPED,
+    CONTROL_PERIOD_NS,
+    PHYSICS_PERIOD_NS,
+    REJECT_LENGTH,
+    REJECT_NAMES,
+    REJECT_NONFINITE,
+    REJECT_STALE,
+)
 
 NAMESPACE = "/xt28"
 
@@ -59,18 +70,9 @@ TARGET_FRAMES = (FRAME_MAP, FRAME_ODOM)  # map == odom in the simulator
 
 # ------------------------------------------------------------------ joints
 #: sensor_msgs/JointState order of ``joint_states`` and of the command: 2 articulation, 6 suspension arms, 6 wheels.
-JOINT_NAMES: tuple[str, ...] = C.ACTUATED_JOINTS
+JOINT_NAMES: tuple[str, ...] = L.ACTUATED_JOINTS
 #: Order of ``wheel_contact``.
-WHEEL_NAMES: tuple[str, ...] = C.WHEEL_JOINTS
-
-# ------------------------------------------------------------------ command
-#: A command's ``velocity`` entry on a wheel joint at or above this asks for the wheel brakes (safe stop).
-BRAKE_REQUEST_THRESHOLD = 0.5
-REJECT_LENGTH = "wrong_length"
-REJECT_NAMES = "wrong_names"
-REJECT_NONFINITE = "non_finite"
-REJECT_STALE = "stale"
-CLAMPED = "clamped"
+WHEEL_NAMES: tuple[str, ...] = L.WHEEL_JOINTS
 
 # ------------------------------------------------------------------ QoS
 #: Sensor streams: best effort, keep the last few (a reliable subscriber does not match these publishers).
@@ -104,12 +106,6 @@ CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-
-# ------------------------------------------------------------------ time
-#: Control period in integer nanoseconds: sim time advances by exactly this per control step, and an
-#: rclpy timer of period ``RATES.control_dt_s`` ticks at exactly these instants.
-CONTROL_PERIOD_NS = int(C.RATES.control_dt_s * 1e9)
-PHYSICS_PERIOD_NS = CONTROL_PERIOD_NS // C.RATES.substeps
 
 
 # ------------------------------------------------------------------ QoS events

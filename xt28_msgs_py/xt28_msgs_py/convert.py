@@ -24,7 +24,7 @@ Messages:
   ``base_footprint``: row i is x = 7.25 - 0.5 i m ahead, column j is
   y = 4.75 - 0.5 j m to the left (front row and left column first); values are
   terrain heights [m] relative to the terrain under ``base_link``
-  (:mod:`xt28_sim.sensors` holds the geometry);
+  (:mod:`xt28_sim.sensors` samples it);
 * target, ``geometry_msgs/PoseStamped`` in ``map``: x, y [m], heading as a yaw quaternion;
 * command, ``sensor_msgs/JointState`` on the 14 joints: position = the
   actor's action in [-1, 1] (:mod:`xt28_sim.env`'s action order and scaling),
@@ -46,10 +46,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu, JointState
 
 from xt28_msgs_py import conventions as K
+from xt28_msgs_py import layout as C
 from xt28_msgs_py.errors import CommandError, MessageError, require
-from xt28_sim import constants as C
-from xt28_sim.episode import Pose2D
-from xt28_sim.sensors import HEIGHTMAP_SHAPE
+from xt28_msgs_py.layout import HEIGHTMAP_SHAPE, Pose2D
 
 ELEVATION_ENCODING = "32FC1"
 _ZEROS14 = np.zeros(C.N_ACTIONS)

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from xt28_msgs_py.errors import ParameterError
-from xt28_sim.fields import param  # noqa: F401  (re-exported: the field of every node config)
+from xt28_msgs_py.layout import param  # noqa: F401  (re-exported: the field of every node config)
 
 T = TypeVar("T")
 

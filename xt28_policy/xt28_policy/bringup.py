@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
+from xt28_sim import constants as C
 from xt28_waypoints.route import Xt28WaypointsError, load_route, routes_dir
 
 DEFAULT_ROUTE = "forest_route.yaml"
@@ -55,7 +56,7 @@ class BringupConfig:
     mode: str = "lockstep"
     max_sim_s: float = 900.0
     seed: int = 0
-    friction: float = 0.7
+    friction: float = C.DEFAULT_FRICTION
     load_kg: float = 0.0
     lesson: int = 4  # with terrain "": the lesson's procedural terrain
 
@@ -110,7 +111,7 @@ def run_in_process(cfg: BringupConfig, progress=print) -> dict:
             values = progress_values(msg)
             if values.get("event") and values["event"] not in status["events"]:
                 status["events"].append(values["event"])
-                progress(f"xt28-bringup: waypoint {values['event']} at t={sim.core.steps / 12.0:.1f} s "
+                progress(f"xt28-bringup: waypoint {values['event']} at t={sim.core.steps * C.RATES.control_dt_s:.1f} s "
                          f"({values.get('reached', '?')} reached, {values.get('missed', '?')} missed)")
             status["complete"] = values.get("complete") == "true"
 
@@ -118,7 +119,7 @@ def run_in_process(cfg: BringupConfig, progress=print) -> dict:
         for node in nodes:
             executor.add_node(node)
         wall = time.perf_counter()
-        max_steps = int(cfg.max_sim_s * 12.0)
+        max_steps = int(round(cfg.max_sim_s * C.RATES.control_hz))
         try:
             while not status["complete"] and sim.core.steps < max_steps:
                 executor.spin_once(timeout_sec=0.05)
@@ -216,8 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"xt28-bringup: error: {exc}", file=sys.stderr)
         return 2
     print(f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
-          f"after {result.get('steps', 0) / 12.0:.1f} s simulated, {result['wall_s']:.1f} s wall")
-    from xt28_msgs_py import report
+          f"after {result.get('steps', 0) * C.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall")
+    from xt28_policy import recording_report as report
 
     return report.main([str(cfg.out), "--terrain", cfg.terrain, "--route", str(cfg.route)])
 

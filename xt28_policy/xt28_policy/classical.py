@@ -36,8 +36,8 @@ from xt28_sim import constants as C
 from xt28_sim import observation as O
 from xt28_sim import sensors
 
-_LEFT = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
-_FRONT = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
+_LEFT = np.array(C.WHEEL_LEFT_SIGN)
+_FRONT = np.array(C.WHEEL_FRONT_SIGN)
 #: distance between the articulation joints' pivot and the axles [m]: the pursuit's wheelbase
 _HALF_BASE_M = C.AXLE_X_M["front"] - C.ARTICULATION_X_M["articulation_front"]
 #: the tightest curvature two equal articulation angles at their limit give [1/m]

@@ -16,14 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from xt28_msgs_py.layout import CONTROL_PERIOD_NS, param
 from xt28_policy.actor import Actor, load_actor
 from xt28_policy.errors import Xt28PolicyError, require
 from xt28_sim import constants as C
 from xt28_sim import suspension as S
-from xt28_sim.fields import param
 from xt28_sim.observation import OBS_SIZE
-
-CONTROL_PERIOD_NS = int(C.RATES.control_dt_s * 1e9)
 
 
 class PolicyNodeError(Xt28PolicyError, ValueError):

@@ -4,7 +4,7 @@ Subscribes to the simulator's streams (joint states, IMU, odometry, wheel
 contact, elevation grid; best effort) and the current target (reliable,
 transient local); a 12 Hz timer on sim time (``use_sim_time`` is true unless
 overridden) assembles the 634-value observation with
-:func:`xt28_msgs_py.observation.assemble_from_messages` and publishes the
+:func:`xt28_policy.ros_observation.assemble_from_messages` and publishes the
 command on ``cmd``, stamped with the stamp of the state it answers.
 
 With ``sync_inputs`` (default) a tick at sim time t acts as soon as every
@@ -27,11 +27,11 @@ from sensor_msgs.msg import Image, Imu, JointState
 from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
 from xt28_msgs_py.errors import Xt28MsgsError
-from xt28_msgs_py.observation import ObservationInputs, assemble_from_messages
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
 from xt28_policy.actor import Actor
 from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore, PolicyNodeError
+from xt28_policy.ros_observation import ObservationInputs, assemble_from_messages
 from xt28_sim import constants as C
 from xt28_sim.errors import Xt28SimError
 

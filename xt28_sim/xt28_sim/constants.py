@@ -11,61 +11,35 @@ Coordinates: the *layout frame* has its origin at the centre of the middle
 frame at the height of the suspension-arm hinges, x forward, y left, z up
 (REP-103).  The simulator's base link is the front frame, whose link frame is
 the *reference frame* of the paper: 30 cm behind the cabin [P III-A, Fig. 1].
-Joint and link names and their order are defined here only; every other module
-(and the ROS side, through xt28_msgs_py) reads them from here.
+The rates and the joint names and their order are defined in
+:mod:`xt28_msgs_py.layout`, the ground floor every package agrees on, and
+re-exported here with the rest of the vehicle's numbers.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from xt28_msgs_py.layout import (  # noqa: F401 - re-exported: the vehicle's names, orders and rates
+    ACTION_ARTICULATION,
+    ACTION_SUSPENSION,
+    ACTION_WHEELS,
+    ACTUATED_JOINTS,
+    ARTICULATION_JOINTS,
+    FRAMES,
+    N_ACTIONS,
+    N_WHEELS,
+    RATES,
+    SUSPENSION_JOINTS,
+    WHEEL_JOINTS,
+    WHEEL_POSITIONS,
+    Rates,
+)
 
 GRAVITY_MPS2 = 9.81
 
-# --------------------------------------------------------------------------
-# Rates [P IV, S 2]: physics at 60 Hz, controller at 12 Hz.
-# --------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Rates:
-    """Physics and control rates; the env, the sim node and the policy node read these."""
-
-    physics_hz: float = 60.0  # [P IV] simulation rate
-    control_hz: float = 12.0  # [P IV] f_control
-
-    @property
-    def physics_dt_s(self) -> float:
-        return 1.0 / self.physics_hz
-
-    @property
-    def control_dt_s(self) -> float:
-        return 1.0 / self.control_hz
-
-    @property
-    def substeps(self) -> int:
-        """Physics steps per control step (5)."""
-        return int(round(self.physics_hz / self.control_hz))
-
-
-RATES = Rates()
-
-# --------------------------------------------------------------------------
-# Names and order.  The action vector, the joint-state message and the
-# observation all use these orders.
-# --------------------------------------------------------------------------
-WHEEL_POSITIONS = ("front_left", "front_right", "middle_left", "middle_right", "rear_left", "rear_right")
-FRAMES = ("front", "middle", "rear")
-ARTICULATION_JOINTS = ("articulation_front", "articulation_rear")
-SUSPENSION_JOINTS = tuple(f"suspension_{w}" for w in WHEEL_POSITIONS)
-WHEEL_JOINTS = tuple(f"wheel_{w}" for w in WHEEL_POSITIONS)
-ACTUATED_JOINTS = ARTICULATION_JOINTS + SUSPENSION_JOINTS + WHEEL_JOINTS  # 14, action order
-N_WHEELS = len(WHEEL_POSITIONS)
-N_ACTIONS = len(ACTUATED_JOINTS)
-#: Slices of the 14-vector action (and of JointState order).
-ACTION_ARTICULATION = slice(0, 2)
-ACTION_SUSPENSION = slice(2, 8)
-ACTION_WHEELS = slice(8, 14)
+# Rates [P IV, S 2] (physics 60 Hz, control 12 Hz) and the names and orders of the action vector, the
+# joint-state message and the observation: from xt28_msgs_py.layout (imported above).
 
 # --------------------------------------------------------------------------
 # Masses [P III-A: 16 800 kg in all; the split is [E], from the Xt28's layout:
@@ -182,6 +156,10 @@ ARM_HINGE_M = {
     for w in WHEEL_POSITIONS
 }
 WHEEL_FRAME = {w: w.split("_")[0] for w in WHEEL_POSITIONS}  # which frame carries each arm
+#: Per wheel (WHEEL_POSITIONS order): +1 on the left side, -1 on the right (what a roll lifts or lowers).
+WHEEL_LEFT_SIGN = tuple(1.0 if w.endswith("left") else -1.0 for w in WHEEL_POSITIONS)
+#: Per wheel: +1 on the front frame, 0 on the middle, -1 on the rear (what a pitch lifts or lowers).
+WHEEL_FRONT_SIGN = tuple({"front": 1.0, "middle": 0.0, "rear": -1.0}[WHEEL_FRAME[w]] for w in WHEEL_POSITIONS)
 
 # --------------------------------------------------------------------------
 # Motors [P III-A, S 2].

@@ -26,14 +26,13 @@ the 0.1 m grid could show.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from xt28_sim.errors import TerrainError, require
+from xt28_sim.files import write_atomically
 from xt28_sim.terrain import Terrain
 
 DEM_FORMAT = "xt28-dem"
@@ -77,16 +76,7 @@ def save_dem(path: str | Path, dem: Dem) -> Path:
     }
     if dem.far_mask is not None:
         payload["far_mask"] = np.asarray(dem.far_mask, dtype=bool)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **payload)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomically(path, lambda f: np.savez_compressed(f, **payload))
 
 
 def load_dem(path: str | Path) -> Dem:

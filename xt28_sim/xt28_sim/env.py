@@ -310,7 +310,7 @@ class Xt28Env(gym.Env):
             v.step()
         # the simple suspension controller: level roll about a random ride height and attitude
         offset = self._warmup_offsets(rng)
-        left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
+        left = np.array(C.WHEEL_LEFT_SIGN)
         for _ in range(int(SUSPENSION_WARMUP_S * C.RATES.control_hz)):
             _, R, _, _ = v.base_frame()
             roll, _, _ = sensors.roll_pitch_yaw(R)
@@ -331,8 +331,7 @@ class Xt28Env(gym.Env):
         (offsets linear in the wheel's position), which the chassis follows without unloading a wheel;
         independent offsets of +-10 % per wheel (up to 12 cm at the wheel) lifted wheels off level ground.
         Pitch is not levelled: on an 18 deg slope that pitched the chassis' nose into the ground."""
-        front = np.array([{"front": 1.0, "middle": 0.0, "rear": -1.0}[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
-        left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
+        front, left = np.array(C.WHEEL_FRONT_SIGN), np.array(C.WHEEL_LEFT_SIGN)
         ride, pitch, roll = rng.uniform(0.0, 0.2), rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03)
         each = rng.uniform(-0.02, 0.02, C.N_WHEELS)
         return (ride + pitch * front + roll * left + each) * S.PISTON_STROKE_M

@@ -3,29 +3,16 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from xt28_msgs_py.layout import Pose2D  # noqa: F401 - re-exported
 from xt28_sim import constants as C
 from xt28_sim.reward import TARGET_DISTANCE_M
 from xt28_sim.sensors import wrap_angle
 
 TARGET_DISTANCE_DEFAULT_M = 20.0  # r_0
 START_BOX_M = 1.0  # x0, y0 in [-1, 1] m around the terrain centre
-
-
-@dataclass(frozen=True)
-class Pose2D:
-    """A horizontal pose: x, y [m] and heading [rad] in the world (map) frame."""
-
-    x: float
-    y: float
-    heading: float
-
-    @property
-    def xy(self) -> np.ndarray:
-        return np.array([self.x, self.y])
 
 
 # Episode-end reasons (info["reason"]); success is TARGET_REACHED.

@@ -34,11 +34,12 @@ import numpy as np
 
 from xt28_sim import constants as C
 from xt28_sim import suspension as S
+from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
 from xt28_sim.errors import Xt28SimError
 from xt28_sim.sensors import HEIGHTMAP_CELLS, HEIGHTMAP_SHAPE, scale_heightmap
 
 LAYOUT_VERSION = 1
-TARGET_DISTANCE_SCALE_M = 20.0  # r_0
+TARGET_DISTANCE_SCALE_M = TARGET_DISTANCE_DEFAULT_M  # r_0
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from xt28_msgs_py.layout import HEIGHTMAP_SHAPE  # noqa: F401 - re-exported (the elevation message's shape)
 from xt28_sim import constants as C
 
 SLIP_SPEED_GUARD_MPS = 0.1  # v_eps
@@ -38,7 +39,6 @@ _COS2_SIDEWALL = float(np.cos(C.SIDEWALL_ANGLE_RAD) ** 2)
 Z_UP = np.array([0.0, 0.0, 1.0])
 
 # Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells.
-HEIGHTMAP_SHAPE = (30, 20)
 HEIGHTMAP_CELLS = HEIGHTMAP_SHAPE[0] * HEIGHTMAP_SHAPE[1]
 HEIGHTMAP_CELL_M = 0.5
 HEIGHTMAP_RANGE_M = 2.5  # heights clipped to +-2.5 m (the 5 m terrain height range), then mapped to [0, 1]

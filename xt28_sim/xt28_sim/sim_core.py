@@ -26,25 +26,26 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
+from xt28_msgs_py.layout import (  # noqa: F401 - the command outcomes are re-exported
+    ACCEPTED,
+    CLAMPED,
+    CONTROL_PERIOD_NS,
+    PHYSICS_PERIOD_NS,
+    REJECT_LENGTH,
+    REJECT_NAMES,
+    REJECT_NONFINITE,
+    REJECT_STALE,
+    param,
+)
 from xt28_sim import constants as C
 from xt28_sim import suspension as S
 from xt28_sim.env import Xt28Env
 from xt28_sim.episode import Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
-from xt28_sim.fields import param
 from xt28_sim.lessons import LESSONS
 from xt28_sim.terrain import Terrain
 
-CONTROL_PERIOD_NS = int(C.RATES.control_dt_s * 1e9)  # what an rclpy timer of period 1/12 s ticks at
-PHYSICS_PERIOD_NS = CONTROL_PERIOD_NS // C.RATES.substeps
 MODES = ("lockstep", "realtime")
-# command outcomes
-ACCEPTED = "accepted"
-CLAMPED = "clamped"
-REJECT_LENGTH = "wrong_length"
-REJECT_NONFINITE = "non_finite"
-REJECT_NAMES = "wrong_names"
-REJECT_STALE = "stale"
 
 
 class SimCoreError(Xt28SimError):

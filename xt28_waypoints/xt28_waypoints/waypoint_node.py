@@ -26,9 +26,9 @@ from rclpy.parameter import Parameter
 
 from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
+from xt28_msgs_py.layout import param
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
-from xt28_sim.fields import param
 from xt28_waypoints.route import (
     DEFAULT_TIMEOUT_S,
     Event,

@@ -22,6 +22,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from xt28_policy.errors import Xt28PolicyError
+from xt28_sim import constants as C
 from xt28_sim import episode as E
 
 MIN_TASK_EPISODES = 10  # a task builds an env (a second or two for a 700 x 700 height field): not fewer episodes
@@ -48,7 +49,7 @@ class EnvSpec:
     """
 
     terrain: str
-    friction: float = 0.7
+    friction: float = C.DEFAULT_FRICTION
     load_kg: float = 0.0
     max_steps: int = 500
     lesson: int = 4

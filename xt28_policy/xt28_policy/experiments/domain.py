@@ -39,7 +39,7 @@ NAME = "domain"
 TITLE = "Domain sensitivity (friction × load)"
 DOMAIN_TERRAIN = "eval_bcts_4_00"
 PHI_MAX_RAD = math.pi / 3
-TRAINING_CASE = (0.7, 0.0)
+TRAINING_CASE = (C.DEFAULT_FRICTION, 0.0)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from xt28_policy.experiments.common import (
     fmt_pm,
     make_env,
 )
+from xt28_sim import constants as C
 from xt28_sim import episode as E
 from xt28_sim import reward as Rw
 from xt28_waypoints.route import load_route, routes_dir
@@ -133,7 +134,7 @@ def _figure(ctx: Context, terrain, waypoints, legs: list[Leg]) -> None:
     ax.contour(*_grid(terrain), terrain.heights[::4, ::4], levels=15, colors="k", linewidths=0.3, alpha=0.5)
     lc = None
     for leg in legs:
-        speeds = np.r_[0.0, np.linalg.norm(np.diff(leg.xy, axis=0), axis=1) * 12.0]
+        speeds = np.r_[0.0, np.linalg.norm(np.diff(leg.xy, axis=0), axis=1) * C.RATES.control_hz]
         lc = F.coloured_path(ax, leg.xy, speeds, "plasma", 0.0, 1.2, lw=2.5)
     if lc is not None:
         fig.colorbar(lc, ax=ax, label="speed [m/s]", shrink=0.8)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from xt28_sim.dem import Dem
+from xt28_sim.files import write_atomically
 from xt28_sim.scan.patches import patch_stats
 
 
@@ -52,16 +51,7 @@ def write_preview(dem: Dem, path: str | Path, title: str = "", max_pixels: int =
             f"far {100 * stats['far_fraction']:.1f} %",
             fontsize=8,
         )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                fig.savefig(f, format="png", bbox_inches="tight")
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomically(path, lambda f: fig.savefig(f, format="png", bbox_inches="tight"))
     finally:
         plt.close(fig)
     return path

@@ -16,8 +16,6 @@ route, and rough) terrain is never trained on:
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +23,7 @@ import numpy as np
 
 from xt28_sim.dem import Dem, save_dem
 from xt28_sim.errors import ScanError, require
+from xt28_sim.files import write_atomically
 from xt28_sim.scan.dem_build import DemConfig, Progress, _quiet
 from xt28_sim.scan.patches import Candidate, StatMaps, candidate_dem, candidates, pack, patch_stats, pick, stat_maps
 from xt28_sim.scan.pipeline import dem_from_file
@@ -178,13 +177,4 @@ def attribution_text(scans: tuple[str, ...]) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomically(path, lambda f: f.write(text), binary=False)

@@ -1,0 +1,94 @@
+"""The ROS-free facts every package of the stack agrees on: rates, joint names and order, the height
+map's shape, the control period, command outcomes, a horizontal pose and the documented config field.
+
+This is the ground floor of the package graph (``xt28_msgs_py`` depends on no other package of the
+stack; ``xt28_sim``, ``xt28_waypoints`` and ``xt28_policy`` import these from here, ``xt28_sim.constants``
+re-exports the vehicle's names with the rest of its numbers).  No ROS import here: the simulator's core
+and the trainer use it without rclpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+# ------------------------------------------------------------------ rates [P IV]
+@dataclass(frozen=True)
+class Rates:
+    """Physics and control rates; the env, the sim node and the policy node read these."""
+
+    physics_hz: float = 60.0  # [P IV] simulation rate
+    control_hz: float = 12.0  # [P IV] f_control
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / self.physics_hz
+
+    @property
+    def control_dt_s(self) -> float:
+        return 1.0 / self.control_hz
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step (5)."""
+        return int(round(self.physics_hz / self.control_hz))
+
+
+RATES = Rates()
+#: Control period in integer nanoseconds: sim time advances by exactly this per control step, and an
+#: rclpy timer of period ``RATES.control_dt_s`` ticks at exactly these instants.
+CONTROL_PERIOD_NS = int(RATES.control_dt_s * 1e9)
+PHYSICS_PERIOD_NS = CONTROL_PERIOD_NS // RATES.substeps
+
+# ------------------------------------------------------------------ names and order
+#: The action vector, the joint-state message, the command and the observation all use these orders.
+WHEEL_POSITIONS = ("front_left", "front_right", "middle_left", "middle_right", "rear_left", "rear_right")
+FRAMES = ("front", "middle", "rear")
+ARTICULATION_JOINTS = ("articulation_front", "articulation_rear")
+SUSPENSION_JOINTS = tuple(f"suspension_{w}" for w in WHEEL_POSITIONS)
+WHEEL_JOINTS = tuple(f"wheel_{w}" for w in WHEEL_POSITIONS)
+ACTUATED_JOINTS = ARTICULATION_JOINTS + SUSPENSION_JOINTS + WHEEL_JOINTS  # 14, action order
+N_WHEELS = len(WHEEL_POSITIONS)
+N_ACTIONS = len(ACTUATED_JOINTS)
+#: Slices of the 14-vector action (and of JointState order).
+ACTION_ARTICULATION = slice(0, 2)
+ACTION_SUSPENSION = slice(2, 8)
+ACTION_WHEELS = slice(8, 14)
+
+#: The local height map: 30 x 20 cells of 0.5 m (15 m along the heading, 10 m across) [P IV-A].
+HEIGHTMAP_SHAPE = (30, 20)
+
+# ------------------------------------------------------------------ command outcomes
+ACCEPTED = "accepted"
+CLAMPED = "clamped"
+REJECT_LENGTH = "wrong_length"
+REJECT_NAMES = "wrong_names"
+REJECT_NONFINITE = "non_finite"
+REJECT_STALE = "stale"
+#: A command's ``velocity`` entry on a wheel joint at or above this asks for the wheel brakes (safe stop).
+BRAKE_REQUEST_THRESHOLD = 0.5
+
+
+# ------------------------------------------------------------------ a pose
+@dataclass(frozen=True)
+class Pose2D:
+    """A horizontal pose: x, y [m] and heading [rad] in the world (map) frame."""
+
+    x: float
+    y: float
+    heading: float
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+
+# ------------------------------------------------------------------ config fields
+def param(default: Any, doc: str) -> Any:
+    """A dataclass field with a default and a doc (``xt28_msgs_py.params.declare_config`` makes it a ROS
+    parameter whose description is the doc): the field of every node configuration of the stack."""
+    return dataclasses.field(default=default, metadata={"doc": doc})
