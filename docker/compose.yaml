@@ -2,7 +2,7 @@
 #
 #   docker compose -f docker/compose.yaml up --build      # drive the forest route, record to the volume
 #   docker compose -f docker/compose.yaml down            # SIGTERM -> SIGINT to each node: files finished
-#   docker compose -f docker/compose.yaml run --rm recorder ros2 run xt28_msgs_py xt28-report /recordings/<file>.mcap \
+#   docker compose -f docker/compose.yaml run --rm recorder ros2 run xt28_policy xt28-report /recordings/<file>.mcap \
 #       --terrain forest_route --route /opt/xt28/routes/forest_route.yaml -o /recordings/<file>.png
 #
 # Every service shares ROS_DOMAIN_ID and RMW_IMPLEMENTATION; Fast DDS uses the UDPv4-only

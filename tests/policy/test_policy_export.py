@@ -91,7 +91,7 @@ def test_missing_and_corrupt_files(small_model, tmp_path):
         load_exported(tmp_path / "nothing.pt")
     path = _export(small_model, tmp_path)
     path.write_bytes(b"not a torch file")
-    with pytest.raises(ExportError, match="do not load"):
+    with pytest.raises(ExportError, match="does not match field 'weights_sha256'"):  # checked before loading
         load_exported(path)
 
 

@@ -30,7 +30,7 @@ def test_src_holds_relative_symlinks_to_the_packages():
 
 
 @pytest.mark.parametrize(("package", "executable"), [
-    ("xt28_msgs_py", "recorder_node"), ("xt28_msgs_py", "xt28-report"), ("xt28_msgs_py", "xt28-mcap-recover"),
+    ("xt28_msgs_py", "recorder_node"), ("xt28_policy", "xt28-report"), ("xt28_msgs_py", "xt28-mcap-recover"),
     ("xt28_sim", "xt28-render"),
 ])
 def test_installed_executable_starts_from_the_install_tree(colcon_install: Path, package: str, executable: str):

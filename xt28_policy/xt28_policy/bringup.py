@@ -25,7 +25,7 @@ from pathlib import Path
 
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_sim import constants as C
-from xt28_waypoints.route import Xt28WaypointsError, load_route, routes_dir
+from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
 DEFAULT_ROUTE = "forest_route.yaml"
 DEFAULT_TERRAIN = "forest_route"
@@ -192,6 +192,19 @@ def run_processes(cfg: BringupConfig, progress=print) -> dict:
             "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()}}
 
 
+def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
+    """The route's poses must lie on the terrain the simulator will build (checked before any node starts)."""
+    from xt28_sim.lessons import get_lesson
+    from xt28_sim.sim_core import load_terrain_spec
+
+    terrain = load_terrain_spec(cfg.terrain)
+    if terrain is None:  # the lesson's procedural terrain
+        import numpy as np
+
+        terrain = get_lesson(cfg.lesson).base_terrain(np.random.default_rng(cfg.seed))
+    check_on_terrain(route, terrain.extent, where=f"terrain '{cfg.terrain or f'lesson {cfg.lesson}'}'")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
@@ -210,11 +223,15 @@ def main(argv: list[str] | None = None) -> int:
         cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=args.policy,
                             out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed)
         route = load_route(cfg.route)
+        _check_route_on_terrain(route, cfg)
+        from xt28_policy.actor import load_actor
+
+        load_actor(cfg.policy)  # a broken actor file fails here, before any node starts
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
               f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}")
         result = (run_processes if args.processes else run_in_process)(cfg)
-    except (Xt28WaypointsError, OSError, ValueError) as exc:
-        print(f"xt28-bringup: error: {exc}", file=sys.stderr)
+    except (Xt28WaypointsError, OSError, ValueError) as exc:  # (the stack's file errors are ValueErrors)
+        print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     print(f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
           f"after {result.get('steps', 0) * C.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall")

@@ -13,6 +13,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -145,8 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="folder for evaluation.json/.csv/.md")
     a = p.parse_args(argv)
     from xt28_policy.actor import load_actor
+    from xt28_policy.errors import Xt28PolicyError
+    from xt28_sim.errors import Xt28SimError
 
-    name = load_actor(a.actor).name
+    try:
+        name = load_actor(a.actor).name
+    except (Xt28PolicyError, Xt28SimError, OSError) as e:
+        print(f"xt28-evaluate: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
     results = []
     for lesson in a.lessons:
         results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers))

@@ -11,11 +11,18 @@ are unpickled), and ``<name>.json`` beside it::
 
 Actions are the Gaussian's mean, clipped to [-1, 1]; the env maps them to the
 joints (articulation x 30 deg, pistons over their stroke, wheel torques x 20 kN m).
+
+Loading checks everything a file from elsewhere could get wrong, each failure one
+:class:`ExportError` naming the file and the field: sizes (metadata at most 1 MiB
+of UTF-8 JSON nested at most 16 levels, weights at most 256 MiB), the network
+description's types and ranges, the weights' SHA-256 against ``weights_sha256``,
+that they fit the network, and that every weight is finite.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 from pathlib import Path
@@ -30,6 +37,9 @@ from xt28_sim.observation import LAYOUT_VERSION, N_PROPRIOCEPTIVE, OBS_SIZE
 
 FORMAT = "xt28-actor"
 FORMAT_VERSION = 1
+MAX_METADATA_BYTES = 1 << 20
+MAX_WEIGHTS_BYTES = 256 << 20
+MAX_JSON_DEPTH = 16
 _PREFIXES = ("features_extractor.net.", "mlp_extractor.", "action_net.", "value_net.")
 NETWORK_KEYS = ("cnn_channels", "cnn_kernel", "cnn_features", "pi_layers", "vf_layers", "head_activation")
 
@@ -118,15 +128,12 @@ def load_exported(path: Path | str) -> ExportedActor:
     """
     path = Path(path)
     meta_path, weights_path = path.with_suffix(".json"), path.with_suffix(".pt")
-    for p in (meta_path, weights_path):
+    for p, limit in ((meta_path, MAX_METADATA_BYTES), (weights_path, MAX_WEIGHTS_BYTES)):
         require(p.is_file(), ExportError,
                 f"exported actor file '{p}' not found; expected <name>.pt with <name>.json beside it")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        raise ExportError(f"exported actor metadata '{meta_path}' is not valid JSON: {e}") from e
-    require(isinstance(meta, dict) and meta.get("format") == FORMAT, ExportError,
-            f"'{meta_path}' is not an exported Xt28 actor: expected \"format\": \"{FORMAT}\"")
+        size = p.stat().st_size
+        require(0 < size <= limit, ExportError, f"exported actor file '{p}' has {size} bytes, expected 1..{limit}")
+    meta = _read_metadata(meta_path)
     found = meta.get("layout_version")
     require(found == LAYOUT_VERSION, LayoutVersionError,
             f"exported actor '{meta_path}' was trained on observation layout version {found!r}, "
@@ -134,14 +141,78 @@ def load_exported(path: Path | str) -> ExportedActor:
     require(meta.get("obs_size") == OBS_SIZE and meta.get("action_size") == C.N_ACTIONS, ExportError,
             f"'{meta_path}': obs/action size {meta.get('obs_size')}/{meta.get('action_size')}, "
             f"expected {OBS_SIZE}/{C.N_ACTIONS}")
-    net = meta.get("network", {})
-    missing = [k for k in NETWORK_KEYS if k not in net]
-    require(not missing, ExportError, f"'{meta_path}': network description lacks {missing}")
+    net = _network(meta_path, meta.get("network"))
+    raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
+    digest = hashlib.sha256(raw).hexdigest()
+    require(meta.get("weights_sha256") == digest, ExportError,
+            f"'{weights_path}': SHA-256 {digest[:16]}... does not match field 'weights_sha256' of '{meta_path}' "
+            f"({str(meta.get('weights_sha256'))[:16]}...): the weights were changed, truncated or belong to "
+            f"another export")
     module = ActorCritic(C.N_ACTIONS, tuple(net["cnn_channels"]), net["cnn_kernel"], net["cnn_features"],
                          tuple(net["pi_layers"]), tuple(net["vf_layers"]), net["head_activation"])
     try:
-        state = torch.load(weights_path, map_location="cpu", weights_only=True)
+        state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
         module.load_state_dict(state)
     except Exception as e:  # torch raises RuntimeError / UnpicklingError / EOFError for bad files
-        raise ExportError(f"weights '{weights_path}' do not load into the network of '{meta_path}': {e}") from e
+        raise ExportError(f"weights '{weights_path}' do not load into the network of '{meta_path}': "
+                          f"{str(e).splitlines()[0][:300] if str(e) else type(e).__name__}") from None
+    bad = [k for k, v in module.state_dict().items() if not torch.isfinite(v).all()]
+    require(not bad, ExportError, f"weights '{weights_path}': tensor '{bad[0] if bad else ''}' holds NaN or inf "
+                                  f"({len(bad)} tensors non-finite)")
     return ExportedActor(module, meta, weights_path)
+
+
+def _read_metadata(meta_path: Path) -> dict:
+    """The metadata JSON object of an export (UTF-8, at most MAX_JSON_DEPTH levels)."""
+    raw = meta_path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ExportError(f"exported actor metadata '{meta_path}' is not UTF-8 text (byte {e.start})") from None
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:  # nesting depth before parsing: json's recursion would fail at ~1000 levels with a traceback
+        if in_string:
+            escaped, in_string = (False, True) if escaped else (ch == "\\", ch != '"')
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    require(deepest <= MAX_JSON_DEPTH, ExportError,
+            f"exported actor metadata '{meta_path}' is nested {deepest} levels deep, at most {MAX_JSON_DEPTH}")
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ExportError(f"exported actor metadata '{meta_path}' is not valid JSON: {e}") from None
+    require(isinstance(meta, dict) and meta.get("format") == FORMAT, ExportError,
+            f"'{meta_path}' is not an exported Xt28 actor: expected \"format\": \"{FORMAT}\"")
+    return meta
+
+
+def _network(meta_path: Path, net) -> dict:
+    """The metadata's network description, each field checked (type and range) before a network is built."""
+    require(isinstance(net, dict), ExportError, f"'{meta_path}': field 'network' must be an object, got {net!r:.80}")
+    missing = [k for k in NETWORK_KEYS if k not in net]
+    require(not missing, ExportError, f"'{meta_path}': network description lacks {missing}")
+
+    def positive_ints(key: str, n: tuple[int, int]) -> None:
+        v = net[key]
+        ok = isinstance(v, list) and n[0] <= len(v) <= n[1] and all(
+            isinstance(x, int) and not isinstance(x, bool) and 0 < x <= 4096 for x in v)
+        require(ok, ExportError, f"'{meta_path}': field 'network.{key}' must be a list of {n[0]}-{n[1]} ints in "
+                                 f"1..4096, got {v!r:.80}")
+
+    positive_ints("cnn_channels", (2, 2))
+    positive_ints("pi_layers", (1, 8))
+    positive_ints("vf_layers", (1, 8))
+    for key, top in (("cnn_kernel", 9), ("cnn_features", 4096)):
+        v = net[key]
+        require(isinstance(v, int) and not isinstance(v, bool) and 0 < v <= top, ExportError,
+                f"'{meta_path}': field 'network.{key}' must be an int in 1..{top}, got {v!r:.80}")
+    act = net["head_activation"]
+    require(act in ("tanh", "relu"), ExportError,
+            f"'{meta_path}': field 'network.head_activation' must be 'tanh' or 'relu', got {act!r:.80}")
+    return net

@@ -30,7 +30,8 @@ from xt28_msgs_py.errors import Xt28MsgsError
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
 from xt28_policy.actor import Actor
-from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore, PolicyNodeError
+from xt28_policy.errors import Xt28PolicyError
+from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore
 from xt28_policy.ros_observation import ObservationInputs, assemble_from_messages
 from xt28_sim import constants as C
 from xt28_sim.errors import Xt28SimError
@@ -154,7 +155,7 @@ class PolicyNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """``ros2 run xt28_policy policy_node [--ros-args -p actor:=shipped|classical|FILE.pt]``."""
-    run_node(PolicyNode, args=args, prog="policy_node", fatal=(PolicyNodeError, Xt28SimError))
+    run_node(PolicyNode, args=args, prog="policy_node", fatal=(Xt28PolicyError, Xt28SimError))
 
 
 if __name__ == "__main__":

@@ -79,37 +79,70 @@ def save_dem(path: str | Path, dem: Dem) -> Path:
     return write_atomically(path, lambda f: np.savez_compressed(f, **payload))
 
 
+#: a DEM file larger than this is refused before it is read [bytes] (a 1 km x 1 km DEM at 0.1 m is ~100 MB)
+MAX_DEM_BYTES = 1 << 30
+
+
 def load_dem(path: str | Path) -> Dem:
-    """Read a DEM file written by :func:`save_dem`, with a clear error for anything else."""
+    """Read a DEM file written by :func:`save_dem`; anything else is one :class:`TerrainError` naming the file
+    and the field (a missing or mistyped field, a damaged archive, heights or a georeference out of range)."""
     path = Path(path)
     require(path.is_file(), TerrainError, f"DEM file '{path}' does not exist")
+    size = path.stat().st_size
+    require(size <= MAX_DEM_BYTES, TerrainError, f"DEM file '{path}' has {size} bytes, at most {MAX_DEM_BYTES}")
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as exc:  # zipfile/ValueError/OSError for non-npz input
-        raise TerrainError(f"DEM file '{path}' is not a readable .npz DEM: {exc}") from exc
+        raise TerrainError(f"DEM file '{path}' is not a readable .npz DEM: {_one_line(exc)}") from None
     with data:
-        require(
-            "format" in data and str(data["format"]) == DEM_FORMAT,
-            TerrainError,
-            f"DEM file '{path}' lacks format='{DEM_FORMAT}'; expected a file written by xt28-dem",
-        )
-        version = int(data["version"])
-        require(
-            version == DEM_VERSION,
-            TerrainError,
-            f"DEM file '{path}' has version {version}; this reader understands version {DEM_VERSION}",
-        )
-        heights = data["heights_mm"].astype(np.float64) / 1000.0 + float(data["z0_m"])
-        far_mask = data["far_mask"] if "far_mask" in data else None
+        def field(key: str, kind: str | None = None, shape: tuple | None = None, required: bool = True):
+            if key not in data:
+                require(not required, TerrainError, f"DEM file '{path}': field '{key}' is missing")
+                return None
+            try:
+                value = data[key]
+            except Exception as exc:  # a damaged member: bad CRC, truncated, not an array
+                raise TerrainError(f"DEM file '{path}': field '{key}' cannot be read: {_one_line(exc)}") from None
+            require(kind is None or value.dtype.kind in kind, TerrainError,
+                    f"DEM file '{path}': field '{key}' has type {value.dtype}, expected kind {kind!r}")
+            require(shape is None or value.shape == shape or (shape == (None, None) and value.ndim == 2),
+                    TerrainError, f"DEM file '{path}': field '{key}' has shape {value.shape}, expected {shape}")
+            return value
+
+        require("format" in data and str(field("format", "U")) == DEM_FORMAT, TerrainError,
+                f"DEM file '{path}' lacks format='{DEM_FORMAT}'; expected a file written by xt28-dem")
+        version = int(field("version", "iu", ()))
+        require(version == DEM_VERSION, TerrainError,
+                f"DEM file '{path}' has version {version}; this reader understands version {DEM_VERSION}")
+        z0 = float(field("z0_m", "fiu", ()))
+        resolution = float(field("resolution_m", "fiu", ()))
+        origin = tuple(float(v) for v in field("origin_xy", "fiu", (2,)))
+        for key, v in (("z0_m", z0), ("resolution_m", resolution), ("origin_xy", origin[0]), ("origin_xy", origin[1])):
+            require(np.isfinite(v), TerrainError, f"DEM file '{path}': field '{key}' is not finite ({v})")
+        require(0.0 < resolution <= 100.0, TerrainError,
+                f"DEM file '{path}': field 'resolution_m' = {resolution} m, expected a grid spacing in (0, 100] m")
+        heights_mm = field("heights_mm", "iu", (None, None))
+        require(min(heights_mm.shape) >= 2, TerrainError,
+                f"DEM file '{path}': field 'heights_mm' has shape {heights_mm.shape}, expected at least 2 x 2 nodes")
+        far_mask = field("far_mask", "b", heights_mm.shape, required=False)
+        try:
+            stats = json.loads(str(field("stats_json", "U", ())))
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise TerrainError(f"DEM file '{path}': field 'stats_json' is not valid JSON: {_one_line(exc)}") from None
+        require(isinstance(stats, dict), TerrainError, f"DEM file '{path}': field 'stats_json' must be a JSON object")
         return Dem(
-            heights=heights,
-            resolution_m=float(data["resolution_m"]),
-            origin_xy=tuple(float(v) for v in data["origin_xy"]),
-            crs=str(data["crs"]),
-            source=str(data["source"]),
-            stats=json.loads(str(data["stats_json"])),
+            heights=heights_mm.astype(np.float64) / 1000.0 + z0,
+            resolution_m=resolution,
+            origin_xy=origin,
+            crs=str(field("crs", "U", ())),
+            source=str(field("source", "U", ())),
+            stats=stats,
             far_mask=far_mask,
         )
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:300] or type(exc).__name__
 
 
 def load_terrain(path: str | Path, name: str | None = None) -> Terrain:

@@ -284,7 +284,7 @@ class SimCore:
             before = 0
         if before > 0 and not self.watchdog_active:
             if v.braked != self._brake_request:
-                v.set_brake(self._brake_request)
+                v.set_brake(self._brake_request, park=True)
             v.set_action(self._held)
             v.step(min(before, substeps))
         if before < substeps:
@@ -294,8 +294,8 @@ class SimCore:
                 self.watchdog_tripped_ns = self.time_ns + before * PHYSICS_PERIOD_NS
                 self._held = self._hold_action()
                 event = "watchdog_tripped"
-            if not v.braked:
-                v.set_brake(True)
+            if not v.parked:
+                v.set_brake(True, park=True)
             v.set_action(self._held)
             v.step(substeps - before)
         self.env.measure()

@@ -201,6 +201,8 @@ class Vehicle:
         self._wheel_torque = np.zeros(C.N_WHEELS)
         self.applied_wheel_torque = np.zeros(C.N_WHEELS)
         self.braked = False
+        #: with the parking brake on: the wheel angles it holds [rad] (None: off)
+        self._parked_at: list[float] | None = None
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
@@ -395,14 +397,36 @@ class Vehicle:
         self._piston_target = np.clip(piston_m, S.PISTON_MIN_M, S.PISTON_MAX_M)
         self._wheel_torque = np.clip(wheel_torque_nm, -C.WHEEL_TORQUE_LIMIT_NM, C.WHEEL_TORQUE_LIMIT_NM)
 
-    def set_brake(self, on: bool) -> None:
-        """Brake the wheels (velocity motors holding zero speed) or release them to torque control."""
+    def set_brake(self, on: bool, park: bool = False) -> None:
+        """Brake the wheels, or release them to torque control.
+
+        ``park=False``: velocity motors holding zero wheel speed with the motors' full torque (a start's
+        settling: the wheels may still slide into place as the warm-up moves the arms).  ``park=True``, the
+        parking brake of a safe stop: the wheels held at the angles where it came on (position motors, full
+        torque) and the tyre contacts anchored (PyBullet friction anchors), so that a stopped vehicle stays
+        put.  Measured with the loaded Xt28 (``tests/sim/test_sim_brake.py``): the velocity-motor brake let it
+        creep 19 cm in 10 s nose-up on 18 deg (wheels turning 0.025 rad/s at 9 kN m, below the 20 kN m limit:
+        the motor's velocity constraint yields), holding the wheel angles stopped that but the tyres slid
+        2.5 cm in 10 s across the slope; with both it moves < 3 mm in 10 s on flat ground and on 18 deg in
+        every direction.
+        """
         if self.braked and not on:
             p.setJointMotorControlArray(
                 self.body, self.wheel_links, p.VELOCITY_CONTROL, forces=[0.0] * C.N_WHEELS, physicsClientId=self.cid
             )
+        parked = on and park
+        if parked != (self._parked_at is not None):
+            for link in self.wheel_links:
+                p.changeDynamics(self.body, link, frictionAnchor=int(parked), physicsClientId=self.cid)
+            self._parked_at = ([s[0] for s in p.getJointStates(self.body, self.wheel_links, physicsClientId=self.cid)]
+                               if parked else None)
         self.braked = on
         self._apply_joint_controllers()
+
+    @property
+    def parked(self) -> bool:
+        """The parking brake is on (:meth:`set_brake` with ``park=True``)."""
+        return self._parked_at is not None
 
     # ------------------------------------------------------------------ step
     def read_joints(self) -> None:
@@ -434,7 +458,13 @@ class Vehicle:
             self.body, self.joints[:2], p.VELOCITY_CONTROL, targetVelocities=speeds,
             forces=[C.ARTICULATION_TORQUE_LIMIT_NM] * 2, physicsClientId=self.cid,
         )
-        if self.braked:  # hold the wheels with the motors' full torque
+        if self._parked_at is not None:  # hold the wheels' angles with the motors' full torque
+            p.setJointMotorControlArray(
+                self.body, self.wheel_links, p.POSITION_CONTROL, targetPositions=self._parked_at,
+                targetVelocities=[0.0] * C.N_WHEELS, forces=[C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS,
+                positionGains=[1.0] * C.N_WHEELS, velocityGains=[1.0] * C.N_WHEELS, physicsClientId=self.cid,
+            )
+        elif self.braked:  # hold the wheels' speed at zero with the motors' full torque
             p.setJointMotorControlArray(
                 self.body, self.wheel_links, p.VELOCITY_CONTROL, targetVelocities=[0.0] * C.N_WHEELS,
                 forces=[C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS, physicsClientId=self.cid,

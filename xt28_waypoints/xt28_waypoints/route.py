@@ -19,6 +19,13 @@ are required; ``tolerance_m`` (default 0.3 m) and ``tolerance_deg`` (default
 9 deg) are the arrival tolerances, the paper's success criterion.  A malformed
 file raises :class:`RouteFileError` naming the file, the line and the field.
 
+Limits (a route file may come from anywhere): at most :data:`MAX_ROUTE_BYTES`
+(1 MiB) of UTF-8 text, :data:`MAX_WAYPOINTS` waypoints, YAML nested at most
+:data:`MAX_DEPTH` levels and without anchors or aliases (``&``/``*``: an alias
+"bomb" of a few hundred bytes expands to gigabytes), coordinates within
+:data:`MAX_COORDINATE_M` of the origin (the bring-up also checks them against
+its terrain).  The file is read and parsed once.
+
 Sequencing (:class:`RouteTracker`): the current waypoint is *reached* when the
 vehicle is within its distance and heading tolerances; it is *missed* when
 the vehicle has passed it (beyond the line through it across its heading, by
@@ -50,6 +57,11 @@ MISSED = "missed"
 TIMED_OUT = "timed_out"
 #: default time a waypoint may stay current: the route experiment's truncation of a leg, 400 control steps
 DEFAULT_TIMEOUT_S = 400 / 12.0
+#: limits of a route file (module docstring)
+MAX_ROUTE_BYTES = 1 << 20
+MAX_WAYPOINTS = 10_000
+MAX_DEPTH = 8
+MAX_COORDINATE_M = 1.0e5
 
 
 class Xt28WaypointsError(Exception):
@@ -107,21 +119,58 @@ def _waypoint(where: str, entry: dict) -> Waypoint:
         if key not in entry or entry[key] is None:
             raise RouteFileError(f"{where}: field '{key}' is missing")
     x, y, h = (_number(where, k, entry[k]) for k in REQUIRED)
+    for key, v in (("x", x), ("y", y)):
+        if abs(v) > MAX_COORDINATE_M:
+            raise RouteFileError(f"{where}: field '{key}' = {v:g} m is beyond {MAX_COORDINATE_M:g} m of the origin")
+    if abs(h) > 1e4:
+        raise RouteFileError(f"{where}: field 'heading_deg' = {h:g} is not an angle in degrees (|h| <= 10000)")
     tol_m = _number(where, "tolerance_m", entry.get("tolerance_m", DEFAULT_TOLERANCE_M), positive=True)
     tol_deg = _number(where, "tolerance_deg", entry.get("tolerance_deg", DEFAULT_TOLERANCE_DEG), positive=True)
     return Waypoint(x, y, math.radians(h), tol_m, math.radians(tol_deg))
 
 
+def _check_nodes(path: Path, root: yaml.Node) -> None:
+    """No anchors or aliases, at most MAX_DEPTH levels (walked without recursion)."""
+    seen: set[int] = set()
+    stack = [(root, 1)]
+    while stack:
+        node, depth = stack.pop()
+        line = node.start_mark.line + 1
+        if id(node) in seen:
+            raise RouteFileError(f"{path}: line {line}: YAML anchors and aliases (&, *) are not allowed in a route")
+        seen.add(id(node))
+        if depth > MAX_DEPTH:
+            raise RouteFileError(f"{path}: line {line}: nested deeper than {MAX_DEPTH} levels; a route is a mapping "
+                                 f"with a list of waypoint mappings")
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend((child, depth + 1) for child in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            stack.extend((child, depth + 1) for pair in node.value for child in pair)
+
+
 def _load_yaml(path: Path, text: str) -> Route:
+    loader = yaml.SafeLoader(text)
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = f"line {mark.line + 1}" if mark is not None else "?"
-        raise RouteFileError(f"{path}:{line}: not valid YAML/JSON: {getattr(e, 'problem', e)}") from e
-    if not isinstance(root, yaml.MappingNode):
-        raise RouteFileError(f"{path}: line 1: the file must be a mapping with a 'waypoints' list")
-    data = yaml.safe_load(text)
+        try:
+            root = loader.get_single_node()
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            line = f"line {mark.line + 1}" if mark is not None else "?"
+            raise RouteFileError(f"{path}:{line}: not valid YAML/JSON: {getattr(e, 'problem', e)}") from None
+        except RecursionError:
+            raise RouteFileError(f"{path}: nested deeper than {MAX_DEPTH} levels; a route is a mapping with a list "
+                                 f"of waypoint mappings") from None
+        if not isinstance(root, yaml.MappingNode):
+            raise RouteFileError(f"{path}: line 1: the file must be a mapping with a 'waypoints' list")
+        _check_nodes(path, root)
+        try:
+            data = loader.construct_document(root)
+        except yaml.YAMLError as e:
+            raise RouteFileError(f"{path}: not a valid route: {getattr(e, 'problem', e)}") from None
+    finally:
+        loader.dispose()
+    if any(not isinstance(k, str) for k in data):
+        raise RouteFileError(f"{path}: line 1: field names must be strings, got {sorted(map(repr, data))}")
     nodes = {k.value: v for k, v in root.value}
     if "waypoints" not in nodes:
         raise RouteFileError(f"{path}: line 1: field 'waypoints' is missing")
@@ -132,6 +181,8 @@ def _load_yaml(path: Path, text: str) -> Route:
     wp_node = nodes["waypoints"]
     if not isinstance(wp_node, yaml.SequenceNode) or not wp_node.value:
         raise RouteFileError(f"{path}: line {wp_node.start_mark.line + 1}: field 'waypoints' must be a non-empty list")
+    if len(wp_node.value) > MAX_WAYPOINTS:
+        raise RouteFileError(f"{path}: {len(wp_node.value)} waypoints, at most {MAX_WAYPOINTS}")
     waypoints = tuple(
         _waypoint(f"{path}: line {node.start_mark.line + 1} (waypoint {i})", entry)
         for i, (node, entry) in enumerate(zip(wp_node.value, data["waypoints"], strict=True))
@@ -154,6 +205,8 @@ def _load_csv(path: Path, text: str) -> Route:
     for key in REQUIRED:
         if key not in columns:
             raise RouteFileError(f"{path}: line {header_line}: header has no field '{key}' (got {columns})")
+    if len(rows) - 1 > MAX_WAYPOINTS:
+        raise RouteFileError(f"{path}: {len(rows) - 1} waypoints, at most {MAX_WAYPOINTS}")
     waypoints = []
     for i, (n, line) in enumerate(rows[1:]):
         cells = [c.strip() for c in next(csv.reader([line]))]
@@ -179,13 +232,38 @@ def load_route(path: str | Path) -> Route:
     path = Path(path)
     if not path.is_file():
         raise RouteFileError(f"{path}: route file not found")
-    text = path.read_text()
     suffix = path.suffix.lower()
+    if suffix not in (".yaml", ".yml", ".json", ".csv"):
+        raise RouteFileError(f"{path}: unknown route format '{suffix}'; use .yaml, .yml, .json or .csv")
+    size = path.stat().st_size
+    if size > MAX_ROUTE_BYTES:
+        raise RouteFileError(f"{path}: {size} bytes; a route file has at most {MAX_ROUTE_BYTES} bytes")
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        bad = raw[e.start:e.start + 1]
+        raise RouteFileError(f"{path}: line {line}: not UTF-8 text (byte {e.start}: {bad!r})") from None
     if suffix in (".yaml", ".yml", ".json"):
         return _load_yaml(path, text)
     if suffix == ".csv":
         return _load_csv(path, text)
     raise RouteFileError(f"{path}: unknown route format '{suffix}'; use .yaml, .yml, .json or .csv")
+
+
+def check_on_terrain(route: Route, extent: tuple[float, float, float, float], where: str = "the terrain",
+                     margin_m: float = 5.0) -> None:
+    """Raise :class:`RouteFileError` unless the route's start and waypoints lie on ``extent`` (x0, x1, y0, y1),
+    at least ``margin_m`` inside its edges (the vehicle is ~10 m long)."""
+    x0, x1, y0, y1 = extent
+    poses = ([("start", route.start)] if route.start is not None else []) + [
+        (f"waypoint {i}", w.pose) for i, w in enumerate(route.waypoints)]
+    for name, pose in poses:
+        if not (x0 + margin_m <= pose.x <= x1 - margin_m and y0 + margin_m <= pose.y <= y1 - margin_m):
+            raise RouteFileError(
+                f"route '{route.name}': {name} at ({pose.x:g}, {pose.y:g}) m is off {where}, which spans "
+                f"x {x0:g}..{x1:g} m, y {y0:g}..{y1:g} m (keep {margin_m:g} m from its edges)")
 
 
 def routes_dir() -> Path:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -147,7 +148,18 @@ def cmd_info(args: argparse.Namespace, progress: _Progress) -> None:
             "source": dem.source,
             "stats": dem.stats,
         }
-    print(json.dumps(info, indent=1))
+    print(json.dumps(_finite_or_null(info), indent=1, allow_nan=False))
+
+
+def _finite_or_null(value):
+    """JSON has no NaN or inf: such numbers (e.g. the slope of an all-far DEM) are printed as null."""
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_null(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def cmd_ship(args: argparse.Namespace, progress: _Progress) -> None:

@@ -1,0 +1,258 @@
+"""Hostile and broken files through every consumer: one line naming the file (and the field), a non-zero exit.
+
+Table-driven: each broken route, exported actor and DEM goes through its loader and the command-line
+programs that take it (``xt28-bringup``, ``xt28-evaluate``, ``xt28-dem info``; the nodes in
+``test_nodes_refuse_broken_files``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from xt28_policy.actor import SHIPPED_POLICY
+from xt28_policy.errors import ExportError
+from xt28_policy.export import load_exported
+from xt28_sim.dem import Dem, load_dem, save_dem
+from xt28_sim.errors import TerrainError
+from xt28_waypoints.route import RouteFileError, load_route
+
+GOOD_WAYPOINT = "  - {x: 1.0, y: 0.0, heading_deg: 0.0}\n"
+BOMB = "".join(f"{c}: &{c} [{','.join([f'*{p}'] * 9) if p else ','.join(['lol'] * 9)}]\n"
+               for p, c in zip([""] + list("abcdefg"), "abcdefgh", strict=True)) + "waypoints: *h\n"
+
+#: name -> (file name, content, what the one-line message must say)
+ROUTES = {
+    "deep nesting": ("deep.yaml", "waypoints: " + "[" * 5000 + "]" * 5000 + "\n", "nested deeper"),
+    "not UTF-8": ("latin1.yaml", "name: f\xf6rest\nwaypoints:\n".encode("latin-1") + GOOD_WAYPOINT.encode(),
+                  "not UTF-8"),
+    "alias bomb": ("bomb.yaml", BOMB, "nested deeper"),
+    "alias": ("alias.yaml", "a: &a {x: 1.0, y: 0.0, heading_deg: 0.0}\nwaypoints: [*a, *a]\n", "aliases"),
+    "too big": ("big.yaml", "waypoints:\n" + GOOD_WAYPOINT * 40_000, "at most 1048576 bytes"),
+    "far away": ("far.yaml", "waypoints:\n  - {x: 1.0e+300, y: 0.0, heading_deg: 0.0}\n", "field 'x'"),
+    "not a number": ("nan.csv", "x,y,heading_deg\n1,2,abc\n", "field 'heading_deg'"),
+}
+
+
+def _write(folder: Path, name: str, content) -> Path:
+    path = folder / name
+    (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
+    return path
+
+
+def _one_line(text: str) -> str:
+    lines = [line for line in text.splitlines() if line.strip()]
+    assert len(lines) == 1, f"expected one line, got {len(lines)}:\n{text[:2000]}"
+    assert "Traceback" not in text
+    return lines[0]
+
+
+@pytest.mark.parametrize("case", ROUTES)
+def test_broken_route(case, tmp_path, capsys):
+    from xt28_policy.bringup import main as bringup
+
+    name, content, says = ROUTES[case]
+    path = _write(tmp_path, name, content)
+    t0 = time.monotonic()
+    with pytest.raises(RouteFileError, match=says) as e:
+        load_route(path)
+    assert str(path) in str(e.value) and len(str(e.value)) < 400
+    assert time.monotonic() - t0 < 5.0  # refused at once, not after parsing gigabytes
+    capsys.readouterr()
+    assert bringup(["--route", str(path), "--policy", "classical", "--out", str(tmp_path / "x.mcap")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-bringup: error:") and str(path) in line and says in line
+
+
+def test_route_off_its_terrain_is_refused_before_any_node(tmp_path, capsys):
+    from xt28_policy.bringup import main as bringup
+
+    path = _write(tmp_path, "off.yaml", "start: {x: 0.0, y: 0.0, heading_deg: 0.0}\nwaypoints:\n"
+                                        "  - {x: 5000.0, y: 0.0, heading_deg: 0.0}\n")
+    assert load_route(path).waypoints[0].x == 5000.0  # a valid file
+    assert bringup(["--route", str(path), "--policy", "classical", "--out", str(tmp_path / "x.mcap")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "waypoint 0 at (5000, 0) m is off terrain" in line
+    assert not (tmp_path / "x.mcap").exists()
+
+
+# ------------------------------------------------------------------ exported actors
+def _rehash(folder: Path) -> None:
+    import hashlib
+
+    meta = json.loads((folder / "policy.json").read_text())
+    meta["weights_sha256"] = hashlib.sha256((folder / "policy.pt").read_bytes()).hexdigest()
+    (folder / "policy.json").write_text(json.dumps(meta))
+
+
+def _edit_meta(change):
+    def apply(folder: Path) -> None:
+        meta = json.loads((folder / "policy.json").read_text())
+        change(meta)
+        (folder / "policy.json").write_text(json.dumps(meta))
+    return apply
+
+
+def _truncate(folder: Path) -> None:
+    pt = folder / "policy.pt"
+    pt.write_bytes(pt.read_bytes()[: pt.stat().st_size // 2])
+
+
+def _nan_weights(folder: Path) -> None:
+    state = torch.load(folder / "policy.pt", weights_only=True)
+    next(iter(state.values())).view(-1)[0] = float("nan")
+    torch.save(state, folder / "policy.pt")
+    _rehash(folder)
+
+
+def _pickle_payload(folder: Path) -> None:
+    class Boom:
+        def __reduce__(self):
+            return (print, ("this must never run",))
+
+    buf = io.BytesIO()
+    torch.save({"x": Boom()}, buf)
+    (folder / "policy.pt").write_bytes(buf.getvalue())
+    _rehash(folder)
+
+
+ACTORS = {
+    "truncated": (_truncate, "does not match field 'weights_sha256'"),
+    "truncated, hash updated": (lambda f: (_truncate(f), _rehash(f)), "do not load"),
+    "empty weights": (lambda f: (f / "policy.pt").write_bytes(b""), "has 0 bytes"),
+    "empty metadata": (lambda f: (f / "policy.json").write_text(""), "has 0 bytes"),
+    "other layout": (_edit_meta(lambda m: m.update(layout_version=99)), "layout version 99"),
+    "field types": (_edit_meta(lambda m: m["network"].update(cnn_channels="16,32")), "network.cnn_channels"),
+    "float layer": (_edit_meta(lambda m: m["network"].update(pi_layers=[128.5, 128])), "network.pi_layers"),
+    "deep JSON": (lambda f: (f / "policy.json").write_text('{"format": "xt28-actor", "x": ' + "[" * 5000 +
+                                                          "]" * 5000 + "}"), "nested 5001 levels"),
+    "not UTF-8": (lambda f: (f / "policy.json").write_bytes(b'{"format": "\xff"}'), "not UTF-8"),
+    "NaN weights": (_nan_weights, "NaN or inf"),
+    "pickle payload": (_pickle_payload, "do not load"),
+}
+
+
+@pytest.mark.parametrize("case", ACTORS)
+def test_broken_actor(case, tmp_path, capsys):
+    from xt28_policy.bringup import main as bringup
+    from xt28_policy.evaluate import main as evaluate
+
+    folder = tmp_path / "actor"
+    folder.mkdir()
+    for suffix in (".pt", ".json"):
+        shutil.copy(SHIPPED_POLICY.with_suffix(suffix), folder / f"policy{suffix}")
+    damage, says = ACTORS[case]
+    damage(folder)
+    pt = folder / "policy.pt"
+    with pytest.raises(ExportError, match=says) as e:
+        load_exported(pt)
+    assert str(folder) in str(e.value)
+    capsys.readouterr()
+    assert evaluate([str(pt), "--episodes", "1"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-evaluate: error:") and str(folder) in line
+    assert bringup(["--policy", str(pt), "--out", str(tmp_path / "x.mcap")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-bringup: error:") and str(folder) in line
+    assert "this must never run" not in capsys.readouterr().out
+
+
+def test_shipped_actor_still_loads():
+    assert load_exported(SHIPPED_POLICY).metadata["layout_version"] == 1
+
+
+# ------------------------------------------------------------------ DEMs
+def _dem_payload(tmp_path: Path) -> dict:
+    heights = np.add.outer(np.linspace(0, 2, 60), np.linspace(0, 1, 50))
+    path = save_dem(tmp_path / "good.npz", Dem(heights, 0.5, (100.0, 200.0), "EPSG:2154", "test", {"a": 1.0}))
+    with np.load(path) as data:
+        return {k: data[k] for k in data}
+
+
+def _bad_crc(tmp_path: Path, path: Path) -> None:
+    raw = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo("heights_mm.npy")
+    at = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size // 2
+    raw[at] ^= 0xFF
+    path.write_bytes(bytes(raw))
+
+
+DEMS = {
+    "missing key": (lambda p: p.pop("heights_mm"), "field 'heights_mm' is missing"),
+    "string values": (lambda p: p.update(resolution_m=np.array("abc")), "field 'resolution_m' has type"),
+    "resolution 0": (lambda p: p.update(resolution_m=np.array(0.0)), "field 'resolution_m' = 0.0 m"),
+    "NaN origin": (lambda p: p.update(origin_xy=np.array([np.nan, 0.0])), "field 'origin_xy' is not finite"),
+    "stats not JSON": (lambda p: p.update(stats_json=np.array("{")), "field 'stats_json' is not valid JSON"),
+}
+
+
+@pytest.mark.parametrize("case", [*DEMS, "bad CRC", "not a zip"])
+def test_broken_dem(case, tmp_path, capsys):
+    from xt28_policy.bringup import main as bringup
+    from xt28_sim.scan.cli import main as dem_cli
+
+    path = tmp_path / "broken.npz"
+    if case in DEMS:
+        payload = _dem_payload(tmp_path)
+        change, says = DEMS[case]
+        change(payload)
+        np.savez_compressed(path, **payload)
+    elif case == "bad CRC":
+        save_dem(path, Dem(np.random.default_rng(0).normal(size=(80, 80)), 0.5, (0.0, 0.0)))
+        _bad_crc(tmp_path, path)
+        says = "field 'heights_mm' cannot be read"
+    else:
+        path.write_text("not a DEM")
+        says = "is not a readable .npz DEM"
+    with pytest.raises(TerrainError, match=says) as e:
+        load_dem(path)
+    assert str(path) in str(e.value)
+    capsys.readouterr()
+    assert dem_cli(["info", str(path)]) == 1
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-dem: error:") and str(path) in line
+    assert bringup(["--terrain", str(path), "--policy", "classical", "--out", str(tmp_path / "x.mcap")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-bringup: error:") and str(path) in line and says in line
+
+
+def test_dem_info_prints_valid_json_for_non_finite_stats(tmp_path, capsys):
+    from xt28_sim.scan.cli import main as dem_cli
+
+    path = save_dem(tmp_path / "d.npz", Dem(np.zeros((10, 10)), 0.5, (0.0, 0.0), stats={"slope_mean_deg": np.nan}))
+    assert dem_cli(["info", str(path)]) == 0
+    info = json.loads(capsys.readouterr().out)  # NaN is not JSON: printed as null
+    assert info["stats"]["slope_mean_deg"] is None
+
+
+# ------------------------------------------------------------------ the nodes
+@pytest.mark.parametrize("node, argument, make", [
+    ("waypoint_node", "route_file", lambda d: _write(d, "deep.yaml", ROUTES["deep nesting"][1])),
+    ("policy_node", "actor", lambda d: _actor_with(d, _truncate)),
+])
+def test_nodes_refuse_broken_files(node, argument, make, tmp_path):
+    path = make(tmp_path)
+    out = subprocess.run([sys.executable, "-m", f"xt28_{'waypoints' if node == 'waypoint_node' else 'policy'}.{node}",
+                          "--ros-args", "-p", f"{argument}:={path}"], capture_output=True, text=True, timeout=120,
+                         env={**__import__("os").environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert out.returncode == 2, out.stderr[-2000:]
+    line = _one_line(out.stderr)
+    assert line.startswith(f"{node}:") and str(path.parent) in line
+
+
+def _actor_with(folder: Path, damage) -> Path:
+    for suffix in (".pt", ".json"):
+        shutil.copy(SHIPPED_POLICY.with_suffix(suffix), folder / f"policy{suffix}")
+    damage(folder)
+    return folder / "policy.pt"
