@@ -64,8 +64,9 @@ class BringupConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "policy", resolve_policy(self.policy))
 
-    def sim_parameters(self) -> dict:
-        route = load_route(self.route)
+    def sim_parameters(self, route=None) -> dict:
+        """The sim node's parameters: the route's start and first target (``route``: already loaded)."""
+        route = route if route is not None else load_route(self.route)
         start = route.start
         if start is None:
             raise Xt28WaypointsError(f"{self.route}: the route has no 'start'; add start: {{x, y, heading_deg}}")
@@ -77,8 +78,10 @@ class BringupConfig:
         )
 
 
-def run_in_process(cfg: BringupConfig, progress=print) -> dict:
-    """The four nodes in one executor until the route is complete (or the time is up); returns a result dict."""
+def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
+    """The four nodes in one executor until the route is complete (or the time is up); returns a result dict.
+
+    ``route``: ``cfg.route`` already loaded (None: read here, once)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -99,10 +102,12 @@ def run_in_process(cfg: BringupConfig, progress=print) -> dict:
     try:
         recorder = RecorderNode(context=ctx, parameter_overrides=[Parameter("output", value=str(cfg.out))])
         nodes.append(recorder)
-        params = [Parameter(k, value=v) for k, v in cfg.sim_parameters().items()]
+        route = route if route is not None else load_route(cfg.route)
+        params = [Parameter(k, value=v) for k, v in cfg.sim_parameters(route).items()]
         sim = SimNode(context=ctx, parameter_overrides=params)
         nodes.append(sim)
-        nodes.append(WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(cfg.route))]))
+        nodes.append(WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(cfg.route))],
+                                  route=route))
         nodes.append(PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy)]))
         listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx)
         nodes.append(listener)
@@ -136,10 +141,11 @@ def run_in_process(cfg: BringupConfig, progress=print) -> dict:
     return status
 
 
-def run_processes(cfg: BringupConfig, progress=print) -> dict:
+def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     """Each node as its own process (the installed executables) on loopback; the same ending rules.
 
-    Each process logs to ``<out>.<node>.log`` beside the recording.
+    Each process logs to ``<out>.<node>.log`` beside the recording.  ``route``: ``cfg.route`` already loaded
+    (the waypoint process reads the file itself).
     """
     from xt28_msgs_py.run_log import load_run
 
@@ -153,7 +159,7 @@ def run_processes(cfg: BringupConfig, progress=print) -> dict:
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     commands = {  # node: (installed executable, its module, parameters)
         "recorder": ("recorder_node", "xt28_msgs_py.recorder_node", {"output": str(cfg.out)}),
-        "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters()),
+        "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters(route)),
         "waypoints": ("waypoint_node", "xt28_waypoints.waypoint_node", {"route_file": str(cfg.route)}),
         "policy": ("policy_node", "xt28_policy.policy_node", {"actor": cfg.policy}),
     }
@@ -229,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         load_actor(cfg.policy)  # a broken actor file fails here, before any node starts
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
               f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}")
-        result = (run_processes if args.processes else run_in_process)(cfg)
+        result = (run_processes if args.processes else run_in_process)(cfg, route=route)
     except (Xt28WaypointsError, OSError, ValueError) as exc:  # (the stack's file errors are ValueErrors)
         print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

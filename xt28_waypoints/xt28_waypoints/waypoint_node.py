@@ -32,6 +32,7 @@ from xt28_msgs_py.spin import run_node
 from xt28_waypoints.route import (
     DEFAULT_TIMEOUT_S,
     Event,
+    Route,
     RouteFileError,
     RouteTracker,
     Xt28WaypointsError,
@@ -56,16 +57,21 @@ class WaypointConfig:
 
 
 class WaypointNode(Node):
-    """ROS 2 node sequencing a route; raises :class:`RouteFileError` at construction for a bad route file."""
+    """ROS 2 node sequencing a route; raises :class:`RouteFileError` at construction for a bad route file.
+
+    ``route``: the route of the ``route_file`` parameter, already loaded (a bring-up in one process reads
+    the file once); None: the node reads the file.
+    """
 
     def __init__(self, *, node_name: str = K.NODE_WAYPOINTS, namespace: str = K.NAMESPACE,
-                 parameter_overrides: list[Parameter] | None = None, **kwargs):
+                 parameter_overrides: list[Parameter] | None = None, route: Route | None = None, **kwargs):
         super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, **kwargs)
         use_sim_time_by_default(self)
         self.config: WaypointConfig = declare_config(self, WaypointConfig)
         if not self.config.route_file:
             raise RouteFileError("parameter route_file is empty: give the path of a route file (.yaml/.json/.csv)")
-        self.tracker = RouteTracker(load_route(self.config.route_file), self.config.waypoint_timeout_s)
+        route = route if route is not None else load_route(self.config.route_file)
+        self.tracker = RouteTracker(route, self.config.waypoint_timeout_s)
         self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS)
         self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
         self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS)
