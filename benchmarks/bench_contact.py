@@ -79,11 +79,9 @@ SCENARIOS = (
 
 def _hold_action(env: Xt28Env) -> np.ndarray:
     """The suspension held as it is (its servo references), articulation straight, zero wheel torque."""
-    from xt28_sim import suspension as S
-
-    a = np.zeros(C.N_ACTIONS)
-    a[C.ACTION_SUSPENSION] = S.piston_action(env.vehicle.servo_reference)
-    return np.clip(a, -1.0, 1.0)
+    a = env.hold_action()
+    a[C.ACTION_ARTICULATION] = 0.0
+    return a
 
 
 def run(sc: Scenario, episodes: int, seed: int = 0) -> dict:

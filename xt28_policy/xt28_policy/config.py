@@ -49,6 +49,10 @@ class PPOConfig:
         vf_layers: hidden widths of the critic head.
         head_activation: activation of the head layers ("tanh", SB3's default, or "relu").
         ortho_init: SB3's orthogonal initialisation.
+        normalise_returns: scale the rewards PPO learns from by a running estimate of the discounted return's
+            standard deviation (SB3's ``VecNormalize(norm_obs=False, norm_reward=True)``; our deviation, off by
+            default: the paper is silent).  The value targets then have unit scale; the observations, the
+            exported actor and every reported return are unchanged.
         update_dtype: precision of the height-map CNN during PPO updates: "float32" (the paper's) or
             "bfloat16" (CPU autocast of the convolutions and FC 64 only, ~3x faster on CPUs with AVX-512 BF16;
             the heads, log-probabilities, losses and weights stay float32; rollouts, evaluation and the
@@ -77,6 +81,7 @@ class PPOConfig:
     vf_layers: tuple[int, ...] = (128, 128)
     head_activation: str = "tanh"
     ortho_init: bool = True
+    normalise_returns: bool = False
     update_dtype: str = "float32"
 
     def __post_init__(self):
@@ -125,6 +130,10 @@ class RunConfig:
         domain_randomisation: draw friction (mu 0.4-1.1) and bunk load (0-10 t) anew for every training
             episode (our deviation: the paper trains at mu 0.7 unloaded and tests the rest); the evaluation
             during training stays at mu 0.7, unloaded.
+        action_rate_penalty: weight of the training reward's penalty on the mean squared action change per
+            step (``xt28_policy.envs.ActionRatePenalty``; 0: off, the paper's).
+        action_delay_steps: control steps between an action and its application in training
+            (``xt28_policy.envs.ActionDelay``; 0: none, the paper's).
     """
 
     steps_per_lesson: int = 5_000_000
@@ -135,12 +144,19 @@ class RunConfig:
     seed: int = 0
     torch_threads: int = 2
     domain_randomisation: bool = False
+    action_rate_penalty: float = 0.0
+    action_delay_steps: int = 0
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
                      "torch_threads"):
             v = getattr(self, name)
             require(isinstance(v, int) and v > 0, PolicyConfigError, f"{name} must be a positive int, got {v!r}")
+        w = self.action_rate_penalty
+        require(isinstance(w, (int, float)) and 0 <= w < 1e3, PolicyConfigError,
+                f"action_rate_penalty must be a weight in [0, 1000), got {w!r}")
+        require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
+                f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
 
     def replace(self, **overrides) -> RunConfig:
         return _replace(self, overrides)

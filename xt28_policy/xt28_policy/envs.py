@@ -92,21 +92,81 @@ class EpisodeReplay(gym.Wrapper):
         return obs
 
 
-def _env_fn(lesson: int, terrain_seed: int, randomise: bool) -> Callable[[], gym.Env]:
+class ActionRatePenalty(gym.Wrapper):
+    """Training reward minus ``weight`` x the mean squared change of the action from the step before.
+
+    Our deviation, from the authors' sim-to-real follow-up (Wiberg et al. 2023): it discourages the
+    bang-bang actions a Gaussian policy samples.  Only the reward PPO learns from changes; ``info`` keeps the
+    paper's return (``normalised_return``) and gets ``action_rate_penalty``, the step's penalty.
+    """
+
+    def __init__(self, env: gym.Env, weight: float):
+        super().__init__(env)
+        require(np.isfinite(weight) and weight >= 0, PolicyConfigError,
+                f"action_rate_penalty must be a finite weight >= 0, got {weight!r}")
+        self.weight = float(weight)
+        self._previous: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        self._previous = None
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        penalty = 0.0 if self._previous is None else self.weight * float(np.mean((a - self._previous) ** 2))
+        self._previous = a.copy()
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["action_rate_penalty"] = penalty
+        return obs, reward - penalty, terminated, truncated, info
+
+
+class ActionDelay(gym.Wrapper):
+    """The env applies the action of ``steps`` control steps before (the actuators' latency of a real machine).
+
+    Our deviation, from Wiberg et al. 2023 (1-2 steps).  After a reset the first ``steps`` applied actions
+    hold the vehicle as the reset left it (``Xt28Env.hold_action``).
+    """
+
+    def __init__(self, env: gym.Env, steps: int):
+        super().__init__(env)
+        require(isinstance(steps, int) and 0 <= steps <= 12, PolicyConfigError,
+                f"action_delay_steps must be an int in 0..12 (one second), got {steps!r}")
+        self.steps = steps
+        self._queue: list[np.ndarray] = []
+
+    def reset(self, **kwargs):
+        out = self.env.reset(**kwargs)
+        self._queue = [self.env.unwrapped.hold_action().astype(np.float32)] * self.steps
+        return out
+
+    def step(self, action):
+        self._queue.append(np.array(action, dtype=np.float32, copy=True))
+        return self.env.step(self._queue.pop(0))
+
+
+def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
+            action_delay_steps: int = 0) -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
             # (at a rollout boundary, state saved); the env processes end when it closes them
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return EpisodeReplay(make_env(lesson, terrain_seed, randomise=randomise))
+        env = make_env(lesson, terrain_seed, randomise=randomise)
+        if action_delay_steps:
+            env = ActionDelay(env, action_delay_steps)
+        if action_rate_penalty:
+            env = ActionRatePenalty(env, action_rate_penalty)
+        return EpisodeReplay(env)  # outermost: it records the actions the policy sent
 
     return _make
 
 
-def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False):
+def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
+                 action_rate_penalty: float = 0.0, action_delay_steps: int = 0):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess.
 
-    ``randomise``: domain randomisation in every env (see :func:`make_env`).
+    ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
+    ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's).
 
     Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
     :class:`EpisodeReplay` (``venv.env_method("snapshot")`` / ``"restore"``).
@@ -115,7 +175,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
 
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
-    fns = [_env_fn(lesson, i, randomise) for i in range(n_envs)]
+    fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps) for i in range(n_envs)]
     venv = SubprocVecEnv(fns, start_method="forkserver") if subprocess and n_envs > 1 else DummyVecEnv(fns)
     venv.seed(seed)
     return VecMonitor(venv, info_keywords=("normalised_return", "reason"))

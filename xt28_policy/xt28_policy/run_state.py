@@ -11,6 +11,8 @@ One file per run, replaced at every checkpoint (never accumulated); ~14 MB for t
                                 and update counters, the episode starts and episode-statistics buffers
     envs                        per training env, how its episode in progress began and its actions since
                                 (:class:`~xt28_policy.envs.EpisodeReplay`) and VecMonitor's running sums
+    return_normaliser           with ``normalise_returns``: VecNormalize's running return statistics and the
+                                discounted return of each env's episode in progress (None without)
     rng                         torch's (action sampling), numpy's global (SB3's minibatch shuffle) and Python's
     best_policy                 the lesson's best policy so far, ``{"lesson", "state_dict"}``: the next lesson
                                 starts from it
@@ -90,8 +92,13 @@ def capture(model, venv, curriculum: dict, info: dict, best_policy: dict | None)
                  episode_length=int(monitor.episode_lengths[i])) for i, snapshot in enumerate(snapshots)]
     for e in envs:
         e["actions"] = torch.from_numpy(np.ascontiguousarray(e["actions"]))
+    norm = _normaliser(venv)
+    return_normaliser = None if norm is None else dict(
+        mean=float(norm.ret_rms.mean), var=float(norm.ret_rms.var), count=float(norm.ret_rms.count),
+        returns=torch.from_numpy(np.array(norm.returns, dtype=np.float64)))
     return dict(
         format=FORMAT, info=info, curriculum=curriculum, best_policy=best_policy, envs=envs, rng=_rng_state(),
+        return_normaliser=return_normaliser,
         model=dict(
             policy=model.policy.state_dict(), optimizer=model.policy.optimizer.state_dict(),
             num_timesteps=int(model.num_timesteps), n_updates=int(model._n_updates),
@@ -138,6 +145,12 @@ def restore_envs(model, venv, payload: dict) -> bool:
     obs = [venv.env_method("restore", _as_snapshot(e), indices=[i])[0] for i, e in enumerate(envs)]
     model._last_obs = np.stack(obs)
     model._last_episode_starts = np.array(payload["model"]["last_episode_starts"], dtype=bool)
+    saved_norm, norm = payload.get("return_normaliser"), _normaliser(venv)
+    if norm is not None and saved_norm is not None:
+        norm.ret_rms.mean = np.array(saved_norm["mean"], dtype=np.float64)
+        norm.ret_rms.var = np.array(saved_norm["var"], dtype=np.float64)
+        norm.ret_rms.count = saved_norm["count"]
+        norm.returns = saved_norm["returns"].numpy().copy()
     monitor = _monitor(venv)
     monitor.episode_returns[:] = [e["episode_return"] for e in envs]
     monitor.episode_lengths[:] = [e["episode_length"] for e in envs]
@@ -167,6 +180,18 @@ def _monitor(venv):
         require(hasattr(env, "venv"), CheckpointError, "the training envs have no VecMonitor to save")
         env = env.venv
     return env
+
+
+def _normaliser(venv):
+    """The VecNormalize in the chain of wrappers, or None."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = venv
+    while env is not None:
+        if isinstance(env, VecNormalize):
+            return env
+        env = getattr(env, "venv", None)
+    return None
 
 
 def _rng_state() -> dict:

@@ -173,7 +173,12 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     first_step = (saved["model"]["num_timesteps"] if saved else K.checkpoint_timesteps(legacy) if legacy
                   else state.lesson_start_timesteps)
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
-                        randomise=run.domain_randomisation)
+                        randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
+                        action_delay_steps=run.action_delay_steps)
+    if ppo.normalise_returns:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=ppo.gamma)
     try:
         warm = None
         if legacy is not None:
@@ -318,6 +323,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--domain-randomisation", action="store_true",
                    help="draw friction (0.4-1.1) and bunk load (0-10 t) anew for every training episode (our "
                         "deviation; the paper trains at 0.7, unloaded); fixed at the run's creation")
+    p.add_argument("--action-rate-penalty", type=float, default=None, metavar="W",
+                   help="training reward minus W x the mean squared action change per step (our deviation, from "
+                        "Wiberg et al. 2023; default 0: off); fixed at the run's creation")
+    p.add_argument("--action-delay", type=int, default=None, metavar="STEPS",
+                   help="control steps between an action and its application in training (our deviation, 1-2 in "
+                        "Wiberg et al. 2023; default 0); fixed at the run's creation")
+    p.add_argument("--normalise-returns", action="store_true",
+                   help="scale the training rewards by the running return's standard deviation (SB3 VecNormalize, "
+                        "rewards only; our deviation); fixed at the run's creation")
     p.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
                    help="control steps at the start of the first lesson in which only the critic learns "
                         "(default 0); may change on --resume")
@@ -341,8 +355,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--stop-after-h must be a positive number of hours, got {a.stop_after_h}")
     stop = StopRequest(after_s=None if a.stop_after_h is None else 3600.0 * a.stop_after_h,
                        at_timesteps=a.stop_at_step)
-    overrides = {k: v for k, v in dict(n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs).items()
-                 if v is not None}
+    overrides = {k: v for k, v in dict(n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs,
+                                       normalise_returns=a.normalise_returns or None).items() if v is not None}
     # PPOConfig fields that a resume may change too (train() takes them by the same names)
     changeable = {k: v for k, v in dict(update_dtype=a.update_dtype, target_kl=a.target_kl,
                                         learning_rates=tuple(a.learning_rates) if a.learning_rates else None,
@@ -354,6 +368,7 @@ def main(argv: list[str] | None = None) -> int:
                     eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
                     checkpoint_every_steps=a.checkpoint_every, seed=a.seed,
                     domain_randomisation=a.domain_randomisation,
+                    action_rate_penalty=a.action_rate_penalty or 0.0, action_delay_steps=a.action_delay or 0,
                     torch_threads=a.threads or min(RunConfig.torch_threads, os.cpu_count() or 1))
     from xt28_policy.imitation import ImitationConfig
 

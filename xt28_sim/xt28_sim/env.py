@@ -271,6 +271,15 @@ class Xt28Env(gym.Env):
         return None
 
 
+    def hold_action(self) -> np.ndarray:
+        """The action that holds articulation and pistons where they are (the pistons' servo references),
+        with zero wheel torque: what the simulator holds after a reset and at a safe stop."""
+        v = self.vehicle
+        a = np.zeros(C.N_ACTIONS)
+        a[C.ACTION_ARTICULATION] = v.q[C.ACTION_ARTICULATION] / C.ARTICULATION_LIMIT_RAD
+        a[C.ACTION_SUSPENSION] = S.piston_action(v.servo_reference)
+        return np.clip(a, -1.0, 1.0)
+
     def set_target(self, target: E.Pose2D) -> np.ndarray:
         """Start a new episode towards ``target`` from where the vehicle is now (no drop, no settling).
 

@@ -38,7 +38,6 @@ from xt28_msgs_py.layout import (  # noqa: F401 - the command outcomes are re-ex
     param,
 )
 from xt28_sim import constants as C
-from xt28_sim import suspension as S
 from xt28_sim.env import Xt28Env
 from xt28_sim.episode import Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
@@ -216,11 +215,7 @@ class SimCore:
 
     def _hold_action(self) -> np.ndarray:
         """The action that holds articulation and pistons where they are, with zero wheel torque."""
-        v = self.env.vehicle
-        a = np.zeros(C.N_ACTIONS)
-        a[C.ACTION_ARTICULATION] = v.q[C.ACTION_ARTICULATION] / C.ARTICULATION_LIMIT_RAD
-        a[C.ACTION_SUSPENSION] = S.piston_action(v.servo_reference)
-        return np.clip(a, -1.0, 1.0)
+        return self.env.hold_action()
 
     @property
     def last_command_ns(self) -> int:
