@@ -74,3 +74,99 @@ def test_bad_route_file_fails_clearly(tmp_path, capsys, domain):
     err = capsys.readouterr().err
     assert "bad.yaml" in err and "'y'" in err
     assert not (tmp_path / "x.mcap").exists()
+
+
+# ------------------------------------------------------------------ signals and supervision
+def _start(tmp_path: Path, *args: str):
+    import subprocess
+    import sys
+
+    log = open(tmp_path / "bringup.log", "w")
+    # the default forest route: minutes of driving, so that the run is stopped while it drives
+    proc = subprocess.Popen([sys.executable, "-m", "xt28_policy.bringup", "--policy", "classical",
+                             "--out", str(tmp_path / "run.mcap"), *args],
+                            stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return proc, tmp_path / "bringup.log"
+
+
+def _wait_for(predicate, timeout_s: float, what: str) -> None:
+    import time
+
+    end = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.2)
+
+
+def _recording(tmp_path: Path, kb: int = 300):
+    """A predicate: the recording has grown past ``kb`` kB (the nodes are up and the vehicle drives)."""
+    path = tmp_path / "run.mcap"
+    return lambda: path.is_file() and path.stat().st_size > kb * 1024
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _finished(path: Path) -> bool:
+    """An MCAP with its summary and footer (what an unfinished file lacks)."""
+    with open(path, "rb") as f:
+        return make_reader(f).get_summary() is not None
+
+
+@pytest.mark.parametrize("processes", [False, True])
+def test_sigterm_finishes_the_recording(tmp_path, domain, processes):
+    import signal
+
+    proc, log = _start(tmp_path, *(["--processes"] if processes else []))
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    finally:
+        proc.kill()
+    assert "stopped by SIGTERM; recording finished" in log.read_text()
+    assert _finished(tmp_path / "run.mcap") and _counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
+
+
+def test_nodes_die_with_a_killed_bringup_and_the_recording_is_finished(tmp_path, domain):
+    proc, _ = _start(tmp_path, "--processes")
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        children = _children(proc.pid)
+        assert len(children) == 4
+        proc.kill()  # SIGKILL: no chance to clean up
+        proc.wait(timeout=10)
+        _wait_for(lambda: not any(_alive(c) for c in children), 30, "the four nodes to exit")
+    finally:
+        proc.kill()
+    assert _finished(tmp_path / "run.mcap")  # the recorder got SIGTERM from the kernel and finished its file
+
+
+def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain):
+    import signal
+
+    proc, log = _start(tmp_path, "--processes", "--mode", "realtime")
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        children = _children(proc.pid)
+        policy = next(c for c in children if "policy" in Path(f"/proc/{c}/cmdline").read_text())
+        os.kill(policy, signal.SIGKILL)
+        assert proc.wait(timeout=60) == 1
+    finally:
+        proc.kill()
+    text = log.read_text()
+    assert "node 'policy' exited with code -9 before the route was complete" in text, text[-2000:]
+    assert _finished(tmp_path / "run.mcap")
+    with AnyReader([tmp_path / "run.mcap"]) as reader:
+        status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/xt28/sim/status"]
+    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded

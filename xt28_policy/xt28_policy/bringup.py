@@ -6,9 +6,18 @@
 In one process (default) the four nodes share one executor (composition); with
 ``--processes`` each runs as its own process (the installed console scripts,
 talking over loopback, as the containers do).  The run ends when the route is
-complete, after ``--max-sim-s`` of simulated time, or on Ctrl-C; the recording
-is finished in every case.  Then the summary of the recording is printed and
-the report figure written next to it (``xt28-report``).
+complete, after ``--max-sim-s`` of simulated time, or on Ctrl-C or SIGTERM; the
+recording is finished in every case.  Then the summary of the recording is printed
+and the report figure written next to it (``xt28-report``).
+
+Supervision (``--processes``): the nodes die with the bring-up (a parent-death
+signal: SIGTERM, on which the recorder finishes its file), also when it is
+SIGKILLed; a node that exits before the route is complete ends the run: the
+others get :data:`CRASH_GRACE_S` to act on it (the simulator's watchdog brakes
+the vehicle and the recorder records it), are stopped, and the bring-up names
+the node and its exit code and exits with status 1.  Exit status: 0 the route
+complete (or the time up), 1 a node exited early, 2 bad input, 128 + signal
+after SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
@@ -26,6 +35,10 @@ from pathlib import Path
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_sim import constants as C
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
+
+#: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
+#: watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
+CRASH_GRACE_S = 1.5
 
 DEFAULT_ROUTE = "forest_route.yaml"
 DEFAULT_TERRAIN = "forest_route"
@@ -130,8 +143,9 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
                 executor.spin_once(timeout_sec=0.05)
             for _ in range(50):  # let the last progress and status messages reach the recorder
                 executor.spin_once(timeout_sec=0.01)
-        except KeyboardInterrupt:
-            progress("xt28-bringup: interrupted; finishing the recording")
+        except KeyboardInterrupt as e:
+            status["interrupted"] = _signal_name(e)
+            progress(f"xt28-bringup: {status['interrupted']}; finishing the recording")
         status.update(steps=sim.core.steps, wall_s=time.perf_counter() - wall)
     finally:
         for node in reversed(nodes):
@@ -170,20 +184,26 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
         command = [installed] if installed else [sys.executable, "-m", module]
         with open(logs[name], "w") as log:
-            procs[name] = subprocess.Popen([*command, *ros_args(params)], stdout=log, stderr=subprocess.STDOUT)
+            procs[name] = subprocess.Popen([*command, *ros_args(params)], stdout=log, stderr=subprocess.STDOUT,
+                                           preexec_fn=_die_with_parent)
     wall = time.perf_counter()
-    complete = False
+    complete, interrupted, exited = False, None, {}
     try:
         while time.perf_counter() - wall < cfg.max_sim_s:
             text = logs["waypoints"].read_text()
             if "route complete" in text:
                 complete = True
                 break
-            if any(p.poll() is not None for p in procs.values()):
+            exited = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
+            if exited:
+                progress(f"xt28-bringup: {', '.join(f'{n} exited with code {rc}' for n, rc in exited.items())}; "
+                         f"stopping the others in {CRASH_GRACE_S:g} s")
+                time.sleep(CRASH_GRACE_S)
                 break
             time.sleep(0.2)
-    except KeyboardInterrupt:
-        progress("xt28-bringup: interrupted; finishing the recording")
+    except KeyboardInterrupt as e:
+        interrupted = _signal_name(e)
+        progress(f"xt28-bringup: {interrupted}; finishing the recording")
     finally:
         for p in reversed(list(procs.values())):
             if p.poll() is None:
@@ -195,7 +215,27 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
                 p.kill()
     run = load_run(cfg.out)
     return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
-            "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()}}
+            "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()},
+            "exited": exited, "interrupted": interrupted}
+
+
+def _die_with_parent() -> None:
+    """In a child, before exec: SIGTERM when the bring-up dies, however it dies (Linux; elsewhere nothing)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _signal_name(interrupt: KeyboardInterrupt) -> str:
+    return str(interrupt.args[0]) if interrupt.args else "SIGINT"
+
+
+def _raise_interrupt(signum: int, _frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
@@ -234,11 +274,26 @@ def main(argv: list[str] | None = None) -> int:
 
         load_actor(cfg.policy)  # a broken actor file fails here, before any node starts
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
-              f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}")
-        result = (run_processes if args.processes else run_in_process)(cfg, route=route)
+              f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}", flush=True)
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM finishes the recording as Ctrl-C does
+        try:
+            result = (run_processes if args.processes else run_in_process)(cfg, route=route)
+        except KeyboardInterrupt as e:  # before the nodes were spinning: they are closed already
+            result = {"interrupted": _signal_name(e)}
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     except (Xt28WaypointsError, OSError, ValueError) as exc:  # (the stack's file errors are ValueErrors)
         print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    if result.get("interrupted"):
+        name = result["interrupted"]
+        print(f"xt28-bringup: stopped by {name}; recording finished: {cfg.out}", flush=True)
+        return 128 + int(getattr(signal, name, signal.SIGINT))
+    if result.get("exited"):
+        nodes = ", ".join(f"'{n}' exited with code {rc}" for n, rc in result["exited"].items())
+        print(f"xt28-bringup: error: node {nodes} before the route was complete; the others were stopped, "
+              f"recording finished: {cfg.out} (logs beside it)", file=sys.stderr)
+        return 1
     print(f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
           f"after {result.get('steps', 0) * C.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall")
     from xt28_policy import recording_report as report
