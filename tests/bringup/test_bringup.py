@@ -170,3 +170,20 @@ def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tm
                   if c.topic == "/xt28/sim/status"]
     values = {kv.key: kv.value for kv in status[-1].status[0].values}
     assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
+
+
+@pytest.mark.parametrize("processes", [False, True])
+def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes):
+    """--max-sim-s 5 ends the run after exactly 5 s of simulated time, however fast the machine is."""
+    cfg = BringupConfig(route=ROUTE, terrain="", lesson=1, policy="classical", out=tmp_path / "run.mcap",
+                        max_sim_s=5.0)
+    result = (run_processes if processes else run_in_process)(cfg, progress=lambda _: None)
+    assert not result["complete"]
+    with AnyReader([tmp_path / "run.mcap"]) as reader:
+        clocks = [reader.deserialize(raw, c.msgtype).clock for c, _, raw in reader.messages() if c.topic == "/clock"]
+        status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/xt28/sim/status"]
+    last = clocks[-1].sec + clocks[-1].nanosec * 1e-9
+    first_state_s = 1 / 12  # (the reset leaves sim time at one control period)
+    assert last == pytest.approx(first_state_s + 5.0, abs=1e-6)
+    assert {kv.key: kv.value for kv in status[-1].status[0].values}["time_up"] == "True"

@@ -85,7 +85,7 @@ class BringupConfig:
             raise Xt28WaypointsError(f"{self.route}: the route has no 'start'; add start: {{x, y, heading_deg}}")
         first = route.waypoints[0].pose
         return dict(
-            mode=self.mode, lesson=self.lesson, terrain=self.terrain, seed=self.seed,
+            mode=self.mode, lesson=self.lesson, terrain=self.terrain, seed=self.seed, max_sim_s=float(self.max_sim_s),
             friction=self.friction, load_kg=self.load_kg, start_x=start.x, start_y=start.y,
             start_heading=start.heading, target_x=first.x, target_y=first.y, target_heading=first.heading,
         )
@@ -137,9 +137,8 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         for node in nodes:
             executor.add_node(node)
         wall = time.perf_counter()
-        max_steps = int(round(cfg.max_sim_s * C.RATES.control_hz))
         try:
-            while not status["complete"] and sim.core.steps < max_steps:
+            while not status["complete"] and not sim.core.time_up:  # (the sim stops itself at max_sim_s)
                 executor.spin_once(timeout_sec=0.05)
             for _ in range(50):  # let the last progress and status messages reach the recorder
                 executor.spin_once(timeout_sec=0.01)
@@ -188,11 +187,16 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
                                            preexec_fn=_die_with_parent)
     wall = time.perf_counter()
     complete, interrupted, exited = False, None, {}
+    # the sim stops itself after max_sim_s of sim time; the wall limit only guards against a stalled stack
+    wall_limit_s = 120.0 + 20.0 * cfg.max_sim_s
     try:
-        while time.perf_counter() - wall < cfg.max_sim_s:
+        while time.perf_counter() - wall < wall_limit_s:
             text = logs["waypoints"].read_text()
             if "route complete" in text:
                 complete = True
+                break
+            if "sim time limit reached" in logs["sim"].read_text():
+                time.sleep(0.5)  # the last messages reach the recorder
                 break
             exited = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
             if exited:

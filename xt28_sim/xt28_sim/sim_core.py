@@ -72,6 +72,7 @@ class SimConfig:
     watchdog_timeout_s: float = param(0.25, "no valid command for this long (sim time) -> wheels braked [s]")
     real_time_factor: float = param(1.0, "realtime mode: sim seconds per wall second")
     heartbeat_s: float = param(0.25, "lockstep: re-publish the latest state after this wall time without command [s]")
+    max_sim_s: float = param(0.0, "stop advancing after this much simulated time since the reset [s]; 0: never")
 
     def __post_init__(self) -> None:
         require(self.mode in MODES, ConfigError, f"mode must be one of {MODES}, got {self.mode!r}")
@@ -83,6 +84,8 @@ class SimConfig:
         require(0 < self.real_time_factor <= 100, ConfigError,
                 f"real_time_factor must be in (0, 100], got {self.real_time_factor}")
         require(self.heartbeat_s > 0, ConfigError, f"heartbeat_s must be > 0 s, got {self.heartbeat_s}")
+        require(math.isfinite(self.max_sim_s) and self.max_sim_s >= 0, ConfigError,
+                f"max_sim_s must be a time >= 0 s (0: no limit), got {self.max_sim_s}")
 
     @property
     def start(self) -> Pose2D:
@@ -216,6 +219,12 @@ class SimCore:
     def _hold_action(self) -> np.ndarray:
         """The action that holds articulation and pistons where they are, with zero wheel torque."""
         return self.env.hold_action()
+
+    @property
+    def time_up(self) -> bool:
+        """``max_sim_s`` of simulated time have passed since the reset (the simulation stops advancing)."""
+        limit = round(self.config.max_sim_s * C.RATES.control_hz)
+        return limit > 0 and self.steps >= limit
 
     @property
     def last_command_ns(self) -> int:

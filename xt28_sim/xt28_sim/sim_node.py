@@ -82,6 +82,7 @@ class SimNode(Node):
         self.create_service(Trigger, K.SERVICE_RESET, self._on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._logged_rejects: set[str] = set()
+        self._time_up_logged = False
         self._last_publish_wall = 0.0
         #: wall times [s, perf_counter] of the latest state publications (realtime jitter measurements)
         self.publish_wall_times: deque[float] = deque(maxlen=10_000)
@@ -126,8 +127,19 @@ class SimNode(Node):
             outcome = core.submit(action, brake=brake, received_ns=None if self.lockstep else self.clock_ns)
             if outcome == K.CLAMPED:
                 self._log_reject(K.CLAMPED, "command values outside [-1, 1] were clamped")
-        if self.lockstep:
+        if self.lockstep and not self._stopped_at_limit():
             self._step_and_publish()
+
+    def _stopped_at_limit(self) -> bool:
+        """True once ``max_sim_s`` is reached: then nothing advances any more (logged once, in sim/status)."""
+        if not self.core.time_up:
+            return False
+        if not self._time_up_logged:
+            self._time_up_logged = True
+            self.get_logger().info(f"sim time limit reached: {self.core.steps} control steps "
+                                   f"({self.config.max_sim_s:g} s simulated); the simulation stops here")
+            self._publish_status()
+        return True
 
     def _log_reject(self, reason: str, text: str) -> None:
         if reason not in self._logged_rejects:  # once per kind; the counters say how often
@@ -157,6 +169,8 @@ class SimNode(Node):
             self._publish_state(self.core.state)
 
     def _on_realtime_tick(self) -> None:
+        if self._phase == 0 and self._stopped_at_limit():
+            return
         # physics steps due by now (a callback within half a step of its slot counts for it)
         due = round((time.perf_counter() - self._wall0) * self.config.real_time_factor * C.RATES.physics_hz)
         for _ in range(min(due - self._ticks, MAX_CATCH_UP_STEPS)):
@@ -202,6 +216,7 @@ class SimNode(Node):
             "rejected_non_finite": str(c.rejected_non_finite), "rejected_names": str(c.rejected_names),
             "stale": str(c.stale), "watchdog_trips": str(c.watchdog_trips), "watchdog": str(s.watchdog),
             "braked": str(s.braked), "speed_mps": f"{s.speed:.3f}", "roll_rad": f"{s.roll:.4f}",
+            "time_up": str(self.core.time_up),
         }
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if s.watchdog else DiagnosticStatus.OK, name=f"{self.get_name()}: simulator",
