@@ -36,7 +36,7 @@ def _peer(ctx, executor) -> Peer:
     peer = Peer(ctx)
     for topic, t in STREAMS.items():
         peer.listen(t, topic, K.SENSOR_QOS)
-    peer.listen(Clock, K.TOPIC_CLOCK, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    peer.listen(Clock, K.TOPIC_CLOCK, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     peer.listen(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS)
     executor.add_node(peer)
     return peer
@@ -164,13 +164,18 @@ def test_realtime_mode_rates_in_sim_time_and_watchdog(ros_context, executor, fre
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
     clocks, joints = peer.got[K.TOPIC_CLOCK], peer.got[K.TOPIC_JOINT_STATES]
-    spin_until(executor, lambda: len(joints) >= 15, timeout_s=15.0, what="15 control periods")
+    # (the peer keeps 1000 clocks: with 100, a loaded machine's single executor, busy with the physics, let its
+    # reader history overflow: 45 of 75 clocks seen on a fresh clone, gaps of whole control periods; measured
+    # with four busy loops beside it, none are lost with 1000, so the catch-up drops nothing)
+    spin_until(executor, lambda: len(joints) >= 15 and len(clocks) >= 75, timeout_s=30.0,
+               what="15 control periods on the sensor streams and 75 physics steps on /clock")
     clock_ns = np.array([X.time_to_ns(c.clock) for c in clocks])
     assert np.all(np.diff(clock_ns) > 0)
+    gaps = [(i, int(d)) for i, d in enumerate(np.diff(clock_ns)) if d > K.PHYSICS_PERIOD_NS + 10]
+    assert not gaps  # 75 consecutive physics steps: none skipped by the catch-up, none lost
     # 60 Hz of sim time: every physics step of a control period shows on /clock
     phases = set(((clock_ns % K.CONTROL_PERIOD_NS) // K.PHYSICS_PERIOD_NS).tolist())
     assert phases == {0, 1, 2, 3, 4}
-    assert len(clocks) >= 4 * len(joints)  # (the peer keeps 100: none dropped on its side)
     state_steps = np.diff([stamp(m) for m in joints])
     assert np.all(state_steps % K.CONTROL_PERIOD_NS == 0) and np.median(state_steps) == K.CONTROL_PERIOD_NS
     assert fresh_core.watchdog_active and fresh_core.state.braked and fresh_core.counters.watchdog_trips == 1
