@@ -59,7 +59,7 @@ ACTION_ARTICULATION = slice(0, 2)
 ACTION_SUSPENSION = slice(2, 8)
 ACTION_WHEELS = slice(8, 14)
 
-#: The local height map: 30 x 20 cells of 0.5 m (15 m along the heading, 10 m across) [P IV-A].
+#: The local height map: 30 x 20 cells of 0.5 m (15 m along the heading, 10 m across) [P III-B, Fig. 1].
 HEIGHTMAP_SHAPE = (30, 20)
 
 # ------------------------------------------------------------------ command outcomes
