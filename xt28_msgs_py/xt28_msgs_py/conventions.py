@@ -80,9 +80,10 @@ SENSOR_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
-#: Commands: reliable, volatile.
+#: Commands: reliable, volatile; a deep queue, so that a burst of other messages on the topic (a flood of
+#: junk) does not push the policy's command out before the simulator takes it.
 COMMAND_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 #: The current target: reliable and transient local (a late joiner gets the latest target at once).

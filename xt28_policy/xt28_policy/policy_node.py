@@ -68,6 +68,8 @@ class PolicyNode(Node):
         self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS)
         self._pending: int | None = None  # tick [ns] not acted on yet
+        self._last_command: JointState | None = None  # the latest command sent, for a state sent again
+        self.commands_resent = 0
         self._last_reason = ""
         self.commands_sent = 0
         self.timer = self.create_timer(C.RATES.control_dt_s, self._on_tick)
@@ -76,6 +78,11 @@ class PolicyNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_input(self, key: str, msg) -> None:
+        if key == "joint_states" and self._answered_already(msg):
+            # the same state again: a lockstep simulator re-publishes its state when no command for it came
+            # (lost, e.g. pushed out of the command queue by a flood): answer it again, or the loop stalls
+            self._pub_cmd.publish(self._last_command)
+            self.commands_resent += 1
         self._latest[key] = msg
         if self._pending is not None:
             self._try_act(force=False)
@@ -84,6 +91,14 @@ class PolicyNode(Node):
         self._target = msg
         if self._pending is not None:
             self._try_act(force=False)
+
+    def _answered_already(self, msg: JointState) -> bool:
+        """``msg`` repeats the joint state the latest command answered (same stamp, arriving again)."""
+        last, previous = self._last_command, self._latest["joint_states"]
+        if last is None or previous is None or self._pending is not None:
+            return False
+        stamp = X.time_to_ns(msg.header.stamp)
+        return stamp == X.time_to_ns(last.header.stamp) == X.time_to_ns(previous.header.stamp)
 
     def _stamps(self) -> dict[str, int | None]:
         return {k: None if m is None else X.time_to_ns(m.header.stamp) for k, m in self._latest.items()}
@@ -127,7 +142,8 @@ class PolicyNode(Node):
 
     def _publish(self, decision: Decision, stamp_ns: int) -> None:
         self._pending = None
-        self._pub_cmd.publish(X.command_msg(stamp_ns, decision.action, brake=decision.brake))
+        self._last_command = X.command_msg(stamp_ns, decision.action, brake=decision.brake)
+        self._pub_cmd.publish(self._last_command)
         self.commands_sent += 1
         if decision.brake:
             self._report("safe stop", decision.reason, DiagnosticStatus.WARN)

@@ -84,6 +84,7 @@ class SimNode(Node):
         self._logged_rejects: set[str] = set()
         self._time_up_logged = False
         self._last_publish_wall = 0.0
+        self._last_status_wall = 0.0
         #: wall times [s, perf_counter] of the latest state publications (realtime jitter measurements)
         self.publish_wall_times: deque[float] = deque(maxlen=10_000)
         if self.lockstep:
@@ -94,6 +95,9 @@ class SimNode(Node):
             self._wall0 = time.perf_counter()
             period = C.RATES.physics_dt_s / self.config.real_time_factor
             self.create_timer(period, self._on_realtime_tick, clock=self._steady)
+        # sim/status once a second of wall time as well, also while the simulation waits (a stalled or
+        # flooded lockstep loop, the time limit): 1 Hz of sim time alone stops when sim time does
+        self.create_timer(1.0, self._on_status_timer, clock=self._steady)
         self._publish_state(self.core.state)
         self.get_logger().info(
             f"xt28 simulator: {self.config.mode}, lesson {self.core.env.lesson.number}, "
@@ -164,6 +168,10 @@ class SimNode(Node):
         if self.core.steps % STATUS_EVERY_STEPS == 0:
             self._publish_status()
 
+    def _on_status_timer(self) -> None:
+        if time.perf_counter() - self._last_status_wall >= 0.9:
+            self._publish_status()
+
     def _on_heartbeat(self) -> None:
         if time.perf_counter() - self._last_publish_wall >= self.config.heartbeat_s:
             self._publish_state(self.core.state)
@@ -226,6 +234,7 @@ class SimNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = X.ns_to_time(s.stamp_ns)
         self._pub_status.publish(msg)
+        self._last_status_wall = time.perf_counter()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,80 @@
+"""A flood of junk on the command topic: the lockstep loop keeps driving, recovers by itself, status keeps 1 Hz.
+
+An attacker process publishes malformed commands (3 values instead of 14, stamped 0) at 1 kHz for 3 s
+while the three nodes drive in one executor, as in the one-process bring-up; the lockstep simulator counts
+them as stale (their stamp answers no state), warns once, and must go on taking the policy's commands.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.parameter import Parameter
+from ros_helpers import Peer, spin_until
+
+from xt28_msgs_py import conventions as K
+from xt28_policy.policy_node import PolicyNode
+from xt28_sim.sim_node import SimNode
+from xt28_waypoints.route import routes_dir
+from xt28_waypoints.waypoint_node import WaypointNode
+
+FLOOD_S = 3.0
+FLOODER = """
+import sys, time
+import rclpy
+from sensor_msgs.msg import JointState
+from xt28_msgs_py import conventions as K
+rclpy.init()
+node = rclpy.create_node("attacker", namespace=K.NAMESPACE)
+pub = node.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
+time.sleep(1.0)  # discovery
+junk = JointState(name=["a", "b", "c"], position=[1.0, 2.0, 3.0])
+sent, t0 = 0, time.perf_counter()
+while time.perf_counter() - t0 < float(sys.argv[1]):
+    pub.publish(junk)
+    sent += 1
+    time.sleep(max(0.0, t0 + sent / 1000.0 - time.perf_counter()))  # 1 kHz
+print(sent, flush=True)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_flood_of_junk_commands_does_not_stall_the_lockstep_loop(ros_context, executor, fresh_core):
+    sim = SimNode(fresh_core, context=ros_context, parameter_overrides=[Parameter("mode", value="lockstep")])
+    policy = PolicyNode(context=ros_context)
+    waypoints = WaypointNode(context=ros_context, parameter_overrides=[
+        Parameter("route_file", value=str(routes_dir() / "lesson1_straight.yaml"))])
+    listener = Peer(ros_context, "status_listener")
+    status_wall: list[float] = []
+    listener.create_subscription(DiagnosticArray, K.TOPIC_SIM_STATUS, lambda _: status_wall.append(time.monotonic()),
+                                 K.STATUS_QOS)
+    for node in (sim, policy, waypoints, listener):
+        executor.add_node(node)
+    spin_until(executor, lambda: fresh_core.steps >= 24, timeout_s=30.0, what="driving")
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_context.get_domain_id()),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    attacker = subprocess.Popen([sys.executable, "-c", FLOODER, str(FLOOD_S)], stdout=subprocess.PIPE, text=True,
+                                env=env)
+    c = fresh_core.counters
+    spin_until(executor, lambda: c.stale + c.rejected_length > 0, timeout_s=20.0, what="the flood to arrive")
+    t0, steps0, accepted0 = time.monotonic(), fresh_core.steps, c.accepted
+    sent0 = policy.commands_sent + policy.commands_resent
+    spin_until(executor, lambda: attacker.poll() is not None, timeout_s=30.0, what="the flood to end")
+    flood_s = time.monotonic() - t0
+    junk = int(attacker.stdout.read().split()[0])
+    steps_flood, accepted = fresh_core.steps - steps0, c.accepted - accepted0
+    sent = policy.commands_sent + policy.commands_resent - sent0
+    # recovery: it goes on driving once the flood is over
+    steps1 = fresh_core.steps
+    spin_until(executor, lambda: fresh_core.steps >= steps1 + 24, timeout_s=10.0, what="driving after the flood")
+    assert junk > 0.7 * 1000 * FLOOD_S and c.stale + c.rejected_length > 0.5 * junk  # a flood, and it arrived
+    assert steps_flood > 2 * flood_s * 12 / 4  # it kept driving during the flood (>= a quarter of real time)
+    assert accepted >= 0.95 * sent, (accepted, sent, policy.commands_resent)
+    gaps = [b - a for a, b in zip(status_wall, status_wall[1:], strict=False) if b > t0]
+    assert gaps and max(gaps) < 1.6, max(gaps)  # sim/status at least about once a second throughout
+    assert sim._logged_rejects <= {K.REJECT_STALE, K.REJECT_LENGTH}  # (each kind is warned about once)
