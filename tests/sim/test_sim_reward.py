@@ -201,3 +201,33 @@ def test_heightmap_points_into_given_arrays_equal_the_allocating_call():
     c, s = math.cos(0.7), math.sin(0.7)
     assert x[0, 0] == pytest.approx(3.0 + c * 7.25 - s * 4.75)
     assert y[0, 0] == pytest.approx(-2.0 + s * 7.25 + c * 4.75)
+
+
+def test_reward_config_defaults_are_the_papers_and_a_change_reaches_only_its_term():
+    assert R.PAPER == R.RewardConfig()
+    assert (R.PAPER.k_d_m, R.PAPER.k_roll_rad, R.PAPER.v_lim_mps, R.PAPER.k_speed) == (5.0, math.pi / 16, 0.8, 2.0)
+    assert (R.PAPER.k_forces, R.PAPER.k_slip, R.PAPER.k_alpha) == (0.1, 0.3, 6.0)
+    assert (R.PAPER.k_energy, R.PAPER.k_sidewall) == (-1.0, -0.2)
+    i = _inputs(slip=np.full(6, 0.2))
+    _, paper = R.compute(i)
+    _, soft = R.compute(i, R.PAPER.replace(k_slip=0.6))
+    assert soft["r_slip_par"] > paper["r_slip_par"]
+    assert {k: v for k, v in soft.items() if k != "r_slip_par"} == {k: v for k, v in paper.items() if k != "r_slip_par"}
+    with pytest.raises(ValueError, match="k_slip"):
+        R.RewardConfig(k_slip=0.0)
+
+
+def test_env_computes_its_reward_with_its_config():
+    from xt28_sim import constants as C
+    from xt28_sim.env import Xt28Env
+
+    drive = np.zeros(14, dtype=np.float32)
+    drive[C.ACTION_WHEELS] = 0.5
+    terms = []
+    for config in (R.PAPER, R.PAPER.replace(k_energy=0.0)):
+        env = Xt28Env(lesson=1, reward=config)
+        env.reset(seed=0)
+        terms.append(env.step(drive)[4]["reward_terms"])
+        env.close()
+    assert terms[0]["r_energy"] < 0 and terms[1]["r_energy"] == 0.0
+    assert terms[0]["r_prog"] == terms[1]["r_prog"]  # the same physics, only the weight differs

@@ -43,7 +43,7 @@ lesson 4).  ``info["reason"]`` says which.
 ## Arguments
 ``gymnasium.make("Xt28-v0", lesson=1, terrain=None, friction=0.7, load_kg=0,
 start=None, target=None, terrain_seed=0, max_steps=None, phi_max=None,
-randomise=None)``; ``reset(seed=..., options={"start": Pose2D, "target": Pose2D})``
+randomise=None, reward=xt28_sim.reward.PAPER)``; ``reset(seed=..., options={"start": Pose2D, "target": Pose2D})``
 overrides per episode.  ``randomise=DomainRandomisation()`` draws friction
 (0.4-1.1) and bunk load (0-10 t) anew for every episode instead (our deviation
 for training, off by default; the episode's values are in the reset's ``info``).
@@ -143,6 +143,7 @@ class Xt28Env(gym.Env):
         phi_max: float | None = None,
         render_mode: str | None = None,
         randomise: DomainRandomisation | None = None,
+        reward: Rw.RewardConfig = Rw.PAPER,
     ):
         super().__init__()
         self.lesson: Lesson = get_lesson(lesson)
@@ -150,6 +151,9 @@ class Xt28Env(gym.Env):
         require(randomise is None or isinstance(randomise, DomainRandomisation), ConfigError,
                 f"randomise must be an xt28_sim.env.DomainRandomisation or None, got {randomise!r}")
         self.randomise = randomise
+        require(isinstance(reward, Rw.RewardConfig), ConfigError,
+                f"reward must be an xt28_sim.reward.RewardConfig, got {reward!r}")
+        self.reward_config = reward
         require(
             terrain is None or isinstance(terrain, Terrain),
             ConfigError,
@@ -370,7 +374,7 @@ class Xt28Env(gym.Env):
             speed_mps=snap.speed, wheel_loads=snap.wheel_load, slip=snap.slip, slip_angle=snap.slip_angle,
             work_j=readings.work_j, work_max_j=self._work_max_j, n_sidewall=snap.n_sidewall, k_tar=self.k_tar,
         )
-        reward, terms = Rw.compute(inputs)
+        reward, terms = Rw.compute(inputs, self.reward_config)
         self.steps += 1
         self.episode_return += reward
 

@@ -3,12 +3,14 @@
     r = r_tar + r_prog * r_roll * r_speed * r_forces * (r_head + r_slip_par + r_slip_perp) / 3
         + r_energy + r_side
 
-Every term is a small function of physical quantities; :func:`compute` returns
+Every term is a small function of physical quantities and the weights of a
+:class:`RewardConfig` (default :data:`PAPER`, the paper's); :func:`compute` returns
 the total and the dict of terms (the env reports it in ``info["reward_terms"]``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -30,6 +32,55 @@ K_SLIP = 0.3
 K_ALPHA = 6.0
 K_ENERGY = -1.0
 K_SIDEWALL = -0.2
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The reward's shaping constants [P IV-B]; the defaults are the paper's (:data:`PAPER`).
+
+    A deviation (e.g. a softer slip factor for a training experiment) is a changed copy,
+    ``PAPER.replace(k_slip=0.5)``, passed to ``Xt28Env(reward=...)``; the target criteria
+    (0.3 m, 9 deg) and the target bonus (5 % of the maximum return) define the task, not its
+    shaping, and stay fixed.
+
+    Attributes:
+        k_d_m: heading term's distance scale [m] (r_head's width is d / k_d).
+        roll_free_rad: roll below which r_roll is 1 [rad].
+        k_roll_rad: r_roll's width [rad].
+        v_lim_mps: speed above which r_speed falls [m/s]; k_speed: its rate [s/m].
+        k_forces: r_forces' width (std of the normalised wheel loads) [-].
+        k_slip: r_slip_par's width per wheel [-].
+        k_alpha: r_slip_perp's frequency (slip angles clipped to +-pi / k_alpha) [-].
+        k_energy: weight of the work term [-]; k_sidewall: reward per sidewall contact [-].
+    """
+
+    k_d_m: float = K_D_M
+    roll_free_rad: float = float(ROLL_FREE_RAD)
+    k_roll_rad: float = K_ROLL_RAD
+    v_lim_mps: float = V_LIM_MPS
+    k_speed: float = K_SPEED
+    k_forces: float = K_FORCES
+    k_slip: float = K_SLIP
+    k_alpha: float = K_ALPHA
+    k_energy: float = K_ENERGY
+    k_sidewall: float = K_SIDEWALL
+
+    def __post_init__(self):
+        for name in ("k_d_m", "k_roll_rad", "k_forces", "k_slip", "k_alpha"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"RewardConfig.{name} must be a finite number > 0, got {v!r}")
+        for name in ("roll_free_rad", "v_lim_mps", "k_speed", "k_energy", "k_sidewall"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"RewardConfig.{name} must be a finite number, got {v!r}")
+
+    def replace(self, **changes) -> RewardConfig:
+        return dataclasses.replace(self, **changes)
+
+
+#: the paper's reward
+PAPER = RewardConfig()
 
 
 @dataclass(frozen=True)
@@ -70,27 +121,27 @@ def _gauss(x: float | np.ndarray, k: float) -> float | np.ndarray:
     return np.exp(-0.5 * (t * t))
 
 
-def r_tar(i: RewardInputs) -> float:
+def r_tar(i: RewardInputs, c: RewardConfig = PAPER) -> float:
     return i.k_tar if i.reached else 0.0
 
 
-def r_prog(i: RewardInputs) -> float:
+def r_prog(i: RewardInputs, c: RewardConfig = PAPER) -> float:
     return (i.d_prev_m - i.d_m) * RATES.control_hz
 
 
-def r_head(i: RewardInputs) -> float:
-    return float(_gauss(i.heading_error_rad, max(i.d_m, 1e-9) / K_D_M))
+def r_head(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    return float(_gauss(i.heading_error_rad, max(i.d_m, 1e-9) / c.k_d_m))
 
 
-def r_roll(i: RewardInputs) -> float:
-    return float(_gauss(i.roll_rad, K_ROLL_RAD)) if abs(i.roll_rad) > ROLL_FREE_RAD else 1.0
+def r_roll(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    return float(_gauss(i.roll_rad, c.k_roll_rad)) if abs(i.roll_rad) > c.roll_free_rad else 1.0
 
 
-def r_speed(i: RewardInputs) -> float:
-    return float(min(1.0, np.exp(K_SPEED * (V_LIM_MPS - abs(i.speed_mps)))))
+def r_speed(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    return float(min(1.0, np.exp(c.k_speed * (c.v_lim_mps - abs(i.speed_mps)))))
 
 
-def r_forces(i: RewardInputs) -> float:
+def r_forces(i: RewardInputs, c: RewardConfig = PAPER) -> float:
     # np.std's steps on six floats, summed in order as numpy sums them (Python >= 3.12's sum() does not)
     loads = np.asarray(i.wheel_loads, dtype=float).tolist()
     mean = 0.0
@@ -100,24 +151,24 @@ def r_forces(i: RewardInputs) -> float:
     variance = 0.0
     for f in loads:
         variance += (f - mean) * (f - mean)
-    return float(_gauss(math.sqrt(variance / len(loads)), K_FORCES))
+    return float(_gauss(math.sqrt(variance / len(loads)), c.k_forces))
 
 
-def r_slip_par(i: RewardInputs) -> float:
-    return math.prod(_gauss(i.slip, K_SLIP).tolist())
+def r_slip_par(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    return math.prod(_gauss(i.slip, c.k_slip).tolist())
 
 
-def r_slip_perp(i: RewardInputs) -> float:
-    alpha = clip(np.asarray(i.slip_angle, dtype=float), -np.pi / K_ALPHA, np.pi / K_ALPHA)
-    return math.prod((0.5 * np.cos(K_ALPHA * alpha) + 0.5).tolist())
+def r_slip_perp(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    alpha = clip(np.asarray(i.slip_angle, dtype=float), -np.pi / c.k_alpha, np.pi / c.k_alpha)
+    return math.prod((0.5 * np.cos(c.k_alpha * alpha) + 0.5).tolist())
 
 
-def r_energy(i: RewardInputs) -> float:
-    return K_ENERGY * i.work_j / i.work_max_j
+def r_energy(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    return c.k_energy * i.work_j / i.work_max_j
 
 
-def r_side(i: RewardInputs) -> float:
-    return K_SIDEWALL * i.n_sidewall
+def r_side(i: RewardInputs, c: RewardConfig = PAPER) -> float:
+    return c.k_sidewall * i.n_sidewall
 
 
 TERMS = {
@@ -134,9 +185,9 @@ TERMS = {
 }
 
 
-def compute(i: RewardInputs) -> tuple[float, dict[str, float]]:
-    """The step reward and every term (each term's value, before composition)."""
-    t = {name: float(fn(i)) for name, fn in TERMS.items()}
+def compute(i: RewardInputs, config: RewardConfig = PAPER) -> tuple[float, dict[str, float]]:
+    """The step reward and every term (each term's value, before composition), with ``config``'s weights."""
+    t = {name: float(fn(i, config)) for name, fn in TERMS.items()}
     total = (
         t["r_tar"]
         + t["r_prog"]
