@@ -105,14 +105,15 @@ def test_config_is_validated(field, value, match):
 
 def test_terrain_spec_by_name_path_or_lesson(tmp_path):
     from xt28_sim.dem import Dem, save_dem
-    from xt28_sim.sim_core import SimCoreError, load_terrain_spec
+    from xt28_sim.errors import Xt28SimError
+    from xt28_sim.sim_core import load_terrain_spec
 
     assert load_terrain_spec("") is None  # the lesson's procedural terrain
     route = load_terrain_spec("forest_route")
     assert route.name == "forest_route" and route.resolution_m == pytest.approx(0.1)
     path = save_dem(tmp_path / "tiny.npz", Dem(np.zeros((50, 40)), 0.5, (0.0, 0.0)))
     assert load_terrain_spec(str(path)).shape == (50, 40)
-    with pytest.raises(SimCoreError, match="neither a shipped terrain"):
+    with pytest.raises(Xt28SimError, match="neither a shipped terrain"):
         load_terrain_spec("no_such_terrain")
 
 

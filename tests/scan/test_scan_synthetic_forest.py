@@ -70,3 +70,22 @@ def test_build_recovers_the_ground_under_the_trees(forest, tmp_path, capsys, whi
     assert main(["info", str(out)]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["shape"] == [80, 80] and info["resolution_m"] == 0.5
+
+
+def test_evaluate_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
+    """xt28-evaluate --terrain takes a laser scan: its DEM is built once, cached, and the episodes run on it."""
+    from xt28_policy.evaluate import main as evaluate
+    from xt28_sim.terrain_spec import cache_dir, load_terrain_spec
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    laz = forest[0]
+    assert evaluate(["classical", "--lessons", "1", "--episodes", "1", "--terrain", str(laz),
+                     "--out", str(tmp_path / "eval")]) == 0
+    out = capsys.readouterr().out
+    assert "building a 0.2 m DEM from the scan" in out and "on terrain" in out
+    assert len(list(cache_dir().glob("forest-*.npz"))) == 1
+    summary = json.loads((tmp_path / "eval" / "evaluation.json").read_text())["lessons"][0]
+    assert summary["terrain"] == str(laz) and summary["n_episodes"] == 1
+    terrain = load_terrain_spec(str(laz))  # from the cache now
+    assert "building" not in capsys.readouterr().out
+    assert terrain.extent[1] - terrain.extent[0] == pytest.approx(SIZE_M, abs=1.0)

@@ -245,7 +245,7 @@ def _raise_interrupt(signum: int, _frame) -> None:
 def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
     """The route's poses must lie on the terrain the simulator will build (checked before any node starts)."""
     from xt28_sim.lessons import get_lesson
-    from xt28_sim.sim_core import load_terrain_spec
+    from xt28_sim.terrain_spec import load_terrain_spec
 
     terrain = load_terrain_spec(cfg.terrain)
     if terrain is None:  # the lesson's procedural terrain

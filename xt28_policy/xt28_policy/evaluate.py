@@ -2,9 +2,12 @@
 
     xt28-evaluate classical --lessons 1 2 --episodes 20 --workers 2 --out runs/eval_classical
     xt28-evaluate xt28_policy/xt28_policy/data/policy/policy.pt --lessons 1
+    xt28-evaluate shipped --lessons 4 --terrain my_site.laz     # a terrain of your own: DEM, scan or name
 
 Episodes use the lesson's evaluation terrain (``terrain_seed = 10 000 + lesson``, kept
-apart from training) and the fixed episode seeds ``0 .. n-1``.
+apart from training) and the fixed episode seeds ``0 .. n-1``.  With ``--terrain`` they run
+on that terrain instead (a shipped name, a DEM file or a laser scan: ``xt28_sim.terrain_spec``)
+under the lesson's episode rules (target angles, time limit), without lesson boulders.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ class LessonResult:
     lesson: int
     terrain_seed: int
     episodes: tuple[Episode, ...] = field(repr=False)
+    terrain: str = ""  # the --terrain it ran on ("": the lesson's evaluation terrain)
 
     @property
     def success_rate(self) -> float:
@@ -62,7 +66,8 @@ class LessonResult:
 
     def summary(self) -> dict:
         """JSON-ready summary with the episodes."""
-        return dict(lesson=self.lesson, terrain_seed=self.terrain_seed, n_episodes=len(self.episodes),
+        return dict(lesson=self.lesson, terrain_seed=self.terrain_seed, terrain=self.terrain,
+                    n_episodes=len(self.episodes),
                     success_rate=self.success_rate, normalised_return_mean=self.return_mean,
                     normalised_return_std=self.return_std,
                     mean_steps=float(np.mean([e.steps for e in self.episodes])),
@@ -83,37 +88,52 @@ def run_episodes(actor, env, seeds) -> list[Episode]:
     return out
 
 
-def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int]) -> list[Episode]:
+def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int], terrain: str = "") -> list[Episode]:
     import torch
 
     from xt28_policy.actor import load_actor
 
     torch.set_num_threads(1)
-    env = make_env(lesson, terrain_seed, eval_patch=True)
+    if terrain:
+        from xt28_sim.env import Xt28Env
+        from xt28_sim.terrain_spec import load_terrain_spec
+
+        env = Xt28Env(lesson=lesson, terrain=load_terrain_spec(terrain))
+    else:
+        env = make_env(lesson, terrain_seed, eval_patch=True)
     try:
         return run_episodes(load_actor(spec), env, seeds)
     finally:
         env.close()
 
 
-def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int = 1, seed_base: int = 10_000
-                  ) -> LessonResult:
-    """Evaluate an actor spec ("classical" or an exported file) on a lesson, episodes split over processes."""
+def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int = 1, seed_base: int = 10_000,
+                  terrain: str = "") -> LessonResult:
+    """Evaluate an actor spec ("classical" or an exported file) on a lesson, episodes split over processes.
+
+    ``terrain``: run on this terrain (a shipped name, DEM or scan file) instead of the lesson's own.
+    """
     ts = eval_terrain_seed(lesson, seed_base)
     seeds = list(range(n_episodes))
+    if terrain:  # built (a scan: its DEM cached) once here, so that the workers only read it
+        from xt28_sim.terrain_spec import load_terrain_spec
+
+        load_terrain_spec(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
     if workers <= 1:
-        episodes = _worker(spec, lesson, ts, seeds)
+        episodes = _worker(spec, lesson, ts, seeds, terrain)
     else:
         chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
         with ProcessPoolExecutor(len(chunks), mp_context=get_context("forkserver")) as pool:
-            parts = pool.map(_worker, [spec] * len(chunks), [lesson] * len(chunks), [ts] * len(chunks), chunks)
+            parts = pool.map(_worker, [spec] * len(chunks), [lesson] * len(chunks), [ts] * len(chunks), chunks,
+                             [terrain] * len(chunks))
             episodes = sorted((e for p in parts for e in p), key=lambda e: e.seed)
-    return LessonResult(lesson, ts, tuple(episodes))
+    return LessonResult(lesson, ts, tuple(episodes), terrain)
 
 
 def format_table(name: str, results: list[LessonResult]) -> str:
     """A markdown table of the results."""
-    lines = [f"Actor: {name}", "",
+    terrains = sorted({r.terrain for r in results if r.terrain})
+    lines = [f"Actor: {name}" + (f", on terrain {', '.join(terrains)}" if terrains else ""), "",
              "| lesson | episodes | success | normalised return | episode ends |", "|---|---|---|---|---|"]
     for r in results:
         reasons = ", ".join(f"{k} {v}" for k, v in r.reasons.items())
@@ -144,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=20, help="episodes per lesson (seeds 0..n-1)")
     p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel")
     p.add_argument("--out", type=Path, default=None, help="folder for evaluation.json/.csv/.md")
+    p.add_argument("--terrain", default="", metavar="NAME|DEM|SCAN",
+                   help="evaluate on this terrain instead of the lessons' own: a shipped name, a DEM file (.npz) or "
+                        "a laser scan (.laz/.las; its DEM is built once and cached)")
     a = p.parse_args(argv)
     from xt28_policy.actor import load_actor
     from xt28_policy.errors import Xt28PolicyError
@@ -151,12 +174,16 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         name = load_actor(a.actor).name
+        if a.terrain:
+            from xt28_sim.terrain_spec import load_terrain_spec
+
+            load_terrain_spec(a.terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
     except (Xt28PolicyError, Xt28SimError, OSError) as e:
         print(f"xt28-evaluate: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     results = []
     for lesson in a.lessons:
-        results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers))
+        results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers, terrain=a.terrain))
         r = results[-1]
         print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
               f"± {r.return_std:.3f}", flush=True)

@@ -148,19 +148,6 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def load_terrain_spec(spec: str):
-    """A terrain from a shipped name (``forest_route``) or a DEM file path; raises :class:`ReportError`."""
-    from xt28_sim.scan.shipped import load_shipped, shipped_names
-
-    if spec in shipped_names() or spec in ("route", "rough"):
-        return load_shipped(spec)
-    if Path(spec).is_file():
-        from xt28_sim.dem import load_terrain
-
-        return load_terrain(spec)
-    raise ReportError(f"terrain '{spec}' is neither a shipped terrain ({', '.join(shipped_names())}) nor a DEM file")
-
-
 def plot_run(run: Run, out: str | Path, terrain: Any = None, route: Any = None) -> Path:
     """Write the figure (see the module docstring) to ``out`` (PNG); the path."""
     import matplotlib
@@ -244,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.mcap.is_file():
             raise ReportError(f"no such recording: {args.mcap}")
         run = load_run(args.mcap, args.namespace)
+        from xt28_sim.terrain_spec import load_terrain_spec  # (the one parser: names, DEMs, scans)
+
         terrain = load_terrain_spec(args.terrain) if args.terrain else None
         route = None
         if args.route is not None:

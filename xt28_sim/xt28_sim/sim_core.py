@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pybullet as p
@@ -42,7 +41,7 @@ from xt28_sim.env import Xt28Env
 from xt28_sim.episode import Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
 from xt28_sim.lessons import LESSONS
-from xt28_sim.terrain import Terrain
+from xt28_sim.terrain_spec import load_terrain_spec  # noqa: F401 - re-exported (the one parser)
 
 MODES = ("lockstep", "realtime")
 
@@ -94,22 +93,6 @@ class SimConfig:
     @property
     def target(self) -> Pose2D:
         return Pose2D(self.target_x, self.target_y, self.target_heading)
-
-
-def load_terrain_spec(spec: str) -> Terrain | None:
-    """The terrain of ``SimConfig.terrain``: None for '' (the lesson's own), a shipped name, or a DEM file path."""
-    if not spec:
-        return None
-    from xt28_sim.scan.shipped import load_shipped, shipped_names
-
-    if spec in shipped_names() or spec in ("route", "rough"):
-        return load_shipped(spec)
-    path = Path(spec)
-    require(path.is_file(), SimCoreError,
-            f"terrain '{spec}' is neither a shipped terrain ({', '.join(shipped_names())}) nor a DEM file")
-    from xt28_sim.dem import load_terrain
-
-    return load_terrain(path)
 
 
 @dataclass(frozen=True)

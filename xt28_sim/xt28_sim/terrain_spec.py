@@ -1,0 +1,78 @@
+"""The one parser of a terrain given on a command line or as a parameter: a name or a file.
+
+``load_terrain_spec(spec)`` takes
+
+* ``""``: None, the lesson's own procedural terrain;
+* a shipped terrain's name (``xt28_sim.scan.shipped``: ``forest_route``, ``rough_bcts_4``, the training and
+  evaluation patches; ``route`` and ``rough`` are short for the first two);
+* a DEM file written by ``xt28-dem`` (``.npz``);
+* a laser scan (``.las``/``.laz``, or a point cloud open3d reads: ``.ply``, ``.pcd``, ``.xyz``): its ground
+  becomes a DEM at 0.2 m over the scan's extent (``xt28_sim.scan.pipeline``), cached by the file's content
+  in ``$XDG_CACHE_HOME/xt28/dems`` (default ``~/.cache/xt28/dems``), so that the next use is immediate.
+
+The simulator (``sim_node``, ``xt28-bringup``), ``xt28-evaluate --terrain`` and ``xt28-report`` all read
+terrains through it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from xt28_sim.errors import TerrainError, require
+from xt28_sim.terrain import Terrain
+
+SCAN_SUFFIXES = (".las", ".laz", ".ply", ".pcd", ".xyz")
+#: the grid spacing of a DEM built from a scan given as a terrain [m] (the shipped patches' spacing)
+SCAN_RESOLUTION_M = 0.2
+ALIASES = {"route": "forest_route", "rough": "rough_bcts_4"}
+
+
+def load_terrain_spec(spec: str, progress: Callable[[str], None] | None = None) -> Terrain | None:
+    """The terrain ``spec`` names (module docstring); None for ``""``.
+
+    Raises:
+        TerrainError: ``spec`` is neither a shipped name nor a readable DEM or scan file (the message lists the
+            shipped names), or the file is malformed.
+    """
+    if not spec:
+        return None
+    from xt28_sim.scan.shipped import load_shipped, shipped_names
+
+    names = shipped_names()
+    if spec in names or spec in ALIASES:
+        return load_shipped(spec)
+    path = Path(spec)
+    require(path.is_file(), TerrainError,
+            f"terrain '{spec}' is neither a shipped terrain ({', '.join(names)}) nor a file (DEM .npz or a scan "
+            f"{', '.join(SCAN_SUFFIXES)})")
+    from xt28_sim.dem import load_dem, load_terrain
+
+    if path.suffix.lower() in SCAN_SUFFIXES:
+        return load_dem(scan_dem(path, progress)).to_terrain(name=path.stem)
+    return load_terrain(path)
+
+
+def cache_dir() -> Path:
+    """Where DEMs built from scans are kept."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "xt28" / "dems"
+
+
+def scan_dem(path: Path, progress: Callable[[str], None] | None = None) -> Path:
+    """The DEM file of a scan's ground at :data:`SCAN_RESOLUTION_M`, built once and cached by content."""
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    cached = cache_dir() / f"{Path(path).stem}-{digest}-{SCAN_RESOLUTION_M:g}m.npz"
+    if cached.is_file():
+        return cached
+    from xt28_sim.dem import save_dem
+    from xt28_sim.scan.dem_build import DemConfig
+    from xt28_sim.scan.io import read_cloud
+    from xt28_sim.scan.pipeline import dem_from_cloud
+
+    if progress is not None:
+        progress(f"building a {SCAN_RESOLUTION_M:g} m DEM from the scan '{path}' (once; cached as {cached})")
+    dem = dem_from_cloud(read_cloud(path), DemConfig(resolution_m=SCAN_RESOLUTION_M))
+    return save_dem(cached, dem)
