@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from xt28_policy import curriculum as K
+from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import eval_terrain_seed, make_env
@@ -44,7 +44,7 @@ class CurriculumCallback(BaseCallback):
         stop: when to end this session early (None: at the lesson's end only).
     """
 
-    def __init__(self, run_dir: Path, state: K.CurriculumState, ppo: PPOConfig, run: RunConfig, n_envs: int,
+    def __init__(self, run_dir: Path, state: curriculum.CurriculumState, ppo: PPOConfig, run: RunConfig, n_envs: int,
                  venv, info: dict, best_policy: dict | None = None, publish_dir: Path | None = None,
                  init: dict | None = None, evaluate_first: bool = False, stop: StopRequest | None = None):
         super().__init__()
@@ -55,7 +55,7 @@ class CurriculumCallback(BaseCallback):
         self.stop = stop or StopRequest()
         self.stopped: str | None = None  # why the session ended early
         self.lesson = state.lesson
-        self.dir = K.lesson_dir(self.run_dir, self.lesson)
+        self.dir = curriculum.lesson_dir(self.run_dir, self.lesson)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._eval_env = None
         self._session_t0 = time.monotonic()
@@ -69,7 +69,7 @@ class CurriculumCallback(BaseCallback):
 
     def _save_state(self) -> None:
         self.state = self.state.with_(train_wall_s=self.wall_s())
-        K.save_state(self.run_dir, self.state)
+        curriculum.save_state(self.run_dir, self.state)
 
     def _on_training_start(self) -> None:
         self._t_start = self.model.num_timesteps
@@ -104,9 +104,9 @@ class CurriculumCallback(BaseCallback):
         """Save the run's whole state (:mod:`xt28_policy.run_state`) and ``state.json``; replaces the last one."""
         self._last_ckpt = self.model.num_timesteps
         self.state = self.state.with_(train_wall_s=self.wall_s())
-        payload = RS.capture(self.model, self.venv, K.state_dict(self.state), self.info, self.best_policy)
+        payload = RS.capture(self.model, self.venv, curriculum.state_dict(self.state), self.info, self.best_policy)
         out = RS.save(self.run_dir, payload)
-        K.save_state(self.run_dir, self.state)
+        curriculum.save_state(self.run_dir, self.state)
         return out
 
     # ------------------------------------------------------------ evaluation
@@ -125,7 +125,7 @@ class CurriculumCallback(BaseCallback):
         summary = result.summary()
         summary.update(timesteps=t, lesson_timesteps=t - self.state.lesson_start_timesteps)
         prev = self.state.best.get(str(self.lesson))
-        is_best = prev is None or K.score(summary) > K.score(prev)
+        is_best = prev is None or curriculum.score(summary) > curriculum.score(prev)
         if is_best:
             self._save_best(summary)
         self.state = self.state.with_(last_eval_timesteps=t)

@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from xt28_policy import curriculum as K
+from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
@@ -63,7 +63,7 @@ class _Plan:
     n_envs: int
     init: str | None
     imitation: object | None
-    state: K.CurriculumState
+    state: curriculum.CurriculumState
     payload: dict | None = None  # the run state read at resume (its model: mid-lesson), None once used
     best_policy: dict | None = None  # the latest lesson's best policy, {"lesson", "state_dict"}
 
@@ -124,12 +124,12 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
     n_envs = n_envs or ppo.n_envs
     imitation = (imitation or ImitationConfig()) if init else None
     run_dir.mkdir(parents=True, exist_ok=True)
-    state = K.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
+    state = curriculum.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
     info = dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(), init=init,
                 imitation=imitation.to_dict() if imitation else None,
                 created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-    K.save_run_info(run_dir, info)
-    K.save_state(run_dir, state)
+    curriculum.save_run_info(run_dir, info)
+    curriculum.save_state(run_dir, state)
     return _Plan(run_dir, info, ppo, run, n_envs, init, imitation, state)
 
 
@@ -137,8 +137,8 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
     from xt28_policy.imitation import ImitationConfig
 
     payload = RS.load(run_dir)
-    info = payload["info"] if payload else K.load_run_info(run_dir)
-    state = K.state_from_dict(payload["curriculum"]) if payload else K.load_state(run_dir)
+    info = payload["info"] if payload else curriculum.load_run_info(run_dir)
+    state = curriculum.state_from_dict(payload["curriculum"]) if payload else curriculum.load_state(run_dir)
     imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
     ppo = config_from_dict(PPOConfig, info["ppo"])
     run = config_from_dict(RunConfig, info["run"])
@@ -150,7 +150,7 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
     if changes:
         ppo = ppo.replace(**changes)
         info = {**info, "ppo": ppo.to_dict()}
-        K.save_run_info(run_dir, info)
+        curriculum.save_run_info(run_dir, info)
     best = payload.get("best_policy") if payload else None
     return _Plan(run_dir, info, ppo, run, n_envs or info["n_envs"], info.get("init"), imitation, state,
                  payload=payload if payload and payload["model"] is not None else None, best_policy=best)
@@ -168,9 +168,9 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     lesson = state.lesson
     lr = ppo.learning_rate(lesson)
     saved = plan.payload
-    legacy = None if saved is not None or RS.path(run_dir).is_file() else K.latest_checkpoint(run_dir, lesson)
+    legacy = None if saved is not None or RS.path(run_dir).is_file() else curriculum.latest_checkpoint(run_dir, lesson)
     # episode seeds differ per session: seed + the step this session starts at (a saved state restores its own)
-    first_step = (saved["model"]["num_timesteps"] if saved else K.checkpoint_timesteps(legacy) if legacy
+    first_step = (saved["model"]["num_timesteps"] if saved else curriculum.checkpoint_timesteps(legacy) if legacy
                   else state.lesson_start_timesteps)
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
@@ -204,13 +204,13 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                 network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
                 warm = warm_start(model, lesson, plan.imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed,
                                   network=network)
-                K.save_init(run_dir, warm)
+                curriculum.save_init(run_dir, warm)
                 state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
-                K.save_state(run_dir, state)
+                curriculum.save_state(run_dir, state)
                 source = "a behaviour-cloning warm start"
             elif plan.init is not None:
                 warm = _start_from_export(model, Path(plan.init), plan.imitation)
-                K.save_init(run_dir, warm)
+                curriculum.save_init(run_dir, warm)
                 source = f"the exported policy {plan.init}"
             else:
                 source = "a fresh network"
@@ -222,7 +222,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
               f"lesson ends at step {state.lesson_end_timesteps}", flush=True)
         best = plan.best_policy if plan.best_policy is not None and plan.best_policy["lesson"] == lesson else None
         callback = CurriculumCallback(run_dir, state, ppo, run, n_envs, venv, plan.info, best, publish_dir,
-                                      init=K.load_init(run_dir), evaluate_first=warm is not None, stop=stop)
+                                      init=curriculum.load_init(run_dir), evaluate_first=warm is not None, stop=stop)
         remaining = state.lesson_end_timesteps - model.num_timesteps
         if remaining > 0:
             callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
@@ -239,8 +239,8 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
             plan.state = state
             return model, True
         state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s())
-        RS.save(run_dir, RS.between_lessons(K.state_dict(state), plan.info, plan.best_policy))
-        K.save_state(run_dir, state)
+        RS.save(run_dir, RS.between_lessons(curriculum.state_dict(state), plan.info, plan.best_policy))
+        curriculum.save_state(run_dir, state)
         plan.state = state
         return model, False
     finally:
