@@ -67,7 +67,15 @@ from xt28_sim import suspension as S
 from xt28_sim.errors import ActionError, ConfigError, require
 from xt28_sim.lessons import Lesson, get_lesson
 from xt28_sim.terrain import Terrain, boulders_between
-from xt28_sim.vehicle import CONTACT_DISTANCE_M, POWER_BOUND_W, Vehicle, VehicleParams
+from xt28_sim.vehicle import (
+    CONTACT_DISTANCE_M,
+    CP_DISTANCE,
+    CP_LINK_A,
+    CP_POSITION_ON_A,
+    POWER_BOUND_W,
+    Vehicle,
+    VehicleParams,
+)
 
 SETTLE_S = 0.5  # braked drop before the suspension controller
 SUSPENSION_WARMUP_S = 1.0  # [P V] the simple suspension controller acts for 1 s
@@ -440,11 +448,11 @@ class Xt28Env(gym.Env):
         side_pts, side_idx = [], []
         wheel_index = self._wheel_index
         for cp in v.last_contacts:
-            if cp[8] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
+            if cp[CP_DISTANCE] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
                 continue
-            k = wheel_index.get(cp[3])
+            k = wheel_index.get(cp[CP_LINK_A])
             if k is not None:
-                side_pts.append(cp[5])
+                side_pts.append(cp[CP_POSITION_ON_A])
                 side_idx.append(k)
         n_side = 0
         if side_pts:

@@ -111,6 +111,9 @@ class VehicleParams:
 #: A contact point counts when the bodies are closer than this [m] (PyBullet also reports points up to
 #: ~2 cm apart, inside its contact margin).
 CONTACT_DISTANCE_M = 1e-3
+#: Fields of a PyBullet contact point (``getContactPoints``): body A's link, the point on A, the normal on B
+#: (out of B, towards A), the distance (negative: penetration) and the normal force.
+CP_LINK_A, CP_POSITION_ON_A, CP_NORMAL_ON_B, CP_DISTANCE, CP_NORMAL_FORCE = 3, 5, 7, 8, 9
 # The cylinder pin geometry (suspension module), for the per-step law on floats.
 _PIN_CX, _PIN_CZ = C.ACTUATOR_CHASSIS_PIN_M
 _PIN_A = C.ACTUATOR_ARM_PIN_M
@@ -587,15 +590,15 @@ class Vehicle:
         nx, ny, nz = [0.0] * C.N_WHEELS, [0.0] * C.N_WHEELS, [0.0] * C.N_WHEELS
         chassis = False
         for cp in contacts:
-            if cp[8] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
+            if cp[CP_DISTANCE] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
                 continue
-            k = wheel_index.get(cp[3])
+            k = wheel_index.get(cp[CP_LINK_A])
             if k is None:
-                if not chassis and cp[3] in self.chassis_links:
+                if not chassis and cp[CP_LINK_A] in self.chassis_links:
                     chassis = True
                 continue
-            f = cp[9]
-            n = cp[7]  # contactNormalOnB: out of the ground, towards the wheel
+            f = cp[CP_NORMAL_FORCE]
+            n = cp[CP_NORMAL_ON_B]  # out of the ground, towards the wheel
             load[k] += f
             nx[k] += f * n[0]
             ny[k] += f * n[1]
