@@ -58,6 +58,17 @@ def test_in_process_bringup_completes_the_route_and_records_it(tmp_path, domain)
     result = run_in_process(_config(tmp_path, "inproc"), progress=lambda _: None)
     assert result["complete"] and result["events"] == ["reached 0", "reached 1"]
     _check_recording(tmp_path / "inproc.mcap")
+    # the recording ends with the route: no state after the one that completed it (but the one in flight)
+    with AnyReader([tmp_path / "inproc.mcap"]) as reader:
+        progress = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                    if c.topic == "/xt28/route/progress"]
+        stamps = [t for c, t, _ in reader.messages() if c.topic == "/xt28/joint_states"]
+        states = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/xt28/joint_states"]
+    done = next(m for m in progress if {kv.key: kv.value for kv in m.status[0].values}.get("complete") == "true")
+    done_ns = done.header.stamp.sec * 10**9 + done.header.stamp.nanosec
+    after = [m for m in states if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec > done_ns]
+    assert len(after) <= 1 and len(stamps) == len(states), len(after)
 
 
 def test_separate_processes_on_loopback_complete_the_route(tmp_path, domain):

@@ -121,7 +121,8 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         nodes.append(sim)
         nodes.append(WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(cfg.route))],
                                   route=route))
-        nodes.append(PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy)]))
+        policy = PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy)])
+        nodes.append(policy)
         listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx)
         nodes.append(listener)
 
@@ -140,7 +141,12 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         try:
             while not status["complete"] and not sim.core.time_up:  # (the sim stops itself at max_sim_s)
                 executor.spin_once(timeout_sec=0.05)
-            for _ in range(50):  # let the last progress and status messages reach the recorder
+            # the run ends here: no command and no state after it (the simulator and the policy leave the
+            # executor), then the last progress and status messages reach the recorder
+            sim._publish_status()
+            for node in (policy, sim):
+                executor.remove_node(node)
+            for _ in range(50):
                 executor.spin_once(timeout_sec=0.01)
         except KeyboardInterrupt as e:
             status["interrupted"] = _signal_name(e)
@@ -148,7 +154,8 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         status.update(steps=sim.core.steps, wall_s=time.perf_counter() - wall)
     finally:
         for node in reversed(nodes):
-            executor.remove_node(node)
+            if node in executor.get_nodes():
+                executor.remove_node(node)
             node.destroy_node()  # the recorder finishes its file here
         rclpy.try_shutdown(context=ctx)
     return status
@@ -204,19 +211,21 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
                          f"stopping the others in {CRASH_GRACE_S:g} s")
                 time.sleep(CRASH_GRACE_S)
                 break
-            time.sleep(0.2)
+            time.sleep(0.05)
     except KeyboardInterrupt as e:
         interrupted = _signal_name(e)
         progress(f"xt28-bringup: {interrupted}; finishing the recording")
     finally:
-        for p in reversed(list(procs.values())):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in reversed(list(procs.values())):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        # the policy first (in lockstep no command, no further state), then the others, the recorder last
+        for group in (["policy"], ["waypoints", "sim"], ["recorder"]):
+            for name in group:
+                if procs[name].poll() is None:
+                    procs[name].send_signal(signal.SIGINT)
+            for name in group:
+                try:
+                    procs[name].wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    procs[name].kill()
     run = load_run(cfg.out)
     return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
             "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()},
