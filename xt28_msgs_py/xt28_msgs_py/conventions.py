@@ -101,10 +101,12 @@ STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-#: /clock: reliable publisher, depth 10 so that bursts (the realtime catch-up) are not dropped;
-#: rclpy's time source subscribes best effort, which matches.
+#: /clock: reliable publisher; rclpy's time source subscribes best effort, which matches.  Depth 100
+#: (1.7 s of the 60 Hz stream): a subscriber with this profile (the recorder) whose executor is held up
+#: by other work keeps what arrived meanwhile (with 10, a loaded machine lost whole control periods of
+#: clocks on the reader's side: tests/ros/test_ros_sim_node.py).
 CLOCK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 
