@@ -103,11 +103,9 @@ class CurriculumCallback(BaseCallback):
     def checkpoint(self) -> Path:
         """Save the run's whole state (:mod:`xt28_policy.run_state`) and ``state.json``; replaces the last one."""
         self._last_ckpt = self.model.num_timesteps
-        self.state = self.state.with_(train_wall_s=self.wall_s())
+        self._save_state()
         payload = RS.capture(self.model, self.venv, curriculum.state_dict(self.state), self.info, self.best_policy)
-        out = RS.save(self.run_dir, payload)
-        curriculum.save_state(self.run_dir, self.state)
-        return out
+        return RS.save(self.run_dir, payload)
 
     # ------------------------------------------------------------ evaluation
     def _actor(self, obs: np.ndarray) -> np.ndarray:

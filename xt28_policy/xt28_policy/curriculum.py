@@ -22,7 +22,6 @@ Runs from before ``run_state.pt`` kept SB3 checkpoints in ``lesson<L>/checkpoint
 from __future__ import annotations
 
 import json
-import os
 import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -79,9 +78,9 @@ def lesson_dir(run_dir: Path, lesson: int) -> Path:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
+    from xt28_sim.files import write_atomically
+
+    write_atomically(path, lambda f: f.write(json.dumps(data, indent=1) + "\n"), binary=False)
 
 
 def state_dict(state: CurriculumState) -> dict:

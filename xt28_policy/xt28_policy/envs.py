@@ -81,9 +81,7 @@ class EpisodeReplay(gym.Wrapper):
         """
         if snapshot["seed"] is None:
             self.env.unwrapped.np_random.bit_generator.state = copy.deepcopy(snapshot["rng"])
-        obs, _ = self.reset(seed=snapshot["seed"], options=copy.deepcopy(snapshot["options"]))
-        if snapshot["seed"] is None:
-            self._start["rng"] = copy.deepcopy(snapshot["rng"])
+        obs, _ = self.reset(seed=snapshot["seed"], options=copy.deepcopy(snapshot["options"]))  # (records it anew)
         actions = np.asarray(snapshot["actions"], dtype=np.float32)
         for k, action in enumerate(actions):
             obs, _, terminated, truncated, _ = self.step(action)

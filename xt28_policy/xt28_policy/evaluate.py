@@ -172,21 +172,17 @@ def main(argv: list[str] | None = None) -> int:
     from xt28_policy.errors import Xt28PolicyError
     from xt28_sim.errors import Xt28SimError
 
+    results = []
     try:
         name = load_actor(a.actor).name
-        if a.terrain:
-            from xt28_sim.terrain_spec import load_terrain_spec
-
-            load_terrain_spec(a.terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
+        for lesson in a.lessons:  # (a bad --terrain fails at the first lesson, before any episode)
+            results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers, terrain=a.terrain))
+            r = results[-1]
+            print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
+                  f"± {r.return_std:.3f}", flush=True)
     except (Xt28PolicyError, Xt28SimError, OSError) as e:
         print(f"xt28-evaluate: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
-    results = []
-    for lesson in a.lessons:
-        results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers, terrain=a.terrain))
-        r = results[-1]
-        print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
-              f"± {r.return_std:.3f}", flush=True)
     print(format_table(name, results))
     if a.out is not None:
         write_results(a.out, name, results)

@@ -6,7 +6,7 @@ One file per run, replaced at every checkpoint (never accumulated); ~14 MB for t
     format                      :data:`FORMAT`
     info                        what ``run.json`` holds: lessons, n_envs, PPOConfig, RunConfig, init
     curriculum                  the :class:`~xt28_policy.curriculum.CurriculumState` (lesson, step counts,
-                                wall time, best evaluations, last checkpoint)
+                                wall time, best evaluations)
     model                       None between two lessons; else the policy's and Adam's state dicts, SB3's step
                                 and update counters, the episode starts and episode-statistics buffers
     envs                        per training env, how its episode in progress began and its actions since
@@ -25,7 +25,6 @@ minibatches drawn and the same episodes driven (tested to the metrics).  It is a
 from __future__ import annotations
 
 import io
-import os
 import random
 import zipfile
 from collections import deque
@@ -49,14 +48,16 @@ def save(run_dir: Path, payload: dict) -> Path:
     """Write ``payload`` to ``run_dir/run_state.pt`` atomically (a crash leaves the previous file whole)."""
     import torch
 
+    from xt28_sim.files import write_atomically
+
     buf = io.BytesIO()
     torch.save(payload, buf)
-    dest = path(run_dir)
-    tmp = dest.with_name(f".{dest.name}.tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as z:
-        z.writestr(_MEMBER, buf.getvalue())
-    os.replace(tmp, dest)
-    return dest
+
+    def write(f) -> None:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as z:
+            z.writestr(_MEMBER, buf.getvalue())
+
+    return write_atomically(path(run_dir), write)
 
 
 def load(run_dir: Path) -> dict | None:
