@@ -54,28 +54,77 @@ def domain(monkeypatch, request):
     monkeypatch.setenv("AMENT_PREFIX_PATH", os.environ.get("AMENT_PREFIX_PATH", "") or str(Path(os.sys.prefix)))
 
 
-def test_in_process_bringup_completes_the_route_and_records_it(tmp_path, domain):
-    result = run_in_process(_config(tmp_path, "inproc"), progress=lambda _: None)
-    assert result["complete"] and result["events"] == ["reached 0", "reached 1"]
-    _check_recording(tmp_path / "inproc.mcap")
-    # the recording ends with the route: no state after the one that completed it (but the one in flight)
-    with AnyReader([tmp_path / "inproc.mcap"]) as reader:
+@pytest.fixture(scope="module")
+def route_runs(tmp_path_factory):
+    """The route driven twice in one process and twice as separate processes: {mode: [(result, mcap)] * 2}."""
+    runs: dict[str, list] = {"inproc": [], "procs": []}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("AMENT_PREFIX_PATH", os.environ.get("AMENT_PREFIX_PATH", "") or str(Path(os.sys.prefix)))
+        for i in range(2):
+            for mode, run in (("inproc", run_in_process), ("procs", run_processes)):
+                mp.setenv("ROS_DOMAIN_ID", str(180 + 2 * i + (mode == "procs")))
+                cfg = _config(tmp_path_factory.mktemp(f"{mode}{i}"), mode)
+                runs[mode].append((run(cfg, progress=lambda _: None), cfg.out))
+    return runs
+
+
+def _sim_time_streams(path: Path) -> dict[str, list]:
+    """What a recording holds in sim time: per topic the raw messages, a message sent again (the lockstep
+    heartbeat re-publishes a state that got no command) once; the route's events.  Left out: the status
+    topics and the periodic route progress (sent on wall-time or sim-time timers, with the values of the moment)."""
+    streams: dict[str, list] = {}
+    with AnyReader([path]) as reader:
+        for c, _, raw in reader.messages():
+            if c.topic.endswith("/status"):
+                continue
+            if c.topic.endswith("/route/progress"):
+                values = {kv.key: kv.value for kv in reader.deserialize(raw, c.msgtype).status[0].values}
+                if not values["event"]:
+                    continue
+            stream = streams.setdefault(c.topic, [])
+            if not stream or stream[-1] != bytes(raw):
+                stream.append(bytes(raw))
+    return streams
+
+
+@pytest.mark.parametrize("mode", ["inproc", "procs"])
+def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
+    for result, mcap in route_runs[mode]:
+        logs = {n: mcap.with_suffix(f".{n}.log").read_text()[-500:] for n in result.get("returncodes", {})}
+        assert result["complete"], logs
+        assert all(rc == 0 for rc in result.get("returncodes", {}).values()), result["returncodes"]
+        _check_recording(mcap)
+    result, mcap = route_runs[mode][0]
+    if mode == "inproc":
+        assert result["events"] == ["reached 0", "reached 1"]
+    # the recording ends with the route: no state after the one that completed it, and no command for it
+    with AnyReader([mcap]) as reader:
         progress = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
                     if c.topic == "/xt28/route/progress"]
-        stamps = [t for c, t, _ in reader.messages() if c.topic == "/xt28/joint_states"]
-        states = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+        states = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages()
                   if c.topic == "/xt28/joint_states"]
+        commands = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages()
+                    if c.topic == "/xt28/cmd"]
     done = next(m for m in progress if {kv.key: kv.value for kv in m.status[0].values}.get("complete") == "true")
-    done_ns = done.header.stamp.sec * 10**9 + done.header.stamp.nanosec
-    after = [m for m in states if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec > done_ns]
-    assert len(after) <= 1 and len(stamps) == len(states), len(after)
+    assert states[-1] == done.header.stamp and commands[-1] != done.header.stamp
+    # and it begins with the run: the first state and the command that answered it
+    assert commands[0] == states[0] and len(set(map(_ns, commands))) == len(commands)
 
 
-def test_separate_processes_on_loopback_complete_the_route(tmp_path, domain):
-    result = run_processes(_config(tmp_path, "procs"), progress=lambda _: None)
-    assert result["complete"], {n: (tmp_path / f"procs.{n}.log").read_text()[-500:] for n in result["returncodes"]}
-    assert all(rc == 0 for rc in result["returncodes"].values()), result["returncodes"]
-    _check_recording(tmp_path / "procs.mcap")
+def _ns(stamp) -> int:
+    return stamp.sec * 10**9 + stamp.nanosec
+
+
+@pytest.mark.parametrize("mode", ["inproc", "procs"])
+def test_the_same_seed_gives_the_same_recording(route_runs, mode):
+    """Two runs of one mode record the same messages in sim time, bit for bit (lockstep)."""
+    (_, first), (_, second) = route_runs[mode]
+    a, b = _sim_time_streams(first), _sim_time_streams(second)
+    assert sorted(a) == sorted(b)
+    for topic in a:
+        same = next((i for i, (x, y) in enumerate(zip(a[topic], b[topic], strict=False)) if x != y), None)
+        assert same is None and len(a[topic]) == len(b[topic]), (topic, same, len(a[topic]), len(b[topic]))
+    assert len(a["/xt28/cmd"]) > 200 and len(a["/xt28/route/progress"]) == 2
 
 
 def test_bad_route_file_fails_clearly(tmp_path, capsys, domain):

@@ -48,6 +48,7 @@ def test_every_published_message_is_recorded_and_read_back(ros_context, executor
         for topic, msg, _ in stack_messages(i):
             pubs[topic].publish(msg)
         spin_until(executor, lambda i=i: node.received == (i + 1) * len(pubs), 10.0, f"round {i} to be recorded")
+    spin_until(executor, lambda: node.matched == set(pubs), 5.0, "every topic's publisher matched (and logged)")
     node.close()
     expected = Counter(dict.fromkeys(pubs, ROUNDS))
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -112,6 +113,38 @@ def test_a_nan_from_the_actor_never_reaches_the_command(ros_context, executor, f
     action, brake = X.command_arrays(commands[-1])  # would raise on NaN
     assert brake and np.isfinite(action).all()
     spin_until(executor, lambda: any("non-finite" in s.status[0].message for s in status), what="the reason")
+
+
+def _spin_for(executor, seconds: float) -> None:
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        executor.spin_once(timeout_sec=0.01)
+
+
+def test_a_following_target_is_waited_for_until_the_state_comes_again(ros_context, executor, fresh_core):
+    """A target stamped for every state (the waypoint node's) is waited for like a sensor, so the command
+    answering a state uses the target that belongs to it; a re-published state ends the wait."""
+    actor = FakeActor()
+    peer, policy, commands, _ = _setup(ros_context, executor, actor)
+    targets = peer.publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS)
+    _tick(executor, peer, fresh_core.state, 1, commands)  # the target of stamp 0: latched, no wait
+    targets.publish(X.target_msg(P, TARGET))  # the source now follows the state
+    _tick(executor, peer, fresh_core.state, 2, commands, expect_command=False)
+    _spin_for(executor, 0.3)
+    assert len(commands) == 1  # the state of tick 2 is there, its target is not: waiting
+    switched = Pose2D(18.0, 2.0, 0.5)
+    targets.publish(X.target_msg(2 * P, switched))  # (a waypoint switch at this state)
+    spin_until(executor, lambda: len(commands) == 2, what="the command once the tick's target is there")
+    env = fresh_core.env
+    env.target = switched
+    np.testing.assert_allclose(actor.seen[-1], env._observe(), atol=1e-5)  # it acted on the new target
+    # no target for tick 3 (the route is complete, or the waypoint node is gone): the command waits until the
+    # simulator sends the state again, then answers it with the latched target
+    _tick(executor, peer, fresh_core.state, 3, commands, expect_command=False)
+    _spin_for(executor, 0.3)
+    assert len(commands) == 2
+    _tick(executor, peer, fresh_core.state, 3, commands)
+    assert [stamp(c) for c in commands] == [P, 2 * P, 3 * P]
 
 
 def test_no_command_before_a_target(ros_context, executor, fresh_core):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -48,11 +49,19 @@ def test_target_progress_arrival_miss_and_completion(ros_context, executor):
     spin_until(executor, lambda: node.count_publishers(K.TOPIC_ODOM) == 1, what="odom match")
     P = K.CONTROL_PERIOD_NS
     _odom(peer, P, 0.0, 0.0, 0.0)
+    spin_until(executor, lambda: len(targets) == 2, what="the target for the first state")
     _odom(peer, 2 * P, 2.2, 0.1, math.radians(3.0))  # 0.8 m short, 3 deg: within the 1 m / 9 deg tolerance
-    spin_until(executor, lambda: len(targets) == 2, what="second target")
-    assert X.target_pose(targets[-1]).x == 18.0
+    spin_until(executor, lambda: len(targets) == 3, what="second target")
+    # one target for every odometry processed, stamped with it: the first one's, then the next waypoint
+    assert [X.target_pose(m).x for m in targets] == [3.0, 3.0, 18.0]
+    assert [X.time_to_ns(m.header.stamp) for m in targets[1:]] == [P, 2 * P]
     _odom(peer, 3 * P, 19.5, 3.0, 0.0)  # beyond the second waypoint's line by 1.5 m: passed and missed
     spin_until(executor, lambda: progress_values(progress[-1])["complete"] == "true", what="route complete")
+    _odom(peer, 4 * P, 19.6, 3.0, 0.0)
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.3:
+        executor.spin_once(timeout_sec=0.01)
+    assert len(targets) == 3  # none for the state that completed the route, none after it
     events = [progress_values(m)["event"] for m in progress if progress_values(m)["event"]]
     assert events == ["reached 0", "missed 1"]
     last = progress_values(progress[-1])

@@ -8,7 +8,9 @@ its publishers (reliable / transient local only when every publisher offers
 it, as rosbag2 does).  Messages are taken serialised (no deserialisation) and
 written by :class:`~xt28_msgs_py.mcap_record.Recorder` with the receive time
 (system clock) as log time and the publisher's source timestamp as publish
-time; each channel carries the publishers' offered QoS.
+time; each channel carries the publishers' offered QoS.  When a subscription
+first has a matched publisher the node logs it (``matched TOPIC, TOPIC``; :attr:`RecorderNode.matched`):
+a supervisor can start the node whose messages must all be recorded after it.
 
 The file is finished (summary and footer) on SIGINT, SIGTERM and at
 shutdown; a SIGKILL loses at most the chunk being filled (``chunk_size_bytes``).
@@ -137,6 +139,7 @@ class RecorderNode(Node):
         self._fallback: dict[str, tuple[str, QoSProfile]] = {}
         self._recorded_subs: dict[str, object] = {}
         self._unrecordable: set[str] = set()
+        self.matched: set[str] = set()  # topics whose subscription has a matched publisher
         for name, type_name, qos in STACK_TOPICS:
             topic = self.resolve_topic_name(name)
             self._fallback[topic] = (type_name, qos)
@@ -160,6 +163,10 @@ class RecorderNode(Node):
         return topic == K.TOPIC_CLOCK or topic.startswith(ns + "/")
 
     def _discover(self) -> None:
+        new = [t for t, sub in self._recorded_subs.items() if t not in self.matched and sub.get_publisher_count() > 0]
+        if new:
+            self.matched.update(new)
+            self.get_logger().info(f"matched {', '.join(new)}")
         for topic, types in self.get_topic_names_and_types():
             if topic in self._recorded_subs or topic in self._unrecordable or not self._in_scope(topic):
                 continue

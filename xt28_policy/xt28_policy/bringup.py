@@ -5,7 +5,13 @@
 
 In one process (default) the four nodes share one executor (composition); with
 ``--processes`` each runs as its own process (the installed console scripts,
-talking over loopback, as the containers do).  The run ends when the route is
+talking over loopback, as the containers do; the policy, which starts the
+lockstep loop, once the recorder has matched the other nodes' streams, and its
+first command once the simulator and the recorder are matched on ``cmd``).
+In lockstep the same seed gives the same recording in each mode: every message
+stamped in sim time (the state streams, /clock, commands, targets, the route's
+events) bit for bit; a state the heartbeat sent again is a repeat of the same
+message, and the status topics are wall-time reports.  The run ends when the route is
 complete, after ``--max-sim-s`` of simulated time, or on Ctrl-C or SIGTERM; the
 recording is finished in every case.  Then the summary of the recording is printed
 and the report figure written next to it (``xt28-report``).
@@ -39,6 +45,10 @@ from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_rout
 #: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
 #: watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
 CRASH_GRACE_S = 1.5
+
+#: ``--processes``: the policy starts once the recorder has matched the simulator's and the waypoint node's
+#: streams, or after this long [s wall] with a warning
+RECORDER_MATCH_TIMEOUT_S = 60.0
 
 DEFAULT_ROUTE = "forest_route.yaml"
 DEFAULT_TERRAIN = "forest_route"
@@ -121,7 +131,8 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         nodes.append(sim)
         nodes.append(WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(cfg.route))],
                                   route=route))
-        policy = PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy)])
+        policy = PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy),
+                                                              Parameter("command_subscribers", value=2)])
         nodes.append(policy)
         listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx)
         nodes.append(listener)
@@ -167,7 +178,12 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     Each process logs to ``<out>.<node>.log`` beside the recording.  ``route``: ``cfg.route`` already loaded
     (the waypoint process reads the file itself).
     """
+    from xt28_msgs_py import conventions as K
     from xt28_msgs_py.run_log import load_run
+
+    recorded_first = tuple(K.resolved(t) for t in (
+        K.TOPIC_CLOCK, K.TOPIC_JOINT_STATES, K.TOPIC_IMU, K.TOPIC_ODOM, K.TOPIC_WHEEL_CONTACT, K.TOPIC_ELEVATION,
+        K.TOPIC_TARGET, K.TOPIC_ROUTE_PROGRESS))
 
     def ros_args(params: dict) -> list[str]:
         out = ["--ros-args"]
@@ -181,22 +197,35 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         "recorder": ("recorder_node", "xt28_msgs_py.recorder_node", {"output": str(cfg.out)}),
         "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters(route)),
         "waypoints": ("waypoint_node", "xt28_waypoints.waypoint_node", {"route_file": str(cfg.route)}),
-        "policy": ("policy_node", "xt28_policy.policy_node", {"actor": cfg.policy}),
+        # the policy starts the (lockstep) loop: its first command waits for the simulator and the recorder
+        "policy": ("policy_node", "xt28_policy.policy_node", {"actor": cfg.policy, "command_subscribers": 2}),
     }
     logs = {name: cfg.out.with_suffix(f".{name}.log") for name in commands}
     procs = {}
     bindir = Path(sys.executable).parent
-    for name, (exe, module, params) in commands.items():
+
+    def start(name: str) -> None:
+        exe, module, params = commands[name]
         installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
         command = [installed] if installed else [sys.executable, "-m", module]
         with open(logs[name], "w") as log:
             procs[name] = subprocess.Popen([*command, *ros_args(params)], stdout=log, stderr=subprocess.STDOUT,
                                            preexec_fn=_die_with_parent)
+
     wall = time.perf_counter()
     complete, interrupted, exited = False, None, {}
     # the sim stops itself after max_sim_s of sim time; the wall limit only guards against a stalled stack
     wall_limit_s = 120.0 + 20.0 * cfg.max_sim_s
     try:
+        for name in ("recorder", "sim", "waypoints"):
+            start(name)
+        # the policy once the recorder has matched the simulator's and the waypoint node's streams: the whole
+        # run is recorded, from its first state (a recorder matched late would miss the first states)
+        unmatched = _wait_for_recorder(logs["recorder"], procs, recorded_first, RECORDER_MATCH_TIMEOUT_S)
+        if unmatched:
+            progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
+                     f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting the policy anyway")
+        start("policy")
         while time.perf_counter() - wall < wall_limit_s:
             text = logs["waypoints"].read_text()
             if "route complete" in text:
@@ -218,6 +247,7 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     finally:
         # the policy first (in lockstep no command, no further state), then the others, the recorder last
         for group in (["policy"], ["waypoints", "sim"], ["recorder"]):
+            group = [name for name in group if name in procs]
             for name in group:
                 if procs[name].poll() is None:
                     procs[name].send_signal(signal.SIGINT)
@@ -230,6 +260,19 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
             "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()},
             "exited": exited, "interrupted": interrupted}
+
+
+def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_s: float) -> list[str]:
+    """Wait until the recorder's log says it matched each of ``topics`` (or a node exited, or the time is up);
+    the topics still unmatched."""
+    end = time.perf_counter() + timeout_s
+    while True:
+        matched = {t for line in log.read_text().splitlines() if "]: matched " in line
+                   for t in line.split("]: matched ", 1)[1].split(", ")}
+        missing = [t for t in topics if t not in matched]
+        if not missing or time.perf_counter() > end or any(p.poll() is not None for p in procs.values()):
+            return missing
+        time.sleep(0.05)
 
 
 def _die_with_parent() -> None:

@@ -37,11 +37,15 @@ class PolicyConfig:
                                     "exported actor file")
     stale_periods: float = param(3.0, "inputs older than this many control periods at a tick -> safe stop")
     sync_inputs: bool = param(True, "wait, within a tick, for the inputs stamped at the tick (lockstep determinism)")
+    command_subscribers: int = param(1, "no command until this many subscribers are matched on cmd (the simulator; "
+                                        "with a recorder 2, so that it records the run from its first command)")
 
     def __post_init__(self) -> None:
         require(isinstance(self.actor, str) and bool(self.actor), PolicyNodeError,
                 "actor must be 'shipped', 'classical' or the path of an exported actor file")
         require(self.stale_periods > 0, PolicyNodeError, f"stale_periods must be > 0, got {self.stale_periods}")
+        require(self.command_subscribers >= 0, PolicyNodeError,
+                f"command_subscribers must be >= 0, got {self.command_subscribers}")
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,16 @@ command on ``cmd``, stamped with the stamp of the state it answers.
 With ``sync_inputs`` (default) a tick at sim time t acts as soon as every
 sensor stream has a message stamped >= t (the simulator publishes its state
 just before the /clock that triggers the tick, but delivery order is not
-guaranteed); a tick whose inputs never all arrive is acted on at the next tick
-with what there is.  Freshness and the safe stop: :mod:`xt28_policy.policy_core`.
+guaranteed); a tick whose inputs never all arrive is acted on at the next tick,
+with what there is.  The target is waited for in the same way while its source
+follows the state (the waypoint node stamps a target for every odometry it has
+processed: a target stamped at or after the previous tick), so that the command
+answering a state uses the target that belongs to it, also across a waypoint
+switch, until the simulator re-publishes the state (lockstep: it waits for a
+command); a target published once is latched.  No command goes out before
+``command_subscribers`` are matched on ``cmd`` (a lockstep loop starts when
+they are: the bring-up waits for the recorder too).  Freshness and the safe stop:
+:mod:`xt28_policy.policy_core`.
 Parameters: the fields of :class:`~xt28_policy.policy_core.PolicyConfig`.
 """
 
@@ -68,6 +76,7 @@ class PolicyNode(Node):
         self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS)
         self._pending: int | None = None  # tick [ns] not acted on yet
+        self._acted_tick: int | None = None  # the tick [ns] the latest command answered
         self._last_command: JointState | None = None  # the latest command sent, for a state sent again
         self.commands_resent = 0
         self._last_reason = ""
@@ -78,14 +87,21 @@ class PolicyNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_input(self, key: str, msg) -> None:
-        if key == "joint_states" and self._answered_already(msg):
-            # the same state again: a lockstep simulator re-publishes its state when no command for it came
-            # (lost, e.g. pushed out of the command queue by a flood): answer it again, or the loop stalls
+        # the same state again: a lockstep simulator re-publishes its state when no command for it came
+        repeated = key == "joint_states" and self._is_repeat(msg)
+        if repeated and self._answered_already(msg):
+            # the command was lost (e.g. pushed out of the command queue by a flood): answer it again, or the
+            # loop stalls
             self._pub_cmd.publish(self._last_command)
             self.commands_resent += 1
         self._latest[key] = msg
         if self._pending is not None:
-            self._try_act(force=False)
+            # a state sent again: the simulator waits for a command; stop waiting for a following target
+            self._try_act(force=False, latched_target=repeated)
+
+    def _is_repeat(self, msg: JointState) -> bool:
+        previous = self._latest["joint_states"]
+        return previous is not None and X.time_to_ns(msg.header.stamp) == X.time_to_ns(previous.header.stamp)
 
     def _on_target(self, msg: PoseStamped) -> None:
         self._target = msg
@@ -94,14 +110,20 @@ class PolicyNode(Node):
 
     def _answered_already(self, msg: JointState) -> bool:
         """``msg`` repeats the joint state the latest command answered (same stamp, arriving again)."""
-        last, previous = self._last_command, self._latest["joint_states"]
-        if last is None or previous is None or self._pending is not None:
+        last = self._last_command
+        if last is None or self._pending is not None:
             return False
-        stamp = X.time_to_ns(msg.header.stamp)
-        return stamp == X.time_to_ns(last.header.stamp) == X.time_to_ns(previous.header.stamp)
+        return X.time_to_ns(msg.header.stamp) == X.time_to_ns(last.header.stamp)
 
     def _stamps(self) -> dict[str, int | None]:
         return {k: None if m is None else X.time_to_ns(m.header.stamp) for k, m in self._latest.items()}
+
+    def _target_stamp_to_wait_for(self) -> int | None:
+        """The target's stamp when its source follows the state (stamped at or after the previous tick), else None."""
+        if self._target is None or self._acted_tick is None:
+            return None
+        stamp = X.time_to_ns(self._target.header.stamp)
+        return stamp if stamp >= self._acted_tick else None
 
     # ------------------------------------------------------------------ control
     def _on_tick(self) -> None:
@@ -110,12 +132,16 @@ class PolicyNode(Node):
         self._pending = self.get_clock().now().nanoseconds
         self._try_act(force=False)
 
-    def _try_act(self, force: bool) -> None:
+    def _try_act(self, force: bool, latched_target: bool = False) -> None:
+        """Act on the pending tick if its inputs are there; ``force``: with what there is (a tick missing an
+        input is dropped); ``latched_target``: with the target there is (not waiting for the tick's target)."""
         tick = self._pending
         stamps = self._stamps()
         kind, why = self.core.input_problem(tick, stamps)  # the target is latched: it has no age
         if kind == "" and self._target is None:
             kind, why = "wait", "waiting for a target"
+        if kind == "" and (n := self._pub_cmd.get_subscription_count()) < self.config.command_subscribers:
+            kind, why = "wait", f"waiting for {self.config.command_subscribers} subscribers of cmd ({n} so far)"
         if kind == "wait":
             self._report("waiting", why, DiagnosticStatus.OK)
             if force:
@@ -130,8 +156,10 @@ class PolicyNode(Node):
         if kind == "stale":
             self._publish(self.core.safe_stop(q, why), max(stamps.values()))
             return
-        if self.config.sync_inputs and not force and min(stamps.values()) < tick:
-            return  # this tick's state is still on its way
+        if self.config.sync_inputs and not force:
+            target = None if latched_target else self._target_stamp_to_wait_for()
+            if min(stamps.values()) < tick or (target is not None and target < tick):
+                return  # this tick's state (or its target) is still on its way
         try:
             obs = assemble_from_messages(ObservationInputs(target=self._target, **self._latest))
         except (Xt28MsgsError, Xt28SimError) as e:
@@ -141,6 +169,7 @@ class PolicyNode(Node):
         self._publish(decision, stamps["joint_states"])
 
     def _publish(self, decision: Decision, stamp_ns: int) -> None:
+        self._acted_tick = self._pending
         self._pending = None
         self._last_command = X.command_msg(stamp_ns, decision.action, brake=decision.brake)
         self._pub_cmd.publish(self._last_command)

@@ -3,14 +3,19 @@
 Reads the route file (parameter ``route_file``; format in
 :mod:`xt28_waypoints.route`) at start and refuses a malformed one with the
 file, line and field named.  Publishes the current target on ``target``
-(geometry_msgs/PoseStamped in map, reliable + transient local), advances when
-it is reached or passed (:class:`~xt28_waypoints.route.RouteTracker`), logs
+(geometry_msgs/PoseStamped in map, reliable + transient local) once at start and
+then for every odometry message it has processed, stamped with the odometry's
+stamp (so a policy can act on the target that belongs to a state: the policy
+node waits for it), advances when it is reached or passed
+(:class:`~xt28_waypoints.route.RouteTracker`), logs
 each event, and publishes progress on ``route/progress``
 (diagnostic_msgs/DiagnosticArray, one status with keys ``index``,
 ``waypoints``, ``reached``, ``missed``, ``complete``, ``event``,
 ``distance_m``, ``heading_error_deg``) on every event and at ``progress_hz``
 of sim time.  When the route is complete the last target stays published and
-the progress says ``complete: true``.
+the progress says ``complete: true``; no target is published for the state that
+completed it or after it (a lockstep loop whose policy waits for the target ends
+there, with the route).
 """
 
 from __future__ import annotations
@@ -79,13 +84,13 @@ class WaypointNode(Node):
         self._stamp_ns = 0
         route = self.tracker.route
         self.get_logger().info(f"route '{route.name}': {len(route)} waypoints from {self.config.route_file}")
-        self._publish_target()
+        self._publish_target(self.get_clock().now().nanoseconds)
         self._publish_progress(None)
 
-    def _publish_target(self) -> None:
+    def _publish_target(self, stamp_ns: int) -> None:
         wp = self.tracker.current
         if wp is not None:
-            self._pub_target.publish(X.target_msg(self.get_clock().now().nanoseconds, wp.pose))
+            self._pub_target.publish(X.target_msg(stamp_ns, wp.pose))
 
     def _on_odom(self, msg: Odometry) -> None:
         if self.tracker.complete:
@@ -93,6 +98,8 @@ class WaypointNode(Node):
         position, quaternion, _, _ = X.odometry_arrays(msg)
         self._stamp_ns = X.time_to_ns(msg.header.stamp)
         event = self.tracker.update(position[:2], X.yaw_from_quaternion(quaternion), self._stamp_ns)
+        if not self.tracker.complete:
+            self._publish_target(self._stamp_ns)  # the target for this state (a new one after an event)
         if event is None:
             return
         n = len(self.tracker.route)
@@ -102,8 +109,6 @@ class WaypointNode(Node):
         )
         if self.tracker.complete:
             self.get_logger().info(f"route complete: {self.tracker.reached} reached, {self.tracker.missed} missed")
-        else:
-            self._publish_target()
         self._publish_progress(event)
 
     def _publish_progress(self, event: Event | None) -> None:
