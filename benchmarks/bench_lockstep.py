@@ -8,9 +8,12 @@ lesson-1 terrain along ``lesson1_straight.yaml`` and prints:
   ratio to real time (12 control steps per second); targets >= 240 steps/s, >= 20x;
 * realtime: the wall-clock intervals between the simulator's 12 Hz state publications over
   ``--realtime-s`` seconds: jitter = |interval - 1/12 s|, p50 / p99 / max (target p99 < 5 ms);
+  and the late commands (periods integrated under the command for the state before: the answer came
+  after the period had begun);
 * the machine's floor under that figure: the same jitter of a plain Python loop that only waits for
   12 Hz deadlines (``threading.Event.wait``, no ROS, no physics) for as long: what the operating
-  system and the virtual machine's scheduling alone give a 12 Hz loop here;
+  system and the virtual machine's scheduling alone give a 12 Hz loop here; and the stack's added
+  jitter, its p99 minus the floor's (target <= 2 ms);
 * the load average before and after (the machine may be shared).
 
     python benchmarks/bench_lockstep.py [--steps 600] [--realtime-s 20] [--executor single|events|both]
@@ -100,8 +103,8 @@ def bench_lockstep(core: SimCore, steps: int, executor_kind: str, domain: int) -
         rclpy.try_shutdown(context=ctx)
 
 
-def bench_realtime(core: SimCore, seconds: float, executor_kind: str, domain: int) -> np.ndarray:
-    """Jitter [s] of the 12 Hz state publications in realtime mode."""
+def bench_realtime(core: SimCore, seconds: float, executor_kind: str, domain: int) -> tuple[np.ndarray, int, int]:
+    """Jitter [s] of the 12 Hz state publications in realtime mode; late periods and commands (SimCore counters)."""
     core.reset()
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -116,11 +119,12 @@ def bench_realtime(core: SimCore, seconds: float, executor_kind: str, domain: in
             ex.spin_once(timeout_sec=0.01)
         times = np.array(sim.publish_wall_times)
         times = times[times > times[0] + 1.0]  # skip the first second (discovery)
+        late, accepted = core.counters.late, core.counters.accepted
         for n in nodes:
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
-        return np.abs(np.diff(times) - C.RATES.control_dt_s)
+        return np.abs(np.diff(times) - C.RATES.control_dt_s), late, accepted
     finally:
         rclpy.try_shutdown(context=ctx)
 
@@ -165,10 +169,19 @@ def main() -> None:
         if args.fifo:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
             print("realtime part under SCHED_FIFO 10")
+        p99 = {}
         for kind in kinds:
-            jitter = bench_realtime(core, args.realtime_s, kind, domain)
-            print(f"realtime, {kind:6s} executor: {_jitter_line(jitter)} (target p99 < 5 ms)")
-        print(f"machine floor, plain 12 Hz wait loop: {_jitter_line(bench_wait_loop(args.realtime_s))}")
+            late0, accepted0 = core.counters.late, core.counters.accepted
+            jitter, late, accepted = bench_realtime(core, args.realtime_s, kind, domain)
+            p99[kind] = np.percentile(jitter, 99)
+            print(f"realtime, {kind:6s} executor: {_jitter_line(jitter)}; late commands: {late - late0} of "
+                  f"{accepted - accepted0} periods ran under the command for the state before")
+        floor = bench_wait_loop(args.realtime_s)
+        print(f"machine floor, plain 12 Hz wait loop: {_jitter_line(floor)}")
+        for kind, value in p99.items():
+            print(f"added jitter, {kind:6s} executor: p99 {value * 1e3:.2f} ms - floor p99 "
+                  f"{np.percentile(floor, 99) * 1e3:.2f} ms = {(value - np.percentile(floor, 99)) * 1e3:+.2f} ms "
+                  f"(target <= +2 ms)")
     load1 = os.getloadavg()
     print(f"load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     core.close()

@@ -179,3 +179,35 @@ def test_realtime_mode_rates_in_sim_time_and_watchdog(ros_context, executor, fre
     state_steps = np.diff([stamp(m) for m in joints])
     assert np.all(state_steps % K.CONTROL_PERIOD_NS == 0) and np.median(state_steps) == K.CONTROL_PERIOD_NS
     assert fresh_core.watchdog_active and fresh_core.state.braked and fresh_core.counters.watchdog_trips == 1
+
+
+@pytest.mark.parametrize("lag", [False, True])
+def test_realtime_counts_the_periods_driven_by_a_late_command(ros_context, executor, fresh_core, lag):
+    """A peer that answers each state only when the next one is out: every period runs under the command for
+    the state before it, and each such period is counted as late (in sim/status too); a prompt peer: few."""
+    sim = _sim(ros_context, fresh_core, mode="realtime")
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    pub = peer.publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
+    spin_until(executor, lambda: sim.count_publishers(K.TOPIC_COMMAND) == 1, what="cmd match")
+    answered: list[int] = []
+
+    def answer(msg: JointState) -> None:
+        stamps = [stamp(m) for m in peer.got[K.TOPIC_JOINT_STATES]]
+        due = stamps[-2] if lag and len(stamps) >= 2 else stamps[-1]
+        if not answered or due > answered[-1]:
+            answered.append(due)
+            pub.publish(X.command_msg(due, DRIVE))
+
+    peer.create_subscription(JointState, K.TOPIC_JOINT_STATES, answer, K.SENSOR_QOS)
+    c = fresh_core.counters
+    spin_until(executor, lambda: c.accepted >= 2, what="the first commands")
+    late0, accepted0 = c.late, c.accepted
+    spin_until(executor, lambda: c.accepted >= accepted0 + 24, timeout_s=30.0, what="two seconds of commands")
+    late, periods = c.late - late0, c.accepted - accepted0
+    if lag:
+        assert late >= periods - 2 and c.watchdog_trips == 0, (late, periods)  # (a lag of one period: < 0.25 s)
+        spin_until(executor, lambda: int(dict((kv.key, kv.value) for kv in peer.got[K.TOPIC_SIM_STATUS][-1]
+                                               .status[0].values)["late"]) >= late, timeout_s=5.0, what="status")
+    else:
+        assert late <= periods // 2, (late, periods)  # (an answer within a physics step: 16 ms on a loaded machine)

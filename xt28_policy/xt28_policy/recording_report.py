@@ -103,7 +103,7 @@ def summarise(run: Run) -> dict[str, Any]:
         out["commands"] = {"count": len(run.commands), "brake_requests": int(run.commands.array("brake").sum())}
     sim = run.status.get(K.resolved(K.TOPIC_SIM_STATUS, run.namespace))
     counters = {k: sim[k] for k in ("accepted", "clamped", "rejected_length", "rejected_non_finite", "rejected_names",
-                                    "stale", "watchdog_trips") if k in (sim or {})}
+                                    "stale", "watchdog_trips", "late") if k in (sim or {})}
     if counters:
         out["simulator"] = counters
     return out

@@ -149,6 +149,9 @@ class CommandCounters:
     rejected_names: int = 0
     stale: int = 0
     watchdog_trips: int = 0
+    #: control periods integrated under a command that answers an older state than the period's own (realtime:
+    #: the command came after the period had begun; lockstep: never, a command must answer the latest state)
+    late: int = 0
 
     @property
     def rejected(self) -> int:
@@ -169,6 +172,7 @@ class SimCore:
         self.steps = 0  # control steps since the last reset
         self._timeout_ns = int(config.watchdog_timeout_s * 1e9) - PHYSICS_PERIOD_NS // 2  # (ns rounding)
         self._held = np.zeros(C.N_ACTIONS)
+        self._held_stamp_ns: int | None = None  # the stamp of the state the held command answers
         self._brake_request = False
         self._last_valid_ns = 0
         self.watchdog_active = False
@@ -189,6 +193,7 @@ class SimCore:
         v = self.env.vehicle
         # hold what the warm-up left (as Xt28Env.reset does): articulation, pistons, zero torque
         self._held = self._hold_action()
+        self._held_stamp_ns = None
         self._brake_request = False
         self._last_valid_ns = self.time_ns
         self.watchdog_active = False
@@ -215,13 +220,16 @@ class SimCore:
         return self._last_valid_ns
 
     # ------------------------------------------------------------ commands
-    def submit(self, action: np.ndarray, brake: bool = False, received_ns: int | None = None) -> str:
+    def submit(self, action: np.ndarray, brake: bool = False, received_ns: int | None = None,
+               stamp_ns: int | None = None) -> str:
         """Validate and hold a command; returns ACCEPTED, CLAMPED or a REJECT_* code (then nothing changes).
 
         Args:
             action: (14,) in [-1, 1], ACTUATED_JOINTS order (values outside are clamped and counted).
             brake: brake the wheels while this command is held (the policy's safe stop).
             received_ns: sim time the command counts as received for the watchdog (default: now).
+            stamp_ns: the stamp of the state the command answers: a period integrated under a command
+                answering an older state counts as ``late`` (None: not counted).
         """
         a = np.asarray(action, dtype=np.float64).ravel()
         if a.size != C.N_ACTIONS:
@@ -237,6 +245,7 @@ class SimCore:
             outcome = CLAMPED
         self.counters.accepted += 1
         self._held = a
+        self._held_stamp_ns = None if stamp_ns is None else int(stamp_ns)
         self._brake_request = bool(brake)
         self._last_valid_ns = self.time_ns if received_ns is None else int(received_ns)
         return outcome
@@ -270,6 +279,8 @@ class SimCore:
         else:
             before = 0
         if before > 0 and not self.watchdog_active:
+            if self._held_stamp_ns is not None and self._held_stamp_ns < self.time_ns:
+                self.counters.late += 1
             if v.braked != self._brake_request:
                 v.set_brake(self._brake_request, park=True)
             v.set_action(self._held)

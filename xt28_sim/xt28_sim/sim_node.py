@@ -18,7 +18,10 @@ Modes:
   publishes ``/clock`` at every physics step; at the first physics step of
   each control period the core integrates that period's five 60 Hz steps
   under the latest valid command (zero-order hold at 12 Hz, as in training),
-  and the resulting state is published when the clock reaches its stamp.
+  and the resulting state is published when the clock reaches its stamp.  A
+  period integrated under a command that answers an older state (the answer to
+  the period's own state came after the period had begun) is counted as
+  ``late`` in ``sim/status``.
 
 The simulator is the clock source: it runs on wall time (``use_sim_time`` must stay false).
 """
@@ -128,7 +131,8 @@ class SimNode(Node):
             core.count_rejected(e.reason)
             self._log_reject(e.reason, str(e))
         else:
-            outcome = core.submit(action, brake=brake, received_ns=None if self.lockstep else self.clock_ns)
+            outcome = core.submit(action, brake=brake, received_ns=None if self.lockstep else self.clock_ns,
+                                  stamp_ns=stamp)
             if outcome == K.CLAMPED:
                 self._log_reject(K.CLAMPED, "command values outside [-1, 1] were clamped")
         if self.lockstep and not self._stopped_at_limit():
@@ -222,7 +226,8 @@ class SimNode(Node):
             "mode": self.config.mode, "sim_time_s": f"{s.stamp_ns * 1e-9:.3f}", "steps": str(self.core.steps),
             "accepted": str(c.accepted), "clamped": str(c.clamped), "rejected_length": str(c.rejected_length),
             "rejected_non_finite": str(c.rejected_non_finite), "rejected_names": str(c.rejected_names),
-            "stale": str(c.stale), "watchdog_trips": str(c.watchdog_trips), "watchdog": str(s.watchdog),
+            "stale": str(c.stale), "watchdog_trips": str(c.watchdog_trips), "late": str(c.late),
+            "watchdog": str(s.watchdog),
             "braked": str(s.braked), "speed_mps": f"{s.speed:.3f}", "roll_rad": f"{s.roll:.4f}",
             "time_up": str(self.core.time_up),
         }
