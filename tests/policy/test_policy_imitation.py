@@ -9,7 +9,7 @@ import pytest
 import torch
 from policy_helpers import SMALL
 
-from xt28_policy import curriculum as K
+from xt28_policy import curriculum
 from xt28_policy.classical import ClassicalController
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.errors import PolicyConfigError
@@ -105,14 +105,14 @@ def test_run_from_a_warm_start_records_it(tmp_path):
           init="classical", imitation=imitation, publish_dir=tmp_path / "pub")
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["init"] == "classical" and info["imitation"]["steps"] == 200
-    warm = K.load_init(tmp_path)
+    warm = curriculum.load_init(tmp_path)
     assert warm["teacher"] == "classical" and warm["steps"] >= 300  # the demonstrations + one DAgger round
     assert len(warm["dagger"]) == 1 and warm["dagger"][0]["steps"] >= 100
     rows = (tmp_path / "metrics.csv").read_text().splitlines()
     assert rows[1].split(",")[1] == "0"  # the warm-started network is evaluated before the first update
-    meta = load_exported(K.lesson_dir(tmp_path, 1) / "best_policy.pt").metadata
+    meta = load_exported(curriculum.lesson_dir(tmp_path, 1) / "best_policy.pt").metadata
     assert meta["init"]["kind"] == "behaviour_cloning" and meta["init"]["teacher"] == "classical"
-    assert K.load_state(tmp_path).train_wall_s >= warm["wall_s"]
+    assert curriculum.load_state(tmp_path).train_wall_s >= warm["wall_s"]
     assert "behaviour cloning of the classical controller" in (tmp_path / "pub" / "evaluation.md").read_text()
 
 
@@ -135,13 +135,13 @@ def test_run_from_an_exported_policy_continues_its_network(tmp_path):
     imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=0)
     train(first, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
           init="classical", imitation=imitation)
-    exported = K.lesson_dir(first, 1) / "best_policy.pt"
+    exported = curriculum.lesson_dir(first, 1) / "best_policy.pt"
     second = tmp_path / "second"
     model = train(second, PPOConfig().replace(**SMALL), run.replace(steps_per_lesson=64), lessons=(1,),
                   progress_bar=False, subprocess=False, init=str(exported), imitation=ImitationConfig(log_std=-2.0))
-    warm = K.load_init(second)
+    warm = curriculum.load_init(second)
     assert warm["exported"] == str(exported) and warm["kind"] == "behaviour_cloning"
-    meta = load_exported(K.lesson_dir(second, 1) / "best_policy.pt").metadata
+    meta = load_exported(curriculum.lesson_dir(second, 1) / "best_policy.pt").metadata
     assert meta["init"]["exported"] == str(exported)
     assert model.num_timesteps >= 64
     # the loaded network acts as the export does, with the new sigma
@@ -172,4 +172,5 @@ def test_an_exported_policy_of_another_network_is_refused(tmp_path):
 
     with pytest.raises((CheckpointError, RuntimeError)):
         train(tmp_path / "second", PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False,
-              subprocess=False, init=str(K.lesson_dir(first, 1) / "best_policy.pt"), imitation=ImitationConfig())
+              subprocess=False, init=str(curriculum.lesson_dir(first, 1) / "best_policy.pt"),
+              imitation=ImitationConfig())

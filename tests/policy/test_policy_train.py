@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from policy_helpers import SMALL, make_obs
 
-from xt28_policy import curriculum as K
+from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.errors import CheckpointError
@@ -69,7 +69,7 @@ def test_resumed_run_equals_uninterrupted_run(trained, interrupted):
     """Stopped twice (once in each lesson, episodes in progress) and resumed: the same run, to the metrics."""
     run_dir, model = trained
     resumed_dir, resumed, copies = interrupted
-    assert K.load_state(copies[128]).index == 0 and K.load_state(copies[384]).index == 1
+    assert curriculum.load_state(copies[128]).index == 0 and curriculum.load_state(copies[384]).index == 1
     assert RS.load(copies[128])["model"]["num_timesteps"] == 128
     assert all(len(e["actions"]) == 64 for e in RS.load(copies[128])["envs"])  # the episodes were in progress
     assert _metrics(resumed_dir) == _metrics(run_dir)
@@ -106,7 +106,7 @@ def test_resume_with_other_n_envs_starts_fresh_episodes(interrupted, tmp_path, c
     run_dir = tmp_path / "run"
     shutil.copytree(copies[384], run_dir)
     model = train(run_dir, resume=True, progress_bar=False, subprocess=False, n_envs=1)
-    assert K.load_state(run_dir).finished and model.num_timesteps >= 2 * STEPS
+    assert curriculum.load_state(run_dir).finished and model.num_timesteps >= 2 * STEPS
     assert "episodes start anew" in capsys.readouterr().out
 
 
@@ -166,12 +166,12 @@ def test_run_writes_logs_checkpoints_and_exports(trained):
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     assert (run_dir / "logs" / "session_0" / "progress.csv").stat().st_size > 0
     for lesson in (1, 2):
-        assert (K.lesson_dir(run_dir, lesson) / "best_policy.pt").is_file()
-    state = K.load_state(run_dir)
+        assert (curriculum.lesson_dir(run_dir, lesson) / "best_policy.pt").is_file()
+    state = curriculum.load_state(run_dir)
     assert state.finished and set(state.best) == {"1", "2"}
     payload = RS.load(run_dir)  # between lessons (here: after the last): no model, the best policy kept
     assert payload["model"] is None and payload["best_policy"]["lesson"] == 2
-    assert K.state_from_dict(payload["curriculum"]) == state
+    assert curriculum.state_from_dict(payload["curriculum"]) == state
     assert state.lesson_start_timesteps == model.num_timesteps  # lesson 2 continued lesson 1's step count
 
 
@@ -198,7 +198,7 @@ def test_best_export_equals_best_policy_of_the_run_state(trained):
         best = make_ppo(venv, PPOConfig().replace(**{**SMALL, "n_envs": 1}), seed=0)
         best.policy.load_state_dict(RS.load(run_dir)["best_policy"]["state_dict"])
         obs = make_obs(16)
-        np.testing.assert_allclose(load_exported(K.lesson_dir(run_dir, 2) / "best_policy.pt")(obs),
+        np.testing.assert_allclose(load_exported(curriculum.lesson_dir(run_dir, 2) / "best_policy.pt")(obs),
                                    best.predict(obs, deterministic=True)[0], atol=1e-5)
     finally:
         venv.close()
@@ -211,7 +211,7 @@ def test_resume_changes_target_kl_and_continues_the_lesson(interrupted, tmp_path
     run_dir = tmp_path / "run"
     shutil.copytree(copies[384], run_dir)
     model = train(run_dir, resume=True, progress_bar=False, subprocess=False, target_kl=0.05)
-    assert K.load_state(run_dir).finished
+    assert curriculum.load_state(run_dir).finished
     assert model.target_kl == 0.05 and json.loads((run_dir / "run.json").read_text())["ppo"]["target_kl"] == 0.05
     assert model.num_timesteps == 2 * STEPS  # continued from step 384, not from 0
     rows = list(csv.DictReader(open(run_dir / "metrics.csv")))

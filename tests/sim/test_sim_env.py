@@ -13,7 +13,7 @@ import xt28_sim  # noqa: F401  (registers Xt28-v0)
 from xt28_sim import constants as C
 from xt28_sim import episode as E
 from xt28_sim import observation as O
-from xt28_sim import reward as Rw
+from xt28_sim import reward as rewards
 from xt28_sim.env import Xt28Env
 from xt28_sim.errors import ActionError, ConfigError, TerrainError
 from xt28_sim.terrain import Boulder, Terrain, flat_terrain, plane_terrain
@@ -70,7 +70,7 @@ def test_info_reports_every_reward_term_and_the_normalised_return():
     )
     assert info["reason"] == E.TIME_LIMIT and info["episode_steps"] == 5
     assert info["normalised_return"] == pytest.approx(info["episode_return"] / info["max_return"])
-    assert info["max_return"] == pytest.approx(Rw.max_return(env.d0)) == pytest.approx(20.0 * 12 / 0.95, rel=0.02)
+    assert info["max_return"] == pytest.approx(rewards.max_return(env.d0)) == pytest.approx(20.0 * 12 / 0.95, rel=0.02)
     assert info["reward_terms"]["r_prog"] > 0  # driving towards the target
     env.close()
 

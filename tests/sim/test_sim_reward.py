@@ -7,67 +7,68 @@ import math
 import numpy as np
 import pytest
 
-from xt28_sim import reward as R
+from xt28_sim import reward as rewards
 from xt28_sim import sensors
 
 EVEN = np.full(6, 1.0 / 6.0)
 
 
-def _inputs(**overrides) -> R.RewardInputs:
+def _inputs(**overrides) -> rewards.RewardInputs:
     base = dict(
         d_prev_m=10.0, d_m=9.95, heading_error_rad=0.0, reached=False, roll_rad=0.0, speed_mps=0.6,
         wheel_loads=EVEN, slip=np.zeros(6), slip_angle=np.zeros(6), work_j=0.0, work_max_j=1000.0,
         n_sidewall=0, k_tar=12.6,
     )
     base.update(overrides)
-    return R.RewardInputs(**base)
+    return rewards.RewardInputs(**base)
 
 
 def test_progress_is_distance_gained_times_control_rate():
-    assert R.r_prog(_inputs()) == pytest.approx(0.05 * 12.0)
+    assert rewards.r_prog(_inputs()) == pytest.approx(0.05 * 12.0)
 
 
 def test_heading_term_tightens_near_the_target():
     # Psi = 0.2 rad at d = 5 m: exp(-0.5 (0.2 / 1)^2); at d = 1 m: exp(-0.5 (0.2 / 0.2)^2)
-    assert R.r_head(_inputs(heading_error_rad=0.2, d_m=5.0)) == pytest.approx(math.exp(-0.02))
-    assert R.r_head(_inputs(heading_error_rad=0.2, d_m=1.0)) == pytest.approx(math.exp(-0.5))
+    assert rewards.r_head(_inputs(heading_error_rad=0.2, d_m=5.0)) == pytest.approx(math.exp(-0.02))
+    assert rewards.r_head(_inputs(heading_error_rad=0.2, d_m=1.0)) == pytest.approx(math.exp(-0.5))
 
 
 def test_roll_term_is_one_below_5_degrees_then_gaussian():
-    assert R.r_roll(_inputs(roll_rad=math.radians(4.9))) == 1.0
+    assert rewards.r_roll(_inputs(roll_rad=math.radians(4.9))) == 1.0
     phi = math.radians(10.0)
-    assert R.r_roll(_inputs(roll_rad=-phi)) == pytest.approx(math.exp(-0.5 * (phi / (math.pi / 16)) ** 2))
+    assert rewards.r_roll(_inputs(roll_rad=-phi)) == pytest.approx(math.exp(-0.5 * (phi / (math.pi / 16)) ** 2))
 
 
 def test_speed_term_decays_above_the_limit():
-    assert R.r_speed(_inputs(speed_mps=0.5)) == 1.0
-    assert R.r_speed(_inputs(speed_mps=1.0)) == pytest.approx(math.exp(2 * (0.8 - 1.0)))
+    assert rewards.r_speed(_inputs(speed_mps=0.5)) == 1.0
+    assert rewards.r_speed(_inputs(speed_mps=1.0)) == pytest.approx(math.exp(2 * (0.8 - 1.0)))
 
 
 def test_forces_term_from_the_std_of_normalised_loads():
-    assert R.r_forces(_inputs()) == pytest.approx(1.0)
+    assert rewards.r_forces(_inputs()) == pytest.approx(1.0)
     loads = np.array([0.3, 0.3, 0.1, 0.1, 0.1, 0.1])  # std = 0.0942809
-    assert R.r_forces(_inputs(wheel_loads=loads)) == pytest.approx(math.exp(-0.5 * (0.0942809 / 0.1) ** 2), rel=1e-5)
+    expected = math.exp(-0.5 * (0.0942809 / 0.1) ** 2)
+    assert rewards.r_forces(_inputs(wheel_loads=loads)) == pytest.approx(expected, rel=1e-5)
 
 
 def test_slip_terms_are_products_over_wheels():
     slip = np.array([0.3, 0, 0, 0, 0, -0.3])
-    assert R.r_slip_par(_inputs(slip=slip)) == pytest.approx(math.exp(-0.5) ** 2)
+    assert rewards.r_slip_par(_inputs(slip=slip)) == pytest.approx(math.exp(-0.5) ** 2)
     alpha = np.array([math.pi / 12, 0, 0, 0, 0, 1.0])  # 15 deg -> 0.5; 1 rad is clipped to pi/6 -> 0
-    assert R.r_slip_perp(_inputs(slip_angle=alpha)) == pytest.approx(0.0, abs=1e-12)
+    assert rewards.r_slip_perp(_inputs(slip_angle=alpha)) == pytest.approx(0.0, abs=1e-12)
     alpha[-1] = 0.0
-    assert R.r_slip_perp(_inputs(slip_angle=alpha)) == pytest.approx(0.5 * math.cos(math.pi / 2) + 0.5)
+    assert rewards.r_slip_perp(_inputs(slip_angle=alpha)) == pytest.approx(0.5 * math.cos(math.pi / 2) + 0.5)
 
 
 def test_energy_and_sidewall_penalties():
-    assert R.r_energy(_inputs(work_j=250.0)) == pytest.approx(-0.25)
-    assert R.r_side(_inputs(n_sidewall=3)) == pytest.approx(-0.6)
+    assert rewards.r_energy(_inputs(work_j=250.0)) == pytest.approx(-0.25)
+    assert rewards.r_side(_inputs(n_sidewall=3)) == pytest.approx(-0.6)
 
 
 def test_target_bonus_and_composition():
     i = _inputs(reached=True, heading_error_rad=0.1, d_m=0.2, d_prev_m=0.25, roll_rad=math.radians(8),
                 speed_mps=0.9, work_j=100.0, n_sidewall=1)
-    total, t = R.compute(i)
+    total, t = rewards.compute(i)
     expected = (
         12.6
         + t["r_prog"] * t["r_roll"] * t["r_speed"] * t["r_forces"]
@@ -83,15 +84,15 @@ def test_target_bonus_and_composition():
 
 def test_max_return_and_target_bonus():
     # d0 = 20 m: d0 f = 240; k_tar = 0.05 / 0.95 * 240; max = 240 + k_tar
-    assert R.target_bonus(20.0) == pytest.approx(0.05 / 0.95 * 240.0)
-    assert R.max_return(20.0) == pytest.approx(240.0 + 0.05 / 0.95 * 240.0)
-    assert R.target_bonus(20.0) / R.max_return(20.0) == pytest.approx(0.05)
+    assert rewards.target_bonus(20.0) == pytest.approx(0.05 / 0.95 * 240.0)
+    assert rewards.max_return(20.0) == pytest.approx(240.0 + 0.05 / 0.95 * 240.0)
+    assert rewards.target_bonus(20.0) / rewards.max_return(20.0) == pytest.approx(0.05)
 
 
 def test_target_reached_needs_distance_and_heading():
-    assert R.target_reached(0.29, math.radians(8.9))
-    assert not R.target_reached(0.31, 0.0)
-    assert not R.target_reached(0.1, math.radians(9.1))
+    assert rewards.target_reached(0.29, math.radians(8.9))
+    assert not rewards.target_reached(0.31, 0.0)
+    assert not rewards.target_reached(0.1, math.radians(9.1))
 
 
 UP = (0.0, 0.0, 1.0)
@@ -204,17 +205,18 @@ def test_heightmap_points_into_given_arrays_equal_the_allocating_call():
 
 
 def test_reward_config_defaults_are_the_papers_and_a_change_reaches_only_its_term():
-    assert R.PAPER == R.RewardConfig()
-    assert (R.PAPER.k_d_m, R.PAPER.k_roll_rad, R.PAPER.v_lim_mps, R.PAPER.k_speed) == (5.0, math.pi / 16, 0.8, 2.0)
-    assert (R.PAPER.k_forces, R.PAPER.k_slip, R.PAPER.k_alpha) == (0.1, 0.3, 6.0)
-    assert (R.PAPER.k_energy, R.PAPER.k_sidewall) == (-1.0, -0.2)
+    assert rewards.PAPER == rewards.RewardConfig()
+    cfg = rewards.PAPER
+    assert (cfg.k_d_m, cfg.k_roll_rad, cfg.v_lim_mps, cfg.k_speed) == (5.0, math.pi / 16, 0.8, 2.0)
+    assert (cfg.k_forces, cfg.k_slip, cfg.k_alpha) == (0.1, 0.3, 6.0)
+    assert (cfg.k_energy, cfg.k_sidewall) == (-1.0, -0.2)
     i = _inputs(slip=np.full(6, 0.2))
-    _, paper = R.compute(i)
-    _, soft = R.compute(i, R.PAPER.replace(k_slip=0.6))
+    _, paper = rewards.compute(i)
+    _, soft = rewards.compute(i, rewards.PAPER.replace(k_slip=0.6))
     assert soft["r_slip_par"] > paper["r_slip_par"]
     assert {k: v for k, v in soft.items() if k != "r_slip_par"} == {k: v for k, v in paper.items() if k != "r_slip_par"}
     with pytest.raises(ValueError, match="k_slip"):
-        R.RewardConfig(k_slip=0.0)
+        rewards.RewardConfig(k_slip=0.0)
 
 
 def test_env_computes_its_reward_with_its_config():
@@ -224,7 +226,7 @@ def test_env_computes_its_reward_with_its_config():
     drive = np.zeros(14, dtype=np.float32)
     drive[C.ACTION_WHEELS] = 0.5
     terms = []
-    for config in (R.PAPER, R.PAPER.replace(k_energy=0.0)):
+    for config in (rewards.PAPER, rewards.PAPER.replace(k_energy=0.0)):
         env = Xt28Env(lesson=1, reward=config)
         env.reset(seed=0)
         terms.append(env.step(drive)[4]["reward_terms"])

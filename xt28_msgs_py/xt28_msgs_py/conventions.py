@@ -23,7 +23,7 @@ from __future__ import annotations
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from xt28_msgs_py import layout as L
+from xt28_msgs_py import layout
 from xt28_msgs_py.layout import (  # noqa: F401 - re-exported: part of what every node agrees on
     BRAKE_REQUEST_THRESHOLD,
     CLAMPED,
@@ -70,9 +70,9 @@ TARGET_FRAMES = (FRAME_MAP, FRAME_ODOM)  # map == odom in the simulator
 
 # ------------------------------------------------------------------ joints
 #: sensor_msgs/JointState order of ``joint_states`` and of the command: 2 articulation, 6 suspension arms, 6 wheels.
-JOINT_NAMES: tuple[str, ...] = L.ACTUATED_JOINTS
+JOINT_NAMES: tuple[str, ...] = layout.ACTUATED_JOINTS
 #: Order of ``wheel_contact``.
-WHEEL_NAMES: tuple[str, ...] = L.WHEEL_JOINTS
+WHEEL_NAMES: tuple[str, ...] = layout.WHEEL_JOINTS
 
 # ------------------------------------------------------------------ QoS
 #: Sensor streams: best effort, keep the last few (a reliable subscriber does not match these publishers).

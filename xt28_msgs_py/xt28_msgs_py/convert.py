@@ -46,12 +46,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu, JointState
 
 from xt28_msgs_py import conventions as K
-from xt28_msgs_py import layout as C
+from xt28_msgs_py import layout
 from xt28_msgs_py.errors import CommandError, MessageError, require
 from xt28_msgs_py.layout import HEIGHTMAP_SHAPE, Pose2D
 
 ELEVATION_ENCODING = "32FC1"
-_ZEROS14 = np.zeros(C.N_ACTIONS)
+_ZEROS14 = np.zeros(layout.N_ACTIONS)
 
 
 # ------------------------------------------------------------------ time and geometry
@@ -255,10 +255,10 @@ def target_pose(msg: PoseStamped) -> Pose2D:
 def command_msg(stamp_ns: int, action: np.ndarray, brake: bool = False) -> JointState:
     """The 14-action command: position = action (14,) in [-1, 1]; velocity = brake request; effort = 0."""
     a = np.asarray(action, dtype=np.float64)
-    require(a.shape == (C.N_ACTIONS,), MessageError, f"command: action must have shape (14,), got {a.shape}")
-    brake_v = np.zeros(C.N_ACTIONS)
+    require(a.shape == (layout.N_ACTIONS,), MessageError, f"command: action must have shape (14,), got {a.shape}")
+    brake_v = np.zeros(layout.N_ACTIONS)
     if brake:
-        brake_v[C.ACTION_WHEELS] = 1.0
+        brake_v[layout.ACTION_WHEELS] = 1.0
     return _joint_msg(stamp_ns, K.FRAME_BASE, K.JOINT_NAMES, a, brake_v, _ZEROS14)
 
 
@@ -270,12 +270,12 @@ def command_arrays(msg: JointState) -> tuple[np.ndarray, bool]:
     """
     pos = np.asarray(msg.position, dtype=float)
     names = tuple(msg.name)
-    if pos.size != C.N_ACTIONS:
-        raise CommandError(K.REJECT_LENGTH, f"command: {pos.size} positions, expected {C.N_ACTIONS}")
-    if names and (len(names) != C.N_ACTIONS or sorted(names) != sorted(K.JOINT_NAMES)):
+    if pos.size != layout.N_ACTIONS:
+        raise CommandError(K.REJECT_LENGTH, f"command: {pos.size} positions, expected {layout.N_ACTIONS}")
+    if names and (len(names) != layout.N_ACTIONS or sorted(names) != sorted(K.JOINT_NAMES)):
         raise CommandError(K.REJECT_NAMES, f"command: names must be the 14 actuated joints, got {list(names)}")
     vel = np.asarray(msg.velocity, dtype=float)
-    if vel.size not in (0, C.N_ACTIONS):
+    if vel.size not in (0, layout.N_ACTIONS):
         raise CommandError(K.REJECT_LENGTH, f"command: {vel.size} velocities (brake requests), expected 0 or 14")
     if names and names != K.JOINT_NAMES:
         order = [names.index(n) for n in K.JOINT_NAMES]
@@ -284,5 +284,5 @@ def command_arrays(msg: JointState) -> tuple[np.ndarray, bool]:
     if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
         bad = np.flatnonzero(~np.isfinite(pos)).tolist()
         raise CommandError(K.REJECT_NONFINITE, f"command: non-finite values at indices {bad}")
-    brake = bool(vel.size and np.all(vel[C.ACTION_WHEELS] >= K.BRAKE_REQUEST_THRESHOLD))
+    brake = bool(vel.size and np.all(vel[layout.ACTION_WHEELS] >= K.BRAKE_REQUEST_THRESHOLD))
     return pos, brake

@@ -61,7 +61,7 @@ import pybullet as p
 from xt28_sim import constants as C
 from xt28_sim import episode as E
 from xt28_sim import observation as O
-from xt28_sim import reward as Rw
+from xt28_sim import reward as rewards
 from xt28_sim import sensors, world
 from xt28_sim import suspension as S
 from xt28_sim.errors import ActionError, ConfigError, require
@@ -73,6 +73,7 @@ from xt28_sim.vehicle import (
     CP_LINK_A,
     CP_POSITION_ON_A,
     POWER_BOUND_W,
+    StepReadings,
     Vehicle,
     VehicleParams,
 )
@@ -151,7 +152,7 @@ class Xt28Env(gym.Env):
         phi_max: float | None = None,
         render_mode: str | None = None,
         randomise: DomainRandomisation | None = None,
-        reward: Rw.RewardConfig = Rw.PAPER,
+        reward: rewards.RewardConfig = rewards.PAPER,
     ):
         super().__init__()
         self.lesson: Lesson = get_lesson(lesson)
@@ -159,7 +160,7 @@ class Xt28Env(gym.Env):
         require(randomise is None or isinstance(randomise, DomainRandomisation), ConfigError,
                 f"randomise must be an xt28_sim.env.DomainRandomisation or None, got {randomise!r}")
         self.randomise = randomise
-        require(isinstance(reward, Rw.RewardConfig), ConfigError,
+        require(isinstance(reward, rewards.RewardConfig), ConfigError,
                 f"reward must be an xt28_sim.reward.RewardConfig, got {reward!r}")
         self.reward_config = reward
         require(
@@ -305,9 +306,9 @@ class Xt28Env(gym.Env):
         _, _, self._d = E.target_in_frame(target, self.snapshot.ref_xyz[:2], self.snapshot.yaw)
         self.d0 = self._d
         # (a target closer than the tolerance would make the maximum return ~0: floor d0 there)
-        d0 = max(self.d0, Rw.TARGET_DISTANCE_M)
-        self.k_tar = Rw.target_bonus(d0)
-        self.max_return = Rw.max_return(d0)
+        d0 = max(self.d0, rewards.TARGET_DISTANCE_M)
+        self.k_tar = rewards.target_bonus(d0)
+        self.max_return = rewards.max_return(d0)
         self.steps = 0
         self.episode_return = 0.0
         return self._observe()
@@ -369,20 +370,18 @@ class Xt28Env(gym.Env):
             raise ActionError(
                 f"action must be finite; got NaN/inf at indices {np.flatnonzero(~np.isfinite(a)).tolist()}"
             )
-        self.vehicle.set_action(a)
-        readings = self.vehicle.step()
-        snap = self._measure()
-        self.snapshot = snap
+        readings = self.drive(a)
+        snap = self.measure()
         d_prev = self._d
         local, psi, d = E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
         self._d = d
-        reached = Rw.target_reached(d, psi)
-        inputs = Rw.RewardInputs(
+        reached = rewards.target_reached(d, psi)
+        inputs = rewards.RewardInputs(
             d_prev_m=d_prev, d_m=d, heading_error_rad=psi, reached=reached, roll_rad=snap.roll,
             speed_mps=snap.speed, wheel_loads=snap.wheel_load, slip=snap.slip, slip_angle=snap.slip_angle,
             work_j=readings.work_j, work_max_j=self._work_max_j, n_sidewall=snap.n_sidewall, k_tar=self.k_tar,
         )
-        reward, terms = Rw.compute(inputs, self.reward_config)
+        reward, terms = rewards.compute(inputs, self.reward_config)
         self.steps += 1
         self.episode_return += reward
 
@@ -431,9 +430,19 @@ class Xt28Env(gym.Env):
         return E.RUNNING
 
     # ---------------------------------------------------------------- sensing
+    def drive(self, action: np.ndarray, substeps: int = C.RATES.substeps) -> StepReadings:
+        """The first half of :meth:`step`: ``substeps`` physics steps under a validated ``action``.
+
+        :meth:`step` is ``drive`` + :meth:`measure` + reward and end checks; a driver that integrates a
+        control period in parts (the simulator node's core, whose watchdog may trip inside a period) calls
+        ``drive`` for each part and :meth:`measure` once.
+        """
+        self.vehicle.set_action(action)
+        return self.vehicle.step(substeps)
+
     def measure(self) -> VehicleSnapshot:
-        """Measure the vehicle as it is now into :attr:`snapshot` (for drivers that step the vehicle
-        themselves, such as the simulator node's core) and return it."""
+        """The second half of :meth:`step`: measure the vehicle as it is now into :attr:`snapshot` and
+        return it (wheel readings: the means over the physics steps since the last measurement)."""
         self.snapshot = self._measure()
         return self.snapshot
 

@@ -142,16 +142,7 @@ def r_speed(i: RewardInputs, c: RewardConfig = PAPER) -> float:
 
 
 def r_forces(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    # np.std's steps on six floats, summed in order as numpy sums them (Python >= 3.12's sum() does not)
-    loads = np.asarray(i.wheel_loads, dtype=float).tolist()
-    mean = 0.0
-    for f in loads:
-        mean += f
-    mean /= len(loads)
-    variance = 0.0
-    for f in loads:
-        variance += (f - mean) * (f - mean)
-    return float(_gauss(math.sqrt(variance / len(loads)), c.k_forces))
+    return float(_gauss(np.std(i.wheel_loads), c.k_forces))
 
 
 def r_slip_par(i: RewardInputs, c: RewardConfig = PAPER) -> float:

@@ -6,8 +6,8 @@ It owns one environment (terrain, vehicle, physics client) and exposes:
   range: out-of-range values are clamped and counted; anything else is
   rejected, counted and never applied) and hold it;
 * :meth:`SimCore.advance`: one control period (5 physics steps at 60 Hz)
-  under the held command, exactly what ``Xt28Env.step`` does to the vehicle
-  (``Vehicle.set_action`` + ``Vehicle.step`` + ``Xt28Env.measure``), with the
+  under the held command through the environment's own two halves of
+  ``Xt28Env.step`` (``Xt28Env.drive`` + ``Xt28Env.measure``), with the
   command watchdog: no valid command for ``watchdog_timeout_s`` of sim time ->
   wheels braked, articulation and suspensions held where they are;
 * :attr:`SimCore.state`: a :class:`SimState`, everything the node publishes.
@@ -283,8 +283,7 @@ class SimCore:
                 self.counters.late += 1
             if v.braked != self._brake_request:
                 v.set_brake(self._brake_request, park=True)
-            v.set_action(self._held)
-            v.step(min(before, substeps))
+            self.env.drive(self._held, min(before, substeps))
         if before < substeps:
             if not self.watchdog_active:
                 self.watchdog_active = True
@@ -294,8 +293,7 @@ class SimCore:
                 event = "watchdog_tripped"
             if not v.parked:
                 v.set_brake(True, park=True)
-            v.set_action(self._held)
-            v.step(substeps - before)
+            self.env.drive(self._held, substeps - before)
         self.env.measure()
         self.time_ns += CONTROL_PERIOD_NS
         self.steps += 1

@@ -33,7 +33,7 @@ from xt28_policy.experiments.common import (
 )
 from xt28_sim import constants as C
 from xt28_sim import episode as E
-from xt28_sim import reward as Rw
+from xt28_sim import reward as rewards
 from xt28_waypoints.route import load_route, routes_dir
 
 NAME = "route"
@@ -116,7 +116,7 @@ def run(ctx: Context) -> Outcome:
         Metric("return", "normalised return per leg", fmt_pm(leg.normalised_return for leg in legs),
                PAPER["return"]),
         Metric("overspeed", "top speed above the 0.8 m/s limit",
-               f"{max(0.0, top - Rw.V_LIM_MPS):.2f} m/s (top {top:.2f} m/s)", PAPER["overspeed"]),
+               f"{max(0.0, top - rewards.V_LIM_MPS):.2f} m/s (top {top:.2f} m/s)", PAPER["overspeed"]),
         Metric("legs", "leg ends", ", ".join(f"{leg.index + 1}: {leg.reason}" for leg in legs)),
     ]
     _figure(ctx, terrain, waypoints, legs)
