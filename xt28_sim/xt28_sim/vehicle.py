@@ -137,6 +137,25 @@ def suspension_step_margin(dt_s: float = C.RATES.physics_dt_s) -> float:
     return float(np.min(4.0 - (a + 2.0 * b)))
 
 
+_FRAME_RGBA = (0.85, 0.6, 0.1, 1.0)
+_ARM_CENTRE = [-0.5 * C.ARM_LENGTH_M, 0.0, 0.0]  # the arm box's centre from its hinge
+_LOAD_HALF_M = [1.5, 0.9, 0.5]  # the bunk load's box (half extents)
+
+
+@dataclass(frozen=True)
+class _Link:
+    """One link of the multibody as ``p.createMultiBody`` takes it."""
+
+    mass: float
+    collision: int
+    visual: int
+    position: list  # joint frame in the parent's frame
+    com: list  # inertial frame in the link frame
+    parent: int  # PyBullet link index + 1 (0: the base)
+    joint_type: int
+    axis: list
+
+
 @dataclass
 class StepReadings:
     """What the actuators did over one control step (accumulated over the physics sub-steps)."""
@@ -217,124 +236,115 @@ class Vehicle:
 
     # ------------------------------------------------------------------ build
     def _build(self) -> int:
-        cid = self.cid
-        lay = C.FRAME_BOX_M
-        shapes = self.shapes
+        """Create the multibody: the front frame as the base, then :meth:`_links` (PyBullet's order)."""
+        shapes = self._shapes()
+        links = self._links(shapes)
+        fo = _FRAME_ORIGIN
+        n = len(links)
+        return p.createMultiBody(
+            baseMass=C.MASS_FRONT_FRAME_KG,
+            baseCollisionShapeIndex=shapes["front"][0],
+            baseVisualShapeIndex=shapes["front"][1],
+            basePosition=[0, 0, 3],
+            baseInertialFramePosition=(np.array(C.FRAME_COM_M["front"]) - fo["front"]).tolist(),
+            linkMasses=[k.mass for k in links],
+            linkCollisionShapeIndices=[k.collision for k in links],
+            linkVisualShapeIndices=[k.visual for k in links],
+            linkPositions=[k.position for k in links],
+            linkOrientations=[[0, 0, 0, 1]] * n,
+            linkInertialFramePositions=[k.com for k in links],
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+            linkParentIndices=[k.parent for k in links],
+            linkJointTypes=[k.joint_type for k in links],
+            linkJointAxis=[k.axis for k in links],
+            physicsClientId=self.cid,
+        )
+
+    def _shapes(self) -> dict[str, tuple[int, int]]:
+        """(collision, visual) shape of each part: front (its visual with the cabin), middle, rear, arm,
+        wheel and, with a load, load.  Created once per physics client (kept in :attr:`shapes`), in a fixed
+        order."""
+        cid, cache = self.cid, self.shapes
 
         def cached(key: str, make):
-            if key not in shapes:
-                shapes[key] = make()
-            return shapes[key]
+            if key not in cache:
+                cache[key] = make()
+            return cache[key]
 
-        def box(frame: str, visual_rgba=(0.85, 0.6, 0.1, 1.0)) -> tuple[int, int]:
-            return cached(f"box_{frame}", lambda: _box(frame, visual_rgba))
-
-        def _box(frame: str, visual_rgba) -> tuple[int, int]:
-            x0, x1, hw, z0, z1 = lay[frame]
+        def frame_box(frame: str) -> tuple[int, int]:
+            x0, x1, hw, z0, z1 = C.FRAME_BOX_M[frame]
             half = [0.5 * (x1 - x0), hw, 0.5 * (z1 - z0)]
             centre = (np.array([0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)]) - _FRAME_ORIGIN[frame]).tolist()
             col = p.createCollisionShape(
                 p.GEOM_BOX, halfExtents=half, collisionFramePosition=centre, physicsClientId=cid
             )
             vis = p.createVisualShape(
-                p.GEOM_BOX, halfExtents=half, visualFramePosition=centre, rgbaColor=visual_rgba, physicsClientId=cid
+                p.GEOM_BOX, halfExtents=half, visualFramePosition=centre, rgbaColor=_FRAME_RGBA, physicsClientId=cid
             )
             return col, vis
 
-        front_col, _ = box("front")
-        # The front frame's visual adds the cabin on top of the frame box.
-        x0, x1, hw, z0, z1 = lay["front"]
-        cab_half = [0.5 * (C.CABIN_X_M[1] - C.CABIN_X_M[0]), 0.65, 0.75]
-        cab_centre = [0.5 * sum(C.CABIN_X_M) - _REF[0], 0.0, z1 + 0.75]
-        frame_centre = [0.5 * (x0 + x1) - _REF[0], 0.0, 0.5 * (z0 + z1)]
-        front_vis = cached("front_visual", lambda: p.createVisualShapeArray(
-            shapeTypes=[p.GEOM_BOX, p.GEOM_BOX],
-            halfExtents=[[0.5 * (x1 - x0), hw, 0.5 * (z1 - z0)], cab_half],
-            visualFramePositions=[frame_centre, cab_centre],
-            rgbaColors=[[0.85, 0.6, 0.1, 1.0], [0.3, 0.45, 0.6, 1.0]],
-            physicsClientId=cid,
-        ))
-        mid_col, mid_vis = box("middle")
-        rear_col, rear_vis = box("rear")
+        def front_visual() -> int:  # the frame box with the cabin on top
+            x0, x1, hw, z0, z1 = C.FRAME_BOX_M["front"]
+            cab_half = [0.5 * (C.CABIN_X_M[1] - C.CABIN_X_M[0]), 0.65, 0.75]
+            cab_centre = [0.5 * sum(C.CABIN_X_M) - _REF[0], 0.0, z1 + 0.75]
+            frame_centre = [0.5 * (x0 + x1) - _REF[0], 0.0, 0.5 * (z0 + z1)]
+            return p.createVisualShapeArray(
+                shapeTypes=[p.GEOM_BOX, p.GEOM_BOX],
+                halfExtents=[[0.5 * (x1 - x0), hw, 0.5 * (z1 - z0)], cab_half],
+                visualFramePositions=[frame_centre, cab_centre],
+                rgbaColors=[list(_FRAME_RGBA), [0.3, 0.45, 0.6, 1.0]],
+                physicsClientId=cid,
+            )
 
-        arm_half = [0.5 * C.ARM_LENGTH_M, 0.1, 0.1]
-        arm_centre = [-0.5 * C.ARM_LENGTH_M, 0.0, 0.0]
-        arm_col = cached("arm_collision", lambda: p.createCollisionShape(
-            p.GEOM_BOX, halfExtents=arm_half, collisionFramePosition=arm_centre, physicsClientId=cid
-        ))
-        arm_vis = cached("arm_visual", lambda: p.createVisualShape(
-            p.GEOM_BOX, halfExtents=arm_half, visualFramePosition=arm_centre, rgbaColor=[0.2, 0.2, 0.2, 1],
-            physicsClientId=cid,
-        ))
-        wheel_col = cached("wheel_collision", lambda: p.createCollisionShape(
-            p.GEOM_SPHERE, radius=C.WHEEL_RADIUS_M, physicsClientId=cid))
-        wheel_vis = cached("wheel_visual", lambda: p.createVisualShape(
-            p.GEOM_SPHERE, radius=C.WHEEL_RADIUS_M, rgbaColor=[0.1, 0.1, 0.1, 1], physicsClientId=cid
-        ))
+        def box(half, centre, rgba) -> tuple[int, int]:
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, collisionFramePosition=centre,
+                                         physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, visualFramePosition=centre, rgbaColor=rgba,
+                                      physicsClientId=cid)
+            return col, vis
 
-        masses, cols, viss, pos, inertial, parents, types, axes = [], [], [], [], [], [], [], []
+        def sphere(radius, rgba) -> tuple[int, int]:
+            col = p.createCollisionShape(p.GEOM_SPHERE, radius=radius, physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_SPHERE, radius=radius, rgbaColor=rgba, physicsClientId=cid)
+            return col, vis
 
-        def link(mass, col, vis, position, com, parent, jtype, axis):
-            masses.append(mass)
-            cols.append(col)
-            viss.append(vis)
-            pos.append(list(position))
-            inertial.append(list(com))
-            parents.append(parent)
-            types.append(jtype)
-            axes.append(axis)
+        out = {"front": (cached("box_front", lambda: frame_box("front"))[0], cached("front_visual", front_visual))}
+        out["middle"] = cached("box_middle", lambda: frame_box("middle"))
+        out["rear"] = cached("box_rear", lambda: frame_box("rear"))
+        out["arm"] = cached("arm", lambda: box([0.5 * C.ARM_LENGTH_M, 0.1, 0.1], _ARM_CENTRE, [0.2, 0.2, 0.2, 1]))
+        out["wheel"] = cached("wheel", lambda: sphere(C.WHEEL_RADIUS_M, [0.1, 0.1, 0.1, 1]))
+        if self.params.load_kg > 0:
+            out["load"] = cached("load", lambda: box(_LOAD_HALF_M, [0, 0, 0], [0.55, 0.35, 0.2, 1]))
+        return out
 
+    def _links(self, shapes: dict[str, tuple[int, int]]) -> list[_Link]:
+        """The links in PyBullet's order (see the module's link indices): middle and rear frame on the yaw
+        joints, the six trailing arms on their hinges, the six wheels on the arms' ends, the bunk load."""
         fo = _FRAME_ORIGIN
-        link(
-            C.MASS_MIDDLE_FRAME_KG, mid_col, mid_vis, fo["middle"] - fo["front"],
-            np.array(C.FRAME_COM_M["middle"]) - fo["middle"], 0, p.JOINT_REVOLUTE, [0, 0, -1],
-        )
-        link(
-            C.MASS_REAR_FRAME_KG, rear_col, rear_vis, fo["rear"] - fo["middle"],
-            np.array(C.FRAME_COM_M["rear"]) - fo["rear"], MIDDLE + 1, p.JOINT_REVOLUTE, [0, 0, -1],
-        )
+
+        def on(part: str, mass, position, com, parent, joint_type, axis) -> _Link:
+            col, vis = shapes[part]
+            return _Link(mass, col, vis, list(position), list(com), parent, joint_type, axis)
+
+        links = [
+            on("middle", C.MASS_MIDDLE_FRAME_KG, fo["middle"] - fo["front"],
+               np.array(C.FRAME_COM_M["middle"]) - fo["middle"], 0, p.JOINT_REVOLUTE, [0, 0, -1]),
+            on("rear", C.MASS_REAR_FRAME_KG, fo["rear"] - fo["middle"],
+               np.array(C.FRAME_COM_M["rear"]) - fo["rear"], MIDDLE + 1, p.JOINT_REVOLUTE, [0, 0, -1]),
+        ]
         frame_parent = {"front": 0, "middle": MIDDLE + 1, "rear": REAR + 1}
-        for w in C.WHEEL_POSITIONS:
+        for w in C.WHEEL_POSITIONS:  # joint axis -y: a positive angle swings the trailing arm (and wheel) down
             frame = C.WHEEL_FRAME[w]
             hinge = np.array(C.ARM_HINGE_M[w]) - fo[frame]
-            # joint axis -y: a positive angle swings the trailing arm (and wheel) down
-            link(C.MASS_ARM_KG, arm_col, arm_vis, hinge, arm_centre, frame_parent[frame], p.JOINT_REVOLUTE, [0, -1, 0])
-        for k, _w in enumerate(C.WHEEL_POSITIONS):
-            link(
-                C.MASS_WHEEL_KG, wheel_col, wheel_vis, [-C.ARM_LENGTH_M, 0.0, 0.0], [0, 0, 0], ARM_LINKS[k] + 1,
-                p.JOINT_REVOLUTE, [0, 1, 0],
-            )
+            links.append(on("arm", C.MASS_ARM_KG, hinge, _ARM_CENTRE, frame_parent[frame], p.JOINT_REVOLUTE,
+                            [0, -1, 0]))
+        for k in range(len(C.WHEEL_POSITIONS)):
+            links.append(on("wheel", C.MASS_WHEEL_KG, [-C.ARM_LENGTH_M, 0.0, 0.0], [0, 0, 0], ARM_LINKS[k] + 1,
+                            p.JOINT_REVOLUTE, [0, 1, 0]))
         if self.params.load_kg > 0:
-            load_half = [1.5, 0.9, 0.5]
-            load_col = cached("load_collision", lambda: p.createCollisionShape(
-                p.GEOM_BOX, halfExtents=load_half, physicsClientId=cid))
-            load_vis = cached("load_visual", lambda: p.createVisualShape(
-                p.GEOM_BOX, halfExtents=load_half, rgbaColor=[0.55, 0.35, 0.2, 1], physicsClientId=cid
-            ))
-            link(
-                self.params.load_kg, load_col, load_vis, np.array(C.BUNK_LOAD_POSITION_M) - fo["middle"], [0, 0, 0],
-                MIDDLE + 1, p.JOINT_FIXED, [0, 0, 1],
-            )
-        n = len(masses)
-        body = p.createMultiBody(
-            baseMass=C.MASS_FRONT_FRAME_KG,
-            baseCollisionShapeIndex=front_col,
-            baseVisualShapeIndex=front_vis,
-            basePosition=[0, 0, 3],
-            baseInertialFramePosition=(np.array(C.FRAME_COM_M["front"]) - fo["front"]).tolist(),
-            linkMasses=masses,
-            linkCollisionShapeIndices=cols,
-            linkVisualShapeIndices=viss,
-            linkPositions=pos,
-            linkOrientations=[[0, 0, 0, 1]] * n,
-            linkInertialFramePositions=inertial,
-            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-            linkParentIndices=parents,
-            linkJointTypes=types,
-            linkJointAxis=axes,
-            physicsClientId=cid,
-        )
-        return body
+            links.append(on("load", self.params.load_kg, np.array(C.BUNK_LOAD_POSITION_M) - fo["middle"], [0, 0, 0],
+                            MIDDLE + 1, p.JOINT_FIXED, [0, 0, 1]))
+        return links
 
     def _configure(self) -> None:
         cid, body = self.cid, self.body
@@ -508,26 +518,17 @@ class Vehicle:
         |torque x speed| dt, is integrated and the wheels' contact is sensed
         (:meth:`take_wheel_readings`).
         """
-        cid, body, wheels, joints, arms = self.cid, self.body, self.wheel_links, self.joints, self.arm_links
+        cid, body, joints, arms = self.cid, self.body, self.joints, self.arm_links
         dt = C.RATES.physics_dt_s
-        limit = C.WHEEL_SPEED_LIMIT_RADPS
         braked = self.braked
         self._apply_joint_controllers()
-        command = self._wheel_torque.tolist()
         speeds = self.qd[8:14].tolist()
         work = 0.0
         max_w = 0.0
-        set_motors, step_sim, get_states, velocity_mode, torque_mode = (
-            p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.VELOCITY_CONTROL, p.TORQUE_CONTROL
+        set_motors, step_sim, get_states, torque_mode = (
+            p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.TORQUE_CONTROL
         )
-        forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
-        # per wheel: the torque's direction, and its unclamped motor (aim at +-limit, force |torque|)
-        sign = [1.0 if t > 0.0 else (-1.0 if t < 0.0 else 0.0) for t in command]
-        drive_target = [g * limit for g in sign]
-        drive_force = [abs(t) for t in command]
-        sent = None  # the clamp pattern last sent: velocity motors keep their settings between steps
-        unclamped = (False,) * C.N_WHEELS
-        fastest = max(map(abs, speeds))
+        wheels = _WheelMotors(self._wheel_torque.tolist(), braked)
         arm_states = self._arm_states
         piston_targets = self._piston_target.tolist()
         states = None
@@ -535,29 +536,12 @@ class Vehicle:
             arm_torques = self._suspension_torques(arm_states, piston_targets)
             set_motors(body, arms, torque_mode, forces=arm_torques, physicsClientId=cid)
             if not braked:
-                # clamped: already faster than the limit in the torque's direction
-                clamped = unclamped if fastest <= limit else tuple(
-                    w * g > limit for w, g in zip(speeds, sign, strict=True)
-                )
-                if clamped != sent:
-                    targets = [0.0 if c else v for c, v in zip(clamped, drive_target, strict=True)]
-                    forces = [0.0 if c else f for c, f in zip(clamped, drive_force, strict=True)]
-                    set_motors(body, wheels, velocity_mode, targetVelocities=targets, forces=forces,
-                               physicsClientId=cid)
-                    sent = clamped
+                wheels.send(self, speeds)
             step_sim(physicsClientId=cid)
             states = get_states(body, joints, physicsClientId=cid)
             arm_states = states[2:8]
-            wheel_states = states[8:]
-            speeds = [s[1] for s in wheel_states]
-            # (a motor with zero force reports its last torque: count it as zero)
-            joint_work = abs(states[0][1] * states[0][3]) + abs(states[1][1] * states[1][3])
-            for s, t in zip(arm_states, arm_torques, strict=True):
-                joint_work += abs(s[1] * t)
-            for s, f in zip(wheel_states, forces, strict=True):
-                if f > 0.0:
-                    joint_work += abs(s[1] * s[3])
-            work += joint_work * dt
+            speeds = [s[1] for s in states[8:]]
+            work += _actuator_power(states, arm_torques, wheels.forces) * dt
             fastest = max(map(abs, speeds))
             if fastest > max_w:
                 max_w = fastest
@@ -565,8 +549,8 @@ class Vehicle:
         if states is not None:
             tau = [s[3] for s in states]
             tau[2:8] = arm_torques
-            for k, f in enumerate(forces, start=8):
-                if not f > 0.0:
+            for k, f in enumerate(wheels.forces, start=8):
+                if not f > 0.0:  # (a motor with zero force reports its last torque: count it as zero)
                     tau[k] = 0.0
             self._store_readings(states, tau)
         self.applied_wheel_torque = self.tau[8:14].copy()
@@ -680,3 +664,47 @@ class Vehicle:
 
     def remove(self) -> None:
         p.removeBody(self.body, physicsClientId=self.cid)
+
+
+class _WheelMotors:
+    """The wheel motors within one control period: each a velocity motor aiming at +-1.5 rad/s in its
+    torque's direction with |torque| as its force limit, or, while the wheel is already faster than the
+    limit in that direction (the clamp), zero force.  Velocity motors keep their settings between physics
+    steps, so a setting is sent only when the clamp pattern changes (braked: the brake's settings stay)."""
+
+    def __init__(self, torques: list[float], braked: bool):
+        self.sign = [1.0 if t > 0.0 else (-1.0 if t < 0.0 else 0.0) for t in torques]
+        self.target = [g * C.WHEEL_SPEED_LIMIT_RADPS for g in self.sign]
+        self.force = [abs(t) for t in torques]
+        #: the force limits in effect (what the actuator power counts)
+        self.forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
+        self._sent: tuple[bool, ...] | None = None
+
+    def send(self, vehicle: Vehicle, speeds: list[float]) -> None:
+        limit = C.WHEEL_SPEED_LIMIT_RADPS
+        if max(map(abs, speeds)) <= limit:
+            clamped = _UNCLAMPED
+        else:
+            clamped = tuple(w * g > limit for w, g in zip(speeds, self.sign, strict=True))
+        if clamped != self._sent:
+            targets = [0.0 if c else v for c, v in zip(clamped, self.target, strict=True)]
+            self.forces = [0.0 if c else f for c, f in zip(clamped, self.force, strict=True)]
+            p.setJointMotorControlArray(vehicle.body, vehicle.wheel_links, p.VELOCITY_CONTROL,
+                                        targetVelocities=targets, forces=self.forces,
+                                        physicsClientId=vehicle.cid)
+            self._sent = clamped
+
+
+_UNCLAMPED = (False,) * C.N_WHEELS
+
+
+def _actuator_power(states, arm_torques: list[float], wheel_forces: list[float]) -> float:
+    """|torque x speed| summed over the 14 actuators after a physics step [W] (``states``: getJointStates of
+    the 14 joints; the arms' torques as set; a wheel motor with zero force counts zero)."""
+    power = abs(states[0][1] * states[0][3]) + abs(states[1][1] * states[1][3])
+    for s, t in zip(states[2:8], arm_torques, strict=True):
+        power += abs(s[1] * t)
+    for s, f in zip(states[8:], wheel_forces, strict=True):
+        if f > 0.0:
+            power += abs(s[1] * s[3])
+    return power
