@@ -1,8 +1,8 @@
 """Hostile and broken files through every consumer: one line naming the file (and the field), a non-zero exit.
 
-Table-driven: each broken route, exported actor and DEM goes through its loader and the command-line
-programs that take it (``xt28-bringup``, ``xt28-evaluate``, ``xt28-dem info``; the nodes in
-``test_nodes_refuse_broken_files``).
+Table-driven: each broken route, exported actor, DEM and recording goes through its loader and the
+command-line programs that take it (``xt28-bringup``, ``xt28-evaluate``, ``xt28-dem info``,
+``xt28-report``, ``xt28-mcap-recover``; the nodes in ``test_nodes_refuse_broken_files``).
 """
 
 from __future__ import annotations
@@ -234,6 +234,61 @@ def test_dem_info_prints_valid_json_for_non_finite_stats(tmp_path, capsys):
     assert dem_cli(["info", str(path)]) == 0
     info = json.loads(capsys.readouterr().out)  # NaN is not JSON: printed as null
     assert info["stats"]["slope_mean_deg"] is None
+
+
+# ------------------------------------------------------------------ recordings
+def _mcap(path: Path, schema_text: bytes, payload: bytes) -> Path:
+    """An MCAP with one /xt28/odom channel (nav_msgs/msg/Odometry) and three messages of ``payload``."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema("nav_msgs/msg/Odometry", "ros2msg", schema_text)
+        channel = writer.register_channel("/xt28/odom", "cdr", schema)
+        for k in range(3):
+            writer.add_message(channel, log_time=k, data=payload, publish_time=k)
+        writer.finish()
+    return path
+
+
+def _odometry_schema() -> bytes:
+    from xt28_msgs_py.mcap_schema import message_definition
+
+    return message_definition("nav_msgs/msg/Odometry").encode()
+
+
+#: name -> (make the file in a folder, what xt28-report's one line must say, xt28-mcap-recover's exit status)
+RECORDINGS = {
+    "empty": (lambda d: _write(d, "r.mcap", b""), "is not a readable MCAP file", 2),
+    "random bytes": (lambda d: _write(d, "r.mcap", np.random.default_rng(0).bytes(5000)),
+                     "is not a readable MCAP file", 2),
+    "text": (lambda d: _write(d, "r.mcap", "not a recording\n"), "is not a readable MCAP file", 2),
+    "garbage payload": (lambda d: _mcap(d / "r.mcap", _odometry_schema(), b"\x00\x01\x00\x00" + bytes([7] * 13)),
+                        "does not decode as nav_msgs/msg/Odometry", 0),
+    "hostile schema": (lambda d: _mcap(d / "r.mcap", b"this is not ) a schema [[[", b"\x00\x01\x00\x00"),
+                       "the schema of /xt28/odom (nav_msgs/msg/Odometry) does not parse", 0),
+}
+
+
+@pytest.mark.parametrize("case", RECORDINGS)
+def test_broken_recording(case, tmp_path, capsys):
+    """xt28-report: one line naming the file, exit 2; xt28-mcap-recover copies what is an MCAP (it does not
+    decode payloads) and refuses what is not, in one line."""
+    from xt28_msgs_py.recovery import main as recover
+    from xt28_policy.recording_report import main as report
+
+    make, says, recover_status = RECORDINGS[case]
+    path = make(tmp_path)
+    assert report([str(path), "--out", str(tmp_path / "r.png")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-report:") and str(path) in line and says in line, line
+    assert len(line) < 400
+    assert recover([str(path), "-o", str(tmp_path / "recovered.mcap")]) == recover_status
+    out = capsys.readouterr()
+    if recover_status:
+        line = _one_line(out.err)
+        assert line.startswith("xt28-mcap-recover:") and str(path) in line
 
 
 # ------------------------------------------------------------------ the nodes

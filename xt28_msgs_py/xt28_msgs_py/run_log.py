@@ -17,6 +17,8 @@ Times are the messages' header stamps (sim time) [s]; /clock gives the sim-time 
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -76,14 +78,30 @@ def iter_messages(path: str | Path, status: dict[str, Any] | None = None) -> Ite
                     channels[r.id] = r
                 elif isinstance(r, Message) and r.channel_id in channels:
                     ch = channels[r.channel_id]
+                    schema = schemas.get(ch.schema_id)
                     if ch.id not in decoders:
-                        decoders[ch.id] = factory.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+                        try:
+                            with contextlib.redirect_stderr(io.StringIO()):  # (mcap_ros2 prints its error too)
+                                decoders[ch.id] = factory.decoder_for(ch.message_encoding, schema)
+                        except Exception as e:  # a damaged or hostile schema text
+                            raise RecordingError(f"{path}: the schema of {ch.topic} "
+                                                 f"({schema.name if schema else '?'}) does not parse "
+                                                 f"({_brief(e)})") from e
                     decode = decoders[ch.id]
                     if decode is not None:
-                        yield Recorded(ch.topic, schemas[ch.schema_id].name, r.log_time, r.publish_time,
-                                       decode(r.data))
+                        try:
+                            msg = decode(r.data)
+                        except Exception as e:  # a payload that is not what its schema says
+                            raise RecordingError(f"{path}: a message on {ch.topic} at log time {r.log_time} ns "
+                                                 f"does not decode as {schema.name} ({_brief(e)})") from e
+                        yield Recorded(ch.topic, schema.name, r.log_time, r.publish_time, msg)
                 elif isinstance(r, Footer):
                     status["finished"] = True
+
+
+def _brief(e: Exception, limit: int = 160) -> str:
+    text = " ".join(f"{type(e).__name__}: {e}".split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _stamp_s(msg: Any) -> float:
