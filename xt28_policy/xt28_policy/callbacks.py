@@ -185,9 +185,7 @@ def _mean(values) -> str:
 class CriticWarmupCallback(BaseCallback):
     """Freeze the shared CNN and the actor (mean and log sigma) until ``until_timesteps``: only the critic learns.
 
-    The value clip is off meanwhile: it lets the value move by at most ``clip_range_vf`` (0.2) per update,
-    while a warm-started critic is off by several units of return (measured: explained variance -0.6 to
-    -2 after 50 k steps of warm-up with the clip, so the advantages PPO then followed were noise).
+    The value clip is off meanwhile (why: ``docs/design_notes.md``, "PPO").
     """
 
     def __init__(self, until_timesteps: int):
@@ -229,7 +227,7 @@ class TorchThreadsCallback(BaseCallback):
 
     During rollouts the env processes need the cores and the policy sees a batch of
     ``n_envs`` observations: torch's thread pool then costs more than it gains
-    (measured on 2 cores: 1 ms per forward with one thread, 40 ms with two).
+    (``docs/design_notes.md``, "PPO").
     """
 
     def __init__(self, update_threads: int):

@@ -74,12 +74,10 @@ class ClassicalConfig:
         avoid_range_m: (near, far) arc length checked ahead [m]; avoid_min_distance_m: no avoidance closer to
             the target than this [m].
         n_arcs: candidate curvatures between the articulation limits.
-        load_split: 0 shares the drive torque equally, 1 in proportion to the wheel loads (a light wheel downhill
-            locked under an equal share of the braking: 42 % slip on the rear wheels of an 18 deg plane).
-        steer_rate_radps: the fastest the articulation is swung [rad/s]: each joint's swing moves the front
-            and rear axles sideways at 1.7 m x its rate, which rigid wheels take as slip angle.  The default,
-            the joint's top speed, sets no limit: measured on lesson 1 (10 episodes), 0.06 rad/s cost 30 % of the
-            successes and 0.02 all of them (it cannot line up with the target in time), for a smaller slip angle.
+        load_split: 0 shares the drive torque equally, 1 in proportion to the wheel loads (why:
+            ``docs/design_notes.md``, "Classical controller").
+        steer_rate_radps: the fastest the articulation is swung [rad/s]; the default, the joint's top speed,
+            sets no limit (why: ``docs/design_notes.md``).
     """
 
     cruise_speed_mps: float = 0.76

@@ -35,8 +35,7 @@ class PPOConfig:
         max_grad_norm: gradient norm clip (the paper is silent; SB3's default).
         target_kl: stop an update's epochs early once the approximate KL divergence to the rollout's policy
             exceeds 1.5 x this (SB3's ``target_kl``); None: always all epochs (the paper is silent; SB3's
-            default).  A warm-started policy with a small sigma saw KL 0.07-0.14 and 60 % clipped samples per
-            update without it.
+            default; for a warm start see ``docs/design_notes.md``, "PPO").
         learning_rates: Adam step size per lesson 1..4.
         critic_warmup_steps: control steps at the start of a run's first lesson during which only the critic
             learns (the shared CNN and the actor are frozen): a warm-started actor is not moved by the

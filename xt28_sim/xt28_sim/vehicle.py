@@ -23,12 +23,8 @@ Control (SPEC section 2):
   stands with its pistons at their references.  The force acts on the arm as
   the hinge torque ``F ds/dtheta`` (virtual work), set at every 60 Hz physics
   step (an explicit law: stable at 60 Hz with a wide margin, see
-  :func:`suspension_step_margin`).  Not PyBullet's position motor, although it
-  is implicit: its gains shape a velocity-level constraint row that rejects the
-  contact impulses up to its force limit, so that it stays rigid against the
-  ground (measured, pistons held on lesson-1 ground, a straight drive at
-  0.5 m/s: 43-48 % zero-load wheel readings with gains 0.02-0.1 / 0.2-1 and the
-  270 kN limit through the lever, against 10 % with this law);
+  :func:`suspension_step_margin`), not PyBullet's position motor (why:
+  ``docs/design_notes.md``, "Suspension");
 * wheels: the commanded torque, set at every 60 Hz physics step, clamped so
   that the wheel accelerates no further once it turns at 1.5 rad/s (see
   :meth:`Vehicle.step`).
@@ -417,11 +413,8 @@ class Vehicle:
         settling: the wheels may still slide into place as the warm-up moves the arms).  ``park=True``, the
         parking brake of a safe stop: the wheels held at the angles where it came on (position motors, full
         torque) and the tyre contacts anchored (PyBullet friction anchors), so that a stopped vehicle stays
-        put.  Measured with the loaded Xt28 (``tests/sim/test_sim_brake.py``): the velocity-motor brake let it
-        creep 19 cm in 10 s nose-up on 18 deg (wheels turning 0.025 rad/s at 9 kN m, below the 20 kN m limit:
-        the motor's velocity constraint yields), holding the wheel angles stopped that but the tyres slid
-        2.5 cm in 10 s across the slope; with both it moves < 3 mm in 10 s on flat ground and on 18 deg in
-        every direction.
+        put (< 1 cm in 10 s loaded, flat and 18 deg: ``tests/sim/test_sim_brake.py``; why both:
+        ``docs/design_notes.md``, "Parking brake").
         """
         if self.braked and not on:
             p.setJointMotorControlArray(
