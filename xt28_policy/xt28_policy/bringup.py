@@ -150,8 +150,11 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
             executor.add_node(node)
         wall = time.perf_counter()
         try:
-            while not status["complete"] and not sim.core.time_up:  # (the sim stops itself at max_sim_s)
+            while not status["complete"] and not sim.core.time_up and not STOP.name:  # (max_sim_s: it stops)
                 executor.spin_once(timeout_sec=0.05)
+            if STOP.name:
+                status["interrupted"] = STOP.name
+                progress(f"xt28-bringup: {STOP.name}; finishing the recording")
             # the run ends here: no command and no state after it (the simulator and the policy leave the
             # executor), then the last progress and status messages reach the recorder
             sim._publish_status()
@@ -225,8 +228,13 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         if unmatched:
             progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
                      f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting the policy anyway")
-        start("policy")
+        if not STOP.name:
+            start("policy")
         while time.perf_counter() - wall < wall_limit_s:
+            if STOP.name:
+                interrupted = STOP.name
+                progress(f"xt28-bringup: {interrupted}; finishing the recording")
+                break
             text = logs["waypoints"].read_text()
             if "route complete" in text:
                 complete = True
@@ -270,7 +278,8 @@ def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_
         matched = {t for line in log.read_text().splitlines() if "]: matched " in line
                    for t in line.split("]: matched ", 1)[1].split(", ")}
         missing = [t for t in topics if t not in matched]
-        if not missing or time.perf_counter() > end or any(p.poll() is not None for p in procs.values()):
+        if not missing or time.perf_counter() > end or any(p.poll() is not None for p in procs.values()) \
+                or STOP.name:
             return missing
         time.sleep(0.05)
 
@@ -290,8 +299,19 @@ def _signal_name(interrupt: KeyboardInterrupt) -> str:
     return str(interrupt.args[0]) if interrupt.args else "SIGINT"
 
 
-def _raise_interrupt(signum: int, _frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+class _StopSignal:
+    """The signal that asked the bring-up to stop (set by its handler, read by the run loops).
+
+    A handler that raised (as Python's default for SIGINT does) could land inside rclpy's conversion of a
+    message and surface as a RuntimeError instead of an interrupt; the loops check this flag instead."""
+
+    name: str | None = None
+
+    def __call__(self, signum: int, _frame) -> None:
+        self.name = signal.Signals(signum).name
+
+
+STOP = _StopSignal()
 
 
 def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
@@ -331,13 +351,16 @@ def main(argv: list[str] | None = None) -> int:
         load_actor(cfg.policy)  # a broken actor file fails here, before any node starts
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
               f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}", flush=True)
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM finishes the recording as Ctrl-C does
+        STOP.name = None
+        # SIGTERM and SIGINT (Ctrl-C) finish the recording: the run loops stop at the flag
+        previous = {sig: signal.signal(sig, STOP) for sig in (signal.SIGTERM, signal.SIGINT)}
         try:
             result = (run_processes if args.processes else run_in_process)(cfg, route=route)
-        except KeyboardInterrupt as e:  # before the nodes were spinning: they are closed already
+        except KeyboardInterrupt as e:  # (a caller's own handler)
             result = {"interrupted": _signal_name(e)}
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     except (Xt28WaypointsError, OSError, ValueError) as exc:  # (the stack's file errors are ValueErrors)
         print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
