@@ -3,6 +3,7 @@
     xt28-evaluate classical --lessons 1 2 --episodes 20 --workers 2 --out runs/eval_classical
     xt28-evaluate xt28_policy/xt28_policy/data/policy/policy.pt --lessons 1
     xt28-evaluate shipped --lessons 4 --terrain my_site.laz     # a terrain of your own: DEM, scan or name
+    xt28-evaluate shipped --lessons 1 4 --ray auto              # the episodes as tasks on a Ray cluster
 
 Episodes use the lesson's evaluation terrain (``terrain_seed = 10 000 + lesson``, kept
 apart from training) and the fixed episode seeds ``0 .. n-1``.  With ``--terrain`` they run
@@ -18,14 +19,13 @@ import json
 import math
 import sys
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from xt28_policy.envs import eval_terrain_seed, make_env
+from xt28_policy.parallel import Workers
 
 
 @dataclass(frozen=True)
@@ -107,9 +107,10 @@ def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int], terrain
         env.close()
 
 
-def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int = 1, seed_base: int = 10_000,
+def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int | Workers = 1, seed_base: int = 10_000,
                   terrain: str = "") -> LessonResult:
-    """Evaluate an actor spec ("classical" or an exported file) on a lesson, episodes split over processes.
+    """Evaluate an actor spec ("classical" or an exported file) on a lesson, episodes split over ``workers``
+    (a count of local processes, or :class:`~xt28_policy.parallel.Workers`: local processes or Ray tasks).
 
     ``terrain``: run on this terrain (a shipped name, DEM or scan file) instead of the lesson's own.
     """
@@ -119,14 +120,11 @@ def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int = 1
         from xt28_sim.terrain_spec import load_terrain_spec
 
         load_terrain_spec(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
-    if workers <= 1:
-        episodes = _worker(spec, lesson, ts, seeds, terrain)
-    else:
-        chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
-        with ProcessPoolExecutor(len(chunks), mp_context=get_context("forkserver")) as pool:
-            parts = pool.map(_worker, [spec] * len(chunks), [lesson] * len(chunks), [ts] * len(chunks), chunks,
-                             [terrain] * len(chunks))
-            episodes = sorted((e for p in parts for e in p), key=lambda e: e.seed)
+    workers = workers if isinstance(workers, Workers) else Workers(workers)
+    n = workers.parallel
+    chunks = [seeds[i::n] for i in range(n) if seeds[i::n]]
+    parts = workers.map(_worker, [(spec, lesson, ts, chunk, terrain) for chunk in chunks])
+    episodes = sorted((e for p in parts for e in p), key=lambda e: e.seed)
     return LessonResult(lesson, ts, tuple(episodes), terrain)
 
 
@@ -163,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lessons", type=int, nargs="+", default=[1], choices=[1, 2, 3, 4])
     p.add_argument("--episodes", type=int, default=20, help="episodes per lesson (seeds 0..n-1)")
     p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="run the episodes as Ray tasks: without ADDRESS Ray starts embedded on this machine "
+                        "(--workers CPUs); 'auto', 'ray://HOST:10001' or 'HOST:6379' joins a cluster (same numbers)")
     p.add_argument("--out", type=Path, default=None, help="folder for evaluation.json/.csv/.md")
     p.add_argument("--terrain", default="", metavar="NAME|DEM|SCAN",
                    help="evaluate on this terrain instead of the lessons' own: a shipped name, a DEM file (.npz) or "
@@ -175,8 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     try:
         name = load_actor(a.actor).name
+        workers = Workers(a.workers, a.ray)
         for lesson in a.lessons:  # (a bad --terrain fails at the first lesson, before any episode)
-            results.append(evaluate_spec(a.actor, lesson, a.episodes, a.workers, terrain=a.terrain))
+            results.append(evaluate_spec(a.actor, lesson, a.episodes, workers, terrain=a.terrain))
             r = results[-1]
             print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
                   f"± {r.return_std:.3f}", flush=True)

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from xt28_policy.experiments.common import EpisodeResult
+from xt28_policy.parallel import Workers
 
 
 @dataclass(frozen=True)
@@ -15,7 +16,7 @@ class Context:
     Attributes:
         actor_spec: ``"classical"`` or the path of an exported actor.
         quick: few episodes and cases, short episodes (tests, development).
-        workers: processes running episodes in parallel.
+        workers: where the episodes run (local processes or Ray tasks, :class:`~xt28_policy.parallel.Workers`).
         seed: the run seed every start, target and reset seed derives from.
         out_dir: folder of this experiment and actor (figures and CSVs go there).
         terrain: a shipped terrain name replacing the experiment's scanned one (None: its own).
@@ -23,7 +24,7 @@ class Context:
 
     actor_spec: str
     quick: bool
-    workers: int
+    workers: Workers
     seed: int
     out_dir: Path
     terrain: str | None = None

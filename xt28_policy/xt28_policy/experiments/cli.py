@@ -2,6 +2,7 @@
 
     xt28-experiments run NAME [--actor classical|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
     xt28-experiments all [--actor classical|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
+    (run and all take --ray [ADDRESS]: the episodes as Ray tasks, embedded or on a cluster)
     xt28-experiments report [--results DIR] [--out docs/RESULTS.md]
     xt28-experiments list
 
@@ -48,7 +49,11 @@ def _parser() -> argparse.ArgumentParser:
                        help='"classical" or the path of an exported actor (.pt/.json); default: classical'
                             + (" (+ the exported policy when present)" if cmd == "all" else ""))
         s.add_argument("--quick", action="store_true", help="few episodes and cases, short episodes")
-        s.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: cores)")
+        s.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                       help="processes (default: cores); with --ray and no address: Ray's CPUs")
+        s.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                       help="run the episodes as Ray tasks: without ADDRESS Ray starts embedded on this machine; "
+                            "'auto', 'ray://HOST:10001' or 'HOST:6379' joins a running cluster (same numbers)")
         s.add_argument("--seed", type=int, default=0, help="run seed (starts, targets, reset seeds)")
         s.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results folder (default docs/results)")
         s.add_argument("--terrain", default=None, help="shipped terrain replacing rough/route/domain's own")
@@ -108,7 +113,8 @@ def _run(a: argparse.Namespace) -> int:
             info["spec"] = display_path(spec)
             for name in names:
                 terrain = a.terrain if name in ("rough", "route", "domain") else None
-                _print_summary(run_experiment(name, frozen, a.quick, a.workers, a.seed, a.out, terrain, info, spec))
+                _print_summary(run_experiment(name, frozen, a.quick, a.workers, a.seed, a.out, terrain, info, spec,
+                                              ray=a.ray))
         per_actor[info["spec"]] = round(time.perf_counter() - t_actor, 1)
         print(f"{PROG}: {info['spec']}: {len(names)} experiment(s) in {per_actor[info['spec']] / 60:.1f} min",
               flush=True)

@@ -3,7 +3,8 @@
 An experiment is a list of *groups*: one :class:`EnvSpec` (terrain, friction,
 load, episode length) and the :class:`EpisodeSpec` s run in it, each with an
 explicit start and target pose and its own reset seed.  A group's episodes are
-cut into about as many tasks as there are workers; each task builds a fresh env
+cut into about as many tasks as can run at once (local processes or Ray: :mod:`xt28_policy.parallel`);
+each task builds a fresh env
 and runs its episodes in order.  An episode's numbers depend on its seed, start
 and target only: the env builds the vehicle anew at every reset, so what ran
 before in the same env does not matter, nor how the episodes were cut into tasks
@@ -14,14 +15,13 @@ from __future__ import annotations
 
 import math
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
-from multiprocessing import get_context
 
 import numpy as np
 
 from xt28_policy.errors import Xt28PolicyError
+from xt28_policy.parallel import Workers
 from xt28_sim import constants as C
 from xt28_sim import episode as E
 
@@ -287,22 +287,21 @@ def _task(actor_spec: str, env_spec: EnvSpec, episodes: list[EpisodeSpec]) -> li
         env.close()
 
 
-def run_groups(actor_spec: str, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int = 1,
+def run_groups(actor_spec: str, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int | Workers = 1,
                chunk: int | None = None) -> list[EpisodeResult]:
-    """Run every group's episodes in ``workers`` processes; results in input order.
+    """Run every group's episodes on ``workers`` (a count of local processes, or :class:`Workers`: a local
+    pool or Ray); results in input order.
 
-    ``chunk``: episodes per task (one env each); by default a group is cut into about ``workers`` tasks
-    of at least :data:`MIN_TASK_EPISODES`.  The results do not depend on it.
+    ``chunk``: episodes per task (one env each); by default a group is cut into about as many tasks as
+    can run at once, of at least :data:`MIN_TASK_EPISODES`.  The results do not depend on it.
     """
+    workers = workers if isinstance(workers, Workers) else Workers(workers)
+    at_once = workers.parallel
     tasks = []
     for env_spec, eps in groups:
-        size = chunk or max(MIN_TASK_EPISODES, math.ceil(len(eps) / max(1, workers)))
-        tasks += [(env_spec, eps[i:i + size]) for i in range(0, len(eps), size)]
-    if workers <= 1 or len(tasks) <= 1:
-        parts = [_task(actor_spec, s, eps) for s, eps in tasks]
-    else:
-        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=get_context("forkserver")) as pool:
-            parts = list(pool.map(_task, [actor_spec] * len(tasks), [t[0] for t in tasks], [t[1] for t in tasks]))
+        size = chunk or max(MIN_TASK_EPISODES, math.ceil(len(eps) / max(1, at_once)))
+        tasks += [(actor_spec, env_spec, eps[i:i + size]) for i in range(0, len(eps), size)]
+    parts = workers.map(_task, tasks)
     return [r for part in parts for r in part]
 
 

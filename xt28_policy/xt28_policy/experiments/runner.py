@@ -19,6 +19,7 @@ from pathlib import Path
 from xt28_policy.experiments import bump, domain, obstacles, route, slopes
 from xt28_policy.experiments.base import Context, Outcome
 from xt28_policy.experiments.common import ExperimentError
+from xt28_policy.parallel import Workers
 
 DEFAULT_OUT = Path("docs/results")
 POLICY_DIR = Path(__file__).resolve().parent.parent / "data" / "policy"
@@ -103,7 +104,7 @@ def describe_actor(spec: str) -> dict:
 
 
 def command_of(name: str, spec: str, quick: bool, seed: int, terrain: str | None) -> str:
-    parts = ["xt28-experiments", "run", name, "--actor", display_path(spec), "--seed", str(seed)]
+    parts = ["xt28-experiments", "run", name, "--actor", display_path(spec), "--seed", str(seed)]  # (any backend)
     if quick:
         parts.append("--quick")
     if terrain:
@@ -130,10 +131,12 @@ def markdown_table(summary: dict) -> str:
 
 def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False, workers: int | None = None,
                    seed: int = 0, out_root: Path = DEFAULT_OUT, terrain: str | None = None,
-                   actor_info: dict | None = None, display: str | None = None) -> dict:
+                   actor_info: dict | None = None, display: str | None = None, ray: str | None = None) -> dict:
     """Run experiment ``name`` with ``actor_spec``; write its files; return its summary (also ``summary.json``).
 
     ``display``: how the actor is named in the command written to the results (default: ``actor_spec``).
+    ``ray``: run the episodes as Ray tasks ("": Ray embedded here, else a cluster address; see
+    :mod:`xt28_policy.parallel`); the numbers are the same as with local processes.
     """
     exp = get_experiment(name)
     if terrain is not None and name not in ("rough", "route", "domain"):
@@ -145,7 +148,8 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
     out_dir = Path(out_root) / name / actor_tag(actor_spec)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    outcome = exp.run(Context(spec, quick, int(workers), int(seed), out_dir, terrain))
+    backend = Workers(int(workers), ray)
+    outcome = exp.run(Context(spec, quick, backend, int(seed), out_dir, terrain))
     wall = time.perf_counter() - t0
     _write_csv(out_dir / "episodes.csv", [r.row() for r in outcome.episodes])
     for table, rows in outcome.tables.items():
@@ -153,7 +157,8 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
     n_episodes = outcome.n_episodes if outcome.n_episodes is not None else len(outcome.episodes)
     summary = {
         "experiment": name, "title": exp.title, "section": exp.section, "actor": info, "quick": quick,
-        "seed": seed, "workers": workers, "wall_s": round(wall, 1), "n_episodes": n_episodes,
+        "seed": seed, "workers": workers, "backend": backend.describe(), "wall_s": round(wall, 1),
+        "n_episodes": n_episodes,
         "command": command_of(name, display or actor_spec, quick, seed, terrain), "notes": outcome.notes,
         "figures": outcome.figures, "metrics": [asdict(m) for m in outcome.metrics],
     }

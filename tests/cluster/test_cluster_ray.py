@@ -1,0 +1,103 @@
+"""Episodes as Ray tasks: the same numbers as local processes, a killed worker's task run again, two nodes.
+
+Ray never binds a loopback address on a machine with a network interface (it takes the primary
+interface's), so every Ray check runs in a private network namespace that has only loopback
+(``unshare -n``, root), where Ray binds 127.0.0.1 and no traffic leaves the machine.  Ray's files go
+to a temporary folder of the test's own.  Without ``unshare`` rights the tests are skipped, saying so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+
+
+def _private_network_ok() -> bool:
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return False
+    r = subprocess.run(["unshare", "-n", "sh", "-c", "ip link set lo up"], capture_output=True)
+    return r.returncode == 0
+
+
+pytestmark = pytest.mark.skipif(not _private_network_ok(),
+                                reason="needs a private network namespace (unshare -n, as root) for Ray")
+
+
+def in_private_network(args: list[str], timeout_s: float = 300.0, env: dict | None = None) -> str:
+    """Run ``args`` in a new network namespace with only loopback up; its stdout (fails the test on error)."""
+    with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as ray_tmp:  # (short: Ray's socket paths)
+        full_env = {**os.environ, **(env or {}), "XT28_RAY_TMPDIR": ray_tmp, "RAY_USAGE_STATS_ENABLED": "0"}
+        script = "ip link set lo up && exec \"$@\""
+        r = subprocess.run(["unshare", "-n", "sh", "-c", script, "sh", *args], capture_output=True, text=True,
+                           timeout=timeout_s, env=full_env)
+        assert r.returncode == 0, f"{args} exited {r.returncode}:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+        assert not _left_behind(ray_tmp), _left_behind(ray_tmp)  # Ray stopped itself: no process of it remains
+    return r.stdout
+
+
+def _left_behind(ray_tmp: str, wait_s: float = 10.0) -> list[str]:
+    """Processes still running with ``ray_tmp`` in their command line (Ray's own carry their session folder)."""
+    import psutil
+
+    end = time.monotonic() + wait_s
+    while True:
+        alive = []
+        for proc in psutil.process_iter(["cmdline"]):
+            try:
+                if any(ray_tmp in part for part in proc.info["cmdline"] or []):
+                    alive.append(" ".join(proc.info["cmdline"])[:200])
+            except psutil.Error:
+                continue
+        if not alive or time.monotonic() > end:
+            return alive
+        time.sleep(0.5)
+
+
+def _check(name: str) -> dict:
+    out = in_private_network([sys.executable, str(HERE / "ray_checks.py"), name])
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_ray_tasks_give_the_same_episodes_as_local_processes():
+    found = _check("equal")
+    assert found == {"n": 4, "equal": True}
+
+
+def test_a_worker_killed_mid_task_has_its_task_run_again():
+    found = _check("kill-worker")
+    assert len(found["killed"]) == 1, found  # a worker was killed while it ran a task
+    assert found["n"] == 4 and found["indices"] == [0, 1, 2, 3] and found["equal"], found  # none lost, none twice
+
+
+def test_a_two_node_cluster_runs_episodes_on_both_nodes():
+    found = _check("two-nodes")
+    assert found == {"nodes": 2, "used": 2, "equal": True}
+
+
+def test_the_clis_take_ray_and_write_the_same_numbers(tmp_path):
+    """``xt28-evaluate --ray`` and ``xt28-experiments run --ray`` (embedded) against the local runs."""
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    evaluate = [sys.executable, "-m", "xt28_policy.evaluate", "classical", "--lessons", "1", "--episodes", "2",
+                "--workers", "2"]
+    subprocess.run([*evaluate, "--out", str(local)], check=True, capture_output=True, timeout=300)
+    in_private_network([*evaluate, "--ray", "--out", str(remote)])
+    a, b = (json.loads((d / "evaluation.json").read_text()) for d in (local, remote))
+    assert a == b
+    experiment = [sys.executable, "-m", "xt28_policy.experiments.cli", "run", "slopes", "--quick", "--workers", "2"]
+    subprocess.run([*experiment, "--out", str(local)], check=True, capture_output=True, timeout=300)
+    out = in_private_network([*experiment, "--ray", "--out", str(remote)])
+    assert "Ray embedded" in (remote / "slopes" / "classical" / "summary.json").read_text(), out
+    a, b = (json.loads((d / "slopes" / "classical" / "summary.json").read_text()) for d in (local, remote))
+    assert a["metrics"] == b["metrics"] and a["n_episodes"] == b["n_episodes"]
+    assert (local / "slopes" / "classical" / "episodes.csv").read_text() == \
+        (remote / "slopes" / "classical" / "episodes.csv").read_text()

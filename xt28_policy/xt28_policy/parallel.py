@@ -1,0 +1,123 @@
+"""Where independent tasks run: in this process, a local process pool, or Ray tasks (this machine or a cluster).
+
+The experiments and the evaluation cut their episodes into tasks whose results
+do not depend on where or in which order they run (an episode's numbers depend
+on its seed, start and target only), so each backend gives the same numbers:
+
+* ``Workers(n)``: ``n`` local processes (``forkserver``; 1: in this process);
+* ``Workers(n, ray="")``: Ray started embedded on this machine (``n`` CPUs);
+* ``Workers(ray="auto" | "ray://HOST:10001" | "HOST:6379")``: join a running
+  Ray cluster (``ray start --head`` ...); its CPUs decide how many run at once.
+
+A Ray worker that dies while it runs a task (killed, out of memory, its node
+lost) has the task run again from its start by Ray (``RAY_TASK_RETRIES``
+times); a task returns all its results at once, so none is lost and none is
+counted twice.  The workers import the ``xt28_*`` packages themselves: on a
+cluster every node needs the project installed (the container image does).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any
+
+from xt28_policy.errors import Xt28PolicyError
+
+#: times Ray runs a task again after its worker died (system failures; an exception in the task is not retried)
+RAY_TASK_RETRIES = 3
+
+
+class ParallelError(Xt28PolicyError, RuntimeError):
+    """Ray is not installed, or the cluster cannot be reached."""
+
+
+@dataclass(frozen=True)
+class Workers:
+    """How many tasks run at once, and where (see the module docstring).
+
+    Attributes:
+        n: local processes, or the CPUs of an embedded Ray; with a cluster address: ignored.
+        ray: None (no Ray), "" (Ray embedded on this machine) or a cluster address.
+    """
+
+    n: int = 1
+    ray: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n, int) and self.n >= 1):
+            raise ParallelError(f"workers must be an int >= 1, got {self.n!r}")
+
+    @property
+    def parallel(self) -> int:
+        """How many tasks can run at once (with Ray: the CPUs the cluster has)."""
+        if self.ray is None:
+            return self.n
+        connect(self.ray, self.n)
+        import ray
+
+        return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def describe(self) -> str:
+        if self.ray is None:
+            return f"{self.n} local process{'es' if self.n > 1 else ''}"
+        return f"Ray {'embedded' if self.ray == '' else 'at ' + self.ray}, {self.parallel} CPUs"
+
+    def map(self, fn: Callable[..., Any], args: Sequence[tuple]) -> list[Any]:
+        """``[fn(*a) for a in args]``, run by this backend; results in the order of ``args``.
+
+        ``fn`` must be a module-level function (pickled by reference) and its arguments picklable.
+        """
+        args = list(args)
+        if self.ray is not None:
+            return ray_map(fn, args, self.ray, self.n)
+        if self.n <= 1 or len(args) <= 1:
+            return [fn(*a) for a in args]
+        with ProcessPoolExecutor(min(self.n, len(args)), mp_context=get_context("forkserver")) as pool:
+            return list(pool.map(fn, *zip(*args, strict=True)))
+
+
+def connect(address: str, cpus: int | None = None) -> None:
+    """Start Ray embedded (``address`` "") or join a cluster, once per process."""
+    try:
+        import ray
+    except ImportError as e:  # (it is in requirements.txt; a trimmed install may lack it)
+        raise ParallelError("--ray needs the ray package (pip install -r requirements.txt)") from e
+    if ray.is_initialized():
+        return
+    # (embedded, the workers inherit this process's environment: they import the xt28 packages as it does)
+    kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    if address == "":
+        kwargs.update(num_cpus=cpus or os.cpu_count() or 1)
+        temp = os.environ.get("XT28_RAY_TMPDIR")
+        if temp:
+            kwargs["_temp_dir"] = temp
+    else:
+        kwargs["address"] = address
+    try:
+        ray.init(**kwargs)
+    except Exception as e:  # ConnectionError, TimeoutError, ValueError (bad address), ...
+        where = "embedded" if address == "" else f"at '{address}'"
+        raise ParallelError(f"Ray {where} cannot be started or reached: {' '.join(str(e).split())[:300]}") from e
+
+
+def ray_map(fn: Callable[..., Any], args: list[tuple], address: str, cpus: int | None = None) -> list[Any]:
+    """Each call of ``fn`` as a Ray task (one CPU, retried after a worker's death); results in order."""
+    connect(address, cpus)
+    import ray
+
+    remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(fn)
+    return ray.get([remote.remote(*a) for a in args])
+
+
+def shutdown() -> None:
+    """Disconnect from Ray (and stop an embedded instance), if connected."""
+    try:
+        import ray
+    except ImportError:
+        return
+    if ray.is_initialized():
+        ray.shutdown()
