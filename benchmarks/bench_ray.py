@@ -1,11 +1,15 @@
-"""Cost of Ray on one machine: episodes per second through local processes and through Ray tasks.
+"""Cost of Ray on one machine: episodes/s through local processes vs Ray tasks, env steps/s through the
+subprocess VecEnv vs the Ray VecEnv.
 
-Runs the same group of episodes (the classical controller on the 18 deg plane, as the slopes
-experiment does) with ``--workers`` local processes and as Ray tasks on an embedded Ray with as many
-CPUs, and prints episodes/s both ways, Ray's overhead (target <= 15 %) and Ray's start-up time
-(paid once per run, reported apart).  The results of both ways are checked to be equal.
+1. Episodes: the same group of episodes (the classical controller on the 18 deg plane, as the slopes
+   experiment does) with ``--workers`` local processes and as Ray tasks on an embedded Ray with as many
+   CPUs; the results of both ways are checked to be equal.
+2. Training envs: ``--envs`` lesson-1 training environments stepped with random actions for
+   ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in :class:`RayVecEnv` (one env per actor,
+   and ``--envs-per-actor``).
+Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
-    python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2]
+    python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 2] [--vec-steps 300]
 
 Ray binds the machine's network address unless it runs where only loopback exists: the script
 re-runs itself in a private network namespace (``unshare -n``, root) when it can, so that no Ray
@@ -34,6 +38,9 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--steps", type=int, default=200, help="control steps per episode at most")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--envs", type=int, default=os.cpu_count() or 1, help="training envs of the VecEnv part")
+    ap.add_argument("--vec-steps", type=int, default=300, help="VecEnv steps (each steps every env)")
+    ap.add_argument("--envs-per-actor", type=int, default=2)
     ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
     a = ap.parse_args()
     if not a.here and not _in_private_network():
@@ -64,14 +71,40 @@ def main() -> int:
     t = time.perf_counter()
     remote = run_groups("classical", [(env, episodes)], parallel.Workers(a.workers, ray=""), chunk=chunk)
     ray_s = time.perf_counter() - t
-    parallel.shutdown()
     same = [r.normalised_return for r in local] == [r.normalised_return for r in remote]
     steps = sum(r.steps for r in local)
     print(f"local processes: {a.episodes / local_s:6.2f} episodes/s ({steps / local_s:7.1f} env steps/s)")
     print(f"Ray tasks:       {a.episodes / ray_s:6.2f} episodes/s ({steps / ray_s:7.1f} env steps/s); "
           f"overhead {100 * (ray_s / local_s - 1):+.1f} % (target <= 15 %); Ray start-up {start_s:.1f} s apart")
-    print(f"results equal: {same}; load average after {os.getloadavg()[0]:.2f}")
+    print(f"results equal: {same}")
+    base = _vec_rate(dict(subprocess=True), a)
+    print(f"SubprocVecEnv, {a.envs} envs:            {base:7.1f} env steps/s")
+    for k in sorted({1, a.envs_per_actor}):
+        rate = _vec_rate(dict(ray="", envs_per_actor=k), a)
+        print(f"RayVecEnv, {a.envs} envs, {k} per actor:   {rate:7.1f} env steps/s; "
+              f"overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)")
+    parallel.shutdown()
+    print(f"load average after {os.getloadavg()[0]:.2f}")
     return 0 if same else 1
+
+
+def _vec_rate(backend: dict, a) -> float:
+    """Env steps/s of ``--envs`` lesson-1 training envs stepped with random actions (construction excluded)."""
+    from xt28_policy.envs import make_vec_env
+
+    venv = make_vec_env(1, a.envs, seed=0, **backend)
+    try:
+        venv.reset()
+        rng = np.random.default_rng(0)
+        actions = rng.uniform(-1, 1, (a.vec_steps, a.envs, 14)).astype(np.float32)
+        for k in range(10):  # warm-up (first contacts, caches)
+            venv.step(actions[k])
+        t = time.perf_counter()
+        for k in range(a.vec_steps):
+            venv.step(actions[k])
+        return a.vec_steps * a.envs / (time.perf_counter() - t)
+    finally:
+        venv.close()
 
 
 if __name__ == "__main__":

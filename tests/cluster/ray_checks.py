@@ -3,6 +3,7 @@
     python ray_checks.py equal        # episodes: local processes vs embedded Ray, equal results
     python ray_checks.py kill-worker  # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
     python ray_checks.py two-nodes    # a two-node cluster on this machine: episodes on both nodes
+    python ray_checks.py train DIR    # a short training through Ray actors (stopped and resumed) vs subprocesses
 
 Each prints one JSON line with what it found; the test asserts on it.
 """
@@ -102,9 +103,41 @@ def two_nodes() -> dict:
         cluster.shutdown()
 
 
+def _metrics(run_dir) -> list[dict]:
+    import csv
+
+    wall = ("train_wall_s", "steps_per_s")  # the machine's, not the run's
+    return [{k: v for k, v in r.items() if k not in wall} for r in csv.DictReader(open(run_dir / "metrics.csv"))]
+
+
+def train(folder: str) -> dict:
+    """One lesson of 256 steps (2 envs x 64-step rollouts) through subprocesses, and through Ray actors (two
+    envs in one actor) stopped at step 128 and resumed through Ray: the same metrics and weights."""
+    from pathlib import Path
+
+    import torch
+
+    from xt28_policy.config import PPOConfig, RunConfig
+    from xt28_policy.stop import StopRequest
+    from xt28_policy.train import train as run_training
+
+    torch.set_num_threads(1)
+    ppo = PPOConfig().replace(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
+    run = RunConfig(steps_per_lesson=256, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
+                    torch_threads=1)
+    base, through_ray = Path(folder) / "subprocess", Path(folder) / "ray"
+    a = run_training(base, ppo, run, lessons=(1,), progress_bar=False, subprocess=True)
+    run_training(through_ray, ppo, run, lessons=(1,), progress_bar=False, ray="", envs_per_actor=2,
+                 stop=StopRequest(at_timesteps=128))
+    b = run_training(through_ray, resume=True, progress_bar=False, ray="", envs_per_actor=2)
+    sa, sb = a.policy.state_dict(), b.policy.state_dict()
+    return {"metrics_equal": _metrics(base) == _metrics(through_ray), "rows": len(_metrics(base)),
+            "weights_equal": all(torch.equal(sa[k], sb[k]) for k in sa), "steps": [a.num_timesteps, b.num_timesteps]}
+
+
 if __name__ == "__main__":
-    check = {"equal": equal, "kill-worker": kill_worker, "two-nodes": two_nodes}[sys.argv[1]]
+    checks = {"equal": equal, "kill-worker": kill_worker, "two-nodes": two_nodes, "train": train}
     try:
-        print(json.dumps(check()), flush=True)
+        print(json.dumps(checks[sys.argv[1]](*sys.argv[2:])), flush=True)
     finally:
         parallel.shutdown()

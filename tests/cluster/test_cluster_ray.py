@@ -63,8 +63,8 @@ def _left_behind(ray_tmp: str, wait_s: float = 10.0) -> list[str]:
         time.sleep(0.5)
 
 
-def _check(name: str) -> dict:
-    out = in_private_network([sys.executable, str(HERE / "ray_checks.py"), name])
+def _check(name: str, *args: str) -> dict:
+    out = in_private_network([sys.executable, str(HERE / "ray_checks.py"), name, *args])
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -101,3 +101,9 @@ def test_the_clis_take_ray_and_write_the_same_numbers(tmp_path):
     assert a["metrics"] == b["metrics"] and a["n_episodes"] == b["n_episodes"]
     assert (local / "slopes" / "classical" / "episodes.csv").read_text() == \
         (remote / "slopes" / "classical" / "episodes.csv").read_text()
+
+
+def test_training_through_ray_actors_takes_the_same_steps_and_resumes(tmp_path):
+    found = _check("train", str(tmp_path))
+    assert found["metrics_equal"] and found["weights_equal"] and found["rows"] >= 2, found
+    assert found["steps"][0] == found["steps"][1], found

@@ -160,8 +160,10 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
 
 
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
-                 action_rate_penalty: float = 0.0, action_delay_steps: int = 0):
-    """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess.
+                 action_rate_penalty: float = 0.0, action_delay_steps: int = 0, ray: str | None = None,
+                 envs_per_actor: int = 1):
+    """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
+    or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address).
 
     ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
     ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's).
@@ -174,7 +176,14 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
     fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps) for i in range(n_envs)]
-    venv = SubprocVecEnv(fns, start_method="forkserver") if subprocess and n_envs > 1 else DummyVecEnv(fns)
+    if ray is not None:
+        from xt28_policy.ray_vec_env import RayVecEnv
+
+        venv = RayVecEnv(fns, ray, envs_per_actor)
+    elif subprocess and n_envs > 1:
+        venv = SubprocVecEnv(fns, start_method="forkserver")
+    else:
+        venv = DummyVecEnv(fns)
     venv.seed(seed)
     return VecMonitor(venv, info_keywords=("normalised_return", "reason"))
 

@@ -92,7 +92,7 @@ def capture(model, venv, curriculum: dict, info: dict, best_policy: dict | None)
     envs = [dict(snapshot, episode_return=float(monitor.episode_returns[i]),
                  episode_length=int(monitor.episode_lengths[i])) for i, snapshot in enumerate(snapshots)]
     for e in envs:
-        e["actions"] = torch.from_numpy(np.ascontiguousarray(e["actions"]))
+        e["actions"] = torch.from_numpy(np.array(e["actions"], order="C"))  # (a copy: Ray's arrays are read-only)
     norm = _normaliser(venv)
     return_normaliser = None if norm is None else dict(
         mean=float(norm.ret_rms.mean), var=float(norm.ret_rms.var), count=float(norm.ret_rms.count),

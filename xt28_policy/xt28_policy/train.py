@@ -73,7 +73,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
           n_envs: int | None = None, subprocess: bool = True, steps_per_lesson: int | None = None,
           update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
           imitation=None, target_kl: float | None = None, learning_rates: tuple | None = None,
-          critic_warmup_steps: int | None = None, stop: StopRequest | None = None):
+          critic_warmup_steps: int | None = None, stop: StopRequest | None = None, ray: str | None = None,
+          envs_per_actor: int = 1):
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
 
     ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
@@ -86,7 +87,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
     ``n_envs``, ``update_dtype``, ``torch_threads``, ``steps_per_lesson`` (for the lessons not finished),
     ``target_kl``, ``learning_rates`` and ``critic_warmup_steps`` may be changed then; a changed ``n_envs``
     starts fresh episodes.  ``stop`` ends the session early at a rollout boundary, state saved; SIGINT and
-    SIGTERM do the same.
+    SIGTERM do the same.  ``ray``: the training envs in Ray actors (:class:`~xt28_policy.ray_vec_env.RayVecEnv`,
+    ``envs_per_actor`` each; "" Ray embedded, else a cluster address) instead of subprocesses: the same steps.
 
     Raises:
         CheckpointError: resume without a run there, or a new run where one already is.
@@ -105,7 +107,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
     model = None
     with stop.on_signals():
         while not plan.state.finished:
-            model, stopped = _run_lesson(plan, subprocess, publish_dir, progress_bar, stop)
+            model, stopped = _run_lesson(plan, subprocess, publish_dir, progress_bar, stop, ray, envs_per_actor)
             if stopped:
                 break
     return model
@@ -156,7 +158,8 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
                  payload=payload if payload and payload["model"] is not None else None, best_policy=best)
 
 
-def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, stop: StopRequest):
+def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, stop: StopRequest,
+                ray: str | None = None, envs_per_actor: int = 1):
     """Train the current lesson of ``plan`` to its budget (or to ``stop``); returns (model, stopped early)."""
     from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
     from xt28_policy.envs import make_vec_env
@@ -174,7 +177,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                   else state.lesson_start_timesteps)
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
-                        action_delay_steps=run.action_delay_steps)
+                        action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor)
     if ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -341,6 +344,12 @@ def main(argv: list[str] | None = None) -> int:
                         "at any time)")
     p.add_argument("--stop-at-step", type=int, default=None, metavar="STEP",
                    help="end this session at the first rollout boundary at or after this step, state saved")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="the training envs in Ray actors instead of subprocesses (the same steps): without ADDRESS "
+                        "Ray starts embedded on this machine; 'auto', 'ray://HOST:10001' or 'HOST:6379' joins a "
+                        "cluster; may change on --resume")
+    p.add_argument("--envs-per-actor", type=int, default=1, metavar="K",
+                   help="with --ray: environments stepped in turn by one Ray actor (default 1)")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
@@ -382,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
           imitation=imitation,
           progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
           steps_per_lesson=a.steps_per_lesson if a.resume else None, torch_threads=a.threads if a.resume else None,
-          stop=stop, **(changeable if a.resume else {}))
+          stop=stop, ray=a.ray, envs_per_actor=a.envs_per_actor, **(changeable if a.resume else {}))
     return 0
 
 

@@ -1,0 +1,181 @@
+"""Training environments in Ray actors: an SB3 ``VecEnv`` for one PPO learner fed from a cluster.
+
+:class:`RayVecEnv` keeps ``n`` environments in Ray actors, ``envs_per_actor``
+in each (one CPU per actor), and talks to them as ``SubprocVecEnv`` talks to its
+processes: the same calls on every environment in the same order (step with
+the auto-reset and ``terminal_observation``, reset with SB3's seeds and
+options, ``get_attr``/``set_attr``/``env_method``), so a run through Ray takes
+the same steps as one through subprocesses (tested) and everything around it
+(curriculum, the run state and ``--resume``, export) is unchanged.
+
+An actor that dies ends the run with an error (``ParallelError``); the run's
+state of the last checkpoint is on disk and ``--resume`` continues from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
+from stable_baselines3.common.vec_env.patch_gym import _patch_env
+
+from xt28_policy.parallel import ParallelError, connect
+
+
+class _EnvHost:
+    """A Ray actor's environments; each method acts on the environments it is given the local indices of."""
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]]):
+        self.envs = [_patch_env(fn()) for fn in env_fns]
+
+    def spaces(self):
+        return self.envs[0].observation_space, self.envs[0].action_space
+
+    def step(self, actions: np.ndarray) -> list[tuple]:
+        out = []
+        for env, action in zip(self.envs, actions, strict=True):
+            obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            info["TimeLimit.truncated"] = truncated and not terminated
+            reset_info: dict = {}
+            if done:
+                info["terminal_observation"] = obs
+                obs, reset_info = env.reset()
+            out.append((obs, reward, done, info, reset_info))
+        return out
+
+    def reset(self, seeds: list, options: list) -> list[tuple]:
+        out = []
+        for env, seed, opts in zip(self.envs, seeds, options, strict=True):
+            out.append(env.reset(seed=seed, **({"options": opts} if opts else {})))
+        return out
+
+    def get_attr(self, name: str, local: list[int]) -> list:
+        return [self.envs[i].get_wrapper_attr(name) for i in local]
+
+    def has_attr(self, name: str, local: list[int]) -> list[bool]:
+        found = []
+        for i in local:
+            try:
+                self.envs[i].get_wrapper_attr(name)
+                found.append(True)
+            except AttributeError:
+                found.append(False)
+        return found
+
+    def set_attr(self, name: str, value: Any, local: list[int]) -> None:
+        for i in local:
+            setattr(self.envs[i], name, value)
+
+    def env_method(self, name: str, args: tuple, kwargs: dict, local: list[int]) -> list:
+        return [self.envs[i].get_wrapper_attr(name)(*args, **kwargs) for i in local]
+
+    def is_wrapped(self, wrapper_class: type, local: list[int]) -> list[bool]:
+        from stable_baselines3.common.env_util import is_wrapped
+
+        return [is_wrapped(self.envs[i], wrapper_class) for i in local]
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class RayVecEnv(VecEnv):
+    """``len(env_fns)`` environments in Ray actors of ``envs_per_actor`` each; see the module docstring.
+
+    Args:
+        env_fns: one factory per environment (pickled to the actors with cloudpickle).
+        address: "" (Ray embedded on this machine) or a cluster address (:func:`xt28_policy.parallel.connect`).
+        envs_per_actor: environments stepped in turn by one actor (fewer, larger messages).
+    """
+
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int = 1):
+        if not (isinstance(envs_per_actor, int) and envs_per_actor >= 1):
+            raise ParallelError(f"envs_per_actor must be an int >= 1, got {envs_per_actor!r}")
+        n = len(env_fns)
+        connect(address, max(1, -(-n // envs_per_actor)))
+        import ray
+
+        self._ray = ray
+        host = ray.remote(num_cpus=1, max_restarts=0)(_EnvHost)
+        #: per actor: the global indices of its environments
+        self._slots = [list(range(i, min(i + envs_per_actor, n))) for i in range(0, n, envs_per_actor)]
+        self._actors = [host.remote([env_fns[i] for i in slot]) for slot in self._slots]
+        self._where = {i: (a, k) for a, slot in enumerate(self._slots) for k, i in enumerate(slot)}
+        observation_space, action_space = self._get(self._actors[0].spaces.remote())
+        super().__init__(n, observation_space, action_space)
+        self._pending = None
+        self.closed = False
+
+    # ---------------------------------------------------------------- Ray calls
+    def _get(self, refs):
+        try:
+            return self._ray.get(refs)
+        except self._ray.exceptions.RayActorError as e:
+            raise ParallelError(f"a training env's Ray actor died: {' '.join(str(e).split())[:300]}") from e
+
+    def _by_actor(self, indices: VecEnvIndices) -> list[tuple[int, list[int], list[int]]]:
+        """(actor, its local indices, the global ones) for the requested environments, in index order."""
+        groups: dict[int, tuple[list[int], list[int]]] = {}
+        for i in self._get_indices(indices):
+            a, k = self._where[i]
+            local, glob = groups.setdefault(a, ([], []))
+            local.append(k)
+            glob.append(i)
+        return [(a, local, glob) for a, (local, glob) in groups.items()]
+
+    def _gather(self, indices: VecEnvIndices, call: Callable[[Any, list[int]], Any]) -> list:
+        groups = self._by_actor(indices)
+        parts = self._get([call(self._actors[a], local) for a, local, _ in groups])
+        found = {}
+        for (_, _, glob), values in zip(groups, parts, strict=True):
+            found.update(zip(glob, values, strict=True))
+        return [found[i] for i in self._get_indices(indices)]
+
+    # ---------------------------------------------------------------- VecEnv
+    def step_async(self, actions: np.ndarray) -> None:
+        self._pending = [actor.step.remote(actions[slot[0]:slot[-1] + 1])
+                         for actor, slot in zip(self._actors, self._slots, strict=True)]
+
+    def step_wait(self):
+        results = [r for part in self._get(self._pending) for r in part]
+        self._pending = None
+        obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
+        return np.stack(obs), np.stack(rews), np.stack(dones), infos
+
+    def reset(self):
+        parts = self._get([actor.reset.remote([self._seeds[i] for i in slot], [self._options[i] for i in slot])
+                           for actor, slot in zip(self._actors, self._slots, strict=True)])
+        obs, self.reset_infos = zip(*[r for part in parts for r in part], strict=True)
+        self._reset_seeds()
+        self._reset_options()
+        return np.stack(obs)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        try:
+            self._get([actor.close.remote() for actor in self._actors])
+        finally:
+            for actor in self._actors:
+                self._ray.kill(actor)
+            self.closed = True
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return self._gather(indices, lambda actor, local: actor.get_attr.remote(attr_name, local))
+
+    def has_attr(self, attr_name: str) -> bool:
+        return all(self._gather(None, lambda actor, local: actor.has_attr.remote(attr_name, local)))
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        self._get([self._actors[a].set_attr.remote(attr_name, value, local) for a, local, _ in self._by_actor(indices)])
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        return self._gather(indices, lambda actor, local: actor.env_method.remote(method_name, method_args,
+                                                                                   method_kwargs, local))
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return self._gather(indices, lambda actor, local: actor.is_wrapped.remote(wrapper_class, local))
