@@ -1,9 +1,10 @@
 """Checks that need Ray, run by tests/cluster/test_cluster_ray.py in a private network namespace (loopback only).
 
-    python ray_checks.py equal        # episodes: local processes vs embedded Ray, equal results
-    python ray_checks.py kill-worker  # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
-    python ray_checks.py two-nodes    # a two-node cluster on this machine: episodes on both nodes
-    python ray_checks.py train DIR    # a short training through Ray actors (stopped and resumed) vs subprocesses
+    python ray_checks.py embedded DIR  # on one embedded Ray: the three below
+    python ray_checks.py equal         # episodes: local processes vs embedded Ray, equal results
+    python ray_checks.py kill-worker   # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
+    python ray_checks.py train DIR     # a short training through Ray actors (stopped and resumed) vs subprocesses
+    python ray_checks.py two-nodes     # a two-node cluster on this machine: episodes and training envs on both
 
 Each prints one JSON line with what it found; the test asserts on it.
 """
@@ -97,7 +98,21 @@ def two_nodes() -> dict:
 
         nodes = len({n["NodeID"] for n in ray.nodes() if n["Alive"]})
         remote = [r for _, part in out for r in part]
-        return {"nodes": nodes, "used": len({node for node, _ in out}), "equal": _same(local, remote)}
+        found = {"nodes": nodes, "used": len({node for node, _ in out}), "equal": _same(local, remote)}
+        # training envs in actors on both nodes (one CPU each), and a short training through them
+        from xt28_policy.envs import make_vec_env
+        from xt28_policy.ray_vec_env import RayVecEnv
+
+        venv = make_vec_env(1, 2, seed=0, ray=cluster.address)
+        inner = venv.venv
+        assert isinstance(inner, RayVecEnv)
+        found["env_nodes"] = len(set(inner.nodes()))
+        venv.reset()
+        for _ in range(5):
+            venv.step(np.zeros((2, 14), dtype=np.float32))
+        venv.close()
+        found["trained_steps"] = _short_training(cluster.address)
+        return found
     finally:
         parallel.shutdown()
         cluster.shutdown()
@@ -108,6 +123,22 @@ def _metrics(run_dir) -> list[dict]:
 
     wall = ("train_wall_s", "steps_per_s")  # the machine's, not the run's
     return [{k: v for k, v in r.items() if k not in wall} for r in csv.DictReader(open(run_dir / "metrics.csv"))]
+
+
+def _short_training(address: str) -> int:
+    """128 steps of one lesson with its two envs in Ray actors at ``address``; the steps taken."""
+    import tempfile
+    from pathlib import Path
+
+    from xt28_policy.config import PPOConfig, RunConfig
+    from xt28_policy.train import train as run_training
+
+    ppo = PPOConfig().replace(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
+    run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
+                    torch_threads=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        model = run_training(Path(tmp) / "run", ppo, run, lessons=(1,), progress_bar=False, ray=address)
+    return model.num_timesteps
 
 
 def train(folder: str) -> dict:
@@ -123,7 +154,7 @@ def train(folder: str) -> dict:
 
     torch.set_num_threads(1)
     ppo = PPOConfig().replace(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
-    run = RunConfig(steps_per_lesson=256, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
+    run = RunConfig(steps_per_lesson=256, eval_every_steps=256, eval_episodes=1, checkpoint_every_steps=128,
                     torch_threads=1)
     base, through_ray = Path(folder) / "subprocess", Path(folder) / "ray"
     a = run_training(base, ppo, run, lessons=(1,), progress_bar=False, subprocess=True)
@@ -135,8 +166,14 @@ def train(folder: str) -> dict:
             "weights_equal": all(torch.equal(sa[k], sb[k]) for k in sa), "steps": [a.num_timesteps, b.num_timesteps]}
 
 
+def embedded(folder: str) -> dict:
+    """:func:`equal`, :func:`kill_worker` and :func:`train` on one embedded Ray (one start for the three)."""
+    return {"equal": equal(), "kill-worker": kill_worker(), "train": train(folder)}
+
+
 if __name__ == "__main__":
-    checks = {"equal": equal, "kill-worker": kill_worker, "two-nodes": two_nodes, "train": train}
+    checks = {"equal": equal, "kill-worker": kill_worker, "two-nodes": two_nodes, "train": train,
+              "embedded": embedded}
     try:
         print(json.dumps(checks[sys.argv[1]](*sys.argv[2:])), flush=True)
     finally:

@@ -68,20 +68,31 @@ def _check(name: str, *args: str) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def test_ray_tasks_give_the_same_episodes_as_local_processes():
-    found = _check("equal")
-    assert found == {"n": 4, "equal": True}
+@pytest.fixture(scope="module")
+def embedded(tmp_path_factory) -> dict:
+    """The checks on one embedded Ray (one start): episodes, a killed worker, a training through actors."""
+    return _check("embedded", str(tmp_path_factory.mktemp("ray_training")))
 
 
-def test_a_worker_killed_mid_task_has_its_task_run_again():
-    found = _check("kill-worker")
+def test_ray_tasks_give_the_same_episodes_as_local_processes(embedded):
+    assert embedded["equal"] == {"n": 4, "equal": True}
+
+
+def test_a_worker_killed_mid_task_has_its_task_run_again(embedded):
+    found = embedded["kill-worker"]
     assert len(found["killed"]) == 1, found  # a worker was killed while it ran a task
     assert found["n"] == 4 and found["indices"] == [0, 1, 2, 3] and found["equal"], found  # none lost, none twice
 
 
-def test_a_two_node_cluster_runs_episodes_on_both_nodes():
+def test_training_through_ray_actors_takes_the_same_steps_and_resumes(embedded):
+    found = embedded["train"]
+    assert found["metrics_equal"] and found["weights_equal"] and found["rows"] >= 1, found
+    assert found["steps"][0] == found["steps"][1] == 256, found
+
+
+def test_a_two_node_cluster_runs_episodes_and_training_envs_on_both_nodes():
     found = _check("two-nodes")
-    assert found == {"nodes": 2, "used": 2, "equal": True}
+    assert found == {"nodes": 2, "used": 2, "equal": True, "env_nodes": 2, "trained_steps": 128}
 
 
 def test_the_clis_take_ray_and_write_the_same_numbers(tmp_path):
@@ -102,8 +113,3 @@ def test_the_clis_take_ray_and_write_the_same_numbers(tmp_path):
     assert (local / "slopes" / "classical" / "episodes.csv").read_text() == \
         (remote / "slopes" / "classical" / "episodes.csv").read_text()
 
-
-def test_training_through_ray_actors_takes_the_same_steps_and_resumes(tmp_path):
-    found = _check("train", str(tmp_path))
-    assert found["metrics_equal"] and found["weights_equal"] and found["rows"] >= 2, found
-    assert found["steps"][0] == found["steps"][1], found

@@ -34,6 +34,12 @@ class _EnvHost:
     def spaces(self):
         return self.envs[0].observation_space, self.envs[0].action_space
 
+    def node(self) -> str:
+        """The Ray node this actor runs on."""
+        import ray
+
+        return ray.get_runtime_context().get_node_id()
+
     def step(self, actions: np.ndarray) -> list[tuple]:
         out = []
         for env, action in zip(self.envs, actions, strict=True):
@@ -134,6 +140,10 @@ class RayVecEnv(VecEnv):
         for (_, _, glob), values in zip(groups, parts, strict=True):
             found.update(zip(glob, values, strict=True))
         return [found[i] for i in self._get_indices(indices)]
+
+    def nodes(self) -> list[str]:
+        """The Ray node of each actor."""
+        return self._get([actor.node.remote() for actor in self._actors])
 
     # ---------------------------------------------------------------- VecEnv
     def step_async(self, actions: np.ndarray) -> None:
