@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ import torch
 from xt28_policy.errors import ExportError, LayoutVersionError, require
 from xt28_policy.networks import ActorCritic
 from xt28_sim import constants as C
+from xt28_sim.files import write_atomically
 from xt28_sim.observation import LAYOUT_VERSION, N_PROPRIOCEPTIVE, OBS_SIZE
 
 FORMAT = "xt28-actor"
@@ -53,12 +53,6 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _replace_atomically(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def save_exported(path: Path | str, policy_state: dict[str, torch.Tensor], network: dict, metadata: dict) -> Path:
     """Write ``path`` (.pt weights) and its ``.json`` metadata; returns the .pt path.
 
@@ -72,7 +66,7 @@ def save_exported(path: Path | str, policy_state: dict[str, torch.Tensor], netwo
     missing = [k for k in NETWORK_KEYS if k not in network]
     require(not missing, ExportError, f"network description lacks {missing}; expected keys {list(NETWORK_KEYS)}")
     state = actor_state_dict(policy_state)
-    _replace_atomically(path, lambda p: torch.save(state, p))
+    write_atomically(path, lambda f: torch.save(state, f))
     meta = dict(
         format=FORMAT, format_version=FORMAT_VERSION, layout_version=LAYOUT_VERSION, obs_size=OBS_SIZE,
         n_proprioceptive=N_PROPRIOCEPTIVE, action_size=C.N_ACTIONS, action_low=-1.0, action_high=1.0,
@@ -81,7 +75,7 @@ def save_exported(path: Path | str, policy_state: dict[str, torch.Tensor], netwo
         network={k: (list(v) if isinstance(v, tuple) else v) for k, v in network.items() if k in NETWORK_KEYS},
         **metadata, weights=path.name, weights_sha256=_sha256(path),
     )
-    _replace_atomically(path.with_suffix(".json"), lambda p: p.write_text(json.dumps(meta, indent=1) + "\n"))
+    write_atomically(path.with_suffix(".json"), lambda f: f.write(json.dumps(meta, indent=1) + "\n"), binary=False)
     return path
 
 
