@@ -97,23 +97,31 @@ def test_pretraining_needs_a_minibatch(small_model):
         pretrain(small_model.policy, tiny, ImitationConfig(batch_size=64))
 
 
-def test_run_from_a_warm_start_records_it(tmp_path):
+@pytest.fixture(scope="module")
+def warm_run(tmp_path_factory):
+    """A one-lesson run of 128 steps from a warm start (demonstrations + one DAgger round), published to pub/."""
+    folder = tmp_path_factory.mktemp("warm")
     run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
                     torch_threads=1)
     imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=1, dagger_steps=100, dagger_epochs=1)
-    train(tmp_path, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
-          init="classical", imitation=imitation, publish_dir=tmp_path / "pub")
-    info = json.loads((tmp_path / "run.json").read_text())
+    train(folder, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
+          init="classical", imitation=imitation, publish_dir=folder / "pub")
+    return folder, run
+
+
+def test_run_from_a_warm_start_records_it(warm_run):
+    folder, _ = warm_run
+    info = json.loads((folder / "run.json").read_text())
     assert info["init"] == "classical" and info["imitation"]["steps"] == 200
-    warm = curriculum.load_init(tmp_path)
+    warm = curriculum.load_init(folder)
     assert warm["teacher"] == "classical" and warm["steps"] >= 300  # the demonstrations + one DAgger round
     assert len(warm["dagger"]) == 1 and warm["dagger"][0]["steps"] >= 100
-    rows = (tmp_path / "metrics.csv").read_text().splitlines()
+    rows = (folder / "metrics.csv").read_text().splitlines()
     assert rows[1].split(",")[1] == "0"  # the warm-started network is evaluated before the first update
-    meta = load_exported(curriculum.lesson_dir(tmp_path, 1) / "best_policy.pt").metadata
+    meta = load_exported(curriculum.lesson_dir(folder, 1) / "best_policy.pt").metadata
     assert meta["init"]["kind"] == "behaviour_cloning" and meta["init"]["teacher"] == "classical"
-    assert curriculum.load_state(tmp_path).train_wall_s >= warm["wall_s"]
-    assert "behaviour cloning of the classical controller" in (tmp_path / "pub" / "evaluation.md").read_text()
+    assert curriculum.load_state(folder).train_wall_s >= warm["wall_s"]
+    assert "behaviour cloning of the classical controller" in (folder / "pub" / "evaluation.md").read_text()
 
 
 def test_unknown_init_is_refused(tmp_path):
@@ -128,13 +136,8 @@ def test_demonstrations_from_several_lessons():
         ImitationConfig(lessons=(5,))
 
 
-def test_run_from_an_exported_policy_continues_its_network(tmp_path):
-    first = tmp_path / "first"
-    run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
-                    torch_threads=1)
-    imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=0)
-    train(first, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
-          init="classical", imitation=imitation)
+def test_run_from_an_exported_policy_continues_its_network(tmp_path, warm_run):
+    first, run = warm_run
     exported = curriculum.lesson_dir(first, 1) / "best_policy.pt"
     second = tmp_path / "second"
     model = train(second, PPOConfig().replace(**SMALL), run.replace(steps_per_lesson=64), lessons=(1,),
@@ -163,14 +166,23 @@ def test_run_from_an_exported_policy_continues_its_network(tmp_path):
 
 
 def test_an_exported_policy_of_another_network_is_refused(tmp_path):
-    first = tmp_path / "first"
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.errors import CheckpointError
+    from xt28_policy.export import NETWORK_KEYS, save_exported
+    from xt28_policy.model import make_ppo
+
+    other = PPOConfig().replace(**SMALL, pi_layers=(32,))  # an export of another network (untrained)
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        model = make_ppo(venv, other)
+        exported = save_exported(tmp_path / "other.pt", model.policy.state_dict(),
+                                 {k: getattr(other, k) for k in NETWORK_KEYS}, {"lesson": 1, "num_timesteps": 0})
+    finally:
+        venv.close()
     run = RunConfig(steps_per_lesson=64, eval_every_steps=64, eval_episodes=1, checkpoint_every_steps=64,
                     torch_threads=1)
-    train(first, PPOConfig().replace(**SMALL, pi_layers=(32,)), run, lessons=(1,), progress_bar=False,
-          subprocess=False)
-    from xt28_policy.errors import CheckpointError
-
     with pytest.raises((CheckpointError, RuntimeError)):
         train(tmp_path / "second", PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False,
-              subprocess=False, init=str(curriculum.lesson_dir(first, 1) / "best_policy.pt"),
-              imitation=ImitationConfig())
+              subprocess=False, init=str(exported), imitation=ImitationConfig())
