@@ -1,8 +1,10 @@
-"""A flood of junk on the command topic: the lockstep loop keeps driving, recovers by itself, status keeps 1 Hz.
+"""A flood of junk on the command topic: the loop keeps driving, recovers by itself, status keeps 1 Hz.
 
 An attacker process publishes malformed commands (3 values instead of 14, stamped 0) at 1 kHz for 3 s
-while the three nodes drive in one executor, as in the one-process bring-up; the lockstep simulator counts
-them as stale (their stamp answers no state), warns once, and must go on taking the policy's commands.
+while the three nodes drive in one executor, as in the one-process bring-up; the simulator counts them
+(lockstep: stale, their stamp answers no state; realtime: the wrong length), warns once per kind, and
+must go on taking the policy's commands: >= 95 % of them accepted, in both modes, and in realtime no
+period long enough without one to trip the watchdog.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from ros_helpers import Peer, spin_until
@@ -44,8 +47,9 @@ rclpy.shutdown()
 """
 
 
-def test_a_flood_of_junk_commands_does_not_stall_the_lockstep_loop(ros_context, executor, fresh_core):
-    sim = SimNode(fresh_core, context=ros_context, parameter_overrides=[Parameter("mode", value="lockstep")])
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor, fresh_core, mode):
+    sim = SimNode(fresh_core, context=ros_context, parameter_overrides=[Parameter("mode", value=mode)])
     policy = PolicyNode(context=ros_context)
     waypoints = WaypointNode(context=ros_context, parameter_overrides=[
         Parameter("route_file", value=str(routes_dir() / "lesson1_straight.yaml"))])
@@ -62,7 +66,7 @@ def test_a_flood_of_junk_commands_does_not_stall_the_lockstep_loop(ros_context, 
                                 env=env)
     c = fresh_core.counters
     spin_until(executor, lambda: c.stale + c.rejected_length > 0, timeout_s=20.0, what="the flood to arrive")
-    t0, steps0, accepted0 = time.monotonic(), fresh_core.steps, c.accepted
+    t0, steps0, accepted0, trips0 = time.monotonic(), fresh_core.steps, c.accepted, c.watchdog_trips
     sent0 = policy.commands_sent + policy.commands_resent
     spin_until(executor, lambda: attacker.poll() is not None, timeout_s=30.0, what="the flood to end")
     flood_s = time.monotonic() - t0
@@ -72,6 +76,8 @@ def test_a_flood_of_junk_commands_does_not_stall_the_lockstep_loop(ros_context, 
     # recovery: it goes on driving once the flood is over
     steps1 = fresh_core.steps
     spin_until(executor, lambda: fresh_core.steps >= steps1 + 24, timeout_s=10.0, what="driving after the flood")
+    if mode == "realtime":
+        assert c.watchdog_trips == trips0, c  # never 0.25 s of sim time without a valid command
     # a flood it was, and it arrived (on a loaded machine the command queue sheds part of it: 45 % seen in CI)
     assert junk > 0.7 * 1000 * FLOOD_S and c.stale + c.rejected_length > 0.3 * junk, (junk, c)
     assert steps_flood > 2 * flood_s * 12 / 4  # it kept driving during the flood (>= a quarter of real time)
