@@ -30,7 +30,10 @@ import numpy as np
 
 
 def _in_private_network() -> bool:
-    return sorted(os.listdir("/sys/class/net")) == ["lo"]
+    """Only loopback in this network namespace (``if_nameindex`` sees the namespace's own interfaces)."""
+    import socket
+
+    return [name for _, name in socket.if_nameindex()] == ["lo"]
 
 
 def main() -> int:
@@ -44,10 +47,12 @@ def main() -> int:
     ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
     a = ap.parse_args()
     if not a.here and not _in_private_network():
+        if os.environ.get("XT28_BENCH_NETNS"):  # already moved once: never again
+            ap.error("the private network namespace still has interfaces besides loopback")
         if shutil.which("unshare") is None:
             ap.error("needs unshare (or --here to let Ray bind the machine's address)")
         with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as tmp:
-            env = {**os.environ, "XT28_RAY_TMPDIR": tmp, "RAY_USAGE_STATS_ENABLED": "0"}
+            env = {**os.environ, "XT28_RAY_TMPDIR": tmp, "RAY_USAGE_STATS_ENABLED": "0", "XT28_BENCH_NETNS": "1"}
             return subprocess.call(["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$@"', "sh",
                                     sys.executable, *sys.argv], env=env)
 
