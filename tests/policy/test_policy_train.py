@@ -275,3 +275,11 @@ def test_learning_rates_and_warmup_change_on_resume(interrupted, tmp_path):
           critic_warmup_steps=64)
     ppo = json.loads((run_dir / "run.json").read_text())["ppo"]
     assert ppo["learning_rates"] == [1e-5, 2e-5, 3e-5, 4e-5] and ppo["critic_warmup_steps"] == 64
+
+
+def test_resuming_a_finished_run_says_so_and_trains_nothing(trained, capsys):
+    run_dir, _ = trained
+    before = (run_dir / "metrics.csv").read_text()
+    assert train(run_dir, resume=True, progress_bar=False, subprocess=False) is None
+    assert "has finished its lessons (1, 2): nothing to train" in capsys.readouterr().out
+    assert (run_dir / "metrics.csv").read_text() == before

@@ -105,6 +105,11 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
     torch.set_num_threads(plan.run.torch_threads)
     stop = stop or StopRequest()
     model = None
+    if plan.state.finished:
+        lessons_done = ", ".join(str(k) for k in plan.state.lessons)
+        print(f"[train] the run in {run_dir} has finished its lessons ({lessons_done}): nothing to train; its best "
+              f"policies are in {run_dir}/lesson<L>/best_policy.pt (a new run can start from one with --init)",
+              flush=True)
     with stop.on_signals():
         while not plan.state.finished:
             model, stopped = _run_lesson(plan, subprocess, publish_dir, progress_bar, stop, ray, envs_per_actor)
