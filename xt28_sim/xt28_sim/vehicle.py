@@ -522,6 +522,7 @@ class Vehicle:
             p.setJointMotorControlArray, p.stepSimulation, p.getJointStates, p.TORQUE_CONTROL
         )
         wheels = _WheelMotors(self._wheel_torque.tolist(), braked)
+        fastest = max(map(abs, speeds))
         arm_states = self._arm_states
         piston_targets = self._piston_target.tolist()
         states = None
@@ -529,7 +530,7 @@ class Vehicle:
             arm_torques = self._suspension_torques(arm_states, piston_targets)
             set_motors(body, arms, torque_mode, forces=arm_torques, physicsClientId=cid)
             if not braked:
-                wheels.send(self, speeds)
+                wheels.send(self, speeds, fastest)
             step_sim(physicsClientId=cid)
             states = get_states(body, joints, physicsClientId=cid)
             arm_states = states[2:8]
@@ -673,9 +674,10 @@ class _WheelMotors:
         self.forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
         self._sent: tuple[bool, ...] | None = None
 
-    def send(self, vehicle: Vehicle, speeds: list[float]) -> None:
+    def send(self, vehicle: Vehicle, speeds: list[float], fastest: float) -> None:
+        """Set the motors for wheel ``speeds`` [rad/s] (``fastest``: their largest magnitude, known already)."""
         limit = C.WHEEL_SPEED_LIMIT_RADPS
-        if max(map(abs, speeds)) <= limit:
+        if fastest <= limit:
             clamped = _UNCLAMPED
         else:
             clamped = tuple(w * g > limit for w, g in zip(speeds, self.sign, strict=True))
