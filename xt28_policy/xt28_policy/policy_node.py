@@ -77,6 +77,7 @@ class PolicyNode(Node):
         self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS)
         self._pending: int | None = None  # tick [ns] not acted on yet
         self._acted_tick: int | None = None  # the tick [ns] the latest command answered
+        self._subscribers_matched = False  # command_subscribers were matched on cmd (checked until they are)
         self._last_command: JointState | None = None  # the latest command sent, for a state sent again
         self.commands_resent = 0
         self._last_reason = ""
@@ -140,8 +141,11 @@ class PolicyNode(Node):
         kind, why = self.core.input_problem(tick, stamps)  # the target is latched: it has no age
         if kind == "" and self._target is None:
             kind, why = "wait", "waiting for a target"
-        if kind == "" and (n := self._pub_cmd.get_subscription_count()) < self.config.command_subscribers:
-            kind, why = "wait", f"waiting for {self.config.command_subscribers} subscribers of cmd ({n} so far)"
+        if kind == "" and not self._subscribers_matched:
+            n = self._pub_cmd.get_subscription_count()
+            self._subscribers_matched = n >= self.config.command_subscribers  # (once: then no query per input)
+            if not self._subscribers_matched:
+                kind, why = "wait", f"waiting for {self.config.command_subscribers} subscribers of cmd ({n} so far)"
         if kind == "wait":
             self._report("waiting", why, DiagnosticStatus.OK)
             if force:
