@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
 
 LESSONS = (1, 2, 3, 4)
@@ -22,7 +23,8 @@ class PPOConfig:
     """PPO and network of SPEC section 7 (defaults = the paper).
 
     Attributes:
-        n_envs: parallel environments, each on its own terrain (the paper: 10).
+        n_envs: parallel environments, each on its own terrain and in its own process (the paper: 10); a changed
+            number on resume starts fresh episodes.
         n_steps: horizon per environment per rollout [control steps] (SB3 ``n_steps``).
         batch_size: minibatch size [samples].
         n_epochs: passes over each rollout.
@@ -58,7 +60,7 @@ class PPOConfig:
             exported actor always run in float32).
     """
 
-    n_envs: int = 10
+    n_envs: int = option(10, resume=True)
     n_steps: int = 1280
     batch_size: int = 800
     n_epochs: int = 10
@@ -69,19 +71,19 @@ class PPOConfig:
     vf_coef: float = 0.5
     ent_coef: float = 0.01
     max_grad_norm: float = 0.5
-    target_kl: float | None = None
-    learning_rates: tuple[float, float, float, float] = (2.5e-4, 1e-4, 1e-4, 1e-5)
-    critic_warmup_steps: int = 0
+    target_kl: float | None = option(None, resume=True)
+    learning_rates: tuple[float, float, float, float] = option((2.5e-4, 1e-4, 1e-4, 1e-5), resume=True)
+    critic_warmup_steps: int = option(0, flag="--critic-warmup", resume=True)
     log_std_init: float = 0.0
     cnn_channels: tuple[int, int] = (16, 32)
     cnn_kernel: int = 3
     cnn_features: int = 64
     pi_layers: tuple[int, ...] = (128, 128)
     vf_layers: tuple[int, ...] = (128, 128)
-    head_activation: str = "tanh"
+    head_activation: str = option("tanh", choices=("tanh", "relu"))
     ortho_init: bool = True
     normalise_returns: bool = False
-    update_dtype: str = "float32"
+    update_dtype: str = option("float32", choices=("float32", "bfloat16"), resume=True)
 
     def __post_init__(self):
         for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "cnn_kernel", "cnn_features"):
@@ -117,7 +119,7 @@ class RunConfig:
     """Schedule of a training run (evaluation, checkpoints, seeds).
 
     Attributes:
-        steps_per_lesson: training budget of each lesson [control steps].
+        steps_per_lesson: training budget of each lesson [control steps] (on resume: of the lessons not finished).
         eval_every_steps: deterministic evaluation period [control steps] (the paper: 25 k).
         eval_episodes: episodes per evaluation, seeds 0..n-1 (the paper: 20).
         eval_terrain_seed_base: the evaluation terrain of lesson L has terrain_seed base + L,
@@ -125,7 +127,8 @@ class RunConfig:
         checkpoint_every_steps: period of saving the run's state, ``run_state.pt`` [control steps] (it is also
             saved after every evaluation and when a session stops early).
         seed: seed of the policy initialisation and the episode seeds.
-        torch_threads: threads of the PPO update in the main process.
+        torch_threads: threads of the PPO update in the main process (``xt28-train``'s default: min(2, cores);
+            1 is faster when other jobs share the cores).
         domain_randomisation: draw friction (mu 0.4-1.1) and bunk load (0-10 t) anew for every training
             episode (our deviation: the paper trains at mu 0.7 unloaded and tests the rest); the evaluation
             during training stays at mu 0.7, unloaded.
@@ -135,16 +138,16 @@ class RunConfig:
             (``xt28_policy.envs.ActionDelay``; 0: none, the paper's).
     """
 
-    steps_per_lesson: int = 5_000_000
-    eval_every_steps: int = 25_000
+    steps_per_lesson: int = option(5_000_000, resume=True)
+    eval_every_steps: int = option(25_000, flag="--eval-every")
     eval_episodes: int = 20
     eval_terrain_seed_base: int = 10_000
-    checkpoint_every_steps: int = 25_000
+    checkpoint_every_steps: int = option(25_000, flag="--checkpoint-every")
     seed: int = 0
-    torch_threads: int = 2
+    torch_threads: int = option(2, flag="--threads", resume=True)
     domain_randomisation: bool = False
     action_rate_penalty: float = 0.0
-    action_delay_steps: int = 0
+    action_delay_steps: int = option(0, flag="--action-delay")
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",

@@ -35,6 +35,7 @@ from multiprocessing import get_context
 
 import numpy as np
 
+from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
 
 
@@ -72,7 +73,7 @@ class ImitationConfig:
     dagger_rounds: int = 2
     dagger_steps: int = 20_000
     dagger_epochs: int = 4
-    lessons: tuple[int, ...] | None = None
+    lessons: tuple[int, ...] | None = option(None, choices=(1, 2, 3, 4))
 
     def __post_init__(self):
         for name in ("dagger_rounds",):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from pathlib import Path
 from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
+from xt28_policy.config_cli import add_config_options, given
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
 from xt28_policy.stop import StopRequest
 
@@ -283,66 +285,23 @@ def export_best(run_dir: Path, dest: Path = PACKAGE_POLICY_DIR, lesson: int | No
     return publish(run_dir, dest, lesson)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    from xt28_policy.imitation import ImitationConfig
+
     p = argparse.ArgumentParser(prog="xt28-train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run-dir", type=Path, help="folder of the run (checkpoints, logs, metrics)")
-    p.add_argument("--lessons", type=int, nargs="+", default=list(LESSONS), choices=list(LESSONS))
-    p.add_argument("--steps-per-lesson", type=int, default=None,
-                   help=f"budget per lesson [control steps] (default {RunConfig.steps_per_lesson}; "
-                        "with --resume: changes the budget of the unfinished lessons)")
-    p.add_argument("--n-envs", type=int, default=None,
-                   help=f"parallel environments, one process each (default {PPOConfig.n_envs}, the paper's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lessons", type=int, nargs="+", default=list(LESSONS), choices=list(LESSONS),
+                   help="the curriculum's lessons, in order (default 1 2 3 4); fixed at the run's creation")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its latest checkpoint")
     p.add_argument("--publish", type=Path, default=None,
                    help="after each evaluation copy the best policy + metrics here (e.g. xt28_policy/xt28_policy/"
                         "data/policy)")
-    p.add_argument("--eval-every", type=int, default=RunConfig.eval_every_steps)
-    p.add_argument("--eval-episodes", type=int, default=RunConfig.eval_episodes)
-    p.add_argument("--checkpoint-every", type=int, default=RunConfig.checkpoint_every_steps)
-    p.add_argument("--threads", type=int, default=None,
-                   help=f"torch threads of the PPO update (default min({RunConfig.torch_threads}, cores); "
-                        "1 is faster when other jobs share the cores)")
-    p.add_argument("--n-steps", type=int, default=None, help="override the horizon per env (tests, benchmarks)")
-    p.add_argument("--batch-size", type=int, default=None, help="override the minibatch size")
-    p.add_argument("--n-epochs", type=int, default=None, help="override the epochs per update")
-    p.add_argument("--update-dtype", choices=["float32", "bfloat16"], default=None,
-                   help="precision of the height-map CNN in PPO updates (default float32; bfloat16: ~3x faster "
-                        "updates on AVX-512 BF16 CPUs, see PPOConfig.update_dtype); may change on --resume")
     p.add_argument("--init", default="random", metavar="random|classical|FILE.pt",
                    help="start of the first lesson's network: random (the paper's), classical (a behaviour-cloning "
-                        "warm start on the classical controller, see xt28_policy.imitation) or an exported policy "
-                        "(e.g. the shipped xt28_policy/xt28_policy/data/policy/policy.pt, to continue from it); fixed "
-                        "at the run's creation")
-    p.add_argument("--init-steps", type=int, default=None,
-                   help="control steps of classical demonstrations for --init classical "
-                        "(default ImitationConfig.steps)")
-    p.add_argument("--init-lessons", type=int, nargs="+", default=None, choices=list(LESSONS),
-                   help="lessons whose training terrains the warm start's demonstrations come from (default: the "
-                        "first lesson of the run)")
-    p.add_argument("--init-log-std", type=float, default=None,
-                   help="log sigma of the policy after the warm start (default ImitationConfig.log_std)")
-    p.add_argument("--target-kl", type=float, default=None,
-                   help="early stop of an update's epochs at 1.5 x this approximate KL (default: none, the paper's "
-                        "silence = SB3's default); may change on --resume")
-    p.add_argument("--learning-rates", type=float, nargs=4, default=None, metavar=("L1", "L2", "L3", "L4"),
-                   help="Adam step size per lesson (default the paper's 2.5e-4 1e-4 1e-4 1e-5); may change on --resume")
-    p.add_argument("--domain-randomisation", action="store_true",
-                   help="draw friction (0.4-1.1) and bunk load (0-10 t) anew for every training episode (our "
-                        "deviation; the paper trains at 0.7, unloaded); fixed at the run's creation")
-    p.add_argument("--action-rate-penalty", type=float, default=None, metavar="W",
-                   help="training reward minus W x the mean squared action change per step (our deviation, from "
-                        "Wiberg et al. 2023; default 0: off); fixed at the run's creation")
-    p.add_argument("--action-delay", type=int, default=None, metavar="STEPS",
-                   help="control steps between an action and its application in training (our deviation, 1-2 in "
-                        "Wiberg et al. 2023; default 0); fixed at the run's creation")
-    p.add_argument("--normalise-returns", action="store_true",
-                   help="scale the training rewards by the running return's standard deviation (SB3 VecNormalize, "
-                        "rewards only; our deviation); fixed at the run's creation")
-    p.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
-                   help="control steps at the start of the first lesson in which only the critic learns "
-                        "(default 0); may change on --resume")
+                        "warm start on the classical controller, see xt28_policy.imitation and the --init-* options) "
+                        "or an exported policy (e.g. the shipped xt28_policy/xt28_policy/data/policy/policy.pt, to "
+                        "continue from it); fixed at the run's creation")
     p.add_argument("--stop-after-h", type=float, default=None, metavar="HOURS",
                    help="end this session at the first rollout boundary after HOURS of wall time, with the run's "
                         "state saved (for sessions that are killed after a fixed time; SIGINT/SIGTERM do the same "
@@ -358,6 +317,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
+    # every hyperparameter, from the config dataclasses (xt28_policy.config_cli)
+    add_config_options(p.add_argument_group("PPO and network (PPOConfig; defaults: the paper's)"), PPOConfig,
+                       resume_help=True)
+    add_config_options(p.add_argument_group("the run's schedule and deviations (RunConfig)"), RunConfig,
+                       resume_help=True)
+    add_config_options(p.add_argument_group("the warm start of --init classical / FILE.pt (ImitationConfig)"),
+                       ImitationConfig, prefix="init_")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from xt28_policy.errors import Xt28PolicyError
+    from xt28_policy.imitation import ImitationConfig
+    from xt28_sim.errors import Xt28SimError
+
+    p = _parser()
     a = p.parse_args(argv)
     if a.export_best is not None:
         out = export_best(a.export_best, a.publish or PACKAGE_POLICY_DIR)
@@ -369,34 +344,35 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--stop-after-h must be a positive number of hours, got {a.stop_after_h}")
     stop = StopRequest(after_s=None if a.stop_after_h is None else 3600.0 * a.stop_after_h,
                        at_timesteps=a.stop_at_step)
-    overrides = {k: v for k, v in dict(n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs,
-                                       normalise_returns=a.normalise_returns or None).items() if v is not None}
-    # PPOConfig fields that a resume may change too (train() takes them by the same names)
-    changeable = {k: v for k, v in dict(update_dtype=a.update_dtype, target_kl=a.target_kl,
-                                        learning_rates=tuple(a.learning_rates) if a.learning_rates else None,
-                                        critic_warmup_steps=a.critic_warmup).items() if v is not None}
-    if not a.resume:
-        overrides.update(changeable)
-    ppo = PPOConfig().replace(**overrides)
-    run = RunConfig(steps_per_lesson=a.steps_per_lesson or RunConfig.steps_per_lesson,
-                    eval_every_steps=a.eval_every, eval_episodes=a.eval_episodes,
-                    checkpoint_every_steps=a.checkpoint_every, seed=a.seed,
-                    domain_randomisation=a.domain_randomisation,
-                    action_rate_penalty=a.action_rate_penalty or 0.0, action_delay_steps=a.action_delay or 0,
-                    torch_threads=a.threads or min(RunConfig.torch_threads, os.cpu_count() or 1))
-    from xt28_policy.imitation import ImitationConfig
-
+    # the fields a resumed run may change go to train() by their names; the others make a new run's configs
+    changes = {**given(a, PPOConfig, resume=True), **given(a, RunConfig, resume=True)}
+    n_envs = changes.pop("n_envs", None)
+    fixed = {**given(a, PPOConfig, resume=False), **given(a, RunConfig, resume=False)}
+    warm = given(a, ImitationConfig)
     init = None if a.init == "random" else a.init
+    if a.resume and (fixed or warm):
+        names = ", ".join(sorted(fixed) + sorted(warm))
+        p.error(f"--resume continues the run with the settings it was created with; {names} cannot change (start "
+                "a new run, e.g. with --init RUN_DIR/lesson<L>/best_policy.pt)")
+    if warm and not init:
+        p.error(f"the warm-start options ({', '.join(sorted(warm))}) need --init classical or --init FILE.pt")
     if init not in (None, "classical") and not Path(init).is_file():
         p.error(f"--init: '{init}' is neither random, classical nor an exported policy file (.pt)")
-    warm = {k: v for k, v in dict(steps=a.init_steps, log_std=a.init_log_std,
-                                  lessons=tuple(a.init_lessons) if a.init_lessons else None).items() if v is not None}
-    imitation = ImitationConfig(**warm) if init else None
-    train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
-          imitation=imitation,
-          progress_bar=not a.no_progress_bar, n_envs=a.n_envs,
-          steps_per_lesson=a.steps_per_lesson if a.resume else None, torch_threads=a.threads if a.resume else None,
-          stop=stop, ray=a.ray, envs_per_actor=a.envs_per_actor, **(changeable if a.resume else {}))
+    try:
+        if a.resume:
+            ppo, run, imitation = None, None, None
+        else:
+            ppo = PPOConfig().replace(**{k: v for k, v in {**fixed, **changes}.items() if hasattr(PPOConfig, k)})
+            run_fields = {k: v for k, v in {**fixed, **changes}.items() if hasattr(RunConfig, k)}
+            run_fields.setdefault("torch_threads", min(RunConfig.torch_threads, os.cpu_count() or 1))
+            run = RunConfig().replace(**run_fields)
+            imitation = ImitationConfig(**warm) if init else None
+        train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
+              imitation=imitation, progress_bar=not a.no_progress_bar, n_envs=n_envs, stop=stop, ray=a.ray,
+              envs_per_actor=a.envs_per_actor, **(changes if a.resume else {}))
+    except (Xt28PolicyError, Xt28SimError, OSError) as e:
+        print(f"xt28-train: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 1
     return 0
 
 
