@@ -6,10 +6,11 @@ subprocess VecEnv vs the Ray VecEnv.
    CPUs; the results of both ways are checked to be equal.
 2. Training envs: ``--envs`` lesson-1 training environments stepped with random actions for
    ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in :class:`RayVecEnv` (one env per actor,
-   and ``--envs-per-actor``).
+   and ``--envs-per-actor``; its steps through the compiled graph and through ordinary actor calls), then
+   in ``SubprocVecEnv`` again (how far the machine's speed drifted meanwhile).
 Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
-    python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 2] [--vec-steps 300]
+    python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 2] [--vec-steps 300] [--rounds 5]
 
 Ray binds the machine's network address unless it runs where only loopback exists: the script
 re-runs itself in a private network namespace (``unshare -n``, root) when it can, so that no Ray
@@ -44,6 +45,7 @@ def main() -> int:
     ap.add_argument("--envs", type=int, default=os.cpu_count() or 1, help="training envs of the VecEnv part")
     ap.add_argument("--vec-steps", type=int, default=300, help="VecEnv steps (each steps every env)")
     ap.add_argument("--envs-per-actor", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the VecEnv part")
     ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
     a = ap.parse_args()
     if not a.here and not _in_private_network():
@@ -82,34 +84,58 @@ def main() -> int:
     print(f"Ray tasks:       {a.episodes / ray_s:6.2f} episodes/s ({steps / ray_s:7.1f} env steps/s); "
           f"overhead {100 * (ray_s / local_s - 1):+.1f} % (target <= 15 %); Ray start-up {start_s:.1f} s apart")
     print(f"results equal: {same}")
-    base = _vec_rate(dict(subprocess=True), a)
-    print(f"SubprocVecEnv, {a.envs} envs:            {base:7.1f} env steps/s")
+    configs = {f"SubprocVecEnv, {a.envs} envs": dict(subprocess=True)}
     for k in sorted({1, a.envs_per_actor}):
-        rate = _vec_rate(dict(ray="", envs_per_actor=k), a)
-        print(f"RayVecEnv, {a.envs} envs, {k} per actor:   {rate:7.1f} env steps/s; "
-              f"overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)")
+        for compiled in (False, True):
+            how = "compiled graph" if compiled else "ordinary calls"
+            configs[f"RayVecEnv, {a.envs} envs, {k} per actor, {how}"] = dict(ray="", envs_per_actor=k,
+                                                                              ray_compiled=compiled)
+    rates = _vec_rates(configs, a)
+    base = rates[next(iter(configs))]
+    print(f"training envs, {a.rounds} interleaved rounds of {a.vec_steps // a.rounds} steps each (median):")
+    for name, rate in rates.items():
+        extra = "" if rate == base else f"; overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)"
+        print(f"  {name + ':':<48} {rate:7.1f} env steps/s{extra}")
     parallel.shutdown()
     print(f"load average after {os.getloadavg()[0]:.2f}")
     return 0 if same else 1
 
 
-def _vec_rate(backend: dict, a) -> float:
-    """Env steps/s of ``--envs`` lesson-1 training envs stepped with random actions (construction excluded)."""
+def _vec_rates(configs: dict[str, dict], a) -> dict[str, float]:
+    """Median env steps/s of each VecEnv of ``configs`` (``--envs`` lesson-1 training envs, random actions).
+
+    All of them are built first and then stepped in turn, ``--rounds`` times ``--vec-steps / --rounds`` steps
+    each (the idle ones wait on their pipes or actors without using a core), so that a drift of the
+    machine's speed meets every one alike; construction and 10 warm-up steps are excluded.
+    """
+    from xt28_policy import parallel
     from xt28_policy.envs import make_vec_env
 
-    venv = make_vec_env(1, a.envs, seed=0, **backend)
+    # every VecEnv's actors exist at once (one logical CPU each; the idle ones use no core): Ray anew with as many
+    parallel.shutdown()
+    parallel.connect("", sum(-(-a.envs // b.get("envs_per_actor", 1)) for b in configs.values() if "ray" in b))
+    venvs = {}
+    for name, backend in configs.items():
+        venvs[name] = make_vec_env(1, a.envs, seed=0, **backend)
     try:
-        venv.reset()
         rng = np.random.default_rng(0)
-        actions = rng.uniform(-1, 1, (a.vec_steps, a.envs, 14)).astype(np.float32)
-        for k in range(10):  # warm-up (first contacts, caches)
-            venv.step(actions[k])
-        t = time.perf_counter()
-        for k in range(a.vec_steps):
-            venv.step(actions[k])
-        return a.vec_steps * a.envs / (time.perf_counter() - t)
+        actions = rng.uniform(-1, 1, (10 + a.vec_steps, a.envs, 14)).astype(np.float32)
+        for venv in venvs.values():
+            venv.reset()
+            for k in range(10):  # warm-up (first contacts, caches)
+                venv.step(actions[k])
+        per_round = max(1, a.vec_steps // a.rounds)
+        found: dict[str, list[float]] = {name: [] for name in venvs}
+        for r in range(a.rounds):
+            for name, venv in venvs.items():
+                t = time.perf_counter()
+                for k in range(per_round):
+                    venv.step(actions[10 + (r * per_round + k) % a.vec_steps])
+                found[name].append(per_round * a.envs / (time.perf_counter() - t))
+        return {name: float(np.median(v)) for name, v in found.items()}
     finally:
-        venv.close()
+        for venv in venvs.values():
+            venv.close()
 
 
 if __name__ == "__main__":

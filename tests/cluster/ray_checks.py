@@ -4,6 +4,7 @@
     python ray_checks.py equal         # episodes: local processes vs embedded Ray, equal results
     python ray_checks.py kill-worker   # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
     python ray_checks.py train DIR     # a short training through Ray actors (stopped and resumed) vs subprocesses
+    python ray_checks.py vec-env       # RayVecEnv: compiled steps = ordinary calls; a dead actor ends it cleanly
     python ray_checks.py two-nodes     # a two-node cluster on this machine: episodes and training envs on both
 
 Each prints one JSON line with what it found; the test asserts on it.
@@ -107,6 +108,7 @@ def two_nodes() -> dict:
         inner = venv.venv
         assert isinstance(inner, RayVecEnv)
         found["env_nodes"] = len(set(inner.nodes()))
+        found["compiled"] = inner.compiled  # the compiled step graph spans the two nodes
         venv.reset()
         for _ in range(5):
             venv.step(np.zeros((2, 14), dtype=np.float32))
@@ -166,14 +168,49 @@ def train(folder: str) -> dict:
             "weights_equal": all(torch.equal(sa[k], sb[k]) for k in sa), "steps": [a.num_timesteps, b.num_timesteps]}
 
 
+def vec_env() -> dict:
+    """Three lesson-1 envs (two actors) stepped 20 times through the compiled graph and through ordinary calls:
+    the same observations and rewards; then one actor killed: the next step raises ``ParallelError`` and
+    ``close`` ends the rest without an error."""
+    import ray
+
+    from xt28_policy.envs import _env_fn
+    from xt28_policy.parallel import ParallelError
+    from xt28_policy.ray_vec_env import RayVecEnv
+
+    actions = np.random.default_rng(1).uniform(-1, 1, (20, 3, 14)).astype(np.float32)
+    runs, found = {}, {}
+    for compiled in (True, False):
+        venv = RayVecEnv([_env_fn(1, i, False, 0.0, 0) for i in range(3)], "", envs_per_actor=2, compiled=compiled)
+        found[f"compiled_{compiled}"] = venv.compiled
+        venv.seed(0)
+        obs, rews = [venv.reset()], []
+        for a in actions:
+            o, r, _, _ = venv.step(a)
+            obs.append(o)
+            rews.append(r)
+        runs[compiled] = (np.array(obs), np.array(rews))
+        if compiled:
+            ray.kill(venv._actors[1])
+            try:
+                venv.step(actions[0])
+                found["dead_actor"] = "no error"
+            except ParallelError as e:
+                found["dead_actor"] = str(e)[:31]
+        venv.close()
+        found[f"closed_{compiled}"] = venv.closed
+    found["equal"] = all(np.array_equal(x, y) for x, y in zip(runs[True], runs[False], strict=True))
+    return found
+
+
 def embedded(folder: str) -> dict:
-    """:func:`equal`, :func:`kill_worker` and :func:`train` on one embedded Ray (one start for the three)."""
-    return {"equal": equal(), "kill-worker": kill_worker(), "train": train(folder)}
+    """:func:`equal`, :func:`kill_worker`, :func:`vec_env` and :func:`train` on one embedded Ray (one start)."""
+    return {"equal": equal(), "kill-worker": kill_worker(), "vec-env": vec_env(), "train": train(folder)}
 
 
 if __name__ == "__main__":
-    checks = {"equal": equal, "kill-worker": kill_worker, "two-nodes": two_nodes, "train": train,
-              "embedded": embedded}
+    checks = {"equal": equal, "kill-worker": kill_worker, "vec-env": vec_env, "two-nodes": two_nodes,
+              "train": train, "embedded": embedded}
     try:
         print(json.dumps(checks[sys.argv[1]](*sys.argv[2:])), flush=True)
     finally:

@@ -90,9 +90,15 @@ def test_training_through_ray_actors_takes_the_same_steps_and_resumes(embedded):
     assert found["steps"][0] == found["steps"][1] == 256, found
 
 
+def test_the_ray_vec_env_steps_alike_compiled_or_not_and_ends_on_a_dead_actor(embedded):
+    assert embedded["vec-env"] == {"compiled_True": True, "compiled_False": False, "equal": True,
+                                   "dead_actor": "a training env's Ray actor died", "closed_True": True,
+                                   "closed_False": True}
+
+
 def test_a_two_node_cluster_runs_episodes_and_training_envs_on_both_nodes():
     found = _check("two-nodes")
-    assert found == {"nodes": 2, "used": 2, "equal": True, "env_nodes": 2, "trained_steps": 128}
+    assert found == {"nodes": 2, "used": 2, "equal": True, "env_nodes": 2, "compiled": True, "trained_steps": 128}
 
 
 def test_the_clis_take_ray_and_write_the_same_numbers(tmp_path):

@@ -8,12 +8,19 @@ options, ``get_attr``/``set_attr``/``env_method``), so a run through Ray takes
 the same steps as one through subprocesses (tested) and everything around it
 (curriculum, the run state and ``--resume``, export) is unchanged.
 
+The steps go through a Ray Compiled Graph (one ``step`` per actor, compiled once):
+an ordinary actor call costs about 1 ms of Ray's bookkeeping, a compiled one tens
+of microseconds, which is what the per-step rate of PPO rollouts needs.  Where a
+graph cannot be compiled (Ray Client ``ray://`` connections) the steps are ordinary
+actor calls.  The other calls (reset, attributes, methods) are always ordinary ones.
+
 An actor that dies ends the run with an error (``ParallelError``); the run's
 state of the last checkpoint is on disk and ``--resume`` continues from it.
 """
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -40,9 +47,12 @@ class _EnvHost:
 
         return ray.get_runtime_context().get_node_id()
 
-    def step(self, actions: np.ndarray) -> list[tuple]:
+    def step(self, actions: np.ndarray) -> bytes:
+        """Step each environment (auto-reset as SB3's); the results pickled: a compiled graph's channel buffers
+        are reused by its next execution, so no array may stay a view of one (the actions are copied for the
+        same reason: wrappers keep them)."""
         out = []
-        for env, action in zip(self.envs, actions, strict=True):
+        for env, action in zip(self.envs, np.array(actions, copy=True), strict=True):
             obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
@@ -51,7 +61,7 @@ class _EnvHost:
                 info["terminal_observation"] = obs
                 obs, reset_info = env.reset()
             out.append((obs, reward, done, info, reset_info))
-        return out
+        return pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
 
     def reset(self, seeds: list, options: list) -> list[tuple]:
         out = []
@@ -96,9 +106,11 @@ class RayVecEnv(VecEnv):
         env_fns: one factory per environment (pickled to the actors with cloudpickle).
         address: "" (Ray embedded on this machine) or a cluster address (:func:`xt28_policy.parallel.connect`).
         envs_per_actor: environments stepped in turn by one actor (fewer, larger messages).
+        compiled: step through a Ray Compiled Graph (module docstring); False: ordinary actor calls.
     """
 
-    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int = 1):
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int = 1,
+                 compiled: bool = True):
         if not (isinstance(envs_per_actor, int) and envs_per_actor >= 1):
             raise ParallelError(f"envs_per_actor must be an int >= 1, got {envs_per_actor!r}")
         n = len(env_fns)
@@ -115,12 +127,33 @@ class RayVecEnv(VecEnv):
         super().__init__(n, observation_space, action_space)
         self._pending = None
         self.closed = False
+        #: the compiled graph of one step of every actor, or None (ordinary calls)
+        self._graph = self._compile_step() if compiled else None
+
+    def _compile_step(self):
+        from ray.dag import InputNode, MultiOutputNode
+
+        try:
+            with InputNode() as actions:
+                graph = MultiOutputNode([actor.step.bind(actions[k]) for k, actor in enumerate(self._actors)])
+            return graph.experimental_compile()
+        except Exception as e:  # e.g. a Ray Client connection: ordinary calls do the same, slower
+            print(f"[ray] the training envs' steps are ordinary Ray calls (no compiled graph here: "
+                  f"{' '.join(str(e).split())[:160]})", flush=True)
+            return None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the steps go through a compiled graph."""
+        return self._graph is not None
 
     # ---------------------------------------------------------------- Ray calls
     def _get(self, refs):
+        """``ray.get(refs)`` (or ``refs()``, a callable that gets them), an actor's death as ``ParallelError``."""
+        died = (self._ray.exceptions.RayActorError, self._ray.exceptions.RayChannelError)
         try:
-            return self._ray.get(refs)
-        except self._ray.exceptions.RayActorError as e:
+            return refs() if callable(refs) else self._ray.get(refs)
+        except died as e:
             raise ParallelError(f"a training env's Ray actor died: {' '.join(str(e).split())[:300]}") from e
 
     def _by_actor(self, indices: VecEnvIndices) -> list[tuple[int, list[int], list[int]]]:
@@ -147,11 +180,18 @@ class RayVecEnv(VecEnv):
 
     # ---------------------------------------------------------------- VecEnv
     def step_async(self, actions: np.ndarray) -> None:
-        self._pending = [actor.step.remote(actions[slot[0]:slot[-1] + 1])
-                         for actor, slot in zip(self._actors, self._slots, strict=True)]
+        chunks = [actions[slot[0]:slot[-1] + 1] for slot in self._slots]
+        if self._graph is not None:
+            self._pending = self._get(lambda: self._graph.execute(*chunks))
+        else:
+            self._pending = [actor.step.remote(chunk) for actor, chunk in zip(self._actors, chunks, strict=True)]
 
     def step_wait(self):
-        results = [r for part in self._get(self._pending) for r in part]
+        if self._graph is not None:  # no time limit (an auto-reset may build a terrain); a death still ends it
+            parts = self._get(lambda: [ref.get(timeout=-1) for ref in self._pending])
+        else:
+            parts = self._get(self._pending)
+        results = [r for part in parts for r in pickle.loads(part)]
         self._pending = None
         obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
         return np.stack(obs), np.stack(rews), np.stack(dones), infos
@@ -168,7 +208,12 @@ class RayVecEnv(VecEnv):
         if self.closed:
             return
         try:
+            if self._graph is not None:
+                graph, self._graph = self._graph, None
+                graph.teardown()
             self._get([actor.close.remote() for actor in self._actors])
+        except ParallelError:
+            pass  # an actor is dead already: the others are killed below
         finally:
             for actor in self._actors:
                 self._ray.kill(actor)
