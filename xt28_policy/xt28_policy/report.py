@@ -82,6 +82,99 @@ def plot_learning_curve(metrics_csv: Path, png: Path) -> None:
     os.replace(tmp, png)
 
 
+def _run_label(run_dir: Path) -> str:
+    """A run's name and how it deviates from the paper (from its run.json)."""
+    info = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").is_file() else {}
+    ppo, run = info.get("ppo", {}), info.get("run", {})
+    parts = []
+    if info.get("init"):
+        parts.append(f"init {Path(str(info['init'])).name}")
+    for key, text in (("normalise_returns", "normalised returns"),):
+        if ppo.get(key):
+            parts.append(text)
+    if ppo.get("critic_warmup_steps"):
+        parts.append(f"critic warm-up {ppo['critic_warmup_steps'] // 1000} k")
+    if ppo.get("log_std_init"):
+        parts.append(f"log sigma {ppo['log_std_init']:g}")
+    if ppo.get("target_kl"):
+        parts.append(f"target KL {ppo['target_kl']:g}")
+    for key, text in (("action_rate_penalty", "action-rate penalty"), ("action_delay_steps", "action delay"),
+                      ("domain_randomisation", "domain randomisation")):
+        if run.get(key):
+            parts.append(text if run[key] is True else f"{text} {run[key]:g}")
+    return f"{run_dir.name} ({', '.join(parts) or 'the paper'})"
+
+
+def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
+    """One plot of the runs' evaluation curves (success, normalised return) over training steps, and a summary
+    per run: steps, training wall time, best and last evaluation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    summary = []
+    for run_dir in run_dirs:
+        rows = read_metrics(run_dir / "metrics.csv")
+        if not rows:
+            raise FileNotFoundError(f"'{run_dir}' has no metrics.csv with evaluations (is it a run folder?)")
+        label = _run_label(run_dir)
+        t = [float(r["timesteps"]) / 1e6 for r in rows]
+        succ = [100 * float(r["success_rate"]) for r in rows]
+        ret = [float(r["normalised_return_mean"]) for r in rows]
+        (line,) = ax1.plot(t, succ, "o-", ms=2.5, lw=1.2, label=label)
+        ax2.plot(t, ret, "o-", ms=2.5, lw=1.2, color=line.get_color())
+        best = [r for r in rows if r.get("is_best") == "1"][-1:] or rows[-1:]  # the run's own choice
+        best = best[0]
+        summary.append(dict(run=label, steps=int(rows[-1]["timesteps"]),
+                            train_wall_h=float(rows[-1]["train_wall_s"]) / 3600, best_steps=int(best["timesteps"]),
+                            best_success=float(best["success_rate"]),
+                            best_return=float(best["normalised_return_mean"]),
+                            last_success=float(rows[-1]["success_rate"]),
+                            last_return=float(rows[-1]["normalised_return_mean"])))
+    ax1.axhline(90, color="grey", lw=0.8, ls=":")
+    ax1.set_ylabel("success [%]")
+    ax1.set_ylim(-3, 103)
+    ax2.set_ylabel("normalised return")
+    ax2.set_xlabel("training steps [M]")
+    ax1.set_title("Xt28 PPO runs: deterministic evaluation on the held-out terrain (20 episodes)")
+    ax1.legend(loc="center right", fontsize=7)
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = png.with_name(f".{png.stem}.tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, png)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m xt28_policy.report RUN_DIR... --out PNG``: the runs' learning curves in one plot, a table."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m xt28_policy.report",
+                                description="compare training runs: their evaluation curves in one PNG and a table")
+    p.add_argument("runs", type=Path, nargs="+", help="run folders (with metrics.csv and run.json)")
+    p.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    a = p.parse_args(argv)
+    try:
+        summary = compare_runs(a.runs, a.out)
+    except (OSError, ValueError, KeyError) as e:
+        print(f"compare: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 1
+    print("| run | steps | training wall time | best evaluation (at step) | last evaluation |")
+    print("|---|---|---|---|---|")
+    for s in summary:
+        print(f"| {s['run']} | {s['steps']:,} | {s['train_wall_h']:.2f} h | {100 * s['best_success']:.0f} %, "
+              f"{s['best_return']:.3f} ({s['best_steps']:,}) | {100 * s['last_success']:.0f} %, "
+              f"{s['last_return']:.3f} |")
+    print(f"wrote {a.out}")
+    return 0
+
+
 def _copy(src: Path, dst: Path) -> None:
     tmp = dst.with_name(f".{dst.name}.tmp")
     shutil.copyfile(src, tmp)
@@ -149,3 +242,7 @@ def _evaluation_md(meta: dict, ev: dict) -> str:
         f"| {100 * float(ev['success_rate']):.0f} % | {float(ev['normalised_return_mean']):.3f} ± "
         f"{float(ev['normalised_return_std']):.3f} | {float(ev.get('mean_steps', 0)):.0f} | {reasons} |\n"
     )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
