@@ -8,7 +8,7 @@
 #   docker run --rm --network host xt28:jazzy ray start --address HEAD:6379 --block
 # then run any --ray command against it, e.g.
 #   xt28-experiments all --ray HEAD:6379          (or xt28-evaluate POLICY --lessons 1 4 --ray HEAD:6379)
-#   xt28-train --run-dir training/big --n-envs 64 --envs-per-actor 2 --ray HEAD:6379   (the learner here)
+#   xt28-train --run-dir training/big --n-envs 64 --ray HEAD:6379   (the learner here)
 # The workers import the xt28 packages from the image, so every node runs the same image.  --shm-size:
 # Ray's object store lives in /dev/shm.  The results land in the experiments service's volume.
 name: xt28-ray

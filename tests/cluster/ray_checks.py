@@ -169,7 +169,8 @@ def train(folder: str) -> dict:
 
 
 def vec_env() -> dict:
-    """Three lesson-1 envs (two actors) stepped 20 times through the compiled graph and through ordinary calls:
+    """Three lesson-1 envs (in two actors: spread over Ray's 2 CPUs) stepped 20 times through the compiled graph
+    and through ordinary calls:
     the same observations and rewards; then one actor killed: the next step raises ``ParallelError`` and
     ``close`` ends the rest without an error."""
     import ray
@@ -181,8 +182,9 @@ def vec_env() -> dict:
     actions = np.random.default_rng(1).uniform(-1, 1, (20, 3, 14)).astype(np.float32)
     runs, found = {}, {}
     for compiled in (True, False):
-        venv = RayVecEnv([_env_fn(1, i, False, 0.0, 0) for i in range(3)], "", envs_per_actor=2, compiled=compiled)
+        venv = RayVecEnv([_env_fn(1, i, False, 0.0, 0) for i in range(3)], "", compiled=compiled)
         found[f"compiled_{compiled}"] = venv.compiled
+        found["envs_per_actor"] = venv.envs_per_actor  # automatic: 3 envs over 2 CPUs
         venv.seed(0)
         obs, rews = [venv.reset()], []
         for a in actions:

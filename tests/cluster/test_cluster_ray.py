@@ -91,7 +91,7 @@ def test_training_through_ray_actors_takes_the_same_steps_and_resumes(embedded):
 
 
 def test_the_ray_vec_env_steps_alike_compiled_or_not_and_ends_on_a_dead_actor(embedded):
-    assert embedded["vec-env"] == {"compiled_True": True, "compiled_False": False, "equal": True,
+    assert embedded["vec-env"] == {"compiled_True": True, "compiled_False": False, "equal": True, "envs_per_actor": 2,
                                    "dead_actor": "a training env's Ray actor died", "closed_True": True,
                                    "closed_False": True}
 

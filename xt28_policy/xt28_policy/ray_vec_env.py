@@ -20,6 +20,7 @@ state of the last checkpoint is on disk and ``--resume`` continues from it.
 
 from __future__ import annotations
 
+import os
 import pickle
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -105,17 +106,24 @@ class RayVecEnv(VecEnv):
     Args:
         env_fns: one factory per environment (pickled to the actors with cloudpickle).
         address: "" (Ray embedded on this machine) or a cluster address (:func:`xt28_policy.parallel.connect`).
-        envs_per_actor: environments stepped in turn by one actor (fewer, larger messages).
+        envs_per_actor: environments stepped in turn by one actor (fewer, larger messages); None: as many as
+            spread the environments evenly over the cluster's CPUs (an actor per CPU; on 2 cores, 4 envs in 2
+            actors stepped 5 % faster than 4 subprocesses, in 4 actors 73 % slower: ``benchmarks/bench_ray.py``).
         compiled: step through a Ray Compiled Graph (module docstring); False: ordinary actor calls.
     """
 
-    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int = 1,
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int | None = None,
                  compiled: bool = True):
-        if not (isinstance(envs_per_actor, int) and envs_per_actor >= 1):
-            raise ParallelError(f"envs_per_actor must be an int >= 1, got {envs_per_actor!r}")
+        if not (envs_per_actor is None or isinstance(envs_per_actor, int) and envs_per_actor >= 1):
+            raise ParallelError(f"envs_per_actor must be None (automatic) or an int >= 1, got {envs_per_actor!r}")
         n = len(env_fns)
-        connect(address, max(1, -(-n // envs_per_actor)))
+        # embedded: as many logical CPUs as actors (an explicit envs_per_actor may oversubscribe the cores)
+        connect(address, os.cpu_count() if envs_per_actor is None else max(1, -(-n // envs_per_actor)))
         import ray
+
+        if envs_per_actor is None:
+            envs_per_actor = -(-n // max(1, int(ray.cluster_resources().get("CPU", 1))))
+        self.envs_per_actor = envs_per_actor
 
         self._ray = ray
         host = ray.remote(num_cpus=1, max_restarts=0)(_EnvHost)

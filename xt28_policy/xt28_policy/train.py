@@ -76,7 +76,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
           update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
           imitation=None, target_kl: float | None = None, learning_rates: tuple | None = None,
           critic_warmup_steps: int | None = None, stop: StopRequest | None = None, ray: str | None = None,
-          envs_per_actor: int = 1):
+          envs_per_actor: int | None = None):
     """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
 
     ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
@@ -166,7 +166,7 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
 
 
 def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, stop: StopRequest,
-                ray: str | None = None, envs_per_actor: int = 1):
+                ray: str | None = None, envs_per_actor: int | None = None):
     """Train the current lesson of ``plan`` to its budget (or to ``stop``); returns (model, stopped early)."""
     from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
     from xt28_policy.envs import make_vec_env
@@ -312,8 +312,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the training envs in Ray actors instead of subprocesses (the same steps): without ADDRESS "
                         "Ray starts embedded on this machine; 'auto', 'ray://HOST:10001' or 'HOST:6379' joins a "
                         "cluster; may change on --resume")
-    p.add_argument("--envs-per-actor", type=int, default=1, metavar="K",
-                   help="with --ray: environments stepped in turn by one Ray actor (default 1)")
+    p.add_argument("--envs-per-actor", type=int, default=None, metavar="K",
+                   help="with --ray: environments stepped in turn by one Ray actor (default: the envs spread evenly "
+                        "over the cluster's CPUs, an actor per CPU)")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
