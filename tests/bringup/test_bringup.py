@@ -109,6 +109,12 @@ def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
     assert states[-1] == done.header.stamp and commands[-1] != done.header.stamp
     # and it begins with the run: the first state and the command that answered it
     assert commands[0] == states[0] and len(set(map(_ns, commands))) == len(commands)
+    # every recording holds the waypoint node's start-up target (stamp 0) first, whatever the start-up timing
+    for _, path in route_runs[mode]:
+        with AnyReader([path]) as reader:
+            first = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                         if c.topic == "/xt28/target")
+        assert _ns(first.header.stamp) == 0, (path, first.header.stamp)
 
 
 def _ns(stamp) -> int:

@@ -184,9 +184,12 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     from xt28_msgs_py import conventions as K
     from xt28_msgs_py.run_log import load_run
 
-    recorded_first = tuple(K.resolved(t) for t in (
-        K.TOPIC_CLOCK, K.TOPIC_JOINT_STATES, K.TOPIC_IMU, K.TOPIC_ODOM, K.TOPIC_WHEEL_CONTACT, K.TOPIC_ELEVATION,
-        K.TOPIC_TARGET, K.TOPIC_ROUTE_PROGRESS))
+    # what the recorder must have matched before the next node starts: the waypoint node's streams before the
+    # simulator runs (so that its start-up target is always recorded, and no target for a state comes first),
+    # the simulator's before the policy starts the loop (a recorder matched late would miss the first states)
+    waypoint_streams = tuple(K.resolved(t) for t in (K.TOPIC_TARGET, K.TOPIC_ROUTE_PROGRESS))
+    sim_streams = tuple(K.resolved(t) for t in (
+        K.TOPIC_CLOCK, K.TOPIC_JOINT_STATES, K.TOPIC_IMU, K.TOPIC_ODOM, K.TOPIC_WHEEL_CONTACT, K.TOPIC_ELEVATION))
 
     def ros_args(params: dict) -> list[str]:
         out = ["--ros-args"]
@@ -220,14 +223,18 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     # the sim stops itself after max_sim_s of sim time; the wall limit only guards against a stalled stack
     wall_limit_s = 120.0 + 20.0 * cfg.max_sim_s
     try:
-        for name in ("recorder", "sim", "waypoints"):
-            start(name)
-        # the policy once the recorder has matched the simulator's and the waypoint node's streams: the whole
-        # run is recorded, from its first state (a recorder matched late would miss the first states)
-        unmatched = _wait_for_recorder(logs["recorder"], procs, recorded_first, RECORDER_MATCH_TIMEOUT_S)
-        if unmatched:
-            progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
-                     f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting the policy anyway")
+        # recorder and waypoint node, then the simulator, then the policy (which starts the lockstep loop), each
+        # once the recorder has matched the streams before it: the same recording whatever the start-up timing
+        for names, streams, then in ((("recorder", "waypoints"), waypoint_streams, "the simulator"),
+                                     (("sim",), sim_streams, "the policy")):
+            if STOP.name:
+                break
+            for name in names:
+                start(name)
+            unmatched = _wait_for_recorder(logs["recorder"], procs, streams, RECORDER_MATCH_TIMEOUT_S)
+            if unmatched:
+                progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
+                         f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting {then} anyway")
         if not STOP.name:
             start("policy")
         while time.perf_counter() - wall < wall_limit_s:
