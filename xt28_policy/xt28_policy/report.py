@@ -68,11 +68,18 @@ def plot_learning_curve(metrics_csv: Path, png: Path) -> None:
                 for ax in (ax1, ax2):
                     ax.axvline(t[k], color="grey", lw=0.8, ls="--")
         ax2.legend(loc="lower right", fontsize=8)
+    _save_curves(fig, ax1, ax2, "Xt28 PPO: evaluation on a held-out terrain", png)
+
+
+def _save_curves(fig, ax1, ax2, title: str, png: Path) -> None:
+    """Label the success (top) and return (bottom) axes over training steps; write the PNG atomically."""
+    import matplotlib.pyplot as plt
+
     ax1.set_ylabel("success [%]")
     ax1.set_ylim(-3, 103)
     ax2.set_ylabel("normalised return")
     ax2.set_xlabel("training steps [M]")
-    ax1.set_title("Xt28 PPO: evaluation on a held-out terrain")
+    ax1.set_title(title)
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -134,19 +141,8 @@ def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
                             last_success=float(rows[-1]["success_rate"]),
                             last_return=float(rows[-1]["normalised_return_mean"])))
     ax1.axhline(90, color="grey", lw=0.8, ls=":")
-    ax1.set_ylabel("success [%]")
-    ax1.set_ylim(-3, 103)
-    ax2.set_ylabel("normalised return")
-    ax2.set_xlabel("training steps [M]")
-    ax1.set_title("Xt28 PPO runs: deterministic evaluation on the held-out terrain (20 episodes)")
     ax1.legend(loc="center right", fontsize=7)
-    for ax in (ax1, ax2):
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    tmp = png.with_name(f".{png.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, png)
+    _save_curves(fig, ax1, ax2, "Xt28 PPO runs: deterministic evaluation on the held-out terrain (20 episodes)", png)
     return summary
 
 
