@@ -9,8 +9,9 @@ the same steps as one through subprocesses (tested) and everything around it
 (curriculum, the run state and ``--resume``, export) is unchanged.
 
 The steps go through a Ray Compiled Graph (one ``step`` per actor, compiled once):
-an ordinary actor call costs about 1 ms of Ray's bookkeeping, a compiled one tens
-of microseconds, which is what the per-step rate of PPO rollouts needs.  Where a
+an ordinary actor call costs about 1 ms of Ray's bookkeeping (a step of two echo
+actors: 3.3 ms here), a compiled one less (0.46 ms); whether that makes the envs'
+rates faster depends on the machine (``benchmarks/bench_ray.py`` measures both).  Where a
 graph cannot be compiled (Ray Client ``ray://`` connections) the steps are ordinary
 actor calls.  The other calls (reset, attributes, methods) are always ordinary ones.
 
@@ -107,8 +108,8 @@ class RayVecEnv(VecEnv):
         env_fns: one factory per environment (pickled to the actors with cloudpickle).
         address: "" (Ray embedded on this machine) or a cluster address (:func:`xt28_policy.parallel.connect`).
         envs_per_actor: environments stepped in turn by one actor (fewer, larger messages); None: as many as
-            spread the environments evenly over the cluster's CPUs (an actor per CPU; on 2 cores, 4 envs in 2
-            actors stepped 5 % faster than 4 subprocesses, in 4 actors 73 % slower: ``benchmarks/bench_ray.py``).
+            spread the environments evenly over the cluster's CPUs (an actor per CPU, so that a cluster can place
+            every actor; the rates of each grouping: ``benchmarks/bench_ray.py``).
         compiled: step through a Ray Compiled Graph (module docstring); False: ordinary actor calls.
     """
 
