@@ -6,8 +6,9 @@ subprocess VecEnv vs the Ray VecEnv.
    CPUs; the results of both ways are checked to be equal.
 2. Training envs: ``--envs`` lesson-1 training environments stepped with random actions for
    ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in :class:`RayVecEnv` (one env per actor,
-   and ``--envs-per-actor``; its steps through the compiled graph and through ordinary actor calls), then
-   in ``SubprocVecEnv`` again (how far the machine's speed drifted meanwhile).
+   and ``--envs-per-actor``; its steps through the compiled graph and through ordinary actor calls), all
+   built first and stepped in turn for ``--rounds`` rounds (medians), so that a drift of the machine's speed
+   meets each alike.
 Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
     python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 2] [--vec-steps 300] [--rounds 5]
@@ -91,10 +92,11 @@ def main() -> int:
             configs[f"RayVecEnv, {a.envs} envs, {k} per actor, {how}"] = dict(ray="", envs_per_actor=k,
                                                                               ray_compiled=compiled)
     rates = _vec_rates(configs, a)
-    base = rates[next(iter(configs))]
+    baseline = next(iter(configs))
+    base = rates[baseline]
     print(f"training envs, {a.rounds} interleaved rounds of {a.vec_steps // a.rounds} steps each (median):")
     for name, rate in rates.items():
-        extra = "" if rate == base else f"; overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)"
+        extra = "" if name == baseline else f"; overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)"
         print(f"  {name + ':':<48} {rate:7.1f} env steps/s{extra}")
     parallel.shutdown()
     print(f"load average after {os.getloadavg()[0]:.2f}")

@@ -59,21 +59,16 @@ def attribute_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _parse_type(hint) -> tuple[type, Any, bool]:
-    """(element type, argparse nargs or None, optional) of a field's type hint."""
-    optional = False
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(hint) if a is not type(None)]
-        optional = len(args) < len(typing.get_args(hint))
-        hint = args[0]
-        origin = typing.get_origin(hint)
-    if origin is tuple:
+def _parse_type(hint) -> tuple[type, Any]:
+    """(element type, argparse nargs or None) of a field's type hint (``X | None`` read as ``X``)."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    if typing.get_origin(hint) is tuple:
         args = typing.get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
-            return args[0], "+", optional
-        return args[0], len(args), optional
-    return hint, None, optional
+            return args[0], "+"
+        return args[0], len(args)
+    return hint, None
 
 
 def _dest(cls: type, name: str) -> str:
@@ -81,29 +76,23 @@ def _dest(cls: type, name: str) -> str:
 
 
 def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, *, prefix: str = "",
-                       skip: tuple[str, ...] = (), extra_help: dict[str, str] | None = None,
                        resume_help: bool = False) -> None:
-    """One option per field of the dataclass ``cls`` (but ``skip``): ``--`` + ``prefix`` + the field's name.
+    """One option per field of the dataclass ``cls``: ``--`` + ``prefix`` + the field's name.
 
     Options default to "not given" (:func:`given` returns only what was given); the help shows the field's
-    default.  ``extra_help`` appends text to a field's help; ``resume_help`` says for each field whether
-    ``--resume`` may change it (``metadata["resume"]``) or it is fixed at the run's creation.
+    default.  ``resume_help`` says for each field whether ``--resume`` may change it (``metadata["resume"]``)
+    or it is fixed at the run's creation.
     """
     docs = attribute_docs(cls)
     hints = typing.get_type_hints(cls)
-    extra_help = extra_help or {}
     for f in dataclasses.fields(cls):
-        if f.name in skip:
-            continue
         flag = f.metadata.get("flag") or "--" + (prefix + f.name).replace("_", "-")
-        kind, nargs, _optional = _parse_type(hints[f.name])
+        kind, nargs = _parse_type(hints[f.name])
         default = f.default
         text = docs.get(f.name, "").rstrip(".")
         if default is not None and not isinstance(default, bool):
             shown = " ".join(str(v) for v in default) if isinstance(default, tuple) else default
             text += f" (default {shown})"
-        if f.name in extra_help:
-            text += "; " + extra_help[f.name]
         if resume_help:
             text += "; may change on --resume" if f.metadata.get("resume") else "; fixed at the run's creation"
         text = text.replace("%", "%%")
