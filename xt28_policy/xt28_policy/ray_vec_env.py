@@ -9,9 +9,9 @@ the same steps as one through subprocesses (tested) and everything around it
 (curriculum, the run state and ``--resume``, export) is unchanged.
 
 The steps go through a Ray Compiled Graph (one ``step`` per actor, compiled once):
-an ordinary actor call costs about 1 ms of Ray's bookkeeping (a step of two echo
-actors: 3.3 ms here), a compiled one less (0.46 ms); whether that makes the envs'
-rates faster depends on the machine (``benchmarks/bench_ray.py`` measures both).  Where a
+an ordinary actor call costs about 1 ms of Ray's bookkeeping (Ray's figure), a
+compiled one much less; whether that makes the envs' rates faster depends on the
+machine (``benchmarks/bench_ray.py`` measures both).  Where a
 graph cannot be compiled (Ray Client ``ray://`` connections) the steps are ordinary
 actor calls.  The other calls (reset, attributes, methods) are always ordinary ones.
 
