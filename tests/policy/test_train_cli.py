@@ -45,6 +45,12 @@ def test_historic_option_names_are_kept():
         assert flag in flags
 
 
+def test_the_help_shows_the_choices_of_an_option_that_has_them():
+    usage = train_module._parser().format_usage()
+    assert "--init-lessons {1,2,3,4} [{1,2,3,4} ...]" in usage  # not a bare N: the choices are the help
+    assert "--learning-rates L1 L2 L3 L4" in usage and "--pi-layers N [N ...]" in usage
+
+
 def test_a_new_run_is_built_from_the_options(calls, tmp_path):
     argv = ["--run-dir", str(tmp_path / "run"), "--lessons", "1", "4", "--n-envs", "3", "--gamma", "0.95",
             "--learning-rates", "1e-4", "1e-4", "1e-4", "1e-5", "--pi-layers", "64", "64", "64", "--no-ortho-init",

@@ -101,14 +101,15 @@ def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
             kwargs["action"] = "store_true" if default is False else argparse.BooleanOptionalAction
         else:
             kwargs["type"] = kind
+            choices = f.metadata.get("choices")
             if nargs is not None:
                 kwargs["nargs"] = nargs
-                fixed = isinstance(nargs, int)
-                kwargs["metavar"] = tuple(f"{f.name[0].upper()}{i + 1}" for i in range(nargs)) if fixed else "N"
-            if f.metadata.get("choices") is not None:
-                kwargs["choices"] = list(f.metadata["choices"])
-            elif nargs is None:
-                kwargs["metavar"] = f.name.upper()
+            if choices is not None:
+                kwargs["choices"] = list(choices)  # argparse shows them in place of a metavar
+            elif isinstance(nargs, int):
+                kwargs["metavar"] = tuple(f"{f.name[0].upper()}{i + 1}" for i in range(nargs))
+            else:
+                kwargs["metavar"] = "N" if nargs is not None else f.name.upper()
         parser.add_argument(flag, **kwargs)
 
 
