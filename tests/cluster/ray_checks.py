@@ -121,10 +121,9 @@ def two_nodes() -> dict:
 
 
 def _metrics(run_dir) -> list[dict]:
-    import csv
+    from xt28_policy.report import read_metrics
 
-    wall = ("train_wall_s", "steps_per_s")  # the machine's, not the run's
-    return [{k: v for k, v in r.items() if k not in wall} for r in csv.DictReader(open(run_dir / "metrics.csv"))]
+    return read_metrics(run_dir / "metrics.csv", wall=False)
 
 
 def _short_training(address: str) -> int:

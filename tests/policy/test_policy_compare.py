@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from xt28_policy.report import METRICS_FIELDS, append_metrics, main
+from xt28_policy.report import METRICS_FIELDS, WALL_FIELDS, append_metrics, main, read_metrics
 
 
 def _run(folder, run_json: dict, evaluations: list[tuple[int, float, float, int]]):
@@ -39,3 +39,12 @@ def test_a_folder_without_evaluations_is_one_line(tmp_path, capsys):
     assert main([str(tmp_path / "empty"), "--out", str(tmp_path / "x.png")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("compare: error: ") and "empty" in err and "\n" not in err
+
+
+def test_metrics_without_the_machines_columns_are_the_runs_own(tmp_path):
+    run = _run(tmp_path / "run", {}, [(25_600, 0.1, 0.2, 1), (51_200, 0.3, 0.4, 1)])
+    rows, runs_own = read_metrics(run / "metrics.csv"), read_metrics(run / "metrics.csv", wall=False)
+    assert [r["train_wall_s"] for r in rows] == ["256.0", "512.0"]
+    assert runs_own == [{k: v for k, v in r.items() if k not in WALL_FIELDS} for r in rows]
+    assert set(rows[0]) - set(runs_own[0]) == {"train_wall_s", "steps_per_s"}
+    assert read_metrics(tmp_path / "none.csv") == []

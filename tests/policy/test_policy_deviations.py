@@ -3,7 +3,6 @@ normalisation; and a run with all of them on still resumes exactly."""
 
 from __future__ import annotations
 
-import csv
 import json
 
 import gymnasium as gym
@@ -14,6 +13,7 @@ import torch
 from xt28_policy import run_state as RS
 from xt28_policy.envs import ActionDelay, ActionRatePenalty
 from xt28_policy.errors import PolicyConfigError
+from xt28_policy.report import read_metrics
 from xt28_policy.train import main
 
 
@@ -82,8 +82,7 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1
 
     def rows(d):
-        return [{k: v for k, v in r.items() if k not in ("train_wall_s", "steps_per_s")}
-                for r in csv.DictReader(open(d / "metrics.csv"))]
+        return read_metrics(d / "metrics.csv", wall=False)
 
     assert rows(parts) == rows(whole) and len(rows(whole)) == 2
     a, b = RS.load(whole)["best_policy"]["state_dict"], RS.load(parts)["best_policy"]["state_dict"]

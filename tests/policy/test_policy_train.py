@@ -14,12 +14,11 @@ from xt28_policy import run_state as RS
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.errors import CheckpointError
 from xt28_policy.export import load_exported
+from xt28_policy.report import read_metrics
 from xt28_policy.stop import StopRequest
 from xt28_policy.train import main, train
 
 STEPS = 256  # per lesson: 2 rollouts of 2 envs x 64 steps
-#: metrics.csv columns that measure the machine, not the run
-WALL_COLUMNS = ("train_wall_s", "steps_per_s")
 
 
 def _run(**overrides) -> RunConfig:
@@ -61,8 +60,7 @@ def interrupted(tmp_path_factory):
 
 
 def _metrics(run_dir) -> list[dict]:
-    rows = csv.DictReader(open(run_dir / "metrics.csv"))
-    return [{k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in rows]
+    return read_metrics(run_dir / "metrics.csv", wall=False)
 
 
 def test_resumed_run_equals_uninterrupted_run(trained, interrupted):

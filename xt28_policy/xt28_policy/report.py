@@ -33,11 +33,18 @@ def append_metrics(path: Path, row: dict) -> None:
         w.writerow(row)
 
 
-def read_metrics(path: Path) -> list[dict]:
+#: the columns of metrics.csv that measure the machine (wall time, its rate), not the run: two runs of the same
+#: seeds agree in every other column (resumed = uninterrupted, Ray actors = subprocesses)
+WALL_FIELDS = ("train_wall_s", "steps_per_s")
+
+
+def read_metrics(path: Path, wall: bool = True) -> list[dict]:
+    """The rows of a ``metrics.csv`` ([] when there is none); without ``wall`` the :data:`WALL_FIELDS` left out."""
     if not path.is_file():
         return []
     with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+        rows = list(csv.DictReader(f))
+    return rows if wall else [{k: v for k, v in r.items() if k not in WALL_FIELDS} for r in rows]
 
 
 def plot_learning_curve(metrics_csv: Path, png: Path) -> None:
