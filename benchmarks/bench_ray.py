@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -30,12 +29,7 @@ import time
 
 import numpy as np
 
-
-def _in_private_network() -> bool:
-    """Only loopback in this network namespace (``if_nameindex`` sees the namespace's own interfaces)."""
-    import socket
-
-    return [name for _, name in socket.if_nameindex()] == ["lo"]
+from xt28_policy import loopback
 
 
 def main() -> int:
@@ -49,15 +43,14 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the VecEnv part")
     ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
     a = ap.parse_args()
-    if not a.here and not _in_private_network():
+    if not a.here and not loopback.only_loopback():
         if os.environ.get("XT28_BENCH_NETNS"):  # already moved once: never again
             ap.error("the private network namespace still has interfaces besides loopback")
-        if shutil.which("unshare") is None:
-            ap.error("needs unshare (or --here to let Ray bind the machine's address)")
+        if not loopback.available():
+            ap.error("needs unshare -n (root) and ip, or --here to let Ray bind the machine's address")
         with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as tmp:
-            env = {**os.environ, "XT28_RAY_TMPDIR": tmp, "RAY_USAGE_STATS_ENABLED": "0", "XT28_BENCH_NETNS": "1"}
-            return subprocess.call(["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$@"', "sh",
-                                    sys.executable, *sys.argv], env=env)
+            env = {**os.environ, **loopback.ray_env(tmp), "XT28_BENCH_NETNS": "1"}
+            return subprocess.call(loopback.command([sys.executable, *sys.argv]), env=env)
 
     from xt28_policy import parallel
     from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, run_groups

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -19,27 +18,20 @@ from pathlib import Path
 
 import pytest
 
+from xt28_policy import loopback
+
 HERE = Path(__file__).resolve().parent
 
 
-def _private_network_ok() -> bool:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return False
-    r = subprocess.run(["unshare", "-n", "sh", "-c", "ip link set lo up"], capture_output=True)
-    return r.returncode == 0
-
-
-pytestmark = pytest.mark.skipif(not _private_network_ok(),
+pytestmark = pytest.mark.skipif(not loopback.available(),
                                 reason="needs a private network namespace (unshare -n, as root) for Ray")
 
 
 def in_private_network(args: list[str], timeout_s: float = 300.0, env: dict | None = None) -> str:
     """Run ``args`` in a new network namespace with only loopback up; its stdout (fails the test on error)."""
     with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as ray_tmp:  # (short: Ray's socket paths)
-        full_env = {**os.environ, **(env or {}), "XT28_RAY_TMPDIR": ray_tmp, "RAY_USAGE_STATS_ENABLED": "0"}
-        script = "ip link set lo up && exec \"$@\""
-        r = subprocess.run(["unshare", "-n", "sh", "-c", script, "sh", *args], capture_output=True, text=True,
-                           timeout=timeout_s, env=full_env)
+        full_env = {**os.environ, **(env or {}), **loopback.ray_env(ray_tmp)}
+        r = subprocess.run(loopback.command(args), capture_output=True, text=True, timeout=timeout_s, env=full_env)
         assert r.returncode == 0, f"{args} exited {r.returncode}:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
         assert not _left_behind(ray_tmp), _left_behind(ray_tmp)  # Ray stopped itself: no process of it remains
     return r.stdout
@@ -66,6 +58,11 @@ def _left_behind(ray_tmp: str, wait_s: float = 10.0) -> list[str]:
 def _check(name: str, *args: str) -> dict:
     out = in_private_network([sys.executable, str(HERE / "ray_checks.py"), name, *args])
     return json.loads(out.strip().splitlines()[-1])
+
+
+def test_the_private_network_has_only_loopback():
+    probe = "from xt28_policy import loopback; print(loopback.only_loopback())"
+    assert in_private_network([sys.executable, "-c", probe]).strip() == "True"
 
 
 @pytest.fixture(scope="module")
