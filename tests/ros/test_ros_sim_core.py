@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from xt28_msgs_py.layout import SIM_STATUS_COUNTERS
 from xt28_sim.env import Xt28Env
 from xt28_sim.errors import ConfigError
 from xt28_sim.sim_core import (
@@ -15,6 +17,7 @@ from xt28_sim.sim_core import (
     CONTROL_PERIOD_NS,
     REJECT_LENGTH,
     REJECT_NONFINITE,
+    CommandCounters,
     SimConfig,
 )
 
@@ -52,6 +55,11 @@ def test_invalid_commands_are_rejected_counted_and_not_applied(fresh_core):
     assert core._held[13] == 1.0
     c = core.counters
     assert (c.accepted, c.clamped, c.rejected_non_finite, c.rejected_length, c.rejected) == (2, 1, 2, 1, 3)
+
+
+def test_the_status_names_every_counter_of_the_core():
+    """sim/status reports, and a recording's reader finds, exactly the core's counters (one list of names)."""
+    assert SIM_STATUS_COUNTERS == tuple(f.name for f in dataclasses.fields(CommandCounters))
 
 
 def test_watchdog_brakes_after_a_quarter_second_without_valid_commands(fresh_core):

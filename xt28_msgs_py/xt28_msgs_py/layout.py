@@ -69,6 +69,10 @@ REJECT_LENGTH = "wrong_length"
 REJECT_NAMES = "wrong_names"
 REJECT_NONFINITE = "non_finite"
 REJECT_STALE = "stale"
+#: The simulator's command counters, by the names under which ``sim/status`` reports them (in this order) and a
+#: recording's reader finds them: the fields of ``xt28_sim.sim_core.CommandCounters``.
+SIM_STATUS_COUNTERS = ("accepted", "clamped", "rejected_length", "rejected_non_finite", "rejected_names", "stale",
+                       "watchdog_trips", "late")
 #: A command's ``velocity`` entry on a wheel joint at or above this asks for the wheel brakes (safe stop).
 BRAKE_REQUEST_THRESHOLD = 0.5
 

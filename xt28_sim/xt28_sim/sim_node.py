@@ -42,6 +42,7 @@ from std_srvs.srv import Trigger
 from xt28_msgs_py import conventions as K
 from xt28_msgs_py import convert as X
 from xt28_msgs_py.errors import CommandError
+from xt28_msgs_py.layout import SIM_STATUS_COUNTERS
 from xt28_msgs_py.params import declare_config
 from xt28_msgs_py.spin import run_node
 from xt28_sim import constants as C
@@ -224,9 +225,7 @@ class SimNode(Node):
         s, c = self.core.state, self.core.counters
         values = {
             "mode": self.config.mode, "sim_time_s": f"{s.stamp_ns * 1e-9:.3f}", "steps": str(self.core.steps),
-            "accepted": str(c.accepted), "clamped": str(c.clamped), "rejected_length": str(c.rejected_length),
-            "rejected_non_finite": str(c.rejected_non_finite), "rejected_names": str(c.rejected_names),
-            "stale": str(c.stale), "watchdog_trips": str(c.watchdog_trips), "late": str(c.late),
+            **{name: str(getattr(c, name)) for name in SIM_STATUS_COUNTERS},
             "watchdog": str(s.watchdog),
             "braked": str(s.braked), "speed_mps": f"{s.speed:.3f}", "roll_rad": f"{s.roll:.4f}",
             "time_up": str(self.core.time_up),
