@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,8 +44,6 @@ def interrupted(tmp_path_factory):
 
     Returns the finished run's folder, its last model and copies of the folder after each stop.
     """
-    import shutil
-
     run_dir = tmp_path_factory.mktemp("interrupted") / "run"
     copies = {}
     first = train(run_dir, PPOConfig().replace(**SMALL), _run(), lessons=(1, 2), publish_dir=run_dir / "pub",
@@ -86,6 +86,13 @@ def torch_equal(a, b) -> bool:
     return torch.equal(a, b)
 
 
+def _copy_at_384(interrupted, tmp_path) -> Path:
+    """A copy of the interrupted run as it was after its second stop (step 384, lesson 2), to resume."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(interrupted[2][384], run_dir)
+    return run_dir
+
+
 def test_run_state_is_one_compact_file(interrupted):
     _, _, copies = interrupted
     payload = RS.load(copies[384])
@@ -98,22 +105,14 @@ def test_run_state_is_one_compact_file(interrupted):
 
 
 def test_resume_with_other_n_envs_starts_fresh_episodes(interrupted, tmp_path, capsys):
-    import shutil
-
-    _, _, copies = interrupted
-    run_dir = tmp_path / "run"
-    shutil.copytree(copies[384], run_dir)
+    run_dir = _copy_at_384(interrupted, tmp_path)
     model = train(run_dir, resume=True, progress_bar=False, subprocess=False, n_envs=1)
     assert curriculum.load_state(run_dir).finished and model.num_timesteps >= 2 * STEPS
     assert "episodes start anew" in capsys.readouterr().out
 
 
 def test_broken_run_state_is_one_clear_error(interrupted, tmp_path):
-    import shutil
-
-    _, _, copies = interrupted
-    run_dir = tmp_path / "run"
-    shutil.copytree(copies[384], run_dir)
+    run_dir = _copy_at_384(interrupted, tmp_path)
     RS.path(run_dir).write_bytes(RS.path(run_dir).read_bytes()[:1000])
     with pytest.raises(CheckpointError, match="run_state.pt' is not a readable run state"):
         train(run_dir, resume=True, progress_bar=False, subprocess=False)
@@ -203,11 +202,7 @@ def test_best_export_equals_best_policy_of_the_run_state(trained):
 
 
 def test_resume_changes_target_kl_and_continues_the_lesson(interrupted, tmp_path):
-    import shutil
-
-    _, _, copies = interrupted
-    run_dir = tmp_path / "run"
-    shutil.copytree(copies[384], run_dir)
+    run_dir = _copy_at_384(interrupted, tmp_path)
     model = train(run_dir, resume=True, progress_bar=False, subprocess=False, target_kl=0.05)
     assert curriculum.load_state(run_dir).finished
     assert model.target_kl == 0.05 and json.loads((run_dir / "run.json").read_text())["ppo"]["target_kl"] == 0.05
@@ -264,11 +259,7 @@ def test_critic_warmup_freezes_the_actor_and_the_cnn():
 
 
 def test_learning_rates_and_warmup_change_on_resume(interrupted, tmp_path):
-    import shutil
-
-    _, _, copies = interrupted
-    run_dir = tmp_path / "run"
-    shutil.copytree(copies[384], run_dir)
+    run_dir = _copy_at_384(interrupted, tmp_path)
     train(run_dir, resume=True, progress_bar=False, subprocess=False, learning_rates=(1e-5, 2e-5, 3e-5, 4e-5),
           critic_warmup_steps=64)
     ppo = json.loads((run_dir / "run.json").read_text())["ppo"]
