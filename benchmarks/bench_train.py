@@ -3,7 +3,7 @@
 For each ``--n-envs`` value it trains lesson 1 with the paper's hyperparameters
 (horizon 1280 per env, minibatch 800, 10 epochs) for ``--iterations`` rollouts
 and reports
-  * throughput: control steps per wall second, rollout collection + PPO updates (target >= 300;
+  * throughput: control steps per wall second, rollout collection + PPO updates (target >= 400;
     the paper: ~49 steps per CPU-second over 28 cores),
   * the share of wall time in rollout collection (simulation in the subprocesses + policy
     inference) and in PPO updates.

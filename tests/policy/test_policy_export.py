@@ -138,5 +138,7 @@ def test_the_shipped_policy_loads_by_name():
 
     actor = load_actor("shipped")
     assert actor.source == SHIPPED_POLICY and actor.metadata["layout_version"] == 1
-    assert actor.metadata["evaluation"]["success_rate"] >= 0.9  # the lesson-1 target the README reports
+    evaluation = actor.metadata["evaluation"]  # of the lesson it was trained on last
+    assert evaluation["lesson"] == actor.metadata["lesson"] == 4
+    assert evaluation["success_rate"] >= 0.7  # the lesson-4 target the README reports (85 %)
     assert actor(np.full(634, 0.5, np.float32)).shape == (14,)

@@ -22,9 +22,10 @@ CAVEATS = (
     "The suspension is hydro-pneumatic (`xt28_sim.constants`): the pistons follow their commands through gas "
     "springs, so that every wheel stays loaded on rough ground when the suspension yields to it, as the "
     "classical controller's does; held at fixed lengths the stiff cylinders still lift wheels off rough ground.",
-    "The shipped policy was trained on the previous physics (position-held suspension arms, slip from the "
-    "horizontal velocity, read once per control step) and is only re-evaluated here on the new one; retraining "
-    "it is the learning issue's work.",
+    "The shipped policy was trained on this physics in two runs: a clone of the classical controller, 76.8 k "
+    "PPO steps on lesson 1, then 76.8 k PPO steps on lesson 4 (scanned patches, friction and bunk load drawn per "
+    "episode); it is the best of that run's evaluations on lesson 4's held-out terrain (every 25.6 k steps), so "
+    "its lesson-4 figure is a selected one.  Lessons 2 and 3 are not in its training.",
     "Each episode's numbers depend on its seed, start and target only (the vehicle body is built anew at "
     "every reset); they do not depend on `--workers`.",
     "The setup choices the paper leaves open (start/target sets, boulder layout, route, bump width) are listed "
