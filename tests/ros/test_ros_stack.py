@@ -83,8 +83,12 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
     vehicle creep at about 2.5 cm/s on this terrain (the brake model of xt28_sim.vehicle).
     """
     sim, policy, _ = _stack(ros_context, executor, fresh_core, mode="realtime", real_time_factor=4.0)
-    spin_until(executor, lambda: fresh_core.state.speed > 0.4 and not fresh_core.watchdog_active, timeout_s=30.0,
-               what="driving at 0.4 m/s")
+    # past the launch (0 -> 0.5 m/s in two control steps): stopped during it, the last command's drive torque
+    # would act for the watchdog's 0.25 s on a vehicle still accelerating, and the trip meet it above cruise speed
+    start_ns = fresh_core.state.stamp_ns
+    spin_until(executor, lambda: (fresh_core.state.speed > 0.4 and not fresh_core.watchdog_active
+                                  and fresh_core.state.stamp_ns - start_ns > 3 * 10**9), timeout_s=30.0,
+               what="cruising above 0.4 m/s, 3 s after the start")
     trips_before = fresh_core.counters.watchdog_trips  # (one at start-up: the sim ran before the first command)
     executor.remove_node(policy)
     policy.destroy_node()
