@@ -22,10 +22,8 @@ CAVEATS = (
     "The suspension is hydro-pneumatic (`xt28_sim.constants`): the pistons follow their commands through gas "
     "springs, so that every wheel stays loaded on rough ground when the suspension yields to it, as the "
     "classical controller's does; held at fixed lengths the stiff cylinders still lift wheels off rough ground.",
-    "The shipped policy was trained on this physics in two runs: a clone of the classical controller, 76.8 k "
-    "PPO steps on lesson 1, then 76.8 k PPO steps on lesson 4 (scanned patches, friction and bunk load drawn per "
-    "episode); it is the best of that run's evaluations on lesson 4's held-out terrain (every 25.6 k steps), so "
-    "its lesson-4 figure is a selected one.  Lessons 2 and 3 are not in its training.",
+    "The shipped policy (where it began: the line above; its training in its policy.json) is the best of its "
+    "run's evaluations on its lesson's held-out terrain, so its figure on that lesson is a selected one.",
     "Each episode's numbers depend on its seed, start and target only (the vehicle body is built anew at "
     "every reset); they do not depend on `--workers`.",
     "The setup choices the paper leaves open (start/target sets, boulder layout, route, bump width) are listed "
