@@ -133,6 +133,27 @@ def test_bfloat16_updates_keep_float32_rollouts_and_export(tmp_path):
         venv.close()
 
 
+def test_a_quiet_model_learns_without_writing_a_log_folder(tmp_path, monkeypatch):
+    """SB3's default logger makes an empty SB3-<date> folder in the temp directory at every learn."""
+    import tempfile
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    venv = DummyVecEnv([lambda: make_env(1, 1)])
+    try:
+        model = make_ppo(venv, PPOConfig().replace(n_steps=32, batch_size=32, n_epochs=1))
+        model.learn(32)
+        assert model.num_timesteps == 32
+    finally:
+        venv.close()
+    assert not list(tmp_path.glob("SB3-*"))
+
+
 def test_the_shipped_policy_loads_by_name():
     from xt28_policy.actor import SHIPPED_POLICY
 

@@ -50,14 +50,23 @@ def policy_kwargs(cfg: PPOConfig) -> dict:
 
 def make_ppo(env: VecEnv, cfg: PPOConfig, lesson: int = 1, seed: int | None = 0, tensorboard_log: str | None = None,
              verbose: int = 0) -> PPO:
-    """A fresh PPO with the paper's hyperparameters and the lesson's step size."""
-    return PPO(
+    """A fresh PPO with the paper's hyperparameters and the lesson's step size.
+
+    Quiet (``verbose`` 0, no ``tensorboard_log``) it logs nowhere: SB3's own default would create an empty
+    ``SB3-<date>`` folder in the temp directory at every ``learn``.  ``xt28-train`` sets its run's logger.
+    """
+    model = PPO(
         "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps, batch_size=cfg.batch_size,
         n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
         clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm,
         target_kl=cfg.target_kl,
         policy_kwargs=policy_kwargs(cfg), seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
     )
+    if tensorboard_log is None and verbose == 0:
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def set_learning_rate(model: PPO, lr: float) -> None:
