@@ -6,9 +6,12 @@ subprocess VecEnv vs the Ray VecEnv.
    CPUs; the results of both ways are checked to be equal.
 2. Training envs: ``--envs`` lesson-1 training environments stepped with random actions for
    ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in :class:`RayVecEnv` (one env per actor,
-   and ``--envs-per-actor``; its steps through the compiled graph and through ordinary actor calls), all
-   built first and stepped in turn for ``--rounds`` rounds (medians), so that a drift of the machine's speed
-   meets each alike.
+   and ``--envs-per-actor``; its steps through ordinary actor calls, the default, and through the compiled
+   graph).  The subprocess and ordinary-call VecEnvs are built first and stepped in turn for ``--rounds``
+   rounds (medians), so that a drift of the machine's speed meets each alike (their idle processes wait
+   without a core).  A compiled graph's readers busy-poll (each idle actor holds a core), so each compiled
+   one is measured alone afterwards, the others closed.  The cores the process tree used while stepping are
+   shown beside each rate.
 Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
     python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 2] [--vec-steps 300] [--rounds 5]
@@ -84,31 +87,41 @@ def main() -> int:
             how = "compiled graph" if compiled else "ordinary calls"
             configs[f"RayVecEnv, {a.envs} envs, {k} per actor, {how}"] = dict(ray="", envs_per_actor=k,
                                                                               ray_compiled=compiled)
-    rates = _vec_rates(configs, a)
+    together = {name: b for name, b in configs.items() if not b.get("ray_compiled")}
+    rates = _vec_rates(together, a)
+    for name, backend in configs.items():
+        if backend.get("ray_compiled"):
+            rates.update(_vec_rates({name: backend}, a))
     baseline = next(iter(configs))
-    base = rates[baseline]
-    print(f"training envs, {a.rounds} interleaved rounds of {a.vec_steps // a.rounds} steps each (median):")
-    for name, rate in rates.items():
+    base = rates[baseline][0]
+    print(f"training envs, {a.rounds} rounds of {a.vec_steps // a.rounds} steps each (median; the compiled "
+          f"graphs each alone, the others interleaved):")
+    for name in configs:
+        rate, cores = rates[name]
         extra = "" if name == baseline else f"; overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)"
-        print(f"  {name + ':':<48} {rate:7.1f} env steps/s{extra}")
+        print(f"  {name + ':':<48} {rate:7.1f} env steps/s, {cores:4.2f} cores busy{extra}")
     parallel.shutdown()
     print(f"load average after {os.getloadavg()[0]:.2f}")
     return 0 if same else 1
 
 
-def _vec_rates(configs: dict[str, dict], a) -> dict[str, float]:
-    """Median env steps/s of each VecEnv of ``configs`` (``--envs`` lesson-1 training envs, random actions).
+def _vec_rates(configs: dict[str, dict], a) -> dict[str, tuple[float, float]]:
+    """Median env steps/s and the cores busy meanwhile of each VecEnv of ``configs`` (``--envs`` lesson-1
+    training envs, random actions).
 
     All of them are built first and then stepped in turn, ``--rounds`` times ``--vec-steps / --rounds`` steps
-    each (the idle ones wait on their pipes or actors without using a core), so that a drift of the
-    machine's speed meets every one alike; construction and 10 warm-up steps are excluded.
+    each, so that a drift of the machine's speed meets every one alike; construction and 10 warm-up steps are
+    excluded.  Cores: CPU time of this process and all its descendants (the env processes; embedded Ray's
+    raylet, workers and actors) over the wall time of the rounds.
     """
     from xt28_policy import parallel
     from xt28_policy.envs import make_vec_env
 
-    # every VecEnv's actors exist at once (one logical CPU each; the idle ones use no core): Ray anew with as many
+    # every VecEnv's actors exist at once (one logical CPU each): Ray anew with as many
     parallel.shutdown()
-    parallel.connect("", sum(-(-a.envs // b.get("envs_per_actor", 1)) for b in configs.values() if "ray" in b))
+    n_actors = sum(-(-a.envs // b.get("envs_per_actor", 1)) for b in configs.values() if "ray" in b)
+    if n_actors:
+        parallel.connect("", n_actors)
     venvs = {}
     for name, backend in configs.items():
         venvs[name] = make_vec_env(1, a.envs, seed=0, **backend)
@@ -121,16 +134,34 @@ def _vec_rates(configs: dict[str, dict], a) -> dict[str, float]:
                 venv.step(actions[k])
         per_round = max(1, a.vec_steps // a.rounds)
         found: dict[str, list[float]] = {name: [] for name in venvs}
+        busy: dict[str, list[float]] = {name: [] for name in venvs}
         for r in range(a.rounds):
             for name, venv in venvs.items():
-                t = time.perf_counter()
+                cpu, t = _tree_cpu_s(), time.perf_counter()
                 for k in range(per_round):
                     venv.step(actions[10 + (r * per_round + k) % a.vec_steps])
-                found[name].append(per_round * a.envs / (time.perf_counter() - t))
-        return {name: float(np.median(v)) for name, v in found.items()}
+                wall = time.perf_counter() - t
+                after = _tree_cpu_s()
+                found[name].append(per_round * a.envs / wall)
+                busy[name].append(sum(after[pid] - cpu[pid] for pid in after.keys() & cpu.keys()) / wall)
+        return {name: (float(np.median(found[name])), float(np.median(busy[name]))) for name in venvs}
     finally:
         for venv in venvs.values():
             venv.close()
+
+
+def _tree_cpu_s() -> dict[int, float]:
+    """CPU seconds (user + system) so far of this process and of each live descendant, by pid."""
+    import psutil
+
+    me = psutil.Process()
+    found = {}
+    for proc in [me, *me.children(recursive=True)]:
+        try:
+            found[proc.pid] = sum(proc.cpu_times()[:2])
+        except psutil.Error:
+            pass
+    return found
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ Each prints one JSON line with what it found; the test asserts on it.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import signal
@@ -104,7 +105,7 @@ def two_nodes() -> dict:
         from xt28_policy.envs import make_vec_env
         from xt28_policy.ray_vec_env import RayVecEnv
 
-        venv = make_vec_env(1, 2, seed=0, ray=cluster.address)
+        venv = make_vec_env(1, 2, seed=0, ray=cluster.address, ray_compiled=True)
         inner = venv.venv
         assert isinstance(inner, RayVecEnv)
         found["env_nodes"] = len(set(inner.nodes()))
@@ -167,11 +168,33 @@ def train(folder: str) -> dict:
             "weights_equal": all(torch.equal(sa[k], sb[k]) for k in sa), "steps": [a.num_timesteps, b.num_timesteps]}
 
 
+def _idle_actor_cores(seconds: float = 1.0) -> float:
+    """Cores used by the ``_EnvHost`` actors' processes (Ray titles them ``ray::_EnvHost``) over ``seconds``."""
+    import psutil
+
+    procs = [p for p in psutil.process_iter(["cmdline"]) if any("ray::_EnvHost" in part
+                                                                for part in (p.info["cmdline"] or []))]
+
+    def used() -> dict[int, float]:
+        found = {}
+        for proc in procs:
+            try:
+                found[proc.pid] = sum(proc.cpu_times()[:2])
+            except psutil.Error:  # (an actor of the closed venv, exiting)
+                pass
+        return found
+
+    before, t = used(), time.perf_counter()
+    time.sleep(seconds)
+    after = used()
+    return sum(after[pid] - before[pid] for pid in after.keys() & before.keys()) / (time.perf_counter() - t)
+
+
 def vec_env() -> dict:
     """Three lesson-1 envs (in two actors: spread over Ray's 2 CPUs) stepped 20 times through the compiled graph
-    and through ordinary calls:
-    the same observations and rewards; then one actor killed: the next step raises ``ParallelError`` and
-    ``close`` ends the rest without an error."""
+    and through ordinary calls (the default):
+    the same observations and rewards; the cores its idle actors use (the compiled graph's busy-poll); then
+    one actor killed: the next step raises ``ParallelError`` and ``close`` ends the rest without an error."""
     import ray
 
     from xt28_policy.envs import _env_fn
@@ -180,6 +203,7 @@ def vec_env() -> dict:
 
     actions = np.random.default_rng(1).uniform(-1, 1, (20, 3, 14)).astype(np.float32)
     runs, found = {}, {}
+    found["default_compiled"] = inspect.signature(RayVecEnv).parameters["compiled"].default
     for compiled in (True, False):
         venv = RayVecEnv([_env_fn(1, i, False, 0.0, 0) for i in range(3)], "", compiled=compiled)
         found[f"compiled_{compiled}"] = venv.compiled
@@ -191,6 +215,7 @@ def vec_env() -> dict:
             obs.append(o)
             rews.append(r)
         runs[compiled] = (np.array(obs), np.array(rews))
+        found[f"idle_cores_{compiled}"] = _idle_actor_cores()
         if compiled:
             ray.kill(venv._actors[1])
             try:

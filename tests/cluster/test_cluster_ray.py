@@ -88,9 +88,13 @@ def test_training_through_ray_actors_takes_the_same_steps_and_resumes(embedded):
 
 
 def test_the_ray_vec_env_steps_alike_compiled_or_not_and_ends_on_a_dead_actor(embedded):
-    assert embedded["vec-env"] == {"compiled_True": True, "compiled_False": False, "equal": True, "envs_per_actor": 2,
-                                   "dead_actor": "a training env's Ray actor died", "closed_True": True,
-                                   "closed_False": True}
+    found = dict(embedded["vec-env"])
+    idle = {k: found.pop(k) for k in ("idle_cores_True", "idle_cores_False")}
+    assert found == {"default_compiled": False, "compiled_True": True, "compiled_False": False, "equal": True,
+                     "envs_per_actor": 2, "dead_actor": "a training env's Ray actor died", "closed_True": True,
+                     "closed_False": True}
+    # the default, ordinary calls: idle actors wait without a core (a compiled graph's poll holds one per actor)
+    assert idle["idle_cores_False"] < 0.2, idle
 
 
 def test_a_two_node_cluster_runs_episodes_and_training_envs_on_both_nodes():

@@ -161,10 +161,11 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
 
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
                  action_rate_penalty: float = 0.0, action_delay_steps: int = 0, ray: str | None = None,
-                 envs_per_actor: int | None = None, ray_compiled: bool = True):
+                 envs_per_actor: int | None = None, ray_compiled: bool = False):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
     or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), stepped
-    through a compiled graph unless ``ray_compiled`` is False (:class:`~xt28_policy.ray_vec_env.RayVecEnv`).
+    by ordinary actor calls, or through a compiled graph with ``ray_compiled``
+    (:class:`~xt28_policy.ray_vec_env.RayVecEnv`).
 
     ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
     ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's).

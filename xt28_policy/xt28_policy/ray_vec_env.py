@@ -8,12 +8,15 @@ options, ``get_attr``/``set_attr``/``env_method``), so a run through Ray takes
 the same steps as one through subprocesses (tested) and everything around it
 (curriculum, the run state and ``--resume``, export) is unchanged.
 
-The steps go through a Ray Compiled Graph (one ``step`` per actor, compiled once):
-an ordinary actor call costs about 1 ms of Ray's bookkeeping (Ray's figure), a
-compiled one much less; whether that makes the envs' rates faster depends on the
-machine (``benchmarks/bench_ray.py`` measures both).  Where a
-graph cannot be compiled (Ray Client ``ray://`` connections) the steps are ordinary
-actor calls.  The other calls (reset, attributes, methods) are always ordinary ones.
+The steps are ordinary actor calls (one per actor and step).  A Ray Compiled
+Graph (``compiled=True``: one ``step`` per actor, compiled once into shared-memory
+channels) saves Ray's per-call bookkeeping, but its readers busy-poll: each idle
+actor and the driver while it waits hold a core at 100 % (measured: two idle
+actors 0.94 core each; embedded on 2 cores the 4 envs stepped at 374 env steps/s
+compiled against 462-476 with ordinary calls, ``benchmarks/bench_ray.py``).  So
+it pays only where every actor and the learner own a core; where a graph cannot be
+compiled (Ray Client ``ray://`` connections) the steps are ordinary calls
+anyway.  The other calls (reset, attributes, methods) are always ordinary ones.
 
 An actor that dies ends the run with an error (``ParallelError``); the run's
 state of the last checkpoint is on disk and ``--resume`` continues from it.
@@ -110,11 +113,12 @@ class RayVecEnv(VecEnv):
         envs_per_actor: environments stepped in turn by one actor (fewer, larger messages); None: as many as
             spread the environments evenly over the cluster's CPUs (an actor per CPU, so that a cluster can place
             every actor; the rates of each grouping: ``benchmarks/bench_ray.py``).
-        compiled: step through a Ray Compiled Graph (module docstring); False: ordinary actor calls.
+        compiled: step through a Ray Compiled Graph (module docstring: its readers busy-poll); False (the
+            default): ordinary actor calls.
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int | None = None,
-                 compiled: bool = True):
+                 compiled: bool = False):
         if not (envs_per_actor is None or isinstance(envs_per_actor, int) and envs_per_actor >= 1):
             raise ParallelError(f"envs_per_actor must be None (automatic) or an int >= 1, got {envs_per_actor!r}")
         n = len(env_fns)
