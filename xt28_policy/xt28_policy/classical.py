@@ -1,8 +1,11 @@
 """A controller built without learning, from the same 634 observations as the policy.
 
 * Steering: pure pursuit along the line through the target with its heading
-  (so that the vehicle arrives aligned), both articulation joints at the same
-  angle, the angle from the pursuit curvature.  Obstacle avoidance from the
+  (so that the vehicle arrives aligned): the front articulation joint towards
+  the angle that, with the rear joint at the same angle, gives the pursuit
+  curvature; the rear joint follows it at the rate that keeps the three axles
+  rolling without sliding sideways (:func:`rear_follow_rate`; swinging both at
+  once drags the middle axle sideways).  Obstacle avoidance from the
   local height map: the map is detrended (least-squares plane), cells that stand
   out (higher than :attr:`ClassicalConfig.obstacle_height_m` above the plane)
   *and* are steep (a step to a neighbour steeper than ``obstacle_slope``) are
@@ -78,6 +81,8 @@ class ClassicalConfig:
             ``docs/design_notes.md``, "Classical controller").
         steer_rate_radps: the fastest the articulation is swung [rad/s]; the default, the joint's top speed,
             sets no limit (why: ``docs/design_notes.md``).
+        rear_follow: the rear joint follows the front one kinematically (:func:`rear_follow_rate`); False: both
+            joints driven to the same angle at once (which slides the middle axle sideways while they swing).
     """
 
     cruise_speed_mps: float = 0.76
@@ -103,6 +108,24 @@ class ClassicalConfig:
     n_arcs: int = 21
     steer_rate_radps: float = C.ARTICULATION_MAX_SPEED_RADPS
     load_split: float = 1.0
+    rear_follow: bool = True
+
+
+def rear_follow_rate(front_rad: float, front_rate_radps: float, rear_rad: float, speed_mps: float,
+                     half_base_m: float = _HALF_BASE_M) -> float:
+    """The rear articulation rate [rad/s] at which no axle slides sideways, given the front joint's angle and
+    rate, the rear joint's angle and the forward speed (the middle axle's; the front's in a steady turn).
+
+    The three frames: front and rear axles ``half_base_m`` from their joints, the middle axle midway between
+    the joints.  With the middle frame's axle rolling at ``speed_mps`` and yawing at w, the front axle
+    rolls without sliding when w = (v sin g_f - b g_f') / (b (1 + cos g_f)), and the rear one when
+    g_r' = w (1 + cos g_r) - (v / b) sin g_r (joint angles signed so that a steady turn has g_f = g_r).
+    In a steady turn (g_f = g_r, g_f' = 0) the rate is 0; driving forward, g_r settles on g_f within about
+    b of travel; at a standstill it counter-swings (g_r' = -g_f'), the only way neither axle slides.
+    """
+    b = half_base_m
+    w = (speed_mps * math.sin(front_rad) - b * front_rate_radps) / (b * (1.0 + math.cos(front_rad)))
+    return w * (1.0 + math.cos(rear_rad)) - speed_mps / b * math.sin(rear_rad)
 
 
 def _arc_reach(cfg: ClassicalConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -201,9 +224,22 @@ class ClassicalController:
         # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
         # the target stays within rate / gain of the present angle (rigid wheels scrub sideways while the
         # frames swing: 1.7 m x the joint rate across the direction of travel)
-        now = float(np.mean(f["articulation"]))
-        band = cfg.steer_rate_radps / (C.ARTICULATION_GAIN_PER_S * C.ARTICULATION_LIMIT_RAD)
-        art = min(max(art, now - band), now + band)
+        front_now, rear_now = (float(a) for a in f["articulation"])
+        gain, limit = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_LIMIT_RAD
+        if not cfg.rear_follow:
+            now = 0.5 * (front_now + rear_now)
+            band = cfg.steer_rate_radps / (gain * limit)
+            art = min(max(art, now - band), now + band)
+            art_front = art_rear = art
+        else:
+            band = cfg.steer_rate_radps / (gain * limit)
+            art_front = min(max(art, front_now - band), front_now + band)
+            # the front joint's rate under its P controller (capped at the joint's top speed), the rear's to match
+            top = C.ARTICULATION_MAX_SPEED_RADPS
+            front_rate = min(max(gain * limit * (art_front - front_now), -top), top)
+            rear_rate = rear_follow_rate(front_now * limit, front_rate, rear_now * limit, v_fwd)
+            rear_rate = min(max(rear_rate, -top), top)
+            art_rear = float(np.clip(rear_now + rear_rate / (gain * limit), -1.0, 1.0))
 
         # --- speed: P on forward speed + feed-forward against the slope (brakes downhill)
         v_des = max(cfg.min_speed_mps, min(cfg.cruise_speed_mps, cfg.approach_gain_per_s * d))
@@ -239,4 +275,4 @@ class ClassicalController:
         piston += cfg.ride_gain * (cfg.ride_height - piston)
         piston = np.clip(piston, -1.0, 1.0)
 
-        return np.concatenate(([art, art], piston, wheels)).astype(np.float32)
+        return np.concatenate(([art_front, art_rear], piston, wheels)).astype(np.float32)
