@@ -222,8 +222,7 @@ class ClassicalController:
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
         art = float(np.clip(gamma / C.ARTICULATION_LIMIT_RAD, -1.0, 1.0))
         # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
-        # the target stays within rate / gain of the present angle (rigid wheels scrub sideways while the
-        # frames swing: 1.7 m x the joint rate across the direction of travel)
+        # the front target stays within rate / gain of the present angle; the rear follows (rear_follow_rate)
         front_now, rear_now = (float(a) for a in f["articulation"])
         gain, limit = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_LIMIT_RAD
         if not cfg.rear_follow:

@@ -15,10 +15,11 @@ SUITE_FILE = "suite.json"
 CAVEATS = (
     "Wheel loads, slip and slip angle are means over each control period's five physics sub-steps; slip is "
     "measured along the slope (axle x contact normal) and is 0 for a wheel in the air.  The wheels are rigid "
-    "spheres on a rigid, triangulated height field, as in the paper: while the articulation swings, the front "
-    "and rear axles move sideways at 1.7 m x the joint rate, which rigid wheels take as slip angle (and, at "
-    "the friction limit, as longitudinal slip); this is where the classical controller's steering loses its "
-    "r_slip factors on rough ground (driving straight on lesson-1 ground, wheels slip 0.2 %).",
+    "spheres on a rigid, triangulated height field, as in the paper.  Three frames on two articulation joints "
+    "roll without sliding sideways only when the joints swing at related rates (the rear following the front, "
+    "as the classical controller steers; `docs/design_notes.md`): swung alike, they drag the middle axle "
+    "sideways at the friction limit, its wheels spinning free.  A policy cloned from the controller before it "
+    "steered so (the shipped one) still swings them alike: its middle wheels are the ones that slip.",
     "The suspension is hydro-pneumatic (`xt28_sim.constants`): the pistons follow their commands through gas "
     "springs, so that every wheel stays loaded on rough ground when the suspension yields to it, as the "
     "classical controller's does; held at fixed lengths the stiff cylinders still lift wheels off rough ground.",
