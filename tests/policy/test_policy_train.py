@@ -160,6 +160,7 @@ def test_run_writes_logs_checkpoints_and_exports(trained):
     rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
     assert [int(r["lesson"]) for r in rows][0] == 1 and {int(r["lesson"]) for r in rows} == {1, 2}
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    assert (run_dir / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # redrawn at each evaluation
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     assert (run_dir / "logs" / "session_0" / "progress.csv").stat().st_size > 0
     for lesson in (1, 2):

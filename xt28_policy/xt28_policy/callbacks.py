@@ -23,7 +23,7 @@ from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, run_episodes
 from xt28_policy.export import NETWORK_KEYS, save_exported
-from xt28_policy.report import append_metrics, publish
+from xt28_policy.report import append_metrics, plot_learning_curve, publish
 from xt28_policy.stop import StopRequest
 
 
@@ -141,6 +141,7 @@ class CurriculumCallback(BaseCallback):
                    train_normalised_return_mean=_mean(train_nr),
                    train_episode_return_mean=_mean([e["r"] for e in buf]), is_best=int(is_best))
         append_metrics(self.run_dir / "metrics.csv", row)
+        plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png")
         for key in ("success_rate", "normalised_return_mean", "normalised_return_std", "mean_steps"):
             self.logger.record(f"eval/{key}", float(summary[key]))
         if self.publish_dir is not None:
