@@ -225,13 +225,11 @@ class ClassicalController:
         # the front target stays within rate / gain of the present angle; the rear follows (rear_follow_rate)
         front_now, rear_now = (float(a) for a in f["articulation"])
         gain, limit = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_LIMIT_RAD
+        band = cfg.steer_rate_radps / (gain * limit)
         if not cfg.rear_follow:
             now = 0.5 * (front_now + rear_now)
-            band = cfg.steer_rate_radps / (gain * limit)
-            art = min(max(art, now - band), now + band)
-            art_front = art_rear = art
+            art_front = art_rear = min(max(art, now - band), now + band)
         else:
-            band = cfg.steer_rate_radps / (gain * limit)
             art_front = min(max(art, front_now - band), front_now + band)
             # the front joint's rate under its P controller (capped at the joint's top speed), the rear's to match
             top = C.ARTICULATION_MAX_SPEED_RADPS
