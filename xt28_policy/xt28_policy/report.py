@@ -210,7 +210,11 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None) -> Path:
     os.replace(tmp, dest / "policy.json")
     if (run_dir / "metrics.csv").is_file():
         _copy(run_dir / "metrics.csv", dest / "metrics.csv")
-        plot_learning_curve(dest / "metrics.csv", dest / "learning_curve.png")
+        curve = run_dir / "learning_curve.png"  # (training redraws it at each evaluation, just before a publish)
+        if curve.is_file() and curve.stat().st_mtime >= (run_dir / "metrics.csv").stat().st_mtime:
+            _copy(curve, dest / "learning_curve.png")
+        else:  # a run from before that, or one whose curve is older than its metrics
+            plot_learning_curve(dest / "metrics.csv", dest / "learning_curve.png")
     evaluation = json.loads((best / "best.json").read_text())
     tmp = dest / ".evaluation.json.tmp"
     tmp.write_text(json.dumps(evaluation, indent=1) + "\n")
