@@ -4,17 +4,20 @@ subprocess VecEnv vs the Ray VecEnv.
 1. Episodes: the same group of episodes (the classical controller on the 18 deg plane, as the slopes
    experiment does) with ``--workers`` local processes and as Ray tasks on an embedded Ray with as many
    CPUs; the results of both ways are checked to be equal.
-2. Training envs: ``--envs`` lesson-1 training environments stepped with random actions for
-   ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in :class:`RayVecEnv` (one env per actor,
-   and ``--envs-per-actor``; its steps through ordinary actor calls, the default, and through the compiled
-   graph).  The subprocess and ordinary-call VecEnvs are built first and stepped in turn for ``--rounds``
+2. Training envs: ``--envs`` lesson-1 training environments (default the PPO default, the paper's 10)
+   stepped with random actions for ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in
+   :class:`RayVecEnv` (``--envs-per-actor``, default as ``xt28-train --ray`` groups them: spread evenly
+   over the CPUs, an actor per CPU; and one env per actor; its steps through ordinary actor calls, the
+   default, and the default grouping through the compiled graph).  Ray's cost is about 1 ms per actor
+   call, so its share falls with the envs each call steps.  The subprocess and ordinary-call VecEnvs are built first and stepped in turn for ``--rounds``
    rounds (medians), so that a drift of the machine's speed meets each alike (their idle processes wait
    without a core).  A compiled graph's readers busy-poll (each idle actor holds a core), so each compiled
    one is measured alone afterwards, the others closed.  The cores the process tree used while stepping are
    shown beside each rate.
 Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
-    python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 2] [--vec-steps 300] [--rounds 5]
+    python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 10] [--envs-per-actor K]
+                                   [--vec-steps 300] [--rounds 5]
 
 Ray binds the machine's network address unless it runs where only loopback exists: the script
 re-runs itself in a private network namespace (``unshare -n``, root) when it can, so that no Ray
@@ -33,6 +36,7 @@ import time
 import numpy as np
 
 from xt28_policy import loopback
+from xt28_policy.config import PPOConfig
 
 
 def main() -> int:
@@ -40,9 +44,11 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--steps", type=int, default=200, help="control steps per episode at most")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--envs", type=int, default=os.cpu_count() or 1, help="training envs of the VecEnv part")
+    ap.add_argument("--envs", type=int, default=PPOConfig().n_envs,
+                    help="training envs of the VecEnv part (default the PPO default, the paper's)")
     ap.add_argument("--vec-steps", type=int, default=300, help="VecEnv steps (each steps every env)")
-    ap.add_argument("--envs-per-actor", type=int, default=2)
+    ap.add_argument("--envs-per-actor", type=int, default=None,
+                    help="envs per Ray actor (default as xt28-train --ray: spread evenly over the CPUs)")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the VecEnv part")
     ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
     a = ap.parse_args()
@@ -81,12 +87,12 @@ def main() -> int:
     print(f"Ray tasks:       {a.episodes / ray_s:6.2f} episodes/s ({steps / ray_s:7.1f} env steps/s); "
           f"overhead {100 * (ray_s / local_s - 1):+.1f} % (target <= 15 %); Ray start-up {start_s:.1f} s apart")
     print(f"results equal: {same}")
+    grouping = a.envs_per_actor or -(-a.envs // a.workers)  # RayVecEnv's automatic grouping on a.workers CPUs
     configs = {f"SubprocVecEnv, {a.envs} envs": dict(subprocess=True)}
-    for k in sorted({1, a.envs_per_actor}):
-        for compiled in (False, True):
-            how = "compiled graph" if compiled else "ordinary calls"
-            configs[f"RayVecEnv, {a.envs} envs, {k} per actor, {how}"] = dict(ray="", envs_per_actor=k,
-                                                                              ray_compiled=compiled)
+    for k, compiled in ((grouping, False), (1, False), (grouping, True)):
+        how = "compiled graph" if compiled else "ordinary calls"
+        configs.setdefault(f"RayVecEnv, {a.envs} envs, {k} per actor, {how}",
+                           dict(ray="", envs_per_actor=k, ray_compiled=compiled))
     together = {name: b for name, b in configs.items() if not b.get("ray_compiled")}
     rates = _vec_rates(together, a)
     for name, backend in configs.items():

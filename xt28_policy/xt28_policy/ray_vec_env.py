@@ -8,7 +8,9 @@ options, ``get_attr``/``set_attr``/``env_method``), so a run through Ray takes
 the same steps as one through subprocesses (tested) and everything around it
 (curriculum, the run state and ``--resume``, export) is unchanged.
 
-The steps are ordinary actor calls (one per actor and step).  A Ray Compiled
+The steps are ordinary actor calls (one per actor and step, about 1 ms of Ray's
+bookkeeping each: hence several environments per actor; the actors report no
+task events, which only Ray's dashboard and state API read).  A Ray Compiled
 Graph (``compiled=True``: one ``step`` per actor, compiled once into shared-memory
 channels) saves Ray's per-call bookkeeping, but its readers busy-poll: each idle
 actor and the driver while it waits hold a core at 100 % (measured: two idle
@@ -131,7 +133,7 @@ class RayVecEnv(VecEnv):
         self.envs_per_actor = envs_per_actor
 
         self._ray = ray
-        host = ray.remote(num_cpus=1, max_restarts=0)(_EnvHost)
+        host = ray.remote(num_cpus=1, max_restarts=0, enable_task_events=False)(_EnvHost)
         #: per actor: the global indices of its environments
         self._slots = [list(range(i, min(i + envs_per_actor, n))) for i in range(0, n, envs_per_actor)]
         self._actors = [host.remote([env_fns[i] for i in slot]) for slot in self._slots]
