@@ -6,14 +6,14 @@ subprocess VecEnv vs the Ray VecEnv.
    CPUs; the results of both ways are checked to be equal.
 2. Training envs: ``--envs`` lesson-1 training environments (default the PPO default, the paper's 10)
    stepped with random actions for ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in
-   :class:`RayVecEnv` (``--envs-per-actor``, default as ``xt28-train --ray`` groups them: spread evenly
-   over the CPUs, an actor per CPU; and one env per actor; its steps through ordinary actor calls, the
-   default, and the default grouping through the compiled graph).  Ray's cost is about 1 ms per actor
-   call, so its share falls with the envs each call steps.  The subprocess and ordinary-call VecEnvs are built first and stepped in turn for ``--rounds``
-   rounds (medians), so that a drift of the machine's speed meets each alike (their idle processes wait
-   without a core).  A compiled graph's readers busy-poll (each idle actor holds a core), so each compiled
-   one is measured alone afterwards, the others closed.  The cores the process tree used while stepping are
-   shown beside each rate.
+   :class:`RayVecEnv` (``--envs-per-actor``, default as ``xt28-train --ray`` groups them: spread evenly over
+   the CPUs, an actor per CPU; and one env per actor; its steps through ordinary actor calls, the default,
+   and the default grouping through the compiled graph). Ray's cost is about 1 ms per actor call, so its
+   share falls with the envs each call steps. The subprocess and ordinary-call VecEnvs are built first and
+   stepped in turn for ``--rounds`` rounds (medians), so that a drift of the machine's speed meets each
+   alike (their idle processes wait without a core). A compiled graph's readers busy-poll (each idle actor
+   holds a core), so each compiled one is measured alone afterwards, the others closed. The cores the
+   process tree used while stepping are shown beside each rate.
 Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
     python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 10] [--envs-per-actor K]
