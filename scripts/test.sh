@@ -6,4 +6,6 @@ bash scripts/setup.sh
 . "${XT28_VENV:-.venv}/bin/activate"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
 ruff check .
-python -m pytest -q "$@"
+# pytest-xdist: the test files over XT28_TEST_WORKERS processes (default 3 on 2 cores: many tests wait on
+# ROS, Ray or subprocesses); a file's tests stay together (its module fixtures are built once)
+python -m pytest -q -n "${XT28_TEST_WORKERS:-3}" --dist loadfile "$@"

@@ -21,13 +21,14 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ros_domains import ros_domain  # noqa: E402
 
 _domains = itertools.count()
 
 
 def _domain_id() -> int:
     # distinct per test in this process, and unlikely to collide with another process's tests
-    return 1 + (os.getpid() * 13 + next(_domains)) % 230
+    return ros_domain(os.getpid() * 13 + next(_domains))
 
 
 @pytest.fixture

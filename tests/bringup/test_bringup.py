@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from ros_domains import ros_domain
 from rosbags.highlevel import AnyReader
 
 from xt28_policy.bringup import BringupConfig, main, run_in_process, run_processes
@@ -50,7 +51,7 @@ def _check_recording(path: Path) -> Counter:
 
 @pytest.fixture
 def domain(monkeypatch, request):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + (abs(hash(request.node.name)) % 100)))
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain(100 + abs(hash(request.node.name)) % 100)))
     monkeypatch.setenv("AMENT_PREFIX_PATH", os.environ.get("AMENT_PREFIX_PATH", "") or str(Path(os.sys.prefix)))
 
 
@@ -62,7 +63,7 @@ def route_runs(tmp_path_factory):
         mp.setenv("AMENT_PREFIX_PATH", os.environ.get("AMENT_PREFIX_PATH", "") or str(Path(os.sys.prefix)))
         for i in range(2):
             for mode, run in (("inproc", run_in_process), ("procs", run_processes)):
-                mp.setenv("ROS_DOMAIN_ID", str(180 + 2 * i + (mode == "procs")))
+                mp.setenv("ROS_DOMAIN_ID", str(ros_domain(os.getpid() + 2 * i + (mode == "procs"))))
                 cfg = _config(tmp_path_factory.mktemp(f"{mode}{i}"), mode)
                 runs[mode].append((run(cfg, progress=lambda _: None), cfg.out))
     return runs

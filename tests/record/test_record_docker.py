@@ -144,7 +144,7 @@ def test_entrypoint_stops_the_recorder_cleanly_with_the_container_settings(compo
     service = compose["services"]["recorder"]
     env = installed_env(colcon_install)
     env.update({k: str(v) for k, v in service["environment"].items() if not k.startswith("FAST")})
-    env["ROS_DOMAIN_ID"] = "231"  # outside the ranges of the in-process tests (tests/ros: 1-200, here: 201-230)
+    env["ROS_DOMAIN_ID"] = "231"  # outside the ids of the in-process tests (1-228: tests/ros_domains.py)
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(DOCKER / "fastdds.xml")
     env["XT28_SETUP"] = ""
     env["PYTHONPATH"] += os.pathsep + str(Path(__file__).parent)
