@@ -87,3 +87,54 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert rows(parts) == rows(whole) and len(rows(whole)) == 2
     a, b = RS.load(whole)["best_policy"]["state_dict"], RS.load(parts)["best_policy"]["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_residual_env_adds_the_policy_action_to_the_classical_controllers():
+    """With zero actions the residual env drives exactly as the classical controller; a correction is added and
+    the sum clipped."""
+    from xt28_policy.classical import ClassicalController
+    from xt28_policy.envs import ResidualOnClassical, make_env
+
+    residual, plain, controller = ResidualOnClassical(make_env(1, 0)), make_env(1, 0), ClassicalController()
+    a, _ = residual.reset(seed=3)
+    b, _ = plain.reset(seed=3)
+    for _ in range(20):
+        a, ra, *_ = residual.step(np.zeros(14, np.float32))
+        b, rb, *_ = plain.step(controller(b).astype(np.float32))
+    assert np.array_equal(a, b) and ra == rb
+    recorder = ResidualOnClassical(Recorder())
+    recorder.controller = lambda obs: np.full(14, 0.75)
+    recorder.reset()
+    recorder.step(np.full(14, 0.5, np.float32))
+    recorder.step(np.full(14, -0.25, np.float32))
+    assert np.allclose(recorder.unwrapped.applied[0], 1.0) and np.allclose(recorder.unwrapped.applied[1], 0.5)
+
+
+def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controller(tmp_path, capsys):
+    from xt28_policy.classical import ClassicalController
+    from xt28_policy.export import load_exported
+
+    run = tmp_path / "residual"
+    assert main(["--run-dir", str(run), "--lessons", "1", "--residual", "--steps-per-lesson", "128",
+                 "--n-envs", "2", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "128",
+                 "--eval-episodes", "1", "--threads", "1", "--no-progress-bar"]) == 0
+    assert json.loads((run / "run.json").read_text())["run"]["residual"] is True
+    actor = load_exported(run / "lesson1" / "best_policy.pt")
+    assert actor.metadata["residual"] == "classical" and actor.base is not None
+    obs = np.zeros((3, 634), np.float32)
+    obs[:, 34:] = 0.5
+    obs[:, 0:2] = [[0.5, 0.1], [0.2, -0.3], [0.9, 0.0]]  # (targets ahead: the controller drives)
+    with torch.no_grad():
+        correction = actor.module(torch.from_numpy(obs)).numpy()
+    expected = np.clip(ClassicalController()(obs) + correction, -1, 1)
+    assert np.allclose(actor(obs), expected, atol=1e-6)
+    assert np.abs(correction).max() < 0.05  # one small update from the zeroed head: near the controller still
+    # a residual export cannot start a plain run, nor a clone of the controller a residual one
+    capsys.readouterr()
+    assert main(["--run-dir", str(tmp_path / "plain"), "--lessons", "1", "--init",
+                 str(run / "lesson1" / "best_policy.pt"), "--steps-per-lesson", "64", "--n-envs", "2", "--n-steps",
+                 "32", "--batch-size", "64", "--threads", "1", "--no-progress-bar"]) != 0
+    assert "is a residual actor" in capsys.readouterr().err
+    assert main(["--run-dir", str(tmp_path / "clone"), "--residual", "--init", "classical",
+                 "--no-progress-bar"]) != 0
+    assert "does not fit a residual run" in capsys.readouterr().err

@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.config import PPOConfig, RunConfig
-from xt28_policy.envs import eval_terrain_seed, make_env
+from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, run_episodes
 from xt28_policy.export import NETWORK_KEYS, save_exported
 from xt28_policy.report import append_metrics, plot_learning_curve, publish
@@ -117,6 +117,8 @@ class CurriculumCallback(BaseCallback):
         ts = eval_terrain_seed(self.lesson, self.run.eval_terrain_seed_base)
         if self._eval_env is None:
             self._eval_env = make_env(self.lesson, ts, eval_patch=True)
+            if self.run.residual:
+                self._eval_env = ResidualOnClassical(self._eval_env)
         result = LessonResult(self.lesson, ts, tuple(run_episodes(self._actor, self._eval_env,
                                                                   range(self.run.eval_episodes))))
         t = self.model.num_timesteps
@@ -162,6 +164,7 @@ class CurriculumCallback(BaseCallback):
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
+            residual="classical" if self.run.residual else None,
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

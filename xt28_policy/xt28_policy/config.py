@@ -136,6 +136,10 @@ class RunConfig:
             step (``xt28_policy.envs.ActionRatePenalty``; 0: off, the paper's).
         action_delay_steps: control steps between an action and its application in training
             (``xt28_policy.envs.ActionDelay``; 0: none, the paper's).
+        residual: the policy's action is added to the classical controller's (``xt28_policy.envs.
+            ResidualOnClassical``, the sum clipped to [-1, 1]); a fresh network's action head starts at zero,
+            so the run starts where the controller is (our deviation: residual RL; the paper's policy acts
+            alone). The exported actor does the same sum, so it runs wherever a policy runs.
     """
 
     steps_per_lesson: int = option(5_000_000, resume=True)
@@ -148,6 +152,7 @@ class RunConfig:
     domain_randomisation: bool = False
     action_rate_penalty: float = 0.0
     action_delay_steps: int = option(0, flag="--action-delay")
+    residual: bool = False
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
@@ -159,6 +164,7 @@ class RunConfig:
                 f"action_rate_penalty must be a weight in [0, 1000), got {w!r}")
         require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
+        require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")
 
     def replace(self, **overrides) -> RunConfig:
         return _replace(self, overrides)

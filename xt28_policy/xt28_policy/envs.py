@@ -142,8 +142,34 @@ class ActionDelay(gym.Wrapper):
         return self.env.step(self._queue.pop(0))
 
 
+class ResidualOnClassical(gym.Wrapper):
+    """The env applies the classical controller's action for the latest observation plus the policy's, clipped
+    to [-1, 1]: the policy learns a correction of the controller (residual RL; our deviation, the
+    paper's policy acts alone).  Deterministic, so :class:`EpisodeReplay` outside it replays an episode exactly.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        from xt28_policy.classical import ClassicalController
+
+        self.controller = ClassicalController()
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        require(self._obs is not None, PolicyConfigError, "step before the first reset")
+        applied = np.clip(self.controller(self._obs) + np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(applied.astype(np.float32))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
 def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
-            action_delay_steps: int = 0) -> Callable[[], gym.Env]:
+            action_delay_steps: int = 0, residual: bool = False) -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
@@ -154,6 +180,8 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
             env = ActionDelay(env, action_delay_steps)
         if action_rate_penalty:
             env = ActionRatePenalty(env, action_rate_penalty)
+        if residual:  # (outside the delay and the penalty: they act on what the vehicle is sent)
+            env = ResidualOnClassical(env)
         return EpisodeReplay(env)  # outermost: it records the actions the policy sent
 
     return _make
@@ -161,14 +189,15 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
 
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
                  action_rate_penalty: float = 0.0, action_delay_steps: int = 0, ray: str | None = None,
-                 envs_per_actor: int | None = None, ray_compiled: bool = False):
+                 envs_per_actor: int | None = None, ray_compiled: bool = False, residual: bool = False):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
     or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), stepped
     by ordinary actor calls, or through a compiled graph with ``ray_compiled``
     (:class:`~xt28_policy.ray_vec_env.RayVecEnv`).
 
     ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
-    ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's).
+    ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's);
+    ``residual``: :class:`ResidualOnClassical` (off: the paper's).
 
     Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
     :class:`EpisodeReplay` (``venv.env_method("snapshot")`` / ``"restore"``).
@@ -177,7 +206,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
 
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
-    fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps) for i in range(n_envs)]
+    fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps, residual) for i in range(n_envs)]
     if ray is not None:
         from xt28_policy.ray_vec_env import RayVecEnv
 

@@ -11,6 +11,8 @@ are unpickled), and ``<name>.json`` beside it::
 
 Actions are the Gaussian's mean, clipped to [-1, 1]; the env maps them to the
 joints (articulation x 30 deg, pistons over their stroke, wheel torques x 20 kN m).
+An actor trained as a residual (``"residual": "classical"``, ``RunConfig.residual``)
+adds that mean to the classical controller's action and clips the sum.
 
 Loading checks everything a file from elsewhere could get wrong, each failure one
 :class:`ExportError` naming the file and the field: sizes (metadata at most 1 MiB
@@ -41,6 +43,8 @@ MAX_METADATA_BYTES = 1 << 20
 MAX_WEIGHTS_BYTES = 256 << 20
 MAX_JSON_DEPTH = 16
 _PREFIXES = ("features_extractor.net.", "mlp_extractor.", "action_net.", "value_net.")
+#: the value of the metadata's "residual" of an actor whose action is added to the classical controller's
+RESIDUAL_CLASSICAL = "classical"
 NETWORK_KEYS = ("cnn_channels", "cnn_kernel", "cnn_features", "pi_layers", "vf_layers", "head_activation")
 
 
@@ -91,6 +95,13 @@ class ExportedActor:
         self.metadata = metadata
         self.source = source
         self.name = f"ppo {source.name} (lesson {metadata.get('lesson')}, {metadata.get('num_timesteps')} steps)"
+        #: the classical controller the network's action is added to (a residual actor), else None
+        self.base = None
+        if metadata.get("residual") == RESIDUAL_CLASSICAL:
+            from xt28_policy.classical import ClassicalController
+
+            self.base = ClassicalController()
+            self.name += " + classical"
 
     def _tensor(self, obs: np.ndarray) -> tuple[torch.Tensor, bool]:
         a = np.asarray(obs, dtype=np.float32)
@@ -103,6 +114,8 @@ class ExportedActor:
         x, single = self._tensor(obs)
         with torch.no_grad():
             act = self.module(x).numpy().astype(np.float32)
+        if self.base is not None:  # the same sum as xt28_policy.envs.ResidualOnClassical
+            act = np.clip(self.base(x.numpy()) + act.astype(np.float64), -1.0, 1.0).astype(np.float32)
         return act[0] if single else act
 
     def value(self, obs: np.ndarray) -> np.ndarray | float:
@@ -136,6 +149,9 @@ def load_exported(path: Path | str) -> ExportedActor:
             f"'{meta_path}': obs/action size {meta.get('obs_size')}/{meta.get('action_size')}, "
             f"expected {OBS_SIZE}/{C.N_ACTIONS}")
     net = _network(meta_path, meta.get("network"))
+    residual = meta.get("residual")
+    require(residual in (None, RESIDUAL_CLASSICAL), ExportError,
+            f"'{meta_path}': field 'residual' must be null or \"{RESIDUAL_CLASSICAL}\", got {residual!r:.80}")
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
     digest = hashlib.sha256(raw).hexdigest()
     require(meta.get("weights_sha256") == digest, ExportError,

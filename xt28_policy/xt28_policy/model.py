@@ -84,3 +84,13 @@ def set_update_dtype(model: PPO, update_dtype: str) -> None:
     for extractor in {id(e): e for e in (model.policy.features_extractor, model.policy.pi_features_extractor,
                                           model.policy.vf_features_extractor)}.values():
         extractor.update_bfloat16 = update_dtype == "bfloat16"
+
+
+def zero_action_head(model: PPO) -> None:
+    """Zero the action head's weights and bias: the Gaussian's mean is 0 for every observation (a residual run's
+    start, where the env adds the policy's action to the classical controller's); the rest learns from there."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()

@@ -125,6 +125,10 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
 
     require(init in (None, "classical") or str(init).endswith(".pt"), PolicyConfigError,
             f"init must be None, 'classical' or an exported policy (.pt), got {init!r}")
+    require(not (run.residual and init == "classical"), PolicyConfigError,
+            "init 'classical' (a clone of the classical controller) does not fit a residual run, which adds its "
+            "actions to the controller's: start it from a fresh network (--init random; its action head starts "
+            "at zero) or from a residual export")
     require(not (run_dir / "state.json").exists() and not RS.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
     lessons = tuple(lessons)
@@ -184,7 +188,8 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                   else state.lesson_start_timesteps)
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
-                        action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor)
+                        action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor,
+                        residual=run.residual)
     if ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -219,11 +224,16 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                 curriculum.save_state(run_dir, state)
                 source = "a behaviour-cloning warm start"
             elif plan.init is not None:
-                warm = _start_from_export(model, Path(plan.init), plan.imitation)
+                warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual)
                 curriculum.save_init(run_dir, warm)
                 source = f"the exported policy {plan.init}"
             else:
                 source = "a fresh network"
+                if run.residual:
+                    from xt28_policy.model import zero_action_head
+
+                    zero_action_head(model)
+                    source += " (its action head zeroed: the classical controller's actions at first)"
         set_learning_rate(model, lr)
         set_update_dtype(model, ppo.update_dtype)
         model.target_kl = ppo.target_kl
@@ -257,13 +267,17 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
         venv.close()
 
 
-def _start_from_export(model, path: Path, imitation) -> dict:
+def _start_from_export(model, path: Path, imitation, residual: bool = False) -> dict:
     """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
     import torch
 
     from xt28_policy.export import load_exported
 
     exported = load_exported(path)
+    require((exported.base is not None) == residual, CheckpointError,
+            f"'{path}' is {'a residual' if exported.base is not None else 'not a residual'} actor (its action "
+            f"{'added to' if exported.base is not None else 'without'} the classical controller's) and this run "
+            f"is {'' if residual else 'not '}residual (--residual): its network would mean another thing here")
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
