@@ -116,7 +116,7 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
 
     run = tmp_path / "residual"
     assert main(["--run-dir", str(run), "--lessons", "1", "--residual", "--steps-per-lesson", "128",
-                 "--n-envs", "2", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "128",
+                 "--n-envs", "1", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "128",
                  "--eval-episodes", "1", "--threads", "1", "--no-progress-bar"]) == 0
     assert json.loads((run / "run.json").read_text())["run"]["residual"] is True
     actor = load_exported(run / "lesson1" / "best_policy.pt")
@@ -128,7 +128,7 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
         correction = actor.module(torch.from_numpy(obs)).numpy()
     expected = np.clip(ClassicalController()(obs) + correction, -1, 1)
     assert np.allclose(actor(obs), expected, atol=1e-6)
-    assert np.abs(correction).max() < 0.05  # one small update from the zeroed head: near the controller still
+    assert np.abs(correction).max() < 0.05  # two small updates from the zeroed head: near the controller still
     # a residual export cannot start a plain run, nor a clone of the controller a residual one
     capsys.readouterr()
     assert main(["--run-dir", str(tmp_path / "plain"), "--lessons", "1", "--init",
