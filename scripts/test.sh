@@ -7,5 +7,6 @@ bash scripts/setup.sh
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
 ruff check .
 # pytest-xdist: the test files over XT28_TEST_WORKERS processes (default 3 on 2 cores: many tests wait on
-# ROS, Ray or subprocesses); a file's tests stay together (its module fixtures are built once)
-python -m pytest -q -n "${XT28_TEST_WORKERS:-3}" --dist loadfile "$@"
+# ROS, Ray or subprocesses); a file's tests stay together (its module fixtures are built once), the slowest
+# files first (tests/conftest.py: SLOWEST_FIRST, kept in that order by --no-loadscope-reorder)
+python -m pytest -q -n "${XT28_TEST_WORKERS:-3}" --dist loadfile --no-loadscope-reorder "$@"

@@ -51,3 +51,19 @@ def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
             ex.remove_node(node)
             node.destroy_node()
         ex.shutdown()
+
+
+#: the test files that take longest (most of a minute or more, measured), in that order: collected first, so that
+#: pytest-xdist starts them first and the short files fill the processes around them (longest first)
+SLOWEST_FIRST = ("policy/test_policy_train.py", "cluster/test_cluster_training.py", "bringup/test_bringup.py",
+                 "cluster/test_cluster_ray.py", "policy/test_policy_imitation.py", "cluster/test_cluster_two_nodes.py",
+                 "experiments/test_experiments_suite.py", "policy/test_policy_deviations.py",
+                 "cluster/test_cluster_clis.py", "sim/test_sim_env.py", "sim/test_sim_contact.py")
+
+
+def pytest_collection_modifyitems(items: list) -> None:
+    def rank(item) -> int:
+        path = item.nodeid.split("::")[0].removeprefix("tests/")
+        return SLOWEST_FIRST.index(path) if path in SLOWEST_FIRST else len(SLOWEST_FIRST)
+
+    items.sort(key=rank)  # (stable: each file's tests keep their order)

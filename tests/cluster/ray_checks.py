@@ -1,6 +1,7 @@
-"""Checks that need Ray, run by tests/cluster/test_cluster_ray.py in a private network namespace (loopback only).
+"""Checks that need Ray, run by the tests of tests/cluster in a private network namespace (loopback only).
 
-    python ray_checks.py embedded DIR  # on one embedded Ray: the three below
+    python ray_checks.py episodes      # on one embedded Ray: equal and kill-worker
+    python ray_checks.py training DIR  # on one embedded Ray: vec-env and train
     python ray_checks.py equal         # episodes: local processes vs embedded Ray, equal results
     python ray_checks.py kill-worker   # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
     python ray_checks.py train DIR     # a short training through Ray actors (stopped and resumed) vs subprocesses
@@ -229,14 +230,19 @@ def vec_env() -> dict:
     return found
 
 
-def embedded(folder: str) -> dict:
-    """:func:`equal`, :func:`kill_worker`, :func:`vec_env` and :func:`train` on one embedded Ray (one start)."""
-    return {"equal": equal(), "kill-worker": kill_worker(), "vec-env": vec_env(), "train": train(folder)}
+def episodes() -> dict:
+    """:func:`equal` and :func:`kill_worker` on one embedded Ray (one start)."""
+    return {"equal": equal(), "kill-worker": kill_worker()}
+
+
+def training(folder: str) -> dict:
+    """:func:`vec_env` and :func:`train` on one embedded Ray (one start)."""
+    return {"vec-env": vec_env(), "train": train(folder)}
 
 
 if __name__ == "__main__":
     checks = {"equal": equal, "kill-worker": kill_worker, "vec-env": vec_env, "two-nodes": two_nodes,
-              "train": train, "embedded": embedded}
+              "train": train, "episodes": episodes, "training": training}
     try:
         print(json.dumps(checks[sys.argv[1]](*sys.argv[2:])), flush=True)
     finally:
