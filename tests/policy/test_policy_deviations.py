@@ -138,3 +138,10 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert main(["--run-dir", str(tmp_path / "clone"), "--residual", "--init", "classical",
                  "--no-progress-bar"]) != 0
     assert "does not fit a residual run" in capsys.readouterr().err
+
+
+def test_a_residual_export_says_so_where_its_start_is_described():
+    from xt28_policy.report import init_line
+
+    assert "added to the classical controller's" in init_line({"residual": "classical", "init": {"kind": "random"}})
+    assert init_line({"init": {"kind": "random"}}) == "a randomly initialised network (the paper's start)"
