@@ -87,7 +87,9 @@ def main() -> int:
     print(f"Ray tasks:       {a.episodes / ray_s:6.2f} episodes/s ({steps / ray_s:7.1f} env steps/s); "
           f"overhead {100 * (ray_s / local_s - 1):+.1f} % (target <= 15 %); Ray start-up {start_s:.1f} s apart")
     print(f"results equal: {same}")
-    grouping = a.envs_per_actor or -(-a.envs // a.workers)  # RayVecEnv's automatic grouping on a.workers CPUs
+    from xt28_policy.ray_vec_env import default_envs_per_actor
+
+    grouping = a.envs_per_actor or default_envs_per_actor(a.envs, a.workers)
     configs = {f"SubprocVecEnv, {a.envs} envs": dict(subprocess=True)}
     for k, compiled in ((grouping, False), (1, False), (grouping, True)):
         how = "compiled graph" if compiled else "ordinary calls"

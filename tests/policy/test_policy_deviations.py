@@ -103,7 +103,12 @@ def test_residual_env_adds_the_policy_action_to_the_classical_controllers():
         b, rb, *_ = plain.step(controller(b).astype(np.float32))
     assert np.array_equal(a, b) and ra == rb
     recorder = ResidualOnClassical(Recorder())
-    recorder.controller = lambda obs: np.full(14, 0.75)
+
+    class Fixed(ClassicalController):
+        def __call__(self, obs):
+            return np.full(14, 0.75)
+
+    recorder.controller = Fixed()
     recorder.reset()
     recorder.step(np.full(14, 0.5, np.float32))
     recorder.step(np.full(14, -0.25, np.float32))

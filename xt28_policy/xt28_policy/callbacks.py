@@ -19,6 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from xt28_policy import curriculum
 from xt28_policy import run_state as RS
+from xt28_policy.actor import CLASSICAL
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, run_episodes
@@ -164,7 +165,7 @@ class CurriculumCallback(BaseCallback):
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
-            residual="classical" if self.run.residual else None,
+            residual=CLASSICAL if self.run.residual else None,
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

@@ -197,6 +197,11 @@ class ClassicalController:
             return float(self._kappas[int(np.argmax(first_hit))]), True
         return float(self._kappas[clear[np.argmin(np.abs(self._kappas[clear] - curvature))]]), False
 
+    def corrected(self, obs: np.ndarray, correction: np.ndarray) -> np.ndarray:
+        """This controller's action for ``obs`` plus ``correction`` (a residual policy's), clipped to [-1, 1];
+        float32, (14,) or (n, 14) as ``obs``."""
+        return np.clip(self(obs) + np.asarray(correction, dtype=np.float64), -1.0, 1.0).astype(np.float32)
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim == 2:

@@ -162,8 +162,7 @@ class ResidualOnClassical(gym.Wrapper):
 
     def step(self, action):
         require(self._obs is not None, PolicyConfigError, "step before the first reset")
-        applied = np.clip(self.controller(self._obs) + np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        obs, reward, terminated, truncated, info = self.env.step(applied.astype(np.float32))
+        obs, reward, terminated, truncated, info = self.env.step(self.controller.corrected(self._obs, action))
         self._obs = obs
         return obs, reward, terminated, truncated, info
 

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from xt28_policy.actor import CLASSICAL  # (the metadata's "residual": the actor a residual is added to)
 from xt28_policy.errors import ExportError, LayoutVersionError, require
 from xt28_policy.networks import ActorCritic
 from xt28_sim import constants as C
@@ -43,8 +44,6 @@ MAX_METADATA_BYTES = 1 << 20
 MAX_WEIGHTS_BYTES = 256 << 20
 MAX_JSON_DEPTH = 16
 _PREFIXES = ("features_extractor.net.", "mlp_extractor.", "action_net.", "value_net.")
-#: the value of the metadata's "residual" of an actor whose action is added to the classical controller's
-RESIDUAL_CLASSICAL = "classical"
 NETWORK_KEYS = ("cnn_channels", "cnn_kernel", "cnn_features", "pi_layers", "vf_layers", "head_activation")
 
 
@@ -97,7 +96,7 @@ class ExportedActor:
         self.name = f"ppo {source.name} (lesson {metadata.get('lesson')}, {metadata.get('num_timesteps')} steps)"
         #: the classical controller the network's action is added to (a residual actor), else None
         self.base = None
-        if metadata.get("residual") == RESIDUAL_CLASSICAL:
+        if metadata.get("residual") == CLASSICAL:
             from xt28_policy.classical import ClassicalController
 
             self.base = ClassicalController()
@@ -114,8 +113,8 @@ class ExportedActor:
         x, single = self._tensor(obs)
         with torch.no_grad():
             act = self.module(x).numpy().astype(np.float32)
-        if self.base is not None:  # the same sum as xt28_policy.envs.ResidualOnClassical
-            act = np.clip(self.base(x.numpy()) + act.astype(np.float64), -1.0, 1.0).astype(np.float32)
+        if self.base is not None:
+            act = self.base.corrected(x.numpy(), act)
         return act[0] if single else act
 
     def value(self, obs: np.ndarray) -> np.ndarray | float:
@@ -150,8 +149,8 @@ def load_exported(path: Path | str) -> ExportedActor:
             f"expected {OBS_SIZE}/{C.N_ACTIONS}")
     net = _network(meta_path, meta.get("network"))
     residual = meta.get("residual")
-    require(residual in (None, RESIDUAL_CLASSICAL), ExportError,
-            f"'{meta_path}': field 'residual' must be null or \"{RESIDUAL_CLASSICAL}\", got {residual!r:.80}")
+    require(residual in (None, CLASSICAL), ExportError,
+            f"'{meta_path}': field 'residual' must be null or \"{CLASSICAL}\", got {residual!r:.80}")
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
     digest = hashlib.sha256(raw).hexdigest()
     require(meta.get("weights_sha256") == digest, ExportError,

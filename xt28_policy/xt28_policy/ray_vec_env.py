@@ -106,6 +106,11 @@ class _EnvHost:
             env.close()
 
 
+def default_envs_per_actor(n_envs: int, cpus: int) -> int:
+    """The default grouping: ``n_envs`` spread evenly over ``cpus`` CPUs, an actor per CPU."""
+    return -(-n_envs // max(1, cpus))
+
+
 class RayVecEnv(VecEnv):
     """``len(env_fns)`` environments in Ray actors of ``envs_per_actor`` each; see the module docstring.
 
@@ -129,7 +134,7 @@ class RayVecEnv(VecEnv):
         import ray
 
         if envs_per_actor is None:
-            envs_per_actor = -(-n // max(1, int(ray.cluster_resources().get("CPU", 1))))
+            envs_per_actor = default_envs_per_actor(n, int(ray.cluster_resources().get("CPU", 1)))
         self.envs_per_actor = envs_per_actor
 
         self._ray = ray

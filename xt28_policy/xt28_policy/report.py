@@ -228,7 +228,9 @@ def init_line(meta: dict) -> str:
     init = meta.get("init") or {"kind": "random"}
     via = (f"the exported policy {Path(init['exported']).name} (lesson {init.get('exported_lesson')}, "
            f"{init.get('exported_timesteps')} PPO steps), itself from " if init.get("exported") else "")
-    if meta.get("residual") == "classical":
+    from xt28_policy.actor import CLASSICAL
+
+    if meta.get("residual") == CLASSICAL:
         return (f"{via}a randomly initialised network with its action head at zero, its action added to the "
                 f"classical controller's (residual RL, our deviation: at the start it drives as the controller)")
     if init.get("kind") != "behaviour_cloning":

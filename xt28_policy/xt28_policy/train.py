@@ -274,10 +274,10 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False) -> 
     from xt28_policy.export import load_exported
 
     exported = load_exported(path)
+    kind = "a residual actor (its action added to the classical controller's)" if exported.base else "a plain actor"
     require((exported.base is not None) == residual, CheckpointError,
-            f"'{path}' is {'a residual' if exported.base is not None else 'not a residual'} actor (its action "
-            f"{'added to' if exported.base is not None else 'without'} the classical controller's) and this run "
-            f"is {'' if residual else 'not '}residual (--residual): its network would mean another thing here")
+            f"'{path}' is {kind} and this run is {'' if residual else 'not '}residual (--residual): "
+            f"its network would mean another thing here")
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
