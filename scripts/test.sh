@@ -6,7 +6,19 @@ bash scripts/setup.sh
 . "${XT28_VENV:-.venv}/bin/activate"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
 ruff check .
-# pytest-xdist: the test files over XT28_TEST_WORKERS processes (default 3 on 2 cores: many tests wait on
-# ROS, Ray or subprocesses); a file's tests stay together (its module fixtures are built once), the slowest
-# files first (tests/conftest.py: SLOWEST_FIRST, kept in that order by --no-loadscope-reorder)
-python -m pytest -q -n "${XT28_TEST_WORKERS:-3}" --dist loadfile --no-loadscope-reorder "$@"
+# Two phases.  1: pytest-xdist, the test files over XT28_TEST_WORKERS processes (default 3 on 2 cores: many
+# tests wait on ROS, Ray or subprocesses); a file's tests stay together (its module fixtures are built once), the
+# slowest files first (tests/conftest.py: SLOWEST_FIRST, kept in that order by --no-loadscope-reorder).
+# 2: the tests marked wallclock (rates and deadlines of wall-clock time: a 1 kHz flood, the realtime loop, the
+# watchdog) alone in one process, so that they do not measure the other processes' load.
+# Both phases run; the first failure's exit status is the script's (pytest's 5, "no test selected", counts as
+# a pass where arguments pick the tests of one phase only).
+parallel=0
+python -m pytest -q -n "${XT28_TEST_WORKERS:-3}" --dist loadfile --no-loadscope-reorder -m "not wallclock" "$@" \
+    || parallel=$?
+alone=0
+python -m pytest -q -p no:xdist -m wallclock "$@" || alone=$?
+if [ "$parallel" -eq 5 ] && [ "$alone" -eq 5 ]; then exit 5; fi
+for status in "$parallel" "$alone"; do
+    if [ "$status" -ne 0 ] && [ "$status" -ne 5 ]; then exit "$status"; fi
+done

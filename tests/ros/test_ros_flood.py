@@ -47,6 +47,7 @@ rclpy.shutdown()
 """
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor, fresh_core, mode):
     sim = SimNode(fresh_core, context=ros_context, parameter_overrides=[Parameter("mode", value=mode)])
@@ -67,12 +68,12 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
     c = fresh_core.counters
     spin_until(executor, lambda: c.stale + c.rejected_length > 0, timeout_s=20.0, what="the flood to arrive")
     t0, steps0, accepted0, trips0, late0 = time.monotonic(), fresh_core.steps, c.accepted, c.watchdog_trips, c.late
-    sent0 = policy.commands_sent + policy.commands_resent
+    answers0, resent0 = policy.commands_sent, policy.commands_resent
     spin_until(executor, lambda: attacker.poll() is not None, timeout_s=30.0, what="the flood to end")
     flood_s = time.monotonic() - t0
     junk = int(attacker.stdout.read().split()[0])
     steps_flood, accepted = fresh_core.steps - steps0, c.accepted - accepted0
-    sent = policy.commands_sent + policy.commands_resent - sent0
+    answers, resent = policy.commands_sent - answers0, policy.commands_resent - resent0
     # recovery: it goes on driving once the flood is over
     steps1 = fresh_core.steps
     spin_until(executor, lambda: fresh_core.steps >= steps1 + 24, timeout_s=10.0, what="driving after the flood")
@@ -84,7 +85,10 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
     # a flood it was, and it arrived (on a loaded machine the command queue sheds part of it: 45 % seen in CI)
     assert junk > 0.7 * 1000 * FLOOD_S and c.stale + c.rejected_length > 0.3 * junk, (junk, c)
     assert steps_flood > 2 * flood_s * 12 / 4  # it kept driving during the flood (>= a quarter of real time)
-    assert accepted >= 0.95 * sent, (accepted, sent, policy.commands_resent)
+    # >= 95 % of the policy's answers got through, at the first try or (lockstep) when the state came again and
+    # the policy sent the same command again: a repeat whose first copy was taken after all is stale and not
+    # counted (CI, lockstep: 27 of 27 answers accepted, the 5 repeats of a command late in the queue rejected)
+    assert accepted >= 0.95 * answers, (accepted, answers, resent)
     gaps = [b - a for a, b in zip(status_wall, status_wall[1:], strict=False) if b > t0]
     assert gaps and max(gaps) < 1.6, max(gaps)  # sim/status at least about once a second throughout
     assert sim._logged_rejects <= {K.REJECT_STALE, K.REJECT_LENGTH}  # (each kind is warned about once)

@@ -158,6 +158,7 @@ def test_parameters_build_the_simulation(ros_context):
         sim.destroy_node()
 
 
+@pytest.mark.wallclock
 def test_realtime_mode_rates_in_sim_time_and_watchdog(ros_context, executor, fresh_core):
     """Realtime at 4x: /clock at every 60 Hz physics step, sensors at 12 Hz; no command -> braked, logged once."""
     sim = _sim(ros_context, fresh_core, mode="realtime", real_time_factor=4.0)
@@ -181,6 +182,7 @@ def test_realtime_mode_rates_in_sim_time_and_watchdog(ros_context, executor, fre
     assert fresh_core.watchdog_active and fresh_core.state.braked and fresh_core.counters.watchdog_trips == 1
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize("lag", [False, True])
 def test_realtime_counts_the_periods_driven_by_a_late_command(ros_context, executor, fresh_core, lag):
     """A peer that answers each state only when the next one is out: every period runs under the command for

@@ -76,6 +76,7 @@ def test_stack_drives_a_two_waypoint_route_and_reports_each_arrival(ros_context,
     assert c.rejected == 0 and c.watchdog_trips == 0 and c.stale == 0
 
 
+@pytest.mark.wallclock
 def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_context, executor, fresh_core):
     """Realtime at 4x: drive, stop the policy node; braked within 0.25 s of sim time, then at rest.
 
