@@ -111,6 +111,26 @@ class ClassicalConfig:
     rear_follow: bool = True
 
 
+#: The action groups a residual policy may correct (``corrected``), in action order.  The articulation and
+#: piston targets of this controller are increments on the measured angles and lengths, so a correction of them
+#: is integrated from step to step: a constant one of 0.01 held the frames in an S (front -0.05, rear +0.06
+#: of the limit) and lowered the frame (docs/design_notes.md, "A residual on incremental targets").
+RESIDUAL_CHANNELS: tuple[str, ...] = ("articulation", "pistons", "wheels")
+_RESIDUAL_SLICES = {"articulation": C.ACTION_ARTICULATION, "pistons": C.ACTION_SUSPENSION, "wheels": C.ACTION_WHEELS}
+
+
+def residual_mask(channels: tuple[str, ...]) -> np.ndarray:
+    """(14,) 1.0 on the actions of the groups ``channels`` (names of :data:`RESIDUAL_CHANNELS`), 0.0 elsewhere."""
+    unknown = [c for c in channels if c not in _RESIDUAL_SLICES]
+    if unknown or not channels:
+        raise ValueError(f"residual channels must be a non-empty selection of {list(RESIDUAL_CHANNELS)}, "
+                         f"got {list(channels)!r:.120}")
+    mask = np.zeros(C.N_ACTIONS)
+    for c in channels:
+        mask[_RESIDUAL_SLICES[c]] = 1.0
+    return mask
+
+
 def rear_follow_rate(front_rad: float, front_rate_radps: float, rear_rad: float, speed_mps: float,
                      half_base_m: float = _HALF_BASE_M) -> float:
     """The rear articulation rate [rad/s] at which no axle slides sideways, given the front joint's angle and
@@ -197,10 +217,13 @@ class ClassicalController:
             return float(self._kappas[int(np.argmax(first_hit))]), True
         return float(self._kappas[clear[np.argmin(np.abs(self._kappas[clear] - curvature))]]), False
 
-    def corrected(self, obs: np.ndarray, correction: np.ndarray) -> np.ndarray:
-        """This controller's action for ``obs`` plus ``correction`` (a residual policy's), clipped to [-1, 1];
+    def corrected(self, obs: np.ndarray, correction: np.ndarray,
+                  channels: tuple[str, ...] = RESIDUAL_CHANNELS) -> np.ndarray:
+        """This controller's action for ``obs`` plus ``correction`` (a residual policy's) on the action groups
+        ``channels`` (:data:`RESIDUAL_CHANNELS`; the rest of ``correction`` is ignored), clipped to [-1, 1];
         float32, (14,) or (n, 14) as ``obs``."""
-        return np.clip(self(obs) + np.asarray(correction, dtype=np.float64), -1.0, 1.0).astype(np.float32)
+        correction = np.asarray(correction, dtype=np.float64) * residual_mask(channels)
+        return np.clip(self(obs) + correction, -1.0, 1.0).astype(np.float32)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)

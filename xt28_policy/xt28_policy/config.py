@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from xt28_policy.classical import RESIDUAL_CHANNELS
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
 
@@ -140,6 +141,9 @@ class RunConfig:
             ResidualOnClassical``, the sum clipped to [-1, 1]); a fresh network's action head starts at zero,
             so the run starts where the controller is (our deviation: residual RL; the paper's policy acts
             alone). The exported actor does the same sum, so it runs wherever a policy runs.
+        residual_channels: the action groups a residual run's policy corrects (of articulation, pistons,
+            wheels; the controller's own action on the others): the controller's articulation and piston
+            targets are increments on the measured ones, so a correction of them is integrated (our choice).
     """
 
     steps_per_lesson: int = option(5_000_000, resume=True)
@@ -153,6 +157,7 @@ class RunConfig:
     action_rate_penalty: float = 0.0
     action_delay_steps: int = option(0, flag="--action-delay")
     residual: bool = False
+    residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
@@ -165,6 +170,12 @@ class RunConfig:
         require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
         require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")
+        ch = self.residual_channels
+        require(isinstance(ch, tuple) and 0 < len(ch) == len(set(ch)) and set(ch) <= set(RESIDUAL_CHANNELS),
+                PolicyConfigError, f"residual_channels must be distinct names of {list(RESIDUAL_CHANNELS)}, "
+                                   f"got {ch!r:.120}")
+        require(self.residual or set(ch) == set(RESIDUAL_CHANNELS), PolicyConfigError,
+                f"residual_channels {list(ch)} needs a residual run (--residual)")
 
     def replace(self, **overrides) -> RunConfig:
         return _replace(self, overrides)

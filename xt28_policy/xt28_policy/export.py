@@ -12,7 +12,8 @@ are unpickled), and ``<name>.json`` beside it::
 Actions are the Gaussian's mean, clipped to [-1, 1]; the env maps them to the
 joints (articulation x 30 deg, pistons over their stroke, wheel torques x 20 kN m).
 An actor trained as a residual (``"residual": "classical"``, ``RunConfig.residual``)
-adds that mean to the classical controller's action and clips the sum.
+adds that mean to the classical controller's action and clips the sum; with
+``"residual_channels"`` (``RunConfig.residual_channels``) only on those action groups.
 
 Loading checks everything a file from elsewhere could get wrong, each failure one
 :class:`ExportError` naming the file and the field: sizes (metadata at most 1 MiB
@@ -96,11 +97,15 @@ class ExportedActor:
         self.name = f"ppo {source.name} (lesson {metadata.get('lesson')}, {metadata.get('num_timesteps')} steps)"
         #: the classical controller the network's action is added to (a residual actor), else None
         self.base = None
+        #: the action groups the network corrects (a residual actor; metadata "residual_channels", all if absent)
+        self.channels: tuple[str, ...] = ()
         if metadata.get("residual") == CLASSICAL:
-            from xt28_policy.classical import ClassicalController
+            from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalController
 
             self.base = ClassicalController()
-            self.name += " + classical"
+            self.channels = tuple(metadata.get("residual_channels") or RESIDUAL_CHANNELS)
+            self.name += " + classical" + ("" if self.channels == RESIDUAL_CHANNELS else
+                                           f" ({', '.join(self.channels)} corrected)")
 
     def _tensor(self, obs: np.ndarray) -> tuple[torch.Tensor, bool]:
         a = np.asarray(obs, dtype=np.float32)
@@ -114,7 +119,7 @@ class ExportedActor:
         with torch.no_grad():
             act = self.module(x).numpy().astype(np.float32)
         if self.base is not None:
-            act = self.base.corrected(x.numpy(), act)
+            act = self.base.corrected(x.numpy(), act, self.channels)
         return act[0] if single else act
 
     def value(self, obs: np.ndarray) -> np.ndarray | float:
@@ -151,6 +156,14 @@ def load_exported(path: Path | str) -> ExportedActor:
     residual = meta.get("residual")
     require(residual in (None, CLASSICAL), ExportError,
             f"'{meta_path}': field 'residual' must be null or \"{CLASSICAL}\", got {residual!r:.80}")
+    channels = meta.get("residual_channels")
+    if channels is not None:
+        from xt28_policy.classical import RESIDUAL_CHANNELS
+
+        require(residual == CLASSICAL and isinstance(channels, list) and 0 < len(channels) == len(set(channels))
+                and set(channels) <= set(RESIDUAL_CHANNELS), ExportError,
+                f"'{meta_path}': field 'residual_channels' must be a list of distinct names of "
+                f"{list(RESIDUAL_CHANNELS)} (with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
     digest = hashlib.sha256(raw).hexdigest()
     require(meta.get("weights_sha256") == digest, ExportError,

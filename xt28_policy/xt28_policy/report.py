@@ -184,13 +184,17 @@ def _copy(src: Path, dst: Path) -> None:
     os.replace(tmp, dst)
 
 
-def publish(run_dir: Path, dest: Path, lesson: int | None = None) -> Path:
+def publish(run_dir: Path, dest: Path, lesson: int | None = None,
+            residual_channels: tuple[str, ...] | None = None) -> Path:
     """Copy the best policy of ``lesson`` (default: the latest lesson that has one) and the run's metrics to ``dest``.
 
-    Returns the published ``policy.pt``.
+    ``residual_channels``: publish a residual policy correcting only these action groups (of those it was trained
+    to correct; metadata ``residual_channels``, the trained ones in ``residual_channels_trained``); its
+    evaluation is then run again on the run's evaluation terrain and episodes, so that evaluation.json is the
+    published actor's.  Returns the published ``policy.pt``.
     """
     from xt28_policy.curriculum import lesson_dir, load_state
-    from xt28_policy.errors import CheckpointError
+    from xt28_policy.errors import CheckpointError, require
 
     run_dir, dest = Path(run_dir), Path(dest)
     state = load_state(run_dir)
@@ -205,6 +209,17 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None) -> Path:
     _copy(best / "best_policy.pt", dest / "policy.pt")
     meta = json.loads((best / "best_policy.json").read_text())
     meta["weights"] = "policy.pt"
+    evaluation = json.loads((best / "best.json").read_text())
+    if residual_channels is not None:
+        from xt28_policy.actor import CLASSICAL
+        from xt28_policy.classical import RESIDUAL_CHANNELS
+
+        trained = tuple(meta.get("residual_channels") or RESIDUAL_CHANNELS)
+        require(meta.get("residual") == CLASSICAL and 0 < len(residual_channels) == len(set(residual_channels))
+                and set(residual_channels) <= set(trained), CheckpointError,
+                f"'{best / 'best_policy.json'}' was trained to correct {list(trained) if meta.get('residual') else []}"
+                f" (residual: {meta.get('residual')!r}); cannot publish it correcting {list(residual_channels)}")
+        meta["residual_channels_trained"], meta["residual_channels"] = list(trained), list(residual_channels)
     tmp = dest / ".policy.json.tmp"
     tmp.write_text(json.dumps(meta, indent=1) + "\n")
     os.replace(tmp, dest / "policy.json")
@@ -215,7 +230,14 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None) -> Path:
             _copy(curve, dest / "learning_curve.png")
         else:  # a run from before that, or one whose curve is older than its metrics
             plot_learning_curve(dest / "metrics.csv", dest / "learning_curve.png")
-    evaluation = json.loads((best / "best.json").read_text())
+    if residual_channels is not None:
+        from xt28_policy.evaluate import evaluate_spec
+
+        lesson_ev = int(evaluation["lesson"])
+        result = evaluate_spec(str(dest / "policy.pt"), lesson_ev, int(evaluation["n_episodes"]),
+                               seed_base=int(evaluation["terrain_seed"]) - lesson_ev)
+        evaluation = {**{k: evaluation[k] for k in ("timesteps", "lesson_timesteps") if k in evaluation},
+                      **result.summary()}
     tmp = dest / ".evaluation.json.tmp"
     tmp.write_text(json.dumps(evaluation, indent=1) + "\n")
     os.replace(tmp, dest / "evaluation.json")
@@ -231,8 +253,14 @@ def init_line(meta: dict) -> str:
     from xt28_policy.actor import CLASSICAL
 
     if meta.get("residual") == CLASSICAL:
+        channels = meta.get("residual_channels")
+        from xt28_policy.classical import RESIDUAL_CHANNELS
+
+        on = (f" (it corrects the {', '.join(channels)} actions only)" if channels
+              and set(channels) != set(RESIDUAL_CHANNELS) else "")
         return (f"{via}a randomly initialised network with its action head at zero, its action added to the "
-                f"classical controller's (residual RL, our deviation: at the start it drives as the controller)")
+                f"classical controller's{on} (residual RL, our deviation: at the start it drives as the "
+                f"controller)")
     if init.get("kind") != "behaviour_cloning":
         return f"{via}a randomly initialised network (the paper's start)"
     return (f"{via}a warm start: behaviour cloning of the {init.get('teacher')} controller on {init.get('steps')} "

@@ -189,7 +189,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
                         action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor,
-                        residual=run.residual)
+                        residual=run.residual, residual_channels=run.residual_channels)
     if ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -224,7 +224,8 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                 curriculum.save_state(run_dir, state)
                 source = "a behaviour-cloning warm start"
             elif plan.init is not None:
-                warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual)
+                warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual,
+                                          run.residual_channels)
                 curriculum.save_init(run_dir, warm)
                 source = f"the exported policy {plan.init}"
             else:
@@ -267,7 +268,8 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
         venv.close()
 
 
-def _start_from_export(model, path: Path, imitation, residual: bool = False) -> dict:
+def _start_from_export(model, path: Path, imitation, residual: bool = False,
+                       channels: tuple[str, ...] | None = None) -> dict:
     """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
     import torch
 
@@ -278,6 +280,9 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False) -> 
     require((exported.base is not None) == residual, CheckpointError,
             f"'{path}' is {kind} and this run is {'' if residual else 'not '}residual (--residual): "
             f"its network would mean another thing here")
+    require(not residual or channels is None or exported.channels == tuple(channels), CheckpointError,
+            f"'{path}' corrects the action groups {list(exported.channels)} and this run {list(channels or ())} "
+            f"(--residual-channels): its network would mean another thing here")
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
@@ -292,11 +297,13 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False) -> 
             "exported_timesteps": exported.metadata.get("num_timesteps"), "wall_s": source.get("wall_s", 0.0)}
 
 
-def export_best(run_dir: Path, dest: Path = PACKAGE_POLICY_DIR, lesson: int | None = None) -> Path:
-    """Publish the best policy of a run (default: of its latest lesson with one) with its metrics to ``dest``."""
+def export_best(run_dir: Path, dest: Path = PACKAGE_POLICY_DIR, lesson: int | None = None,
+                residual_channels: tuple[str, ...] | None = None) -> Path:
+    """Publish the best policy of a run (default: of its latest lesson with one) with its metrics to ``dest``
+    (``residual_channels``: a residual one correcting only these action groups, evaluated again)."""
     from xt28_policy.report import publish
 
-    return publish(run_dir, dest, lesson)
+    return publish(run_dir, dest, lesson, residual_channels)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -331,7 +338,8 @@ def _parser() -> argparse.ArgumentParser:
                         "over the cluster's CPUs, an actor per CPU)")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
-                   help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy)")
+                   help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy); "
+                        "with --residual-channels, a residual one correcting only those (evaluated again)")
     # every hyperparameter, from the config dataclasses (xt28_policy.config_cli)
     add_config_options(p.add_argument_group("PPO and network (PPOConfig; defaults: the paper's)"), PPOConfig,
                        resume_help=True)
@@ -350,7 +358,11 @@ def main(argv: list[str] | None = None) -> int:
     p = _parser()
     a = p.parse_args(argv)
     if a.export_best is not None:
-        out = export_best(a.export_best, a.publish or PACKAGE_POLICY_DIR)
+        channels = given(a, RunConfig).get("residual_channels")  # (--residual-channels: publish it correcting those)
+        if channels is not None:
+            print(f"publishing {a.export_best}'s best policy correcting {', '.join(channels)} only; evaluating it "
+                  f"again on the run's evaluation episodes (about a minute)", flush=True)
+        out = export_best(a.export_best, a.publish or PACKAGE_POLICY_DIR, residual_channels=channels)
         print(f"published {out} and its metrics from {a.export_best}")
         return 0
     if a.run_dir is None:
