@@ -135,6 +135,8 @@ ACTORS = {
     "field types": (_edit_meta(lambda m: m["network"].update(cnn_channels="16,32")), "network.cnn_channels"),
     "float layer": (_edit_meta(lambda m: m["network"].update(pi_layers=[128.5, 128])), "network.pi_layers"),
     "unknown residual": (_edit_meta(lambda m: m.update(residual="pid")), "field 'residual'"),
+    "unknown residual group": (_edit_meta(lambda m: m.update(residual="classical", residual_channels=["tracks"])),
+                               "field 'residual_channels'"),
     "deep JSON": (lambda f: (f / "policy.json").write_text('{"format": "xt28-actor", "x": ' + "[" * 5000 +
                                                           "]" * 5000 + "}"), "nested 5001 levels"),
     "not UTF-8": (lambda f: (f / "policy.json").write_bytes(b'{"format": "\xff"}'), "not UTF-8"),

@@ -115,6 +115,34 @@ def test_residual_env_adds_the_policy_action_to_the_classical_controllers():
     assert np.allclose(recorder.unwrapped.applied[0], 1.0) and np.allclose(recorder.unwrapped.applied[1], 0.5)
 
 
+def test_residual_channels_correct_only_their_action_groups():
+    """--residual-channels wheels: the policy's articulation and piston actions are ignored, the controller's
+    applied there; bad selections are refused by name."""
+    from xt28_policy.classical import ClassicalController, residual_mask
+    from xt28_policy.config import RunConfig
+    from xt28_policy.envs import ResidualOnClassical
+
+    class Fixed(ClassicalController):
+        def __call__(self, obs):
+            return np.full(14, 0.25)
+
+    recorder = ResidualOnClassical(Recorder(), ("wheels",))
+    recorder.controller = Fixed()
+    recorder.reset()
+    recorder.step(np.full(14, 0.5, np.float32))
+    assert np.allclose(recorder.unwrapped.applied[0], [0.25] * 8 + [0.75] * 6)  # (2 articulation, 6 pistons)
+    assert residual_mask(("articulation", "pistons")).tolist() == [1.0] * 8 + [0.0] * 6
+    with pytest.raises(ValueError, match="residual channels must be"):
+        ResidualOnClassical(Recorder(), ("steering",))
+    assert RunConfig(residual=True, residual_channels=("pistons", "wheels")).residual_channels == ("pistons", "wheels")
+    for bad, match in (((), "distinct names"), (("wheels", "wheels"), "distinct names"), (("wheel",), "distinct"),
+                       (["wheels"], "distinct names")):
+        with pytest.raises(PolicyConfigError, match=match):
+            RunConfig(residual=True, residual_channels=bad)
+    with pytest.raises(PolicyConfigError, match="needs a residual run"):
+        RunConfig(residual_channels=("wheels",))
+
+
 def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controller(tmp_path, capsys):
     from xt28_policy.classical import ClassicalController
     from xt28_policy.export import load_exported
@@ -143,6 +171,27 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert main(["--run-dir", str(tmp_path / "clone"), "--residual", "--init", "classical",
                  "--no-progress-bar"]) != 0
     assert "does not fit a residual run" in capsys.readouterr().err
+    # published correcting the wheel torques only: the actor ignores the rest of its network's action, and the
+    # published evaluation is that actor's, run again on the run's evaluation episodes
+    assert main(["--export-best", str(run), "--residual-channels", "wheels", "--publish", str(tmp_path / "pub")]) == 0
+    wheels = load_exported(tmp_path / "pub" / "policy.pt")
+    assert wheels.channels == ("wheels",) and wheels.name.endswith("+ classical (wheels corrected)")
+    meta = wheels.metadata
+    assert meta["residual_channels"] == ["wheels"] and meta["residual_channels_trained"] == list(actor.channels)
+    assert np.allclose(wheels(obs), np.clip(ClassicalController()(obs) + correction * ([0] * 8 + [1] * 6), -1, 1),
+                       atol=1e-6)
+    evaluation = json.loads((tmp_path / "pub" / "evaluation.json").read_text())
+    assert evaluation["n_episodes"] == 1 and evaluation["lesson"] == 1 and evaluation["timesteps"] == 128
+    assert meta["evaluation"]["normalised_return_mean"] == evaluation["normalised_return_mean"]
+    assert "published on the wheels only (residual RL" in (tmp_path / "pub" / "evaluation.md").read_text()
+    # a group it was not trained to correct cannot be published, and its network cannot start a run of others
+    assert main(["--run-dir", str(tmp_path / "pistons"), "--lessons", "1", "--residual", "--residual-channels",
+                 "pistons", "--init", str(tmp_path / "pub" / "policy.pt"), "--no-progress-bar"]) != 0
+    assert "corrects the action groups ['wheels']" in capsys.readouterr().err
+    best = run / "lesson1" / "best_policy.json"
+    best.write_text(json.dumps({**json.loads(best.read_text()), "residual_channels": ["wheels"]}))
+    assert main(["--export-best", str(run), "--residual-channels", "pistons", "--publish", str(tmp_path / "p2")]) != 0
+    assert "cannot publish it correcting ['pistons']" in capsys.readouterr().err
 
 
 def test_a_residual_export_says_so_where_its_start_is_described():
@@ -150,3 +199,5 @@ def test_a_residual_export_says_so_where_its_start_is_described():
 
     assert "added to the classical controller's" in init_line({"residual": "classical", "init": {"kind": "random"}})
     assert init_line({"init": {"kind": "random"}}) == "a randomly initialised network (the paper's start)"
+    assert "controller's, on the pistons and wheels only (residual" in init_line(
+        {"residual": "classical", "residual_channels": ["pistons", "wheels"]})

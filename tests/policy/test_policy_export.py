@@ -161,7 +161,8 @@ def test_the_shipped_policy_loads_by_name():
     assert actor.source == SHIPPED_POLICY and actor.metadata["layout_version"] == 1
     evaluation = actor.metadata["evaluation"]  # of the lesson it was trained on last
     assert evaluation["lesson"] == actor.metadata["lesson"] == 4
-    # the lesson-4 figure the README reports for it (65 % of the 20 selection episodes; 80 % of 40), and what
-    # it is: a residual on the classical controller
-    assert evaluation["success_rate"] >= 0.65 and actor.metadata["residual"] == "classical"
+    # the lesson-4 figure the README reports for it (60 % of the 20 selection episodes; 78 % of 40), and what
+    # it is: a residual on the classical controller's wheel torques (trained on all its actions)
+    assert evaluation["success_rate"] >= 0.6 and actor.metadata["residual"] == "classical"
+    assert actor.channels == ("wheels",) and len(actor.metadata["residual_channels_trained"]) == 3
     assert actor(np.full(634, 0.5, np.float32)).shape == (14,)

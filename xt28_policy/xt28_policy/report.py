@@ -238,6 +238,11 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None,
                                seed_base=int(evaluation["terrain_seed"]) - lesson_ev)
         evaluation = {**{k: evaluation[k] for k in ("timesteps", "lesson_timesteps") if k in evaluation},
                       **result.summary()}
+        meta["evaluation_trained"] = meta.get("evaluation")  # (the run's, correcting the trained groups)
+        meta["evaluation"] = {k: v for k, v in evaluation.items() if k != "episodes"}
+        tmp = dest / ".policy.json.tmp"
+        tmp.write_text(json.dumps(meta, indent=1) + "\n")
+        os.replace(tmp, dest / "policy.json")
     tmp = dest / ".evaluation.json.tmp"
     tmp.write_text(json.dumps(evaluation, indent=1) + "\n")
     os.replace(tmp, dest / "evaluation.json")
@@ -256,8 +261,11 @@ def init_line(meta: dict) -> str:
         channels = meta.get("residual_channels")
         from xt28_policy.classical import RESIDUAL_CHANNELS
 
-        on = (f" (it corrects the {', '.join(channels)} actions only)" if channels
-              and set(channels) != set(RESIDUAL_CHANNELS) else "")
+        trained = meta.get("residual_channels_trained")
+        on = (f", on the {' and '.join(channels)} only" if channels and set(channels) != set(RESIDUAL_CHANNELS)
+              else "")
+        if trained and channels and set(trained) != set(channels):
+            on = f", trained on the {', '.join(trained)}, published on the {' and '.join(channels)} only"
         return (f"{via}a randomly initialised network with its action head at zero, its action added to the "
                 f"classical controller's{on} (residual RL, our deviation: at the start it drives as the "
                 f"controller)")

@@ -362,7 +362,11 @@ def main(argv: list[str] | None = None) -> int:
         if channels is not None:
             print(f"publishing {a.export_best}'s best policy correcting {', '.join(channels)} only; evaluating it "
                   f"again on the run's evaluation episodes (about a minute)", flush=True)
-        out = export_best(a.export_best, a.publish or PACKAGE_POLICY_DIR, residual_channels=channels)
+        try:
+            out = export_best(a.export_best, a.publish or PACKAGE_POLICY_DIR, residual_channels=channels)
+        except (Xt28PolicyError, Xt28SimError, OSError) as e:
+            print(f"xt28-train: error: {' '.join(str(e).split())}", file=sys.stderr)
+            return 1
         print(f"published {out} and its metrics from {a.export_best}")
         return 0
     if a.run_dir is None:
