@@ -18,8 +18,10 @@ CAVEATS = (
     "spheres on a rigid, triangulated height field, as in the paper.  Three frames on two articulation joints "
     "roll without sliding sideways only when the joints swing at related rates (the rear following the front, "
     "as the classical controller steers; `docs/design_notes.md`): swung alike, they drag the middle axle "
-    "sideways at the friction limit, its wheels spinning free.  A policy cloned from the controller before it "
-    "steered so (the shipped one) still swings them alike: its middle wheels are the ones that slip.",
+    "sideways at the friction limit, its wheels spinning free.  A residual policy's corrections of the "
+    "controller's articulation are integrated by it and can hold the frames in an S, with the same effect "
+    "(`docs/design_notes.md`, \"A residual on incremental targets\"): the shipped one corrects the wheel "
+    "torques only.",
     "The suspension is hydro-pneumatic (`xt28_sim.constants`): the pistons follow their commands through gas "
     "springs, so that every wheel stays loaded on rough ground when the suspension yields to it, as the "
     "classical controller's does; held at fixed lengths the stiff cylinders still lift wheels off rough ground.",
