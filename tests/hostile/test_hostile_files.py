@@ -137,6 +137,9 @@ ACTORS = {
     "unknown residual": (_edit_meta(lambda m: m.update(residual="pid")), "field 'residual'"),
     "unknown residual group": (_edit_meta(lambda m: m.update(residual="classical", residual_channels=["tracks"])),
                                "field 'residual_channels'"),
+    "nested residual groups": (_edit_meta(lambda m: m.update(residual="classical",
+                                                              residual_channels_trained=[["wheels"]])),
+                               "field 'residual_channels_trained'"),
     "deep JSON": (lambda f: (f / "policy.json").write_text('{"format": "xt28-actor", "x": ' + "[" * 5000 +
                                                           "]" * 5000 + "}"), "nested 5001 levels"),
     "not UTF-8": (lambda f: (f / "policy.json").write_bytes(b'{"format": "\xff"}'), "not UTF-8"),

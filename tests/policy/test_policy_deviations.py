@@ -190,8 +190,12 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert "corrects the action groups ['wheels']" in capsys.readouterr().err
     best = run / "lesson1" / "best_policy.json"
     best.write_text(json.dumps({**json.loads(best.read_text()), "residual_channels": ["wheels"]}))
-    assert main(["--export-best", str(run), "--residual-channels", "pistons", "--publish", str(tmp_path / "p2")]) != 0
+    assert main(["--export-best", str(run), "--residual-channels", "pistons", "--publish", str(tmp_path / "pub")]) != 0
     assert "cannot publish it correcting ['pistons']" in capsys.readouterr().err
+    # (refused before anything was written: the policy published before is intact)
+    assert load_exported(tmp_path / "pub" / "policy.pt").channels == ("wheels",)
+    assert sorted(p.name for p in (tmp_path / "pub").iterdir()) == sorted(
+        ["policy.pt", "policy.json", "evaluation.json", "evaluation.md", "metrics.csv", "learning_curve.png"])
 
 
 def test_a_residual_export_says_so_where_its_start_is_described():

@@ -222,7 +222,7 @@ class ClassicalController:
         """This controller's action for ``obs`` plus ``correction`` (a residual policy's) on the action groups
         ``channels`` (:data:`RESIDUAL_CHANNELS`; the rest of ``correction`` is ignored), clipped to [-1, 1];
         float32, (14,) or (n, 14) as ``obs``."""
-        correction = np.asarray(correction, dtype=np.float64) * residual_mask(channels)
+        correction = np.where(residual_mask(channels) > 0, np.asarray(correction, dtype=np.float64), 0.0)
         return np.clip(self(obs) + correction, -1.0, 1.0).astype(np.float32)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

@@ -104,7 +104,7 @@ class ExportedActor:
 
             self.base = ClassicalController()
             self.channels = tuple(metadata.get("residual_channels") or RESIDUAL_CHANNELS)
-            self.name += " + classical" + ("" if self.channels == RESIDUAL_CHANNELS else
+            self.name += " + classical" + ("" if set(self.channels) == set(RESIDUAL_CHANNELS) else
                                            f" ({', '.join(self.channels)} corrected)")
 
     def _tensor(self, obs: np.ndarray) -> tuple[torch.Tensor, bool]:
@@ -156,14 +156,16 @@ def load_exported(path: Path | str) -> ExportedActor:
     residual = meta.get("residual")
     require(residual in (None, CLASSICAL), ExportError,
             f"'{meta_path}': field 'residual' must be null or \"{CLASSICAL}\", got {residual!r:.80}")
-    channels = meta.get("residual_channels")
-    if channels is not None:
-        from xt28_policy.classical import RESIDUAL_CHANNELS
+    for key in ("residual_channels", "residual_channels_trained"):
+        channels = meta.get(key)
+        if channels is not None:
+            from xt28_policy.classical import RESIDUAL_CHANNELS
 
-        require(residual == CLASSICAL and isinstance(channels, list) and 0 < len(channels) == len(set(channels))
-                and set(channels) <= set(RESIDUAL_CHANNELS), ExportError,
-                f"'{meta_path}': field 'residual_channels' must be a list of distinct names of "
-                f"{list(RESIDUAL_CHANNELS)} (with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
+            require(residual == CLASSICAL and isinstance(channels, list) and 0 < len(channels)
+                    and all(isinstance(c, str) for c in channels) and len(channels) == len(set(channels))
+                    and set(channels) <= set(RESIDUAL_CHANNELS), ExportError,
+                    f"'{meta_path}': field '{key}' must be a list of distinct names of {list(RESIDUAL_CHANNELS)} "
+                    f"(with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
     digest = hashlib.sha256(raw).hexdigest()
     require(meta.get("weights_sha256") == digest, ExportError,

@@ -194,7 +194,7 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None,
     published actor's.  Returns the published ``policy.pt``.
     """
     from xt28_policy.curriculum import lesson_dir, load_state
-    from xt28_policy.errors import CheckpointError, require
+    from xt28_policy.errors import CheckpointError
 
     run_dir, dest = Path(run_dir), Path(dest)
     state = load_state(run_dir)
@@ -204,22 +204,14 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None,
     if best is None:
         raise CheckpointError(f"no lesson of '{run_dir}' has an evaluated best policy yet (lesson<L>/best_policy.pt); "
                               "wait for the first evaluation")
-    dest.mkdir(parents=True, exist_ok=True)
-    # weights first, then the metadata naming them: a reader sees an old or a new pair, never a mix
-    _copy(best / "best_policy.pt", dest / "policy.pt")
     meta = json.loads((best / "best_policy.json").read_text())
     meta["weights"] = "policy.pt"
     evaluation = json.loads((best / "best.json").read_text())
-    if residual_channels is not None:
-        from xt28_policy.actor import CLASSICAL
-        from xt28_policy.classical import RESIDUAL_CHANNELS
-
-        trained = tuple(meta.get("residual_channels") or RESIDUAL_CHANNELS)
-        require(meta.get("residual") == CLASSICAL and 0 < len(residual_channels) == len(set(residual_channels))
-                and set(residual_channels) <= set(trained), CheckpointError,
-                f"'{best / 'best_policy.json'}' was trained to correct {list(trained) if meta.get('residual') else []}"
-                f" (residual: {meta.get('residual')!r}); cannot publish it correcting {list(residual_channels)}")
-        meta["residual_channels_trained"], meta["residual_channels"] = list(trained), list(residual_channels)
+    dest.mkdir(parents=True, exist_ok=True)
+    if residual_channels is not None:  # checked and evaluated before anything in dest changes
+        meta, evaluation = _fewer_channels(best, meta, evaluation, tuple(residual_channels), dest)
+    # weights first, then the metadata naming them (a reader in between fails on the weights' hash, loudly)
+    _copy(best / "best_policy.pt", dest / "policy.pt")
     tmp = dest / ".policy.json.tmp"
     tmp.write_text(json.dumps(meta, indent=1) + "\n")
     os.replace(tmp, dest / "policy.json")
@@ -230,24 +222,42 @@ def publish(run_dir: Path, dest: Path, lesson: int | None = None,
             _copy(curve, dest / "learning_curve.png")
         else:  # a run from before that, or one whose curve is older than its metrics
             plot_learning_curve(dest / "metrics.csv", dest / "learning_curve.png")
-    if residual_channels is not None:
-        from xt28_policy.evaluate import evaluate_spec
-
-        lesson_ev = int(evaluation["lesson"])
-        result = evaluate_spec(str(dest / "policy.pt"), lesson_ev, int(evaluation["n_episodes"]),
-                               seed_base=int(evaluation["terrain_seed"]) - lesson_ev)
-        evaluation = {**{k: evaluation[k] for k in ("timesteps", "lesson_timesteps") if k in evaluation},
-                      **result.summary()}
-        meta["evaluation_trained"] = meta.get("evaluation")  # (the run's, correcting the trained groups)
-        meta["evaluation"] = {k: v for k, v in evaluation.items() if k != "episodes"}
-        tmp = dest / ".policy.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=1) + "\n")
-        os.replace(tmp, dest / "policy.json")
     tmp = dest / ".evaluation.json.tmp"
     tmp.write_text(json.dumps(evaluation, indent=1) + "\n")
     os.replace(tmp, dest / "evaluation.json")
     (dest / "evaluation.md").write_text(_evaluation_md(meta, evaluation))
     return dest / "policy.pt"
+
+
+def _fewer_channels(best: Path, meta: dict, evaluation: dict, channels: tuple[str, ...],
+                    dest: Path) -> tuple[dict, dict]:
+    """(metadata, evaluation) of ``best``'s residual policy published correcting only ``channels``: checked
+    against the groups it was trained on, then evaluated again (in a staging folder beside ``dest``) on the
+    run's evaluation terrain and episodes."""
+    import tempfile
+
+    from xt28_policy.actor import CLASSICAL
+    from xt28_policy.classical import RESIDUAL_CHANNELS
+    from xt28_policy.errors import CheckpointError, require
+    from xt28_policy.evaluate import evaluate_spec
+
+    trained = tuple(meta.get("residual_channels") or RESIDUAL_CHANNELS)
+    require(meta.get("residual") == CLASSICAL and 0 < len(channels) == len(set(channels))
+            and set(channels) <= set(trained), CheckpointError,
+            f"'{best / 'best_policy.json'}' was trained to correct {list(trained) if meta.get('residual') else []}"
+            f" (residual: {meta.get('residual')!r}); cannot publish it correcting {list(channels)}")
+    meta = {**meta, "residual_channels_trained": list(trained), "residual_channels": list(channels)}
+    with tempfile.TemporaryDirectory(prefix=".publish-", dir=dest) as staging:
+        shutil.copyfile(best / "best_policy.pt", Path(staging) / "policy.pt")
+        (Path(staging) / "policy.json").write_text(json.dumps(meta, indent=1) + "\n")
+        lesson = int(evaluation["lesson"])
+        result = evaluate_spec(str(Path(staging) / "policy.pt"), lesson, int(evaluation["n_episodes"]),
+                               seed_base=int(evaluation["terrain_seed"]) - lesson)
+    evaluation = {**{k: evaluation[k] for k in ("timesteps", "lesson_timesteps") if k in evaluation},
+                  **result.summary()}
+    meta["evaluation_trained"] = meta.get("evaluation")  # (the run's, correcting the groups it was trained on)
+    meta["evaluation"] = {k: v for k, v in evaluation.items() if k != "episodes"}
+    return meta, evaluation
 
 
 def init_line(meta: dict) -> str:

@@ -280,7 +280,7 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False,
     require((exported.base is not None) == residual, CheckpointError,
             f"'{path}' is {kind} and this run is {'' if residual else 'not '}residual (--residual): "
             f"its network would mean another thing here")
-    require(not residual or channels is None or exported.channels == tuple(channels), CheckpointError,
+    require(not residual or channels is None or set(exported.channels) == set(channels), CheckpointError,
             f"'{path}' corrects the action groups {list(exported.channels)} and this run {list(channels or ())} "
             f"(--residual-channels): its network would mean another thing here")
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
