@@ -137,6 +137,8 @@ ACTORS = {
     "unknown residual": (_edit_meta(lambda m: m.update(residual="pid")), "field 'residual'"),
     "unknown residual group": (_edit_meta(lambda m: m.update(residual="classical", residual_channels=["tracks"])),
                                "field 'residual_channels'"),
+    "unknown residual target": (_edit_meta(lambda m: m.update(residual="classical", residual_on="gains")),
+                                "field 'residual_on'"),
     "nested residual groups": (_edit_meta(lambda m: m.update(residual="classical",
                                                               residual_channels_trained=[["wheels"]])),
                                "field 'residual_channels_trained'"),

@@ -143,6 +143,38 @@ def test_residual_channels_correct_only_their_action_groups():
         RunConfig(residual_channels=("wheels",))
 
 
+def test_a_residual_on_the_setpoints_shifts_the_pose_where_one_on_the_actions_integrates():
+    """A constant piston correction of 0.1 for 4 s: added to the controller's actions (increments on the measured
+    lengths) it drives the pistons most of the way to their end (0.27 -> 0.92 measured); added to its ride-height
+    setpoints they settle 0.1 higher (0.35 measured after 4 s). Zero corrections are the controller either way."""
+    from xt28_policy.classical import ClassicalController
+    from xt28_policy.config import RunConfig
+    from xt28_policy.envs import ResidualOnClassical, make_env
+    from xt28_sim import observation as O
+
+    correction = np.zeros(14, np.float32)
+    correction[2:8] = 0.1
+    pistons = {}
+    for on, c in (("none", 0 * correction), ("actions", correction), ("setpoints", correction)):
+        env = ResidualOnClassical(make_env(1, 0), ("pistons",), "actions" if on == "none" else on)
+        obs, _ = env.reset(seed=3)
+        for _ in range(48):
+            obs, *_ = env.step(c)
+        pistons[on] = float(O.split(np.asarray(obs, np.float64))["piston"].mean())
+        env.close()
+    assert pistons["actions"] > pistons["none"] + 0.4, pistons
+    assert 0.05 < pistons["setpoints"] - pistons["none"] < 0.11, pistons
+    obs = np.random.default_rng(0).uniform(-1, 1, (4, 634))
+    obs[:, 34:] = 0.5
+    controller = ClassicalController()
+    assert np.array_equal(controller.corrected(obs, np.zeros((4, 14)), on="setpoints"),
+                          controller(obs).astype(np.float32))
+    with pytest.raises(ValueError, match="a residual corrects one of"):
+        ResidualOnClassical(Recorder(), None, "targets")
+    with pytest.raises(PolicyConfigError, match="needs a residual run"):
+        RunConfig(residual_on="setpoints")
+
+
 def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controller(tmp_path, capsys):
     from xt28_policy.classical import ClassicalController
     from xt28_policy.export import load_exported
@@ -184,6 +216,11 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert evaluation["n_episodes"] == 1 and evaluation["lesson"] == 1 and evaluation["timesteps"] == 128
     assert meta["evaluation"]["normalised_return_mean"] == evaluation["normalised_return_mean"]
     assert "published on the wheels only (residual RL" in (tmp_path / "pub" / "evaluation.md").read_text()
+    assert meta["residual_on"] == "actions" and wheels.on == "actions"
+    assert main(["--run-dir", str(tmp_path / "setpoints"), "--lessons", "1", "--residual", "--residual-channels",
+                 "wheels", "--residual-on", "setpoints", "--init", str(tmp_path / "pub" / "policy.pt"),
+                 "--no-progress-bar"]) != 0
+    assert "corrects the controller's actions and this run its setpoints" in capsys.readouterr().err
     # a group it was not trained to correct cannot be published, and its network cannot start a run of others
     assert main(["--run-dir", str(tmp_path / "pistons"), "--lessons", "1", "--residual", "--residual-channels",
                  "pistons", "--init", str(tmp_path / "pub" / "policy.pt"), "--no-progress-bar"]) != 0
@@ -196,6 +233,27 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert load_exported(tmp_path / "pub" / "policy.pt").channels == ("wheels",)
     assert sorted(p.name for p in (tmp_path / "pub").iterdir()) == sorted(
         ["policy.pt", "policy.json", "evaluation.json", "evaluation.md", "metrics.csv", "learning_curve.png"])
+
+
+def test_a_residual_run_on_the_setpoints_exports_an_actor_that_corrects_them(tmp_path):
+    from xt28_policy.classical import ClassicalController
+    from xt28_policy.export import load_exported
+
+    run = tmp_path / "setpoints"
+    assert main(["--run-dir", str(run), "--lessons", "1", "--residual", "--residual-on", "setpoints",
+                 "--residual-channels", "pistons", "wheels", "--steps-per-lesson", "64", "--n-envs", "1",
+                 "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "64",
+                 "--eval-episodes", "1", "--threads", "1", "--no-progress-bar"]) == 0
+    actor = load_exported(run / "lesson1" / "best_policy.pt")
+    assert actor.on == "setpoints" and actor.metadata["residual_on"] == "setpoints"
+    assert actor.name.endswith("(pistons, wheels corrected) (setpoints)")
+    obs = np.zeros((2, 634), np.float32)
+    obs[:, 34:] = 0.5
+    obs[:, 0:2] = [[0.5, 0.1], [0.2, -0.3]]
+    with torch.no_grad():
+        correction = actor.module(torch.from_numpy(obs)).numpy()
+    correction[:, :2] = 0.0  # (the articulation is not among its groups)
+    assert np.allclose(actor(obs), np.clip(ClassicalController()(obs, correction), -1, 1), atol=1e-6)
 
 
 def test_a_residual_export_says_so_where_its_start_is_described():

@@ -119,7 +119,8 @@ class CurriculumCallback(BaseCallback):
         if self._eval_env is None:
             self._eval_env = make_env(self.lesson, ts, eval_patch=True)
             if self.run.residual:
-                self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels)
+                self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
+                                                     self.run.residual_on)
         result = LessonResult(self.lesson, ts, tuple(run_episodes(self._actor, self._eval_env,
                                                                   range(self.run.eval_episodes))))
         t = self.model.num_timesteps
@@ -166,7 +167,8 @@ class CurriculumCallback(BaseCallback):
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
             residual=CLASSICAL if self.run.residual else None,
-            **({"residual_channels": list(self.run.residual_channels)} if self.run.residual else {}),
+            **({"residual_channels": list(self.run.residual_channels), "residual_on": self.run.residual_on}
+               if self.run.residual else {}),
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

@@ -119,6 +119,17 @@ RESIDUAL_CHANNELS: tuple[str, ...] = ("articulation", "pistons", "wheels")
 _RESIDUAL_SLICES = {"articulation": C.ACTION_ARTICULATION, "pistons": C.ACTION_SUSPENSION, "wheels": C.ACTION_WHEELS}
 
 
+#: What a residual policy's correction is added to (``corrected``): the controller's actions (integrated for the
+#: articulation and pistons, see above), or its setpoints (target angle, ride heights, torques: not integrated).
+RESIDUAL_TARGETS: tuple[str, ...] = ("actions", "setpoints")
+
+
+def require_target(on: str) -> None:
+    """Raise ValueError unless ``on`` is one of :data:`RESIDUAL_TARGETS`."""
+    if on not in RESIDUAL_TARGETS:
+        raise ValueError(f"a residual corrects one of {list(RESIDUAL_TARGETS)}, got {on!r:.40}")
+
+
 def residual_mask(channels: tuple[str, ...]) -> np.ndarray:
     """(14,) 1.0 on the actions of the groups ``channels`` (names of :data:`RESIDUAL_CHANNELS`), 0.0 elsewhere."""
     unknown = [c for c in channels if c not in _RESIDUAL_SLICES]
@@ -217,18 +228,28 @@ class ClassicalController:
             return float(self._kappas[int(np.argmax(first_hit))]), True
         return float(self._kappas[clear[np.argmin(np.abs(self._kappas[clear] - curvature))]]), False
 
-    def corrected(self, obs: np.ndarray, correction: np.ndarray,
-                  channels: tuple[str, ...] = RESIDUAL_CHANNELS) -> np.ndarray:
-        """This controller's action for ``obs`` plus ``correction`` (a residual policy's) on the action groups
-        ``channels`` (:data:`RESIDUAL_CHANNELS`; the rest of ``correction`` is ignored), clipped to [-1, 1];
-        float32, (14,) or (n, 14) as ``obs``."""
+    def corrected(self, obs: np.ndarray, correction: np.ndarray, channels: tuple[str, ...] = RESIDUAL_CHANNELS,
+                  on: str = "actions") -> np.ndarray:
+        """This controller's action for ``obs`` corrected by ``correction`` (a residual policy's) on the action
+        groups ``channels`` (:data:`RESIDUAL_CHANNELS`; the rest of ``correction`` is ignored), clipped to
+        [-1, 1]; float32, (14,) or (n, 14) as ``obs``.  ``on`` (:data:`RESIDUAL_TARGETS`): "actions" adds the
+        correction to the action; "setpoints" to the controller's setpoints (``__call__``'s ``setpoints``)."""
+        require_target(on)
         correction = np.where(residual_mask(channels) > 0, np.asarray(correction, dtype=np.float64), 0.0)
+        if on == "setpoints":
+            return np.clip(self(obs, correction), -1.0, 1.0).astype(np.float32)
         return np.clip(self(obs) + correction, -1.0, 1.0).astype(np.float32)
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    def __call__(self, obs: np.ndarray, setpoints: np.ndarray | None = None) -> np.ndarray:
+        """The action for ``obs``; ``setpoints`` (14,) or (n, 14) in action order, offsets of what the
+        controller aims at rather than of what it commands: [0] the front articulation's target angle (before
+        the rate band; [1] unused: the rear follows the front), [2:8] each piston's ride height (the levelling
+        pulls towards it, so an offset shifts the pose by as much and no more), [8:14] the wheel torques."""
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim == 2:
-            return np.stack([self(o) for o in obs])
+            rows = [None] * len(obs) if setpoints is None else np.broadcast_to(setpoints, (len(obs), C.N_ACTIONS))
+            return np.stack([self(o, s) for o, s in zip(obs, rows, strict=True)])
+        off = np.zeros(C.N_ACTIONS) if setpoints is None else np.asarray(setpoints, dtype=np.float64)
         cfg = self.config
         f = O.split(obs)
         tx, ty = f["target_xy"] * O.TARGET_DISTANCE_SCALE_M
@@ -248,7 +269,7 @@ class ClassicalController:
         curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
         # two equal articulation angles g give a radius R = b cot(g / 2) ... solve for g
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
-        art = float(np.clip(gamma / C.ARTICULATION_LIMIT_RAD, -1.0, 1.0))
+        art = float(np.clip(gamma / C.ARTICULATION_LIMIT_RAD + off[0], -1.0, 1.0))
         # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
         # the front target stays within rate / gain of the present angle; the rear follows (rear_follow_rate)
         front_now, rear_now = (float(a) for a in f["articulation"])
@@ -292,12 +313,12 @@ class ClassicalController:
         loads = np.clip(f["wheel_load"], 0.0, None)
         share = loads / loads.mean() if loads.sum() > 0.0 else np.ones(C.N_WHEELS)
         share = 1.0 + cfg.load_split * (share - 1.0)
-        wheels = np.clip(torque * (1.0 - split * _LEFT) * grip * share, -1.0, 1.0)
+        wheels = np.clip(torque * (1.0 - split * _LEFT) * grip * share + off[C.ACTION_WHEELS], -1.0, 1.0)
 
         # --- suspension: integrate roll and pitch into the piston targets, pulled gently towards a
         # raised ride height (ground clearance) so that levelling never sits the frame down
         piston = f["piston"] + (-cfg.level_gain * roll * _LEFT + cfg.pitch_level_gain * pitch * _FRONT)
-        piston += cfg.ride_gain * (cfg.ride_height - piston)
+        piston += cfg.ride_gain * (cfg.ride_height + off[C.ACTION_SUSPENSION] - piston)
         piston = np.clip(piston, -1.0, 1.0)
 
         return np.concatenate(([art_front, art_rear], piston, wheels)).astype(np.float32)

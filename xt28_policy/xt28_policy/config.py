@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from xt28_policy.classical import RESIDUAL_CHANNELS
+from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
 
@@ -144,6 +144,9 @@ class RunConfig:
         residual_channels: the action groups a residual run's policy corrects (of articulation, pistons,
             wheels; the controller's own action on the others): the controller's articulation and piston
             targets are increments on the measured ones, so a correction of them is integrated (our choice).
+        residual_on: what a residual run's policy corrects: "actions" (the controller's action) or
+            "setpoints" (its target articulation angle, ride heights and wheel torques, which are not
+            integrated; ``ClassicalController.__call__``) (our choice).
     """
 
     steps_per_lesson: int = option(5_000_000, resume=True)
@@ -158,6 +161,7 @@ class RunConfig:
     action_delay_steps: int = option(0, flag="--action-delay")
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
+    residual_on: str = option("actions", choices=RESIDUAL_TARGETS)
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
@@ -176,6 +180,10 @@ class RunConfig:
                                    f"got {ch!r:.120}")
         require(self.residual or set(ch) == set(RESIDUAL_CHANNELS), PolicyConfigError,
                 f"residual_channels {list(ch)} needs a residual run (--residual)")
+        require(self.residual_on in RESIDUAL_TARGETS, PolicyConfigError,
+                f"residual_on must be one of {list(RESIDUAL_TARGETS)}, got {self.residual_on!r:.40}")
+        require(self.residual or self.residual_on == "actions", PolicyConfigError,
+                f"residual_on {self.residual_on!r} needs a residual run (--residual)")
 
     def replace(self, **overrides) -> RunConfig:
         return _replace(self, overrides)

@@ -99,13 +99,17 @@ class ExportedActor:
         self.base = None
         #: the action groups the network corrects (a residual actor; metadata "residual_channels", all if absent)
         self.channels: tuple[str, ...] = ()
+        #: what the network's action corrects: the controller's "actions" or its "setpoints" (metadata residual_on)
+        self.on = ""
         if metadata.get("residual") == CLASSICAL:
             from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalController
 
             self.base = ClassicalController()
             self.channels = tuple(metadata.get("residual_channels") or RESIDUAL_CHANNELS)
+            self.on = metadata.get("residual_on") or "actions"
             self.name += " + classical" + ("" if set(self.channels) == set(RESIDUAL_CHANNELS) else
                                            f" ({', '.join(self.channels)} corrected)")
+            self.name += "" if self.on == "actions" else f" ({self.on})"
 
     def _tensor(self, obs: np.ndarray) -> tuple[torch.Tensor, bool]:
         a = np.asarray(obs, dtype=np.float32)
@@ -119,7 +123,7 @@ class ExportedActor:
         with torch.no_grad():
             act = self.module(x).numpy().astype(np.float32)
         if self.base is not None:
-            act = self.base.corrected(x.numpy(), act, self.channels)
+            act = self.base.corrected(x.numpy(), act, self.channels, self.on)
         return act[0] if single else act
 
     def value(self, obs: np.ndarray) -> np.ndarray | float:
@@ -156,6 +160,13 @@ def load_exported(path: Path | str) -> ExportedActor:
     residual = meta.get("residual")
     require(residual in (None, CLASSICAL), ExportError,
             f"'{meta_path}': field 'residual' must be null or \"{CLASSICAL}\", got {residual!r:.80}")
+    on = meta.get("residual_on")
+    if on is not None:
+        from xt28_policy.classical import RESIDUAL_TARGETS
+
+        require(residual == CLASSICAL and on in RESIDUAL_TARGETS, ExportError,
+                f"'{meta_path}': field 'residual_on' must be one of {list(RESIDUAL_TARGETS)} (with \"residual\": "
+                f"\"{CLASSICAL}\"), got {on!r:.80}")
     for key in ("residual_channels", "residual_channels_trained"):
         channels = meta.get(key)
         if channels is not None:

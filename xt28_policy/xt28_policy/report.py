@@ -276,6 +276,8 @@ def init_line(meta: dict) -> str:
               else "")
         if trained and channels and set(trained) != set(channels):
             on = f", trained on the {', '.join(trained)}, published on the {' and '.join(channels)} only"
+        if meta.get("residual_on") == "setpoints":
+            on += ", its setpoints corrected rather than its actions"
         return (f"{via}a randomly initialised network with its action head at zero, its action added to the "
                 f"classical controller's{on} (residual RL, our deviation: at the start it drives as the "
                 f"controller)")

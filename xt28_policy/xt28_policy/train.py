@@ -189,7 +189,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
                         action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor,
-                        residual=run.residual, residual_channels=run.residual_channels)
+                        residual=run.residual, residual_channels=run.residual_channels, residual_on=run.residual_on)
     if ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -225,7 +225,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                 source = "a behaviour-cloning warm start"
             elif plan.init is not None:
                 warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual,
-                                          run.residual_channels)
+                                          run.residual_channels, run.residual_on)
                 curriculum.save_init(run_dir, warm)
                 source = f"the exported policy {plan.init}"
             else:
@@ -269,7 +269,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
 
 
 def _start_from_export(model, path: Path, imitation, residual: bool = False,
-                       channels: tuple[str, ...] | None = None) -> dict:
+                       channels: tuple[str, ...] | None = None, on: str = "actions") -> dict:
     """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
     import torch
 
@@ -283,6 +283,9 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False,
     require(not residual or channels is None or set(exported.channels) == set(channels), CheckpointError,
             f"'{path}' corrects the action groups {list(exported.channels)} and this run {list(channels or ())} "
             f"(--residual-channels): its network would mean another thing here")
+    require(not residual or exported.on == on, CheckpointError,
+            f"'{path}' corrects the controller's {exported.on} and this run its {on} (--residual-on): its network "
+            f"would mean another thing here")
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
