@@ -30,6 +30,7 @@ code runs in the Gymnasium env, the evaluation, the experiments and the ROS poli
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -130,15 +131,24 @@ def require_target(on: str) -> None:
         raise ValueError(f"a residual corrects one of {list(RESIDUAL_TARGETS)}, got {on!r:.40}")
 
 
+def is_channel_selection(channels) -> bool:
+    """Whether ``channels`` (a tuple or list) names distinct groups of :data:`RESIDUAL_CHANNELS`, at least one."""
+    return (isinstance(channels, (tuple, list)) and 0 < len(channels)
+            and all(isinstance(c, str) and c in _RESIDUAL_SLICES for c in channels)
+            and len(channels) == len(set(channels)))
+
+
+@functools.lru_cache(maxsize=16)
 def residual_mask(channels: tuple[str, ...]) -> np.ndarray:
-    """(14,) 1.0 on the actions of the groups ``channels`` (names of :data:`RESIDUAL_CHANNELS`), 0.0 elsewhere."""
-    unknown = [c for c in channels if c not in _RESIDUAL_SLICES]
-    if unknown or not channels:
+    """(14,) read-only, 1.0 on the actions of the groups ``channels`` (:func:`is_channel_selection`), 0.0
+    elsewhere (built once per selection: the env step and the actor call use it)."""
+    if not is_channel_selection(channels):
         raise ValueError(f"residual channels must be a non-empty selection of {list(RESIDUAL_CHANNELS)}, "
                          f"got {list(channels)!r:.120}")
     mask = np.zeros(C.N_ACTIONS)
     for c in channels:
         mask[_RESIDUAL_SLICES[c]] = 1.0
+    mask.flags.writeable = False
     return mask
 
 
@@ -235,7 +245,7 @@ class ClassicalController:
         [-1, 1]; float32, (14,) or (n, 14) as ``obs``.  ``on`` (:data:`RESIDUAL_TARGETS`): "actions" adds the
         correction to the action; "setpoints" to the controller's setpoints (``__call__``'s ``setpoints``)."""
         require_target(on)
-        correction = np.where(residual_mask(channels) > 0, np.asarray(correction, dtype=np.float64), 0.0)
+        correction = np.where(residual_mask(tuple(channels)) > 0, np.asarray(correction, dtype=np.float64), 0.0)
         if on == "setpoints":
             return np.clip(self(obs, correction), -1.0, 1.0).astype(np.float32)
         return np.clip(self(obs) + correction, -1.0, 1.0).astype(np.float32)

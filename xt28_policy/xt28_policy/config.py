@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS
+from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
 
@@ -175,7 +175,7 @@ class RunConfig:
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
         require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")
         ch = self.residual_channels
-        require(isinstance(ch, tuple) and 0 < len(ch) == len(set(ch)) and set(ch) <= set(RESIDUAL_CHANNELS),
+        require(isinstance(ch, tuple) and is_channel_selection(ch),
                 PolicyConfigError, f"residual_channels must be distinct names of {list(RESIDUAL_CHANNELS)}, "
                                    f"got {ch!r:.120}")
         require(self.residual or set(ch) == set(RESIDUAL_CHANNELS), PolicyConfigError,

@@ -170,11 +170,10 @@ def load_exported(path: Path | str) -> ExportedActor:
     for key in ("residual_channels", "residual_channels_trained"):
         channels = meta.get(key)
         if channels is not None:
-            from xt28_policy.classical import RESIDUAL_CHANNELS
+            from xt28_policy.classical import RESIDUAL_CHANNELS, is_channel_selection
 
-            require(residual == CLASSICAL and isinstance(channels, list) and 0 < len(channels)
-                    and all(isinstance(c, str) for c in channels) and len(channels) == len(set(channels))
-                    and set(channels) <= set(RESIDUAL_CHANNELS), ExportError,
+            require(residual == CLASSICAL and isinstance(channels, list) and is_channel_selection(channels),
+                    ExportError,
                     f"'{meta_path}': field '{key}' must be a list of distinct names of {list(RESIDUAL_CHANNELS)} "
                     f"(with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes

@@ -237,13 +237,13 @@ def _fewer_channels(best: Path, meta: dict, evaluation: dict, channels: tuple[st
     import tempfile
 
     from xt28_policy.actor import CLASSICAL
-    from xt28_policy.classical import RESIDUAL_CHANNELS
+    from xt28_policy.classical import RESIDUAL_CHANNELS, is_channel_selection
     from xt28_policy.errors import CheckpointError, require
     from xt28_policy.evaluate import evaluate_spec
 
     trained = tuple(meta.get("residual_channels") or RESIDUAL_CHANNELS)
-    require(meta.get("residual") == CLASSICAL and 0 < len(channels) == len(set(channels))
-            and set(channels) <= set(trained), CheckpointError,
+    require(meta.get("residual") == CLASSICAL and is_channel_selection(channels) and set(channels) <= set(trained),
+            CheckpointError,
             f"'{best / 'best_policy.json'}' was trained to correct {list(trained) if meta.get('residual') else []}"
             f" (residual: {meta.get('residual')!r}); cannot publish it correcting {list(channels)}")
     meta = {**meta, "residual_channels_trained": list(trained), "residual_channels": list(channels)}
