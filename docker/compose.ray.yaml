@@ -5,7 +5,7 @@
 #
 # On several machines: start the head on one (its port 6379 published; every machine on one
 # network, as Ray requires) and on each other machine
-#   docker run --rm --network host xt28:jazzy ray start --address HEAD:6379 --block
+#   docker run --rm --network host -e RAY_worker_niceness=0 xt28:jazzy ray start --address HEAD:6379 --block
 # then run any --ray command against it, e.g.
 #   xt28-experiments all --ray HEAD:6379          (or xt28-evaluate POLICY --lessons 1 4 --ray HEAD:6379)
 #   xt28-train --run-dir training/big --n-envs 64 --ray HEAD:6379   (the learner here)
@@ -20,6 +20,7 @@ x-ray: &ray
     dockerfile: docker/Dockerfile
   environment:
     RAY_USAGE_STATS_ENABLED: "0"
+    RAY_worker_niceness: "0"  # (Ray's default 15 leaves the episodes behind every other process on a node)
   shm_size: 2gb
   networks: [ray]
 

@@ -61,6 +61,27 @@ SLOWEST_FIRST = ("policy/test_policy_train.py", "cluster/test_cluster_training.p
                  "cluster/test_cluster_clis.py", "sim/test_sim_env.py", "sim/test_sim_contact.py")
 
 
+#: test folders whose files run one after another in one process (with ``--dist loadfile``): each Ray check starts
+#: a Ray of 2 CPUs; two or three at once on 2 cores took 229 s for tests/cluster, against 156 s one at a time
+ONE_PROCESS = ("cluster/",)
+
+
+@pytest.hookimpl(optionalhook=True)  # (pytest-xdist's hook: unknown where it is not loaded, -p no:xdist)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile``, with the files of each folder in ONE_PROCESS as one unit of work (in one process)."""
+    if config.getvalue("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class FilesAndFolders(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = super()._split_scope(nodeid)
+            folder = next((f for f in ONE_PROCESS if path.startswith("tests/" + f)), None)
+            return "tests/" + folder if folder else path
+
+    return FilesAndFolders(config, log)
+
+
 def pytest_collection_modifyitems(items: list) -> None:
     def rank(item) -> int:
         path = item.nodeid.split("::")[0].removeprefix("tests/")

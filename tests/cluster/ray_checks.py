@@ -1,8 +1,9 @@
 """Checks that need Ray, run by the tests of tests/cluster in a private network namespace (loopback only).
 
-    python ray_checks.py episodes      # on one embedded Ray: equal and kill-worker
+    python ray_checks.py episodes      # on one embedded Ray: equal, kill-worker and niceness
     python ray_checks.py training DIR  # on one embedded Ray: vec-env and train
     python ray_checks.py equal         # episodes: local processes vs embedded Ray, equal results
+    python ray_checks.py niceness      # the embedded Ray's workers run at this process's priority
     python ray_checks.py kill-worker   # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
     python ray_checks.py train DIR     # a short training through Ray actors (stopped and resumed) vs subprocesses
     python ray_checks.py vec-env       # RayVecEnv: compiled steps = ordinary calls; a dead actor ends it cleanly
@@ -90,6 +91,7 @@ def _where(actor_spec, env_spec, episodes):
 def two_nodes() -> dict:
     from ray.cluster_utils import Cluster
 
+    os.environ.setdefault("RAY_worker_niceness", parallel.RAY_WORKER_NICENESS)  # (as docker/compose.ray.yaml)
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
     cluster.add_node(num_cpus=1)
     cluster.wait_for_nodes()
@@ -230,9 +232,18 @@ def vec_env() -> dict:
     return found
 
 
+def _niceness(_) -> int:
+    return os.nice(0)
+
+
+def niceness() -> dict:
+    """The niceness of this process and of the embedded Ray's workers (Ray's own default would be 15)."""
+    return {"driver": os.nice(0), "workers": sorted(set(parallel.ray_map(_niceness, [(k,) for k in range(4)], "")))}
+
+
 def episodes() -> dict:
-    """:func:`equal` and :func:`kill_worker` on one embedded Ray (one start)."""
-    return {"equal": equal(), "kill-worker": kill_worker()}
+    """:func:`equal`, :func:`kill_worker` and :func:`niceness` on one embedded Ray (one start)."""
+    return {"equal": equal(), "kill-worker": kill_worker(), "niceness": niceness()}
 
 
 def training(folder: str) -> dict:
@@ -241,8 +252,8 @@ def training(folder: str) -> dict:
 
 
 if __name__ == "__main__":
-    checks = {"equal": equal, "kill-worker": kill_worker, "vec-env": vec_env, "two-nodes": two_nodes,
-              "train": train, "episodes": episodes, "training": training}
+    checks = {"equal": equal, "kill-worker": kill_worker, "niceness": niceness, "vec-env": vec_env,
+              "two-nodes": two_nodes, "train": train, "episodes": episodes, "training": training}
     try:
         print(json.dumps(checks[sys.argv[1]](*sys.argv[2:])), flush=True)
     finally:

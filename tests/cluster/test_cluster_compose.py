@@ -20,6 +20,8 @@ def test_the_ray_services_form_a_cluster_on_the_project_image():
     head, worker = services["ray-head"]["command"], services["ray-worker"]["command"]
     assert head[:3] == ["ray", "start", "--head"] and "--port=6379" in head and head[-1] == "--block"
     assert worker[:2] == ["ray", "start"] and "--address=ray-head:6379" in worker and worker[-1] == "--block"
+    for name in ("ray-head", "ray-worker"):  # Ray's workers at the node's priority, not nice 15
+        assert services[name]["environment"]["RAY_worker_niceness"] == "0", name
     run = services["experiments"]["command"]
     assert run[0] == "xt28-experiments"
     args = _parser().parse_args(run[1:])  # our CLI takes it as written

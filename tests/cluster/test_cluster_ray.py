@@ -36,3 +36,8 @@ def test_a_worker_killed_mid_task_has_its_task_run_again(embedded):
     found = embedded["kill-worker"]
     assert len(found["killed"]) == 1, found  # a worker was killed while it ran a task
     assert found["n"] == 4 and found["indices"] == [0, 1, 2, 3] and found["equal"], found  # none lost, none twice
+
+
+def test_ray_workers_run_at_the_callers_priority(embedded):
+    """Not at Ray's default nice 15, where every other process on the machine comes first."""
+    assert embedded["niceness"]["workers"] == [embedded["niceness"]["driver"]], embedded["niceness"]

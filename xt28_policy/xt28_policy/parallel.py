@@ -29,6 +29,12 @@ from xt28_policy.errors import Xt28PolicyError
 
 #: times Ray runs a task again after its worker died (system failures; an exception in the task is not retried)
 RAY_TASK_RETRIES = 3
+#: Ray starts its workers at nice 15 (``RAY_worker_niceness``), so that on a busy machine the episodes and the
+#: training envs in them wait behind every other process: beside two busy processes on 2 cores a Ray VecEnv of
+#: three envs took more than 140 s to be made (18 s at 0).  An embedded Ray runs them at the caller's priority,
+#: as the local process pool does, unless the variable is set; a cluster's nodes take it from their ``ray start``
+#: environment (docker/compose.ray.yaml sets it).
+RAY_WORKER_NICENESS = "0"
 
 
 class ParallelError(Xt28PolicyError, RuntimeError):
@@ -92,6 +98,7 @@ def connect(address: str, cpus: int | None = None) -> None:
     kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
     if address == "":
         kwargs.update(num_cpus=cpus or os.cpu_count() or 1)
+        os.environ.setdefault("RAY_worker_niceness", RAY_WORKER_NICENESS)  # (read by the raylet ray.init starts)
         temp = os.environ.get("XT28_RAY_TMPDIR")
         if temp:
             kwargs["_temp_dir"] = temp
