@@ -130,7 +130,7 @@ def _waypoint(where: str, entry: dict) -> Waypoint:
 
 
 def _check_nodes(path: Path, root: yaml.Node) -> None:
-    """No anchors or aliases, at most MAX_DEPTH levels (walked without recursion)."""
+    """No anchors or aliases, at most MAX_DEPTH levels also through aliases (walked without recursion)."""
     seen: set[int] = set()
     stack = [(root, 1)]
     while stack:
@@ -148,8 +148,29 @@ def _check_nodes(path: Path, root: yaml.Node) -> None:
             stack.extend((child, depth + 1) for pair in node.value for child in pair)
 
 
+class _ShallowLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses a node deeper than MAX_DEPTH while it composes (the scanner reads tokens
+    as they are needed, so a deep file is refused after its first few brackets: composed whole, 5000 nested
+    brackets took 1.1 s, the scanner's simple-key bookkeeping being quadratic in the nesting)."""
+
+    def __init__(self, path: Path, text: str):
+        super().__init__(text)
+        self.path, self.depth = path, 0
+
+    def compose_node(self, parent, index):
+        self.depth += 1
+        try:
+            if self.depth > MAX_DEPTH:
+                line = self.peek_event().start_mark.line + 1
+                raise RouteFileError(f"{self.path}: line {line}: nested deeper than {MAX_DEPTH} levels; a route is "
+                                     f"a mapping with a list of waypoint mappings")
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+
+
 def _load_yaml(path: Path, text: str) -> Route:
-    loader = yaml.SafeLoader(text)
+    loader = _ShallowLoader(path, text)
     try:
         try:
             root = loader.get_single_node()
@@ -157,9 +178,6 @@ def _load_yaml(path: Path, text: str) -> Route:
             mark = getattr(e, "problem_mark", None)
             line = f"line {mark.line + 1}" if mark is not None else "?"
             raise RouteFileError(f"{path}:{line}: not valid YAML/JSON: {getattr(e, 'problem', e)}") from None
-        except RecursionError:
-            raise RouteFileError(f"{path}: nested deeper than {MAX_DEPTH} levels; a route is a mapping with a list "
-                                 f"of waypoint mappings") from None
         if not isinstance(root, yaml.MappingNode):
             raise RouteFileError(f"{path}: line 1: the file must be a mapping with a 'waypoints' list")
         _check_nodes(path, root)
