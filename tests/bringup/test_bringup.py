@@ -156,13 +156,24 @@ def _start(tmp_path: Path, *args: str):
     return proc, tmp_path / "bringup.log"
 
 
-def _wait_for(predicate, timeout_s: float, what: str) -> None:
+def _wait_for(predicate, timeout_s: float, what) -> None:
     import time
 
     end = time.monotonic() + timeout_s
     while not predicate():
-        assert time.monotonic() < end, f"timed out waiting for {what}"
+        assert time.monotonic() < end, f"timed out waiting for {what() if callable(what) else what}"
         time.sleep(0.2)
+
+
+def _cmdlines(pids) -> list[str]:
+    """The command lines of ``pids`` (for a failure's message)."""
+    found = []
+    for pid in pids:
+        try:
+            found.append(f"{pid}: " + Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")[-120:])
+        except FileNotFoundError:
+            pass
+    return found
 
 
 def _recording(tmp_path: Path, kb: int = 300):
@@ -211,10 +222,36 @@ def test_nodes_die_with_a_killed_bringup_and_the_recording_is_finished(tmp_path,
         assert len(children) == 4
         proc.kill()  # SIGKILL: no chance to clean up
         proc.wait(timeout=10)
-        _wait_for(lambda: not any(_alive(c) for c in children), 30, "the four nodes to exit")
+        _wait_for(lambda: not any(_alive(c) for c in children), 30,
+                  lambda: f"the four nodes to exit; alive: {_cmdlines(c for c in children if _alive(c))}")
     finally:
         proc.kill()
     assert _finished(tmp_path / "run.mcap")  # the recorder got SIGTERM from the kernel and finished its file
+
+
+def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
+    """Two waypoint nodes whose parent, a shell, exits at once (so no parent-death signal is asked for): the one
+    told its supervisor's pid (XT28_PARENT_PID, as xt28-bringup --processes sets it) ends by itself; the other,
+    orphaned, keeps spinning until it is killed."""
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.layout import PARENT_PID_ENV
+
+    route = routes_dir() / "forest_route.yaml"
+    node = f'"{sys.executable}" -m xt28_waypoints.waypoint_node --ros-args -p route_file:="{route}"'
+    script = (f'{PARENT_PID_ENV}=$$ {node} > "{tmp_path}/watched.log" 2>&1 & echo $!; '
+              f'{node} > "{tmp_path}/orphan.log" 2>&1 & echo $!')
+    env = {k: v for k, v in os.environ.items() if k != PARENT_PID_ENV}
+    watched, orphan = map(int, subprocess.run(["sh", "-c", script], capture_output=True, text=True, env=env,
+                                              timeout=30, check=True).stdout.split())
+    try:
+        _wait_for(lambda: not _alive(watched), 30, "the watched node to end")
+        assert _alive(orphan)  # (the node does not end by itself: the watch ended the other)
+    finally:
+        for pid in (watched, orphan):
+            if _alive(pid):
+                os.kill(pid, 9)
 
 
 def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain):

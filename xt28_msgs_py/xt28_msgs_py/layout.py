@@ -91,6 +91,11 @@ class Pose2D:
         return np.array([self.x, self.y])
 
 
+#: set by a supervisor of node processes (xt28-bringup --processes) to its pid: each node ends itself once that
+#: process is gone (xt28_msgs_py.spin.watch_parent)
+PARENT_PID_ENV = "XT28_PARENT_PID"
+
+
 # ------------------------------------------------------------------ config fields
 def param(default: Any, doc: str) -> Any:
     """A dataclass field with a default and a doc (``xt28_msgs_py.params.declare_config`` makes it a ROS

@@ -4,16 +4,51 @@
 then the node's own clean-up, ``destroy_node`` and ``rclpy.try_shutdown`` in
 ``finally``.  A configuration error the node declares fatal is printed as one
 line naming the program and exits with status 2.
+
+A node started by a supervisor that sets ``XT28_PARENT_PID`` to its own pid
+(``xt28-bringup --processes``) also ends itself, as on SIGTERM, once that
+process is gone: beside the parent-death signal the supervisor asks the kernel
+for, which one forest-route run in about ten was seen to miss (its waypoint
+node kept spinning, orphaned, and ended at once on a SIGTERM sent by hand).
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+
+from xt28_msgs_py.layout import PARENT_PID_ENV
+
+#: how often a node looks whether its supervisor is still there, and resends SIGTERM until it has ended
+PARENT_POLL_S, RESEND_S = 0.5, 5.0
+
+
+def watch_parent() -> threading.Thread | None:
+    """With ``XT28_PARENT_PID`` set: a daemon thread that sends this process SIGTERM (then again every RESEND_S)
+    once its parent is no longer that process (it died, and the process was given to another parent)."""
+    value = os.environ.get(PARENT_PID_ENV, "")
+    if not value.isdigit():
+        return None
+    parent = int(value)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        while True:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(RESEND_S)
+
+    thread = threading.Thread(target=watch, name="xt28-parent-watch", daemon=True)
+    thread.start()
+    return thread
 
 
 def run_node(
@@ -34,6 +69,7 @@ def run_node(
         on_exit: clean-up before ``destroy_node`` (closing a recording, a simulation).
     """
     rclpy.init(args=args)
+    watch_parent()
     node = None
     try:
         node = make_node()

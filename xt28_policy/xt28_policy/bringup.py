@@ -38,6 +38,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from xt28_msgs_py.layout import PARENT_PID_ENV
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_sim import constants as C
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
@@ -210,13 +211,15 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     procs = {}
     bindir = Path(sys.executable).parent
 
+    child_env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}  # (the nodes also watch for this process to go)
+
     def start(name: str) -> None:
         exe, module, params = commands[name]
         installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
         command = [installed] if installed else [sys.executable, "-m", module]
         with open(logs[name], "w") as log:
             procs[name] = subprocess.Popen([*command, *ros_args(params)], stdout=log, stderr=subprocess.STDOUT,
-                                           preexec_fn=_die_with_parent)
+                                           preexec_fn=_die_with_parent, env=child_env)
 
     wall = time.perf_counter()
     complete, interrupted, exited = False, None, {}
