@@ -62,7 +62,8 @@ SLOWEST_FIRST = ("policy/test_policy_train.py", "cluster/test_cluster_training.p
 
 
 #: test folders whose files run one after another in one process (with ``--dist loadfile``): each Ray check starts
-#: a Ray of 2 CPUs; two or three at once on 2 cores took 229 s for tests/cluster, against 156 s one at a time
+#: a Ray of 2 CPUs; tests/cluster alone took 229 s in three processes against 156 s in one (Ray's workers then at
+#: nice 15), and the suite's first phase 441 s against 470 s (at the caller's priority, one A/B pair)
 ONE_PROCESS = ("cluster/",)
 
 

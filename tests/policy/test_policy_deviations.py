@@ -200,6 +200,7 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
                  str(run / "lesson1" / "best_policy.pt"), "--steps-per-lesson", "64", "--n-envs", "2", "--n-steps",
                  "32", "--batch-size", "64", "--threads", "1", "--no-progress-bar"]) != 0
     assert "is a residual actor" in capsys.readouterr().err
+    assert not (tmp_path / "plain").exists()  # refused when planned: before any env, and no run folder left behind
     assert main(["--run-dir", str(tmp_path / "clone"), "--residual", "--init", "classical",
                  "--no-progress-bar"]) != 0
     assert "does not fit a residual run" in capsys.readouterr().err
@@ -221,6 +222,7 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
                  "wheels", "--residual-on", "setpoints", "--init", str(tmp_path / "pub" / "policy.pt"),
                  "--no-progress-bar"]) != 0
     assert "corrects the controller's actions and this run its setpoints" in capsys.readouterr().err
+    assert not (tmp_path / "setpoints").exists()
     # a group it was not trained to correct cannot be published, and its network cannot start a run of others
     assert main(["--run-dir", str(tmp_path / "pistons"), "--lessons", "1", "--residual", "--residual-channels",
                  "pistons", "--init", str(tmp_path / "pub" / "policy.pt"), "--no-progress-bar"]) != 0

@@ -131,6 +131,8 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "at zero) or from a residual export")
     require(not (run_dir / "state.json").exists() and not RS.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
+    if init not in (None, "classical"):  # (refused now, not after the envs are made, and no run folder left)
+        _check_init_export(Path(init), run.residual, run.residual_channels, run.residual_on)
     lessons = tuple(lessons)
     require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
             f"lessons must be a non-empty sequence of {LESSONS}, got {lessons!r}")
@@ -268,11 +270,10 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
         venv.close()
 
 
-def _start_from_export(model, path: Path, imitation, residual: bool = False,
-                       channels: tuple[str, ...] | None = None, on: str = "actions") -> dict:
-    """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
-    import torch
-
+def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, ...] | None = None,
+                       on: str = "actions"):
+    """The exported policy at ``path``, refused where its network would mean another thing in this run (checked
+    when a run is planned, before any env is made, and again where it is loaded)."""
     from xt28_policy.export import load_exported
 
     exported = load_exported(path)
@@ -286,6 +287,15 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False,
     require(not residual or exported.on == on, CheckpointError,
             f"'{path}' corrects the controller's {exported.on} and this run its {on} (--residual-on): its network "
             f"would mean another thing here")
+    return exported
+
+
+def _start_from_export(model, path: Path, imitation, residual: bool = False,
+                       channels: tuple[str, ...] | None = None, on: str = "actions") -> dict:
+    """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
+    import torch
+
+    exported = _check_init_export(path, residual, channels, on)
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
