@@ -104,8 +104,9 @@ def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
                     if c.topic == "/xt28/route/progress"]
         states = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages()
                   if c.topic == "/xt28/joint_states"]
-        commands = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages()
-                    if c.topic == "/xt28/cmd"]
+        cmd_type = next(c.msgtype for c in reader.connections if c.topic == "/xt28/cmd")
+        # (a command the policy sent again, answering a state the heartbeat sent again, counted once)
+        commands = [reader.deserialize(raw, cmd_type).header.stamp for raw in _sim_time_streams(mcap)["/xt28/cmd"]]
     done = next(m for m in progress if {kv.key: kv.value for kv in m.status[0].values}.get("complete") == "true")
     assert states[-1] == done.header.stamp and commands[-1] != done.header.stamp
     # and it begins with the run: the first state and the command that answered it
