@@ -91,7 +91,7 @@ def _where(actor_spec, env_spec, episodes):
 def two_nodes() -> dict:
     from ray.cluster_utils import Cluster
 
-    os.environ.setdefault("RAY_worker_niceness", parallel.RAY_WORKER_NICENESS)  # (as docker/compose.ray.yaml)
+    os.environ.setdefault(parallel.RAY_NICENESS_ENV, parallel.RAY_WORKER_NICENESS)  # (as docker/compose.ray.yaml)
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
     cluster.add_node(num_cpus=1)
     cluster.wait_for_nodes()

@@ -8,6 +8,7 @@ from pathlib import Path
 import yaml
 
 from xt28_policy.experiments.cli import _parser
+from xt28_policy.parallel import RAY_NICENESS_ENV, RAY_WORKER_NICENESS
 
 COMPOSE = Path(__file__).resolve().parents[2] / "docker" / "compose.ray.yaml"
 
@@ -21,7 +22,7 @@ def test_the_ray_services_form_a_cluster_on_the_project_image():
     assert head[:3] == ["ray", "start", "--head"] and "--port=6379" in head and head[-1] == "--block"
     assert worker[:2] == ["ray", "start"] and "--address=ray-head:6379" in worker and worker[-1] == "--block"
     for name in ("ray-head", "ray-worker"):  # Ray's workers at the node's priority, not nice 15
-        assert services[name]["environment"]["RAY_worker_niceness"] == "0", name
+        assert services[name]["environment"][RAY_NICENESS_ENV] == RAY_WORKER_NICENESS, name
     run = services["experiments"]["command"]
     assert run[0] == "xt28-experiments"
     args = _parser().parse_args(run[1:])  # our CLI takes it as written

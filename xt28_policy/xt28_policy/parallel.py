@@ -34,7 +34,7 @@ RAY_TASK_RETRIES = 3
 #: three envs took more than 140 s to be made (18 s at 0).  An embedded Ray runs them at the caller's priority,
 #: as the local process pool does, unless the variable is set; a cluster's nodes take it from their ``ray start``
 #: environment (docker/compose.ray.yaml sets it).
-RAY_WORKER_NICENESS = "0"
+RAY_NICENESS_ENV, RAY_WORKER_NICENESS = "RAY_worker_niceness", "0"
 
 
 class ParallelError(Xt28PolicyError, RuntimeError):
@@ -98,7 +98,7 @@ def connect(address: str, cpus: int | None = None) -> None:
     kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
     if address == "":
         kwargs.update(num_cpus=cpus or os.cpu_count() or 1)
-        os.environ.setdefault("RAY_worker_niceness", RAY_WORKER_NICENESS)  # (read by the raylet ray.init starts)
+        os.environ.setdefault(RAY_NICENESS_ENV, RAY_WORKER_NICENESS)  # (read by the raylet ray.init starts)
         temp = os.environ.get("XT28_RAY_TMPDIR")
         if temp:
             kwargs["_temp_dir"] = temp

@@ -129,6 +129,11 @@ def _waypoint(where: str, entry: dict) -> Waypoint:
     return Waypoint(x, y, math.radians(h), tol_m, math.radians(tol_deg))
 
 
+def _too_deep(path: Path, line: int) -> RouteFileError:
+    return RouteFileError(f"{path}: line {line}: nested deeper than {MAX_DEPTH} levels; a route is a mapping with a "
+                          f"list of waypoint mappings")
+
+
 def _check_nodes(path: Path, root: yaml.Node) -> None:
     """No anchors or aliases, at most MAX_DEPTH levels also through aliases (walked without recursion)."""
     seen: set[int] = set()
@@ -140,8 +145,7 @@ def _check_nodes(path: Path, root: yaml.Node) -> None:
             raise RouteFileError(f"{path}: line {line}: YAML anchors and aliases (&, *) are not allowed in a route")
         seen.add(id(node))
         if depth > MAX_DEPTH:
-            raise RouteFileError(f"{path}: line {line}: nested deeper than {MAX_DEPTH} levels; a route is a mapping "
-                                 f"with a list of waypoint mappings")
+            raise _too_deep(path, line)
         if isinstance(node, yaml.SequenceNode):
             stack.extend((child, depth + 1) for child in node.value)
         elif isinstance(node, yaml.MappingNode):
@@ -161,9 +165,7 @@ class _ShallowLoader(yaml.SafeLoader):
         self.depth += 1
         try:
             if self.depth > MAX_DEPTH:
-                line = self.peek_event().start_mark.line + 1
-                raise RouteFileError(f"{self.path}: line {line}: nested deeper than {MAX_DEPTH} levels; a route is "
-                                     f"a mapping with a list of waypoint mappings")
+                raise _too_deep(self.path, self.peek_event().start_mark.line + 1)
             return super().compose_node(parent, index)
         finally:
             self.depth -= 1
