@@ -46,13 +46,18 @@ def test_core_steps_exactly_like_the_environment(fresh_core):
 
 def test_invalid_commands_are_rejected_counted_and_not_applied(fresh_core):
     core = fresh_core
-    assert core.submit(DRIVE) == ACCEPTED
+    assert core.submit(DRIVE, stamp_ns=core.state.stamp_ns) == ACCEPTED
     assert core.submit(np.r_[DRIVE[:13], np.nan]) == REJECT_NONFINITE
     assert core.submit(DRIVE[:10]) == REJECT_LENGTH
     assert core.submit(np.r_[DRIVE[:13], np.inf]) == REJECT_NONFINITE
-    np.testing.assert_array_equal(core._held, DRIVE)  # the last valid command is still the one held
+    held, answers = core.held_command  # the last valid command is still the one held
+    np.testing.assert_array_equal(held, DRIVE)
+    assert answers == core.state.stamp_ns
     assert core.submit(np.r_[DRIVE[:13], 3.0]) == CLAMPED
-    assert core._held[13] == 1.0
+    held, answers = core.held_command
+    assert held[13] == 1.0 and answers is None
+    held[:] = 0.0  # a copy: the core's command is not changed through it
+    assert core.held_command[0][13] == 1.0
     c = core.counters
     assert (c.accepted, c.clamped, c.rejected_non_finite, c.rejected_length, c.rejected) == (2, 1, 2, 1, 3)
 

@@ -11,6 +11,7 @@ from ros_helpers import ROUTE_START_X, Peer, spin_until
 from xt28_msgs_py import conventions as K
 from xt28_policy.actor import load_actor
 from xt28_policy.policy_node import PolicyNode
+from xt28_sim import constants as C
 from xt28_sim.env import Xt28Env
 from xt28_sim.sim_core import PHYSICS_PERIOD_NS
 from xt28_sim.sim_node import SimNode
@@ -84,12 +85,20 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
     vehicle creep at about 2.5 cm/s on this terrain (the brake model of xt28_sim.vehicle).
     """
     sim, policy, _ = _stack(ros_context, executor, fresh_core, mode="realtime", real_time_factor=4.0)
-    # past the launch (0 -> 0.5 m/s in two control steps): stopped during it, the last command's drive torque
-    # would act for the watchdog's 0.25 s on a vehicle still accelerating, and the trip meet it above cruise speed
+    # Stopped 3 s after the start (past the launch, 0 -> 0.5 m/s in two control steps) at 0.4-0.7 m/s, below the
+    # classical controller's 0.76 m/s cruise, under a command that drives (the wheels' torque forward): the last
+    # command, this one or the policy's answer to this state still on its way, then holds the vehicle at speed for
+    # the watchdog's 0.25 s.  Not at any speed above 0.4 m/s: at 4x realtime on a loaded machine late commands
+    # let the speed P controller overshoot to ~1.1 m/s, and its answer brakes (measured beside six busy loops: the
+    # trip met at 0.68 m/s after 1.09; a CI run met it at 0.09 m/s)
     start_ns = fresh_core.state.stamp_ns
-    spin_until(executor, lambda: (fresh_core.state.speed > 0.4 and not fresh_core.watchdog_active
-                                  and fresh_core.state.stamp_ns - start_ns > 3 * 10**9), timeout_s=30.0,
-               what="cruising above 0.4 m/s, 3 s after the start")
+
+    def cruising() -> bool:
+        s, (action, _) = fresh_core.state, fresh_core.held_command
+        return (s.stamp_ns - start_ns > 3 * 10**9 and 0.4 < s.speed < 0.7 and not fresh_core.watchdog_active
+                and float(action[C.ACTION_WHEELS].min()) > 0.0)
+
+    spin_until(executor, cruising, timeout_s=30.0, what="driving at 0.4-0.7 m/s 3 s after the start")
     trips_before = fresh_core.counters.watchdog_trips  # (one at start-up: the sim ran before the first command)
     executor.remove_node(policy)
     policy.destroy_node()

@@ -219,6 +219,11 @@ class SimCore:
         """Sim time [ns] of the latest valid command (or of the latest reset)."""
         return self._last_valid_ns
 
+    @property
+    def held_command(self) -> tuple[np.ndarray, int | None]:
+        """(a copy of the action the next period integrates, the stamp of the state it answers or None)."""
+        return self._held.copy(), self._held_stamp_ns
+
     # ------------------------------------------------------------ commands
     def submit(self, action: np.ndarray, brake: bool = False, received_ns: int | None = None,
                stamp_ns: int | None = None) -> str:
