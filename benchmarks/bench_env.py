@@ -6,7 +6,10 @@ For lessons 1 and 3 it runs episodes of random actions and reports
     (5 sub-steps per control step), timed inside the same run, on the same
     states, so the ratio is the share of the step that is physics,
   * the ratio env / bare (target >= 75 %), and the process's resident memory
-    (target < 400 MB).
+    (target < 400 MB),
+  * the wall time of making the env (its terrain, height field and vehicle) and
+    the mean time of a reset (a new vehicle body, the episode's boulders, the
+    settling), each in seconds.
 
 Each lesson is run ``--repeats`` times over the same episodes (same seeds, so
 the same work); the figures are the medians of the runs, since this machine's
@@ -57,7 +60,9 @@ class _TimedPyBullet(types.SimpleNamespace):
 
 
 def run(lesson: int, steps: int, seed: int = 0) -> dict:
+    t = time.perf_counter()
     env = Xt28Env(lesson=lesson, terrain_seed=seed)
+    make_s = time.perf_counter() - t
     timed = _TimedPyBullet()
     vehicle_module.p = timed
     try:
@@ -66,14 +71,16 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
         env.reset(seed=seed)
         timed.seconds = 0.0
         step_time = 0.0
-        resets = 0
+        resets, reset_s = 0, 0.0
         for a in actions:
             t = time.perf_counter()
             _, _, terminated, truncated, _ = env.step(a)
             step_time += time.perf_counter() - t
             if terminated or truncated:
                 physics = timed.seconds
+                t = time.perf_counter()
                 env.reset()
+                reset_s += time.perf_counter() - t
                 timed.seconds = physics  # settling physics is not part of step()
                 resets += 1
         rss_mb = psutil.Process(os.getpid()).memory_info().rss / 2**20
@@ -84,6 +91,8 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
             "ratio": timed.seconds / step_time,
             "episodes": resets,
             "rss_mb": rss_mb,
+            "make_s": make_s,
+            "reset_s": reset_s / resets if resets else float("nan"),
         }
     finally:
         vehicle_module.p = pybullet
@@ -106,17 +115,20 @@ def main() -> None:
     print(f"median of {args.repeats} runs of {args.steps} steps; env/bare range in brackets")
     print(
         f"{'lesson':>6} {'env steps/s':>12} {'bare physics steps/s':>21} {'env/bare':>9} {'(range)':>13} {'RSS MB':>7}"
+        f" {'make s':>7} {'reset s':>8}"
     )
     for lesson in (1, 3):
         # each lesson in a fresh process (on the same core), so that its memory is one env's
         with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
             runs = pool.submit(run_repeated, lesson, args.steps, args.repeats).result()
-        med = {k: float(np.median([r[k] for r in runs])) for k in ("env_steps_per_s", "bare_steps_per_s", "ratio")}
+        med = {k: float(np.median([r[k] for r in runs]))
+               for k in ("env_steps_per_s", "bare_steps_per_s", "ratio", "make_s", "reset_s")}
         lo, hi = min(r["ratio"] for r in runs), max(r["ratio"] for r in runs)
         print(
             f"{lesson:>6} {med['env_steps_per_s']:>12.0f} {med['bare_steps_per_s']:>21.0f} "
             f"{100 * med['ratio']:>8.1f}% {f'({100 * lo:.1f}-{100 * hi:.1f})':>13} "
             f"{runs[0]['rss_mb']:>7.0f}"  # after the lesson's first env: what one env process holds
+            f" {med['make_s']:>7.2f} {med['reset_s']:>8.3f}"
         )
 
 

@@ -81,7 +81,9 @@ def test_physics_height_field_matches_the_grid(shape):
     heights = 0.5 * perlin_octave(shape, 40.0, rng) + 0.02 * np.arange(cols)[None, :]
     terrain = T.Terrain(heights, 0.1, (3.0, -7.0))
     cid = world.connect()
-    world.build_heightfield(cid, terrain)
+    _, shape_id = world.build_heightfield(cid, terrain)
+    # the shape pool's slots reserved before it (PyBullet's doubling copies a field: world.SHAPE_POOL_RESERVE)
+    assert shape_id == world.SHAPE_POOL_RESERVE
     x0, x1, y0, y1 = terrain.extent
     for x, y in rng.uniform([x0 + 1, y0 + 1], [x1 - 1, y1 - 1], size=(25, 2)):
         assert world.surface_height(cid, x, y) == pytest.approx(float(terrain.height_at(x, y)), abs=0.01)

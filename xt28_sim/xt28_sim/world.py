@@ -23,9 +23,21 @@ SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL = 1e-6
 
 
+#: collision shapes each new client makes first, and never uses: PyBullet's shape pool doubles when its last
+#: slot is taken, and each doubling with a height field in the pool took ~0.25 s (PyBullet 3.2.7, measured:
+#: at shapes 1, 3, 7, 15, ... after the field; two of them while a vehicle's shapes were made, one every few
+#: episodes of boulders).  With these taken up front (~1 ms) the field sits at slot 255 and the next doubling
+#: comes 256 shapes later: an environment is made in ~0.5 s less, and its first ~60 episodes with boulders
+#: reset without one.
+SHAPE_POOL_RESERVE = 255
+
+
 def connect() -> int:
-    """A new headless physics client at the project's physics rate."""
+    """A new headless physics client at the project's physics rate (its shape pool reserved, see
+    :data:`SHAPE_POOL_RESERVE`)."""
     cid = p.connect(p.DIRECT)
+    for _ in range(SHAPE_POOL_RESERVE):
+        p.createCollisionShape(p.GEOM_SPHERE, radius=0.01, physicsClientId=cid)
     p.setGravity(0, 0, -9.81, physicsClientId=cid)
     p.setPhysicsEngineParameter(
         fixedTimeStep=RATES.physics_dt_s,
