@@ -140,7 +140,7 @@ def _short_training(address: str) -> int:
 
     ppo = PPOConfig().replace(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
     run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
-                    torch_threads=1)
+                    eval_max_steps=100, torch_threads=1)
     with tempfile.TemporaryDirectory() as tmp:
         model = run_training(Path(tmp) / "run", ppo, run, lessons=(1,), progress_bar=False, ray=address)
     return model.num_timesteps
@@ -160,7 +160,7 @@ def train(folder: str) -> dict:
     torch.set_num_threads(1)
     ppo = PPOConfig().replace(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
     run = RunConfig(steps_per_lesson=256, eval_every_steps=256, eval_episodes=1, checkpoint_every_steps=128,
-                    torch_threads=1)
+                    eval_max_steps=100, torch_threads=1)
     base, through_ray = Path(folder) / "subprocess", Path(folder) / "ray"
     a = run_training(base, ppo, run, lessons=(1,), progress_bar=False, subprocess=True)
     run_training(through_ray, ppo, run, lessons=(1,), progress_bar=False, ray="", envs_per_actor=2,

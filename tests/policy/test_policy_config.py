@@ -48,6 +48,12 @@ def test_bad_overrides_name_the_field(bad):
     assert isinstance(e.value, Xt28PolicyError)
 
 
+@pytest.mark.parametrize("bad", [-1, 2.5, "100"])
+def test_bad_eval_max_steps_is_named(bad):
+    with pytest.raises(PolicyConfigError, match="eval_max_steps must be an int >= 0"):
+        RunConfig(eval_max_steps=bad)
+
+
 def test_learning_rate_of_unknown_lesson():
     with pytest.raises(PolicyConfigError, match="lesson must be one of"):
         PPOConfig().learning_rate(5)

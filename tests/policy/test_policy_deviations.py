@@ -66,7 +66,7 @@ def test_action_rate_penalty_is_the_weighted_mean_squared_change():
 
 
 ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1",
-        "--eval-every", "128", "--eval-episodes", "1", "--threads", "1", "--no-progress-bar",
+        "--eval-every", "128", "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar",
         "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns"]
 
 
@@ -182,7 +182,7 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     run = tmp_path / "residual"
     assert main(["--run-dir", str(run), "--lessons", "1", "--residual", "--steps-per-lesson", "128",
                  "--n-envs", "1", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "128",
-                 "--eval-episodes", "1", "--threads", "1", "--no-progress-bar"]) == 0
+                 "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar"]) == 0
     assert json.loads((run / "run.json").read_text())["run"]["residual"] is True
     actor = load_exported(run / "lesson1" / "best_policy.pt")
     assert actor.metadata["residual"] == "classical" and actor.base is not None
@@ -245,7 +245,7 @@ def test_a_residual_run_on_the_setpoints_exports_an_actor_that_corrects_them(tmp
     assert main(["--run-dir", str(run), "--lessons", "1", "--residual", "--residual-on", "setpoints",
                  "--residual-channels", "pistons", "wheels", "--steps-per-lesson", "64", "--n-envs", "1",
                  "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "64",
-                 "--eval-episodes", "1", "--threads", "1", "--no-progress-bar"]) == 0
+                 "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar"]) == 0
     actor = load_exported(run / "lesson1" / "best_policy.pt")
     assert actor.on == "setpoints" and actor.metadata["residual_on"] == "setpoints"
     assert actor.name.endswith("(pistons, wheels corrected) (setpoints)")

@@ -102,7 +102,7 @@ def warm_run(tmp_path_factory):
     """A one-lesson run of 128 steps from a warm start (demonstrations + one DAgger round), published to pub/."""
     folder = tmp_path_factory.mktemp("warm")
     run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
-                    torch_threads=1)
+                    eval_max_steps=100, torch_threads=1)
     imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=1, dagger_steps=100, dagger_epochs=1)
     train(folder, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
           init="classical", imitation=imitation, publish_dir=folder / "pub")
@@ -182,7 +182,7 @@ def test_an_exported_policy_of_another_network_is_refused(tmp_path):
     finally:
         venv.close()
     run = RunConfig(steps_per_lesson=64, eval_every_steps=64, eval_episodes=1, checkpoint_every_steps=64,
-                    torch_threads=1)
+                    eval_max_steps=100, torch_threads=1)
     with pytest.raises((CheckpointError, RuntimeError)):
         train(tmp_path / "second", PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False,
               subprocess=False, init=str(exported), imitation=ImitationConfig())

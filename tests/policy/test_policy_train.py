@@ -25,7 +25,7 @@ STEPS = 256  # per lesson: 2 rollouts of 2 envs x 64 steps
 
 def _run(**overrides) -> RunConfig:
     base = dict(steps_per_lesson=STEPS, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
-                torch_threads=1)
+                eval_max_steps=100, torch_threads=1)
     return RunConfig(**{**base, **overrides})
 
 
@@ -160,6 +160,7 @@ def test_run_writes_logs_checkpoints_and_exports(trained):
     rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
     assert [int(r["lesson"]) for r in rows][0] == 1 and {int(r["lesson"]) for r in rows} == {1, 2}
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    assert all(0 < float(r["mean_steps"]) <= 100 for r in rows)  # evaluation episodes end at eval_max_steps
     assert (run_dir / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # redrawn at each evaluation
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     assert (run_dir / "logs" / "session_0" / "progress.csv").stat().st_size > 0

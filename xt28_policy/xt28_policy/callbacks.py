@@ -117,7 +117,7 @@ class CurriculumCallback(BaseCallback):
         t0 = time.monotonic()
         ts = eval_terrain_seed(self.lesson, self.run.eval_terrain_seed_base)
         if self._eval_env is None:
-            self._eval_env = make_env(self.lesson, ts, eval_patch=True)
+            self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=self.run.eval_max_steps or None)
             if self.run.residual:
                 self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
                                                      self.run.residual_on)

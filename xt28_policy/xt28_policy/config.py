@@ -123,6 +123,9 @@ class RunConfig:
         steps_per_lesson: training budget of each lesson [control steps] (on resume: of the lessons not finished).
         eval_every_steps: deterministic evaluation period [control steps] (the paper: 25 k).
         eval_episodes: episodes per evaluation, seeds 0..n-1 (the paper: 20).
+        eval_max_steps: evaluation episodes end after this many control steps (0: at the lesson's own limit,
+            400-500; a smaller one for a quick trial or test run, whose success then counts only targets
+            reached that soon).
         eval_terrain_seed_base: the evaluation terrain of lesson L has terrain_seed base + L,
             kept apart from the training terrains (seeds 0..n_envs-1).
         checkpoint_every_steps: period of saving the run's state, ``run_state.pt`` [control steps] (it is also
@@ -152,6 +155,7 @@ class RunConfig:
     steps_per_lesson: int = option(5_000_000, resume=True)
     eval_every_steps: int = option(25_000, flag="--eval-every")
     eval_episodes: int = 20
+    eval_max_steps: int = 0
     eval_terrain_seed_base: int = 10_000
     checkpoint_every_steps: int = option(25_000, flag="--checkpoint-every")
     seed: int = 0
@@ -168,6 +172,8 @@ class RunConfig:
                      "torch_threads"):
             v = getattr(self, name)
             require(isinstance(v, int) and v > 0, PolicyConfigError, f"{name} must be a positive int, got {v!r}")
+        require(isinstance(self.eval_max_steps, int) and self.eval_max_steps >= 0, PolicyConfigError,
+                f"eval_max_steps must be an int >= 0 (0: the lesson's limit), got {self.eval_max_steps!r}")
         w = self.action_rate_penalty
         require(isinstance(w, (int, float)) and 0 <= w < 1e3, PolicyConfigError,
                 f"action_rate_penalty must be a weight in [0, 1000), got {w!r}")

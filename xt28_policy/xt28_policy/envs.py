@@ -22,11 +22,13 @@ from xt28_policy.errors import PolicyConfigError, require
 MAX_TRAIN_ENVS = 1000
 
 
-def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False, randomise: bool = False) -> gym.Env:
+def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False, randomise: bool = False,
+             max_steps: int | None = None) -> gym.Env:
     """One ``Xt28Env`` of a lesson on the terrain of ``terrain_seed`` (lesson 4 + eval_patch: an eval scan).
 
     ``randomise``: friction and bunk load drawn anew every episode (``xt28_sim.env.DomainRandomisation``'s
-    default ranges, mu 0.4-1.1, 0-10 t); else the paper's mu 0.7, unloaded.
+    default ranges, mu 0.4-1.1, 0-10 t); else the paper's mu 0.7, unloaded.  ``max_steps``: the episodes'
+    limit (None: the lesson's).
     """
     from xt28_sim.env import DomainRandomisation, Xt28Env
 
@@ -37,8 +39,9 @@ def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False, randomise
 
         names = [Path(e["file"]).stem for e in manifest()["eval"]]
         name = names[int(np.random.default_rng(terrain_seed).integers(len(names)))]
-        return Xt28Env(lesson=lesson, terrain=load_shipped(name))
-    return Xt28Env(lesson=lesson, terrain_seed=terrain_seed, randomise=DomainRandomisation() if randomise else None)
+        return Xt28Env(lesson=lesson, terrain=load_shipped(name), max_steps=max_steps)
+    return Xt28Env(lesson=lesson, terrain_seed=terrain_seed, randomise=DomainRandomisation() if randomise else None,
+                   max_steps=max_steps)
 
 
 class EpisodeReplay(gym.Wrapper):
