@@ -57,45 +57,47 @@ def domain(monkeypatch, request):
 
 @pytest.fixture(scope="module")
 def route_runs(tmp_path_factory):
-    """The route driven twice in one process and twice as separate processes: {mode: [(result, mcap)] * 2}."""
-    runs: dict[str, list] = {"inproc": [], "procs": []}
+    """The route driven once in one process and once as separate processes: {mode: (result, mcap)}."""
+    runs: dict[str, tuple] = {}
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("AMENT_PREFIX_PATH", os.environ.get("AMENT_PREFIX_PATH", "") or str(Path(os.sys.prefix)))
-        for i in range(2):
-            for mode, run in (("inproc", run_in_process), ("procs", run_processes)):
-                mp.setenv("ROS_DOMAIN_ID", str(ros_domain(os.getpid() + 2 * i + (mode == "procs"))))
-                cfg = _config(tmp_path_factory.mktemp(f"{mode}{i}"), mode)
-                runs[mode].append((run(cfg, progress=lambda _: None), cfg.out))
+        for mode, run in (("inproc", run_in_process), ("procs", run_processes)):
+            mp.setenv("ROS_DOMAIN_ID", str(ros_domain(os.getpid() + (mode == "procs"))))
+            cfg = _config(tmp_path_factory.mktemp(mode), mode)
+            runs[mode] = (run(cfg, progress=lambda _: None), cfg.out)
     return runs
 
 
 def _sim_time_streams(path: Path) -> dict[str, list]:
     """What a recording holds in sim time: per topic the raw messages, a message sent again (the lockstep
-    heartbeat re-publishes a state that got no command) once; the route's events.  Left out: the status
+    heartbeat re-publishes a state that got no command) once; the route's events as (stamp, values) (their
+    status name holds the node's name, which differs between the two ways of running).  Left out: the status
     topics and the periodic route progress (sent on wall-time or sim-time timers, with the values of the moment)."""
     streams: dict[str, list] = {}
     with AnyReader([path]) as reader:
         for c, _, raw in reader.messages():
             if c.topic.endswith("/status"):
                 continue
+            item = bytes(raw)
             if c.topic.endswith("/route/progress"):
-                values = {kv.key: kv.value for kv in reader.deserialize(raw, c.msgtype).status[0].values}
+                msg = reader.deserialize(raw, c.msgtype)
+                values = {kv.key: kv.value for kv in msg.status[0].values}
                 if not values["event"]:
                     continue
+                item = (_ns(msg.header.stamp), values)
             stream = streams.setdefault(c.topic, [])
-            if not stream or stream[-1] != bytes(raw):
-                stream.append(bytes(raw))
+            if not stream or stream[-1] != item:
+                stream.append(item)
     return streams
 
 
 @pytest.mark.parametrize("mode", ["inproc", "procs"])
 def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
-    for result, mcap in route_runs[mode]:
-        logs = {n: mcap.with_suffix(f".{n}.log").read_text()[-500:] for n in result.get("returncodes", {})}
-        assert result["complete"], logs
-        assert all(rc == 0 for rc in result.get("returncodes", {}).values()), result["returncodes"]
-        _check_recording(mcap)
-    result, mcap = route_runs[mode][0]
+    result, mcap = route_runs[mode]
+    logs = {n: mcap.with_suffix(f".{n}.log").read_text()[-500:] for n in result.get("returncodes", {})}
+    assert result["complete"], logs
+    assert all(rc == 0 for rc in result.get("returncodes", {}).values()), result["returncodes"]
+    _check_recording(mcap)
     if mode == "inproc":
         assert result["events"] == ["reached 0", "reached 1"]
     # the recording ends with the route: no state after the one that completed it, and no command for it
@@ -107,26 +109,24 @@ def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
         cmd_type = next(c.msgtype for c in reader.connections if c.topic == "/xt28/cmd")
         # (a command the policy sent again, answering a state the heartbeat sent again, counted once)
         commands = [reader.deserialize(raw, cmd_type).header.stamp for raw in _sim_time_streams(mcap)["/xt28/cmd"]]
+        # the recording holds the waypoint node's start-up target (stamp 0) first, whatever the start-up timing
+        first_target = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                            if c.topic == "/xt28/target")
     done = next(m for m in progress if {kv.key: kv.value for kv in m.status[0].values}.get("complete") == "true")
     assert states[-1] == done.header.stamp and commands[-1] != done.header.stamp
     # and it begins with the run: the first state and the command that answered it
     assert commands[0] == states[0] and len(set(map(_ns, commands))) == len(commands)
-    # every recording holds the waypoint node's start-up target (stamp 0) first, whatever the start-up timing
-    for _, path in route_runs[mode]:
-        with AnyReader([path]) as reader:
-            first = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
-                         if c.topic == "/xt28/target")
-        assert _ns(first.header.stamp) == 0, (path, first.header.stamp)
+    assert _ns(first_target.header.stamp) == 0, (mcap, first_target.header.stamp)
 
 
 def _ns(stamp) -> int:
     return stamp.sec * 10**9 + stamp.nanosec
 
 
-@pytest.mark.parametrize("mode", ["inproc", "procs"])
-def test_the_same_seed_gives_the_same_recording(route_runs, mode):
-    """Two runs of one mode record the same messages in sim time, bit for bit (lockstep)."""
-    (_, first), (_, second) = route_runs[mode]
+def test_both_ways_of_running_record_the_same_messages(route_runs):
+    """The same seed in one process and as separate processes: the same messages in sim time, bit for bit
+    (lockstep), the route's events the same at the same stamps."""
+    (_, first), (_, second) = route_runs["inproc"], route_runs["procs"]
     a, b = _sim_time_streams(first), _sim_time_streams(second)
     assert sorted(a) == sorted(b)
     for topic in a:
