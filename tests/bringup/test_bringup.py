@@ -57,14 +57,15 @@ def domain(monkeypatch, request):
 
 @pytest.fixture(scope="module")
 def route_runs(tmp_path_factory):
-    """The route driven once in one process and once as separate processes: {mode: (result, mcap)}."""
-    runs: dict[str, tuple] = {}
+    """The route driven once in one process and twice as separate processes: {mode: [(result, mcap), ...]}."""
+    runs: dict[str, list] = {"inproc": [], "procs": []}
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("AMENT_PREFIX_PATH", os.environ.get("AMENT_PREFIX_PATH", "") or str(Path(os.sys.prefix)))
-        for mode, run in (("inproc", run_in_process), ("procs", run_processes)):
-            mp.setenv("ROS_DOMAIN_ID", str(ros_domain(os.getpid() + (mode == "procs"))))
-            cfg = _config(tmp_path_factory.mktemp(mode), mode)
-            runs[mode] = (run(cfg, progress=lambda _: None), cfg.out)
+        for i, (mode, run) in enumerate((("procs", run_processes), ("inproc", run_in_process),
+                                         ("procs", run_processes))):
+            mp.setenv("ROS_DOMAIN_ID", str(ros_domain(os.getpid() + i)))
+            cfg = _config(tmp_path_factory.mktemp(f"{mode}{i}"), mode)
+            runs[mode].append((run(cfg, progress=lambda _: None), cfg.out))
     return runs
 
 
@@ -93,7 +94,11 @@ def _sim_time_streams(path: Path) -> dict[str, list]:
 
 @pytest.mark.parametrize("mode", ["inproc", "procs"])
 def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
-    result, mcap = route_runs[mode]
+    for result, mcap in route_runs[mode]:
+        _check_completed_route(result, mcap, mode)
+
+
+def _check_completed_route(result: dict, mcap: Path, mode: str) -> None:
     logs = {n: mcap.with_suffix(f".{n}.log").read_text()[-500:] for n in result.get("returncodes", {})}
     assert result["complete"], logs
     assert all(rc == 0 for rc in result.get("returncodes", {}).values()), result["returncodes"]
@@ -123,10 +128,12 @@ def _ns(stamp) -> int:
     return stamp.sec * 10**9 + stamp.nanosec
 
 
-def test_both_ways_of_running_record_the_same_messages(route_runs):
-    """The same seed in one process and as separate processes: the same messages in sim time, bit for bit
-    (lockstep), the route's events the same at the same stamps."""
-    (_, first), (_, second) = route_runs["inproc"], route_runs["procs"]
+@pytest.mark.parametrize("other", ["procs", "inproc"])
+def test_the_same_seed_gives_the_same_recording(route_runs, other):
+    """Two runs as separate processes, and a run in one process against the first of them: the same messages
+    in sim time, bit for bit (lockstep), the route's events the same at the same stamps."""
+    first = route_runs["procs"][0][1]
+    second = route_runs["procs"][1][1] if other == "procs" else route_runs["inproc"][0][1]
     a, b = _sim_time_streams(first), _sim_time_streams(second)
     assert sorted(a) == sorted(b)
     for topic in a:
