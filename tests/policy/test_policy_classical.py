@@ -83,3 +83,27 @@ def test_both_joints_swung_together_drag_the_middle_axle_sideways(launches):
     assert np.degrees(np.abs(run["alpha"][:, MIDDLE])).max() > 25.0
     assert np.abs(run["slip"][:, MIDDLE]).max() > 0.5  # the wheel spins free at the friction limit
     assert run["r_par"].mean() < launches[True]["r_par"].mean() - 0.2
+
+
+def test_a_shorter_look_ahead_on_the_last_metres_settles_on_the_target_line():
+    """Three episodes of lesson 4's evaluation terrain that pass their target 0.32-0.51 m to the side with the
+    3 m look-ahead reach it with 2 m on the last 4 m (``approach_lookahead_m``, off by default)."""
+    from xt28_policy.envs import eval_terrain_seed, make_env
+    from xt28_sim.episode import PASSED_TARGET, TARGET_REACHED
+
+    env = make_env(4, eval_terrain_seed(4), eval_patch=True)
+    try:
+        ends = {}
+        for approach in (0.0, 2.0):
+            controller = ClassicalController(ClassicalConfig(approach_lookahead_m=approach))
+            for seed in (2, 3, 6):
+                obs, _ = env.reset(seed=seed)
+                done = False
+                while not done:
+                    obs, _, terminated, truncated, info = env.step(controller(obs))
+                    done = terminated or truncated
+                ends[approach, seed] = info["reason"]
+    finally:
+        env.close()
+    assert [ends[0.0, s] for s in (2, 3, 6)] == [PASSED_TARGET] * 3
+    assert [ends[2.0, s] for s in (2, 3, 6)] == [TARGET_REACHED] * 3

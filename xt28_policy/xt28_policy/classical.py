@@ -65,6 +65,11 @@ class ClassicalConfig:
         lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).  With a
             6 m minimum the vehicle reached the target line too late: 0.5-0.9 m to the side at its closest, 6 of 20
             lesson-1 evaluation episodes reached; with 3 m all 20 (4 m: 19).
+        approach_lookahead_m, approach_distance_m: within ``approach_distance_m`` of the target the minimum is
+            ``approach_lookahead_m`` instead (0: off, the default until the experiment suite has been run with
+            it): the vehicle settles on the target line sooner on its last metres.  2 m within 4 m reached 54 of
+            60 episodes of lesson 4's evaluation terrain against 47 without, and 60 of 60 on lesson 1, as without
+            (``docs/design_notes.md``).
         level_gain: piston change per control step per radian of roll (normalised stroke).
         pitch_level_gain: the same per radian of pitch.
         ride_height: the mean piston position levelling is pulled towards (normalised, 0 = mid stroke).
@@ -94,6 +99,8 @@ class ClassicalConfig:
     torque_limit: float = 0.3
     lookahead_min_m: float = 3.0
     lookahead_fraction: float = 0.2
+    approach_lookahead_m: float = 0.0
+    approach_distance_m: float = 4.0
     level_gain: float = 0.6
     pitch_level_gain: float = 0.0
     ride_height: float = 0.3
@@ -273,7 +280,8 @@ class ClassicalController:
         # so that the vehicle settles on the line and arrives aligned with the target heading
         hx, hy = math.cos(psi), math.sin(psi)
         along = -(tx * hx + ty * hy)  # our position on the line, < 0 before the target
-        ahead = along + max(cfg.lookahead_min_m, cfg.lookahead_fraction * d)
+        near = cfg.approach_lookahead_m > 0.0 and d <= cfg.approach_distance_m
+        ahead = along + max(cfg.approach_lookahead_m if near else cfg.lookahead_min_m, cfg.lookahead_fraction * d)
         cx, cy = tx + ahead * hx, ty + ahead * hy
         look2 = max(cx * cx + cy * cy, 1e-6)
         curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
