@@ -87,7 +87,7 @@ def test_both_joints_swung_together_drag_the_middle_axle_sideways(launches):
 
 def test_a_shorter_look_ahead_on_the_last_metres_settles_on_the_target_line():
     """Three episodes of lesson 4's evaluation terrain that pass their target 0.32-0.51 m to the side with the
-    3 m look-ahead reach it with 2 m on the last 4 m (``approach_lookahead_m``, off by default)."""
+    3 m look-ahead reach it with 2 m on the last 4 m (``approach_lookahead_m``, the default)."""
     from xt28_policy.envs import eval_terrain_seed, make_env
     from xt28_sim.episode import PASSED_TARGET, TARGET_REACHED
 

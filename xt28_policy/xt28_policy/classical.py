@@ -66,8 +66,8 @@ class ClassicalConfig:
             6 m minimum the vehicle reached the target line too late: 0.5-0.9 m to the side at its closest, 6 of 20
             lesson-1 evaluation episodes reached; with 3 m all 20 (4 m: 19).
         approach_lookahead_m, approach_distance_m: within ``approach_distance_m`` of the target the minimum is
-            ``approach_lookahead_m`` instead (0: off, the default until the experiment suite has been run with
-            it): the vehicle settles on the target line sooner on its last metres.  2 m within 4 m reached 54 of
+            ``approach_lookahead_m`` instead (0: off): the vehicle settles on the target line sooner on its last
+            metres.  2 m within 4 m reached 54 of
             60 episodes of lesson 4's evaluation terrain against 47 without, and 60 of 60 on lesson 1, as without
             (``docs/design_notes.md``).
         level_gain: piston change per control step per radian of roll (normalised stroke).
@@ -99,7 +99,7 @@ class ClassicalConfig:
     torque_limit: float = 0.3
     lookahead_min_m: float = 3.0
     lookahead_fraction: float = 0.2
-    approach_lookahead_m: float = 0.0
+    approach_lookahead_m: float = 2.0
     approach_distance_m: float = 4.0
     level_gain: float = 0.6
     pitch_level_gain: float = 0.0
