@@ -107,3 +107,23 @@ def test_a_shorter_look_ahead_on_the_last_metres_settles_on_the_target_line():
         env.close()
     assert [ends[0.0, s] for s in (2, 3, 6)] == [PASSED_TARGET] * 3
     assert [ends[2.0, s] for s in (2, 3, 6)] == [TARGET_REACHED] * 3
+
+
+def test_beside_an_obstacle_every_arc_meets_steers_where_it_was_going():
+    """A boulder beside the vehicle meets every candidate arc at once (its corridor covers the vehicle's own
+    cells): no arc is clear and none runs longer, so the controller keeps the curvature it wanted, at the
+    blocked speed, instead of the first candidate (the tightest right turn: circles among boulders)."""
+    from xt28_policy import classical
+    from xt28_sim import sensors
+
+    heights = np.zeros(sensors.HEIGHTMAP_SHAPE)
+    beside = (np.abs(classical._HM_X) < 0.6) & (np.abs(classical._HM_Y - 1.25) < 0.3)
+    heights[beside] = 1.5  # a 1.5 m boulder 1 m to the left of the reference point
+    heightmap01 = (heights + sensors.HEIGHTMAP_RANGE_M) / (2 * sensors.HEIGHTMAP_RANGE_M)
+    controller = ClassicalController()
+    assert classical.obstacle_cells(heightmap01, controller.config)[beside].all()
+    for wanted in (-0.1, 0.0, 0.05, 0.12):
+        curvature, blocked = controller.steer(wanted, heightmap01, distance_m=15.0)
+        nearest = controller._kappas[np.argmin(np.abs(controller._kappas - wanted))]
+        assert blocked
+        assert curvature == pytest.approx(nearest)

@@ -227,7 +227,9 @@ class ClassicalController:
 
     def steer(self, curvature: float, heightmap01: np.ndarray, distance_m: float) -> tuple[float, bool]:
         """The curvature to drive: ``curvature`` if its corridor is clear, else the closest clear one,
-        else (blocked) the one that runs longest before it meets an obstacle.
+        else (blocked) the one closest to ``curvature`` of those that run longest before they meet an obstacle
+        (beside a boulder every arc meets it at once: then ``curvature`` itself, not the first candidate, the
+        tightest right turn, which drove the vehicle in circles: 18 -> 22 of 40 boulder episodes).
 
         Returns (curvature [1/m], blocked: no candidate is clear).
         """
@@ -242,7 +244,8 @@ class ClassicalController:
             return curvature, False
         clear = np.flatnonzero(np.isinf(first_hit))
         if clear.size == 0:
-            return float(self._kappas[int(np.argmax(first_hit))]), True
+            longest = np.flatnonzero(first_hit == first_hit.max())
+            return float(self._kappas[longest[np.argmin(np.abs(self._kappas[longest] - curvature))]]), True
         return float(self._kappas[clear[np.argmin(np.abs(self._kappas[clear] - curvature))]]), False
 
     def corrected(self, obs: np.ndarray, correction: np.ndarray, channels: tuple[str, ...] = RESIDUAL_CHANNELS,
