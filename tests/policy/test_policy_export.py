@@ -161,8 +161,29 @@ def test_the_shipped_policy_loads_by_name():
     assert actor.source == SHIPPED_POLICY and actor.metadata["layout_version"] == 1
     evaluation = actor.metadata["evaluation"]  # of the lesson it was trained on last
     assert evaluation["lesson"] == actor.metadata["lesson"] == 4
-    # the lesson-4 figure the README reports for it (60 % of the 20 selection episodes; 78 % of 40), and what
-    # it is: a residual on the classical controller's wheel torques (trained on all its actions)
-    assert evaluation["success_rate"] >= 0.6 and actor.metadata["residual"] == "classical"
+    # the lesson-4 figure the README reports for it (80 % of the 20 selection episodes; 88 % of 40), and what
+    # it is: a residual on the classical controller's wheel torques (trained on all its actions), published on
+    # the controller as it is now (the approach look-ahead of the fourteenth session)
+    assert evaluation["success_rate"] == 0.8 and actor.metadata["residual"] == "classical"
     assert actor.channels == ("wheels",) and len(actor.metadata["residual_channels_trained"]) == 3
+    from xt28_policy.classical import ClassicalConfig
+
+    assert actor.base.config == ClassicalConfig() and actor.base.config.approach_lookahead_m == 2.0
     assert actor(np.full(634, 0.5, np.float32)).shape == (14,)
+
+
+def test_a_residual_export_runs_on_the_controller_it_names(small_model, tmp_path):
+    """``classical_config`` in a residual actor's metadata is the controller under it (so that a change of the
+    controller's defaults does not change a published policy); without it, today's defaults."""
+    from dataclasses import replace
+
+    from xt28_policy.classical import ClassicalConfig, config_dict
+
+    network = {k: getattr(PPOConfig(), k) for k in NETWORK_KEYS}
+    older = replace(ClassicalConfig(), approach_lookahead_m=0.0, n_arcs=11)
+    named = save_exported(tmp_path / "named.pt", small_model.policy.state_dict(), network,
+                          dict(lesson=4, num_timesteps=0, residual="classical", classical_config=config_dict(older)))
+    plain = save_exported(tmp_path / "plain.pt", small_model.policy.state_dict(), network,
+                          dict(lesson=4, num_timesteps=0, residual="classical"))
+    assert load_exported(named).base.config == older and len(load_exported(named).base._kappas) == 11
+    assert load_exported(plain).base.config == ClassicalConfig()

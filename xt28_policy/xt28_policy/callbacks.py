@@ -20,6 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.actor import CLASSICAL
+from xt28_policy.classical import ClassicalConfig, config_dict
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, run_episodes
@@ -167,8 +168,8 @@ class CurriculumCallback(BaseCallback):
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
             residual=CLASSICAL if self.run.residual else None,
-            **({"residual_channels": list(self.run.residual_channels), "residual_on": self.run.residual_on}
-               if self.run.residual else {}),
+            **({"residual_channels": list(self.run.residual_channels), "residual_on": self.run.residual_on,
+                "classical_config": config_dict(ClassicalConfig())} if self.run.residual else {}),
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

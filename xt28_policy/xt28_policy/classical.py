@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -117,6 +117,44 @@ class ClassicalConfig:
     steer_rate_radps: float = C.ARTICULATION_MAX_SPEED_RADPS
     load_split: float = 1.0
     rear_follow: bool = True
+
+
+def config_dict(config: ClassicalConfig) -> dict:
+    """``config`` as a JSON-ready dict (what an exported residual actor records of the controller under it)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}
+
+
+def config_from_dict(values: object, where: str) -> ClassicalConfig:
+    """A :class:`ClassicalConfig` from ``values`` (a dict of some of its fields, as :func:`config_dict` writes;
+    the rest keep their defaults).  Raises ValueError naming ``where``, the field and what was expected for an
+    unknown field, a value of the wrong type or a non-finite number."""
+    if not isinstance(values, dict):
+        raise ValueError(f"{where} must be an object of ClassicalConfig fields, got {type(values).__name__}")
+    defaults = {f.name: f.default for f in fields(ClassicalConfig)}
+    out = {}
+    for key, value in values.items():
+        if key not in defaults:
+            raise ValueError(f"{where}: unknown ClassicalConfig field {key!r:.60}; expected some of {sorted(defaults)}")
+        default = defaults[key]
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, tuple):
+            ok = (isinstance(value, (list, tuple)) and len(value) == len(default)
+                  and all(_is_number(v) for v in value))
+            value = tuple(float(v) for v in value) if ok else value
+        elif isinstance(default, int):
+            ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+        else:
+            ok = _is_number(value)
+            value = float(value) if ok else value
+        if not ok:
+            raise ValueError(f"{where}: field {key!r} must be like its default {default!r}, got {value!r:.60}")
+        out[key] = value
+    return ClassicalConfig(**out)
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 #: The action groups a residual policy may correct (``corrected``), in action order.  The articulation and

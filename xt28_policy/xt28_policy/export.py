@@ -13,7 +13,10 @@ Actions are the Gaussian's mean, clipped to [-1, 1]; the env maps them to the
 joints (articulation x 30 deg, pistons over their stroke, wheel torques x 20 kN m).
 An actor trained as a residual (``"residual": "classical"``, ``RunConfig.residual``)
 adds that mean to the classical controller's action and clips the sum; with
-``"residual_channels"`` (``RunConfig.residual_channels``) only on those action groups.
+``"residual_channels"`` (``RunConfig.residual_channels``) only on those action groups;
+``"classical_config"`` (the :class:`~xt28_policy.classical.ClassicalConfig` fields, written by training and by
+a publish that evaluates again) is the controller it runs on, so that a change of the controller's defaults
+leaves a published policy as it was; an export without it runs on today's defaults.
 
 Loading checks everything a file from elsewhere could get wrong, each failure one
 :class:`ExportError` naming the file and the field: sizes (metadata at most 1 MiB
@@ -102,9 +105,12 @@ class ExportedActor:
         #: what the network's action corrects: the controller's "actions" or its "setpoints" (metadata residual_on)
         self.on = ""
         if metadata.get("residual") == CLASSICAL:
-            from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalController
+            from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalController, config_from_dict
 
-            self.base = ClassicalController()
+            # the controller it was published on (metadata "classical_config"), else today's defaults
+            config = metadata.get("classical_config")
+            self.base = ClassicalController() if config is None else ClassicalController(
+                config_from_dict(config, "field 'classical_config'"))
             self.channels = tuple(metadata.get("residual_channels") or RESIDUAL_CHANNELS)
             self.on = metadata.get("residual_on") or "actions"
             self.name += " + classical" + ("" if set(self.channels) == set(RESIDUAL_CHANNELS) else
@@ -176,6 +182,15 @@ def load_exported(path: Path | str) -> ExportedActor:
                     ExportError,
                     f"'{meta_path}': field '{key}' must be a list of distinct names of {list(RESIDUAL_CHANNELS)} "
                     f"(with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
+    if meta.get("classical_config") is not None:
+        from xt28_policy.classical import config_from_dict
+
+        require(residual == CLASSICAL, ExportError,
+                f"'{meta_path}': field 'classical_config' belongs to a residual actor (\"residual\": \"{CLASSICAL}\")")
+        try:
+            config_from_dict(meta["classical_config"], f"'{meta_path}': field 'classical_config'")
+        except ValueError as e:
+            raise ExportError(str(e)) from None
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
     digest = hashlib.sha256(raw).hexdigest()
     require(meta.get("weights_sha256") == digest, ExportError,

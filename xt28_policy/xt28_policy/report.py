@@ -237,7 +237,7 @@ def _fewer_channels(best: Path, meta: dict, evaluation: dict, channels: tuple[st
     import tempfile
 
     from xt28_policy.actor import CLASSICAL
-    from xt28_policy.classical import RESIDUAL_CHANNELS, is_channel_selection
+    from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalConfig, config_dict, is_channel_selection
     from xt28_policy.errors import CheckpointError, require
     from xt28_policy.evaluate import evaluate_spec
 
@@ -246,7 +246,9 @@ def _fewer_channels(best: Path, meta: dict, evaluation: dict, channels: tuple[st
             CheckpointError,
             f"'{best / 'best_policy.json'}' was trained to correct {list(trained) if meta.get('residual') else []}"
             f" (residual: {meta.get('residual')!r}); cannot publish it correcting {list(channels)}")
-    meta = {**meta, "residual_channels_trained": list(trained), "residual_channels": list(channels)}
+    # evaluated below on today's controller, unless the export names the one it was trained on
+    meta = {**meta, "residual_channels_trained": list(trained), "residual_channels": list(channels),
+            "classical_config": meta.get("classical_config") or config_dict(ClassicalConfig())}
     with tempfile.TemporaryDirectory(prefix=".publish-", dir=dest) as staging:
         shutil.copyfile(best / "best_policy.pt", Path(staging) / "policy.pt")
         (Path(staging) / "policy.json").write_text(json.dumps(meta, indent=1) + "\n")
