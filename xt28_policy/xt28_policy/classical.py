@@ -67,9 +67,8 @@ class ClassicalConfig:
             lesson-1 evaluation episodes reached; with 3 m all 20 (4 m: 19).
         approach_lookahead_m, approach_distance_m: within ``approach_distance_m`` of the target the minimum is
             ``approach_lookahead_m`` instead (0: off): the vehicle settles on the target line sooner on its last
-            metres.  2 m within 4 m reached 54 of
-            60 episodes of lesson 4's evaluation terrain against 47 without, and 60 of 60 on lesson 1, as without
-            (``docs/design_notes.md``).
+            metres.  2 m within 4 m reached 54 of 60 episodes of lesson 4's evaluation terrain against 47 without,
+            and 60 of 60 on lesson 1, as without (``docs/design_notes.md``).
         level_gain: piston change per control step per radian of roll (normalised stroke).
         pitch_level_gain: the same per radian of pitch.
         ride_height: the mean piston position levelling is pulled towards (normalised, 0 = mid stroke).

@@ -93,7 +93,7 @@ class ExportedActor:
     Returns (14,) or (n, 14) float32 actions in [-1, 1]; ``value`` returns a float or (n,) float32.
     """
 
-    def __init__(self, module: ActorCritic, metadata: dict, source: Path):
+    def __init__(self, module: ActorCritic, metadata: dict, source: Path, classical_config=None):
         self.module = module.eval()
         self.metadata = metadata
         self.source = source
@@ -105,12 +105,11 @@ class ExportedActor:
         #: what the network's action corrects: the controller's "actions" or its "setpoints" (metadata residual_on)
         self.on = ""
         if metadata.get("residual") == CLASSICAL:
-            from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalController, config_from_dict
+            from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalConfig, ClassicalController
 
-            # the controller it was published on (metadata "classical_config"), else today's defaults
-            config = metadata.get("classical_config")
-            self.base = ClassicalController() if config is None else ClassicalController(
-                config_from_dict(config, "field 'classical_config'"))
+            # the controller it was published on (metadata "classical_config", parsed by load_exported), else
+            # today's defaults
+            self.base = ClassicalController(classical_config or ClassicalConfig())
             self.channels = tuple(metadata.get("residual_channels") or RESIDUAL_CHANNELS)
             self.on = metadata.get("residual_on") or "actions"
             self.name += " + classical" + ("" if set(self.channels) == set(RESIDUAL_CHANNELS) else
@@ -182,13 +181,14 @@ def load_exported(path: Path | str) -> ExportedActor:
                     ExportError,
                     f"'{meta_path}': field '{key}' must be a list of distinct names of {list(RESIDUAL_CHANNELS)} "
                     f"(with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
+    classical_config = None
     if meta.get("classical_config") is not None:
         from xt28_policy.classical import config_from_dict
 
         require(residual == CLASSICAL, ExportError,
                 f"'{meta_path}': field 'classical_config' belongs to a residual actor (\"residual\": \"{CLASSICAL}\")")
         try:
-            config_from_dict(meta["classical_config"], f"'{meta_path}': field 'classical_config'")
+            classical_config = config_from_dict(meta["classical_config"], f"'{meta_path}': field 'classical_config'")
         except ValueError as e:
             raise ExportError(str(e)) from None
     raw = weights_path.read_bytes()  # read once: hashed, then loaded from these bytes
@@ -208,7 +208,7 @@ def load_exported(path: Path | str) -> ExportedActor:
     bad = [k for k, v in module.state_dict().items() if not torch.isfinite(v).all()]
     require(not bad, ExportError, f"weights '{weights_path}': tensor '{bad[0] if bad else ''}' holds NaN or inf "
                                   f"({len(bad)} tensors non-finite)")
-    return ExportedActor(module, meta, weights_path)
+    return ExportedActor(module, meta, weights_path, classical_config)
 
 
 def _read_metadata(meta_path: Path) -> dict:
