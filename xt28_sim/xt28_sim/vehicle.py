@@ -107,6 +107,20 @@ class VehicleParams:
 #: A contact point counts when the bodies are closer than this [m] (PyBullet also reports points up to
 #: ~2 cm apart, inside its contact margin).
 CONTACT_DISTANCE_M = 1e-3
+#: Contact points farther apart than this [m] are left out of the constraint solver (PyBullet's
+#: ``contactProcessingThreshold``, set on the wheels and frames; a pair takes the smaller of its two bodies').
+#: PyBullet keeps up to four points per wheel in its manifold, from the height field's neighbouring
+#: triangles and earlier steps, and by default hands all of them to the solver as speculative contacts:
+#: driving on lesson-1 ground, 17 of the 24 are more than 1 mm apart and carry 0.02 % of the normal force
+#: (300 steps of the classical controller).  The solver's 50 cone-friction iterations over them were most of
+#: the physics.  With the points beyond 1 cm left out the
+#: bare physics runs ~1.4x as fast (lesson 1, classical controller, 1200 steps: 379 -> 555 control steps/s;
+#: random actions, ``benchmarks/bench_env.py``: ~540 -> ~700), its episodes end the same way at the same
+#: steps, and ``benchmarks/bench_contact.py`` reads the same loads, slip, load spread and reward factors in
+#: every scenario.  1 cm keeps the points a wheel can close within one physics step at 0.6 m/s; 1 mm (the
+#: sensors' :data:`CONTACT_DISTANCE_M`, faster still) lets a vehicle levelling across a 27 deg slope tip over
+#: and a parked one creep on 18 deg (tests/sim: test_sim_contact, test_sim_brake).
+SOLVER_CONTACT_DISTANCE_M = 0.01
 #: Fields of a PyBullet contact point (``getContactPoints``): body A's link, the point on A, the normal on B
 #: (out of B, towards A), the distance (negative: penetration) and the normal force.
 CP_LINK_A, CP_POSITION_ON_A, CP_NORMAL_ON_B, CP_DISTANCE, CP_NORMAL_FORCE = 3, 5, 7, 8, 9
@@ -348,7 +362,7 @@ class Vehicle:
         for link_id in (*self.chassis_links, *self.wheel_links):
             p.changeDynamics(
                 body, link_id, lateralFriction=mu, restitution=0.0, linearDamping=0.0, angularDamping=0.0,
-                physicsClientId=cid,
+                contactProcessingThreshold=SOLVER_CONTACT_DISTANCE_M, physicsClientId=cid,
             )
         # Arms and load carry mass but touch nothing: the wheels and frames are the contact geometry.
         for link_id in (*self.arm_links, *(() if self.load_link is None else (self.load_link,))):
