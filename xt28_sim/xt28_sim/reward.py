@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from xt28_sim.constants import RATES
-from xt28_sim.sensors import clip
 
 TARGET_DISTANCE_M = 0.3  # target reached: closer than 0.3 m ...
 TARGET_HEADING_RAD = np.radians(9.0)  # ... and 9 deg
@@ -115,10 +114,14 @@ class RewardInputs:
     k_tar: float
 
 
-def _gauss(x: float | np.ndarray, k: float) -> float | np.ndarray:
-    """exp(-(x / k)^2 / 2), elementwise."""
-    t = x / k if isinstance(x, float) else np.asarray(x) / k
-    return np.exp(-0.5 * (t * t))
+def _gauss(x: float, k: float) -> float:
+    """exp(-(x / k)^2 / 2)."""
+    t = x / k
+    return math.exp(-0.5 * (t * t))
+
+
+# The terms take the step's physical quantities, six values per wheel at most: on Python floats, which is
+# several times cheaper than numpy's per-call cost on arrays that small (and equal to it within 1e-15).
 
 
 def r_tar(i: RewardInputs, c: RewardConfig = PAPER) -> float:
@@ -130,28 +133,35 @@ def r_prog(i: RewardInputs, c: RewardConfig = PAPER) -> float:
 
 
 def r_head(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    return float(_gauss(i.heading_error_rad, max(i.d_m, 1e-9) / c.k_d_m))
+    return _gauss(float(i.heading_error_rad), max(i.d_m, 1e-9) / c.k_d_m)
 
 
 def r_roll(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    return float(_gauss(i.roll_rad, c.k_roll_rad)) if abs(i.roll_rad) > c.roll_free_rad else 1.0
+    return _gauss(float(i.roll_rad), c.k_roll_rad) if abs(i.roll_rad) > c.roll_free_rad else 1.0
 
 
 def r_speed(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    return float(min(1.0, np.exp(c.k_speed * (c.v_lim_mps - abs(i.speed_mps)))))
+    return min(1.0, math.exp(c.k_speed * (c.v_lim_mps - abs(float(i.speed_mps)))))
 
 
 def r_forces(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    return float(_gauss(np.std(i.wheel_loads), c.k_forces))
+    loads = _floats(i.wheel_loads)
+    mean = sum(loads) / len(loads)
+    spread = math.sqrt(sum((f - mean) * (f - mean) for f in loads) / len(loads))  # np.std's definition
+    return _gauss(spread, c.k_forces)
 
 
 def r_slip_par(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    return math.prod(_gauss(i.slip, c.k_slip).tolist())
+    return math.prod(_gauss(s, c.k_slip) for s in _floats(i.slip))
 
 
 def r_slip_perp(i: RewardInputs, c: RewardConfig = PAPER) -> float:
-    alpha = clip(np.asarray(i.slip_angle, dtype=float), -np.pi / c.k_alpha, np.pi / c.k_alpha)
-    return math.prod((0.5 * np.cos(c.k_alpha * alpha) + 0.5).tolist())
+    bound = math.pi / c.k_alpha
+    return math.prod(0.5 * math.cos(c.k_alpha * min(max(a, -bound), bound)) + 0.5 for a in _floats(i.slip_angle))
+
+
+def _floats(values) -> list[float]:
+    return np.asarray(values, dtype=float).ravel().tolist()
 
 
 def r_energy(i: RewardInputs, c: RewardConfig = PAPER) -> float:
