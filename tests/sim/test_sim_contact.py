@@ -17,12 +17,28 @@ from sim_helpers import MID_PISTON, roll_pitch_yaw
 from xt28_sim import constants as C
 from xt28_sim import episode as E
 from xt28_sim import suspension as S
+from xt28_sim import vehicle as vehicle_module
 from xt28_sim.env import Xt28Env
 from xt28_sim.errors import ConfigError
 from xt28_sim.terrain import flat_terrain, plane_terrain
 from xt28_sim.vehicle import suspension_step_margin
 
 SPEED_MPS = 0.5
+
+
+def _straight_action(env: Xt28Env) -> np.ndarray:
+    """The action of :func:`_drive`'s controller for the env's latest snapshot."""
+    snap = env.snapshot
+    observed = S.piston_action(snap.piston_length)
+    hold = observed + 0.1 * (0.0 - observed)
+    torque = float(np.clip(2.0 * (SPEED_MPS - snap.body_velocity[0]), -0.3, 0.3))
+    # on a slope, hold the grade: m g sin(pitch) R / 6 per wheel
+    torque += -math.sin(snap.pitch) * C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / 6 / 20e3
+    share = snap.wheel_load / max(snap.wheel_load.mean(), 1e-9)
+    action = np.zeros(C.N_ACTIONS, dtype=np.float32)
+    action[C.ACTION_SUSPENSION] = hold
+    action[C.ACTION_WHEELS] = np.clip(torque * share, -1.0, 1.0)
+    return action
 
 
 def _drive(env: Xt28Env, steps: int, seed: int = 0, options: dict | None = None) -> dict:
@@ -36,17 +52,7 @@ def _drive(env: Xt28Env, steps: int, seed: int = 0, options: dict | None = None)
     obs, _ = env.reset(seed=seed, options=options)
     out = {"load": [], "slip": [], "speed": [], "r_forces": [], "r_slip_par": [], "ends": None}
     for _ in range(steps):
-        snap = env.snapshot
-        observed = S.piston_action(snap.piston_length)
-        hold = observed + 0.1 * (0.0 - observed)
-        torque = float(np.clip(2.0 * (SPEED_MPS - snap.body_velocity[0]), -0.3, 0.3))
-        # on a slope, hold the grade: m g sin(pitch) R / 6 per wheel
-        torque += -math.sin(snap.pitch) * C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / 6 / 20e3
-        share = snap.wheel_load / max(snap.wheel_load.mean(), 1e-9)
-        action = np.zeros(C.N_ACTIONS, dtype=np.float32)
-        action[C.ACTION_SUSPENSION] = hold
-        action[C.ACTION_WHEELS] = np.clip(torque * share, -1.0, 1.0)
-        _, _, terminated, truncated, info = env.step(action)
+        _, _, terminated, truncated, info = env.step(_straight_action(env))
         out["load"].append(env.snapshot.wheel_load)
         out["slip"].append(env.snapshot.slip)
         out["speed"].append(env.snapshot.speed)
@@ -133,6 +139,30 @@ def test_driving_up_an_18_degree_plane_reads_no_slip():
         assert np.mean(np.abs(run["slip"][moving])) < 0.01
     finally:
         env.close()
+
+
+def test_the_solver_contact_cut_off_changes_nothing_the_sensors_read_on_perlin_ground(monkeypatch):
+    """The solver takes only the contact points within 1 cm (vehicle.SOLVER_CONTACT_DISTANCE_M); handing it
+    every point PyBullet keeps (its default: four per wheel, most of them speculative, ~1.4x the physics'
+    cost) drives the same on Perlin ground: the same loads step by step, the same slip and load spread."""
+
+    def run() -> dict:
+        env = Xt28Env(lesson=1, max_steps=400)
+        try:
+            return _drive(env, 150, seed=1)
+        finally:
+            env.close()
+
+    cut = run()
+    monkeypatch.setattr(vehicle_module, "SOLVER_CONTACT_DISTANCE_M", 1e30)  # (read when a vehicle is made)
+    every = run()
+    assert cut["ends"] == every["ends"] and len(cut["load"]) == len(every["load"]) == 150
+    # (measured: loads within 0.005 of the weight at every step; mean |slip| 0.195 % against 0.181 %)
+    assert np.max(np.abs(cut["load"] - every["load"])) < 0.01  # per wheel and step, of the weight
+    assert abs(np.mean(np.abs(cut["slip"])) - np.mean(np.abs(every["slip"]))) < 0.0005
+    assert abs(np.mean(cut["r_forces"]) - np.mean(every["r_forces"])) < 0.001
+    assert abs(np.mean(cut["r_slip_par"]) - np.mean(every["r_slip_par"])) < 0.001
+    assert np.mean(cut["load"] == 0.0) == np.mean(every["load"] == 0.0)
 
 
 def test_with_10_t_on_the_bunk_no_wheel_hangs_or_carries_twice_its_static_load():
