@@ -113,13 +113,14 @@ CONTACT_DISTANCE_M = 1e-3
 #: triangles and earlier steps, and by default hands all of them to the solver as speculative contacts:
 #: driving on lesson-1 ground, 17 of the 24 are more than 1 mm apart and carry 0.02 % of the normal force
 #: (300 steps of the classical controller).  The solver's 50 cone-friction iterations over them were most of
-#: the physics.  With the points beyond 1 cm left out the
-#: bare physics runs ~1.4x as fast (lesson 1, classical controller, 1200 steps: 379 -> 555 control steps/s;
-#: random actions, ``benchmarks/bench_env.py``: ~540 -> ~700), its episodes end the same way at the same
-#: steps, and ``benchmarks/bench_contact.py`` reads the same loads, slip, load spread and reward factors in
-#: every scenario.  1 cm keeps the points a wheel can close within one physics step at 0.6 m/s; 1 mm (the
-#: sensors' :data:`CONTACT_DISTANCE_M`, faster still) lets a vehicle levelling across a 27 deg slope tip over
-#: and a parked one creep on 18 deg (tests/sim: test_sim_contact, test_sim_brake).
+#: the physics.  With the points beyond 1 cm left out the bare physics runs ~1.4x as fast (lesson 1, classical
+#: controller, 1200 steps: 379 -> 555 control steps/s; random actions, ``benchmarks/bench_env.py``: ~540 ->
+#: ~700), its episodes end the same way at the same steps, ``benchmarks/bench_contact.py`` reads the same
+#: loads, slip, load spread and reward factors in every scenario but the 27 deg plane (at the friction limit:
+#: zero-load readings 4.3 -> 5.8 %), and on Perlin ground it drives as every point does (test_sim_contact).
+#: 1 cm keeps the points a wheel can close within one physics step at 0.6 m/s; 1 mm (the sensors'
+#: :data:`CONTACT_DISTANCE_M`, faster still) lets a vehicle levelling across a 27 deg slope tip over and a
+#: parked one creep on 18 deg (tests/sim: test_sim_contact, test_sim_brake).
 SOLVER_CONTACT_DISTANCE_M = 0.01
 #: Fields of a PyBullet contact point (``getContactPoints``): body A's link, the point on A, the normal on B
 #: (out of B, towards A), the distance (negative: penetration) and the normal force.
