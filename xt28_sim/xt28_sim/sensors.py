@@ -73,32 +73,34 @@ def wheel_slip(
             wheel without contact (its slip and slip angle are 0).
     """
     slip, angle = [], []
-    for (vx, vy, vz), (ax, ay, az), (wx, wy, wz), n in zip(
-        _rows(velocities), _rows(axles), _rows(angular_velocities), _rows(normals), strict=True
-    ):
-        if n is None:
-            slip.append(0.0)
-            angle.append(0.0)
-            continue
-        nx, ny, nz = n
-        ex, ey, ez = ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx  # rolling direction axle x n
-        norm = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if norm < 1e-6:  # the axle along the normal: the wheel lies on its side, nothing rolls
-            slip.append(0.0)
-            angle.append(0.0)
-            continue
-        ex, ey, ez = ex / norm, ey / norm, ez / norm
-        lx, ly, lz = ny * ez - nz * ey, nz * ex - nx * ez, nx * ey - ny * ex  # n x e: lateral, in the plane
-        v_fwd = vx * ex + vy * ey + vz * ez
-        v_lat = vx * lx + vy * ly + vz * lz
-        g = max(abs(v_fwd), SLIP_SPEED_GUARD_MPS)
-        # the tyre's speed at the contact point -R n relative to the centre, along e: R omega . (n x e);
-        # for a spin w about the axle that is w R cos(beta), beta the contact's angle off the tread's
-        # middle plane (a sphere rolls on a smaller circle where it touches off its equator)
-        surface = (wx * lx + wy * ly + wz * lz) * radius_m
-        slip.append(min(max((v_fwd - surface) / g, -1.0), 1.0))
-        angle.append(math.atan2(v_lat, g))
+    for v, a, w, n in zip(_rows(velocities), _rows(axles), _rows(angular_velocities), _rows(normals), strict=True):
+        s, alpha = wheel_slip_one(v, a, w, n, radius_m) if n is not None else (0.0, 0.0)
+        slip.append(s)
+        angle.append(alpha)
     return slip, angle
+
+
+def wheel_slip_one(velocity, axle, angular_velocity, normal, radius_m: float = C.WHEEL_RADIUS_M) -> tuple[float, float]:
+    """:func:`wheel_slip` of one wheel in contact (``normal`` its unit contact normal; each argument an
+    (x, y, z) sequence of floats): (slip, slip angle)."""
+    vx, vy, vz = velocity
+    ax, ay, az = axle
+    wx, wy, wz = angular_velocity
+    nx, ny, nz = normal
+    ex, ey, ez = ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx  # rolling direction axle x n
+    norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if norm < 1e-6:  # the axle along the normal: the wheel lies on its side, nothing rolls
+        return 0.0, 0.0
+    ex, ey, ez = ex / norm, ey / norm, ez / norm
+    lx, ly, lz = ny * ez - nz * ey, nz * ex - nx * ez, nx * ey - ny * ex  # n x e: lateral, in the plane
+    v_fwd = vx * ex + vy * ey + vz * ez
+    v_lat = vx * lx + vy * ly + vz * lz
+    g = max(abs(v_fwd), SLIP_SPEED_GUARD_MPS)
+    # the tyre's speed at the contact point -R n relative to the centre, along e: R omega . (n x e);
+    # for a spin w about the axle that is w R cos(beta), beta the contact's angle off the tread's
+    # middle plane (a sphere rolls on a smaller circle where it touches off its equator)
+    surface = (wx * lx + wy * ly + wz * lz) * radius_m
+    return min(max((v_fwd - surface) / g, -1.0), 1.0), math.atan2(v_lat, g)
 
 
 def is_sidewall(contact_points: np.ndarray, centres: np.ndarray, axles: np.ndarray) -> np.ndarray:

@@ -243,7 +243,8 @@ class Vehicle:
         self._arm_states = [(0.0, 0.0)] * C.N_WHEELS
         self._clear_sensing()
         self.last_contacts: tuple = ()
-        self.last_wheel_states: tuple[list, list, list, list] = ([], [], [], [])
+        self._last_links: tuple = ()
+        self._last_axles: list = []
 
     # ------------------------------------------------------------------ build
     def _build(self) -> int:
@@ -596,30 +597,34 @@ class Vehicle:
             nx[k] += f * n[0]
             ny[k] += f * n[1]
             nz[k] += f * n[2]
-        normals, axles = [], []
-        acc_load = self._acc_load
+        acc_load, acc_slip, acc_angle = self._acc_load, self._acc_slip, self._acc_angle
+        slip_one = sensors.wheel_slip_one
+        axles = []
         for k in range(C.N_WHEELS):
-            f = load[k]
-            if f > 0.0:
-                m = (nx[k] * nx[k] + ny[k] * ny[k] + nz[k] * nz[k]) ** 0.5
-                normals.append((nx[k] / m, ny[k] / m, nz[k] / m))
-                acc_load[k] += f
-            else:
-                normals.append(None)
-            x, y, z, w = links[k][1]
+            state = links[k]
+            x, y, z, w = state[1]
             # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
-            axles.append((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
-        velocities, spins = [st[6] for st in links], [st[7] for st in links]
-        slip, angle = sensors.wheel_slip(velocities, axles, spins, normals)
-        acc_slip, acc_angle = self._acc_slip, self._acc_angle
-        for k in range(C.N_WHEELS):
-            acc_slip[k] += slip[k]
-            acc_angle[k] += angle[k]
+            axle = (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))
+            axles.append(axle)
+            f = load[k]
+            if f > 0.0:  # (a wheel without contact: load, slip and slip angle 0)
+                m = (nx[k] * nx[k] + ny[k] * ny[k] + nz[k] * nz[k]) ** 0.5
+                acc_load[k] += f
+                slip, angle = slip_one(state[6], axle, state[7], (nx[k] / m, ny[k] / m, nz[k] / m))
+                acc_slip[k] += slip
+                acc_angle[k] += angle
         self._acc_n += 1
         if chassis:
             self._acc_chassis = True
         self.last_contacts = contacts
-        self.last_wheel_states = ([st[0] for st in links], axles, velocities, spins)
+        self._last_links, self._last_axles = links, axles
+
+    @property
+    def last_wheel_states(self) -> tuple[list, list, list, list]:
+        """The wheels at the last sensing: centres, unit axles, centre velocities, angular velocities (world
+        frame, one (x, y, z) per wheel)."""
+        links = self._last_links
+        return ([st[0] for st in links], self._last_axles, [st[6] for st in links], [st[7] for st in links])
 
     def sense_now(self) -> None:
         """Start the wheel readings afresh from the vehicle as it is now (after a reset or settling)."""
