@@ -36,16 +36,6 @@ def lever_arm(theta: np.ndarray | float) -> np.ndarray:
     return (-dx * _A * np.sin(theta) + dz * _A * np.cos(theta)) / np.hypot(dx, dz)
 
 
-def length_and_lever(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`piston_length` and :func:`lever_arm` at once (the same values, one cos/sin/hypot)."""
-    theta = np.asarray(theta, dtype=float)
-    c, s = np.cos(theta), np.sin(theta)
-    dx = _CX + _A * c
-    dz = _CZ + _A * s
-    length = np.hypot(dx, dz)
-    return length, (-dx * _A * s + dz * _A * c) / length
-
-
 # A dense table inverts s(theta) (monotone over the range, checked below).
 _THETA_TABLE = np.linspace(C.ARM_ANGLE_MIN_RAD, C.ARM_ANGLE_MAX_RAD, 2001)
 _S_TABLE = piston_length(_THETA_TABLE)

@@ -239,7 +239,7 @@ class Vehicle:
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
-        self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
+        self._piston_length = S.piston_length(self.q[2:8])
         self._arm_states = [(0.0, 0.0)] * C.N_WHEELS
         self._clear_sensing()
         self.last_contacts: tuple = ()
@@ -457,13 +457,13 @@ class Vehicle:
         self._store_readings(states, [s[3] for s in states])
 
     def _store_readings(self, states: list, tau: list) -> None:
-        """Keep joint positions, speeds and the motor torques ``tau``, and the piston lengths and
-        lever arms at those positions (the controllers and the observation both need them)."""
+        """Keep joint positions, speeds and the motor torques ``tau``, and the piston lengths at those
+        positions (the controllers and the observation both need them)."""
         self._arm_states = [(s[0], s[1]) for s in states[2:8]]
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
         self.tau = np.array(tau)
-        self._piston_length, self._lever = S.length_and_lever(self.q[2:8])
+        self._piston_length = S.piston_length(self.q[2:8])
 
     def _apply_joint_controllers(self) -> None:
         """The articulation's P controller, from the latest joint readings (and the wheel brakes).
