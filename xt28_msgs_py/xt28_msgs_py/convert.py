@@ -93,7 +93,7 @@ def yaw_from_quaternion(q: np.ndarray) -> float:
 
 
 def _set_quaternion(msg_q, q) -> None:
-    msg_q.x, msg_q.y, msg_q.z, msg_q.w = (float(v) for v in q)
+    msg_q.x, msg_q.y, msg_q.z, msg_q.w = map(float, q)
 
 
 def _quaternion(msg_q) -> np.ndarray:
@@ -105,7 +105,7 @@ def _vec(msg_v) -> np.ndarray:
 
 
 def _set_vec(msg_v, v) -> None:
-    msg_v.x, msg_v.y, msg_v.z = (float(a) for a in v)
+    msg_v.x, msg_v.y, msg_v.z = map(float, v)
 
 
 # ------------------------------------------------------------------ clock

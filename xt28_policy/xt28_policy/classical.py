@@ -294,8 +294,8 @@ class ClassicalController:
         require_target(on)
         correction = np.where(residual_mask(tuple(channels)) > 0, np.asarray(correction, dtype=np.float64), 0.0)
         if on == "setpoints":
-            return np.clip(self(obs, correction), -1.0, 1.0).astype(np.float32)
-        return np.clip(self(obs) + correction, -1.0, 1.0).astype(np.float32)
+            return sensors.clip(self(obs, correction), -1.0, 1.0).astype(np.float32)
+        return sensors.clip(self(obs) + correction, -1.0, 1.0).astype(np.float32)
 
     def __call__(self, obs: np.ndarray, setpoints: np.ndarray | None = None) -> np.ndarray:
         """The action for ``obs``; ``setpoints`` (14,) or (n, 14) in action order, offsets of what the
@@ -327,7 +327,7 @@ class ClassicalController:
         curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
         # two equal articulation angles g give a radius R = b cot(g / 2) ... solve for g
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
-        art = float(np.clip(gamma / C.ARTICULATION_LIMIT_RAD + off[0], -1.0, 1.0))
+        art = min(max(gamma / C.ARTICULATION_LIMIT_RAD + float(off[0]), -1.0), 1.0)
         # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
         # the front target stays within rate / gain of the present angle; the rear follows (rear_follow_rate)
         front_now, rear_now = (float(a) for a in f["articulation"])
@@ -343,7 +343,7 @@ class ClassicalController:
             front_rate = min(max(gain * limit * (art_front - front_now), -top), top)
             rear_rate = rear_follow_rate(front_now * limit, front_rate, rear_now * limit, v_fwd)
             rear_rate = min(max(rear_rate, -top), top)
-            art_rear = float(np.clip(rear_now + rear_rate / (gain * limit), -1.0, 1.0))
+            art_rear = min(max(rear_now + rear_rate / (gain * limit), -1.0), 1.0)
 
         # --- speed: P on forward speed + feed-forward against the slope (brakes downhill)
         v_des = max(cfg.min_speed_mps, min(cfg.cruise_speed_mps, cfg.approach_gain_per_s * d))
@@ -356,27 +356,27 @@ class ClassicalController:
         grade = float(ground_plane(f["heightmap"])[0])
         slope_ff = grade / math.sqrt(1.0 + grade * grade) * (
             C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / C.N_WHEELS)
-        torque = float(np.clip(cfg.speed_gain * (v_des - v_fwd), -cfg.torque_limit, cfg.torque_limit))
+        torque = min(max(cfg.speed_gain * (v_des - v_fwd), -cfg.torque_limit), cfg.torque_limit)
         torque += slope_ff / C.WHEEL_TORQUE_LIMIT_NM
         # electronic differential, traction control
-        split = np.clip(curvature * 0.5 * C.TRACK_WIDTH_M, -0.5, 0.5)
+        split = min(max(curvature * 0.5 * C.TRACK_WIDTH_M, -0.5), 0.5)
         # traction control cuts the drive torque of a spinning wheel (slip < 0), never the braking
         # (cutting it downhill lets the vehicle run away), nor near standstill (slip is ill-conditioned)
-        grip = np.clip(1.0 - (-f["slip"] - cfg.slip_limit) / cfg.slip_limit, 0.2, 1.0)
+        grip = sensors.clip(1.0 - (-f["slip"] - cfg.slip_limit) / cfg.slip_limit, 0.2, 1.0)
         if torque < 0.0:  # braking: an anti-lock cut, milder
-            grip = np.clip(1.0 - (f["slip"] - cfg.slip_limit) / cfg.slip_limit, cfg.abs_floor, 1.0)
+            grip = sensors.clip(1.0 - (f["slip"] - cfg.slip_limit) / cfg.slip_limit, cfg.abs_floor, 1.0)
         if abs(v_fwd) < cfg.traction_min_speed_mps:
             grip[:] = 1.0
         # torque shared in proportion to the wheels' loads (each wheel's share of the traction it has)
-        loads = np.clip(f["wheel_load"], 0.0, None)
+        loads = np.maximum(f["wheel_load"], 0.0)
         share = loads / loads.mean() if loads.sum() > 0.0 else np.ones(C.N_WHEELS)
         share = 1.0 + cfg.load_split * (share - 1.0)
-        wheels = np.clip(torque * (1.0 - split * _LEFT) * grip * share + off[C.ACTION_WHEELS], -1.0, 1.0)
+        wheels = sensors.clip(torque * (1.0 - split * _LEFT) * grip * share + off[C.ACTION_WHEELS], -1.0, 1.0)
 
         # --- suspension: integrate roll and pitch into the piston targets, pulled gently towards a
         # raised ride height (ground clearance) so that levelling never sits the frame down
         piston = f["piston"] + (-cfg.level_gain * roll * _LEFT + cfg.pitch_level_gain * pitch * _FRONT)
         piston += cfg.ride_gain * (cfg.ride_height + off[C.ACTION_SUSPENSION] - piston)
-        piston = np.clip(piston, -1.0, 1.0)
+        piston = sensors.clip(piston, -1.0, 1.0)
 
         return np.concatenate(([art_front, art_rear], piston, wheels)).astype(np.float32)
