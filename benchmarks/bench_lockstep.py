@@ -4,8 +4,9 @@ Runs the simulator, policy ("classical") and waypoint nodes in one executor on
 lesson-1 terrain along ``lesson1_straight.yaml`` and prints:
 
 * core only: control steps per wall second of SimCore.advance + observation + actor, no ROS;
-* lockstep: control steps per wall second through the three nodes (startup excluded), and the
-  ratio to real time (12 control steps per second); targets >= 240 steps/s, >= 20x;
+* lockstep: control steps per wall second through the three nodes (startup excluded; up to ``--steps`` or
+  the state that completes the route, where the loop stops by design), and the ratio to real time (12
+  control steps per second); targets >= 240 steps/s, >= 20x;
 * realtime: the wall-clock intervals between the simulator's 12 Hz state publications over
   ``--realtime-s`` seconds: jitter = |interval - 1/12 s|, p50 / p99 / max (target p99 < 5 ms);
   and the late commands (periods integrated under the command for the state before: the answer came
@@ -37,6 +38,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
+from xt28_msgs_py import conventions as K  # noqa: E402
 from xt28_policy.actor import load_actor  # noqa: E402
 from xt28_policy.policy_node import PolicyNode  # noqa: E402
 from xt28_sim import constants as C  # noqa: E402
@@ -71,34 +73,40 @@ def bench_core(core: SimCore, steps: int) -> float:
 
 
 def _stack(ctx: Context, core: SimCore, mode: str, rtf: float = 1.0) -> list:
+    """The three nodes with the node options of ``xt28-bringup``'s one process."""
     params = [Parameter("mode", value=mode), Parameter("real_time_factor", value=rtf)]
-    sim = SimNode(core, context=ctx, parameter_overrides=params)
-    policy = PolicyNode(context=ctx)
-    waypoints = WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(ROUTE))])
+    sim = SimNode(core, context=ctx, **K.composed_node_options(params))
+    policy = PolicyNode(context=ctx, **K.composed_node_options())
+    waypoints = WaypointNode(context=ctx, **K.composed_node_options([Parameter("route_file", value=str(ROUTE))]))
     return [sim, policy, waypoints]
 
 
-def bench_lockstep(core: SimCore, steps: int, executor_kind: str, domain: int) -> float:
+def bench_lockstep(core: SimCore, steps: int, executor_kind: str, domain: int) -> tuple[float, int]:
+    """Control steps per second through the three nodes, and the number of steps timed."""
     core.reset()
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     try:
         nodes = _stack(ctx, core, "lockstep")
+        tracker = nodes[2].tracker
         ex = _executor(executor_kind, ctx)
         for n in nodes:
             ex.add_node(n)
         first = core.steps
         while core.steps < first + 10:  # discovery and the first commands: not timed
             ex.spin_once(timeout_sec=0.01)
+        # timed up to the state that completes the route: there the loop stops by design (docs/ros.md), and
+        # only the simulator's heartbeat would move it on
         s0, t0 = core.steps, time.perf_counter()
-        while core.steps < s0 + steps:
+        while core.steps < s0 + steps and not tracker.complete:
             ex.spin_once(timeout_sec=0.01)
-        rate = (core.steps - s0) / (time.perf_counter() - t0)
+        timed = core.steps - s0
+        rate = timed / (time.perf_counter() - t0)
         for n in nodes:
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
-        return rate
+        return rate, timed
     finally:
         rclpy.try_shutdown(context=ctx)
 
@@ -162,9 +170,9 @@ def main() -> None:
     print(f"core only (advance + observation + actor, no ROS): {rate:7.1f} control steps/s")
     kinds = ("single", "events") if args.executor == "both" else (args.executor,)
     for kind in kinds:
-        rate = bench_lockstep(core, args.steps, kind, domain)
+        rate, timed = bench_lockstep(core, args.steps, kind, domain)
         print(f"lockstep, 3 nodes, {kind:6s} executor: {rate:7.1f} control steps/s = "
-              f"{rate / C.RATES.control_hz:5.1f}x real time (targets: >= 240 steps/s, >= 20x)")
+              f"{rate / C.RATES.control_hz:5.1f}x real time over {timed} steps (targets: >= 240 steps/s, >= 20x)")
     if args.realtime_s > 0:
         if args.fifo:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))

@@ -129,3 +129,16 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
     drift = [float(np.linalg.norm(s.position[:2] - rest.position[:2])) for s in history if s.stamp_ns >= rest.stamp_ns]
     assert max(drift) < 0.1 and drift[-1] < 0.05, np.round(drift, 3)
     assert fresh_core.counters.watchdog_trips == trips_before + 1 and sim.core.state.braked
+
+
+@pytest.mark.parametrize("introspection", [False, True])
+def test_composed_nodes_leave_out_the_introspection_services_unless_asked(ros_context, introspection):
+    node = WaypointNode(context=ros_context, **K.composed_node_options(
+        [Parameter("route_file", value=str(ROUTE))], introspection=introspection))
+    try:
+        services = {s.srv_name.rsplit("/", 1)[-1] for s in node.services}
+        assert ("get_parameters" in services) is introspection
+        assert ("get_type_description" in services) is introspection
+        assert node.get_parameter("route_file").value == str(ROUTE)  # the overrides are kept either way
+    finally:
+        node.destroy_node()

@@ -112,16 +112,40 @@ CLOCK_QOS = QoSProfile(
 
 
 # ------------------------------------------------------------------ QoS events
-def stream_publisher_events() -> PublisherEventCallbacks:
-    """Event callbacks for the high-rate stream publishers: none.
+def publisher_events() -> PublisherEventCallbacks:
+    """Event callbacks for every publisher of the stack: none.
 
     rclpy's default incompatible-QoS handlers are waitables that every executor
     wait rebuilds; on the 12 Hz x 6 streams they cost ~10 % of the lockstep
-    rate.  A mismatched subscriber still gets the warning from its own handler.
+    rate, and the others (command, target, progress, status) add to it.
+    A mismatched subscriber still gets the warning from its own handler.
     """
     return PublisherEventCallbacks(use_default_callbacks=False)
 
 
 def stream_subscription_events() -> SubscriptionEventCallbacks:
-    """Event callbacks for subscriptions to the simulator's streams: none (see :func:`stream_publisher_events`)."""
+    """Event callbacks for subscriptions to the simulator's streams: none (see :func:`publisher_events`); the
+    subscriptions to the command and the target keep rclpy's defaults (the warning for a mismatched publisher
+    from outside the stack)."""
     return SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
+# ------------------------------------------------------------------ composition
+def composed_node_options(parameter_overrides=(), *, introspection: bool = False) -> dict:
+    """rclpy ``Node`` keyword arguments for a node of the stack composed with the others into one executor
+    (``xt28-bringup`` in one process, ``benchmarks/bench_lockstep.py``): its ``parameter_overrides`` and, unless
+    ``introspection``, neither the parameter services nor the type-description service.
+
+    Every service is an entity that each wait of a single-threaded executor adds and checks again: 7 per node,
+    35 for the bring-up's five nodes, against ~10 subscriptions that carry the loop.  The nodes read their
+    parameters once, at construction (``ros2 param set`` could not change them anyway), and every message type
+    of the stack is a standard one.  ``introspection`` keeps the services, for ``ros2 param get|dump`` and the
+    type tools; a node run on its own (``ros2 run``, ``xt28-bringup --processes``) always has them.
+    """
+    from rclpy.parameter import Parameter
+
+    overrides = list(parameter_overrides)
+    if introspection:
+        return {"parameter_overrides": overrides}
+    return {"parameter_overrides": [*overrides, Parameter("start_type_description_service", value=False)],
+            "start_parameter_services": False}

@@ -1,7 +1,7 @@
 """Bring-up: simulator, waypoint, policy and recorder nodes together, driving a route and recording it.
 
     xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy shipped|classical|FILE] [--out RUN.mcap]
-                 [--mode lockstep|realtime] [--processes] [--max-sim-s 900]
+                 [--mode lockstep|realtime] [--processes] [--introspection] [--max-sim-s 900]
 
 In one process (default) the four nodes share one executor (composition); with
 ``--processes`` each runs as its own process (the installed console scripts,
@@ -83,6 +83,8 @@ class BringupConfig:
     friction: float = C.DEFAULT_FRICTION
     load_kg: float = 0.0
     lesson: int = 4  # with terrain "": the lesson's procedural terrain
+    #: one process: keep the nodes' parameter and type-description services (K.composed_node_options)
+    introspection: bool = False
 
 
     def __post_init__(self) -> None:
@@ -124,18 +126,19 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
     nodes = []
     status = {"complete": False, "events": []}
     try:
-        recorder = RecorderNode(context=ctx, parameter_overrides=[Parameter("output", value=str(cfg.out))])
+        def options(*params: Parameter) -> dict:
+            return K.composed_node_options(params, introspection=cfg.introspection)
+
+        recorder = RecorderNode(context=ctx, **options(Parameter("output", value=str(cfg.out))))
         nodes.append(recorder)
         route = route if route is not None else load_route(cfg.route)
-        params = [Parameter(k, value=v) for k, v in cfg.sim_parameters(route).items()]
-        sim = SimNode(context=ctx, parameter_overrides=params)
+        sim = SimNode(context=ctx, **options(*(Parameter(k, value=v) for k, v in cfg.sim_parameters(route).items())))
         nodes.append(sim)
-        nodes.append(WaypointNode(context=ctx, parameter_overrides=[Parameter("route_file", value=str(cfg.route))],
-                                  route=route))
-        policy = PolicyNode(context=ctx, parameter_overrides=[Parameter("actor", value=cfg.policy),
-                                                              Parameter("command_subscribers", value=2)])
+        nodes.append(WaypointNode(context=ctx, route=route, **options(Parameter("route_file", value=str(cfg.route)))))
+        policy = PolicyNode(context=ctx, **options(Parameter("actor", value=cfg.policy),
+                                                   Parameter("command_subscribers", value=2)))
         nodes.append(policy)
-        listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx)
+        listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx, **options())
         nodes.append(listener)
 
         def on_progress(msg: DiagnosticArray) -> None:
@@ -347,13 +350,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/route.mcap"), help="MCAP recording to write")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
+    parser.add_argument("--introspection", action="store_true",
+                        help="one process: keep the nodes' parameter and type-description services (ros2 param, "
+                             "type tools; each node run as its own process always has them), at some lockstep speed")
     parser.add_argument("--max-sim-s", type=float, default=900.0, help="stop after this much simulated time [s]")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     try:
         cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=args.policy,
-                            out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed)
+                            out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed,
+                            introspection=args.introspection)
         route = load_route(cfg.route)
         _check_route_on_terrain(route, cfg)
         from xt28_policy.actor import load_actor

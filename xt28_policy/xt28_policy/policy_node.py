@@ -73,8 +73,9 @@ class PolicyNode(Node):
             self.create_subscription(msg_type, topic, lambda m, k=key: self._on_input(k, m), K.SENSOR_QOS,
                                      event_callbacks=K.stream_subscription_events())
         self.create_subscription(PoseStamped, K.TOPIC_TARGET, self._on_target, K.TARGET_QOS)
-        self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
-        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS)
+        quiet = {"event_callbacks": K.publisher_events()}
+        self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS, **quiet)
+        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS, **quiet)
         self._pending: int | None = None  # tick [ns] not acted on yet
         self._acted_tick: int | None = None  # the tick [ns] the latest command answered
         self._subscribers_matched = False  # command_subscribers were matched on cmd (checked until they are)

@@ -74,14 +74,14 @@ class SimNode(Node):
             raise SimNodeError("the simulator publishes /clock: run it with use_sim_time:=false")
         self.core = core if core is not None else SimCore(self.config)
         self.lockstep = self.config.mode == "lockstep"
-        quiet = {"event_callbacks": K.stream_publisher_events()}
+        quiet = {"event_callbacks": K.publisher_events()}
         self._pub_clock = self.create_publisher(ClockMsg, K.TOPIC_CLOCK, K.CLOCK_QOS, **quiet)
         self._pub_joints = self.create_publisher(JointState, K.TOPIC_JOINT_STATES, K.SENSOR_QOS, **quiet)
         self._pub_imu = self.create_publisher(Imu, K.TOPIC_IMU, K.SENSOR_QOS, **quiet)
         self._pub_odom = self.create_publisher(Odometry, K.TOPIC_ODOM, K.SENSOR_QOS, **quiet)
         self._pub_wheels = self.create_publisher(JointState, K.TOPIC_WHEEL_CONTACT, K.SENSOR_QOS, **quiet)
         self._pub_elevation = self.create_publisher(Image, K.TOPIC_ELEVATION, K.SENSOR_QOS, **quiet)
-        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS)
+        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS, **quiet)
         self.create_subscription(JointState, K.TOPIC_COMMAND, self._on_command, K.COMMAND_QOS)
         self.create_service(Trigger, K.SERVICE_RESET, self._on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

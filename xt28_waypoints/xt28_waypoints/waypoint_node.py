@@ -77,9 +77,11 @@ class WaypointNode(Node):
             raise RouteFileError("parameter route_file is empty: give the path of a route file (.yaml/.json/.csv)")
         route = route if route is not None else load_route(self.config.route_file)
         self.tracker = RouteTracker(route, self.config.waypoint_timeout_s)
-        self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS)
-        self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
-        self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS)
+        quiet = {"event_callbacks": K.publisher_events()}
+        self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS, **quiet)
+        self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS, **quiet)
+        self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS,
+                                 event_callbacks=K.stream_subscription_events())
         self.create_timer(1.0 / self.config.progress_hz, lambda: self._publish_progress(None))
         self._stamp_ns = 0
         route = self.tracker.route
