@@ -3,7 +3,9 @@
     xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy shipped|classical|FILE] [--out RUN.mcap]
                  [--mode lockstep|realtime] [--processes] [--introspection] [--max-sim-s 900]
 
-In one process (default) the four nodes share one executor (composition); with
+In one process (default) the four nodes share one executor (composition), built
+without the parameter and type-description services unless ``--introspection``
+(:func:`xt28_msgs_py.conventions.composed_node_options`); with
 ``--processes`` each runs as its own process (the installed console scripts,
 talking over loopback, as the containers do; the policy, which starts the
 lockstep loop, once the recorder has matched the other nodes' streams, and its
@@ -352,7 +354,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
     parser.add_argument("--introspection", action="store_true",
                         help="one process: keep the nodes' parameter and type-description services (ros2 param, "
-                             "type tools; each node run as its own process always has them), at some lockstep speed")
+                             "type tools; each node run as its own process always has them); a slower lockstep "
+                             "loop: each executor wait carries every service")
     parser.add_argument("--max-sim-s", type=float, default=900.0, help="stop after this much simulated time [s]")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
