@@ -157,7 +157,9 @@ def _jitter_line(jitter: np.ndarray) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=600, help="lockstep control steps to time")
+    ap.add_argument("--steps", type=int, default=600,
+                    help="control steps of the core alone, and at most as many of the lockstep loop (which ends at "
+                         "the state that completes the route)")
     ap.add_argument("--realtime-s", type=float, default=20.0, help="seconds of realtime mode to time (0: skip)")
     ap.add_argument("--executor", choices=("single", "events", "both"), default="both")
     ap.add_argument("--fifo", action="store_true", help="realtime part under SCHED_FIFO priority 10")

@@ -284,11 +284,12 @@ def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tm
     assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
 
 
-@pytest.mark.parametrize("processes", [False, True])
-def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes):
-    """--max-sim-s 5 ends the run after exactly 5 s of simulated time, however fast the machine is."""
+@pytest.mark.parametrize(("processes", "introspection"), [(False, False), (True, False), (False, True)])
+def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes, introspection):
+    """--max-sim-s 5 ends the run after exactly 5 s of simulated time, however fast the machine is (one process
+    also with the nodes' introspection services kept)."""
     cfg = BringupConfig(route=ROUTE, terrain="", lesson=1, policy="classical", out=tmp_path / "run.mcap",
-                        max_sim_s=5.0)
+                        max_sim_s=5.0, introspection=introspection)
     result = (run_processes if processes else run_in_process)(cfg, progress=lambda _: None)
     assert not result["complete"]
     with AnyReader([tmp_path / "run.mcap"]) as reader:

@@ -113,7 +113,8 @@ CLOCK_QOS = QoSProfile(
 
 # ------------------------------------------------------------------ QoS events
 def publisher_events() -> PublisherEventCallbacks:
-    """Event callbacks for every publisher of the stack: none.
+    """Event callbacks for every publisher the stack creates: none (rclpy's own, /parameter_events and the time
+    source's /clock subscription, keep theirs).
 
     rclpy's default incompatible-QoS handlers are waitables that every executor
     wait rebuilds; on the 12 Hz x 6 streams they cost ~10 % of the lockstep
@@ -138,9 +139,10 @@ def composed_node_options(parameter_overrides=(), *, introspection: bool = False
 
     Every service is an entity that each wait of a single-threaded executor adds and checks again: 7 per node,
     35 for the bring-up's five nodes, against ~10 subscriptions that carry the loop.  The nodes read their
-    parameters once, at construction (``ros2 param set`` could not change them anyway), and every message type
-    of the stack is a standard one.  ``introspection`` keeps the services, for ``ros2 param get|dump`` and the
-    type tools; a node run on its own (``ros2 run``, ``xt28-bringup --processes``) always has them.
+    parameters once, at construction (``ros2 param set`` could change none but rclpy's ``use_sim_time``), and
+    every message type of the stack is a standard one.  ``introspection`` keeps the services, for
+    ``ros2 param get|dump`` and the type tools; a node run on its own (``ros2 run``, ``xt28-bringup
+    --processes``) always has them.
     """
     from rclpy.parameter import Parameter
 
