@@ -8,18 +8,28 @@ and reports
   * the share of wall time in rollout collection (simulation in the subprocesses + policy
     inference) and in PPO updates.
 
+With ``--vec-env`` it also trains through the Ray VecEnv (``ray``: ordinary actor calls, the default of
+``xt28-train --ray``; ``ray-compiled``: its compiled graph, whose idle readers busy-poll, also while the
+update runs) on an embedded Ray, the script then re-running itself in a private network namespace
+(``unshare -n``, root) so that no Ray traffic leaves the machine.
+
     python benchmarks/bench_train.py [--n-envs 2 3 4] [--iterations 2] [--n-steps 1280]
+                                     [--vec-env subprocess ray ray-compiled]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
+from xt28_policy import loopback
 from xt28_policy.callbacks import TorchThreadsCallback
 from xt28_policy.config import PPOConfig
 from xt28_policy.envs import make_vec_env
@@ -52,10 +62,12 @@ class _Timer(BaseCallback):
         return True
 
 
-def run(n_envs: int, iterations: int, n_steps: int, threads: int, update_dtype: str = "float32") -> dict:
+def run(n_envs: int, iterations: int, n_steps: int, threads: int, update_dtype: str = "float32",
+        vec_env: str = "subprocess") -> dict:
     torch.set_num_threads(threads)
     cfg = PPOConfig(n_envs=n_envs, n_steps=n_steps, update_dtype=update_dtype)
-    venv = make_vec_env(1, n_envs, seed=0)
+    ray = None if vec_env == "subprocess" else ""
+    venv = make_vec_env(1, n_envs, seed=0, ray=ray, ray_compiled=vec_env == "ray-compiled")
     try:
         model = make_ppo(venv, cfg, lesson=1, seed=0)
         timer = _Timer()
@@ -65,7 +77,7 @@ def run(n_envs: int, iterations: int, n_steps: int, threads: int, update_dtype: 
         wall = time.perf_counter() - t0
     finally:
         venv.close()
-    return dict(n_envs=n_envs, update_dtype=update_dtype, steps=model.num_timesteps, wall_s=wall,
+    return dict(n_envs=n_envs, update_dtype=update_dtype, vec_env=vec_env, steps=model.num_timesteps, wall_s=wall,
                 steps_per_s=model.num_timesteps / wall,
                 rollout_share=timer.rollout_s / wall, update_share=timer.update_s / wall,
                 sim_steps_per_s=model.num_timesteps / timer.rollout_s)
@@ -79,18 +91,29 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="torch threads of the update")
     p.add_argument("--update-dtype", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"],
                    help="precision of the CNN in the update (PPOConfig.update_dtype)")
+    p.add_argument("--vec-env", nargs="+", default=["subprocess"], choices=["subprocess", "ray", "ray-compiled"],
+                   help="the training envs: SB3's SubprocVecEnv, or the Ray VecEnv on an embedded Ray")
     a = p.parse_args()
+    if set(a.vec_env) - {"subprocess"} and not loopback.only_loopback():
+        if os.environ.get("XT28_BENCH_NETNS"):  # already moved once: never again
+            p.error("the private network namespace still has interfaces besides loopback")
+        if not loopback.available():
+            p.error("--vec-env ray needs unshare -n (root) and ip, so that Ray binds only loopback")
+        with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as tmp:
+            env = {**os.environ, **loopback.ray_env(tmp), "XT28_BENCH_NETNS": "1"}
+            raise SystemExit(subprocess.call(loopback.command([sys.executable, *sys.argv]), env=env))
     print(f"{os.cpu_count()} CPU cores, torch {torch.__version__} ({a.threads} update threads), "
           f"horizon {a.n_steps}/env, minibatch {PPOConfig.batch_size}, {PPOConfig.n_epochs} epochs")
-    print("| n_envs | update dtype | steps | wall [s] | steps/s | rollout-only steps/s | rollout share "
+    print("| n_envs | update dtype | envs | steps | wall [s] | steps/s | rollout-only steps/s | rollout share "
           "| update share |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for n in a.n_envs:
         for dtype in a.update_dtype:
-            r = run(n, a.iterations, a.n_steps, a.threads, dtype)
-            print(f"| {r['n_envs']} | {dtype} | {r['steps']} | {r['wall_s']:.1f} | {r['steps_per_s']:.0f} | "
-                  f"{r['sim_steps_per_s']:.0f} | {100 * r['rollout_share']:.0f} % | {100 * r['update_share']:.0f} % |",
-                  flush=True)
+            for vec_env in a.vec_env:
+                r = run(n, a.iterations, a.n_steps, a.threads, dtype, vec_env)
+                print(f"| {r['n_envs']} | {dtype} | {vec_env} | {r['steps']} | {r['wall_s']:.1f} | "
+                      f"{r['steps_per_s']:.0f} | {r['sim_steps_per_s']:.0f} | {100 * r['rollout_share']:.0f} % | "
+                      f"{100 * r['update_share']:.0f} % |", flush=True)
 
 
 if __name__ == "__main__":
