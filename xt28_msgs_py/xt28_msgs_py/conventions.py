@@ -113,21 +113,21 @@ CLOCK_QOS = QoSProfile(
 
 # ------------------------------------------------------------------ QoS events
 def publisher_events() -> PublisherEventCallbacks:
-    """Event callbacks for every publisher the stack creates: none (rclpy's own, /parameter_events and the time
-    source's /clock subscription, keep theirs).
+    """Event callbacks for every publisher the stack creates: none (rclpy's own, the /parameter_events publisher
+    and the time source's /clock subscription, keep theirs).
 
     rclpy's default incompatible-QoS handlers are waitables that every executor
     wait rebuilds; on the 12 Hz x 6 streams they cost ~10 % of the lockstep
-    rate, and the others (command, target, progress, status) add to it.
-    A mismatched subscriber still gets the warning from its own handler.
+    rate, and the others (command, target, progress, status) add to it.  A
+    node from outside the stack with a mismatched QoS still gets the warning
+    from its own handler.
     """
     return PublisherEventCallbacks(use_default_callbacks=False)
 
 
-def stream_subscription_events() -> SubscriptionEventCallbacks:
-    """Event callbacks for subscriptions to the simulator's streams: none (see :func:`publisher_events`); the
-    subscriptions to the command and the target keep rclpy's defaults (the warning for a mismatched publisher
-    from outside the stack)."""
+def subscription_events() -> SubscriptionEventCallbacks:
+    """Event callbacks for every subscription the stack creates: none (see :func:`publisher_events`; the
+    recorder adapts its QoS to what is offered, and says which topics it matched)."""
     return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 

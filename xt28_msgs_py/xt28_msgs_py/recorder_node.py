@@ -156,7 +156,8 @@ class RecorderNode(Node):
         cls = message_class(type_name)
         qos = subscription_qos(offered, fallback, self.config.queue_depth)
         self._recorded_subs[topic] = self.create_subscription(
-            cls, topic, lambda data, info, t=topic, n=type_name: self._on_message(t, n, data, info), qos, raw=True)
+            cls, topic, lambda data, info, t=topic, n=type_name: self._on_message(t, n, data, info), qos, raw=True,
+            event_callbacks=K.subscription_events())
 
     def _in_scope(self, topic: str) -> bool:
         ns = self.get_namespace().rstrip("/")

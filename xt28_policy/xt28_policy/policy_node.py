@@ -71,8 +71,9 @@ class PolicyNode(Node):
         self._target: PoseStamped | None = None
         for key, (msg_type, topic) in SENSORS.items():
             self.create_subscription(msg_type, topic, lambda m, k=key: self._on_input(k, m), K.SENSOR_QOS,
-                                     event_callbacks=K.stream_subscription_events())
-        self.create_subscription(PoseStamped, K.TOPIC_TARGET, self._on_target, K.TARGET_QOS)
+                                     event_callbacks=K.subscription_events())
+        self.create_subscription(PoseStamped, K.TOPIC_TARGET, self._on_target, K.TARGET_QOS,
+                                 event_callbacks=K.subscription_events())
         quiet = {"event_callbacks": K.publisher_events()}
         self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS, **quiet)
         self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS, **quiet)

@@ -82,7 +82,8 @@ class SimNode(Node):
         self._pub_wheels = self.create_publisher(JointState, K.TOPIC_WHEEL_CONTACT, K.SENSOR_QOS, **quiet)
         self._pub_elevation = self.create_publisher(Image, K.TOPIC_ELEVATION, K.SENSOR_QOS, **quiet)
         self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS, **quiet)
-        self.create_subscription(JointState, K.TOPIC_COMMAND, self._on_command, K.COMMAND_QOS)
+        self.create_subscription(JointState, K.TOPIC_COMMAND, self._on_command, K.COMMAND_QOS,
+                                 event_callbacks=K.subscription_events())
         self.create_service(Trigger, K.SERVICE_RESET, self._on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._logged_rejects: set[str] = set()

@@ -81,7 +81,7 @@ class WaypointNode(Node):
         self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS, **quiet)
         self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS, **quiet)
         self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS,
-                                 event_callbacks=K.stream_subscription_events())
+                                 event_callbacks=K.subscription_events())
         self.create_timer(1.0 / self.config.progress_hz, lambda: self._publish_progress(None))
         self._stamp_ns = 0
         route = self.tracker.route
