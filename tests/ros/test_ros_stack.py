@@ -120,8 +120,10 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
     braking_s = (rest.stamp_ns - trip_start) * 1e-9
     braking_m = float(np.linalg.norm(rest.position[:2] - at_trip.position[:2]))
     v = at_trip.speed
-    # (cruising at 0.5 m/s; the trip comes 0.25 s after the last command, on terrain that may slow it)
-    assert v > 0.3 and braking_s < 1.0, (v, braking_s)
+    # the trip comes 0.25 s after the last command, which drove: 0.57-0.90 m/s at the trip in 20 runs.  The
+    # vehicle stops within 0.04-0.19 m; "at rest" (the reference point below 5 cm/s) came 0.22-0.90 s after the
+    # trip in those runs and 1.23 s in 2 of 35 more: the sprung chassis rocks at the stop (below)
+    assert v > 0.3 and braking_s < 1.5, (v, braking_s)
     assert braking_m < v * v / (2 * 1.0) + 0.05  # decelerating at 1 m/s^2 or more
     # and it stays where it stopped: the sprung chassis rocks back once the brake torque, which reacts on the
     # trailing arms and swings them ~3 deg on their springs, eases at the stop (measured: the reference frame
