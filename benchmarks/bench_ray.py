@@ -28,9 +28,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
@@ -52,14 +49,11 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the VecEnv part")
     ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
     a = ap.parse_args()
-    if not a.here and not loopback.only_loopback():
-        if os.environ.get("XT28_BENCH_NETNS"):  # already moved once: never again
-            ap.error("the private network namespace still has interfaces besides loopback")
-        if not loopback.available():
-            ap.error("needs unshare -n (root) and ip, or --here to let Ray bind the machine's address")
-        with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as tmp:
-            env = {**os.environ, **loopback.ray_env(tmp), "XT28_BENCH_NETNS": "1"}
-            return subprocess.call(loopback.command([sys.executable, *sys.argv]), env=env)
+    if not a.here:
+        status = loopback.rerun_here_in_private_network(
+            ap.error, "needs unshare -n (root) and ip, or --here to let Ray bind the machine's address")
+        if status is not None:
+            return status
 
     from xt28_policy import parallel
     from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, run_groups

@@ -21,9 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import torch
@@ -94,14 +91,11 @@ def main() -> None:
     p.add_argument("--vec-env", nargs="+", default=["subprocess"], choices=["subprocess", "ray", "ray-compiled"],
                    help="the training envs: SB3's SubprocVecEnv, or the Ray VecEnv on an embedded Ray")
     a = p.parse_args()
-    if set(a.vec_env) - {"subprocess"} and not loopback.only_loopback():
-        if os.environ.get("XT28_BENCH_NETNS"):  # already moved once: never again
-            p.error("the private network namespace still has interfaces besides loopback")
-        if not loopback.available():
-            p.error("--vec-env ray needs unshare -n (root) and ip, so that Ray binds only loopback")
-        with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as tmp:
-            env = {**os.environ, **loopback.ray_env(tmp), "XT28_BENCH_NETNS": "1"}
-            raise SystemExit(subprocess.call(loopback.command([sys.executable, *sys.argv]), env=env))
+    if set(a.vec_env) - {"subprocess"}:
+        status = loopback.rerun_here_in_private_network(
+            p.error, "--vec-env ray needs unshare -n (root) and ip, so that Ray binds only loopback")
+        if status is not None:
+            raise SystemExit(status)
     print(f"{os.cpu_count()} CPU cores, torch {torch.__version__} ({a.threads} update threads), "
           f"horizon {a.n_steps}/env, minibatch {PPOConfig.batch_size}, {PPOConfig.n_epochs} epochs")
     print("| n_envs | update dtype | envs | steps | wall [s] | steps/s | rollout-only steps/s | rollout share "
