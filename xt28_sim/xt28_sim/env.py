@@ -451,7 +451,7 @@ class Xt28Env(gym.Env):
         pos, R, vel, _ = v.base_frame()
         roll, pitch, yaw = sensors.roll_pitch_yaw(R)
         wheels = v.take_wheel_readings()  # loads, slip, slip angle: means over the sub-steps
-        centre_rows, axles, _, _ = v.last_wheel_states
+        centre_rows, axles = v.last_wheel_frames
         centres = np.array(centre_rows)
         # sidewall contacts: of the last sub-step's contact points, per wheel with one
         side_pts, side_idx = [], []

@@ -620,11 +620,9 @@ class Vehicle:
         self._last_links, self._last_axles = links, axles
 
     @property
-    def last_wheel_states(self) -> tuple[list, list, list, list]:
-        """The wheels at the last sensing: centres, unit axles, centre velocities, angular velocities (world
-        frame, one (x, y, z) per wheel)."""
-        links = self._last_links
-        return ([st[0] for st in links], self._last_axles, [st[6] for st in links], [st[7] for st in links])
+    def last_wheel_frames(self) -> tuple[list, list]:
+        """The wheels at the last sensing: centres and unit axles (world frame, one (x, y, z) per wheel)."""
+        return [st[0] for st in self._last_links], self._last_axles
 
     def sense_now(self) -> None:
         """Start the wheel readings afresh from the vehicle as it is now (after a reset or settling)."""
