@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from xt28_policy.classical import ClassicalConfig, ClassicalController, rear_follow_rate
+from xt28_sim import constants
 from xt28_sim.env import Xt28Env
 
 MIDDLE = [2, 3]  # middle_left, middle_right in WHEEL_POSITIONS order
@@ -109,21 +110,65 @@ def test_a_shorter_look_ahead_on_the_last_metres_settles_on_the_target_line():
     assert [ends[2.0, s] for s in (2, 3, 6)] == [TARGET_REACHED] * 3
 
 
-def test_beside_an_obstacle_every_arc_meets_steers_where_it_was_going():
-    """A boulder beside the vehicle meets every candidate arc at once (its corridor covers the vehicle's own
-    cells): no arc is clear and none runs longer, so the controller keeps the curvature it wanted, at the
-    blocked speed, instead of the first candidate (the tightest right turn: circles among boulders)."""
-    from xt28_policy import classical
+def _boulder_heightmap01(cells: np.ndarray) -> np.ndarray:
+    """A height map, scaled as observed, that is level but for a 1.5 m boulder on ``cells``."""
     from xt28_sim import sensors
 
-    heights = np.zeros(sensors.HEIGHTMAP_SHAPE)
-    beside = (np.abs(classical._HM_X) < 0.6) & (np.abs(classical._HM_Y - 1.25) < 0.3)
-    heights[beside] = 1.5  # a 1.5 m boulder 1 m to the left of the reference point
-    heightmap01 = (heights + sensors.HEIGHTMAP_RANGE_M) / (2 * sensors.HEIGHTMAP_RANGE_M)
+    heights = np.where(cells, 1.5, 0.0)
+    return (heights + sensors.HEIGHTMAP_RANGE_M) / (2 * sensors.HEIGHTMAP_RANGE_M)
+
+
+def test_at_the_nose_an_obstacle_every_arc_meets_steers_where_it_was_going():
+    """A boulder just ahead of the nose meets every candidate arc at once: no arc is clear and none runs
+    longer, so the controller keeps the curvature it wanted instead of the first candidate (the tightest right
+    turn: circles among boulders)."""
+    from xt28_policy import classical
+
+    at_nose = (np.abs(classical._HM_X - 2.75) < 0.3) & (np.abs(classical._HM_Y) < 0.3)
+    heightmap01 = _boulder_heightmap01(at_nose)
     controller = ClassicalController()
-    assert classical.obstacle_cells(heightmap01, controller.config)[beside].all()
+    assert classical.obstacle_cells(heightmap01, controller.config)[at_nose].all()
     for wanted in (-0.1, 0.0, 0.05, 0.12):
         curvature, blocked = controller.steer(wanted, heightmap01, distance_m=15.0)
         nearest = controller._kappas[np.argmin(np.abs(controller._kappas - wanted))]
         assert blocked
         assert curvature == pytest.approx(nearest)
+
+
+def test_a_boulder_beside_the_cabin_is_not_in_the_way():
+    """The corridors start at the nose: a boulder beside the cabin, which no steering can avoid any more, does
+    not block the arcs ahead (it used to block every one of them, and the vehicle slowed to the blocked speed
+    beside every boulder it passed)."""
+    from xt28_policy import classical
+
+    beside = (np.abs(classical._HM_X) < 0.6) & (np.abs(classical._HM_Y - 1.25) < 0.3)
+    heightmap01 = _boulder_heightmap01(beside)
+    controller = ClassicalController()
+    assert classical.obstacle_cells(heightmap01, controller.config)[beside].all()
+    nose_m = constants.FRAME_BOX_M["front"][1] - constants.REFERENCE_X_M
+    assert controller.config.avoid_range_m[0] == pytest.approx(nose_m)
+    for wanted in (-0.1, 0.0, 0.05, 0.12):
+        assert controller.steer(wanted, heightmap01, distance_m=15.0) == (wanted, False)
+
+
+def test_among_boulders_passing_them_costs_no_time():
+    """Episode 34 of the boulders experiment threads between boulders for most of its way.  Slowed to 0.3 m/s
+    whenever no arc was clear, with the corridors checked from the reference point (a boulder beside the cabin
+    then blocked them all), the controller was blocked for ~300 of its steps and ran out of time 4 m short of
+    the target; checked from the nose, at its cruise speed, it reaches the target."""
+    from xt28_policy.experiments import common
+    from xt28_policy.experiments.obstacles import BOULDER_TERRAIN_SEED, FULL
+    from xt28_policy.experiments.slopes import ring_set
+    from xt28_sim.episode import TARGET_REACHED, TIME_LIMIT
+
+    spec = common.EnvSpec(f"boulders:{BOULDER_TERRAIN_SEED}", max_steps=FULL.max_steps)
+    episode = ring_set(0, "boulders", FULL.n_episodes, common.build_terrain(spec.terrain).centre_xy)[34]
+    env = common.make_env(spec)
+    try:
+        before = ClassicalController(ClassicalConfig(blocked_speed_mps=0.3, avoid_range_m=(0.0, 7.25)))
+        now = common.rollout(env, ClassicalController(), episode)
+        then = common.rollout(env, before, episode)
+    finally:
+        env.close()
+    assert (now.reason, then.reason) == (TARGET_REACHED, TIME_LIMIT)
+    assert now.steps < 0.85 * FULL.max_steps

@@ -161,14 +161,16 @@ def test_the_shipped_policy_loads_by_name():
     assert actor.source == SHIPPED_POLICY and actor.metadata["layout_version"] == 1
     evaluation = actor.metadata["evaluation"]  # of the lesson it was trained on last
     assert evaluation["lesson"] == actor.metadata["lesson"] == 4
-    # the lesson-4 figure the README reports for it (80 % of the 20 selection episodes; 88 % of 40), and what
-    # it is: a residual on the classical controller's wheel torques (trained on all its actions), published on
-    # the controller as it is now (the approach look-ahead of the fourteenth session)
-    assert evaluation["success_rate"] == 0.8 and actor.metadata["residual"] == "classical"
+    # the lesson-4 figure the README reports for it (85 % of the 20 selection episodes), and what it is: a
+    # residual on the classical controller's wheel torques (trained on all its actions), published on the
+    # controller as it is now (the approach look-ahead of the fourteenth session, the seventeenth's corridors
+    # from the nose at cruise speed)
+    assert evaluation["success_rate"] == 0.85 and actor.metadata["residual"] == "classical"
     assert actor.channels == ("wheels",) and len(actor.metadata["residual_channels_trained"]) == 3
     from xt28_policy.classical import ClassicalConfig
 
     assert actor.base.config == ClassicalConfig() and actor.base.config.approach_lookahead_m == 2.0
+    assert actor.base.config.blocked_speed_mps == actor.base.config.cruise_speed_mps
     assert actor(np.full(634, 0.5, np.float32)).shape == (14,)
 
 

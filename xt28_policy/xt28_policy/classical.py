@@ -46,6 +46,8 @@ _FRONT = np.array(C.WHEEL_FRONT_SIGN)
 _HALF_BASE_M = C.AXLE_X_M["front"] - C.ARTICULATION_X_M["articulation_front"]
 #: the tightest curvature two equal articulation angles at their limit give [1/m]
 _KAPPA_MAX = math.tan(0.5 * C.ARTICULATION_LIMIT_RAD) / _HALF_BASE_M
+#: the vehicle's nose (the front frame's end) ahead of its reference point [m]
+_NOSE_M = round(C.FRAME_BOX_M["front"][1] - C.REFERENCE_X_M, 6)
 _HM_X, _HM_Y = np.meshgrid(sensors.HEIGHTMAP_X_M, sensors.HEIGHTMAP_Y_M, indexing="ij")  # (30, 20) [m]
 _PLANE_PINV = np.linalg.pinv(np.column_stack([_HM_X.ravel(), _HM_Y.ravel(), np.ones(_HM_X.size)]))
 
@@ -58,7 +60,10 @@ class ClassicalConfig:
         cruise_speed_mps: speed far from the target (below the 0.8 m/s reward limit).
         approach_gain_per_s: desired speed = gain * distance near the target [1/s].
         min_speed_mps: creep speed on the last metres.
-        blocked_speed_mps: speed when no arc ahead is clear of obstacles.
+        blocked_speed_mps: speed when no arc ahead is clear of obstacles.  The default, the cruise speed, slows
+            nothing: among the boulders of six terrains of the boulders experiment (seeds 0-2 and 4-6, 240
+            episodes) 0.3 m/s ended 74 of them at the time limit and did not keep the vehicle off the boulders
+            (43 chassis contacts against 41 at 0.76 m/s; successes 113 -> 158; ``docs/design_notes.md``).
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
         torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward (at 0.6 the launch
             from standstill, 0.67 g, spun the wheels: 64-98 % slip in the first control step).
@@ -79,8 +84,11 @@ class ClassicalConfig:
         obstacle_height_m: height above the height map's plane that makes a steep cell an obstacle [m].
         obstacle_slope: height step to a neighbouring cell per metre that makes a high cell an obstacle [-].
         corridor_half_width_m: half width of the swept corridor checked for obstacles [m].
-        avoid_range_m: (near, far) arc length checked ahead [m]; avoid_min_distance_m: no avoidance closer to
-            the target than this [m].
+        avoid_range_m: (near, far) arc length checked ahead [m]: from the vehicle's nose (the front frame's
+            end, 2.1 m ahead of the reference point) to the height map's edge.  Checked from the reference
+            point instead (0), a boulder beside the cabin, which no steering can avoid any more, blocked every
+            arc (160 against 158 of the 240 episodes above, 0.583 against 0.532 return; ``docs/design_notes.md``).
+            avoid_min_distance_m: no avoidance closer to the target than this [m].
         n_arcs: candidate curvatures between the articulation limits.
         load_split: 0 shares the drive torque equally, 1 in proportion to the wheel loads (why:
             ``docs/design_notes.md``, "Classical controller").
@@ -93,7 +101,7 @@ class ClassicalConfig:
     cruise_speed_mps: float = 0.76
     approach_gain_per_s: float = 0.5
     min_speed_mps: float = 0.2
-    blocked_speed_mps: float = 0.3
+    blocked_speed_mps: float = 0.76
     speed_gain: float = 2.0
     torque_limit: float = 0.3
     lookahead_min_m: float = 3.0
@@ -110,7 +118,7 @@ class ClassicalConfig:
     obstacle_height_m: float = 0.5
     obstacle_slope: float = 0.7
     corridor_half_width_m: float = 1.9
-    avoid_range_m: tuple[float, float] = (0.0, 7.25)
+    avoid_range_m: tuple[float, float] = (_NOSE_M, float(sensors.HEIGHTMAP_X_M.max()))
     avoid_min_distance_m: float = 4.0
     n_arcs: int = 21
     steer_rate_radps: float = C.ARTICULATION_MAX_SPEED_RADPS
