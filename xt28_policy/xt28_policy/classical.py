@@ -61,9 +61,8 @@ class ClassicalConfig:
         approach_gain_per_s: desired speed = gain * distance near the target [1/s].
         min_speed_mps: creep speed on the last metres.
         blocked_speed_mps: speed when no arc ahead is clear of obstacles.  The default, the cruise speed, slows
-            nothing: among the boulders of six terrains of the boulders experiment (seeds 0-2 and 4-6, 240
-            episodes) 0.3 m/s ended 74 of them at the time limit and did not keep the vehicle off the boulders
-            (43 chassis contacts against 41 at 0.76 m/s; successes 113 -> 158; ``docs/design_notes.md``).
+            nothing: 0.3 m/s ran episodes among boulders out of time and kept none of them off the boulders
+            (``docs/design_notes.md``, "Passing boulders at cruise speed").
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
         torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward (at 0.6 the launch
             from standstill, 0.67 g, spun the wheels: 64-98 % slip in the first control step).
@@ -86,9 +85,8 @@ class ClassicalConfig:
         corridor_half_width_m: half width of the swept corridor checked for obstacles [m].
         avoid_range_m: (near, far) arc length checked ahead [m]: from the vehicle's nose (the front frame's
             end, 2.1 m ahead of the reference point) to the height map's edge.  Checked from the reference
-            point instead (0), a boulder beside the cabin, which no steering can avoid any more, blocked every
-            arc (160 against 158 of the 240 episodes above, 0.583 against 0.532 return; ``docs/design_notes.md``).
-            avoid_min_distance_m: no avoidance closer to the target than this [m].
+            point (0), a boulder beside the cabin, which no steering can avoid any more, blocked every arc
+            (same section).  avoid_min_distance_m: no avoidance closer to the target than this [m].
         n_arcs: candidate curvatures between the articulation limits.
         load_split: 0 shares the drive torque equally, 1 in proportion to the wheel loads (why:
             ``docs/design_notes.md``, "Classical controller").
