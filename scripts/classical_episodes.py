@@ -31,13 +31,10 @@ def _episodes(lesson: int, terrain_seed: int | None, config: dict, seeds: list[i
     from xt28_sim import episode as E
 
     if boulders is not None:
-        from xt28_policy.experiments import common
-        from xt28_policy.experiments.obstacles import FULL
-        from xt28_policy.experiments.slopes import ring_set
+        from xt28_policy.experiments import common, obstacles
 
-        spec = common.EnvSpec(f"boulders:{boulders}", max_steps=FULL.max_steps)
+        spec, poses = obstacles.episodes("boulders", f"boulders:{boulders}")
         env = common.make_env(spec)
-        poses = ring_set(0, "boulders", FULL.n_episodes, common.build_terrain(spec.terrain).centre_xy)
     else:
         env = (make_env(lesson, eval_terrain_seed(lesson), eval_patch=True) if terrain_seed is None
                else make_env(lesson, terrain_seed))
@@ -92,12 +89,12 @@ def main() -> None:
     config = {k: v for k, v in given if v is not None}
     for item in args.set:
         field, eq, value = item.partition("=")
-        try:
-            config[field] = json.loads(value) if eq else None
-        except json.JSONDecodeError:
-            ap.error(f"--set {item!r:.80}: VALUE must be JSON (a number, true/false or a list), e.g. {field}=0.3")
         if not eq:
             ap.error(f"--set {item!r:.80}: expected FIELD=VALUE")
+        try:
+            config[field] = json.loads(value)
+        except json.JSONDecodeError:
+            ap.error(f"--set {item!r:.80}: VALUE must be JSON (a number, true/false or a list), e.g. {field}=0.3")
     try:
         full = config_dict(config_from_dict(config, "--set"))
     except ValueError as exc:
@@ -131,8 +128,8 @@ def main() -> None:
           + ", ".join(f"{k} {v}" for k, v in ends.most_common()))
     for boulders, seed, reason, d, lateral, heading in results:
         if reason != "target_reached":
-            where = "" if boulders is None else f"terrain {boulders} "
-            print(f"  {where}seed {seed:>3}: {reason:<15} closest {d:.2f} m "
+            where = "seed" if boulders is None else f"terrain {boulders} episode"
+            print(f"  {where} {seed:>3}: {reason:<15} closest {d:.2f} m "
                   f"(lateral {lateral:+.2f} m, heading {heading:+.1f} deg)")
 
 

@@ -156,13 +156,11 @@ def test_among_boulders_passing_them_costs_no_time():
     whenever no arc was clear, with the corridors checked from the reference point (a boulder beside the cabin
     then blocked them all), the controller was blocked for ~300 of its steps and ran out of time 4 m short of
     the target; checked from the nose, at its cruise speed, it reaches the target."""
-    from xt28_policy.experiments import common
-    from xt28_policy.experiments.obstacles import BOULDER_TERRAIN_SEED, FULL
-    from xt28_policy.experiments.slopes import ring_set
+    from xt28_policy.experiments import common, obstacles
     from xt28_sim.episode import TARGET_REACHED, TIME_LIMIT
 
-    spec = common.EnvSpec(f"boulders:{BOULDER_TERRAIN_SEED}", max_steps=FULL.max_steps)
-    episode = ring_set(0, "boulders", FULL.n_episodes, common.build_terrain(spec.terrain).centre_xy)[34]
+    spec, episodes = obstacles.episodes("boulders", f"boulders:{obstacles.BOULDER_TERRAIN_SEED}")
+    episode = episodes[34]
     env = common.make_env(spec)
     try:
         before = ClassicalController(ClassicalConfig(blocked_speed_mps=0.3, avoid_range_m=(0.0, 7.25)))
@@ -171,4 +169,4 @@ def test_among_boulders_passing_them_costs_no_time():
     finally:
         env.close()
     assert (now.reason, then.reason) == (TARGET_REACHED, TIME_LIMIT)
-    assert now.steps < 0.85 * FULL.max_steps
+    assert now.steps < 0.85 * spec.max_steps

@@ -99,7 +99,7 @@ class ClassicalConfig:
     cruise_speed_mps: float = 0.76
     approach_gain_per_s: float = 0.5
     min_speed_mps: float = 0.2
-    blocked_speed_mps: float = 0.76
+    blocked_speed_mps: float = cruise_speed_mps
     speed_gain: float = 2.0
     torque_limit: float = 0.3
     lookahead_min_m: float = 3.0

@@ -19,6 +19,7 @@ from xt28_policy.experiments import figures as F
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import (
     EnvSpec,
+    EpisodeSpec,
     build_terrain,
     fmt_pm,
     fmt_reasons,
@@ -43,11 +44,20 @@ FULL = ObstacleConfig()
 QUICK = ObstacleConfig(n_episodes=2, max_steps=30)
 
 
+def episodes(name: str, terrain_key: str, seed: int = 0,
+             cfg: ObstacleConfig = FULL) -> tuple[EnvSpec, list[EpisodeSpec]]:
+    """The env and the episodes of the obstacle experiment ``name`` ("boulders", "rough") on ``terrain_key``
+    with run seed ``seed``: the slopes' start/target set around the terrain's centre (the reset seeds depend on
+    ``name``).  Raises ExperimentError, naming the terrain, when it cannot be built."""
+    terrain = build_terrain(terrain_key)
+    return EnvSpec(terrain_key, max_steps=cfg.max_steps), ring_set(seed, name, cfg.n_episodes, terrain.centre_xy)
+
+
 def _run(ctx: Context, name: str, terrain_key: str, paper: dict[str, str], title: str) -> Outcome:
     cfg = QUICK if ctx.quick else FULL
-    terrain = build_terrain(terrain_key)  # fails early, naming the terrain, when it does not exist
-    results = run_groups(ctx.actor_spec, [(EnvSpec(terrain_key, max_steps=cfg.max_steps),
-                                           ring_set(ctx.seed, name, cfg.n_episodes, terrain.centre_xy))], ctx.workers)
+    env_spec, eps = episodes(name, terrain_key, ctx.seed, cfg)  # fails early, naming the terrain
+    terrain = build_terrain(terrain_key)  # (cached)
+    results = run_groups(ctx.actor_spec, [(env_spec, eps)], ctx.workers)
     fig = f"{name}_paths.png"
     F.paths_figure(ctx.out_dir / fig, terrain, results, title)
     has_value = bool(results) and results[0].value is not None
