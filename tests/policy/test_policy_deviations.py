@@ -176,16 +176,19 @@ def test_a_residual_on_the_setpoints_shifts_the_pose_where_one_on_the_actions_in
 
 
 def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controller(tmp_path, capsys):
-    from xt28_policy.classical import ClassicalController
+    from xt28_policy.classical import ClassicalConfig, ClassicalController, config_dict
     from xt28_policy.export import load_exported
 
     run = tmp_path / "residual"
     assert main(["--run-dir", str(run), "--lessons", "1", "--residual", "--steps-per-lesson", "128",
                  "--n-envs", "1", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--eval-every", "128",
                  "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar"]) == 0
-    assert json.loads((run / "run.json").read_text())["run"]["residual"] is True
+    recorded = json.loads((run / "run.json").read_text())
+    assert recorded["run"]["residual"] is True
     actor = load_exported(run / "lesson1" / "best_policy.pt")
     assert actor.metadata["residual"] == "classical" and actor.base is not None
+    # the run recorded the controller it corrects, and its export names that one
+    assert recorded["classical_config"] == config_dict(ClassicalConfig()) == actor.metadata["classical_config"]
     obs = np.zeros((3, 634), np.float32)
     obs[:, 34:] = 0.5
     obs[:, 0:2] = [[0.5, 0.1], [0.2, -0.3], [0.9, 0.0]]  # (targets ahead: the controller drives)
@@ -235,6 +238,40 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert load_exported(tmp_path / "pub" / "policy.pt").channels == ("wheels",)
     assert sorted(p.name for p in (tmp_path / "pub").iterdir()) == sorted(
         ["policy.pt", "policy.json", "evaluation.json", "evaluation.md", "metrics.csv", "learning_curve.png"])
+
+
+def test_a_resumed_residual_run_corrects_the_controller_it_recorded_not_todays_defaults(tmp_path, capsys):
+    from xt28_policy import curriculum
+    from xt28_policy.classical import ClassicalConfig, config_dict
+    from xt28_policy.config import PPOConfig, RunConfig
+    from xt28_policy.envs import make_vec_env
+    from xt28_policy.errors import CheckpointError
+    from xt28_policy.train import _plan_resume
+
+    run = tmp_path / "run"
+    run.mkdir()
+    info = dict(lessons=[1], n_envs=1, ppo=PPOConfig().to_dict(), run=RunConfig(residual=True).to_dict(), init=None,
+                imitation=None)
+    curriculum.save_run_info(run, info)
+    curriculum.save_state(run, curriculum.CurriculumState(lessons=(1,), steps_per_lesson=64))
+    # a run from before the controller was recorded: today's defaults, recorded from now on, and said so
+    assert _plan_resume(run, None, None, None, {}).classical_config == ClassicalConfig()
+    assert "named no classical controller" in capsys.readouterr().out
+    assert curriculum.load_run_info(run)["classical_config"] == config_dict(ClassicalConfig())
+    # a run recorded on another controller than today's default goes on correcting that one, in its envs too
+    slower = ClassicalConfig(cruise_speed_mps=0.5)
+    curriculum.save_run_info(run, {**info, "classical_config": config_dict(slower)})
+    plan = _plan_resume(run, None, None, None, {})
+    assert plan.classical_config == slower and "named no" not in capsys.readouterr().out
+    venv = make_vec_env(1, 1, subprocess=False, residual=True, classical_config=plan.classical_config)
+    try:
+        assert venv.venv.envs[0].get_wrapper_attr("controller").config == slower
+    finally:
+        venv.close()
+    # a malformed record is refused before any env is made, naming the run and the field
+    curriculum.save_run_info(run, {**info, "classical_config": {"cruise_speed_mps": "fast"}})
+    with pytest.raises(CheckpointError, match=r"run.json field 'classical_config': field 'cruise_speed_mps'"):
+        _plan_resume(run, None, None, None, {})
 
 
 def test_a_residual_run_on_the_setpoints_exports_an_actor_that_corrects_them(tmp_path):

@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from xt28_policy import curriculum
 from xt28_policy import run_state as RS
 from xt28_policy.actor import CLASSICAL
-from xt28_policy.classical import ClassicalConfig, config_dict
+from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, run_episodes
@@ -53,6 +53,8 @@ class CurriculumCallback(BaseCallback):
         self.init, self.evaluate_first = init, evaluate_first
         self.run_dir, self.state, self.ppo, self.run, self.n_envs = Path(run_dir), state, ppo, run, n_envs
         self.venv, self.info, self.best_policy = venv, info, best_policy
+        #: the controller a residual run corrects, as its run.json records it (None: a plain run)
+        self.controller_config = curriculum.run_controller(info, run_dir)
         self.publish_dir = publish_dir
         self.stop = stop or StopRequest()
         self.stopped: str | None = None  # why the session ended early
@@ -121,7 +123,7 @@ class CurriculumCallback(BaseCallback):
             self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=self.run.eval_max_steps or None)
             if self.run.residual:
                 self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
-                                                     self.run.residual_on)
+                                                     self.run.residual_on, self.controller_config)
         result = LessonResult(self.lesson, ts, tuple(run_episodes(self._actor, self._eval_env,
                                                                   range(self.run.eval_episodes))))
         t = self.model.num_timesteps
@@ -169,7 +171,7 @@ class CurriculumCallback(BaseCallback):
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
             residual=CLASSICAL if self.run.residual else None,
             **({"residual_channels": list(self.run.residual_channels), "residual_on": self.run.residual_on,
-                "classical_config": config_dict(ClassicalConfig())} if self.run.residual else {}),
+                "classical_config": config_dict(self.controller_config)} if self.run.residual else {}),
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

@@ -120,6 +120,31 @@ def load_run_info(run_dir: Path) -> dict:
     return json.loads(path.read_text())
 
 
+def run_controller(info: dict, run_dir: Path | str = "the run"):
+    """The :class:`~xt28_policy.classical.ClassicalConfig` a residual run corrects, as its ``run.json`` (``info``)
+    records it under "classical_config" (written when the run is created), or None for a plain run.  So a run
+    resumed after a change of the controller's defaults goes on correcting the controller it started on.
+    Raises CheckpointError naming the run and the field for a malformed record."""
+    from xt28_policy.classical import config_from_dict as classical_from_dict
+
+    if not info.get("run", {}).get("residual"):
+        return None
+    recorded = info.get("classical_config")
+    require(recorded is not None, CheckpointError,
+            f"'{run_dir}': a residual run's run.json must name its controller under \"classical_config\"")
+    try:
+        return classical_from_dict(recorded, f"'{run_dir}': run.json field 'classical_config'")
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
+
+
+def record_controller(info: dict) -> dict:
+    """``info`` with today's default controller recorded under "classical_config" if it is a residual run's."""
+    from xt28_policy.classical import ClassicalConfig, config_dict
+
+    return {**info, "classical_config": config_dict(ClassicalConfig())} if info["run"]["residual"] else info
+
+
 def save_init(run_dir: Path, info: dict) -> None:
     """Record the warm start the run's first network came from (see :mod:`xt28_policy.imitation`)."""
     _write_json(Path(run_dir) / "init.json", info)

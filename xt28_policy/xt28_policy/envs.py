@@ -150,14 +150,21 @@ class ResidualOnClassical(gym.Wrapper):
     to [-1, 1]: the policy learns a correction of the controller (residual RL; our deviation, the
     paper's policy acts alone), on the action groups ``channels`` (``xt28_policy.classical.RESIDUAL_CHANNELS``;
     on the others the controller's action alone).  Deterministic, so :class:`EpisodeReplay` outside it replays an
-    episode exactly.
+    episode exactly.  ``config``: the controller's :class:`~xt28_policy.classical.ClassicalConfig` (None: today's
+    defaults; a training run passes the one it recorded at its creation, ``run.json`` "classical_config").
     """
 
-    def __init__(self, env: gym.Env, channels: tuple[str, ...] | None = None, on: str = "actions"):
+    def __init__(self, env: gym.Env, channels: tuple[str, ...] | None = None, on: str = "actions", config=None):
         super().__init__(env)
-        from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalController, require_target, residual_mask
+        from xt28_policy.classical import (
+            RESIDUAL_CHANNELS,
+            ClassicalConfig,
+            ClassicalController,
+            require_target,
+            residual_mask,
+        )
 
-        self.controller = ClassicalController()
+        self.controller = ClassicalController(config or ClassicalConfig())
         self.channels = tuple(RESIDUAL_CHANNELS if channels is None else channels)
         self.on = on
         residual_mask(self.channels)  # (a bad selection fails here, not at the first step)
@@ -179,7 +186,8 @@ class ResidualOnClassical(gym.Wrapper):
 
 def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
             action_delay_steps: int = 0, residual: bool = False,
-            residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions") -> Callable[[], gym.Env]:
+            residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
+            classical_config=None) -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
@@ -191,7 +199,7 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
         if action_rate_penalty:
             env = ActionRatePenalty(env, action_rate_penalty)
         if residual:  # (outside the delay and the penalty: they act on what the vehicle is sent)
-            env = ResidualOnClassical(env, residual_channels, residual_on)
+            env = ResidualOnClassical(env, residual_channels, residual_on, classical_config)
         return EpisodeReplay(env)  # outermost: it records the actions the policy sent
 
     return _make
@@ -200,7 +208,8 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
                  action_rate_penalty: float = 0.0, action_delay_steps: int = 0, ray: str | None = None,
                  envs_per_actor: int | None = None, ray_compiled: bool = False, residual: bool = False,
-                 residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions"):
+                 residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
+                 classical_config=None):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
     or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), stepped
     by ordinary actor calls, or through a compiled graph with ``ray_compiled``
@@ -209,7 +218,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
     ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's);
     ``residual``: :class:`ResidualOnClassical` on ``residual_channels`` (None: all), correcting ``residual_on``
-    (off: the paper's).
+    of the controller configured by ``classical_config`` (None: today's defaults) (off: the paper's).
 
     Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
     :class:`EpisodeReplay` (``venv.env_method("snapshot")`` / ``"restore"``).
@@ -219,7 +228,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
     fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps, residual, residual_channels,
-                   residual_on) for i in range(n_envs)]
+                   residual_on, classical_config) for i in range(n_envs)]
     if ray is not None:
         from xt28_policy.ray_vec_env import RayVecEnv
 

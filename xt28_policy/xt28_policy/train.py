@@ -69,6 +69,13 @@ class _Plan:
     payload: dict | None = None  # the run state read at resume (its model: mid-lesson), None once used
     best_policy: dict | None = None  # the latest lesson's best policy, {"lesson", "state_dict"}
 
+    @property
+    def classical_config(self):
+        """The classical controller a residual run corrects (None for a plain run): see
+        :func:`xt28_policy.curriculum.run_controller`."""
+        return curriculum.run_controller(self.info, self.run_dir)
+
+
 
 def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = None, lessons: tuple[int, ...] = LESSONS,
           resume: bool = False, publish_dir: Path | None = None, progress_bar: bool = True,
@@ -140,9 +147,9 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
     imitation = (imitation or ImitationConfig()) if init else None
     run_dir.mkdir(parents=True, exist_ok=True)
     state = curriculum.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
-    info = dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(), init=init,
-                imitation=imitation.to_dict() if imitation else None,
-                created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    info = curriculum.record_controller(dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(),
+                                   init=init, imitation=imitation.to_dict() if imitation else None,
+                                   created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
     curriculum.save_run_info(run_dir, info)
     curriculum.save_state(run_dir, state)
     return _Plan(run_dir, info, ppo, run, n_envs, init, imitation, state)
@@ -166,6 +173,12 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
         ppo = ppo.replace(**changes)
         info = {**info, "ppo": ppo.to_dict()}
         curriculum.save_run_info(run_dir, info)
+    if run.residual and "classical_config" not in info:  # a run from before the controller was recorded
+        info = curriculum.record_controller(info)
+        curriculum.save_run_info(run_dir, info)
+        print(f"[train] {run_dir}/run.json named no classical controller (a residual run from before they were "
+              f"recorded): it corrects today's defaults from now on, recorded there", flush=True)
+    curriculum.run_controller(info, run_dir)  # (a malformed record fails here, before any env is made)
     best = payload.get("best_policy") if payload else None
     return _Plan(run_dir, info, ppo, run, n_envs or info["n_envs"], info.get("init"), imitation, state,
                  payload=payload if payload and payload["model"] is not None else None, best_policy=best)
@@ -191,7 +204,8 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
                         action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor,
-                        residual=run.residual, residual_channels=run.residual_channels, residual_on=run.residual_on)
+                        residual=run.residual, residual_channels=run.residual_channels, residual_on=run.residual_on,
+                        classical_config=plan.classical_config)
     if ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
