@@ -58,6 +58,36 @@ def test_ring_set_has_equally_spaced_headings_and_20m_targets():
     assert [e.target for e in eps] == [e.target for e in other]
 
 
+def test_the_boulders_lie_between_the_starts_and_the_targets_clear_of_the_vehicle_at_every_start():
+    """The boulders experiment's terrain: its 32 boulders within 17 m of the centre, none under the vehicle at any
+    start of the ring set (the rear frame's end is 7.8 m behind the reference point: with boulders from 5 m on,
+    some starts stood with the rear frame 8-18 cm over a boulder and touched it within their first steps)."""
+    import pybullet as p
+
+    from xt28_policy.experiments import obstacles
+    from xt28_sim.vehicle import CP_DISTANCE
+
+    assert common._vehicle_reach_m() == pytest.approx(math.hypot(2.9 + 4.9, 0.7))  # the rear frame's corner
+    terrain = common.build_terrain(f"boulders:{obstacles.BOULDER_TERRAIN_SEED}")
+    centre = np.array(terrain.centre_xy)
+    assert len(terrain.boulders) == 32
+    for b in terrain.boulders:
+        r = float(np.hypot(b.x - centre[0], b.y - centre[1]))
+        assert common.BOULDER_CLEAR_RADIUS_M <= r - max(b.semi_a, b.semi_b) and r <= common.BOULDER_RING_OUTER_M
+    spec, episodes = obstacles.episodes("boulders", f"boulders:{obstacles.BOULDER_TERRAIN_SEED}")
+    env = common.make_env(spec)
+    try:
+        u = env.unwrapped
+        for ep in episodes:
+            env.reset(seed=ep.seed, options={"start": ep.start, "target": ep.target})
+            v = u.vehicle
+            clearance = min(c[CP_DISTANCE] for link in v.chassis_links
+                            for c in p.getClosestPoints(v.body, u.ground, 1.0, linkIndexA=link, physicsClientId=u.cid))
+            assert clearance > 0.4, (ep.index, clearance)  # ~0.7 m on open ground; 0.08-0.18 m over a boulder
+    finally:
+        env.close()
+
+
 def test_unknown_terrain_key_names_it():
     with pytest.raises(ExperimentError, match="martian:1"):
         common.build_terrain("martian:1")

@@ -154,8 +154,8 @@ def test_a_boulder_beside_the_cabin_is_not_in_the_way():
 def test_among_boulders_passing_them_costs_no_time():
     """Episode 34 of the boulders experiment threads between boulders for most of its way.  Slowed to 0.3 m/s
     whenever no arc was clear, with the corridors checked from the reference point (a boulder beside the cabin
-    then blocked them all), the controller was blocked for ~300 of its steps and ran out of time 4 m short of
-    the target; checked from the nose, at its cruise speed, it reaches the target."""
+    then blocked them all), the controller ran out of time short of the target; checked from the nose, at its
+    cruise speed, it reaches the target."""
     from xt28_policy.experiments import common, obstacles
     from xt28_sim.episode import TARGET_REACHED, TIME_LIMIT
 

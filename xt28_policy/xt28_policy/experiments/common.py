@@ -134,12 +134,31 @@ def case_rng(seed: int, label: str) -> np.random.Generator:
 
 
 # ---------------------------------------------------------------------------- terrains
+def _vehicle_reach_m() -> float:
+    """The vehicle's farthest point from its reference point, seen from above [m]: a frame's corner or a
+    tyre's front or back (the rear frame's end, 7.8 m behind it)."""
+    frames = [(x, w) for x0, x1, w, _, _ in C.FRAME_BOX_M.values() for x in (x0, x1)]
+    tyres = [(hx - C.ARM_LENGTH_M * math.cos(C.ARM_ANGLE_MID_RAD) + dx, abs(hy))
+             for hx, hy, _ in C.ARM_HINGE_M.values() for dx in (-C.WHEEL_RADIUS_M, C.WHEEL_RADIUS_M)]
+    return max(math.hypot(x - C.REFERENCE_X_M, y) for x, y in frames + tyres)
+
+
+#: Boulders keep this far from the terrain's centre [m]: the vehicle's reach (:func:`_vehicle_reach_m`)
+#: around any start of the box, in any heading, and 0.5 m for its first swing.  Within 5 m only, as
+#: before, 17 of 240 episodes of six such terrains started with the rear frame over a boulder, 8-18 cm
+#: above it, and ended in a chassis contact within their first 40 steps (``docs/design_notes.md``).
+BOULDER_CLEAR_RADIUS_M = round(_vehicle_reach_m() + math.sqrt(2.0) * E.START_BOX_M + 0.5, 2)
+#: Boulders have their centres within this distance of the terrain's centre [m] (the target ring stays clear).
+BOULDER_RING_OUTER_M = 17.0
+
+
 def boulder_terrain(seed: int):
     """Level Perlin ground (lesson 1) with boulders fixed in it, as in lessons 2-3 [P VI-B].
 
-    Boulders fill the annulus 5-17 m around the centre, where the 20 m episodes
-    from the centre drive: 8 impassable ones (lesson 3's group), 12 of lesson 2's
-    sizes and 12 small ones; the start box and the target ring stay clear.
+    Boulders lie where the 20 m episodes from the centre drive, between the vehicle at its start and the
+    target ring, as training places them ahead of the vehicle: 8 impassable ones (lesson 3's group), 12 of
+    lesson 2's sizes and 12 small ones, each centred within 17 m of the centre and clear of the
+    :data:`BOULDER_CLEAR_RADIUS_M` around it (where the vehicle stands at every start, in every heading).
     """
     from xt28_sim.lessons import IMPASSABLE, SMALL, get_lesson
     from xt28_sim.terrain import BOULDER_HEIGHT_RANGE_M, BOULDER_SIZE_RANGE_M, sample_boulder
@@ -147,12 +166,17 @@ def boulder_terrain(seed: int):
     rng = np.random.default_rng([int(seed), 7])
     base = get_lesson(1).base_terrain(rng)
     boulders = []
+    inner, outer = BOULDER_CLEAR_RADIUS_M, BOULDER_RING_OUTER_M
     for count, sizes, heights in ((8, IMPASSABLE.size_range_m, IMPASSABLE.height_range_m),
                                   (12, BOULDER_SIZE_RANGE_M, BOULDER_HEIGHT_RANGE_M),
                                   (12, SMALL.size_range_m, SMALL.height_range_m)):
         for _ in range(count):
-            r, a = math.sqrt(rng.uniform(5.0**2, 17.0**2)), rng.uniform(0.0, 2.0 * math.pi)
-            boulders.append(sample_boulder(rng, r * math.cos(a), r * math.sin(a), base, sizes, heights))
+            while True:  # (drawn again until its footprint is clear of the starts)
+                r, a = math.sqrt(rng.uniform(inner**2, outer**2)), rng.uniform(0.0, 2.0 * math.pi)
+                b = sample_boulder(rng, r * math.cos(a), r * math.sin(a), base, sizes, heights)
+                if r - max(b.semi_a, b.semi_b) >= inner:
+                    break
+            boulders.append(b)
     out = base.with_boulders(boulders)
     out.name = f"boulders_{seed}"
     return out
