@@ -125,6 +125,32 @@ def test_same_seed_same_table_any_workers(tmp_path):
     assert tables[0] == tables[1]
 
 
+def test_a_configured_classical_controller_runs_as_the_default_one_does(tmp_path, capsys):
+    """``--actor classical:FILE.json``: the controller with some fields of its configuration from a file, in its
+    own results folder, named so in the summary; a file that is no configuration is refused, naming the field."""
+    slow = tmp_path / "slow.json"
+    slow.write_text(json.dumps({"cruise_speed_mps": 0.4}))
+    runs = {}
+    for actor in ("classical", f"classical:{slow}"):
+        assert cli.main(["run", "slopes", "--actor", actor, "--quick", "--workers", "1", "--seed", "5",
+                         "--out", str(tmp_path / "r")]) == 0
+    for tag in ("classical", "classical_slow"):
+        runs[tag] = json.loads((tmp_path / "r" / "slopes" / tag / "summary.json").read_text())
+    configured = runs["classical_slow"]
+    assert configured["actor"]["name"].endswith("configured by slow.json")
+    assert "--actor classical:" in configured["command"] and configured["command"].split()[4].endswith("slow.json")
+    speeds = {tag: (tmp_path / "r" / "slopes" / tag / "episodes.csv").read_text() for tag in runs}
+    assert speeds["classical"] != speeds["classical_slow"]  # (it drove otherwise)
+    slow.write_text(json.dumps({"cruise_speed_mps": "fast"}))
+    capsys.readouterr()
+    assert cli.main(["run", "slopes", "--actor", f"classical:{slow}", "--quick", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "slow.json" in err and "cruise_speed_mps" in err
+    assert cli.main(["run", "slopes", "--actor", f"classical:{tmp_path / 'none.json'}", "--quick",
+                     "--out", str(tmp_path / "r")]) == 2
+    assert "none.json' not found" in capsys.readouterr().err
+
+
 def test_unknown_experiment_exits_non_zero_naming_it():
     proc = subprocess.run([sys.executable, "-m", "xt28_policy.experiments.cli", "run", "nope", "--quick"],
                           capture_output=True, text=True, timeout=120)

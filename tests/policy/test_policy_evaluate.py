@@ -48,3 +48,27 @@ def test_cli_writes_json_csv_md(tmp_path, capsys):
     rows = list(csv.DictReader(open(tmp_path / "evaluation.csv")))
     assert rows[0]["seed"] == "0" and rows[0]["reason"] == summary["episodes"][0]["reason"]
     assert (tmp_path / "evaluation.md").read_text().startswith("Actor: classical")
+
+
+def test_a_configured_classical_controller_is_an_actor_spec(tmp_path):
+    """``classical:FILE.json`` loads the controller with those fields of its configuration (the rest default);
+    a missing, malformed or oversized file, or an unknown field, is one error naming the file."""
+    from xt28_policy.actor import load_actor
+    from xt28_policy.classical import ClassicalConfig
+    from xt28_policy.errors import ExportError
+
+    cfg = tmp_path / "tuned.json"
+    cfg.write_text(json.dumps({"cruise_speed_mps": 0.5, "avoid_range_m": [1.0, 7.25]}))
+    actor = load_actor(f"classical:{cfg}")
+    assert actor.config == ClassicalConfig(cruise_speed_mps=0.5, avoid_range_m=(1.0, 7.25))
+    assert actor.name.endswith("configured by tuned.json")
+    assert evaluate_spec(f"classical:{cfg}", 1, n_episodes=1).episodes != evaluate_spec("classical", 1, 1).episodes
+    for text, expected in (("{\"cruise_speed\": 1}", "unknown ClassicalConfig field 'cruise_speed'"),
+                           ("[1, 2", "is not valid JSON"), ("[1, 2]", "must be an object of ClassicalConfig"),
+                           (" " * 70_000, "expected at most 65536")):
+        cfg.write_text(text)
+        with pytest.raises(ExportError, match="tuned.json") as info:
+            load_actor(f"classical:{cfg}")
+        assert expected in str(info.value)
+    with pytest.raises(ExportError, match="nope.json' not found"):
+        load_actor(f"classical:{tmp_path / 'nope.json'}")

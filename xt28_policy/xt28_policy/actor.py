@@ -5,17 +5,24 @@ action in [-1, 1] (or (n, 14)).  The env, the evaluation, the experiments and
 the ROS policy node all take an actor; none of them imports the trainer.
 
 ``load_actor(spec)`` accepts:
-  * ``"classical"``: the classical controller (:mod:`xt28_policy.classical`);
+  * ``"classical"``: the classical controller (:mod:`xt28_policy.classical`) with its default configuration;
+  * ``"classical:FILE.json"``: the classical controller configured by a JSON object of some of its
+    :class:`~xt28_policy.classical.ClassicalConfig` fields (the rest keep their defaults), e.g.
+    ``{"cruise_speed_mps": 0.6, "avoid_range_m": [2.1, 7.25]}``: a tuned controller runs through the
+    evaluation, the experiments and the ROS stack as the default one does;
   * ``"shipped"``: the policy shipped with the package (``xt28_policy/data/policy/policy.pt``);
   * a path to an exported actor file (:mod:`xt28_policy.export`).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+from xt28_policy.errors import ExportError
 
 
 @runtime_checkable
@@ -26,18 +33,57 @@ class Actor(Protocol):
 
 
 CLASSICAL = "classical"
+#: ``CLASSICAL_CONFIG + "FILE.json"``: the classical controller configured by that file
+CLASSICAL_CONFIG = CLASSICAL + ":"
+#: the largest controller configuration file read [bytes] (it holds a few dozen numbers)
+CLASSICAL_CONFIG_MAX_BYTES = 64 * 1024
 SHIPPED = "shipped"
 SHIPPED_POLICY = Path(__file__).resolve().parent / "data" / "policy" / "policy.pt"
 
 
+def is_classical(spec: str | Path) -> bool:
+    """Whether ``spec`` names the classical controller (``"classical"`` or ``"classical:FILE.json"``)."""
+    return str(spec) == CLASSICAL or str(spec).startswith(CLASSICAL_CONFIG)
+
+
+def classical_config_path(spec: str | Path) -> Path | None:
+    """The configuration file of a ``"classical:FILE.json"`` spec (None for any other spec)."""
+    return Path(str(spec)[len(CLASSICAL_CONFIG):]) if str(spec).startswith(CLASSICAL_CONFIG) else None
+
+
+def load_classical(path: Path):
+    """The classical controller configured by the JSON file ``path`` (module docstring).  Raises ExportError
+    naming the file (and the field) when it is missing, too large, not JSON or not a valid configuration."""
+    from xt28_policy.classical import ClassicalController, config_from_dict
+
+    where = f"classical controller configuration '{path}'"
+    if not path.is_file():
+        raise ExportError(f"{where} not found; expected a JSON file of ClassicalConfig fields")
+    if path.stat().st_size > CLASSICAL_CONFIG_MAX_BYTES:
+        raise ExportError(f"{where} is {path.stat().st_size} bytes; expected at most {CLASSICAL_CONFIG_MAX_BYTES}")
+    try:
+        values = json.loads(path.read_text(encoding="utf-8"))
+        config = config_from_dict(values, where)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        raise ExportError(f"{where} is not valid JSON: {str(e)[:120]}") from None
+    except ValueError as e:
+        raise ExportError(str(e)) from None
+    controller = ClassicalController(config)
+    controller.name = f"{ClassicalController.name}, configured by {path.name}"
+    return controller
+
+
 def load_actor(spec: str | Path) -> Actor:
-    """An actor from ``"classical"``, ``"shipped"`` or the path of an exported actor file."""
+    """An actor from ``"classical"``, ``"classical:FILE.json"``, ``"shipped"`` or the path of an exported actor
+    file (module docstring)."""
     if str(spec) == SHIPPED:
         spec = SHIPPED_POLICY
     if str(spec) == CLASSICAL:
         from xt28_policy.classical import ClassicalController
 
         return ClassicalController()
+    if (config := classical_config_path(spec)) is not None:
+        return load_classical(config)
     from xt28_policy.export import load_exported  # torch is only needed for learned actors
 
     return load_exported(Path(spec))

@@ -347,7 +347,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
     parser.add_argument("--terrain", default=DEFAULT_TERRAIN, help="shipped terrain name or DEM file")
     parser.add_argument("--policy", default=DEFAULT_POLICY,
-                        help="'shipped' (default: the shipped PPO actor), 'classical' (the classical controller) "
+                        help="'shipped' (default: the shipped PPO actor), 'classical' (the classical controller), "
+                             "'classical:FILE.json' (configured by a JSON object of ClassicalConfig fields) "
                              "or an exported actor file")
     parser.add_argument("--out", type=Path, default=Path("out/route.mcap"), help="MCAP recording to write")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")

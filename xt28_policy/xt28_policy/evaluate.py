@@ -157,7 +157,8 @@ def write_results(out_dir: Path, name: str, results: list[LessonResult]) -> None
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="xt28-evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("actor", help='"classical" or the path of an exported actor (.pt or its .json)')
+    p.add_argument("actor", help='"classical", "classical:FILE.json" (the controller configured by a JSON object '
+                                 'of ClassicalConfig fields) or the path of an exported actor (.pt or its .json)')
     p.add_argument("--lessons", type=int, nargs="+", default=[1], choices=[1, 2, 3, 4])
     p.add_argument("--episodes", type=int, default=20, help="episodes per lesson (seeds 0..n-1)")
     p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel")

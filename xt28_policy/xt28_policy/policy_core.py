@@ -33,8 +33,8 @@ class PolicyNodeError(Xt28PolicyError, ValueError):
 class PolicyConfig:
     """Policy node configuration; the node declares one ROS parameter per field."""
 
-    actor: str = param("classical", "'classical', 'shipped' (the package's trained policy) or the path of an "
-                                    "exported actor file")
+    actor: str = param("classical", "'classical', 'classical:FILE.json' (the controller configured by that file), "
+                                    "'shipped' (the package's trained policy) or the path of an exported actor file")
     stale_periods: float = param(3.0, "inputs older than this many control periods at a tick -> safe stop")
     sync_inputs: bool = param(True, "wait, within a tick, for the inputs stamped at the tick (lockstep determinism)")
     command_subscribers: int = param(1, "no command until this many subscribers are matched on cmd (the simulator; "

@@ -46,7 +46,8 @@ def _parser() -> argparse.ArgumentParser:
         if cmd == "run":
             s.add_argument("name", help=f"one of {', '.join(EXPERIMENTS)}")
         s.add_argument("--actor", default=None,
-                       help='"classical" or the path of an exported actor (.pt/.json); default: classical'
+                       help='"classical", "classical:FILE.json" (the controller configured by a JSON object of '
+                            'ClassicalConfig fields) or the path of an exported actor (.pt/.json); default: classical'
                             + (" (+ the exported policy when present)" if cmd == "all" else ""))
         s.add_argument("--quick", action="store_true", help="few episodes and cases, short episodes")
         s.add_argument("--workers", type=int, default=os.cpu_count() or 1,
@@ -75,7 +76,18 @@ def _print_summary(s: dict) -> None:
 @contextmanager
 def _snapshot(spec: str):
     """``spec`` itself for the classical controller; for an exported actor, a private copy of its two files,
-    so that a training run exporting a newer policy meanwhile cannot change the actor half-way."""
+    so that a training run exporting a newer policy meanwhile cannot change the actor half-way (and of a
+    controller configuration file, so that an edit meanwhile cannot)."""
+    from xt28_policy.actor import CLASSICAL_CONFIG, classical_config_path
+
+    if (config := classical_config_path(spec)) is not None:
+        if not config.is_file():
+            yield spec  # (reported by describe_actor, naming it)
+            return
+        with tempfile.TemporaryDirectory(prefix="xt28-actor-") as tmp:
+            shutil.copy2(config, Path(tmp) / config.name)
+            yield CLASSICAL_CONFIG + str(Path(tmp) / config.name)
+        return
     path = Path(spec)
     if spec == "classical" or not path.with_suffix(".json").is_file() or not path.with_suffix(".pt").is_file():
         yield spec  # (a missing or malformed file is reported by describe_actor, naming it)

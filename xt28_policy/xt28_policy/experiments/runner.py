@@ -67,13 +67,24 @@ def find_policy(folder: Path = POLICY_DIR) -> Path | None:
 
 
 def actor_tag(spec: str) -> str:
+    """The results folder of an actor: ``classical``, ``classical_<file stem>`` for a configured controller
+    (``classical:FILE.json``), else ``policy``."""
+    from xt28_policy.actor import classical_config_path
+
+    if (config := classical_config_path(spec)) is not None:
+        return f"classical_{config.stem}"
     return "classical" if spec == "classical" else "policy"
 
 
 def display_path(spec: str) -> str:
-    """``spec`` as written into results: relative to the working directory when inside it, else its file name."""
+    """``spec`` as written into results: relative to the working directory when inside it, else its file name
+    (a configured controller's ``classical:FILE.json`` with its file so)."""
+    from xt28_policy.actor import CLASSICAL_CONFIG, classical_config_path
+
     if spec == "classical":
         return spec
+    if (config := classical_config_path(spec)) is not None:
+        return CLASSICAL_CONFIG + display_path(str(config))
     p = Path(spec).resolve()
     try:
         return str(p.relative_to(Path.cwd().resolve()))
@@ -85,14 +96,16 @@ def describe_actor(spec: str) -> dict:
     """Load the actor once (so that a bad file fails here, naming it) and describe it for the report.
 
     Raises:
-        ExperimentError: the spec is neither ``classical`` nor a loadable exported actor.
+        ExperimentError: the spec is neither ``classical``, nor ``classical:FILE.json`` with a valid file, nor a
+            loadable exported actor.
     """
-    from xt28_policy.actor import load_actor
+    from xt28_policy.actor import is_classical, load_actor
     from xt28_policy.errors import Xt28PolicyError
 
-    if spec != "classical" and not Path(spec).exists():
-        raise ExperimentError(f"actor '{spec}' not found; expected 'classical' or the path of an exported "
-                              "actor (<name>.pt with <name>.json beside it)")
+    if not is_classical(spec) and not Path(spec).exists():
+        raise ExperimentError(f"actor '{spec}' not found; expected 'classical', 'classical:FILE.json' (a "
+                              "controller configuration) or the path of an exported actor (<name>.pt with "
+                              "<name>.json beside it)")
     try:
         actor = load_actor(spec)
     except Xt28PolicyError as exc:
@@ -129,6 +142,17 @@ def markdown_table(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _resolved(spec: str) -> str:
+    """``spec`` with its file made absolute (the episodes' worker processes load it)."""
+    from xt28_policy.actor import CLASSICAL_CONFIG, classical_config_path
+
+    if spec == "classical":
+        return spec
+    if (config := classical_config_path(spec)) is not None:
+        return CLASSICAL_CONFIG + str(config.resolve())
+    return str(Path(spec).resolve())
+
+
 def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False, workers: int | None = None,
                    seed: int = 0, out_root: Path = DEFAULT_OUT, terrain: str | None = None,
                    actor_info: dict | None = None, display: str | None = None, ray: str | None = None) -> dict:
@@ -143,7 +167,7 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
         raise ExperimentError(f"--terrain applies to the scanned-terrain experiments rough, route, domain, "
                               f"not to '{name}'")
     info = actor_info or describe_actor(actor_spec)
-    spec = actor_spec if actor_spec == "classical" else str(Path(actor_spec).resolve())
+    spec = _resolved(actor_spec)
     workers = workers or os.cpu_count() or 1
     out_dir = Path(out_root) / name / actor_tag(actor_spec)
     out_dir.mkdir(parents=True, exist_ok=True)
