@@ -185,6 +185,43 @@ def test_broken_actor(case, tmp_path, capsys):
     assert "this must never run" not in capsys.readouterr().out
 
 
+#: name -> (content of a classical:FILE.json controller configuration, what the one-line message must say)
+CONTROLLER_CONFIGS = {
+    "unknown field": ('{"gain": 1.0}', "unknown ClassicalConfig field 'gain'"),
+    "field type": ('{"cruise_speed_mps": "fast"}', "field 'cruise_speed_mps'"),
+    "not finite": ('{"cruise_speed_mps": NaN}', "field 'cruise_speed_mps'"),
+    "not an object": ("[0.5]", "must be an object of ClassicalConfig fields"),
+    "not JSON": ("{cruise_speed_mps: 0.5}", "is not valid JSON"),
+    "deep JSON": ('{"x": ' + "[" * 5000 + "]" * 5000 + "}", "is not valid JSON"),
+    "not UTF-8": (b'{"cruise_speed_mps": "\xff"}', "is not valid JSON"),
+    "too big": (" " * 100_000, "expected at most 65536"),
+    "missing": (None, "not found"),
+}
+
+
+@pytest.mark.parametrize("case", CONTROLLER_CONFIGS)
+def test_broken_controller_configuration(case, tmp_path, capsys):
+    from xt28_policy.actor import load_actor
+    from xt28_policy.bringup import main as bringup
+    from xt28_policy.evaluate import main as evaluate
+
+    content, says = CONTROLLER_CONFIGS[case]
+    path = tmp_path / "tuned.json"
+    if content is not None:
+        _write(tmp_path, "tuned.json", content)
+    spec = f"classical:{path}"
+    with pytest.raises(ExportError, match=says) as e:
+        load_actor(spec)
+    assert str(path) in str(e.value)
+    capsys.readouterr()
+    assert evaluate([spec, "--episodes", "1"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-evaluate: error:") and str(path) in line and says in line
+    assert bringup(["--policy", spec, "--out", str(tmp_path / "x.mcap")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-bringup: error:") and str(path) in line
+
+
 def test_shipped_actor_still_loads():
     assert load_exported(SHIPPED_POLICY).metadata["layout_version"] == 1
 
