@@ -195,6 +195,9 @@ CONTROLLER_CONFIGS = {
     "deep JSON": ('{"x": ' + "[" * 5000 + "]" * 5000 + "}", "is not valid JSON"),
     "not UTF-8": (b'{"cruise_speed_mps": "\xff"}', "is not valid JSON"),
     "too big": (" " * 100_000, "expected at most 65536"),
+    "huge number": ('{"cruise_speed_mps": 1' + "0" * 400 + "}", "field 'cruise_speed_mps'"),
+    "5000 digits": ('{"cruise_speed_mps": 1' + "0" * 5000 + "}", "is not valid JSON"),
+    "a billion arcs": ('{"n_arcs": 1000000000}', "field 'n_arcs'"),
     "missing": (None, "not found"),
 }
 

@@ -221,6 +221,17 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert meta["evaluation"]["normalised_return_mean"] == evaluation["normalised_return_mean"]
     assert "published on the wheels only (residual RL" in (tmp_path / "pub" / "evaluation.md").read_text()
     assert meta["residual_on"] == "actions" and wheels.on == "actions"
+    # a residual run started from a residual export corrects the controller the export names, to its own exports
+    slower = config_dict(ClassicalConfig(cruise_speed_mps=0.5))
+    (tmp_path / "pub" / "policy.json").write_text(json.dumps({**meta, "classical_config": slower}))
+    follow = tmp_path / "follow"
+    assert main(["--run-dir", str(follow), "--lessons", "1", "--residual", "--residual-channels", "wheels", "--init",
+                 str(tmp_path / "pub" / "policy.pt"), "--steps-per-lesson", "64", "--n-envs", "1", "--n-steps", "64",
+                 "--batch-size", "64", "--n-epochs", "1", "--eval-every", "64", "--eval-episodes", "1",
+                 "--eval-max-steps", "50", "--threads", "1", "--no-progress-bar"]) == 0
+    assert json.loads((follow / "run.json").read_text())["classical_config"] == slower
+    assert load_exported(follow / "lesson1" / "best_policy.pt").base.config == ClassicalConfig(cruise_speed_mps=0.5)
+    (tmp_path / "pub" / "policy.json").write_text(json.dumps(meta))
     assert main(["--run-dir", str(tmp_path / "setpoints"), "--lessons", "1", "--residual", "--residual-channels",
                  "wheels", "--residual-on", "setpoints", "--init", str(tmp_path / "pub" / "policy.pt"),
                  "--no-progress-bar"]) != 0
@@ -254,12 +265,20 @@ def test_a_resumed_residual_run_corrects_the_controller_it_recorded_not_todays_d
                 imitation=None)
     curriculum.save_run_info(run, info)
     curriculum.save_state(run, curriculum.CurriculumState(lessons=(1,), steps_per_lesson=64))
-    # a run from before the controller was recorded: today's defaults, recorded from now on, and said so
+    # a run from before the controller was recorded: the one its best policy names, else today's defaults,
+    # recorded from now on, and said so
+    slower = ClassicalConfig(cruise_speed_mps=0.5)
+    (run / "lesson1").mkdir()
+    (run / "lesson1" / "best_policy.json").write_text(json.dumps({"classical_config": config_dict(slower)}))
+    assert _plan_resume(run, None, None, None, {}).classical_config == slower
+    assert "the one " + str(run / "lesson1" / "best_policy.json") + " names" in capsys.readouterr().out
+    assert curriculum.load_run_info(run)["classical_config"] == config_dict(slower)
+    (run / "lesson1" / "best_policy.json").unlink()
+    curriculum.save_run_info(run, info)
     assert _plan_resume(run, None, None, None, {}).classical_config == ClassicalConfig()
-    assert "named no classical controller" in capsys.readouterr().out
+    assert "names no classical controller" in capsys.readouterr().out
     assert curriculum.load_run_info(run)["classical_config"] == config_dict(ClassicalConfig())
     # a run recorded on another controller than today's default goes on correcting that one, in its envs too
-    slower = ClassicalConfig(cruise_speed_mps=0.5)
     curriculum.save_run_info(run, {**info, "classical_config": config_dict(slower)})
     plan = _plan_resume(run, None, None, None, {})
     assert plan.classical_config == slower and "named no" not in capsys.readouterr().out
@@ -270,7 +289,7 @@ def test_a_resumed_residual_run_corrects_the_controller_it_recorded_not_todays_d
         venv.close()
     # a malformed record is refused before any env is made, naming the run and the field
     curriculum.save_run_info(run, {**info, "classical_config": {"cruise_speed_mps": "fast"}})
-    with pytest.raises(CheckpointError, match=r"run.json field 'classical_config': field 'cruise_speed_mps'"):
+    with pytest.raises(CheckpointError, match=r"field 'classical_config': field 'cruise_speed_mps'"):
         _plan_resume(run, None, None, None, {})
 
 

@@ -50,7 +50,7 @@ def test_cli_writes_json_csv_md(tmp_path, capsys):
     assert (tmp_path / "evaluation.md").read_text().startswith("Actor: classical")
 
 
-def test_a_configured_classical_controller_is_an_actor_spec(tmp_path):
+def test_a_configured_classical_controller_is_an_actor_spec(tmp_path, monkeypatch):
     """``classical:FILE.json`` loads the controller with those fields of its configuration (the rest default);
     a missing, malformed or oversized file, or an unknown field, is one error naming the file."""
     from xt28_policy.actor import load_actor
@@ -63,6 +63,12 @@ def test_a_configured_classical_controller_is_an_actor_spec(tmp_path):
     assert actor.config == ClassicalConfig(cruise_speed_mps=0.5, avoid_range_m=(1.0, 7.25))
     assert actor.name.endswith("configured by tuned.json")
     assert evaluate_spec(f"classical:{cfg}", 1, n_episodes=1).episodes != evaluate_spec("classical", 1, 1).episodes
+    # a relative file is resolved where the spec is given, so that workers started elsewhere find it
+    from xt28_policy.actor import resolve_spec
+
+    monkeypatch.chdir(tmp_path)
+    assert resolve_spec("classical:tuned.json") == f"classical:{cfg.resolve()}"
+    assert resolve_spec("classical") == "classical" and resolve_spec("shipped") == "shipped"
     for text, expected in (("{\"cruise_speed\": 1}", "unknown ClassicalConfig field 'cruise_speed'"),
                            ("[1, 2", "is not valid JSON"), ("[1, 2]", "must be an object of ClassicalConfig"),
                            (" " * 70_000, "expected at most 65536")):

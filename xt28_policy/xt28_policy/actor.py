@@ -51,21 +51,37 @@ def classical_config_path(spec: str | Path) -> Path | None:
     return Path(str(spec)[len(CLASSICAL_CONFIG):]) if str(spec).startswith(CLASSICAL_CONFIG) else None
 
 
+def resolve_spec(spec: str | Path) -> str:
+    """``spec`` with its file made absolute (``classical:FILE.json`` or an exported actor's path; ``classical``
+    and ``shipped`` as they are): worker processes, and Ray workers started elsewhere, load it from there."""
+    if str(spec) in (CLASSICAL, SHIPPED):
+        return str(spec)
+    if (config := classical_config_path(spec)) is not None:
+        return CLASSICAL_CONFIG + str(config.resolve())
+    return str(Path(spec).resolve())
+
+
 def load_classical(path: Path):
     """The classical controller configured by the JSON file ``path`` (module docstring).  Raises ExportError
     naming the file (and the field) when it is missing, too large, not JSON or not a valid configuration."""
     from xt28_policy.classical import ClassicalController, config_from_dict
 
     where = f"classical controller configuration '{path}'"
-    if not path.is_file():
-        raise ExportError(f"{where} not found; expected a JSON file of ClassicalConfig fields")
-    if path.stat().st_size > CLASSICAL_CONFIG_MAX_BYTES:
-        raise ExportError(f"{where} is {path.stat().st_size} bytes; expected at most {CLASSICAL_CONFIG_MAX_BYTES}")
     try:
+        if not path.is_file():
+            raise ExportError(f"{where} not found; expected a JSON file of ClassicalConfig fields")
+        if path.stat().st_size > CLASSICAL_CONFIG_MAX_BYTES:
+            raise ExportError(f"{where} is {path.stat().st_size} bytes; expected at most "
+                              f"{CLASSICAL_CONFIG_MAX_BYTES}")
         values = json.loads(path.read_text(encoding="utf-8"))
-        config = config_from_dict(values, where)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+    except ExportError:
+        raise
+    except OSError as e:
+        raise ExportError(f"{where} cannot be read: {e.strerror or e}") from None
+    except (ValueError, RecursionError) as e:  # (not UTF-8, not JSON, too deep, an int of > 4300 digits)
         raise ExportError(f"{where} is not valid JSON: {str(e)[:120]}") from None
+    try:
+        config = config_from_dict(values, where)
     except ValueError as e:
         raise ExportError(str(e)) from None
     controller = ClassicalController(config)

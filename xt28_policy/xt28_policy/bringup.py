@@ -1,7 +1,7 @@
 """Bring-up: simulator, waypoint, policy and recorder nodes together, driving a route and recording it.
 
-    xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy shipped|classical|FILE] [--out RUN.mcap]
-                 [--mode lockstep|realtime] [--processes] [--introspection] [--max-sim-s 900]
+    xt28-bringup [--route FILE] [--terrain NAME|DEM] [--policy shipped|classical|classical:FILE.json|FILE]
+                 [--out RUN.mcap] [--mode lockstep|realtime] [--processes] [--introspection] [--max-sim-s 900]
 
 In one process (default) the four nodes share one executor (composition), built
 without the parameter and type-description services unless ``--introspection``
@@ -77,7 +77,7 @@ class BringupConfig:
 
     route: Path
     terrain: str = DEFAULT_TERRAIN
-    policy: str = DEFAULT_POLICY  # "shipped", "classical" or an exported actor file
+    policy: str = DEFAULT_POLICY  # "shipped", "classical", "classical:FILE.json" or an exported actor file
     out: Path = Path("out/route.mcap")
     mode: str = "lockstep"
     max_sim_s: float = 900.0

@@ -124,6 +124,10 @@ class ClassicalConfig:
     rear_follow: bool = True
 
 
+#: the most candidate arcs a configuration may ask for (``n_arcs``)
+MAX_ARCS = 201
+
+
 def config_dict(config: ClassicalConfig) -> dict:
     """``config`` as a JSON-ready dict (what an exported residual actor records of the controller under it)."""
     return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}
@@ -147,8 +151,8 @@ def config_from_dict(values: object, where: str) -> ClassicalConfig:
             ok = (isinstance(value, (list, tuple)) and len(value) == len(default)
                   and all(_is_number(v) for v in value))
             value = tuple(float(v) for v in value) if ok else value
-        elif isinstance(default, int):
-            ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+        elif isinstance(default, int):  # (n_arcs: each arc is a (30, 20) table)
+            ok = isinstance(value, int) and not isinstance(value, bool) and 0 < value <= MAX_ARCS
         else:
             ok = _is_number(value)
             value = float(value) if ok else value
@@ -159,7 +163,12 @@ def config_from_dict(values: object, where: str) -> ClassicalConfig:
 
 
 def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int too large for a float
+        return False
 
 
 #: The action groups a residual policy may correct (``corrected``), in action order.  The articulation and

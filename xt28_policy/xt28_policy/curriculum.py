@@ -121,28 +121,48 @@ def load_run_info(run_dir: Path) -> dict:
 
 
 def run_controller(info: dict, run_dir: Path | str = "the run"):
-    """The :class:`~xt28_policy.classical.ClassicalConfig` a residual run corrects, as its ``run.json`` (``info``)
-    records it under "classical_config" (written when the run is created), or None for a plain run.  So a run
-    resumed after a change of the controller's defaults goes on correcting the controller it started on.
-    Raises CheckpointError naming the run and the field for a malformed record."""
+    """The :class:`~xt28_policy.classical.ClassicalConfig` a residual run corrects, as its record ``info`` (its
+    ``run.json``, and the copy in ``run_state.pt``) holds it under "classical_config" (written when the run is
+    created), or None for a plain run.  So a run resumed after a change of the controller's defaults goes on
+    correcting the controller it started on.  Raises CheckpointError naming the run and the field for a
+    malformed record."""
     from xt28_policy.classical import config_from_dict as classical_from_dict
 
     if not info.get("run", {}).get("residual"):
         return None
     recorded = info.get("classical_config")
     require(recorded is not None, CheckpointError,
-            f"'{run_dir}': a residual run's run.json must name its controller under \"classical_config\"")
+            f"'{run_dir}': a residual run's record (run.json) must name its controller under \"classical_config\"")
     try:
-        return classical_from_dict(recorded, f"'{run_dir}': run.json field 'classical_config'")
+        return classical_from_dict(recorded, f"'{run_dir}': the run's record (run.json), field 'classical_config'")
     except ValueError as e:
         raise CheckpointError(str(e)) from None
 
 
-def record_controller(info: dict) -> dict:
-    """``info`` with today's default controller recorded under "classical_config" if it is a residual run's."""
+def record_controller(info: dict, config=None) -> dict:
+    """``info`` with ``config`` (a ClassicalConfig; None: today's defaults) recorded under "classical_config" if it
+    is a residual run's."""
     from xt28_policy.classical import ClassicalConfig, config_dict
 
-    return {**info, "classical_config": config_dict(ClassicalConfig())} if info["run"]["residual"] else info
+    if not info["run"]["residual"]:
+        return info
+    return {**info, "classical_config": config_dict(config or ClassicalConfig())}
+
+
+def recorded_controller(run_dir: Path) -> tuple[dict | None, str]:
+    """For a residual run whose state names no controller (from before they were recorded): the one its folder
+    names, and where: ``run.json``'s "classical_config", else that of its latest lesson's best policy (the
+    controller that policy was evaluated on); (None, "") when neither does."""
+    run_json = Path(run_dir) / "run.json"
+    if run_json.is_file():
+        recorded = json.loads(run_json.read_text()).get("classical_config")
+        if recorded is not None:
+            return recorded, str(run_json)
+    for best in sorted(Path(run_dir).glob("lesson*/best_policy.json"), reverse=True):
+        recorded = json.loads(best.read_text()).get("classical_config")
+        if recorded is not None:
+            return recorded, str(best)
+    return None, ""
 
 
 def save_init(run_dir: Path, info: dict) -> None:

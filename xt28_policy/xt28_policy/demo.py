@@ -1,6 +1,6 @@
 """The demo drive: the Xt28 on the shipped forest-route terrain, driven to a target pose.
 
-    xt28-demo [--actor classical|PATH] [--seed 0] [--out out/demo]
+    xt28-demo [--actor classical|classical:FILE.json|PATH] [--seed 0] [--out out/demo]
 
 Runs on the terrain shipped with the package (a 0.1 m DEM reconstructed from
 an airborne laser scan, bcts_4), so it needs nothing outside the project.  It
@@ -114,7 +114,8 @@ def run(actor_spec: str, seed: int, out: Path) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Drive the Xt28 to a target on the shipped forest terrain.")
-    parser.add_argument("--actor", default="classical", help="'classical' or an exported actor file")
+    parser.add_argument("--actor", default="classical",
+                        help="'classical', 'classical:FILE.json' (a configured controller) or an exported actor file")
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
     parser.add_argument("--out", default="out/demo", type=Path, help="output folder for the figure")
     args = parser.parse_args(argv)

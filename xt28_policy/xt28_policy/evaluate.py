@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xt28_policy.actor import resolve_spec
 from xt28_policy.envs import eval_terrain_seed, make_env
 from xt28_policy.parallel import Workers
 
@@ -109,7 +110,8 @@ def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int], terrain
 
 def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int | Workers = 1, seed_base: int = 10_000,
                   terrain: str = "") -> LessonResult:
-    """Evaluate an actor spec ("classical" or an exported file) on a lesson, episodes split over ``workers``
+    """Evaluate an actor spec (``xt28_policy.actor.load_actor``'s: "classical", "classical:FILE.json", "shipped"
+    or an exported file) on a lesson, episodes split over ``workers``
     (a count of local processes, or :class:`~xt28_policy.parallel.Workers`: local processes or Ray tasks).
 
     ``terrain``: run on this terrain (a shipped name, DEM or scan file) instead of the lesson's own.
@@ -121,6 +123,7 @@ def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int | W
 
         load_terrain_spec(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
     workers = workers if isinstance(workers, Workers) else Workers(workers)
+    spec = resolve_spec(spec)  # (the workers load it, wherever they run)
     n = workers.parallel
     chunks = [seeds[i::n] for i in range(n) if seeds[i::n]]
     parts = workers.map(_worker, [(spec, lesson, ts, chunk, terrain) for chunk in chunks])

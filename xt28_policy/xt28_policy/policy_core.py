@@ -42,7 +42,7 @@ class PolicyConfig:
 
     def __post_init__(self) -> None:
         require(isinstance(self.actor, str) and bool(self.actor), PolicyNodeError,
-                "actor must be 'shipped', 'classical' or the path of an exported actor file")
+                "actor must be 'shipped', 'classical', 'classical:FILE.json' or the path of an exported actor file")
         require(self.stale_periods > 0, PolicyNodeError, f"stale_periods must be > 0, got {self.stale_periods}")
         require(self.command_subscribers >= 0, PolicyNodeError,
                 f"command_subscribers must be >= 0, got {self.command_subscribers}")

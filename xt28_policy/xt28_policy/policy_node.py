@@ -205,7 +205,7 @@ class PolicyNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """``ros2 run xt28_policy policy_node [--ros-args -p actor:=shipped|classical|FILE.pt]``."""
+    """``ros2 run xt28_policy policy_node [--ros-args -p actor:=shipped|classical|classical:FILE.json|FILE.pt]``."""
     run_node(PolicyNode, args=args, prog="policy_node", fatal=(Xt28PolicyError, Xt28SimError))
 
 

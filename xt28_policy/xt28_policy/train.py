@@ -138,8 +138,10 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "at zero) or from a residual export")
     require(not (run_dir / "state.json").exists() and not RS.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
+    controller = None  # (a residual run records the controller it corrects: today's, or its --init export's)
     if init not in (None, "classical"):  # (refused now, not after the envs are made, and no run folder left)
-        _check_init_export(Path(init), run.residual, run.residual_channels, run.residual_on)
+        exported = _check_init_export(Path(init), run.residual, run.residual_channels, run.residual_on)
+        controller = exported.base.config if exported.base is not None else None
     lessons = tuple(lessons)
     require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
             f"lessons must be a non-empty sequence of {LESSONS}, got {lessons!r}")
@@ -148,8 +150,8 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
     run_dir.mkdir(parents=True, exist_ok=True)
     state = curriculum.CurriculumState(lessons=lessons, steps_per_lesson=run.steps_per_lesson)
     info = curriculum.record_controller(dict(lessons=list(lessons), n_envs=n_envs, ppo=ppo.to_dict(), run=run.to_dict(),
-                                   init=init, imitation=imitation.to_dict() if imitation else None,
-                                   created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
+                                             init=init, imitation=imitation.to_dict() if imitation else None,
+                                             created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())), controller)
     curriculum.save_run_info(run_dir, info)
     curriculum.save_state(run_dir, state)
     return _Plan(run_dir, info, ppo, run, n_envs, init, imitation, state)
@@ -174,10 +176,16 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
         info = {**info, "ppo": ppo.to_dict()}
         curriculum.save_run_info(run_dir, info)
     if run.residual and "classical_config" not in info:  # a run from before the controller was recorded
-        info = curriculum.record_controller(info)
+        recorded, where = curriculum.recorded_controller(run_dir)
+        if recorded is not None:
+            info = {**info, "classical_config": recorded}
+            print(f"[train] the run's state named no classical controller: it corrects the one {where} names",
+                  flush=True)
+        else:
+            info = curriculum.record_controller(info)
+            print(f"[train] {run_dir} names no classical controller (a residual run from before they were "
+                  f"recorded): it corrects today's defaults from now on, recorded in its run.json", flush=True)
         curriculum.save_run_info(run_dir, info)
-        print(f"[train] {run_dir}/run.json named no classical controller (a residual run from before they were "
-              f"recorded): it corrects today's defaults from now on, recorded there", flush=True)
     curriculum.run_controller(info, run_dir)  # (a malformed record fails here, before any env is made)
     best = payload.get("best_policy") if payload else None
     return _Plan(run_dir, info, ppo, run, n_envs or info["n_envs"], info.get("init"), imitation, state,

@@ -14,7 +14,7 @@ class Context:
     """What an experiment run is given.
 
     Attributes:
-        actor_spec: ``"classical"`` or the path of an exported actor.
+        actor_spec: ``"classical"``, ``"classical:FILE.json"`` or the path of an exported actor.
         quick: few episodes and cases, short episodes (tests, development).
         workers: where the episodes run (local processes or Ray tasks, :class:`~xt28_policy.parallel.Workers`).
         seed: the run seed every start, target and reset seed derives from.

@@ -1,7 +1,8 @@
 """``xt28-experiments``: run the paper's experiments, all of them, or write the report.
 
-    xt28-experiments run NAME [--actor classical|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
-    xt28-experiments all [--actor classical|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
+    xt28-experiments run NAME [--actor classical|classical:FILE.json|PATH] [--quick] [--workers N] [--seed S]
+                              [--out DIR]
+    xt28-experiments all [--actor classical|classical:FILE.json|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
     (run and all take --ray [ADDRESS]: the episodes as Ray tasks, embedded or on a cluster)
     xt28-experiments report [--results DIR] [--out docs/RESULTS.md]
     xt28-experiments list

@@ -292,9 +292,9 @@ _ACTORS: dict[str, object] = {}
 def actor_in_process(spec: str):
     """The actor of ``spec`` loaded once per process (torch held to one thread)."""
     if spec not in _ACTORS:
-        from xt28_policy.actor import load_actor
+        from xt28_policy.actor import is_classical, load_actor
 
-        if spec != "classical":
+        if not is_classical(spec):
             import torch
 
             torch.set_num_threads(1)

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from xt28_policy.actor import resolve_spec
 from xt28_policy.experiments import bump, domain, obstacles, route, slopes
 from xt28_policy.experiments.base import Context, Outcome
 from xt28_policy.experiments.common import ExperimentError
@@ -142,17 +143,6 @@ def markdown_table(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _resolved(spec: str) -> str:
-    """``spec`` with its file made absolute (the episodes' worker processes load it)."""
-    from xt28_policy.actor import CLASSICAL_CONFIG, classical_config_path
-
-    if spec == "classical":
-        return spec
-    if (config := classical_config_path(spec)) is not None:
-        return CLASSICAL_CONFIG + str(config.resolve())
-    return str(Path(spec).resolve())
-
-
 def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False, workers: int | None = None,
                    seed: int = 0, out_root: Path = DEFAULT_OUT, terrain: str | None = None,
                    actor_info: dict | None = None, display: str | None = None, ray: str | None = None) -> dict:
@@ -167,7 +157,7 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
         raise ExperimentError(f"--terrain applies to the scanned-terrain experiments rough, route, domain, "
                               f"not to '{name}'")
     info = actor_info or describe_actor(actor_spec)
-    spec = _resolved(actor_spec)
+    spec = resolve_spec(actor_spec)
     workers = workers or os.cpu_count() or 1
     out_dir = Path(out_root) / name / actor_tag(actor_spec)
     out_dir.mkdir(parents=True, exist_ok=True)
