@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from xt28_policy.envs import MAX_TRAIN_ENVS, eval_terrain_seed
-from xt28_policy.errors import PolicyConfigError
+from xt28_policy.errors import ExportError, PolicyConfigError
 from xt28_policy.evaluate import Episode, LessonResult, evaluate_spec, format_table, main
 
 
@@ -55,8 +55,6 @@ def test_a_configured_classical_controller_is_an_actor_spec(tmp_path, monkeypatc
     a missing, malformed or oversized file, or an unknown field, is one error naming the file."""
     from xt28_policy.actor import load_actor
     from xt28_policy.classical import ClassicalConfig
-    from xt28_policy.errors import ExportError
-
     cfg = tmp_path / "tuned.json"
     cfg.write_text(json.dumps({"cruise_speed_mps": 0.5, "avoid_range_m": [1.0, 7.25]}))
     actor = load_actor(f"classical:{cfg}")
@@ -78,3 +76,37 @@ def test_a_configured_classical_controller_is_an_actor_spec(tmp_path, monkeypatc
         assert expected in str(info.value)
     with pytest.raises(ExportError, match="nope.json' not found"):
         load_actor(f"classical:{tmp_path / 'nope.json'}")
+
+
+def test_a_packed_actor_loads_where_its_files_are_not(tmp_path):
+    """What the episodes' workers get (``pack_actor``): the spec with its files' contents, so that a worker on
+    another machine of a cluster loads the same actor though the files are not there."""
+    import shutil
+
+    from xt28_policy.actor import SHIPPED_POLICY, load_actor, load_packed, pack_actor
+
+    shutil.copy(SHIPPED_POLICY, tmp_path / "mine.pt")
+    shutil.copy(SHIPPED_POLICY.with_suffix(".json"), tmp_path / "mine.json")
+    cfg = tmp_path / "tuned.json"
+    cfg.write_text(json.dumps({"cruise_speed_mps": 0.5}))
+    obs = np.zeros((2, 634), np.float32)
+    obs[:, 34:] = 0.5
+    obs[:, 0:2] = [[0.5, 0.1], [0.2, -0.3]]
+    for spec in (str(tmp_path / "mine.pt"), f"classical:{cfg}"):
+        original = load_actor(spec)
+        packed = pack_actor(spec)
+        moved = tmp_path / "gone"
+        moved.mkdir(exist_ok=True)
+        for p in (tmp_path / "mine.pt", tmp_path / "mine.json", cfg):
+            if p.exists():
+                p.rename(moved / p.name)
+        actor = load_packed(packed)  # (the files it was packed from are gone)
+        assert actor.name == original.name and np.array_equal(actor(obs), original(obs))
+        assert load_packed(packed) is actor  # (once per process)
+        for p in moved.iterdir():
+            p.rename(tmp_path / p.name)
+    assert pack_actor("classical").files == ()
+    assert load_packed(pack_actor("classical")).name == load_actor("classical").name
+    assert pack_actor("shipped").digest == pack_actor(SHIPPED_POLICY).digest  # (the same files)
+    with pytest.raises(ExportError, match="nope.json' not found"):
+        pack_actor(f"classical:{tmp_path / 'nope.json'}")

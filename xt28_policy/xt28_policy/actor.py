@@ -12,11 +12,19 @@ the ROS policy node all take an actor; none of them imports the trainer.
     evaluation, the experiments and the ROS stack as the default one does;
   * ``"shipped"``: the policy shipped with the package (``xt28_policy/data/policy/policy.pt``);
   * a path to an exported actor file (:mod:`xt28_policy.export`).
+
+Episodes that run in other processes, or on other machines of a Ray cluster, get a :class:`PackedActor`
+(``pack_actor(spec)``): the spec with the contents of the files it names, read once, so that every worker
+loads the same actor whatever files lie on its machine (``load_packed``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -103,3 +111,58 @@ def load_actor(spec: str | Path) -> Actor:
     from xt28_policy.export import load_exported  # torch is only needed for learned actors
 
     return load_exported(Path(spec))
+
+
+@dataclass(frozen=True)
+class PackedActor:
+    """An actor spec with the contents of the files it names (:func:`pack_actor`): it loads the same actor in any
+    process, on any machine, whatever files lie there (:func:`load_packed`).  ``files``: (file name, content)."""
+
+    spec: str
+    files: tuple[tuple[str, bytes], ...] = ()
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the spec's kind and the files (names and contents): the actor's identity."""
+        h = hashlib.sha256(("config" if classical_config_path(self.spec) else "file" if self.files else self.spec)
+                           .encode())
+        for name, content in self.files:
+            h.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
+        return h.hexdigest()
+
+
+def pack_actor(spec: str | Path) -> PackedActor:
+    """``spec`` (as :func:`load_actor` takes it) packed with its files, which are read now and checked by loading
+    the actor once (a bad spec raises as :func:`load_actor` does, naming the file)."""
+    spec = str(spec)
+    load_actor(spec)
+    if spec == CLASSICAL:
+        return PackedActor(spec)
+    if (config := classical_config_path(spec)) is not None:
+        return PackedActor(spec, ((config.name, config.read_bytes()),))
+    path = SHIPPED_POLICY if spec == SHIPPED else Path(spec)
+    files = (path.with_suffix(".pt"), path.with_suffix(".json"))
+    return PackedActor(spec, tuple((p.name, p.read_bytes()) for p in files))
+
+
+_UNPACKED: dict[str, Actor] = {}
+
+
+def load_packed(packed: PackedActor) -> Actor:
+    """The actor of a :class:`PackedActor`, its files written once per machine into a folder named by their
+    digest under the temporary directory (loaded once per process)."""
+    if not packed.files:
+        return load_actor(packed.spec)
+    key = packed.digest
+    if key not in _UNPACKED:
+        folder = Path(tempfile.gettempdir()) / "xt28-actors" / key[:24]
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, content in packed.files:
+            target = folder / name
+            if not target.is_file() or target.read_bytes() != content:
+                partial = folder / f".{name}.{os.getpid()}"
+                partial.write_bytes(content)
+                os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
+        first = folder / packed.files[0][0]
+        _UNPACKED[key] = load_actor(CLASSICAL_CONFIG + str(first) if classical_config_path(packed.spec) else first)
+    return _UNPACKED[key]

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from xt28_policy.actor import resolve_spec
+from xt28_policy.actor import PackedActor, pack_actor, resolve_spec
 from xt28_policy.envs import eval_terrain_seed, make_env
 from xt28_policy.parallel import Workers
 
@@ -89,10 +89,10 @@ def run_episodes(actor, env, seeds) -> list[Episode]:
     return out
 
 
-def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int], terrain: str = "") -> list[Episode]:
+def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int], terrain: str = "") -> list[Episode]:
     import torch
 
-    from xt28_policy.actor import load_actor
+    from xt28_policy.actor import load_packed
 
     torch.set_num_threads(1)
     if terrain:
@@ -103,7 +103,7 @@ def _worker(spec: str, lesson: int, terrain_seed: int, seeds: list[int], terrain
     else:
         env = make_env(lesson, terrain_seed, eval_patch=True)
     try:
-        return run_episodes(load_actor(spec), env, seeds)
+        return run_episodes(load_packed(packed), env, seeds)
     finally:
         env.close()
 
@@ -123,10 +123,10 @@ def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int | W
 
         load_terrain_spec(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
     workers = workers if isinstance(workers, Workers) else Workers(workers)
-    spec = resolve_spec(spec)  # (the workers load it, wherever they run)
+    packed = pack_actor(resolve_spec(spec))  # (its files travel with the episodes, to any machine)
     n = workers.parallel
     chunks = [seeds[i::n] for i in range(n) if seeds[i::n]]
-    parts = workers.map(_worker, [(spec, lesson, ts, chunk, terrain) for chunk in chunks])
+    parts = workers.map(_worker, [(packed, lesson, ts, chunk, terrain) for chunk in chunks])
     episodes = sorted((e for p in parts for e in p), key=lambda e: e.seed)
     return LessonResult(lesson, ts, tuple(episodes), terrain)
 

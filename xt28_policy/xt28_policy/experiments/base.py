@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from xt28_policy.actor import PackedActor
 from xt28_policy.experiments.common import EpisodeResult
 from xt28_policy.parallel import Workers
 
@@ -14,7 +15,9 @@ class Context:
     """What an experiment run is given.
 
     Attributes:
-        actor_spec: ``"classical"``, ``"classical:FILE.json"`` or the path of an exported actor.
+        actor_spec: the actor packed with its files (``xt28_policy.actor.PackedActor`` of ``"classical"``,
+            ``"classical:FILE.json"`` or the path of an exported actor): the episodes load it wherever they run
+            (``experiments.common.actor_in_process``); a spec string works as well, where its files are.
         quick: few episodes and cases, short episodes (tests, development).
         workers: where the episodes run (local processes or Ray tasks, :class:`~xt28_policy.parallel.Workers`).
         seed: the run seed every start, target and reset seed derives from.
@@ -22,7 +25,7 @@ class Context:
         terrain: a shipped terrain name replacing the experiment's scanned one (None: its own).
     """
 
-    actor_spec: str
+    actor_spec: PackedActor | str
     quick: bool
     workers: Workers
     seed: int

@@ -289,20 +289,23 @@ def rollout(env, actor, spec: EpisodeSpec, on_step=None) -> EpisodeResult:
 _ACTORS: dict[str, object] = {}
 
 
-def actor_in_process(spec: str):
-    """The actor of ``spec`` loaded once per process (torch held to one thread)."""
-    if spec not in _ACTORS:
-        from xt28_policy.actor import is_classical, load_actor
+def actor_in_process(spec):
+    """The actor of ``spec`` (a spec string or an ``xt28_policy.actor.PackedActor``) loaded once per process
+    (torch held to one thread)."""
+    from xt28_policy.actor import PackedActor, is_classical, load_actor, load_packed
 
-        if not is_classical(spec):
+    packed = isinstance(spec, PackedActor)
+    key = spec.digest if packed else spec
+    if key not in _ACTORS:
+        if not is_classical(spec.spec if packed else spec):
             import torch
 
             torch.set_num_threads(1)
-        _ACTORS[spec] = load_actor(spec)
-    return _ACTORS[spec]
+        _ACTORS[key] = load_packed(spec) if packed else load_actor(spec)
+    return _ACTORS[key]
 
 
-def _task(actor_spec: str, env_spec: EnvSpec, episodes: list[EpisodeSpec]) -> list[EpisodeResult]:
+def _task(actor_spec, env_spec: EnvSpec, episodes: list[EpisodeSpec]) -> list[EpisodeResult]:
     actor = actor_in_process(actor_spec)
     env = make_env(env_spec)
     try:
@@ -311,10 +314,11 @@ def _task(actor_spec: str, env_spec: EnvSpec, episodes: list[EpisodeSpec]) -> li
         env.close()
 
 
-def run_groups(actor_spec: str, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int | Workers = 1,
+def run_groups(actor_spec, groups: list[tuple[EnvSpec, list[EpisodeSpec]]], workers: int | Workers = 1,
                chunk: int | None = None) -> list[EpisodeResult]:
     """Run every group's episodes on ``workers`` (a count of local processes, or :class:`Workers`: a local
-    pool or Ray); results in input order.
+    pool or Ray) with the actor ``actor_spec`` (a spec or a packed one, ``xt28_policy.actor.PackedActor``, which
+    the workers load whatever files lie on their machines); results in input order.
 
     ``chunk``: episodes per task (one env each); by default a group is cut into about as many tasks as
     can run at once, of at least :data:`MIN_TASK_EPISODES`.  The results do not depend on it.

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from xt28_policy.actor import resolve_spec
+from xt28_policy.actor import pack_actor, resolve_spec
 from xt28_policy.experiments import bump, domain, obstacles, route, slopes
 from xt28_policy.experiments.base import Context, Outcome
 from xt28_policy.experiments.common import ExperimentError
@@ -157,7 +157,7 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
         raise ExperimentError(f"--terrain applies to the scanned-terrain experiments rough, route, domain, "
                               f"not to '{name}'")
     info = actor_info or describe_actor(actor_spec)
-    spec = resolve_spec(actor_spec)
+    spec = pack_actor(resolve_spec(actor_spec))  # (its files travel with the episodes, to any machine)
     workers = workers or os.cpu_count() or 1
     out_dir = Path(out_root) / name / actor_tag(actor_spec)
     out_dir.mkdir(parents=True, exist_ok=True)
