@@ -108,10 +108,10 @@ def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int
         env.close()
 
 
-def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int | Workers = 1, seed_base: int = 10_000,
-                  terrain: str = "") -> LessonResult:
+def evaluate_spec(spec: str | PackedActor, lesson: int, n_episodes: int = 20, workers: int | Workers = 1,
+                  seed_base: int = 10_000, terrain: str = "") -> LessonResult:
     """Evaluate an actor spec (``xt28_policy.actor.load_actor``'s: "classical", "classical:FILE.json", "shipped"
-    or an exported file) on a lesson, episodes split over ``workers``
+    or an exported file; or one packed with its files, ``pack_actor``) on a lesson, episodes split over ``workers``
     (a count of local processes, or :class:`~xt28_policy.parallel.Workers`: local processes or Ray tasks).
 
     ``terrain``: run on this terrain (a shipped name, DEM or scan file) instead of the lesson's own.
@@ -123,7 +123,8 @@ def evaluate_spec(spec: str, lesson: int, n_episodes: int = 20, workers: int | W
 
         load_terrain_spec(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
     workers = workers if isinstance(workers, Workers) else Workers(workers)
-    packed = pack_actor(resolve_spec(spec))  # (its files travel with the episodes, to any machine)
+    # (its files read once and carried with the episodes, to any machine)
+    packed = spec if isinstance(spec, PackedActor) else pack_actor(resolve_spec(spec))
     n = workers.parallel
     chunks = [seeds[i::n] for i in range(n) if seeds[i::n]]
     parts = workers.map(_worker, [(packed, lesson, ts, chunk, terrain) for chunk in chunks])
@@ -173,16 +174,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="evaluate on this terrain instead of the lessons' own: a shipped name, a DEM file (.npz) or "
                         "a laser scan (.laz/.las; its DEM is built once and cached)")
     a = p.parse_args(argv)
-    from xt28_policy.actor import load_actor
+    from xt28_policy.actor import load_packed
     from xt28_policy.errors import Xt28PolicyError
     from xt28_sim.errors import Xt28SimError
 
     results = []
     try:
-        name = load_actor(a.actor).name
+        packed = pack_actor(resolve_spec(a.actor))  # (read once: the same actor for every lesson)
+        name = load_packed(packed).name
         workers = Workers(a.workers, a.ray)
         for lesson in a.lessons:  # (a bad --terrain fails at the first lesson, before any episode)
-            results.append(evaluate_spec(a.actor, lesson, a.episodes, workers, terrain=a.terrain))
+            results.append(evaluate_spec(packed, lesson, a.episodes, workers, terrain=a.terrain))
             r = results[-1]
             print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
                   f"± {r.return_std:.3f}", flush=True)

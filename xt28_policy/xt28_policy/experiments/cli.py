@@ -17,13 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import sys
-import tempfile
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
+from xt28_policy.actor import pack_actor, resolve_spec
 from xt28_policy.errors import Xt28PolicyError
 from xt28_policy.experiments import report
 from xt28_policy.experiments.runner import (
@@ -74,31 +72,6 @@ def _print_summary(s: dict) -> None:
     print(f"   figures: {', '.join(s['figures'])}; command: {s['command']}", flush=True)
 
 
-@contextmanager
-def _snapshot(spec: str):
-    """``spec`` itself for the classical controller; for an exported actor, a private copy of its two files,
-    so that a training run exporting a newer policy meanwhile cannot change the actor half-way (and of a
-    controller configuration file, so that an edit meanwhile cannot)."""
-    from xt28_policy.actor import CLASSICAL_CONFIG, classical_config_path
-
-    if (config := classical_config_path(spec)) is not None:
-        if not config.is_file():
-            yield spec  # (reported by describe_actor, naming it)
-            return
-        with tempfile.TemporaryDirectory(prefix="xt28-actor-") as tmp:
-            shutil.copy2(config, Path(tmp) / config.name)
-            yield CLASSICAL_CONFIG + str(Path(tmp) / config.name)
-        return
-    path = Path(spec)
-    if spec == "classical" or not path.with_suffix(".json").is_file() or not path.with_suffix(".pt").is_file():
-        yield spec  # (a missing or malformed file is reported by describe_actor, naming it)
-        return
-    with tempfile.TemporaryDirectory(prefix="xt28-actor-") as tmp:
-        for suffix in (".pt", ".json"):
-            shutil.copy2(path.with_suffix(suffix), Path(tmp) / path.with_suffix(suffix).name)
-        yield str(Path(tmp) / path.with_suffix(".pt").name)
-
-
 def _actors(arg: str | None, cmd: str) -> list[str]:
     if arg is not None:
         return [arg]
@@ -120,14 +93,15 @@ def _run(a: argparse.Namespace) -> int:
     per_actor = {}
     for spec in _actors(a.actor, a.cmd):
         t_actor = time.perf_counter()
-        describe_actor(spec)  # a bad actor fails here, named as given
-        with _snapshot(spec) as frozen:
-            info = describe_actor(frozen)
-            info["spec"] = display_path(spec)
-            for name in names:
-                terrain = a.terrain if name in ("rough", "route", "domain") else None
-                _print_summary(run_experiment(name, frozen, a.quick, a.workers, a.seed, a.out, terrain, info, spec,
-                                              ray=a.ray))
+        info = describe_actor(spec)  # a bad actor fails here, named as given
+        info["spec"] = display_path(spec)
+        # its files read once, here: a training run exporting a newer policy meanwhile (or an edit of a controller
+        # configuration) cannot change the actor half-way, and the episodes carry them to wherever they run
+        packed = pack_actor(resolve_spec(spec))
+        for name in names:
+            terrain = a.terrain if name in ("rough", "route", "domain") else None
+            _print_summary(run_experiment(name, packed, a.quick, a.workers, a.seed, a.out, terrain, info, spec,
+                                          ray=a.ray))
         per_actor[info["spec"]] = round(time.perf_counter() - t_actor, 1)
         print(f"{PROG}: {info['spec']}: {len(names)} experiment(s) in {per_actor[info['spec']] / 60:.1f} min",
               flush=True)

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from xt28_policy.actor import pack_actor, resolve_spec
+from xt28_policy.actor import PackedActor, pack_actor, resolve_spec
 from xt28_policy.experiments import bump, domain, obstacles, route, slopes
 from xt28_policy.experiments.base import Context, Outcome
 from xt28_policy.experiments.common import ExperimentError
@@ -143,10 +143,11 @@ def markdown_table(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False, workers: int | None = None,
-                   seed: int = 0, out_root: Path = DEFAULT_OUT, terrain: str | None = None,
+def run_experiment(name: str, actor_spec: str | PackedActor = "classical", quick: bool = False,
+                   workers: int | None = None, seed: int = 0, out_root: Path = DEFAULT_OUT, terrain: str | None = None,
                    actor_info: dict | None = None, display: str | None = None, ray: str | None = None) -> dict:
-    """Run experiment ``name`` with ``actor_spec``; write its files; return its summary (also ``summary.json``).
+    """Run experiment ``name`` with ``actor_spec`` (a spec, or one packed with its files, ``pack_actor``); write its
+    files; return its summary (also ``summary.json``).
 
     ``display``: how the actor is named in the command written to the results (default: ``actor_spec``).
     ``ray``: run the episodes as Ray tasks ("": Ray embedded here, else a cluster address; see
@@ -156,10 +157,14 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
     if terrain is not None and name not in ("rough", "route", "domain"):
         raise ExperimentError(f"--terrain applies to the scanned-terrain experiments rough, route, domain, "
                               f"not to '{name}'")
-    info = actor_info or describe_actor(actor_spec)
-    spec = pack_actor(resolve_spec(actor_spec))  # (its files travel with the episodes, to any machine)
+    if isinstance(actor_spec, PackedActor):
+        spec = actor_spec
+        info = actor_info or describe_actor(spec.spec)
+    else:
+        info = actor_info or describe_actor(actor_spec)
+        spec = pack_actor(resolve_spec(actor_spec))  # (its files travel with the episodes, to any machine)
     workers = workers or os.cpu_count() or 1
-    out_dir = Path(out_root) / name / actor_tag(actor_spec)
+    out_dir = Path(out_root) / name / actor_tag(spec.spec)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     backend = Workers(int(workers), ray)
@@ -173,7 +178,7 @@ def run_experiment(name: str, actor_spec: str = "classical", quick: bool = False
         "experiment": name, "title": exp.title, "section": exp.section, "actor": info, "quick": quick,
         "seed": seed, "workers": workers, "backend": backend.describe(), "wall_s": round(wall, 1),
         "n_episodes": n_episodes,
-        "command": command_of(name, display or actor_spec, quick, seed, terrain), "notes": outcome.notes,
+        "command": command_of(name, display or spec.spec, quick, seed, terrain), "notes": outcome.notes,
         "figures": outcome.figures, "metrics": [asdict(m) for m in outcome.metrics],
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, ensure_ascii=False) + "\n")
