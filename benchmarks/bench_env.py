@@ -7,9 +7,11 @@ For lessons 1 and 3 it runs episodes of random actions and reports
     states, so the ratio is the share of the step that is physics,
   * the ratio env / bare (target >= 75 %), and the process's resident memory
     (target < 400 MB),
-  * the wall time of making the env (its terrain, height field and vehicle) and
-    the mean time of a reset (a new vehicle body, the episode's boulders, the
-    settling), each in seconds.
+  * the wall time of making the env (its terrain, height field and vehicle) in
+    a new process, of making it again there after the first was closed (its
+    world kept for reuse, ``xt28_sim.world.open_world``), and the mean time of
+    a reset (a new vehicle body, the episode's boulders, the settling), each in
+    seconds.
 
 Each lesson is run ``--repeats`` times over the same episodes (same seeds, so
 the same work); the figures are the medians of the runs, since this machine's
@@ -115,20 +117,21 @@ def main() -> None:
     print(f"median of {args.repeats} runs of {args.steps} steps; env/bare range in brackets")
     print(
         f"{'lesson':>6} {'env steps/s':>12} {'bare physics steps/s':>21} {'env/bare':>9} {'(range)':>13} {'RSS MB':>7}"
-        f" {'make s':>7} {'reset s':>8}"
+        f" {'make s':>7} {'again s':>8} {'reset s':>8}"
     )
     for lesson in (1, 3):
         # each lesson in a fresh process (on the same core), so that its memory is one env's
         with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
             runs = pool.submit(run_repeated, lesson, args.steps, args.repeats).result()
         med = {k: float(np.median([r[k] for r in runs]))
-               for k in ("env_steps_per_s", "bare_steps_per_s", "ratio", "make_s", "reset_s")}
+               for k in ("env_steps_per_s", "bare_steps_per_s", "ratio", "reset_s")}
+        again = float(np.median([r["make_s"] for r in runs[1:]])) if len(runs) > 1 else float("nan")
         lo, hi = min(r["ratio"] for r in runs), max(r["ratio"] for r in runs)
         print(
             f"{lesson:>6} {med['env_steps_per_s']:>12.0f} {med['bare_steps_per_s']:>21.0f} "
             f"{100 * med['ratio']:>8.1f}% {f'({100 * lo:.1f}-{100 * hi:.1f})':>13} "
             f"{runs[0]['rss_mb']:>7.0f}"  # after the lesson's first env: what one env process holds
-            f" {med['make_s']:>7.2f} {med['reset_s']:>8.3f}"
+            f" {runs[0]['make_s']:>7.2f} {again:>8.3f} {med['reset_s']:>8.3f}"
         )
 
 

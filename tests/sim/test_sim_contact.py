@@ -213,7 +213,7 @@ def test_with_10_t_on_the_bunk_across_a_15_degree_slope_it_levels_and_holds():
     assert abs(roll) < 2.0 and not wheels.chassis_contact and wheels.load_n.min() > 0.0
 
 
-def test_a_seed_gives_the_same_episode_in_a_fresh_env_and_after_other_episodes():
+def test_a_seed_gives_the_same_episode_in_a_fresh_env_after_other_episodes_and_in_a_kept_world():
     def episode(env: Xt28Env, seed: int) -> np.ndarray:
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(seed)
@@ -233,6 +233,14 @@ def test_a_seed_gives_the_same_episode_in_a_fresh_env_and_after_other_episodes()
         episode(used, 1)
         episode(used, 2)
         assert np.array_equal(episode(used, 7), first)  # and after other episodes
+        used_world = used.cid
+        used.close()  # its world kept for the next env of this terrain (xt28_sim.world.open_world)
+        kept = Xt28Env(lesson=2)
+        try:
+            assert kept.cid == used_world
+            assert np.array_equal(episode(kept, 7), first)  # and in a kept world after its env was closed
+        finally:
+            kept.close()
     finally:
         fresh.close()
         used.close()

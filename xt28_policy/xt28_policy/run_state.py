@@ -1,6 +1,6 @@
 """The whole state of a training run in one file, ``run_state.pt``: what ``xt28-train --resume`` continues exactly.
 
-One file per run, replaced at every checkpoint (never accumulated); ~14 MB for the paper's network
+One file per run, replaced at every checkpoint (never accumulated); ~22 MB for the paper's network
 (the policy and its Adam moments, plus the lesson's best policy).  Its content:
 
     format                      :data:`FORMAT`
@@ -18,8 +18,11 @@ One file per run, replaced at every checkpoint (never accumulated); ~14 MB for t
                                 starts from it
 
 Resumed from it, a run continues as if it had never stopped: the same actions are sampled, the same
-minibatches drawn and the same episodes driven (tested to the metrics).  It is a deflated zip of one
-``torch.save`` payload, read with ``weights_only=True``: tensors, numbers and strings, nothing that executes.
+minibatches drawn and the same episodes driven (tested to the metrics).  It is a zip of one ``torch.save``
+payload, read with ``weights_only=True``: tensors, numbers and strings, nothing that executes.  The payload is
+stored, not deflated: its float32 tensors deflate by only 28 % (21.6 -> 15.5 MB) at 0.54 s a save and 0.13 s a
+load, against 0.02 s each stored (measured on a run of this repository), and git deflates what is committed
+anyway.  Files written deflated by earlier versions read as before.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ def save(run_dir: Path, payload: dict) -> Path:
     torch.save(payload, buf)
 
     def write(f) -> None:
-        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as z:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_STORED) as z:
             z.writestr(_MEMBER, buf.getvalue())
 
     return write_atomically(path(run_dir), write)

@@ -191,18 +191,17 @@ class Xt28Env(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (C.N_ACTIONS,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (O.OBS_SIZE,), np.float32)
 
-        self.cid = world.connect()
         self._lesson_terrain = terrain is None  # lesson boulders only on the lesson's own terrain
-        self.base_terrain = terrain if terrain is not None else self.lesson.base_terrain(
-            np.random.default_rng(terrain_seed)
-        )
+        self.base_terrain = terrain if terrain is not None else self.lesson.seeded_terrain(terrain_seed)
         self.terrain = self.base_terrain  # with this episode's boulders rasterised
         self._extent = self.base_terrain.extent  # (each episode's copy with boulders has the same grid)
-        self.ground, _ = world.build_heightfield(self.cid, self.base_terrain, visual=render_mode is not None)
-        # boulders that belong to the terrain itself stay for good; lesson boulders come per episode
-        self._terrain_boulder_bodies = world.add_boulders(self.cid, self.base_terrain.boulders)
+        # the height field and the boulders that belong to the terrain itself (they stay for good; lesson
+        # boulders come per episode): a closed env's world of the same terrain, where this process kept one
+        self.world = world.open_world(self.base_terrain, visual=render_mode is not None)
+        self.cid, self.ground = self.world.cid, self.world.ground
+        self._terrain_boulder_bodies = self.world.boulder_bodies
         self._boulder_bodies: list[int] = []
-        self.vehicle = Vehicle(self.cid, self.params)
+        self.vehicle = Vehicle(self.cid, self.params, shapes=self.world.vehicle_shapes)
         self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
         # one terrain query per step: the height map's cells, the wheels and the reference point
@@ -504,11 +503,7 @@ class Xt28Env(gym.Env):
         return render_vehicle(self)
 
     def close(self):
+        """Done with the env: its world goes back to this process's pool (:func:`xt28_sim.world.close_world`)."""
         if getattr(self, "cid", None) is not None:
-            try:
-                import pybullet as p
-
-                p.disconnect(self.cid)
-            except Exception:  # already gone
-                pass
+            world.close_world(self.world)
             self.cid = None

@@ -7,6 +7,7 @@ paper says "level with Perlin noise" and "tougher (hilly) Perlin").
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,6 +50,13 @@ class Lesson:
     def base_terrain(self, rng: np.random.Generator) -> T.Terrain:
         """A new base terrain for this lesson (the boulders come per episode)."""
         return _BASE_TERRAINS[self.number](rng)
+
+    def seeded_terrain(self, seed: int | None) -> T.Terrain:
+        """The base terrain of ``seed`` (``base_terrain(np.random.default_rng(seed))``), made once per process and
+        shared, read-only (lessons 1 and 2 share their terrains too: one generator); None: a new random one."""
+        if seed is None:
+            return self.base_terrain(np.random.default_rng())
+        return _seeded(_BASE_TERRAINS[self.number], int(seed))
 
 
 def _level_perlin(rng: np.random.Generator) -> T.Terrain:
@@ -95,6 +103,13 @@ LESSONS: dict[int, Lesson] = {
               (IMPASSABLE, SMALL)),
     4: Lesson(4, "scanned terrains", math.pi / 3, 500),
 }
+
+
+@functools.lru_cache(maxsize=8)
+def _seeded(make: Callable[[np.random.Generator], T.Terrain], seed: int) -> T.Terrain:
+    terrain = make(np.random.default_rng(seed))
+    terrain.heights.flags.writeable = False  # (shared by every env of this seed in the process)
+    return terrain
 
 
 def get_lesson(number: int) -> Lesson:

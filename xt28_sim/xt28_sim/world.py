@@ -2,14 +2,29 @@
 
 The world knows nothing of the vehicle; :mod:`xt28_sim.vehicle` adds it.  All
 calls pass ``physicsClientId`` so several worlds can live in one process.
+
+A height field is the dearest part of an environment: PyBullet takes ~1 s and
+~300 MB for a lesson's 700 x 700 grid (its internal-edge table of the
+triangles), far more than the vehicle and the boulders.  So a closed
+environment's world (:func:`open_world`, :func:`close_world`) is kept, up to
+:data:`POOL_WORLDS` of them per process, for the next environment on the same
+terrain: with every body but the terrain's own removed and the world's
+settings applied again, it is what a new client would be (tested: the same
+episodes, bit for bit).
 """
 
 from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import threading
 
 import numpy as np
 import pybullet as p
 
 from xt28_sim.constants import RATES
+from xt28_sim.errors import ConfigError
 from xt28_sim.terrain import Boulder, Terrain
 
 #: PyBullet's friction is the product of the two bodies' coefficients; the
@@ -38,6 +53,11 @@ def connect() -> int:
     cid = p.connect(p.DIRECT)
     for _ in range(SHAPE_POOL_RESERVE):
         p.createCollisionShape(p.GEOM_SPHERE, radius=0.01, physicsClientId=cid)
+    return configure(cid)
+
+
+def configure(cid: int) -> int:
+    """Gravity and the solver settings of every world (a new client's, and a pooled one's again)."""
     p.setGravity(0, 0, -9.81, physicsClientId=cid)
     p.setPhysicsEngineParameter(
         fixedTimeStep=RATES.physics_dt_s,
@@ -107,3 +127,116 @@ def surface_height(cid: int, x: float, y: float, top: float = 1e3) -> float:
     """Height of the first surface under (x, y) by a ray test (nan when it hits nothing)."""
     hit = p.rayTest([x, y, top], [x, y, -top], physicsClientId=cid)[0]
     return float(hit[3][2]) if hit[0] >= 0 else float(np.nan)
+
+
+# ---------------------------------------------------------------------------- worlds kept for reuse
+#: environment variable: how many closed worlds a process keeps for reuse (0: none, every world is disconnected)
+POOL_WORLDS_ENV = "XT28_POOL_WORLDS"
+#: closed worlds kept per process by default: a training lesson's in-process envs and its evaluation env (each
+#: ~300 MB for a 700 x 700 field while kept; a process that builds a world of another terrain keeps them)
+POOL_WORLDS = 3
+
+
+@dataclasses.dataclass(eq=False)
+class World:
+    """A physics client holding a terrain's height field and the terrain's own boulders.
+
+    ``vehicle_shapes``: the shapes a :class:`~xt28_sim.vehicle.Vehicle` made in this client, for the next
+    vehicle built in it (PyBullet keeps every shape until the client disconnects)."""
+
+    cid: int
+    ground: int
+    boulder_bodies: list[int]
+    key: tuple
+    vehicle_shapes: dict = dataclasses.field(default_factory=dict)
+    pid: int = dataclasses.field(default_factory=os.getpid)
+
+
+_pool: list[World] = []  # closed worlds, the oldest first
+_pool_lock = threading.Lock()
+
+
+def pool_size() -> int:
+    """How many closed worlds this process keeps (:data:`POOL_WORLDS_ENV`, else :data:`POOL_WORLDS`)."""
+    value = os.environ.get(POOL_WORLDS_ENV, "").strip()
+    if not value:
+        return POOL_WORLDS
+    try:
+        n = int(value)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise ConfigError(f"{POOL_WORLDS_ENV} must be a whole number of worlds >= 0, got {value!r}")
+    return n
+
+
+def terrain_key(terrain: Terrain, visual: bool = False) -> tuple:
+    """What makes two worlds the same: the grid's samples (a digest), spacing, origin and boulders."""
+    digest = hashlib.blake2b(np.ascontiguousarray(terrain.heights).view(np.uint8), digest_size=16).hexdigest()
+    boulders = tuple(dataclasses.astuple(b) for b in terrain.boulders)
+    return (bool(visual), terrain.shape, digest, float(terrain.resolution_m), tuple(terrain.origin_xy), boulders)
+
+
+def open_world(terrain: Terrain, visual: bool = False) -> World:
+    """A world of ``terrain``: a kept one of the same terrain if this process has one, else a new client with
+    its height field and boulders (``visual``: with the field's render mesh, for pictures)."""
+    key = terrain_key(terrain, visual)
+    with _pool_lock:
+        found = next((w for w in reversed(_pool) if w.key == key and w.pid == os.getpid()), None)
+        if found is not None:
+            _pool.remove(found)
+    if found is not None:
+        configure(found.cid)
+        return found
+    cid = connect()
+    ground, _ = build_heightfield(cid, terrain, visual=visual)
+    return World(cid, ground, add_boulders(cid, terrain.boulders), key)
+
+
+def close_world(world: World) -> None:
+    """Done with ``world``: every body but the terrain's own and every constraint removed, it is kept for the
+    next :func:`open_world` of its terrain (the oldest kept one disconnected beyond :func:`pool_size`), or
+    disconnected when none are kept."""
+    keep = pool_size()
+    try:
+        if keep > 0 and world.pid == os.getpid():
+            _clear(world)
+        else:
+            p.disconnect(world.cid)
+            return
+    except p.error:  # (already disconnected)
+        return
+    with _pool_lock:
+        _pool.append(world)
+        evicted = _pool[:-keep] if len(_pool) > keep else []
+        del _pool[: len(evicted)]
+    for old in evicted:
+        _disconnect(old)
+
+
+def clear_pool() -> None:
+    """Disconnect every kept world of this process."""
+    with _pool_lock:
+        kept = list(_pool)
+        _pool.clear()
+    for old in kept:
+        _disconnect(old)
+
+
+def _clear(world: World) -> None:
+    """Remove what was added to ``world`` since it was opened; then a collision pass drops their contact pairs."""
+    cid = world.cid
+    own = {world.ground, *world.boulder_bodies}
+    for body in [p.getBodyUniqueId(i, physicsClientId=cid) for i in range(p.getNumBodies(physicsClientId=cid))]:
+        if body not in own:
+            p.removeBody(body, physicsClientId=cid)
+    for c in [p.getConstraintUniqueId(i, physicsClientId=cid) for i in range(p.getNumConstraints(physicsClientId=cid))]:
+        p.removeConstraint(c, physicsClientId=cid)
+    p.performCollisionDetection(physicsClientId=cid)
+
+
+def _disconnect(world: World) -> None:
+    try:
+        p.disconnect(world.cid)
+    except p.error:
+        pass

@@ -1,0 +1,64 @@
+"""Worlds kept for reuse: a closed env's physics client serves the next env on the same terrain, cleared of
+what was added to it, and as many are kept as the process allows (xt28_sim.world.open_world/close_world)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from xt28_sim import world
+from xt28_sim.env import Xt28Env
+from xt28_sim.errors import ConfigError
+from xt28_sim.terrain import flat_terrain
+
+
+@pytest.fixture(autouse=True)
+def _empty_pool():
+    world.clear_pool()
+    yield
+    world.clear_pool()
+
+
+def _connected(cid: int) -> bool:
+    return p.getConnectionInfo(physicsClientId=cid)["isConnected"] == 1
+
+
+def test_a_closed_envs_world_serves_the_next_env_of_its_terrain_only():
+    small = flat_terrain(size_m=20.0)
+    env = Xt28Env(lesson=1, terrain=small)
+    cid, bodies = env.cid, p.getNumBodies(physicsClientId=env.cid)
+    env.reset(seed=0)
+    box = p.createMultiBody(1.0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.5] * 3, physicsClientId=cid),
+                            basePosition=[3.0, 0.0, 1.0], physicsClientId=cid)  # a body the user added
+    p.createConstraint(box, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [3.0, 0.0, 1.0], physicsClientId=cid)
+    env.close()
+    assert _connected(cid)  # kept
+    again = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))  # an equal terrain (another object)
+    other = Xt28Env(lesson=1, terrain=flat_terrain(size_m=22.0))
+    try:
+        assert again.cid == cid and other.cid != cid
+        # what the closed env and its user added is gone: the ground and a new vehicle, as in a new world
+        assert p.getNumBodies(physicsClientId=cid) == bodies
+        assert p.getNumConstraints(physicsClientId=cid) == 0
+        assert np.isfinite(again.reset(seed=0)[0]).all()
+    finally:
+        again.close()
+        other.close()
+
+
+def test_as_many_worlds_are_kept_as_the_process_allows(monkeypatch):
+    envs = [Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0 + k)) for k in range(3)]
+    cids = [e.cid for e in envs]
+    monkeypatch.setenv(world.POOL_WORLDS_ENV, "2")
+    for e in envs:
+        e.close()
+    assert [_connected(c) for c in cids] == [False, True, True]  # the oldest disconnected
+    monkeypatch.setenv(world.POOL_WORLDS_ENV, "0")
+    env = Xt28Env(lesson=1, terrain=flat_terrain(size_m=40.0))
+    cid = env.cid
+    env.close()
+    assert not _connected(cid)  # none kept: disconnected at once
+    monkeypatch.setenv(world.POOL_WORLDS_ENV, "many")
+    with pytest.raises(ConfigError, match="XT28_POOL_WORLDS must be a whole number of worlds >= 0, got 'many'"):
+        world.pool_size()
