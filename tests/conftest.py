@@ -89,3 +89,8 @@ def pytest_collection_modifyitems(items: list) -> None:
         return SLOWEST_FIRST.index(path) if path in SLOWEST_FIRST else len(SLOWEST_FIRST)
 
     items.sort(key=rank)  # (stable: each file's tests keep their order)
+    # scripts/test.sh runs the wallclock tests of the files whose text names pytest.mark.wallclock: a test marked
+    # another way would be left out there, so it is refused here
+    for item in items:
+        if item.get_closest_marker("wallclock") is not None and "mark.wallclock" not in item.path.read_text():
+            raise pytest.UsageError(f"{item.nodeid}: mark wallclock tests with pytest.mark.wallclock in their file")

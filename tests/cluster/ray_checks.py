@@ -193,6 +193,17 @@ def _idle_actor_cores(seconds: float = 1.0) -> float:
     return sum(after[pid] - before[pid] for pid in after.keys() & before.keys()) / (time.perf_counter() - t)
 
 
+def _small_env(seed: int):
+    """A lesson-1 env on a 40 m Perlin ground of its own (a third of a lesson's cells: what is checked is Ray)."""
+    def make():
+        from xt28_sim.env import Xt28Env
+        from xt28_sim.terrain import perlin_terrain
+
+        return Xt28Env(lesson=1, terrain=perlin_terrain(np.random.default_rng(seed), 0.3, 8.0, 3, size_m=40.0))
+
+    return make
+
+
 def vec_env() -> dict:
     """Three lesson-1 envs (in two actors: spread over Ray's 2 CPUs) stepped 20 times through the compiled graph
     and through ordinary calls (the default):
@@ -200,7 +211,6 @@ def vec_env() -> dict:
     one actor killed: the next step raises ``ParallelError`` and ``close`` ends the rest without an error."""
     import ray
 
-    from xt28_policy.envs import _env_fn
     from xt28_policy.parallel import ParallelError
     from xt28_policy.ray_vec_env import RayVecEnv
 
@@ -208,7 +218,7 @@ def vec_env() -> dict:
     runs, found = {}, {}
     found["default_compiled"] = inspect.signature(RayVecEnv).parameters["compiled"].default
     for compiled in (True, False):
-        venv = RayVecEnv([_env_fn(1, i, False, 0.0, 0) for i in range(3)], "", compiled=compiled)
+        venv = RayVecEnv([_small_env(i) for i in range(3)], "", compiled=compiled)
         found[f"compiled_{compiled}"] = venv.compiled
         found["envs_per_actor"] = venv.envs_per_actor  # automatic: 3 envs over 2 CPUs
         venv.seed(0)

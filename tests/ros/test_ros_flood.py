@@ -82,8 +82,9 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
         # sim counts commands that came after their period: seen with the suite's three processes and a training
         # on the 2 cores, 8 late and one trip), which the flood must not cause on its own
         assert c.watchdog_trips == trips0 or c.late > late0, c
-    # a flood it was, and it arrived (on a loaded machine the command queue sheds part of it: 45 % seen in CI)
-    assert junk > 0.7 * 1000 * FLOOD_S and c.stale + c.rejected_length > 0.3 * junk, (junk, c)
+    # a flood it was, and it arrived: >= 200 junk commands a second at the simulator (the command queue sheds
+    # what the simulator does not take in time: 45 % arrived in CI, 28-100 % on the development machine)
+    assert junk > 0.7 * 1000 * FLOOD_S and c.stale + c.rejected_length > 0.2 * junk, (junk, c)
     assert steps_flood > 2 * flood_s * 12 / 4  # it kept driving during the flood (>= a quarter of real time)
     # >= 95 % of the policy's answers got through, at the first try or (lockstep) when the state came again and
     # the policy sent the same command again: a repeat whose first copy was taken after all is stale and not
