@@ -37,7 +37,7 @@ def test_a_closed_envs_world_serves_the_next_env_of_its_terrain_only():
     again = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))  # an equal terrain (another object)
     other = Xt28Env(lesson=1, terrain=flat_terrain(size_m=22.0))
     try:
-        assert again.cid == cid and other.cid != cid
+        assert again.cid == cid and other.cid != cid and _connected(cid)
         # what the closed env and its user added is gone: the ground and a new vehicle, as in a new world
         assert p.getNumBodies(physicsClientId=cid) == bodies
         assert p.getNumConstraints(physicsClientId=cid) == 0
@@ -56,6 +56,8 @@ def test_as_many_worlds_are_kept_as_the_process_allows(monkeypatch):
     assert [_connected(c) for c in cids] == [False, True, True]  # the oldest disconnected
     monkeypatch.setenv(world.POOL_WORLDS_ENV, "0")
     env = Xt28Env(lesson=1, terrain=flat_terrain(size_m=40.0))
+    # a world of another terrain: the kept ones disconnected before it was built (no more worlds than were open)
+    assert not any(_connected(c) for c in cids if c != env.cid)  # (PyBullet hands freed client ids out again)
     cid = env.cid
     env.close()
     assert not _connected(cid)  # none kept: disconnected at once

@@ -10,7 +10,9 @@ environment's world (:func:`open_world`, :func:`close_world`) is kept, up to
 :data:`POOL_WORLDS` of them per process, for the next environment on the same
 terrain: with every body but the terrain's own removed and the world's
 settings applied again, it is what a new client would be (tested: the same
-episodes, bit for bit).
+episodes, bit for bit).  A world of another terrain disconnects the kept ones
+before it is built, so a process never holds more worlds than it had open at
+once (a worker running one episode task after another keeps one).
 """
 
 from __future__ import annotations
@@ -133,7 +135,7 @@ def surface_height(cid: int, x: float, y: float, top: float = 1e3) -> float:
 #: environment variable: how many closed worlds a process keeps for reuse (0: none, every world is disconnected)
 POOL_WORLDS_ENV = "XT28_POOL_WORLDS"
 #: closed worlds kept per process by default: a training lesson's in-process envs and its evaluation env (each
-#: ~300 MB for a 700 x 700 field while kept; a process that builds a world of another terrain keeps them)
+#: ~300 MB for a 700 x 700 field while kept, until the process closes them or opens a world of another terrain)
 POOL_WORLDS = 3
 
 
@@ -178,8 +180,9 @@ def terrain_key(terrain: Terrain, visual: bool = False) -> tuple:
 
 
 def open_world(terrain: Terrain, visual: bool = False) -> World:
-    """A world of ``terrain``: a kept one of the same terrain if this process has one, else a new client with
-    its height field and boulders (``visual``: with the field's render mesh, for pictures)."""
+    """A world of ``terrain``: a kept one of the same terrain if this process has one, else (the kept worlds
+    disconnected first) a new client with its height field and boulders (``visual``: with the field's render
+    mesh, for pictures)."""
     key = terrain_key(terrain, visual)
     with _pool_lock:
         found = next((w for w in reversed(_pool) if w.key == key and w.pid == os.getpid()), None)
@@ -188,6 +191,7 @@ def open_world(terrain: Terrain, visual: bool = False) -> World:
     if found is not None:
         configure(found.cid)
         return found
+    clear_pool()  # (never more worlds than this process had open at once)
     cid = connect()
     ground, _ = build_heightfield(cid, terrain, visual=visual)
     return World(cid, ground, add_boulders(cid, terrain.boulders), key)
@@ -215,12 +219,13 @@ def close_world(world: World) -> None:
 
 
 def clear_pool() -> None:
-    """Disconnect every kept world of this process."""
+    """Disconnect every kept world of this process (a forked child's copies are only dropped)."""
     with _pool_lock:
         kept = list(_pool)
         _pool.clear()
     for old in kept:
-        _disconnect(old)
+        if old.pid == os.getpid():
+            _disconnect(old)
 
 
 def _clear(world: World) -> None:
