@@ -20,7 +20,7 @@ alone=0
 if [ "$#" -eq 0 ]; then
     # only the files that mark such tests (every way of marking one names pytest.mark.wallclock): collecting the
     # whole suite again would import all of it (~4 s) for these six tests
-    mapfile -t wallclock_files < <(grep -rl --include='test_*.py' 'mark.wallclock' tests | sort)
+    mapfile -t wallclock_files < <(grep -rl --include='test_*.py' --include='*_test.py' 'mark.wallclock' tests | sort)
     python -m pytest -q -p no:xdist -m wallclock "${wallclock_files[@]}" || alone=$?
 else
     python -m pytest -q -p no:xdist -m wallclock "$@" || alone=$?

@@ -64,3 +64,49 @@ def test_as_many_worlds_are_kept_as_the_process_allows(monkeypatch):
     monkeypatch.setenv(world.POOL_WORLDS_ENV, "many")
     with pytest.raises(ConfigError, match="XT28_POOL_WORLDS must be a whole number of worlds >= 0, got 'many'"):
         world.pool_size()
+
+
+def test_a_closed_env_cannot_touch_the_env_that_took_its_world():
+    terrain = flat_terrain(size_m=30.0)
+    closed = Xt28Env(lesson=1, terrain=terrain)
+    closed.reset(seed=0)
+    closed.close()
+    env = Xt28Env(lesson=1, terrain=terrain)
+    try:
+        env.reset(seed=0)
+        before = p.getBasePositionAndOrientation(env.vehicle.body, physicsClientId=env.cid)[0]
+        drive = np.zeros(14)
+        drive[8:] = 1.0
+        with pytest.raises(p.error):  # (as on a disconnected client, before worlds were kept)
+            closed.drive(drive)
+        with pytest.raises(p.error):
+            closed.reset(seed=1)
+        assert p.getBasePositionAndOrientation(env.vehicle.body, physicsClientId=env.cid)[0] == before
+    finally:
+        env.close()
+
+
+def test_a_kept_world_disconnected_behind_the_pools_back_is_not_reused():
+    env = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))
+    cid = env.cid
+    env.close()
+    p.disconnect(cid)  # (its id goes to the next client that connects)
+    stranger = p.connect(p.DIRECT)
+    try:
+        again = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))
+        try:
+            assert again.cid != stranger and np.isfinite(again.reset(seed=0)[0]).all()
+            assert p.getNumBodies(physicsClientId=stranger) == 0  # nothing of the env's went into the stranger
+        finally:
+            again.close()
+    finally:
+        p.disconnect(stranger)
+
+
+def test_bad_pool_size_and_terrain_seed_are_refused_when_the_env_is_made(monkeypatch):
+    monkeypatch.setenv(world.POOL_WORLDS_ENV, "-1")
+    with pytest.raises(ConfigError, match="XT28_POOL_WORLDS must be a whole number of worlds >= 0, got '-1'"):
+        Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))
+    monkeypatch.delenv(world.POOL_WORLDS_ENV)
+    with pytest.raises(ConfigError, match=r"terrain_seed must be a whole number >= 0 or None, got 1.5"):
+        Xt28Env(lesson=1, terrain_seed=1.5)

@@ -116,8 +116,19 @@ def ray_map(fn: Callable[..., Any], args: list[tuple], address: str, cpus: int |
     connect(address, cpus)
     import ray
 
-    remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(fn)
-    return ray.get([remote.remote(*a) for a in args])
+    remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(_then_free_worlds).options(name=fn.__name__)
+    return ray.get([remote.remote(fn, *a) for a in args])
+
+
+def _then_free_worlds(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a Ray worker, then the worlds its closed envs left for reuse disconnected: Ray keeps its
+    workers between tasks, idle, and a kept world of a lesson holds ~300 MB (``xt28_sim.world.open_world``)."""
+    try:
+        return fn(*args)
+    finally:
+        from xt28_sim import world
+
+        world.clear_pool()
 
 
 def shutdown() -> None:

@@ -506,4 +506,7 @@ class Xt28Env(gym.Env):
         """Done with the env: its world goes back to this process's pool (:func:`xt28_sim.world.close_world`)."""
         if getattr(self, "cid", None) is not None:
             world.close_world(self.world)
-            self.cid = None
+            # the world may serve another env now, and PyBullet hands the freed body ids out again: this env's
+            # vehicle must not drive that env's (its calls now fail as on a disconnected client)
+            self.vehicle.cid = self.vehicle.body = -1
+            self.cid = self.world = None

@@ -56,6 +56,8 @@ class Lesson:
         shared, read-only (lessons 1 and 2 share their terrains too: one generator); None: a new random one."""
         if seed is None:
             return self.base_terrain(np.random.default_rng())
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ConfigError(f"terrain_seed must be a whole number >= 0 or None, got {seed!r}")
         return _seeded(_BASE_TERRAINS[self.number], int(seed))
 
 

@@ -183,12 +183,13 @@ def open_world(terrain: Terrain, visual: bool = False) -> World:
     """A world of ``terrain``: a kept one of the same terrain if this process has one, else (the kept worlds
     disconnected first) a new client with its height field and boulders (``visual``: with the field's render
     mesh, for pictures)."""
+    pool_size()  # (a bad XT28_POOL_WORLDS is refused here, when an env is made, not when it is closed)
     key = terrain_key(terrain, visual)
     with _pool_lock:
         found = next((w for w in reversed(_pool) if w.key == key and w.pid == os.getpid()), None)
         if found is not None:
             _pool.remove(found)
-    if found is not None:
+    if found is not None and _intact(found):
         configure(found.cid)
         return found
     clear_pool()  # (never more worlds than this process had open at once)
@@ -201,14 +202,20 @@ def close_world(world: World) -> None:
     """Done with ``world``: every body but the terrain's own and every constraint removed, it is kept for the
     next :func:`open_world` of its terrain (the oldest kept one disconnected beyond :func:`pool_size`), or
     disconnected when none are kept."""
-    keep = pool_size()
+    if world.pid != os.getpid():
+        return  # (a forked child's copy of its parent's world: the parent's to close)
     try:
-        if keep > 0 and world.pid == os.getpid():
-            _clear(world)
-        else:
-            p.disconnect(world.cid)
-            return
-    except p.error:  # (already disconnected)
+        keep = pool_size()
+    except ConfigError:
+        _disconnect(world)
+        raise
+    if keep == 0:
+        _disconnect(world)
+        return
+    try:
+        _clear(world)
+    except p.error:  # (disconnected by someone else, or half cleared: not kept)
+        _disconnect(world)
         return
     with _pool_lock:
         _pool.append(world)
@@ -226,6 +233,18 @@ def clear_pool() -> None:
     for old in kept:
         if old.pid == os.getpid():
             _disconnect(old)
+
+
+def _intact(world: World) -> bool:
+    """A kept world is still its own: connected, with only the terrain's bodies (a client disconnected behind the
+    pool's back hands its id to the next client that connects)."""
+    try:
+        if p.getConnectionInfo(physicsClientId=world.cid)["isConnected"] and \
+                p.getNumBodies(physicsClientId=world.cid) == 1 + len(world.boulder_bodies):
+            return True
+    except p.error:
+        pass
+    return False
 
 
 def _clear(world: World) -> None:
