@@ -17,14 +17,13 @@ parallel=0
 python -m pytest -q -n "${XT28_TEST_WORKERS:-3}" --dist loadfile --no-loadscope-reorder -m "not wallclock" "$@" \
     || parallel=$?
 alone=0
+targets=("$@")
 if [ "$#" -eq 0 ]; then
     # only the files that mark such tests (every way of marking one names pytest.mark.wallclock): collecting the
     # whole suite again would import all of it (~4 s) for these six tests
-    mapfile -t wallclock_files < <(grep -rl --include='test_*.py' --include='*_test.py' 'mark.wallclock' tests | sort)
-    python -m pytest -q -p no:xdist -m wallclock "${wallclock_files[@]}" || alone=$?
-else
-    python -m pytest -q -p no:xdist -m wallclock "$@" || alone=$?
+    mapfile -t targets < <(grep -rl --include='test_*.py' --include='*_test.py' 'mark.wallclock' tests | sort)
 fi
+python -m pytest -q -p no:xdist -m wallclock "${targets[@]}" || alone=$?
 if [ "$parallel" -eq 5 ] && [ "$alone" -eq 5 ]; then exit 5; fi
 for status in "$parallel" "$alone"; do
     if [ "$status" -ne 0 ] && [ "$status" -ne 5 ]; then exit "$status"; fi

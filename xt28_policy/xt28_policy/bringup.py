@@ -335,10 +335,10 @@ def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
     from xt28_sim.terrain_spec import load_terrain_spec
 
     terrain = load_terrain_spec(cfg.terrain)
-    if terrain is None:  # the lesson's procedural terrain
-        import numpy as np
+    if terrain is None:  # the lesson's procedural terrain, of the simulator's terrain seed (left at its default)
+        from xt28_sim.sim_core import SimConfig
 
-        terrain = get_lesson(cfg.lesson).base_terrain(np.random.default_rng(cfg.seed))
+        terrain = get_lesson(cfg.lesson).seeded_terrain(SimConfig().terrain_seed)  # (the simulator's env takes it)
     check_on_terrain(route, terrain.extent, where=f"terrain '{cfg.terrain or f'lesson {cfg.lesson}'}'")
 
 

@@ -256,7 +256,7 @@ class Xt28Env(gym.Env):
         world.remove_bodies(self.cid, self._boulder_bodies)
         self.vehicle.remove()
         p.performCollisionDetection(physicsClientId=self.cid)
-        self.vehicle = Vehicle(self.cid, self.params, shapes=self.vehicle.shapes)
+        self.vehicle = Vehicle(self.cid, self.params, shapes=self.world.vehicle_shapes)
         # (a bunk load is a link of its own: the wheels' link indices depend on whether there is one)
         self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         boulders = []

@@ -239,12 +239,9 @@ def _intact(world: World) -> bool:
     """A kept world is still its own: connected, with only the terrain's bodies (a client disconnected behind the
     pool's back hands its id to the next client that connects)."""
     try:
-        if p.getConnectionInfo(physicsClientId=world.cid)["isConnected"] and \
-                p.getNumBodies(physicsClientId=world.cid) == 1 + len(world.boulder_bodies):
-            return True
-    except p.error:
-        pass
-    return False
+        return p.getNumBodies(physicsClientId=world.cid) == 1 + len(world.boulder_bodies)
+    except p.error:  # (not connected)
+        return False
 
 
 def _clear(world: World) -> None:
