@@ -89,3 +89,54 @@ def test_evaluate_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
     terrain = load_terrain_spec(str(laz))  # from the cache now
     assert "building" not in capsys.readouterr().out
     assert terrain.extent[1] - terrain.extent[0] == pytest.approx(SIZE_M, abs=1.0)
+
+
+def test_experiments_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
+    """xt28-experiments --terrain takes a laser scan (its DEM built once, cached); its episodes carry the DEM, so
+    worker processes that never saw a file run them on it, with the numbers of this process."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from xt28_policy.experiments import common
+    from xt28_policy.experiments.cli import main as experiments
+    from xt28_policy.experiments.obstacles import QUICK, episodes
+    from xt28_policy.parallel import Workers
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    laz = shutil.copy(forest[0], tmp_path / "site.laz")
+    out = tmp_path / "out"
+    assert experiments(["run", "rough", "--quick", "--workers", "1", "--terrain", str(laz), "--out", str(out)]) == 0
+    assert "building a 0.2 m DEM from the scan" in capsys.readouterr().out
+    summary = json.loads((out / "rough" / "classical" / "summary.json").read_text())
+    assert "terrain `dem:site-" in summary["notes"] and f"--terrain {laz}" in summary["command"], summary
+    here = (out / "rough" / "classical" / "episodes.csv").read_text()
+    assert here.count("\n") == 1 + QUICK.n_episodes, here
+
+    key, dem = common.user_terrain(str(laz))  # (from the cache now)
+    assert "building" not in capsys.readouterr().out and key in summary["notes"]
+    env_spec, eps = episodes("rough", key, 0, QUICK, dem)
+    local = common.run_groups("classical", [(env_spec, eps)], Workers(1), chunk=1)
+    for path in (Path(laz), *(tmp_path / "cache").rglob("*.npz"), *Path(tempfile.gettempdir(), "xt28-terrains")
+                 .glob(f"{key.partition(':')[2]}*")):
+        path.unlink()  # no file of it left on this machine: only what the episodes carry
+    remote = common.run_groups("classical", [(env_spec, eps)], Workers(2), chunk=1)
+    assert len(remote) == len(local) == QUICK.n_episodes
+    for a, b in zip(local, remote, strict=True):  # field by field, arrays element by element
+        assert vars(a).keys() == vars(b).keys()
+        assert all(np.array_equal(np.asarray(v), np.asarray(getattr(b, k))) for k, v in vars(a).items()), (a, b)
+    assert [r.reason for r in local] == [row.split(",")[9] for row in here.splitlines()[1:]]
+
+
+@pytest.mark.parametrize("terrain, expected", [
+    ("no_such_site.laz", "'no_such_site.laz' is neither a shipped terrain"),
+    ("bad.npz", "DEM file"),
+])
+def test_experiments_refuse_a_bad_terrain_in_one_line(tmp_path, capsys, monkeypatch, terrain, expected):
+    from xt28_policy.experiments.cli import main as experiments
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.npz").write_bytes(b"not a DEM")
+    assert experiments(["run", "rough", "--quick", "--terrain", terrain, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert expected in err and len(err.splitlines()) == 1 and "Traceback" not in err, err

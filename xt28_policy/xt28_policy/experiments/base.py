@@ -22,7 +22,9 @@ class Context:
         workers: where the episodes run (local processes or Ray tasks, :class:`~xt28_policy.parallel.Workers`).
         seed: the run seed every start, target and reset seed derives from.
         out_dir: folder of this experiment and actor (figures and CSVs go there).
-        terrain: a shipped terrain name replacing the experiment's scanned one (None: its own).
+        terrain: the key of a terrain replacing the experiment's scanned one (None: its own), from
+            ``experiments.common.user_terrain``: ``shipped:<name>`` or ``dem:<stem>-<digest>``.
+        terrain_dem: a ``dem:`` terrain's DEM file contents, which its :class:`EnvSpec` s carry.
     """
 
     actor_spec: PackedActor | str
@@ -31,6 +33,12 @@ class Context:
     seed: int
     out_dir: Path
     terrain: str | None = None
+    terrain_dem: bytes = field(default=b"", repr=False)
+
+    def scanned_terrain(self, default: str) -> tuple[str, bytes]:
+        """The key of the experiment's scanned terrain (the given one, else the shipped ``default``) and the DEM
+        its env specs carry (``EnvSpec.dem``)."""
+        return (self.terrain, self.terrain_dem) if self.terrain else (f"shipped:{default}", b"")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
     xt28-experiments run NAME [--actor classical|classical:FILE.json|PATH] [--quick] [--workers N] [--seed S]
                               [--out DIR]
     xt28-experiments all [--actor classical|classical:FILE.json|PATH] [--quick] [--workers N] [--seed S] [--out DIR]
-    (run and all take --ray [ADDRESS]: the episodes as Ray tasks, embedded or on a cluster)
+    (run and all take --ray [ADDRESS]: the episodes as Ray tasks, embedded or on a cluster, and
+    --terrain NAME|DEM|SCAN: a terrain of one's own for rough, route and domain)
     xt28-experiments report [--results DIR] [--out docs/RESULTS.md]
     xt28-experiments list
 
@@ -56,7 +57,9 @@ def _parser() -> argparse.ArgumentParser:
                             "'auto', 'ray://HOST:10001' or 'HOST:6379' joins a running cluster (same numbers)")
         s.add_argument("--seed", type=int, default=0, help="run seed (starts, targets, reset seeds)")
         s.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results folder (default docs/results)")
-        s.add_argument("--terrain", default=None, help="shipped terrain replacing rough/route/domain's own")
+        s.add_argument("--terrain", default=None, metavar="NAME|DEM|SCAN",
+                       help="terrain replacing rough/route/domain's own: a shipped name, a DEM file written by "
+                            "xt28-dem, or a laser scan (.laz/.las; its ground becomes a DEM once, cached)")
     r = sub.add_parser("report", help="write docs/RESULTS.md from the results")
     r.add_argument("--results", type=Path, default=DEFAULT_OUT)
     r.add_argument("--out", type=Path, default=report.DEFAULT_REPORT)

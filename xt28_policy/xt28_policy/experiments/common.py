@@ -13,10 +13,14 @@ or which process ran them (tested).
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import tempfile
 import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -40,12 +44,14 @@ class EnvSpec:
 
     Attributes:
         terrain: terrain key, see :func:`build_terrain` (``"plane:18"``, ``"bump:1"``,
-            ``"boulders:<seed>"``, ``"shipped:<name>"``).
+            ``"boulders:<seed>"``, ``"shipped:<name>"``, ``"dem:<stem>-<digest>"``).
         friction: tyre-ground friction coefficient mu [-].
         load_kg: static load on the bunk [kg].
         max_steps: truncation [control steps].
         lesson: the env's lesson preset (only its defaults matter: the terrain is given).
         render: build the visual height field (rgb_array rendering).
+        dem: for a ``dem:`` key, the DEM file's contents (:func:`user_terrain`): the episodes carry it to
+            wherever they run (not compared: the key names its digest).
     """
 
     terrain: str
@@ -54,6 +60,7 @@ class EnvSpec:
     max_steps: int = 500
     lesson: int = 4
     render: bool = False
+    dem: bytes = field(default=b"", repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -188,7 +195,9 @@ def build_terrain(key: str):
 
     ``plane:<deg>`` an even plane rising towards +x; ``bump:<height m>`` flat with one
     Gaussian bump at the origin; ``boulders:<seed>`` :func:`boulder_terrain`;
-    ``shipped:<name>`` a shipped scanned DEM (``xt28_sim.scan.shipped``).
+    ``shipped:<name>`` a shipped scanned DEM (``xt28_sim.scan.shipped``); ``dem:<stem>-<digest>`` a DEM file
+    given by the user (:func:`user_terrain`), its contents registered in this process (:func:`make_env` does it
+    from the :class:`EnvSpec`).
 
     Raises:
         ExperimentError: the key is malformed or names a terrain that does not exist.
@@ -208,17 +217,71 @@ def build_terrain(key: str):
             from xt28_sim.scan.shipped import load_shipped
 
             return load_shipped(arg)
+        if kind == "dem":
+            from xt28_sim.dem import load_terrain
+
+            if key not in _DEM_FILES:
+                raise ExperimentError(f"terrain '{key}': its DEM was not given to this process")
+            return load_terrain(_dem_file(key), name=arg.rpartition("-")[0])
     except (Xt28SimError, ValueError, OSError) as exc:
         raise ExperimentError(f"terrain '{key}' cannot be built: {exc}") from exc
     raise ExperimentError(
-        f"unknown terrain key '{key}'; expected plane:<deg>, bump:<m>, boulders:<seed> or shipped:<name>"
+        f"unknown terrain key '{key}'; expected plane:<deg>, bump:<m>, boulders:<seed>, shipped:<name> or "
+        "dem:<stem>-<digest>"
     )
+
+
+#: the contents of the DEM files of ``dem:`` keys given to this process (:func:`user_terrain`, :func:`make_env`)
+_DEM_FILES: dict[str, bytes] = {}
+
+
+def user_terrain(spec: str) -> tuple[str, bytes]:
+    """The key of a terrain a user names (``xt28-experiments --terrain``), read through the one terrain parser
+    (``xt28_sim.terrain_spec``), and what its episodes must carry.
+
+    A shipped name (or its alias): ``("shipped:<name>", b"")``.  A DEM file written by ``xt28-dem``, or a laser
+    scan (its ground becomes a DEM once, cached): ``("dem:<file stem>-<digest>", the DEM file's contents)``, so
+    that the episodes load the same terrain on any machine, whatever files lie there.
+
+    Raises:
+        ExperimentError: ``spec`` is neither a shipped name nor a readable DEM or scan (one line naming it).
+    """
+    from xt28_sim.errors import Xt28SimError
+    from xt28_sim.scan.shipped import shipped_names
+    from xt28_sim.terrain_spec import ALIASES, SCAN_SUFFIXES, load_terrain_spec, scan_dem
+
+    if spec in ALIASES or spec in shipped_names():
+        return f"shipped:{spec}", b""
+    try:
+        load_terrain_spec(spec, progress=lambda line: print(line, flush=True))  # (checks it; a scan's DEM built)
+        path = Path(spec)
+        dem = scan_dem(path) if path.suffix.lower() in SCAN_SUFFIXES else path
+        content = dem.read_bytes()
+    except (Xt28SimError, OSError) as exc:
+        raise ExperimentError(f"--terrain: {exc}") from exc
+    key = f"dem:{path.stem}-{hashlib.sha256(content).hexdigest()[:16]}"
+    _DEM_FILES[key] = content
+    return key, content
+
+
+def _dem_file(key: str) -> Path:
+    """The DEM of a ``dem:`` key as a file, written once per machine under the temporary directory."""
+    folder = Path(tempfile.gettempdir()) / "xt28-terrains"
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / f"{key.partition(':')[2]}.npz"
+    if not target.is_file() or target.stat().st_size != len(_DEM_FILES[key]):
+        partial = folder / f".{target.name}.{os.getpid()}"
+        partial.write_bytes(_DEM_FILES[key])
+        os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
+    return target
 
 
 def make_env(spec: EnvSpec):
     """A fresh ``Xt28Env`` for ``spec``."""
     from xt28_sim.env import Xt28Env
 
+    if spec.dem:
+        _DEM_FILES.setdefault(spec.terrain, spec.dem)
     return Xt28Env(lesson=spec.lesson, terrain=build_terrain(spec.terrain), friction=spec.friction,
                    load_kg=spec.load_kg, max_steps=spec.max_steps, render_mode="rgb_array" if spec.render else None)
 

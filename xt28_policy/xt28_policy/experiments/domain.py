@@ -80,10 +80,10 @@ def episodes(seed: int, case: str, n: int) -> list[EpisodeSpec]:
 
 def run(ctx: Context) -> Outcome:
     cfg = QUICK if ctx.quick else FULL
-    key = f"shipped:{ctx.terrain or DOMAIN_TERRAIN}"
+    key, dem = ctx.scanned_terrain(DOMAIN_TERRAIN)
     build_terrain(key)  # fails early, naming the terrain
     cases = [(mu, load) for load in cfg.loads_kg for mu in cfg.frictions]
-    groups = [(EnvSpec(key, friction=mu, load_kg=load, max_steps=cfg.max_steps),
+    groups = [(EnvSpec(key, friction=mu, load_kg=load, max_steps=cfg.max_steps, dem=dem),
                episodes(ctx.seed, case_label(mu, load), cfg.n_episodes)) for mu, load in cases]
     results = run_groups(ctx.actor_spec, groups, ctx.workers)
     by_case = {c: [r for r in results if r.case == case_label(*c)] for c in cases}

@@ -44,18 +44,21 @@ FULL = ObstacleConfig()
 QUICK = ObstacleConfig(n_episodes=2, max_steps=30)
 
 
-def episodes(name: str, terrain_key: str, seed: int = 0,
-             cfg: ObstacleConfig = FULL) -> tuple[EnvSpec, list[EpisodeSpec]]:
+def episodes(name: str, terrain_key: str, seed: int = 0, cfg: ObstacleConfig = FULL,
+             dem: bytes = b"") -> tuple[EnvSpec, list[EpisodeSpec]]:
     """The env and the episodes of the obstacle experiment ``name`` ("boulders", "rough") on ``terrain_key``
-    with run seed ``seed``: the slopes' start/target set around the terrain's centre (the reset seeds depend on
-    ``name``).  Raises ExperimentError, naming the terrain, when it cannot be built."""
+    (``dem``: a ``dem:`` key's DEM, ``EnvSpec.dem``) with run seed ``seed``: the slopes' start/target set around
+    the terrain's centre (the reset seeds depend on ``name``).  Raises ExperimentError, naming the terrain, when
+    it cannot be built."""
+    env_spec = EnvSpec(terrain_key, max_steps=cfg.max_steps, dem=dem)
     terrain = build_terrain(terrain_key)
-    return EnvSpec(terrain_key, max_steps=cfg.max_steps), ring_set(seed, name, cfg.n_episodes, terrain.centre_xy)
+    return env_spec, ring_set(seed, name, cfg.n_episodes, terrain.centre_xy)
 
 
-def _run(ctx: Context, name: str, terrain_key: str, paper: dict[str, str], title: str) -> Outcome:
+def _run(ctx: Context, name: str, terrain: tuple[str, bytes], paper: dict[str, str], title: str) -> Outcome:
     cfg = QUICK if ctx.quick else FULL
-    env_spec, eps = episodes(name, terrain_key, ctx.seed, cfg)  # fails early, naming the terrain
+    terrain_key, dem = terrain
+    env_spec, eps = episodes(name, terrain_key, ctx.seed, cfg, dem)  # fails early, naming the terrain
     terrain = build_terrain(terrain_key)  # (cached)
     results = run_groups(ctx.actor_spec, [(env_spec, eps)], ctx.workers)
     fig = f"{name}_paths.png"
@@ -73,11 +76,11 @@ def _run(ctx: Context, name: str, terrain_key: str, paper: dict[str, str], title
 
 
 def run_boulders(ctx: Context) -> Outcome:
-    return _run(ctx, "boulders", f"boulders:{BOULDER_TERRAIN_SEED}",
+    return _run(ctx, "boulders", (f"boulders:{BOULDER_TERRAIN_SEED}", b""),
                 {"success": "90 %", "return": "0.62 ± 0.15", "reasons": "4 chassis contacts"}, "procedural boulders")
 
 
 def run_rough(ctx: Context) -> Outcome:
-    return _run(ctx, "rough", f"shipped:{ctx.terrain or ROUGH_TERRAIN}",
+    return _run(ctx, "rough", ctx.scanned_terrain(ROUGH_TERRAIN),
                 {"success": "70 %", "return": "0.48 ± 0.14", "reasons": "mostly chassis contacts"},
                 "scanned rough patch")

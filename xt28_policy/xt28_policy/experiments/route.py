@@ -101,10 +101,10 @@ def drive_route(env, actor, start: E.Pose2D, waypoints: tuple[E.Pose2D, ...], se
 
 def run(ctx: Context) -> Outcome:
     cfg = QUICK if ctx.quick else FULL
-    key = f"shipped:{ctx.terrain or ROUTE_TERRAIN}"
-    terrain = build_terrain(key)
+    key, dem = ctx.scanned_terrain(ROUTE_TERRAIN)
+    env = make_env(EnvSpec(key, max_steps=cfg.max_steps_per_leg, dem=dem))
+    terrain = build_terrain(key)  # (cached)
     waypoints = WAYPOINTS[: cfg.n_waypoints]
-    env = make_env(EnvSpec(key, max_steps=cfg.max_steps_per_leg))
     try:
         legs = drive_route(env, actor_in_process(ctx.actor_spec), START, waypoints, episode_seed(ctx.seed, NAME, 0))
     finally:

@@ -19,7 +19,7 @@ from pathlib import Path
 from xt28_policy.actor import PackedActor, pack_actor, resolve_spec
 from xt28_policy.experiments import bump, domain, obstacles, route, slopes
 from xt28_policy.experiments.base import Context, Outcome
-from xt28_policy.experiments.common import ExperimentError
+from xt28_policy.experiments.common import ExperimentError, user_terrain
 from xt28_policy.parallel import Workers
 
 DEFAULT_OUT = Path("docs/results")
@@ -157,6 +157,7 @@ def run_experiment(name: str, actor_spec: str | PackedActor = "classical", quick
     if terrain is not None and name not in ("rough", "route", "domain"):
         raise ExperimentError(f"--terrain applies to the scanned-terrain experiments rough, route, domain, "
                               f"not to '{name}'")
+    terrain_key, terrain_dem = user_terrain(terrain) if terrain is not None else (None, b"")
     if isinstance(actor_spec, PackedActor):
         spec = actor_spec
         info = actor_info or describe_actor(spec.spec)
@@ -168,7 +169,7 @@ def run_experiment(name: str, actor_spec: str | PackedActor = "classical", quick
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     backend = Workers(int(workers), ray)
-    outcome = exp.run(Context(spec, quick, backend, int(seed), out_dir, terrain))
+    outcome = exp.run(Context(spec, quick, backend, int(seed), out_dir, terrain_key, terrain_dem))
     wall = time.perf_counter() - t0
     _write_csv(out_dir / "episodes.csv", [r.row() for r in outcome.episodes])
     for table, rows in outcome.tables.items():
