@@ -28,8 +28,25 @@ from xt28_policy import parallel
 from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, _task, run_groups
 from xt28_sim.episode import Pose2D
 
-# four short episodes on an 18 deg plane (a plane builds in a fraction of a second)
-ENV = EnvSpec("plane:18", max_steps=40)
+
+def _plane_env() -> EnvSpec:
+    """Episodes of 40 steps on an 18 deg plane of 40 m given as a DEM file (a third of a lesson's cells: what is
+    checked is Ray), as ``xt28-experiments --terrain`` takes one: the DEM travels with the episodes."""
+    import tempfile
+    from pathlib import Path
+
+    from xt28_policy.experiments.common import user_terrain
+    from xt28_sim.dem import Dem, save_dem
+    from xt28_sim.terrain import plane_terrain
+
+    plane = plane_terrain(18.0, size_m=40.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        key, dem = user_terrain(str(save_dem(Path(tmp) / "plane18.npz", Dem(plane.heights, plane.resolution_m,
+                                                                               (0.0, 0.0)))))
+    return EnvSpec(key, max_steps=40, dem=dem)
+
+
+ENV = _plane_env()
 EPISODES = [EpisodeSpec(case="18deg", index=k, seed=k, start=Pose2D(0.0, 0.0, 0.4 * k),
                         target=Pose2D(8.0 * np.cos(0.4 * k), 8.0 * np.sin(0.4 * k), 0.4 * k)) for k in range(4)]
 
