@@ -91,6 +91,28 @@ def test_evaluate_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
     assert terrain.extent[1] - terrain.extent[0] == pytest.approx(SIZE_M, abs=1.0)
 
 
+def test_evaluation_episodes_carry_a_terrain_file_to_workers_that_never_saw_it(forest, tmp_path, monkeypatch):
+    """A DEM (here a scan's) packed once travels with the evaluation's episodes: worker processes load it when no
+    file of it is left on the machine, and the episodes equal those run in this process."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from xt28_policy.evaluate import evaluate_spec
+    from xt28_sim.terrain_spec import pack_terrain
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    laz = Path(shutil.copy(forest[0], tmp_path / "site.laz"))
+    packed = pack_terrain(str(laz))
+    assert packed.key.startswith("dem:site-") and packed.name == "site" and packed.dem
+    here = evaluate_spec("classical", 1, 2, workers=1, terrain=packed)
+    for path in (laz, *(tmp_path / "cache").rglob("*.npz"),
+                 *Path(tempfile.gettempdir(), "xt28-terrains").glob(f"{packed.key.partition(':')[2]}*")):
+        path.unlink()  # no file of it left on this machine: only what the episodes carry
+    there = evaluate_spec("classical", 1, 2, workers=2, terrain=packed)
+    assert there.episodes == here.episodes and len(here.episodes) == 2 and there.terrain == str(laz)
+
+
 def test_experiments_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
     """xt28-experiments --terrain takes a laser scan (its DEM built once, cached); its episodes carry the DEM, so
     worker processes that never saw a file run them on it, with the numbers of this process."""

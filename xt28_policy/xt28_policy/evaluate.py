@@ -27,6 +27,7 @@ import numpy as np
 from xt28_policy.actor import PackedActor, pack_actor, resolve_spec
 from xt28_policy.envs import eval_terrain_seed, make_env
 from xt28_policy.parallel import Workers
+from xt28_sim.terrain_spec import PackedTerrain, load_packed_terrain, pack_terrain
 
 
 @dataclass(frozen=True)
@@ -89,17 +90,17 @@ def run_episodes(actor, env, seeds) -> list[Episode]:
     return out
 
 
-def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int], terrain: str = "") -> list[Episode]:
+def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int],
+            terrain: PackedTerrain | None = None) -> list[Episode]:
     import torch
 
     from xt28_policy.actor import load_packed
 
     torch.set_num_threads(1)
-    if terrain:
+    if terrain is not None:
         from xt28_sim.env import Xt28Env
-        from xt28_sim.terrain_spec import load_terrain_spec
 
-        env = Xt28Env(lesson=lesson, terrain=load_terrain_spec(terrain))
+        env = Xt28Env(lesson=lesson, terrain=load_packed_terrain(terrain))
     else:
         env = make_env(lesson, terrain_seed, eval_patch=True)
     try:
@@ -109,27 +110,27 @@ def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int
 
 
 def evaluate_spec(spec: str | PackedActor, lesson: int, n_episodes: int = 20, workers: int | Workers = 1,
-                  seed_base: int = 10_000, terrain: str = "") -> LessonResult:
+                  seed_base: int = 10_000, terrain: str | PackedTerrain = "") -> LessonResult:
     """Evaluate an actor spec (``xt28_policy.actor.load_actor``'s: "classical", "classical:FILE.json", "shipped"
     or an exported file; or one packed with its files, ``pack_actor``) on a lesson, episodes split over ``workers``
     (a count of local processes, or :class:`~xt28_policy.parallel.Workers`: local processes or Ray tasks).
 
-    ``terrain``: run on this terrain (a shipped name, DEM or scan file) instead of the lesson's own.
+    ``terrain``: run on this terrain (a shipped name, DEM or scan file; or one packed, ``pack_terrain``) instead
+    of the lesson's own.
     """
     ts = eval_terrain_seed(lesson, seed_base)
     seeds = list(range(n_episodes))
-    if terrain:  # built (a scan: its DEM cached) once here, so that the workers only read it
-        from xt28_sim.terrain_spec import load_terrain_spec
-
-        load_terrain_spec(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
+    # a terrain checked (a scan: its DEM built, cached) once and carried with the episodes, to any machine
+    packed_terrain = None if not terrain else terrain if isinstance(terrain, PackedTerrain) else \
+        pack_terrain(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
     workers = workers if isinstance(workers, Workers) else Workers(workers)
     # (its files read once and carried with the episodes, to any machine)
     packed = spec if isinstance(spec, PackedActor) else pack_actor(resolve_spec(spec))
     n = workers.parallel
     chunks = [seeds[i::n] for i in range(n) if seeds[i::n]]
-    parts = workers.map(_worker, [(packed, lesson, ts, chunk, terrain) for chunk in chunks])
+    parts = workers.map(_worker, [(packed, lesson, ts, chunk, packed_terrain) for chunk in chunks])
     episodes = sorted((e for p in parts for e in p), key=lambda e: e.seed)
-    return LessonResult(lesson, ts, tuple(episodes), terrain)
+    return LessonResult(lesson, ts, tuple(episodes), packed_terrain.spec if packed_terrain else "")
 
 
 def format_table(name: str, results: list[LessonResult]) -> str:
@@ -183,8 +184,11 @@ def main(argv: list[str] | None = None) -> int:
         packed = pack_actor(resolve_spec(a.actor))  # (read once: the same actor for every lesson)
         name = load_packed(packed).name
         workers = Workers(a.workers, a.ray)
-        for lesson in a.lessons:  # (a bad --terrain fails at the first lesson, before any episode)
-            results.append(evaluate_spec(packed, lesson, a.episodes, workers, terrain=a.terrain))
+        # (a bad --terrain fails here, before any episode; read once for every lesson)
+        terrain = pack_terrain(a.terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True)) \
+            if a.terrain else ""
+        for lesson in a.lessons:
+            results.append(evaluate_spec(packed, lesson, a.episodes, workers, terrain=terrain))
             r = results[-1]
             print(f"lesson {lesson}: success {100 * r.success_rate:.0f} %, return {r.return_mean:.3f} "
                   f"± {r.return_std:.3f}", flush=True)

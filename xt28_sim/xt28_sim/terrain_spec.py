@@ -10,15 +10,18 @@
   becomes a DEM at 0.2 m over the scan's extent (``xt28_sim.scan.pipeline``), cached by the file's content
   in ``$XDG_CACHE_HOME/xt28/dems`` (default ``~/.cache/xt28/dems``), so that the next use is immediate.
 
-The simulator (``sim_node``, ``xt28-bringup``), ``xt28-evaluate --terrain`` and ``xt28-report`` all read
-terrains through it.
+The simulator (``sim_node``, ``xt28-bringup``), ``xt28-evaluate --terrain``, ``xt28-experiments --terrain``
+and ``xt28-report`` all read terrains through it.  Work that runs elsewhere (worker processes, a Ray cluster's
+machines) carries a terrain as :func:`pack_terrain` packs it: a file's DEM travels with it.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from xt28_sim.errors import TerrainError, require
@@ -76,3 +79,64 @@ def scan_dem(path: Path, progress: Callable[[str], None] | None = None) -> Path:
         progress(f"building a {SCAN_RESOLUTION_M:g} m DEM from the scan '{path}' (once; cached as {cached})")
     dem = dem_from_cloud(read_cloud(path), DemConfig(resolution_m=SCAN_RESOLUTION_M))
     return save_dem(cached, dem)
+
+
+@dataclass(frozen=True)
+class PackedTerrain:
+    """A terrain spec packed so that any process, on any machine, loads the same terrain whatever files lie there
+    (:func:`pack_terrain`, :func:`load_packed_terrain`): a shipped name as it is; a DEM file, or a scan's DEM, with
+    the DEM file's contents (compared by their digest).
+
+    Attributes:
+        spec: the spec as given.
+        key: its identity: ``shipped:<name>``, or ``dem:<file stem>-<the DEM's SHA-256, first 16 hex digits>``.
+        dem: the DEM file's contents (empty for a shipped name).
+    """
+
+    spec: str
+    key: str
+    dem: bytes = field(default=b"", repr=False, compare=False)
+
+    @property
+    def name(self) -> str:
+        """The terrain's name: the shipped name, or the file's stem."""
+        kind, _, rest = self.key.partition(":")
+        return rest if kind == "shipped" else rest.rpartition("-")[0]
+
+
+def pack_terrain(spec: str, progress: Callable[[str], None] | None = None) -> PackedTerrain:
+    """``spec`` (as :func:`load_terrain_spec` takes it, not empty) checked by loading it once (a scan's DEM is
+    built now, cached) and packed with its DEM file's contents.
+
+    Raises:
+        TerrainError: as :func:`load_terrain_spec` does, naming the file.
+    """
+    from xt28_sim.scan.shipped import shipped_names
+
+    require(bool(spec), TerrainError, "terrain spec is empty; expected a shipped name, a DEM file or a scan")
+    if spec in ALIASES or spec in shipped_names():
+        return PackedTerrain(spec, f"shipped:{spec}")
+    load_terrain_spec(spec, progress)
+    path = Path(spec)
+    dem = scan_dem(path, progress) if path.suffix.lower() in SCAN_SUFFIXES else path
+    content = dem.read_bytes()
+    return PackedTerrain(spec, f"dem:{path.stem}-{hashlib.sha256(content).hexdigest()[:16]}", content)
+
+
+def load_packed_terrain(packed: PackedTerrain) -> Terrain:
+    """The terrain of a :class:`PackedTerrain`; a DEM is written once per machine under the temporary directory,
+    in a file named by its key."""
+    if not packed.dem:
+        from xt28_sim.scan.shipped import load_shipped
+
+        return load_shipped(packed.name)
+    from xt28_sim.dem import load_terrain
+
+    folder = Path(tempfile.gettempdir()) / "xt28-terrains"
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / f"{packed.key.partition(':')[2]}.npz"
+    if not target.is_file() or target.stat().st_size != len(packed.dem):
+        partial = folder / f".{target.name}.{os.getpid()}"
+        partial.write_bytes(packed.dem)
+        os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
+    return load_terrain(target, name=packed.name)

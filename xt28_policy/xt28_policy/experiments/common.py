@@ -13,14 +13,10 @@ or which process ran them (tested).
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import tempfile
 import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
@@ -218,11 +214,11 @@ def build_terrain(key: str):
 
             return load_shipped(arg)
         if kind == "dem":
-            from xt28_sim.dem import load_terrain
+            from xt28_sim.terrain_spec import PackedTerrain, load_packed_terrain
 
             if key not in _DEM_FILES:
                 raise ExperimentError(f"terrain '{key}': its DEM was not given to this process")
-            return load_terrain(_dem_file(key), name=arg.rpartition("-")[0])
+            return load_packed_terrain(PackedTerrain(key, key, _DEM_FILES[key]))
     except (Xt28SimError, ValueError, OSError) as exc:
         raise ExperimentError(f"terrain '{key}' cannot be built: {exc}") from exc
     raise ExperimentError(
@@ -236,44 +232,23 @@ _DEM_FILES: dict[str, bytes] = {}
 
 
 def user_terrain(spec: str) -> tuple[str, bytes]:
-    """The key of a terrain a user names (``xt28-experiments --terrain``), read through the one terrain parser
-    (``xt28_sim.terrain_spec``), and what its episodes must carry.
-
-    A shipped name (or its alias): ``("shipped:<name>", b"")``.  A DEM file written by ``xt28-dem``, or a laser
-    scan (its ground becomes a DEM once, cached): ``("dem:<file stem>-<digest>", the DEM file's contents)``, so
-    that the episodes load the same terrain on any machine, whatever files lie there.
+    """The key of a terrain a user names (``xt28-experiments --terrain``: a shipped name, a DEM file or a laser scan,
+    read through the one parser, ``xt28_sim.terrain_spec.pack_terrain``) and the DEM its episodes must carry
+    (``EnvSpec.dem``; empty for a shipped name), so that they load the same terrain on any machine.
 
     Raises:
         ExperimentError: ``spec`` is neither a shipped name nor a readable DEM or scan (one line naming it).
     """
     from xt28_sim.errors import Xt28SimError
-    from xt28_sim.scan.shipped import shipped_names
-    from xt28_sim.terrain_spec import ALIASES, SCAN_SUFFIXES, load_terrain_spec, scan_dem
+    from xt28_sim.terrain_spec import pack_terrain
 
-    if spec in ALIASES or spec in shipped_names():
-        return f"shipped:{spec}", b""
     try:
-        load_terrain_spec(spec, progress=lambda line: print(line, flush=True))  # (checks it; a scan's DEM built)
-        path = Path(spec)
-        dem = scan_dem(path) if path.suffix.lower() in SCAN_SUFFIXES else path
-        content = dem.read_bytes()
+        packed = pack_terrain(spec, progress=lambda line: print(line, flush=True))
     except (Xt28SimError, OSError) as exc:
         raise ExperimentError(f"--terrain: {exc}") from exc
-    key = f"dem:{path.stem}-{hashlib.sha256(content).hexdigest()[:16]}"
-    _DEM_FILES[key] = content
-    return key, content
-
-
-def _dem_file(key: str) -> Path:
-    """The DEM of a ``dem:`` key as a file, written once per machine under the temporary directory."""
-    folder = Path(tempfile.gettempdir()) / "xt28-terrains"
-    folder.mkdir(parents=True, exist_ok=True)
-    target = folder / f"{key.partition(':')[2]}.npz"
-    if not target.is_file() or target.stat().st_size != len(_DEM_FILES[key]):
-        partial = folder / f".{target.name}.{os.getpid()}"
-        partial.write_bytes(_DEM_FILES[key])
-        os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
-    return target
+    if packed.dem:
+        _DEM_FILES[packed.key] = packed.dem
+    return packed.key, packed.dem
 
 
 def make_env(spec: EnvSpec):
