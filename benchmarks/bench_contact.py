@@ -132,7 +132,7 @@ def run(sc: Scenario, episodes: int, seed: int = 0) -> dict:
     contact = all_loads > 0.0
     moving = (speeds > SLIP_MIN_SPEED_MPS)[:, None] & contact
     slip_c = np.abs(slips[moving]) if moving.any() else np.zeros(1)
-    if static is None:  # the level static split of the old model (SPEC section 10)
+    if static is None:  # the level static split of the old model (docs/specification.md §2)
         static = np.array([0.214, 0.214, 0.168, 0.168, 0.117, 0.117])
     return {
         "name": sc.name,

@@ -1,4 +1,4 @@
-"""The config's defaults are the paper's [SPEC section 7]; overrides are checked."""
+"""The config's defaults are the paper's [docs/specification.md §9]; overrides are checked."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from xt28_policy.config import PPOConfig, RunConfig, config_from_dict
 from xt28_policy.errors import PolicyConfigError, Xt28PolicyError
 
-#: SPEC section 7, as written there
+#: docs/specification.md §9, as written there
 SPEC_7 = dict(
     n_envs=10, n_steps=1280, batch_size=800, n_epochs=10, gamma=0.99, gae_lambda=0.95, clip_range=0.2,
     clip_range_vf=0.2, vf_coef=0.5, ent_coef=0.01, learning_rates=(2.5e-4, 1e-4, 1e-4, 1e-5),

@@ -86,7 +86,7 @@ def test_static_loads_balance_the_weight_and_the_pitch_moment():
         assert n.sum() == pytest.approx(weight)
         assert float(n @ x) == pytest.approx(weight * S.centre_of_mass_x(load))
         assert np.all(n > 0)
-    # the unloaded split the vehicle measured at rest before the suspension had springs (SPEC section 10)
+    # the unloaded split the vehicle measured at rest before the suspension had springs (docs/specification.md §2)
     frac = S.static_wheel_loads() / (C.TOTAL_MASS_KG * C.GRAVITY_MPS2)
     assert frac[[0, 2, 4]] == pytest.approx([0.214, 0.168, 0.117], abs=0.004)
 

@@ -42,6 +42,7 @@ from pathlib import Path
 
 from xt28_msgs_py.layout import PARENT_PID_ENV
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
+from xt28_policy.errors import ExportError
 from xt28_sim import constants as C
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
@@ -67,7 +68,7 @@ def resolve_policy(spec: str) -> str:
     if spec != SHIPPED:
         return spec
     if not SHIPPED_POLICY.is_file():
-        raise Xt28WaypointsError(f"--policy shipped: no shipped actor at {SHIPPED_POLICY}")
+        raise ExportError(f"--policy shipped: no shipped actor at {SHIPPED_POLICY}")
     return str(SHIPPED_POLICY)
 
 
@@ -345,7 +346,9 @@ def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
-    parser.add_argument("--terrain", default=DEFAULT_TERRAIN, help="shipped terrain name or DEM file")
+    parser.add_argument("--terrain", default=DEFAULT_TERRAIN,
+                        help="a shipped terrain name, a DEM file written by xt28-dem, or a laser scan (.laz/.las; its "
+                             "ground becomes a DEM once, cached)")
     parser.add_argument("--policy", default=DEFAULT_POLICY,
                         help="'shipped' (default: the shipped PPO actor), 'classical' (the classical controller), "
                              "'classical:FILE.json' (configured by a JSON object of ClassicalConfig fields) "

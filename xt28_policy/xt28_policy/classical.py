@@ -39,6 +39,7 @@ import numpy as np
 from xt28_sim import constants as C
 from xt28_sim import observation as O
 from xt28_sim import sensors
+from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
 
 _LEFT = np.array(C.WHEEL_LEFT_SIGN)
 _FRONT = np.array(C.WHEEL_FRONT_SIGN)
@@ -324,7 +325,7 @@ class ClassicalController:
         off = np.zeros(C.N_ACTIONS) if setpoints is None else np.asarray(setpoints, dtype=np.float64)
         cfg = self.config
         f = O.split(obs)
-        tx, ty = f["target_xy"] * O.TARGET_DISTANCE_SCALE_M
+        tx, ty = f["target_xy"] * TARGET_DISTANCE_DEFAULT_M
         psi = float(f["target_heading"][0]) * math.pi  # target heading relative to ours
         v_fwd = float(f["linear_velocity"][0])
         roll, pitch = (float(a) for a in f["roll_pitch"])

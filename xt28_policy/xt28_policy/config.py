@@ -1,4 +1,4 @@
-"""Hyperparameters of the paper [P IV-A, V; SPEC section 7] and the run schedule, as frozen dataclasses.
+"""Hyperparameters of the paper [P IV-A, V; docs/specification.md §9] and the run schedule, as frozen dataclasses.
 
 Our reading of "horizon 1280": SB3's ``n_steps`` is counted *per environment*, so
 one rollout is ``n_steps * n_envs`` = 1280 x 10 = 12 800 control steps, cut into
@@ -21,7 +21,7 @@ LESSONS = (1, 2, 3, 4)
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """PPO and network of SPEC section 7 (defaults = the paper).
+    """PPO and network of docs/specification.md §9 (defaults = the paper).
 
     Attributes:
         n_envs: parallel environments, each on its own terrain and in its own process (the paper: 10); a changed

@@ -1,4 +1,4 @@
-"""The actor-critic's torch modules [SPEC section 7], free of Stable-Baselines3.
+"""The actor-critic's torch modules [docs/specification.md §9], free of Stable-Baselines3.
 
 Both the SB3 model (:mod:`xt28_policy.model`) and the exported actor
 (:mod:`xt28_policy.export`) are built from these, so the parameter names match.

@@ -221,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     """``xt28-report FILE.mcap [--terrain NAME|DEM] [--route FILE] [-o FIG.png] [--json OUT.json]``."""
     parser = argparse.ArgumentParser(prog="xt28-report", description=__doc__.split("\n\n")[0])
     parser.add_argument("mcap", type=Path, help="a recorded run (.mcap; an unfinished one reads up to its last chunk)")
-    parser.add_argument("--terrain", default="", help="shipped terrain name or DEM file drawn under the trajectory")
+    parser.add_argument("--terrain", default="",
+                        help="terrain drawn under the trajectory: a shipped name, a DEM file or a scan (.laz/.las)")
     parser.add_argument("--route", type=Path, default=None, help="route file whose waypoints are drawn")
     parser.add_argument("--namespace", default=None, help="the vehicle's namespace (default: found from odom)")
     parser.add_argument("-o", "--output", type=Path, default=None, help="figure path (default: FILE with .png)")

@@ -1,4 +1,4 @@
-"""``xt28-train``: PPO over the four-lesson curriculum [SPEC section 7], resumable, publishing its best policy.
+"""``xt28-train``: PPO over the four-lesson curriculum [docs/specification.md §9], resumable; publishes its best policy.
 
     xt28-train --run-dir runs/lesson1 --lessons 1 --n-envs 2 --publish xt28_policy/xt28_policy/data/policy
     xt28-train --run-dir runs/lesson1 --resume            # after an interruption: continues exactly

@@ -3,7 +3,7 @@
 Sources are given per constant:
   [P]   the reference paper (Wiberg et al., "Control of rough terrain vehicles
         using deep reinforcement learning"), section in brackets;
-  [S]   ../shared/SPEC.md, our distillation of the paper;
+  [S]   docs/specification.md, the project's own account of the paper;
   [E]   an engineering estimate for a dimension the paper does not give, with
         the reasoning next to it.
 

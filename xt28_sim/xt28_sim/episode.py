@@ -1,4 +1,4 @@
-"""Episode start, target sampling and episode-end rules [P V, SPEC section 6]."""
+"""Episode start, target sampling and episode-end rules [P V, docs/specification.md §8]."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The curriculum's four lessons [P V-A, SPEC section 7]: terrain, target arc and episode length.
+"""The curriculum's four lessons [P V-A, docs/specification.md §6]: terrain, target arc and episode length.
 
 The learning rate of each lesson belongs to training (xt28_policy); everything
 the environment needs is here.  Perlin amplitudes and wavelengths are ours (the

@@ -39,7 +39,6 @@ from xt28_sim.errors import Xt28SimError
 from xt28_sim.sensors import HEIGHTMAP_CELLS, HEIGHTMAP_SHAPE, scale_heightmap
 
 LAYOUT_VERSION = 1
-TARGET_DISTANCE_SCALE_M = TARGET_DISTANCE_DEFAULT_M  # r_0
 
 
 @dataclass(frozen=True)
@@ -110,7 +109,7 @@ def assemble(
     (30, 20) relative heights [m].
     """
     parts = (  # in the order of FIELDS
-        np.asarray(target_xy, dtype=float) / TARGET_DISTANCE_SCALE_M,
+        np.asarray(target_xy, dtype=float) / TARGET_DISTANCE_DEFAULT_M,  # (r_0)
         np.asarray([target_heading], dtype=float) / np.pi,
         np.asarray(linear_velocity, dtype=float),
         np.asarray(roll_pitch, dtype=float),

@@ -1,4 +1,4 @@
-"""The paper's reward [P IV-B, SPEC section 5] as named terms, composed as in its formula:
+"""The paper's reward [P IV-B, docs/specification.md §7] as named terms, composed as in its formula:
 
     r = r_tar + r_prog * r_roll * r_speed * r_forces * (r_head + r_slip_par + r_slip_perp) / 3
         + r_energy + r_side

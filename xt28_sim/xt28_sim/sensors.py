@@ -1,6 +1,6 @@
 """Sensor models as pure functions of the vehicle's kinematic state (no PyBullet here).
 
-Definitions (SPEC section 3), per wheel:
+Definitions (docs/specification.md §4), per wheel:
 
 * longitudinal slip ``lambda = (v_fwd - omega R) / max(|v_fwd|, v_eps)``, where
   ``v_fwd`` is the wheel centre's 3-D velocity relative to the (static) ground

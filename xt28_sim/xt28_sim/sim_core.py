@@ -38,7 +38,7 @@ from xt28_msgs_py.layout import (  # noqa: F401 - the command outcomes are re-ex
 )
 from xt28_sim import constants as C
 from xt28_sim.env import Xt28Env
-from xt28_sim.episode import Pose2D
+from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
 from xt28_sim.lessons import LESSONS
 from xt28_sim.terrain_spec import load_terrain_spec  # noqa: F401 - re-exported (the one parser)
@@ -64,7 +64,8 @@ class SimConfig:
     start_x: float = param(0.0, "start x of base_link in map [m]")
     start_y: float = param(0.0, "start y of base_link in map [m]")
     start_heading: float = param(0.0, "start heading [rad]")
-    target_x: float = param(20.0, "episode target x [m]: only places lesson 2-3 boulders between start and it")
+    target_x: float = param(TARGET_DISTANCE_DEFAULT_M,
+                             "episode target x [m]: only places lesson 2-3 boulders between start and it")
     target_y: float = param(0.0, "episode target y [m]")
     target_heading: float = param(0.0, "episode target heading [rad]")
     seed: int = param(0, "episode seed (suspension warm-up offsets, lesson boulders)")

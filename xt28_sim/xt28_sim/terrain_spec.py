@@ -30,7 +30,6 @@ from xt28_sim.terrain import Terrain
 SCAN_SUFFIXES = (".las", ".laz", ".ply", ".pcd", ".xyz")
 #: the grid spacing of a DEM built from a scan given as a terrain [m] (the shipped patches' spacing)
 SCAN_RESOLUTION_M = 0.2
-ALIASES = {"route": "forest_route", "rough": "rough_bcts_4"}
 
 
 def load_terrain_spec(spec: str, progress: Callable[[str], None] | None = None) -> Terrain | None:
@@ -42,11 +41,11 @@ def load_terrain_spec(spec: str, progress: Callable[[str], None] | None = None) 
     """
     if not spec:
         return None
-    from xt28_sim.scan.shipped import load_shipped, shipped_names
+    from xt28_sim.scan.shipped import is_shipped, load_shipped, shipped_names
 
-    names = shipped_names()
-    if spec in names or spec in ALIASES:
+    if is_shipped(spec):
         return load_shipped(spec)
+    names = shipped_names()
     path = Path(spec)
     require(path.is_file(), TerrainError,
             f"terrain '{spec}' is neither a shipped terrain ({', '.join(names)}) nor a file (DEM .npz or a scan "
@@ -111,10 +110,10 @@ def pack_terrain(spec: str, progress: Callable[[str], None] | None = None) -> Pa
     Raises:
         TerrainError: as :func:`load_terrain_spec` does, naming the file.
     """
-    from xt28_sim.scan.shipped import shipped_names
+    from xt28_sim.scan.shipped import is_shipped
 
     require(bool(spec), TerrainError, "terrain spec is empty; expected a shipped name, a DEM file or a scan")
-    if spec in ALIASES or spec in shipped_names():
+    if is_shipped(spec):
         return PackedTerrain(spec, f"shipped:{spec}")
     load_terrain_spec(spec, progress)
     path = Path(spec)

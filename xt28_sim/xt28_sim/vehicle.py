@@ -8,7 +8,7 @@ suspension arms (hinges about the lateral axis; joint angle = arm angle below
 the horizontal, arms trailing), 8-13 the six sphere wheels on hinge motors, and
 an optional 14: a fixed load on the bunk.
 
-Control (SPEC section 2):
+Control (docs/specification.md §2-3):
 * articulation: P controller on the angle, target speed capped, 50 kN m; the
   joint axes point down, so that positive angles on both joints turn the
   vehicle left (counter-clockwise, REP-103);

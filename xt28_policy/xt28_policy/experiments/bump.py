@@ -19,7 +19,7 @@ from xt28_policy.experiments import figures as F
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, actor_in_process, episode_seed, make_env, rollout
 from xt28_sim import constants as C
-from xt28_sim.episode import Pose2D
+from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 
 NAME = "bump"
 TITLE = "Gaussian bump (1 m)"
@@ -35,7 +35,7 @@ class BumpConfig:
 
     height_m: float = 1.0
     start_x_m: float = -10.0
-    distance_m: float = 20.0
+    distance_m: float = TARGET_DISTANCE_DEFAULT_M
     max_steps: int = 500
     frame_x_m: tuple[float, ...] = (-6.0, -3.5, -1.0, 1.5, 4.0, 6.5)
     frame_size: tuple[int, int] = (480, 360)

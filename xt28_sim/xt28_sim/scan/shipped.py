@@ -37,11 +37,20 @@ def manifest() -> dict:
     return json.loads(path.read_text())
 
 
+#: short names of the shipped terrains of a role: the manifest names their files
+ROLES = ("route", "rough")
+
+
 def shipped_names() -> list[str]:
     """Names (file stems) of every shipped terrain: route, rough, train and eval patches."""
     m = manifest()
     entries = [m["route"], m["rough"], *m["train"], *m["eval"]]
     return [Path(e["file"]).stem for e in entries]
+
+
+def is_shipped(name: str) -> bool:
+    """``name`` is a shipped terrain's name or a role's (:data:`ROLES`)."""
+    return name in ROLES or name in shipped_names()
 
 
 def shipped_terrain_path(name: str) -> Path:
@@ -50,13 +59,13 @@ def shipped_terrain_path(name: str) -> Path:
     Raises:
         TerrainError: no such terrain (the message lists the names there are).
     """
-    m = manifest() if name in ("route", "rough") else None
+    m = manifest() if name in ROLES else None
     stem = Path(m[name]["file"]).stem if m else Path(name).stem
     path = terrains_dir() / f"{stem}.npz"
     require(
         path.is_file(),
         TerrainError,
-        f"no shipped terrain '{name}'; expected 'route', 'rough' or one of {', '.join(shipped_names())}",
+        f"no shipped terrain '{name}'; expected {', '.join(ROLES)} or one of {', '.join(shipped_names())}",
     )
     return path
 

@@ -1,4 +1,4 @@
-"""Attribution of the third-party scans (from ``shared/scans/SOURCES.md``), kept with every derived terrain."""
+"""Attribution of the third-party scans (from the scans' own SOURCES.md), kept with every derived terrain."""
 
 from __future__ import annotations
 
