@@ -39,3 +39,36 @@ def make_plane_points(n: int = 400, seed: int = 0, size_m: float = 20.0, slope: 
     xy = rng.uniform(0.0, size_m, size=(n, 2))
     z = 5.0 + slope[0] * xy[:, 0] + slope[1] * xy[:, 1]
     return np.column_stack([xy, z])
+
+
+#: the synthetic forest's side [m] and where it lies (a projected CRS's easting/northing, as real scans have)
+FOREST_SIZE_M = 60.0
+FOREST_OFFSET = np.array([500_000.0, 6_000_000.0, 0.0])
+
+
+def forest_surface(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The synthetic forest's true ground [m] (local x, y): a 10 % slope, 0.3 m hummocks every ~8 m and a 1 m
+    mound of 3 m radius."""
+    return (100.0 + 0.1 * x + 0.3 * np.sin(x / 1.3) * np.cos(y / 1.7)
+            + 1.0 * np.exp(-((x - 30.0) ** 2 + (y - 25.0) ** 2) / (2 * 3.0**2)))
+
+
+def write_forest(folder: Path) -> tuple[Path, Path]:
+    """A synthetic airborne scan of a forest, ``folder/forest.laz`` with classes (2 ground, 5 vegetation) and
+    ``folder/forest_raw.laz`` without: ground on :func:`forest_surface` (~17 points per m^2, 2 cm noise) under 120
+    trees 5-20 m tall, crowns 2-4 m across."""
+    rng = np.random.default_rng(7)
+    n_ground = 60_000  # ~17 points per m^2, an airborne scan's ground density
+    gx, gy = rng.uniform(0, FOREST_SIZE_M, (2, n_ground))
+    ground = np.c_[gx, gy, forest_surface(gx, gy) + rng.normal(0, 0.02, n_ground)]
+    trees = []
+    for tx, ty in rng.uniform(3, FOREST_SIZE_M - 3, (120, 2)):
+        height, crown = rng.uniform(5, 20), rng.uniform(1, 2)
+        n = 300
+        r, a = crown * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+        z = forest_surface(np.array([tx]), np.array([ty]))[0] + rng.uniform(1.5, height, n)
+        trees.append(np.c_[tx + r * np.cos(a), ty + r * np.sin(a), z])
+    vegetation = np.vstack(trees)
+    xyz = np.vstack([ground, vegetation]) + FOREST_OFFSET
+    classes = np.r_[np.full(len(ground), 2), np.full(len(vegetation), 5)]
+    return make_las(folder / "forest.laz", xyz, classes), make_las(folder / "forest_raw.laz", xyz, np.zeros(len(xyz)))

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scan_helpers import make_las, make_plane_points, scan_path
+from scan_helpers import FOREST_OFFSET, make_las, make_plane_points, scan_path, write_forest
 
 from xt28_sim.dem import load_dem
 from xt28_sim.scan.cli import main
@@ -20,6 +20,39 @@ def _run(capsys, *argv: str) -> tuple[int, str, str]:
     rc = main(["-q", *argv])
     out, err = capsys.readouterr()
     return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def forest(tmp_path_factory) -> Path:
+    """A synthetic airborne scan of a 60 m forest with classes (``scan_helpers.write_forest``): the real scans'
+    stand-in, so that every path of ``xt28-dem`` is tested without them."""
+    return write_forest(tmp_path_factory.mktemp("forest"))[0]
+
+
+def test_build_a_patch_of_a_synthetic_scan_with_preview_and_info(tmp_path, capsys, forest):
+    x0, y0 = FOREST_OFFSET[:2]
+    out, png = tmp_path / "p.npz", tmp_path / "p.png"
+    rc, stdout, err = _run(capsys, "build", str(forest), str(out), "--resolution", "0.2", "--patch",
+                           str(x0 + 10), str(y0 + 10), "40", "--preview", str(png))
+    assert rc == 0, err
+    dem = load_dem(out)
+    assert dem.heights.shape == (200, 200) and dem.resolution_m == 0.2
+    assert 4 < json.loads(stdout)["slope_mean_deg"] < 15 and png.stat().st_size > 10_000  # (the 10 % slope: 5.7 deg)
+    rc, stdout, _ = _run(capsys, "info", str(out))
+    assert rc == 0 and json.loads(stdout)["shape"] == [200, 200]
+    rc, stdout, _ = _run(capsys, "info", str(forest))
+    assert rc == 0 and json.loads(stdout)["classes"]["2"] == 60_000
+
+
+def test_patches_of_a_synthetic_scan_are_non_overlapping(tmp_path, capsys, forest):
+    rc, _, err = _run(capsys, "patches", str(forest), str(tmp_path / "out"), "--size", "20", "--resolution", "0.5",
+                      "--count", "4", "--max-far", "0.2")
+    assert rc == 0, err
+    summary = json.loads((tmp_path / "out" / "forest_patches.json").read_text())
+    assert len(summary) == 4
+    for i, a in enumerate(summary):
+        for b in summary[i + 1 :]:
+            assert abs(a["x0"] - b["x0"]) >= 20 - 1e-6 or abs(a["y0"] - b["y0"]) >= 20 - 1e-6
 
 
 def test_build_a_patch_with_preview_and_info(tmp_path, capsys, chablais3):
@@ -70,54 +103,56 @@ def test_patches_are_non_overlapping(tmp_path, capsys):
             assert abs(a["x0"] - b["x0"]) >= 30 - 1e-6 or abs(a["y0"] - b["y0"]) >= 30 - 1e-6
 
 
-def _truncated_laz(tmp_path: Path) -> Path:
-    data = scan_path("chablais3").read_bytes()
+def _truncated_laz(tmp_path: Path, scan: Path) -> Path:
+    data = scan.read_bytes()
     bad = tmp_path / "truncated.laz"
     bad.write_bytes(data[: len(data) // 2])
     return bad
 
 
-def _corrupt_laz(tmp_path: Path) -> Path:
-    data = bytearray(scan_path("chablais3").read_bytes())
+def _corrupt_laz(tmp_path: Path, scan: Path) -> Path:
+    data = bytearray(scan.read_bytes())
     data[4000:60000] = bytes(56000)  # zero out compressed chunks after the header
     bad = tmp_path / "corrupt.laz"
     bad.write_bytes(bytes(data))
     return bad
 
 
-def _empty_xyz(tmp_path: Path) -> Path:
+def _empty_xyz(tmp_path: Path, scan: Path) -> Path:
     path = tmp_path / "empty.xyz"
     path.write_text("")
     return path
 
 
-def _empty_las(tmp_path: Path) -> Path:
+def _empty_las(tmp_path: Path, scan: Path) -> Path:
     return make_las(tmp_path / "empty.las", np.zeros((0, 3)))
 
 
-def _no_ground_las(tmp_path: Path) -> Path:
+def _no_ground_las(tmp_path: Path, scan: Path) -> Path:
     pts = make_plane_points(100)
     return make_las(tmp_path / "vegetation.las", pts, np.full(100, 5))
 
 
+#: (make(tmp_path, a synthetic scan) -> the input, extra arguments, what the one line says)
 BAD_INPUTS = {
-    "missing": (lambda t: t / "nope.laz", [], "does not exist"),
-    "unsupported": (lambda t: (t / "cloud.txt").write_text("1 2 3\n") and t / "cloud.txt", [], "unsupported extension"),
+    "missing": (lambda t, _: t / "nope.laz", [], "does not exist"),
+    "unsupported": (lambda t, _: (t / "cloud.txt").write_text("1 2 3\n") and t / "cloud.txt", [],
+                    "unsupported extension"),
     "empty_xyz": (_empty_xyz, [], "empty"),
     "empty_las": (_empty_las, [], "empty"),
     "no_ground": (_no_ground_las, ["--ground", "class"], "no ground points"),
     "truncated": (_truncated_laz, [], "truncated"),
     "corrupt": (_corrupt_laz, [], "LAS/LAZ"),
-    "zero_resolution": (lambda t: scan_path("chablais3"), ["--resolution", "0"], "resolution"),
-    "negative_resolution": (lambda t: scan_path("chablais3"), ["--resolution=-0.1"], "resolution"),
+    "zero_resolution": (lambda t, scan: scan, ["--resolution", "0"], "resolution"),
+    "negative_resolution": (lambda t, scan: scan, ["--resolution=-0.1"], "resolution"),
 }
 
 
 @pytest.mark.parametrize("case", list(BAD_INPUTS))
 @pytest.mark.parametrize("command", ["build", "patches"])
-def test_bad_input_is_one_clear_line_and_no_output(tmp_path, capsys, case, command):
+def test_bad_input_is_one_clear_line_and_no_output(tmp_path, capsys, forest, case, command):
     make, extra, expected = BAD_INPUTS[case]
-    src = make(tmp_path)
+    src = make(tmp_path, forest)
     out = tmp_path / ("out.npz" if command == "build" else "outdir")
     before = set(tmp_path.iterdir())
     rc, stdout, err = _run(capsys, command, str(src), str(out), *extra)

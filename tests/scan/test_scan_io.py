@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scan_helpers import make_las, make_plane_points
+from scan_helpers import FOREST_OFFSET, make_las, make_plane_points, write_forest
 
 from xt28_sim.errors import ScanError
 from xt28_sim.scan.io import read_cloud
@@ -40,6 +40,15 @@ def test_crop_and_drop_classification(chablais3):
     x0, x1, y0, y1 = chablais3.bounds
     part = chablais3.crop(x0, x0 + 20, y0, y0 + 20)
     assert 0 < len(part) < len(chablais3) and part.bounds[1] <= x0 + 20
+    assert part.without_classification().classification is None
+
+
+def test_synthetic_laz_has_its_points_and_classes_and_crops(tmp_path):
+    cloud = read_cloud(write_forest(tmp_path)[0])
+    assert len(cloud) == 60_000 + 120 * 300 and int(np.sum(cloud.classification == 2)) == 60_000
+    x0, y0 = FOREST_OFFSET[:2]
+    part = cloud.crop(x0, x0 + 20, y0, y0 + 20)
+    assert 0 < len(part) < len(cloud) and part.bounds[1] <= x0 + 20 and part.bounds[3] <= y0 + 20
     assert part.without_classification().classification is None
 
 

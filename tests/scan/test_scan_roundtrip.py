@@ -5,21 +5,29 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 import pytest
+from scan_helpers import FOREST_OFFSET, write_forest
 
 from xt28_sim.dem import load_dem, load_terrain, save_dem
 from xt28_sim.files import user_file_mode
 from xt28_sim.scan.dem_build import DemConfig
+from xt28_sim.scan.io import read_cloud
 from xt28_sim.scan.pipeline import dem_from_cloud
 from xt28_sim.terrain import Terrain
 
 PATCH_SIZE_M = 30.0  # 300 x 300 nodes at 0.1 m: a real patch, quick to ray-test
 
 
-@pytest.fixture(scope="module")
-def patch(chablais3):
-    """A 30 m x 30 m, 0.1 m DEM patch of chablais3 (steep: 20 deg mean slope)."""
-    x0, _, y0, _ = chablais3.bounds
-    return dem_from_cloud(chablais3, DemConfig(resolution_m=0.1), patch=(x0 + 25.0, y0 + 25.0, PATCH_SIZE_M))
+@pytest.fixture(scope="module", params=["synthetic", "chablais3"])
+def patch(request, tmp_path_factory):
+    """A 30 m x 30 m, 0.1 m DEM patch of a scan: the synthetic forest (``scan_helpers.write_forest``, always there)
+    and chablais3 (steep: 20 deg mean slope; skipped without the real scans)."""
+    if request.param == "chablais3":
+        cloud = request.getfixturevalue("chablais3")
+        x0, _, y0, _ = cloud.bounds
+        return dem_from_cloud(cloud, DemConfig(resolution_m=0.1), patch=(x0 + 25.0, y0 + 25.0, PATCH_SIZE_M))
+    cloud = read_cloud(write_forest(tmp_path_factory.mktemp("forest"))[0])
+    x0, y0 = FOREST_OFFSET[:2]
+    return dem_from_cloud(cloud, DemConfig(resolution_m=0.1), patch=(x0 + 15.0, y0 + 15.0, PATCH_SIZE_M))
 
 
 def test_file_round_trip_keeps_heights_origin_resolution(tmp_path, patch):
@@ -27,7 +35,7 @@ def test_file_round_trip_keeps_heights_origin_resolution(tmp_path, patch):
     back = load_dem(path)
     assert np.abs(back.heights - patch.heights).max() <= 0.0005 + 1e-9  # 1 mm integers: half a mm off at most
     assert back.origin_xy == patch.origin_xy and back.resolution_m == patch.resolution_m
-    assert back.crs == "EPSG:2154" and "lidaRtRee" in back.source
+    assert (back.crs, back.source, back.stats) == (patch.crs, patch.source, patch.stats) and back.source
     assert back.stats == patch.stats and np.array_equal(back.far_mask, patch.far_mask)
     assert not list(tmp_path.glob("*.tmp"))
     assert path.stat().st_mode & 0o777 == user_file_mode()  # the user's umask, not mkstemp's 0600
@@ -89,6 +97,9 @@ def _sim_vs_dem(terrain: Terrain, build, n: int = 400, seed: int = 0) -> tuple[f
     return float(np.abs(node).max()), float(np.abs(centre).max())
 
 
+# on the real patch only: the synthetic forest's DEM, interpolated from ~0.2 points per 0.1 m cell with 2 cm noise,
+# twists within cells, where the simulator's triangles and the DEM's bilinear surface part by up to 15 mm
+@pytest.mark.parametrize("patch", ["chablais3"], indirect=True)
 @pytest.mark.parametrize("centred", [True, False])
 def test_simulator_height_equals_dem_height(tmp_path, patch, centred):
     terrain = load_dem(save_dem(tmp_path / "patch.npz", patch)).to_terrain(centred=centred)
@@ -97,7 +108,7 @@ def test_simulator_height_equals_dem_height(tmp_path, patch, centred):
         assert load_terrain(tmp_path / "patch.npz").heights.shape == (300, 300)
     at_nodes, at_centres = _sim_vs_dem(terrain, _build)
     print(
-        f"\n[sim] chablais3 patch (centred={centred}): max |sim - DEM| {1000 * at_nodes:.2f} mm at nodes, "
+        f"\n[sim] {patch.source[:40]} patch (centred={centred}): max |sim - DEM| {1000 * at_nodes:.2f} mm at nodes, "
         f"{1000 * at_centres:.2f} mm at cell centres"
     )
     assert at_nodes < 0.01 and at_centres < 0.01

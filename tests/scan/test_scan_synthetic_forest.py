@@ -11,40 +11,19 @@ import json
 
 import numpy as np
 import pytest
-from scan_helpers import make_las
+from scan_helpers import FOREST_SIZE_M, forest_surface, write_forest
 
 from xt28_sim.dem import load_dem
 from xt28_sim.scan.cli import main
 
-SIZE_M = 60.0
-
-
-def surface(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The true ground [m]: a 10 % slope, 0.3 m hummocks every ~8 m and a 1 m mound of 3 m radius."""
-    return (100.0 + 0.1 * x + 0.3 * np.sin(x / 1.3) * np.cos(y / 1.7)
-            + 1.0 * np.exp(-((x - 30.0) ** 2 + (y - 25.0) ** 2) / (2 * 3.0**2)))
+SIZE_M = FOREST_SIZE_M
+surface = forest_surface
 
 
 @pytest.fixture(scope="module")
 def forest(tmp_path_factory) -> tuple:
-    rng = np.random.default_rng(7)
-    n_ground = 60_000  # ~17 points per m^2, an airborne scan's ground density
-    gx, gy = rng.uniform(0, SIZE_M, (2, n_ground))
-    ground = np.c_[gx, gy, surface(gx, gy) + rng.normal(0, 0.02, n_ground)]
-    trees = []
-    for tx, ty in rng.uniform(3, SIZE_M - 3, (120, 2)):  # 120 trees, 5-20 m tall, crowns 2-4 m across
-        height, crown = rng.uniform(5, 20), rng.uniform(1, 2)
-        n = 300
-        r, a = crown * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
-        z = surface(np.array([tx]), np.array([ty]))[0] + rng.uniform(1.5, height, n)
-        trees.append(np.c_[tx + r * np.cos(a), ty + r * np.sin(a), z])
-    vegetation = np.vstack(trees)
-    xyz = np.vstack([ground, vegetation])
-    classes = np.r_[np.full(len(ground), 2), np.full(len(vegetation), 5)]
     folder = tmp_path_factory.mktemp("forest")
-    classified = make_las(folder / "forest.laz", xyz + [500_000.0, 6_000_000.0, 0.0], classes)
-    unclassified = make_las(folder / "forest_raw.laz", xyz + [500_000.0, 6_000_000.0, 0.0], np.zeros(len(xyz)))
-    return classified, unclassified, folder
+    return (*write_forest(folder), folder)
 
 
 def _dem_error(path, capsys) -> float:
