@@ -1,12 +1,17 @@
 """The package graph: acyclic, every import of a package declared in its package.xml, each package importable alone.
 
 xt28_msgs_py is the ground floor (it depends on no other package of the stack), xt28_sim builds on it,
-xt28_waypoints on both, xt28_policy on all three.
+xt28_waypoints on both, xt28_policy on all three.  Beyond the stack, every module a package imports is declared
+in its package.xml: a ROS package by its name, anything else by its rosdep-style key (``python3-<name>``, with
+``-pip`` where it comes from PyPI only), and pinned in requirements.txt, from which the set-up installs it.
+(``setup.py`` keeps ``install_requires=["setuptools"]``, as ROS 2's ament_python packages do: pip installs the
+pinned set, and colcon does not resolve dependencies.)
 """
 
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -19,19 +24,46 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("xt28_msgs_py", "xt28_sim", "xt28_waypoints", "xt28_policy")
 
 
+#: the ROS packages the stack imports, declared by their names (the set-up installs them from ros-jazzy-* wheels)
+ROS_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "std_msgs", "sensor_msgs", "nav_msgs",
+                "geometry_msgs", "rosgraph_msgs", "diagnostic_msgs", "std_srvs"}
+#: every other module the packages import: (its key in package.xml, the distribution pinned in requirements.txt)
+THIRD_PARTY = {
+    "numpy": ("python3-numpy", "numpy"),
+    "scipy": ("python3-scipy", "scipy"),
+    "matplotlib": ("python3-matplotlib", "matplotlib"),
+    "yaml": ("python3-yaml", "PyYAML"),
+    "pybullet": ("python3-pybullet-pip", "pybullet"),
+    "gymnasium": ("python3-gymnasium-pip", "gymnasium"),
+    "laspy": ("python3-laspy-pip", "laspy"),
+    "open3d": ("python3-open3d-pip", "open3d"),
+    "CSF": ("python3-cloth-simulation-filter-pip", "cloth-simulation-filter"),
+    "torch": ("python3-torch-pip", "torch"),
+    "stable_baselines3": ("python3-stable-baselines3-pip", "stable_baselines3"),
+    "ray": ("python3-ray-pip", "ray"),
+    "mcap": ("python3-mcap-pip", "mcap"),
+    "mcap_ros2": ("python3-mcap-ros2-support-pip", "mcap-ros2-support"),
+}
+
+
+def all_declared(package: str) -> set[str]:
+    """Every dependency ``package``'s package.xml declares (build, exec or both)."""
+    root = ET.parse(ROOT / package / "package.xml").getroot()
+    return {e.text.strip() for tag in ("depend", "exec_depend", "build_depend") for e in root.iter(tag)}
+
+
 def declared(package: str) -> set[str]:
     """The stack's packages that ``package``'s package.xml declares as dependencies."""
-    root = ET.parse(ROOT / package / "package.xml").getroot()
-    deps = {e.text.strip() for tag in ("depend", "exec_depend", "build_depend") for e in root.iter(tag)}
-    return deps & set(PACKAGES)
+    return all_declared(package) & set(PACKAGES)
 
 
 def modules(package: str) -> list[Path]:
     return sorted((ROOT / package / package).rglob("*.py"))
 
 
-def imported(package: str) -> dict[str, set[str]]:
-    """Per stack package: the modules of ``package`` that import it (at any depth of the code)."""
+def imported(package: str, stack: bool = True) -> dict[str, set[str]]:
+    """Per imported top-level module: the modules of ``package`` that import it (at any depth of the code); the
+    stack's other packages (``stack``), or every module outside the standard library and the stack."""
     found: dict[str, set[str]] = {}
     for path in modules(package):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -40,9 +72,17 @@ def imported(package: str) -> dict[str, set[str]]:
                      else [])
             for name in names:
                 top = name.split(".")[0]
-                if top in PACKAGES and top != package:
+                wanted = (top in PACKAGES and top != package) if stack else \
+                    (top not in PACKAGES and top not in sys.stdlib_module_names and top != "__future__")
+                if wanted:
                     found.setdefault(top, set()).add(str(path.relative_to(ROOT)))
     return found
+
+
+def pinned() -> set[str]:
+    """The distributions requirements.txt pins (normalised: lower case, ``-`` for ``_``)."""
+    names = (re.split(r"[=<>~!\[; ]", line.strip())[0] for line in (ROOT / "requirements.txt").read_text().splitlines())
+    return {n.lower().replace("_", "-") for n in names if n and not n.startswith("#")}
 
 
 def test_the_graph_is_acyclic_with_msgs_at_the_bottom():
@@ -81,3 +121,23 @@ def test_each_package_imports_with_only_its_declared_dependencies(package):
     out = subprocess.run([sys.executable, "-c", _ALONE, package, ",".join(sorted(declared(package)))],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-3000:]
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_every_third_party_import_is_declared_and_pinned(package):
+    """What a package imports beyond the stack is in its package.xml, and pip's distribution of it is pinned."""
+    declared_here, pins = all_declared(package), pinned()
+    problems = []
+    for module, files in sorted(imported(package, stack=False).items()):
+        if module in ROS_PACKAGES:
+            key, dist = module, "ros-jazzy-rclpy"  # (rclpy's wheels and common_interfaces' bring the messages)
+        elif module in THIRD_PARTY:
+            key, dist = THIRD_PARTY[module]
+        else:
+            problems.append(f"{module} (in {sorted(files)[0]}): unknown here; add it to THIRD_PARTY")
+            continue
+        if key not in declared_here:
+            problems.append(f"{module} (in {sorted(files)[0]}): {package}/package.xml lacks <exec_depend>{key}")
+        if dist.lower().replace("_", "-") not in pins:
+            problems.append(f"{module}: requirements.txt does not pin {dist}")
+    assert not problems, "\n".join(problems)

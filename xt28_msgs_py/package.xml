@@ -19,6 +19,10 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <!-- from PyPI (-pip keys): pinned in the repository's requirements.txt, installed by scripts/setup.sh -->
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

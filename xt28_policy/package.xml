@@ -13,6 +13,17 @@
   <exec_depend>xt28_waypoints</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- from PyPI (-pip keys): pinned in the repository's requirements.txt, installed by scripts/setup.sh -->
+  <exec_depend>python3-gymnasium-pip</exec_depend>
+  <exec_depend>python3-torch-pip</exec_depend>
+  <exec_depend>python3-stable-baselines3-pip</exec_depend>
+  <exec_depend>python3-ray-pip</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

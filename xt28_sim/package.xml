@@ -20,6 +20,13 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
+  <!-- from PyPI (-pip keys): pinned in the repository's requirements.txt, installed by scripts/setup.sh -->
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>python3-gymnasium-pip</exec_depend>
+  <exec_depend>python3-laspy-pip</exec_depend>
+  <exec_depend>python3-open3d-pip</exec_depend>
+  <exec_depend>python3-cloth-simulation-filter-pip</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

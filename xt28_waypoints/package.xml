@@ -14,6 +14,9 @@
   <exec_depend>xt28_msgs_py</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>
