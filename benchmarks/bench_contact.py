@@ -40,7 +40,7 @@ from bench_env import _TimedPyBullet  # noqa: E402  (the same timed stepSimulati
 
 from xt28_policy.classical import ClassicalConfig, ClassicalController  # noqa: E402
 from xt28_policy.experiments.common import build_terrain  # noqa: E402
-from xt28_sim import constants as C  # noqa: E402
+from xt28_sim import constants  # noqa: E402
 from xt28_sim import vehicle as vehicle_module  # noqa: E402
 from xt28_sim.env import Xt28Env  # noqa: E402
 from xt28_sim.episode import Pose2D  # noqa: E402
@@ -62,7 +62,7 @@ class Scenario:
     start_xy: tuple[float, float] | None = None  # a fixed start; None: the env's own sampling
 
 
-Y_BUMP = -0.5 * C.TRACK_WIDTH_M
+Y_BUMP = -0.5 * constants.TRACK_WIDTH_M
 SCENARIOS = (
     Scenario("flat rest", terrain="plane:0", speed_mps=None, max_steps=120, headings=(0.0,), start_xy=(0.0, 0.0)),
     Scenario("flat 0.5 m/s", terrain="plane:0", speed_mps=0.5, headings=(0.0,), start_xy=(-10.0, 0.0)),
@@ -73,14 +73,14 @@ SCENARIOS = (
              headings=(0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi), start_xy=(0.0, 0.0)),
     Scenario("plane 27 deg", terrain="plane:27", speed_mps=0.76,
              headings=(0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi), start_xy=(0.0, 0.0)),
-    Scenario("perlin 10 t load", lesson=1, load_kg=C.MAX_BUNK_LOAD_KG, speed_mps=0.5),
+    Scenario("perlin 10 t load", lesson=1, load_kg=constants.MAX_BUNK_LOAD_KG, speed_mps=0.5),
 )
 
 
 def _hold_action(env: Xt28Env) -> np.ndarray:
     """The suspension held as it is (its servo references), articulation straight, zero wheel torque."""
     a = env.hold_action()
-    a[C.ACTION_ARTICULATION] = 0.0
+    a[constants.ACTION_ARTICULATION] = 0.0
     return a
 
 

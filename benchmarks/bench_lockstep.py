@@ -38,10 +38,10 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from xt28_msgs_py import conventions as K  # noqa: E402
+from xt28_msgs_py import conventions  # noqa: E402
 from xt28_policy.actor import load_actor  # noqa: E402
 from xt28_policy.policy_node import PolicyNode  # noqa: E402
-from xt28_sim import constants as C  # noqa: E402
+from xt28_sim import constants  # noqa: E402
 from xt28_sim.sim_core import SimConfig, SimCore  # noqa: E402
 from xt28_sim.sim_node import SimNode  # noqa: E402
 from xt28_waypoints.route import load_route, routes_dir  # noqa: E402
@@ -75,9 +75,11 @@ def bench_core(core: SimCore, steps: int) -> float:
 def _stack(ctx: Context, core: SimCore, mode: str, rtf: float = 1.0) -> list:
     """The three nodes with the node options of ``xt28-bringup``'s one process."""
     params = [Parameter("mode", value=mode), Parameter("real_time_factor", value=rtf)]
-    sim = SimNode(core, context=ctx, **K.composed_node_options(params))
-    policy = PolicyNode(context=ctx, **K.composed_node_options())
-    waypoints = WaypointNode(context=ctx, **K.composed_node_options([Parameter("route_file", value=str(ROUTE))]))
+    sim = SimNode(core, context=ctx, **conventions.composed_node_options(params))
+    policy = PolicyNode(context=ctx, **conventions.composed_node_options())
+    waypoints = WaypointNode(
+        context=ctx, **conventions.composed_node_options([Parameter("route_file", value=str(ROUTE))])
+    )
     return [sim, policy, waypoints]
 
 
@@ -132,7 +134,7 @@ def bench_realtime(core: SimCore, seconds: float, executor_kind: str, domain: in
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
-        return np.abs(np.diff(times) - C.RATES.control_dt_s), late, accepted
+        return np.abs(np.diff(times) - constants.RATES.control_dt_s), late, accepted
     finally:
         rclpy.try_shutdown(context=ctx)
 
@@ -141,7 +143,7 @@ def bench_wait_loop(seconds: float) -> np.ndarray:
     """Jitter [s] of a plain loop waiting for 12 Hz deadlines (the scheduler's floor; no ROS, no work)."""
     import threading
 
-    period, ev = C.RATES.control_dt_s, threading.Event()
+    period, ev = constants.RATES.control_dt_s, threading.Event()
     t0 = time.perf_counter()
     times = []
     for k in range(1, int(seconds / period) + 1):
@@ -173,8 +175,10 @@ def main() -> None:
     kinds = ("single", "events") if args.executor == "both" else (args.executor,)
     for kind in kinds:
         rate, timed = bench_lockstep(core, args.steps, kind, domain)
-        print(f"lockstep, 3 nodes, {kind:6s} executor: {rate:7.1f} control steps/s = "
-              f"{rate / C.RATES.control_hz:5.1f}x real time over {timed} steps (targets: >= 240 steps/s, >= 20x)")
+        print(
+            f"lockstep, 3 nodes, {kind:6s} executor: {rate:7.1f} control steps/s = "
+            f"{rate / constants.RATES.control_hz:5.1f}x real time over {timed} steps (targets: >= 240 steps/s, >= 20x)"
+        )
     if args.realtime_s > 0:
         if args.fifo:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))

@@ -47,22 +47,24 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 
-from xt28_msgs_py import conventions as K  # noqa: E402
-from xt28_msgs_py import convert as X  # noqa: E402
+from xt28_msgs_py import (
+    conventions,  # noqa: E402
+    convert,  # noqa: E402
+)
 from xt28_msgs_py.mcap_record import Recorder  # noqa: E402
 from xt28_msgs_py.run_log import iter_messages  # noqa: E402
 from xt28_policy.actor import load_actor  # noqa: E402
-from xt28_sim import constants as C  # noqa: E402
+from xt28_sim import constants  # noqa: E402
 from xt28_sim.sim_core import SimConfig, SimCore  # noqa: E402
 
 CONFIG = SimConfig(start_x=-14.0, target_x=3.0)
-NS = K.NAMESPACE
+NS = conventions.NAMESPACE
 
 
 def _status(stamp_ns: int, name: str, values: dict[str, str]) -> DiagnosticArray:
     msg = DiagnosticArray(status=[DiagnosticStatus(name=name, values=[KeyValue(key=k, value=v)
                                                                        for k, v in values.items()])])
-    msg.header.stamp = X.ns_to_time(stamp_ns)
+    msg.header.stamp = convert.ns_to_time(stamp_ns)
     return msg
 
 
@@ -73,34 +75,79 @@ def one_minute(seconds: float = 60.0) -> list[tuple[int, str, object, object]]:
     out: list[tuple[int, str, object, object]] = []
     try:
         state = core.state
-        out.append((state.stamp_ns, f"{NS}/{K.TOPIC_TARGET}", X.target_msg(state.stamp_ns, CONFIG.target),
-                    K.TARGET_QOS))
-        for step in range(int(seconds * C.RATES.control_hz)):
+        out.append(
+            (
+                state.stamp_ns,
+                f"{NS}/{conventions.TOPIC_TARGET}",
+                convert.target_msg(state.stamp_ns, CONFIG.target),
+                conventions.TARGET_QOS,
+            )
+        )
+        for step in range(int(seconds * constants.RATES.control_hz)):
             action = actor(core.env._observe())
             core.submit(action)
             t = state.stamp_ns
-            for k in range(1, C.RATES.substeps):  # realtime mode: /clock at every physics step in between
-                out.append((t - K.CONTROL_PERIOD_NS + k * K.PHYSICS_PERIOD_NS, K.TOPIC_CLOCK,
-                            X.clock_msg(t - K.CONTROL_PERIOD_NS + k * K.PHYSICS_PERIOD_NS), K.CLOCK_QOS))
+            for k in range(1, constants.RATES.substeps):  # realtime mode: /clock at every physics step in between
+                out.append(
+                    (
+                        t - conventions.CONTROL_PERIOD_NS + k * conventions.PHYSICS_PERIOD_NS,
+                        conventions.TOPIC_CLOCK,
+                        convert.clock_msg(t - conventions.CONTROL_PERIOD_NS + k * conventions.PHYSICS_PERIOD_NS),
+                        conventions.CLOCK_QOS,
+                    )
+                )
             s = state
             out += [
-                (t, f"{NS}/{K.TOPIC_JOINT_STATES}", X.joint_state_msg(t, s.q, s.qd, s.tau), K.SENSOR_QOS),
-                (t, f"{NS}/{K.TOPIC_IMU}", X.imu_msg(t, s.quaternion, s.angular_velocity, s.linear_acceleration),
-                 K.SENSOR_QOS),
-                (t, f"{NS}/{K.TOPIC_ODOM}", X.odometry_msg(t, s.position, s.quaternion, s.linear_velocity,
-                                                          s.angular_velocity), K.SENSOR_QOS),
-                (t, f"{NS}/{K.TOPIC_WHEEL_CONTACT}", X.wheel_contact_msg(t, s.slip, s.slip_angle, s.wheel_load),
-                 K.SENSOR_QOS),
-                (t, f"{NS}/{K.TOPIC_ELEVATION}", X.elevation_msg(t, s.heightmap_m), K.SENSOR_QOS),
-                (t, K.TOPIC_CLOCK, X.clock_msg(t), K.CLOCK_QOS),
-                (t, f"{NS}/{K.TOPIC_COMMAND}", X.command_msg(t, np.clip(action, -1, 1)), K.COMMAND_QOS),
+                (
+                    t,
+                    f"{NS}/{conventions.TOPIC_JOINT_STATES}",
+                    convert.joint_state_msg(t, s.q, s.qd, s.tau),
+                    conventions.SENSOR_QOS,
+                ),
+                (
+                    t,
+                    f"{NS}/{conventions.TOPIC_IMU}",
+                    convert.imu_msg(t, s.quaternion, s.angular_velocity, s.linear_acceleration),
+                    conventions.SENSOR_QOS,
+                ),
+                (
+                    t,
+                    f"{NS}/{conventions.TOPIC_ODOM}",
+                    convert.odometry_msg(t, s.position, s.quaternion, s.linear_velocity, s.angular_velocity),
+                    conventions.SENSOR_QOS,
+                ),
+                (
+                    t,
+                    f"{NS}/{conventions.TOPIC_WHEEL_CONTACT}",
+                    convert.wheel_contact_msg(t, s.slip, s.slip_angle, s.wheel_load),
+                    conventions.SENSOR_QOS,
+                ),
+                (
+                    t,
+                    f"{NS}/{conventions.TOPIC_ELEVATION}",
+                    convert.elevation_msg(t, s.heightmap_m),
+                    conventions.SENSOR_QOS,
+                ),
+                (t, conventions.TOPIC_CLOCK, convert.clock_msg(t), conventions.CLOCK_QOS),
+                (
+                    t,
+                    f"{NS}/{conventions.TOPIC_COMMAND}",
+                    convert.command_msg(t, np.clip(action, -1, 1)),
+                    conventions.COMMAND_QOS,
+                ),
             ]
-            if step % int(C.RATES.control_hz) == 0:
-                out.append((t, f"{NS}/{K.TOPIC_SIM_STATUS}",
-                            _status(t, "sim", {"steps": str(step), "speed_mps": f"{s.speed:.3f}"}), K.STATUS_QOS))
-                out.append((t, f"{NS}/{K.TOPIC_ROUTE_PROGRESS}",
+            if step % int(constants.RATES.control_hz) == 0:
+                out.append(
+                    (
+                        t,
+                        f"{NS}/{conventions.TOPIC_SIM_STATUS}",
+                        _status(t, "sim", {"steps": str(step), "speed_mps": f"{s.speed:.3f}"}),
+                        conventions.STATUS_QOS,
+                    )
+                )
+                out.append((t, f"{NS}/{conventions.TOPIC_ROUTE_PROGRESS}",
                             _status(t, "route", {"index": "0", "waypoints": "1", "reached": "0", "missed": "0",
-                                                 "complete": "false", "event": ""}), K.PROGRESS_QOS))
+                                                 "complete": "false", "event": ""}), conventions.PROGRESS_QOS))
             state, _ = core.advance()
     finally:
         core.close()
@@ -116,8 +163,11 @@ def bench_core(msgs, out_dir: Path) -> Path:
             rec.write(topic, msg, qos=qos, log_time_ns=t)
     dt = time.perf_counter() - t0
     size = path.stat().st_size
-    print(f"one minute at full rates: {len(msgs)} messages, {payload / 1e6:.2f} MB serialised, "
-          f"file {size / 1e6:.3f} MB (zstd ratio {payload / size:.1f}x), {rec.message_counts[K.TOPIC_CLOCK]} /clock")
+    print(
+        f"one minute at full rates: {len(msgs)} messages, {payload / 1e6:.2f} MB serialised, "
+        f"file {size / 1e6:.3f} MB (zstd ratio {payload / size:.1f}x), "
+        f"{rec.message_counts[conventions.TOPIC_CLOCK]} /clock"
+    )
     print(f"core, serialise + write: {len(msgs) / dt:9.0f} messages/s, {payload / dt / 1e6:6.1f} MB/s "
           f"({dt / 60 * 100:.2f} % of one core for real time)")
     raw = [(t, topic, serialize_message(m), type(m), qos) for t, topic, m, qos in msgs]
@@ -207,7 +257,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds of the node benchmark")
     parser.add_argument("--rate-factor", type=float, default=1.0, help="publish at this multiple of the real rates")
     parser.add_argument("--out", type=Path, default=Path("out/bench_record"), help="folder of the files written")
-    parser.add_argument("--clock-depth", type=int, default=K.CLOCK_QOS.depth,
+    parser.add_argument("--clock-depth", type=int, default=conventions.CLOCK_QOS.depth,
                         help="history depth of the /clock publisher (the stack's CLOCK_QOS: %(default)s)")
     args = parser.parse_args()
     warmup_s = 3.0
@@ -217,10 +267,10 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     msgs = one_minute()
-    if args.clock_depth != K.CLOCK_QOS.depth:
-        clock_qos = QoSProfile(depth=args.clock_depth, reliability=K.CLOCK_QOS.reliability,
-                               durability=K.CLOCK_QOS.durability)
-        msgs = [(t, topic, m, clock_qos if topic == K.TOPIC_CLOCK else q) for t, topic, m, q in msgs]
+    if args.clock_depth != conventions.CLOCK_QOS.depth:
+        clock_qos = QoSProfile(depth=args.clock_depth, reliability=conventions.CLOCK_QOS.reliability,
+                               durability=conventions.CLOCK_QOS.durability)
+        msgs = [(t, topic, m, clock_qos if topic == conventions.TOPIC_CLOCK else q) for t, topic, m, q in msgs]
     print(f"generated one minute of a lesson-1 drive in {time.perf_counter() - t0:.1f} s; load {os.getloadavg()}")
     path = bench_core(msgs, args.out)
     bench_node(msgs, seconds, args.rate_factor, args.out, warmup_s)

@@ -28,7 +28,7 @@ def _episodes(lesson: int, terrain_seed: int | None, config: dict, seeds: list[i
               boulders: int | None = None) -> list[tuple]:
     from xt28_policy.classical import ClassicalController, config_from_dict
     from xt28_policy.envs import eval_terrain_seed, make_env
-    from xt28_sim import episode as E
+    from xt28_sim import episode
 
     if boulders is not None:
         from xt28_policy.experiments import common, obstacles
@@ -46,7 +46,7 @@ def _episodes(lesson: int, terrain_seed: int | None, config: dict, seeds: list[i
 
             def track(env, info, closest=closest) -> None:
                 u = env.unwrapped
-                local, psi, d = E.target_in_frame(u.target, u.snapshot.ref_xyz[:2], u.snapshot.yaw)
+                local, psi, d = episode.target_in_frame(u.target, u.snapshot.ref_xyz[:2], u.snapshot.yaw)
                 if d < closest[0]:
                     closest[:] = (d, float(local[1]), math.degrees(psi))
 

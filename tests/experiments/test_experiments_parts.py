@@ -10,8 +10,7 @@ import pytest
 from xt28_policy.classical import ClassicalController, obstacle_cells
 from xt28_policy.experiments import common, figures, slopes
 from xt28_policy.experiments.common import EpisodeResult, ExperimentError
-from xt28_sim import observation as O
-from xt28_sim import sensors
+from xt28_sim import observation, sensors
 from xt28_sim.episode import Pose2D
 
 START, TARGET = Pose2D(0.0, 0.0, 0.0), Pose2D(20.0, 0.0, 0.0)
@@ -135,9 +134,9 @@ def test_classical_steers_around_a_boulder_straight_ahead():
 
 def test_classical_keeps_the_actor_interface():
     ctl = ClassicalController()
-    obs = np.zeros(O.OBS_SIZE, dtype=np.float32)
+    obs = np.zeros(observation.OBS_SIZE, dtype=np.float32)
     obs[0] = 1.0  # target 20 m ahead
-    obs[O.SLICES["heightmap"]] = 0.5
+    obs[observation.SLICES["heightmap"]] = 0.5
     a = ctl(obs)
     assert a.shape == (14,) and a.dtype == np.float32 and np.all(np.abs(a) <= 1)
     assert a[8:].min() > 0  # drives forward

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from xt28_policy import run_state as RS
+from xt28_policy import run_state
 from xt28_policy.envs import ActionDelay, ActionRatePenalty
 from xt28_policy.errors import PolicyConfigError
 from xt28_policy.report import read_metrics
@@ -74,7 +74,7 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     assert main(["--run-dir", str(whole), "--steps-per-lesson", "256", *ARGS]) == 0
     assert main(["--run-dir", str(parts), "--steps-per-lesson", "256", "--stop-at-step", "128", *ARGS]) == 0
-    stopped = RS.load(parts)
+    stopped = run_state.load(parts)
     assert stopped["model"]["num_timesteps"] == 128 and stopped["return_normaliser"]["count"] > 1
     assert main(["--run-dir", str(parts), "--resume", "--no-progress-bar"]) == 0
     info = json.loads((whole / "run.json").read_text())
@@ -85,7 +85,7 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
         return read_metrics(d / "metrics.csv", wall=False)
 
     assert rows(parts) == rows(whole) and len(rows(whole)) == 2
-    a, b = RS.load(whole)["best_policy"]["state_dict"], RS.load(parts)["best_policy"]["state_dict"]
+    a, b = run_state.load(whole)["best_policy"]["state_dict"], run_state.load(parts)["best_policy"]["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -150,7 +150,7 @@ def test_a_residual_on_the_setpoints_shifts_the_pose_where_one_on_the_actions_in
     from xt28_policy.classical import ClassicalController
     from xt28_policy.config import RunConfig
     from xt28_policy.envs import ResidualOnClassical, make_env
-    from xt28_sim import observation as O
+    from xt28_sim import observation
 
     correction = np.zeros(14, np.float32)
     correction[2:8] = 0.1
@@ -160,7 +160,7 @@ def test_a_residual_on_the_setpoints_shifts_the_pose_where_one_on_the_actions_in
         obs, _ = env.reset(seed=3)
         for _ in range(48):
             obs, *_ = env.step(c)
-        pistons[on] = float(O.split(np.asarray(obs, np.float64))["piston"].mean())
+        pistons[on] = float(observation.split(np.asarray(obs, np.float64))["piston"].mean())
         env.close()
     assert pistons["actions"] > pistons["none"] + 0.4, pistons
     assert 0.05 < pistons["setpoints"] - pistons["none"] < 0.11, pistons

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 from policy_helpers import SMALL, make_obs
 
-from xt28_policy import curriculum
-from xt28_policy import run_state as RS
+from xt28_policy import curriculum, run_state
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.errors import CheckpointError
 from xt28_policy.export import load_exported
@@ -68,8 +67,8 @@ def test_resumed_run_equals_uninterrupted_run(trained, interrupted):
     run_dir, model = trained
     resumed_dir, resumed, copies = interrupted
     assert curriculum.load_state(copies[128]).index == 0 and curriculum.load_state(copies[384]).index == 1
-    assert RS.load(copies[128])["model"]["num_timesteps"] == 128
-    assert all(len(e["actions"]) == 64 for e in RS.load(copies[128])["envs"])  # the episodes were in progress
+    assert run_state.load(copies[128])["model"]["num_timesteps"] == 128
+    assert all(len(e["actions"]) == 64 for e in run_state.load(copies[128])["envs"])  # the episodes were in progress
     assert _metrics(resumed_dir) == _metrics(run_dir)
     assert resumed.num_timesteps == model.num_timesteps
     ours, theirs = resumed.policy.state_dict(), model.policy.state_dict()
@@ -95,12 +94,12 @@ def _copy_at_384(interrupted, tmp_path) -> Path:
 
 def test_run_state_is_one_compact_file(interrupted):
     _, _, copies = interrupted
-    payload = RS.load(copies[384])
+    payload = run_state.load(copies[384])
     assert payload["curriculum"]["index"] == 1 and payload["info"]["lessons"] == [1, 2]
     assert payload["best_policy"]["lesson"] == 2 or payload["best_policy"]["lesson"] == 1
     assert {"torch", "numpy", "python"} <= set(payload["rng"]) and len(payload["envs"]) == SMALL["n_envs"]
     assert set(payload["model"]) >= {"policy", "optimizer", "num_timesteps", "n_updates", "ep_info_buffer"}
-    assert RS.path(copies[384]).stat().st_size < 25e6
+    assert run_state.path(copies[384]).stat().st_size < 25e6
     assert not list(copies[384].rglob("*.zip"))  # nothing else is kept per checkpoint
 
 
@@ -113,7 +112,7 @@ def test_resume_with_other_n_envs_starts_fresh_episodes(interrupted, tmp_path, c
 
 def test_broken_run_state_is_one_clear_error(interrupted, tmp_path):
     run_dir = _copy_at_384(interrupted, tmp_path)
-    RS.path(run_dir).write_bytes(RS.path(run_dir).read_bytes()[:1000])
+    run_state.path(run_dir).write_bytes(run_state.path(run_dir).read_bytes()[:1000])
     with pytest.raises(CheckpointError, match="run_state.pt' is not a readable run state"):
         train(run_dir, resume=True, progress_bar=False, subprocess=False)
 
@@ -168,7 +167,7 @@ def test_run_writes_logs_checkpoints_and_exports(trained):
         assert (curriculum.lesson_dir(run_dir, lesson) / "best_policy.pt").is_file()
     state = curriculum.load_state(run_dir)
     assert state.finished and set(state.best) == {"1", "2"}
-    payload = RS.load(run_dir)  # between lessons (here: after the last): no model, the best policy kept
+    payload = run_state.load(run_dir)  # between lessons (here: after the last): no model, the best policy kept
     assert payload["model"] is None and payload["best_policy"]["lesson"] == 2
     assert curriculum.state_from_dict(payload["curriculum"]) == state
     assert state.lesson_start_timesteps == model.num_timesteps  # lesson 2 continued lesson 1's step count
@@ -195,7 +194,7 @@ def test_best_export_equals_best_policy_of_the_run_state(trained):
     venv = DummyVecEnv([lambda: make_env(2, 0)])
     try:
         best = make_ppo(venv, PPOConfig().replace(**{**SMALL, "n_envs": 1}), seed=0)
-        best.policy.load_state_dict(RS.load(run_dir)["best_policy"]["state_dict"])
+        best.policy.load_state_dict(run_state.load(run_dir)["best_policy"]["state_dict"])
         obs = make_obs(16)
         np.testing.assert_allclose(load_exported(curriculum.lesson_dir(run_dir, 2) / "best_policy.pt")(obs),
                                    best.predict(obs, deterministic=True)[0], atol=1e-5)

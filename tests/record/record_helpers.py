@@ -12,13 +12,12 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_msgs_py.mcap_record import Recorder
 from xt28_sim.episode import Pose2D
 
-NS = K.NAMESPACE
-DT_NS = K.CONTROL_PERIOD_NS
+NS = conventions.NAMESPACE
+DT_NS = conventions.CONTROL_PERIOD_NS
 TOPIC_EXTRA = f"{NS}/extra_array"  # not one of the stack's topics: exercises discovery by type
 
 
@@ -44,7 +43,7 @@ def make_progress_msg(stamp_ns: int, reached: int, missed: int, n: int, event: s
               "complete": str(reached + missed == n).lower(), "event": event, **(extra or {})}
     msg = DiagnosticArray(status=[DiagnosticStatus(name="route", values=[KeyValue(key=k, value=v)
                                                                           for k, v in values.items()])])
-    msg.header.stamp = X.ns_to_time(stamp_ns)
+    msg.header.stamp = convert.ns_to_time(stamp_ns)
     return msg
 
 
@@ -60,18 +59,35 @@ def stack_messages(i: int, speed_mps: float = 1.0) -> list[tuple[str, object, ob
     q = np.array([math.sin(roll / 2), 0.0, 0.0, math.cos(roll / 2)])
     heights = np.linspace(0.0, 1.0, 600, dtype=np.float32).reshape(30, 20) + np.float32(i)
     out = [
-        (f"{NS}/{K.TOPIC_JOINT_STATES}", X.joint_state_msg(t, np.full(14, 0.1 * i), np.ones(14), np.full(14, 100.0)),
-         K.SENSOR_QOS),
-        (f"{NS}/{K.TOPIC_IMU}", X.imu_msg(t, q, np.array([0.0, 0.0, 0.1]), np.array([0.0, 0.0, 9.81])), K.SENSOR_QOS),
-        (f"{NS}/{K.TOPIC_ODOM}", X.odometry_msg(t, np.array([x, 0.0, 1.0]), q, np.array([speed_mps, 0.0, 0.0]),
-                                                np.zeros(3)), K.SENSOR_QOS),
-        (f"{NS}/{K.TOPIC_WHEEL_CONTACT}", X.wheel_contact_msg(t, np.full(6, 0.1), np.zeros(6), np.full(6, 1 / 6)),
-         K.SENSOR_QOS),
-        (f"{NS}/{K.TOPIC_ELEVATION}", X.elevation_msg(t, heights), K.SENSOR_QOS),
-        (f"{NS}/{K.TOPIC_COMMAND}", X.command_msg(t, np.zeros(14), brake=i % 4 == 0), K.COMMAND_QOS),
-        (f"{NS}/{K.TOPIC_TARGET}", X.target_msg(t, Pose2D(10.0, 0.0, 0.0)), K.TARGET_QOS),
-        (K.TOPIC_CLOCK, X.clock_msg(t), K.CLOCK_QOS),
-        (TOPIC_EXTRA, make_array_msg(i), K.SENSOR_QOS),
+        (
+            f"{NS}/{conventions.TOPIC_JOINT_STATES}",
+            convert.joint_state_msg(t, np.full(14, 0.1 * i), np.ones(14), np.full(14, 100.0)),
+            conventions.SENSOR_QOS,
+        ),
+        (
+            f"{NS}/{conventions.TOPIC_IMU}",
+            convert.imu_msg(t, q, np.array([0.0, 0.0, 0.1]), np.array([0.0, 0.0, 9.81])),
+            conventions.SENSOR_QOS,
+        ),
+        (
+            f"{NS}/{conventions.TOPIC_ODOM}",
+            convert.odometry_msg(t, np.array([x, 0.0, 1.0]), q, np.array([speed_mps, 0.0, 0.0]), np.zeros(3)),
+            conventions.SENSOR_QOS,
+        ),
+        (
+            f"{NS}/{conventions.TOPIC_WHEEL_CONTACT}",
+            convert.wheel_contact_msg(t, np.full(6, 0.1), np.zeros(6), np.full(6, 1 / 6)),
+            conventions.SENSOR_QOS,
+        ),
+        (f"{NS}/{conventions.TOPIC_ELEVATION}", convert.elevation_msg(t, heights), conventions.SENSOR_QOS),
+        (
+            f"{NS}/{conventions.TOPIC_COMMAND}",
+            convert.command_msg(t, np.zeros(14), brake=i % 4 == 0),
+            conventions.COMMAND_QOS,
+        ),
+        (f"{NS}/{conventions.TOPIC_TARGET}", convert.target_msg(t, Pose2D(10.0, 0.0, 0.0)), conventions.TARGET_QOS),
+        (conventions.TOPIC_CLOCK, convert.clock_msg(t), conventions.CLOCK_QOS),
+        (TOPIC_EXTRA, make_array_msg(i), conventions.SENSOR_QOS),
     ]
     return out
 
@@ -84,10 +100,10 @@ def write_synthetic_run(path: Path, steps: int = 121, **recorder_kwargs) -> dict
                 rec.write(topic, msg, qos=qos, log_time_ns=1_000_000_000 + i * DT_NS)
             if i in (60, steps - 1):
                 done = 1 if i == 60 else 2
-                rec.write(f"{NS}/{K.TOPIC_ROUTE_PROGRESS}",
+                rec.write(f"{NS}/{conventions.TOPIC_ROUTE_PROGRESS}",
                           make_progress_msg(i * DT_NS, reached=done, missed=0, n=3, event=f"reached {done - 1}"),
-                          qos=K.PROGRESS_QOS, log_time_ns=1_000_000_000 + i * DT_NS)
-        rec.write(f"{NS}/{K.TOPIC_POLICY_STATUS}",
+                          qos=conventions.PROGRESS_QOS, log_time_ns=1_000_000_000 + i * DT_NS)
+        rec.write(f"{NS}/{conventions.TOPIC_POLICY_STATUS}",
                   make_progress_msg((steps - 1) * DT_NS, 0, 0, 0, extra={"normalised_return": "0.42"}),
-                  qos=K.STATUS_QOS, log_time_ns=1_000_000_000 + steps * DT_NS)
+                  qos=conventions.STATUS_QOS, log_time_ns=1_000_000_000 + steps * DT_NS)
         return dict(rec.message_counts)

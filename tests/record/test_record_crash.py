@@ -14,7 +14,7 @@ from record_helpers import stack_messages
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.mcap_record import Recorder, finish_on_signals
 from xt28_msgs_py.recovery import RecoveryError, recover
 from xt28_msgs_py.recovery import main as recover_main
@@ -75,7 +75,7 @@ def test_sigkill_mid_run_loses_at_most_the_last_chunk(tmp_path: Path):
     with AnyReader([fixed], default_typestore=get_typestore(Stores.EMPTY)) as reader:
         assert sum(1 for _ in reader.messages()) == report.messages
         qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
-    assert qos[K.TOPIC_CLOCK][0].reliability.name == "RELIABLE"  # channel metadata carried over
+    assert qos[conventions.TOPIC_CLOCK][0].reliability.name == "RELIABLE"  # channel metadata carried over
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])

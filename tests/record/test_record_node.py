@@ -20,8 +20,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_msgs_py.mcap_record import Recorder
 from xt28_msgs_py.recorder_node import RecorderConfig, RecorderConfigError, RecorderNode
 from xt28_msgs_py.run_log import iter_messages
@@ -60,9 +59,9 @@ def test_every_published_message_is_recorded_and_read_back(ros_context, executor
     assert got == expected
     assert types[TOPIC_EXTRA] == "std_msgs/msg/Float64MultiArray"
     # the channels carry what the publishers offered (rmw-resolved: liveliness automatic)
-    assert qos[f"{NS}/{K.TOPIC_TARGET}"][0].durability.name == "TRANSIENT_LOCAL"
-    assert qos[f"{NS}/{K.TOPIC_ELEVATION}"][0].reliability.name == "BEST_EFFORT"
-    assert qos[K.TOPIC_CLOCK][0].reliability.name == "RELIABLE"
+    assert qos[f"{NS}/{conventions.TOPIC_TARGET}"][0].durability.name == "TRANSIENT_LOCAL"
+    assert qos[f"{NS}/{conventions.TOPIC_ELEVATION}"][0].reliability.name == "BEST_EFFORT"
+    assert qos[conventions.TOPIC_CLOCK][0].reliability.name == "RELIABLE"
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary.statistics.message_count == ROUNDS * len(pubs)
@@ -93,14 +92,14 @@ def test_recorder_process_finishes_its_file_on_a_signal(ros_context, executor, t
     try:
         peer = Node("peer", namespace=NS, context=ros_context, start_parameter_services=False)
         executor.add_node(peer)
-        cmd = peer.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
-        extra = peer.create_publisher(type(make_array_msg(0)), TOPIC_EXTRA, K.SENSOR_QOS)
+        cmd = peer.create_publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
+        extra = peer.create_publisher(type(make_array_msg(0)), TOPIC_EXTRA, conventions.SENSOR_QOS)
         spin_until(executor, lambda: cmd.get_subscription_count() > 0, 30.0, "the recorder process to subscribe")
         n = 20
-        cmd.publish(X.command_msg(0, [0.0] * 14))
+        cmd.publish(convert.command_msg(0, [0.0] * 14))
         assert cmd.wait_for_all_acked(Duration(seconds=10))  # matched both ways (a burst during matching may drop)
         for i in range(1, n):
-            cmd.publish(X.command_msg(i * K.CONTROL_PERIOD_NS, [0.0] * 14))
+            cmd.publish(convert.command_msg(i * conventions.CONTROL_PERIOD_NS, [0.0] * 14))
             executor.spin_once(timeout_sec=0.005)
         spin_until(executor, lambda: _file_count(path) >= n - 3, 15.0, "finished chunks in the file")
         durable = _file_count(path)
@@ -115,7 +114,7 @@ def test_recorder_process_finishes_its_file_on_a_signal(ros_context, executor, t
         reader = make_reader(f)
         summary = reader.get_summary()
         counts = Counter(ch.topic for _, ch, _ in reader.iter_messages())
-    assert summary is not None and summary.statistics.message_count == counts[f"{NS}/{K.TOPIC_COMMAND}"]
-    assert durable <= counts[f"{NS}/{K.TOPIC_COMMAND}"] <= n
+    assert summary is not None and summary.statistics.message_count == counts[f"{NS}/{conventions.TOPIC_COMMAND}"]
+    assert durable <= counts[f"{NS}/{conventions.TOPIC_COMMAND}"] <= n
     assert "recorded" in out
     extra.destroy()

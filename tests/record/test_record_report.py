@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from record_helpers import DT_NS, NS, write_synthetic_run
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.run_log import load_run
 from xt28_policy.recording_report import main, mechanical_energy_j, summarise
 
@@ -28,14 +28,14 @@ def run_file(tmp_path_factory) -> Path:
 def test_summary_numbers_are_the_messages(run_file: Path):
     s = summarise(load_run(run_file))
     assert s["finished"] and s["namespace"] == NS
-    assert s["messages"][f"{NS}/{K.TOPIC_ODOM}"] == STEPS
+    assert s["messages"][f"{NS}/{conventions.TOPIC_ODOM}"] == STEPS
     assert s["sim_duration_s"] == pytest.approx(SPAN_S)
     assert s["distance_m"] == pytest.approx(1.0 * SPAN_S)  # 1 m/s along x
     assert s["speed_mps"]["mean"] == pytest.approx(1.0) and s["speed_mps"]["max"] == pytest.approx(1.0)
     assert s["roll_deg"]["max"] == pytest.approx(math.degrees(0.05))
     assert s["pitch_deg"]["max"] == pytest.approx(0.0, abs=1e-9)
     assert s["slip"]["mean"] == pytest.approx(0.1) and s["slip"]["p95"] == pytest.approx(0.1)
-    assert set(s["slip"]["per_wheel_mean"]) == set(K.WHEEL_NAMES)
+    assert set(s["slip"]["per_wheel_mean"]) == set(conventions.WHEEL_NAMES)
     assert s["wheel_load"]["min"] == pytest.approx(1 / 6) and s["wheel_load"]["max"] == pytest.approx(1 / 6)
     # 14 joints x 1 rad/s x 100 N m = 1.4 kW for 10 s = 14 kJ over 10 m
     assert s["energy"]["work_kj"] == pytest.approx(1.4 * SPAN_S)
@@ -71,7 +71,7 @@ def test_unfinished_recording_is_reported_up_to_its_last_chunk(run_file: Path, t
     assert main([str(cut), "-o", str(tmp_path / "cut.png")]) == 0
     out = capsys.readouterr().out
     assert "(unfinished: complete chunks only)" in out
-    assert 0 < summarise(load_run(cut))["messages"][f"{NS}/{K.TOPIC_ODOM}"] < STEPS
+    assert 0 < summarise(load_run(cut))["messages"][f"{NS}/{conventions.TOPIC_ODOM}"] < STEPS
 
 
 def test_cli_names_a_bad_terrain_and_a_missing_file(run_file: Path, tmp_path: Path, capsys):

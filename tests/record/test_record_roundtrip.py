@@ -14,15 +14,19 @@ from record_helpers import NS, TOPIC_EXTRA, stack_messages
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.mcap_record import Recorder, RecordingError
 
 STEPS = 24
 TYPES = {
-    f"{NS}/{K.TOPIC_JOINT_STATES}": "sensor_msgs/msg/JointState", f"{NS}/{K.TOPIC_IMU}": "sensor_msgs/msg/Imu",
-    f"{NS}/{K.TOPIC_ODOM}": "nav_msgs/msg/Odometry", f"{NS}/{K.TOPIC_WHEEL_CONTACT}": "sensor_msgs/msg/JointState",
-    f"{NS}/{K.TOPIC_ELEVATION}": "sensor_msgs/msg/Image", f"{NS}/{K.TOPIC_COMMAND}": "sensor_msgs/msg/JointState",
-    f"{NS}/{K.TOPIC_TARGET}": "geometry_msgs/msg/PoseStamped", K.TOPIC_CLOCK: "rosgraph_msgs/msg/Clock",
+    f"{NS}/{conventions.TOPIC_JOINT_STATES}": "sensor_msgs/msg/JointState",
+    f"{NS}/{conventions.TOPIC_IMU}": "sensor_msgs/msg/Imu",
+    f"{NS}/{conventions.TOPIC_ODOM}": "nav_msgs/msg/Odometry",
+    f"{NS}/{conventions.TOPIC_WHEEL_CONTACT}": "sensor_msgs/msg/JointState",
+    f"{NS}/{conventions.TOPIC_ELEVATION}": "sensor_msgs/msg/Image",
+    f"{NS}/{conventions.TOPIC_COMMAND}": "sensor_msgs/msg/JointState",
+    f"{NS}/{conventions.TOPIC_TARGET}": "geometry_msgs/msg/PoseStamped",
+    conventions.TOPIC_CLOCK: "rosgraph_msgs/msg/Clock",
     TOPIC_EXTRA: "std_msgs/msg/Float64MultiArray",
 }
 
@@ -57,10 +61,10 @@ def test_bytesio_round_trip_every_type_read_by_mcap_ros2():
     for m in read_ros2_messages(buf):
         counts[m.channel.topic] += 1
         assert m.schema.name == TYPES[m.channel.topic]
-        if m.channel.topic.endswith(K.TOPIC_ELEVATION):
+        if m.channel.topic.endswith(conventions.TOPIC_ELEVATION):
             h = np.frombuffer(bytes(m.ros_msg.data), dtype="<f4").reshape(30, 20)
             assert m.ros_msg.encoding == "32FC1" and h[0, 0] == pytest.approx(m.log_time_ns - 10_000)
-        if m.channel.topic.endswith(K.TOPIC_JOINT_STATES):
+        if m.channel.topic.endswith(conventions.TOPIC_JOINT_STATES):
             assert len(m.ros_msg.name) == len(m.ros_msg.position) == len(m.ros_msg.effort) == 14
     assert counts == Counter(dict.fromkeys(TYPES, STEPS))
 
@@ -70,15 +74,15 @@ def test_file_round_trip_read_by_rosbags_with_qos_and_values(tmp_path: Path):
     _record(path)
     counts, last = _rosbags_read(path)
     assert counts == Counter(dict.fromkeys(TYPES, STEPS))
-    odom = last[f"{NS}/{K.TOPIC_ODOM}"]
+    odom = last[f"{NS}/{conventions.TOPIC_ODOM}"]
     assert odom.twist.twist.linear.x == pytest.approx(1.0)
-    assert odom.header.frame_id == K.FRAME_ODOM
-    assert last[K.TOPIC_CLOCK].clock.nanosec == ((STEPS - 1) * K.CONTROL_PERIOD_NS) % 1_000_000_000
+    assert odom.header.frame_id == conventions.FRAME_ODOM
+    assert last[conventions.TOPIC_CLOCK].clock.nanosec == ((STEPS - 1) * conventions.CONTROL_PERIOD_NS) % 1_000_000_000
     assert list(last[TOPIC_EXTRA].data) == [STEPS - 1.0, 2.0 * (STEPS - 1), -1.5]
     qos = last["__qos__"]
-    assert qos[K.TOPIC_CLOCK][0].reliability.name == "RELIABLE"
-    assert qos[f"{NS}/{K.TOPIC_TARGET}"][0].durability.name == "TRANSIENT_LOCAL"
-    assert qos[f"{NS}/{K.TOPIC_IMU}"][0].reliability.name == "BEST_EFFORT"
+    assert qos[conventions.TOPIC_CLOCK][0].reliability.name == "RELIABLE"
+    assert qos[f"{NS}/{conventions.TOPIC_TARGET}"][0].durability.name == "TRANSIENT_LOCAL"
+    assert qos[f"{NS}/{conventions.TOPIC_IMU}"][0].reliability.name == "BEST_EFFORT"
 
 
 def test_file_is_ros2_profile_cdr_zstd_small_chunks_with_summary(tmp_path: Path):

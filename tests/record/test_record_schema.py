@@ -8,7 +8,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import get_types_from_msg
 from sensor_msgs.msg import Imu
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.mcap_schema import (
     DEFINITION_SEPARATOR,
     SchemaError,
@@ -68,7 +68,7 @@ def test_type_hash_comes_from_the_installed_description():
 def test_qos_yaml_is_rosbag2_v9_and_parses_back():
     custom = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=7, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    text = qos_profiles_yaml([K.SENSOR_QOS, custom])
+    text = qos_profiles_yaml([conventions.SENSOR_QOS, custom])
     assert "- history: keep_last\n  depth: 5\n  reliability: best_effort\n  durability: volatile" in text
     parsed = parse_qos(text)
     assert [p.depth for p in parsed] == [5, 7]

@@ -11,8 +11,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 
 #: Start of the lesson-1 test route (xt28_waypoints/data/routes/lesson1_straight.yaml): 17 m to the first waypoint.
 ROUTE_START_X = -14.0
@@ -33,7 +32,7 @@ class Peer(Node):
     """A fake peer: records every message of the topics it listens to, publishes what a test asks."""
 
     def __init__(self, context, name: str = "peer"):
-        super().__init__(name, namespace=K.NAMESPACE, context=context, start_parameter_services=False)
+        super().__init__(name, namespace=conventions.NAMESPACE, context=context, start_parameter_services=False)
         self.got: dict[str, list] = defaultdict(list)
         self._pubs: dict[str, object] = {}
 
@@ -54,10 +53,15 @@ def make_sim_publishers(peer: Peer) -> None:
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Image, Imu, JointState
 
-    for msg_type, topic in ((JointState, K.TOPIC_JOINT_STATES), (Imu, K.TOPIC_IMU), (Odometry, K.TOPIC_ODOM),
-                            (JointState, K.TOPIC_WHEEL_CONTACT), (Image, K.TOPIC_ELEVATION)):
-        peer.publisher(msg_type, topic, K.SENSOR_QOS)
-    peer.publisher(Clock, K.TOPIC_CLOCK, K.CLOCK_QOS)
+    for msg_type, topic in (
+        (JointState, conventions.TOPIC_JOINT_STATES),
+        (Imu, conventions.TOPIC_IMU),
+        (Odometry, conventions.TOPIC_ODOM),
+        (JointState, conventions.TOPIC_WHEEL_CONTACT),
+        (Image, conventions.TOPIC_ELEVATION),
+    ):
+        peer.publisher(msg_type, topic, conventions.SENSOR_QOS)
+    peer.publisher(Clock, conventions.TOPIC_CLOCK, conventions.CLOCK_QOS)
 
 
 def publish_state(peer: Peer, state, with_clock: bool = True) -> None:
@@ -67,18 +71,20 @@ def publish_state(peer: Peer, state, with_clock: bool = True) -> None:
     from sensor_msgs.msg import Image, Imu, JointState
 
     t = state.stamp_ns
-    peer.publisher(JointState, K.TOPIC_JOINT_STATES, K.SENSOR_QOS).publish(
-        X.joint_state_msg(t, state.q, state.qd, state.tau))
-    peer.publisher(Imu, K.TOPIC_IMU, K.SENSOR_QOS).publish(
-        X.imu_msg(t, state.quaternion, state.angular_velocity, state.linear_acceleration))
-    peer.publisher(Odometry, K.TOPIC_ODOM, K.SENSOR_QOS).publish(
-        X.odometry_msg(t, state.position, state.quaternion, state.linear_velocity, state.angular_velocity))
-    peer.publisher(JointState, K.TOPIC_WHEEL_CONTACT, K.SENSOR_QOS).publish(
-        X.wheel_contact_msg(t, state.slip, state.slip_angle, state.wheel_load))
-    peer.publisher(Image, K.TOPIC_ELEVATION, K.SENSOR_QOS).publish(X.elevation_msg(t, state.heightmap_m))
+    peer.publisher(JointState, conventions.TOPIC_JOINT_STATES, conventions.SENSOR_QOS).publish(
+        convert.joint_state_msg(t, state.q, state.qd, state.tau))
+    peer.publisher(Imu, conventions.TOPIC_IMU, conventions.SENSOR_QOS).publish(
+        convert.imu_msg(t, state.quaternion, state.angular_velocity, state.linear_acceleration))
+    peer.publisher(Odometry, conventions.TOPIC_ODOM, conventions.SENSOR_QOS).publish(
+        convert.odometry_msg(t, state.position, state.quaternion, state.linear_velocity, state.angular_velocity))
+    peer.publisher(JointState, conventions.TOPIC_WHEEL_CONTACT, conventions.SENSOR_QOS).publish(
+        convert.wheel_contact_msg(t, state.slip, state.slip_angle, state.wheel_load))
+    peer.publisher(Image, conventions.TOPIC_ELEVATION, conventions.SENSOR_QOS).publish(
+        convert.elevation_msg(t, state.heightmap_m)
+    )
     if with_clock:
-        peer.publisher(Clock, K.TOPIC_CLOCK, K.CLOCK_QOS).publish(X.clock_msg(t))
+        peer.publisher(Clock, conventions.TOPIC_CLOCK, conventions.CLOCK_QOS).publish(convert.clock_msg(t))
 
 
 def stamp(msg) -> int:
-    return X.time_to_ns(msg.header.stamp)
+    return convert.time_to_ns(msg.header.stamp)

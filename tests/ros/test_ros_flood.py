@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from ros_helpers import Peer, spin_until
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_policy.policy_node import PolicyNode
 from xt28_sim.sim_node import SimNode
 from xt28_waypoints.route import routes_dir
@@ -30,10 +30,10 @@ FLOODER = """
 import sys, time
 import rclpy
 from sensor_msgs.msg import JointState
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 rclpy.init()
-node = rclpy.create_node("attacker", namespace=K.NAMESPACE)
-pub = node.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
+node = rclpy.create_node("attacker", namespace=conventions.NAMESPACE)
+pub = node.create_publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
 time.sleep(1.0)  # discovery
 junk = JointState(name=["a", "b", "c"], position=[1.0, 2.0, 3.0])
 sent, t0 = 0, time.perf_counter()
@@ -56,8 +56,12 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
         Parameter("route_file", value=str(routes_dir() / "lesson1_straight.yaml"))])
     listener = Peer(ros_context, "status_listener")
     status_wall: list[float] = []
-    listener.create_subscription(DiagnosticArray, K.TOPIC_SIM_STATUS, lambda _: status_wall.append(time.monotonic()),
-                                 K.STATUS_QOS)
+    listener.create_subscription(
+        DiagnosticArray,
+        conventions.TOPIC_SIM_STATUS,
+        lambda _: status_wall.append(time.monotonic()),
+        conventions.STATUS_QOS,
+    )
     for node in (sim, policy, waypoints, listener):
         executor.add_node(node)
     spin_until(executor, lambda: fresh_core.steps >= 24, timeout_s=30.0, what="driving")
@@ -92,4 +96,7 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
     assert accepted >= 0.95 * answers, (accepted, answers, resent)
     gaps = [b - a for a, b in zip(status_wall, status_wall[1:], strict=False) if b > t0]
     assert gaps and max(gaps) < 1.6, max(gaps)  # sim/status at least about once a second throughout
-    assert sim._logged_rejects <= {K.REJECT_STALE, K.REJECT_LENGTH}  # (each kind is warned about once)
+    assert sim._logged_rejects <= {
+        conventions.REJECT_STALE,
+        conventions.REJECT_LENGTH,
+    }  # (each kind is warned about once)

@@ -10,27 +10,26 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_msgs_py.errors import CommandError, MessageError
 from xt28_policy.ros_observation import ObservationInputs, assemble_from_messages
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.episode import Pose2D
 from xt28_sim.sensors import HEIGHTMAP_SHAPE
 
 RNG = np.random.default_rng(7)
-STAMP = 12 * K.CONTROL_PERIOD_NS
+STAMP = 12 * conventions.CONTROL_PERIOD_NS
 
 
 def _messages(state, target: Pose2D) -> ObservationInputs:
     t = state.stamp_ns
     return ObservationInputs(
-        joint_states=X.joint_state_msg(t, state.q, state.qd, state.tau),
-        imu=X.imu_msg(t, state.quaternion, state.angular_velocity, state.linear_acceleration),
-        odom=X.odometry_msg(t, state.position, state.quaternion, state.linear_velocity, state.angular_velocity),
-        wheel_contact=X.wheel_contact_msg(t, state.slip, state.slip_angle, state.wheel_load),
-        elevation=X.elevation_msg(t, state.heightmap_m),
-        target=X.target_msg(t, target),
+        joint_states=convert.joint_state_msg(t, state.q, state.qd, state.tau),
+        imu=convert.imu_msg(t, state.quaternion, state.angular_velocity, state.linear_acceleration),
+        odom=convert.odometry_msg(t, state.position, state.quaternion, state.linear_velocity, state.angular_velocity),
+        wheel_contact=convert.wheel_contact_msg(t, state.slip, state.slip_angle, state.wheel_load),
+        elevation=convert.elevation_msg(t, state.heightmap_m),
+        target=convert.target_msg(t, target),
     )
 
 
@@ -39,116 +38,122 @@ def _roundtrip(msg):
 
 
 def test_joint_names_and_qos_are_the_documented_ones():
-    assert K.JOINT_NAMES == C.ACTUATED_JOINTS and len(K.JOINT_NAMES) == 14
-    assert K.WHEEL_NAMES == C.WHEEL_JOINTS
-    assert K.SENSOR_QOS.reliability == ReliabilityPolicy.BEST_EFFORT
-    assert K.COMMAND_QOS.reliability == ReliabilityPolicy.RELIABLE
-    assert K.TARGET_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    assert K.CONTROL_PERIOD_NS == 83_333_333 and K.PHYSICS_PERIOD_NS * 5 <= K.CONTROL_PERIOD_NS
-    assert K.resolved(K.TOPIC_JOINT_STATES) == "/xt28/joint_states" and K.resolved(K.TOPIC_CLOCK) == "/clock"
+    assert conventions.JOINT_NAMES == constants.ACTUATED_JOINTS and len(conventions.JOINT_NAMES) == 14
+    assert conventions.WHEEL_NAMES == constants.WHEEL_JOINTS
+    assert conventions.SENSOR_QOS.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert conventions.COMMAND_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert conventions.TARGET_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert (
+        conventions.CONTROL_PERIOD_NS == 83_333_333
+        and conventions.PHYSICS_PERIOD_NS * 5 <= conventions.CONTROL_PERIOD_NS
+    )
+    assert (
+        conventions.resolved(conventions.TOPIC_JOINT_STATES) == "/xt28/joint_states"
+        and conventions.resolved(conventions.TOPIC_CLOCK) == "/clock"
+    )
 
 
 def test_time_conversion_round_trips():
-    for ns in (0, 1, K.CONTROL_PERIOD_NS, 10**12 + 5):
-        assert X.time_to_ns(X.ns_to_time(ns)) == ns
+    for ns in (0, 1, conventions.CONTROL_PERIOD_NS, 10**12 + 5):
+        assert convert.time_to_ns(convert.ns_to_time(ns)) == ns
 
 
 def test_joint_state_round_trip_fills_every_array_and_serialises():
     q, qd, tau = RNG.normal(size=(3, 14))
-    msg = _roundtrip(X.joint_state_msg(STAMP, q, qd, tau))
-    assert list(msg.name) == list(C.ACTUATED_JOINTS)
-    assert X.time_to_ns(msg.header.stamp) == STAMP and msg.header.frame_id == K.FRAME_BASE
-    for a, b in zip(X.joint_state_arrays(msg), (q, qd, tau), strict=True):
+    msg = _roundtrip(convert.joint_state_msg(STAMP, q, qd, tau))
+    assert list(msg.name) == list(constants.ACTUATED_JOINTS)
+    assert convert.time_to_ns(msg.header.stamp) == STAMP and msg.header.frame_id == conventions.FRAME_BASE
+    for a, b in zip(convert.joint_state_arrays(msg), (q, qd, tau), strict=True):
         np.testing.assert_array_equal(a, b)
 
 
 def test_joint_state_reorders_by_name_and_refuses_unknown_names():
     q = np.arange(14.0)
-    msg = X.joint_state_msg(STAMP, q, q, q)
+    msg = convert.joint_state_msg(STAMP, q, q, q)
     msg.name, msg.position = list(reversed(msg.name)), list(reversed(q.tolist()))
     msg.velocity = msg.effort = msg.position
-    np.testing.assert_array_equal(X.joint_state_arrays(msg)[0], q)
+    np.testing.assert_array_equal(convert.joint_state_arrays(msg)[0], q)
     msg.name = msg.name[:-1] + ["bogus"]
     with pytest.raises(MessageError, match="joint names"):
-        X.joint_state_arrays(msg)
-    msg = X.joint_state_msg(STAMP, q, q, q)
+        convert.joint_state_arrays(msg)
+    msg = convert.joint_state_msg(STAMP, q, q, q)
     msg.effort = []
     with pytest.raises(MessageError, match="effort"):
-        X.joint_state_arrays(msg)
+        convert.joint_state_arrays(msg)
 
 
 def test_imu_odometry_wheel_contact_round_trip():
     quat = RNG.normal(size=4)
     quat /= np.linalg.norm(quat)
     w, a, p, v = RNG.normal(size=(4, 3))
-    q2, w2, a2 = X.imu_arrays(_roundtrip(X.imu_msg(STAMP, quat, w, a)))
+    q2, w2, a2 = convert.imu_arrays(_roundtrip(convert.imu_msg(STAMP, quat, w, a)))
     np.testing.assert_array_equal(q2, quat), np.testing.assert_array_equal(w2, w), np.testing.assert_array_equal(a2, a)
-    odom = _roundtrip(X.odometry_msg(STAMP, p, quat, v, w))
-    assert (odom.header.frame_id, odom.child_frame_id) == (K.FRAME_ODOM, K.FRAME_BASE)
-    for got, want in zip(X.odometry_arrays(odom), (p, quat, v, w), strict=True):
+    odom = _roundtrip(convert.odometry_msg(STAMP, p, quat, v, w))
+    assert (odom.header.frame_id, odom.child_frame_id) == (conventions.FRAME_ODOM, conventions.FRAME_BASE)
+    for got, want in zip(convert.odometry_arrays(odom), (p, quat, v, w), strict=True):
         np.testing.assert_array_equal(got, want)
     slip, angle, load = RNG.uniform(-1, 1, size=(3, 6))
-    contact = _roundtrip(X.wheel_contact_msg(STAMP, slip, angle, load))
-    assert list(contact.name) == list(C.WHEEL_JOINTS)
-    for got, want in zip(X.wheel_contact_arrays(contact), (slip, angle, load), strict=True):
+    contact = _roundtrip(convert.wheel_contact_msg(STAMP, slip, angle, load))
+    assert list(contact.name) == list(constants.WHEEL_JOINTS)
+    for got, want in zip(convert.wheel_contact_arrays(contact), (slip, angle, load), strict=True):
         np.testing.assert_array_equal(got, want)
 
 
 def test_rotation_helpers_agree():
     yaw = 2.5
-    R = X.matrix_from_quaternion(np.array(X.quaternion_from_yaw(yaw)))
+    R = convert.matrix_from_quaternion(np.array(convert.quaternion_from_yaw(yaw)))
     np.testing.assert_allclose(R, [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]],
                                atol=1e-15)
-    assert X.yaw_from_quaternion(X.quaternion_from_yaw(yaw)) == pytest.approx(yaw)
+    assert convert.yaw_from_quaternion(convert.quaternion_from_yaw(yaw)) == pytest.approx(yaw)
 
 
 def test_elevation_image_keeps_geometry_and_float32_values():
     h = RNG.normal(size=HEIGHTMAP_SHAPE)
-    msg = _roundtrip(X.elevation_msg(STAMP, h))
+    msg = _roundtrip(convert.elevation_msg(STAMP, h))
     assert (msg.height, msg.width, msg.encoding, msg.step) == (30, 20, "32FC1", 80)
-    assert msg.header.frame_id == K.FRAME_FOOTPRINT
-    np.testing.assert_array_equal(X.elevation_array(msg), h.astype(np.float32))
+    assert msg.header.frame_id == conventions.FRAME_FOOTPRINT
+    np.testing.assert_array_equal(convert.elevation_array(msg), h.astype(np.float32))
     msg.encoding = "mono8"
     with pytest.raises(MessageError, match="32FC1"):
-        X.elevation_array(msg)
+        convert.elevation_array(msg)
 
 
 def test_target_round_trip_in_map():
     pose = Pose2D(3.0, -4.0, -2.0)
-    msg = _roundtrip(X.target_msg(STAMP, pose))
+    msg = _roundtrip(convert.target_msg(STAMP, pose))
     assert msg.header.frame_id == "map"
-    got = X.target_pose(msg)
+    got = convert.target_pose(msg)
     assert (got.x, got.y) == (3.0, -4.0) and got.heading == pytest.approx(-2.0)
     msg.header.frame_id = "base_link"
     with pytest.raises(MessageError, match="frame_id"):
-        X.target_pose(msg)
+        convert.target_pose(msg)
 
 
 def test_command_round_trip_brake_request_and_name_order():
     a = RNG.uniform(-1, 1, 14)
-    msg = _roundtrip(X.command_msg(STAMP, a))
-    got, brake = X.command_arrays(msg)
+    msg = _roundtrip(convert.command_msg(STAMP, a))
+    got, brake = convert.command_arrays(msg)
     np.testing.assert_array_equal(got, a)
-    assert not brake and list(msg.name) == list(C.ACTUATED_JOINTS) and len(msg.effort) == 14
-    assert X.command_arrays(X.command_msg(STAMP, a, brake=True))[1]
-    shuffled = JointState(name=list(reversed(C.ACTUATED_JOINTS)), position=list(reversed(a.tolist())))
-    np.testing.assert_array_equal(X.command_arrays(shuffled)[0], a)
+    assert not brake and list(msg.name) == list(constants.ACTUATED_JOINTS) and len(msg.effort) == 14
+    assert convert.command_arrays(convert.command_msg(STAMP, a, brake=True))[1]
+    shuffled = JointState(name=list(reversed(constants.ACTUATED_JOINTS)), position=list(reversed(a.tolist())))
+    np.testing.assert_array_equal(convert.command_arrays(shuffled)[0], a)
 
 
 @pytest.mark.parametrize(
     ("positions", "names", "reason"),
     [
-        ([0.0] * 13, None, K.REJECT_LENGTH),
-        ([0.0] * 15, None, K.REJECT_LENGTH),
-        ([0.0] * 13 + [math.nan], None, K.REJECT_NONFINITE),
-        ([math.inf] + [0.0] * 13, None, K.REJECT_NONFINITE),
-        ([0.0] * 14, ["a"] * 14, K.REJECT_NAMES),
+        ([0.0] * 13, None, conventions.REJECT_LENGTH),
+        ([0.0] * 15, None, conventions.REJECT_LENGTH),
+        ([0.0] * 13 + [math.nan], None, conventions.REJECT_NONFINITE),
+        ([math.inf] + [0.0] * 13, None, conventions.REJECT_NONFINITE),
+        ([0.0] * 14, ["a"] * 14, conventions.REJECT_NAMES),
     ],
 )
 def test_malformed_commands_are_refused_with_a_reason(positions, names, reason):
     msg = JointState(name=names or [], position=positions)
     with pytest.raises(CommandError) as info:
-        X.command_arrays(msg)
+        convert.command_arrays(msg)
     assert info.value.reason == reason
 
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from xt28_policy.policy_core import CONTROL_PERIOD_NS, PolicyConfig, PolicyCore, PolicyNodeError, hold_action
-from xt28_sim import constants as C
-from xt28_sim import suspension as S
+from xt28_sim import constants, suspension
 
 P = CONTROL_PERIOD_NS
 OBS = np.full(634, 0.5, dtype=np.float32)
@@ -40,13 +39,15 @@ def test_action_is_clipped_and_the_observation_checked():
 def test_hold_action_holds_the_measured_joints():
     q = np.zeros(14)
     q[0:2] = [0.1, -0.2]
-    q[C.ACTION_SUSPENSION] = C.ARM_ANGLE_MID_RAD
+    q[constants.ACTION_SUSPENSION] = constants.ARM_ANGLE_MID_RAD
     a = hold_action(q)
-    np.testing.assert_allclose(a[0:2], np.array([0.1, -0.2]) / C.ARTICULATION_LIMIT_RAD)
-    piston = S.PISTON_MIN_M + 0.5 * (a[C.ACTION_SUSPENSION] + 1.0) * S.PISTON_STROKE_M  # Vehicle.set_action's map
-    np.testing.assert_allclose(piston, S.piston_length(q[C.ACTION_SUSPENSION]))
-    assert np.all(a[C.ACTION_WHEELS] == 0.0)
-    assert np.all(hold_action(None)[C.ACTION_WHEELS] == 0.0)
+    np.testing.assert_allclose(a[0:2], np.array([0.1, -0.2]) / constants.ARTICULATION_LIMIT_RAD)
+    piston = (
+        suspension.PISTON_MIN_M + 0.5 * (a[constants.ACTION_SUSPENSION] + 1.0) * suspension.PISTON_STROKE_M
+    )  # Vehicle.set_action's map
+    np.testing.assert_allclose(piston, suspension.piston_length(q[constants.ACTION_SUSPENSION]))
+    assert np.all(a[constants.ACTION_WHEELS] == 0.0)
+    assert np.all(hold_action(None)[constants.ACTION_WHEELS] == 0.0)
 
 
 def test_config_is_validated():

@@ -15,15 +15,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu, JointState
 from std_srvs.srv import Trigger
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_sim.sim_core import SimConfig
 from xt28_sim.sim_node import SimNode
 
 DRIVE = np.r_[0.0, 0.0, np.zeros(6), np.full(6, 0.5)]
 STREAMS = {
-    K.TOPIC_JOINT_STATES: JointState, K.TOPIC_IMU: Imu, K.TOPIC_ODOM: Odometry,
-    K.TOPIC_WHEEL_CONTACT: JointState, K.TOPIC_ELEVATION: Image,
+    conventions.TOPIC_JOINT_STATES: JointState, conventions.TOPIC_IMU: Imu, conventions.TOPIC_ODOM: Odometry,
+    conventions.TOPIC_WHEEL_CONTACT: JointState, conventions.TOPIC_ELEVATION: Image,
 }
 
 
@@ -35,9 +34,9 @@ def _sim(ctx, core, **params) -> SimNode:
 def _peer(ctx, executor) -> Peer:
     peer = Peer(ctx)
     for topic, t in STREAMS.items():
-        peer.listen(t, topic, K.SENSOR_QOS)
-    peer.listen(Clock, K.TOPIC_CLOCK, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    peer.listen(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS)
+        peer.listen(t, topic, conventions.SENSOR_QOS)
+    peer.listen(Clock, conventions.TOPIC_CLOCK, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    peer.listen(DiagnosticArray, conventions.TOPIC_SIM_STATUS, conventions.STATUS_QOS)
     executor.add_node(peer)
     return peer
 
@@ -46,25 +45,31 @@ def test_topics_types_and_qos(ros_context, executor, fresh_core):
     sim = _sim(ros_context, fresh_core)
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
-    reliable = peer.listen(Imu, K.TOPIC_IMU, QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE), "reliable")
-    spin_until(executor, lambda: all(peer.got[t] for t in STREAMS) and peer.got[K.TOPIC_CLOCK], what="the streams")
+    reliable = peer.listen(
+        Imu, conventions.TOPIC_IMU, QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE), "reliable"
+    )
+    spin_until(
+        executor, lambda: all(peer.got[t] for t in STREAMS) and peer.got[conventions.TOPIC_CLOCK], what="the streams"
+    )
     types = dict(peer.get_topic_names_and_types())
-    expected = {K.resolved(t): f"{c.__module__.split('.')[0]}/msg/{c.__name__}" for t, c in STREAMS.items()}
+    expected = {conventions.resolved(t): f"{c.__module__.split('.')[0]}/msg/{c.__name__}" for t, c in STREAMS.items()}
     expected.update({"/clock": "rosgraph_msgs/msg/Clock", "/xt28/cmd": "sensor_msgs/msg/JointState",
                      "/xt28/sim/status": "diagnostic_msgs/msg/DiagnosticArray"})
     for topic, type_name in expected.items():
         assert types[topic] == [type_name], topic
     for topic in STREAMS:
-        (info,) = peer.get_publishers_info_by_topic(K.resolved(topic))
+        (info,) = peer.get_publishers_info_by_topic(conventions.resolved(topic))
         assert info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT, topic
     (cmd_sub,) = peer.get_subscriptions_info_by_topic("/xt28/cmd")
     assert cmd_sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
     assert reliable == []  # a reliable subscriber does not match the best-effort sensor publishers
-    js = peer.got[K.TOPIC_JOINT_STATES][-1]
-    assert list(js.name) == list(K.JOINT_NAMES) and len(js.position) == len(js.velocity) == len(js.effort) == 14
-    img = peer.got[K.TOPIC_ELEVATION][-1]
+    js = peer.got[conventions.TOPIC_JOINT_STATES][-1]
+    assert (
+        list(js.name) == list(conventions.JOINT_NAMES) and len(js.position) == len(js.velocity) == len(js.effort) == 14
+    )
+    img = peer.got[conventions.TOPIC_ELEVATION][-1]
     assert (img.height, img.width, img.encoding, img.header.frame_id) == (30, 20, "32FC1", "base_footprint")
-    assert peer.got[K.TOPIC_ODOM][-1].header.frame_id == "odom"
+    assert peer.got[conventions.TOPIC_ODOM][-1].header.frame_id == "odom"
     for topic in STREAMS:  # every stream is stamped with the same sim time
         assert stamp(peer.got[topic][-1]) == fresh_core.time_ns
 
@@ -73,17 +78,21 @@ def test_lockstep_advances_one_control_period_per_command(ros_context, executor,
     sim = _sim(ros_context, fresh_core)
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
-    cmd = peer.publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
-    joints, clocks = peer.got[K.TOPIC_JOINT_STATES], peer.got[K.TOPIC_CLOCK]
-    spin_until(executor, lambda: joints and sim.count_publishers(K.TOPIC_COMMAND) == 1, what="state and match")
+    cmd = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
+    joints, clocks = peer.got[conventions.TOPIC_JOINT_STATES], peer.got[conventions.TOPIC_CLOCK]
+    spin_until(
+        executor, lambda: joints and sim.count_publishers(conventions.TOPIC_COMMAND) == 1, what="state and match"
+    )
     t0 = fresh_core.time_ns
     for k in range(1, 6):
-        cmd.publish(X.command_msg(fresh_core.time_ns, DRIVE))
-        spin_until(executor, lambda k=k: stamp(joints[-1]) == t0 + k * K.CONTROL_PERIOD_NS, what=f"state {k}")
+        cmd.publish(convert.command_msg(fresh_core.time_ns, DRIVE))
+        spin_until(executor, lambda k=k: stamp(joints[-1]) == t0 + k * conventions.CONTROL_PERIOD_NS, what=f"state {k}")
     assert fresh_core.steps == 5
-    spin_until(executor, lambda: X.time_to_ns(clocks[-1].clock) == t0 + 5 * K.CONTROL_PERIOD_NS, what="/clock")
+    spin_until(
+        executor, lambda: convert.time_to_ns(clocks[-1].clock) == t0 + 5 * conventions.CONTROL_PERIOD_NS, what="/clock"
+    )
     # a command that does not answer the latest state is stale: counted, no step
-    cmd.publish(X.command_msg(t0, DRIVE))
+    cmd.publish(convert.command_msg(t0, DRIVE))
     spin_until(executor, lambda: fresh_core.counters.stale == 1, what="stale count")
     assert fresh_core.steps == 5 and fresh_core.counters.accepted == 5
 
@@ -92,15 +101,15 @@ def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executo
     sim = _sim(ros_context, fresh_core)
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
-    cmd = peer.publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
-    spin_until(executor, lambda: sim.count_publishers(K.TOPIC_COMMAND) == 1, what="command match")
+    cmd = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
+    spin_until(executor, lambda: sim.count_publishers(conventions.TOPIC_COMMAND) == 1, what="command match")
     bad = [
-        JointState(name=list(K.JOINT_NAMES), position=[0.0] * 13 + [float("nan")]),
+        JointState(name=list(conventions.JOINT_NAMES), position=[0.0] * 13 + [float("nan")]),
         JointState(position=[0.5] * 13),
         JointState(name=["x"] * 14, position=[0.0] * 14),
     ]
     for k, msg in enumerate(bad, start=1):
-        msg.header.stamp = X.ns_to_time(fresh_core.time_ns)
+        msg.header.stamp = convert.ns_to_time(fresh_core.time_ns)
         cmd.publish(msg)
         spin_until(executor, lambda k=k: fresh_core.steps == k, what=f"step {k}")
     c = fresh_core.counters
@@ -108,10 +117,10 @@ def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executo
     assert not np.any(np.isnan(fresh_core.env.vehicle.action))
     # the status stream carries the counts
     for _ in range(12 - fresh_core.steps % 12):
-        cmd.publish(X.command_msg(fresh_core.time_ns, DRIVE))
+        cmd.publish(convert.command_msg(fresh_core.time_ns, DRIVE))
         n = fresh_core.steps
         spin_until(executor, lambda n=n: fresh_core.steps == n + 1, what="step")
-    status = peer.got[K.TOPIC_SIM_STATUS]
+    status = peer.got[conventions.TOPIC_SIM_STATUS]
     spin_until(executor, lambda: status, what="status")
     values = {kv.key: kv.value for kv in status[-1].status[0].values}
     assert (values["rejected_non_finite"], values["rejected_length"], values["rejected_names"]) == ("1", "1", "1")
@@ -124,7 +133,7 @@ def test_reset_service_restarts_the_episode(ros_context, executor, fresh_core):
     for _ in range(3):
         fresh_core.submit(DRIVE)
         fresh_core.advance()
-    client = peer.create_client(Trigger, K.SERVICE_RESET)
+    client = peer.create_client(Trigger, conventions.SERVICE_RESET)
     spin_until(executor, client.service_is_ready, what="reset service")
     future = client.call_async(Trigger.Request())
     spin_until(executor, future.done, what="reset reply")
@@ -164,21 +173,24 @@ def test_realtime_mode_rates_in_sim_time_and_watchdog(ros_context, executor, fre
     sim = _sim(ros_context, fresh_core, mode="realtime", real_time_factor=4.0)
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
-    clocks, joints = peer.got[K.TOPIC_CLOCK], peer.got[K.TOPIC_JOINT_STATES]
+    clocks, joints = peer.got[conventions.TOPIC_CLOCK], peer.got[conventions.TOPIC_JOINT_STATES]
     # (the peer keeps 1000 clocks: with 100, a loaded machine's single executor, busy with the physics, let its
     # reader history overflow: 45 of 75 clocks seen on a fresh clone, gaps of whole control periods; measured
     # with four busy loops beside it, none are lost with 1000, so the catch-up drops nothing)
     spin_until(executor, lambda: len(joints) >= 15 and len(clocks) >= 75, timeout_s=30.0,
                what="15 control periods on the sensor streams and 75 physics steps on /clock")
-    clock_ns = np.array([X.time_to_ns(c.clock) for c in clocks])
+    clock_ns = np.array([convert.time_to_ns(c.clock) for c in clocks])
     assert np.all(np.diff(clock_ns) > 0)
-    gaps = [(i, int(d)) for i, d in enumerate(np.diff(clock_ns)) if d > K.PHYSICS_PERIOD_NS + 10]
+    gaps = [(i, int(d)) for i, d in enumerate(np.diff(clock_ns)) if d > conventions.PHYSICS_PERIOD_NS + 10]
     assert not gaps  # 75 consecutive physics steps: none skipped by the catch-up, none lost
     # 60 Hz of sim time: every physics step of a control period shows on /clock
-    phases = set(((clock_ns % K.CONTROL_PERIOD_NS) // K.PHYSICS_PERIOD_NS).tolist())
+    phases = set(((clock_ns % conventions.CONTROL_PERIOD_NS) // conventions.PHYSICS_PERIOD_NS).tolist())
     assert phases == {0, 1, 2, 3, 4}
     state_steps = np.diff([stamp(m) for m in joints])
-    assert np.all(state_steps % K.CONTROL_PERIOD_NS == 0) and np.median(state_steps) == K.CONTROL_PERIOD_NS
+    assert (
+        np.all(state_steps % conventions.CONTROL_PERIOD_NS == 0)
+        and np.median(state_steps) == conventions.CONTROL_PERIOD_NS
+    )
     assert fresh_core.watchdog_active and fresh_core.state.braked and fresh_core.counters.watchdog_trips == 1
 
 
@@ -190,18 +202,18 @@ def test_realtime_counts_the_periods_driven_by_a_late_command(ros_context, execu
     sim = _sim(ros_context, fresh_core, mode="realtime")
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
-    pub = peer.publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS)
-    spin_until(executor, lambda: sim.count_publishers(K.TOPIC_COMMAND) == 1, what="cmd match")
+    pub = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
+    spin_until(executor, lambda: sim.count_publishers(conventions.TOPIC_COMMAND) == 1, what="cmd match")
     answered: list[int] = []
 
     def answer(msg: JointState) -> None:
-        stamps = [stamp(m) for m in peer.got[K.TOPIC_JOINT_STATES]]
+        stamps = [stamp(m) for m in peer.got[conventions.TOPIC_JOINT_STATES]]
         due = stamps[-2] if lag and len(stamps) >= 2 else stamps[-1]
         if not answered or due > answered[-1]:
             answered.append(due)
-            pub.publish(X.command_msg(due, DRIVE))
+            pub.publish(convert.command_msg(due, DRIVE))
 
-    peer.create_subscription(JointState, K.TOPIC_JOINT_STATES, answer, K.SENSOR_QOS)
+    peer.create_subscription(JointState, conventions.TOPIC_JOINT_STATES, answer, conventions.SENSOR_QOS)
     c = fresh_core.counters
     spin_until(executor, lambda: c.accepted >= 2, what="the first commands")
     late0, accepted0 = c.late, c.accepted
@@ -209,7 +221,7 @@ def test_realtime_counts_the_periods_driven_by_a_late_command(ros_context, execu
     late, periods = c.late - late0, c.accepted - accepted0
     if lag:
         assert late >= periods - 2 and c.watchdog_trips == 0, (late, periods)  # (a lag of one period: < 0.25 s)
-        spin_until(executor, lambda: int(dict((kv.key, kv.value) for kv in peer.got[K.TOPIC_SIM_STATUS][-1]
+        spin_until(executor, lambda: int(dict((kv.key, kv.value) for kv in peer.got[conventions.TOPIC_SIM_STATUS][-1]
                                                .status[0].values)["late"]) >= late, timeout_s=5.0, what="status")
     else:
         assert late <= periods // 2, (late, periods)  # (an answer within a physics step: 16 ms on a loaded machine)

@@ -8,10 +8,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from ros_helpers import ROUTE_START_X, Peer, spin_until
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_policy.actor import load_actor
 from xt28_policy.policy_node import PolicyNode
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.env import Xt28Env
 from xt28_sim.sim_core import PHYSICS_PERIOD_NS
 from xt28_sim.sim_node import SimNode
@@ -65,7 +65,7 @@ def test_lockstep_stack_follows_the_gymnasium_environment(ros_context, executor,
 def test_stack_drives_a_two_waypoint_route_and_reports_each_arrival(ros_context, executor, fresh_core):
     _stack(ros_context, executor, fresh_core)
     listener = Peer(ros_context, "route_listener")
-    progress = listener.listen(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
+    progress = listener.listen(DiagnosticArray, conventions.TOPIC_ROUTE_PROGRESS, conventions.PROGRESS_QOS)
     executor.add_node(listener)
     spin_until(executor, lambda: progress and progress_values(progress[-1])["complete"] == "true", timeout_s=60.0,
                what="the route to complete")
@@ -96,7 +96,7 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
     def cruising() -> bool:
         s, (action, _) = fresh_core.state, fresh_core.held_command
         return (s.stamp_ns - start_ns > 3 * 10**9 and 0.4 < s.speed < 0.7 and not fresh_core.watchdog_active
-                and float(action[C.ACTION_WHEELS].min()) > 0.0)
+                and float(action[constants.ACTION_WHEELS].min()) > 0.0)
 
     spin_until(executor, cruising, timeout_s=30.0, what="driving at 0.4-0.7 m/s 3 s after the start")
     trips_before = fresh_core.counters.watchdog_trips  # (one at start-up: the sim ran before the first command)
@@ -135,7 +135,7 @@ def test_policy_stopped_mid_run_the_watchdog_brings_the_vehicle_to_rest(ros_cont
 
 @pytest.mark.parametrize("introspection", [False, True])
 def test_composed_nodes_leave_out_the_introspection_services_unless_asked(ros_context, introspection):
-    node = WaypointNode(context=ros_context, **K.composed_node_options(
+    node = WaypointNode(context=ros_context, **conventions.composed_node_options(
         [Parameter("route_file", value=str(ROUTE))], introspection=introspection))
     try:
         services = {s.srv_name.rsplit("/", 1)[-1] for s in node.services}

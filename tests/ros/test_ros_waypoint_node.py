@@ -15,8 +15,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from ros_helpers import Peer, spin_until
 from rosgraph_msgs.msg import Clock
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_waypoints.route import RouteFileError, routes_dir
 from xt28_waypoints.waypoint_node import WaypointNode, progress_values
 
@@ -29,32 +28,34 @@ def _node(ctx, route=ROUTE, **params) -> WaypointNode:
 
 
 def _odom(peer: Peer, t_ns: int, x: float, y: float, yaw: float) -> None:
-    msg = X.odometry_msg(t_ns, np.array([x, y, 0.7]), np.array(X.quaternion_from_yaw(yaw)), np.zeros(3), np.zeros(3))
-    peer.publisher(Odometry, K.TOPIC_ODOM, K.SENSOR_QOS).publish(msg)
-    peer.publisher(Clock, K.TOPIC_CLOCK, K.CLOCK_QOS).publish(X.clock_msg(t_ns))
+    msg = convert.odometry_msg(
+        t_ns, np.array([x, y, 0.7]), np.array(convert.quaternion_from_yaw(yaw)), np.zeros(3), np.zeros(3)
+    )
+    peer.publisher(Odometry, conventions.TOPIC_ODOM, conventions.SENSOR_QOS).publish(msg)
+    peer.publisher(Clock, conventions.TOPIC_CLOCK, conventions.CLOCK_QOS).publish(convert.clock_msg(t_ns))
 
 
 def test_target_progress_arrival_miss_and_completion(ros_context, executor):
     node = _node(ros_context)
     executor.add_node(node)
     peer = Peer(ros_context)  # joins late: the transient-local target and progress still reach it
-    targets = peer.listen(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS)
-    progress = peer.listen(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
-    peer.publisher(Odometry, K.TOPIC_ODOM, K.SENSOR_QOS)
+    targets = peer.listen(PoseStamped, conventions.TOPIC_TARGET, conventions.TARGET_QOS)
+    progress = peer.listen(DiagnosticArray, conventions.TOPIC_ROUTE_PROGRESS, conventions.PROGRESS_QOS)
+    peer.publisher(Odometry, conventions.TOPIC_ODOM, conventions.SENSOR_QOS)
     executor.add_node(peer)
     spin_until(executor, lambda: targets and progress, what="latched target and progress")
-    first = X.target_pose(targets[-1])
+    first = convert.target_pose(targets[-1])
     assert (first.x, first.y, first.heading) == (3.0, 0.0, 0.0) and targets[-1].header.frame_id == "map"
     assert progress_values(progress[-1])["index"] == "0"
-    spin_until(executor, lambda: node.count_publishers(K.TOPIC_ODOM) == 1, what="odom match")
-    P = K.CONTROL_PERIOD_NS
+    spin_until(executor, lambda: node.count_publishers(conventions.TOPIC_ODOM) == 1, what="odom match")
+    P = conventions.CONTROL_PERIOD_NS
     _odom(peer, P, 0.0, 0.0, 0.0)
     spin_until(executor, lambda: len(targets) == 2, what="the target for the first state")
     _odom(peer, 2 * P, 2.2, 0.1, math.radians(3.0))  # 0.8 m short, 3 deg: within the 1 m / 9 deg tolerance
     spin_until(executor, lambda: len(targets) == 3, what="second target")
     # one target for every odometry processed, stamped with it: the first one's, then the next waypoint
-    assert [X.target_pose(m).x for m in targets] == [3.0, 3.0, 18.0]
-    assert [X.time_to_ns(m.header.stamp) for m in targets[1:]] == [P, 2 * P]
+    assert [convert.target_pose(m).x for m in targets] == [3.0, 3.0, 18.0]
+    assert [convert.time_to_ns(m.header.stamp) for m in targets[1:]] == [P, 2 * P]
     _odom(peer, 3 * P, 19.5, 3.0, 0.0)  # beyond the second waypoint's line by 1.5 m: passed and missed
     spin_until(executor, lambda: progress_values(progress[-1])["complete"] == "true", what="route complete")
     _odom(peer, 4 * P, 19.6, 3.0, 0.0)
@@ -66,8 +67,8 @@ def test_target_progress_arrival_miss_and_completion(ros_context, executor):
     assert events == ["reached 0", "missed 1"]
     last = progress_values(progress[-1])
     assert (last["reached"], last["missed"], last["waypoints"]) == ("1", "1", "2")
-    assert X.time_to_ns(progress[-1].header.stamp) == 3 * P
-    (pub,) = peer.get_publishers_info_by_topic(K.resolved(K.TOPIC_TARGET))
+    assert convert.time_to_ns(progress[-1].header.stamp) == 3 * P
+    (pub,) = peer.get_publishers_info_by_topic(conventions.resolved(conventions.TOPIC_TARGET))
     assert pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
     assert pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
@@ -76,14 +77,16 @@ def test_periodic_progress_in_sim_time(ros_context, executor):
     node = _node(ros_context, progress_hz=2.0)
     executor.add_node(node)
     peer = Peer(ros_context)
-    progress = peer.listen(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS)
-    clock = peer.publisher(Clock, K.TOPIC_CLOCK, K.CLOCK_QOS)
+    progress = peer.listen(DiagnosticArray, conventions.TOPIC_ROUTE_PROGRESS, conventions.PROGRESS_QOS)
+    clock = peer.publisher(Clock, conventions.TOPIC_CLOCK, conventions.CLOCK_QOS)
     executor.add_node(peer)
     spin_until(executor, lambda: progress and node.count_publishers("/clock") >= 1, what="start")
     n0 = len(progress)
     for k in range(1, 26):  # 2.08 s of sim time in 1/12 s steps: ticks at 0.5, 1, 1.5, 2 s
-        clock.publish(X.clock_msg(k * K.CONTROL_PERIOD_NS))
-        spin_until(executor, lambda k=k: node.get_clock().now().nanoseconds == k * K.CONTROL_PERIOD_NS, what="clock")
+        clock.publish(convert.clock_msg(k * conventions.CONTROL_PERIOD_NS))
+        spin_until(
+            executor, lambda k=k: node.get_clock().now().nanoseconds == k * conventions.CONTROL_PERIOD_NS, what="clock"
+        )
     spin_until(executor, lambda: len(progress) - n0 >= 4, what="4 progress messages at 2 Hz in 2 s")
     assert len(progress) - n0 == 4
 

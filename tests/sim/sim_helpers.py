@@ -5,13 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-from xt28_sim import constants as C
-from xt28_sim import sensors, world
-from xt28_sim import suspension as S
+from xt28_sim import constants, sensors, suspension, world
 from xt28_sim.terrain import Terrain, flat_terrain
 from xt28_sim.vehicle import Vehicle, VehicleParams
 
-MID_PISTON = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
+MID_PISTON = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
 
 
 def make_vehicle(terrain: Terrain | None = None, yaw: float = 0.0, xy=(0.0, 0.0), **params) -> tuple[int, Vehicle]:
@@ -20,7 +18,12 @@ def make_vehicle(terrain: Terrain | None = None, yaw: float = 0.0, xy=(0.0, 0.0)
     cid = world.connect()
     world.build_heightfield(cid, terrain)
     v = Vehicle(cid, VehicleParams(**params))
-    z = float(terrain.height_at(*xy)) + C.WHEEL_RADIUS_M + float(S.wheel_drop(C.ARM_ANGLE_MID_RAD)) + 0.6
+    z = (
+        float(terrain.height_at(*xy))
+        + constants.WHEEL_RADIUS_M
+        + float(suspension.wheel_drop(constants.ARM_ANGLE_MID_RAD))
+        + 0.6
+    )
     v.reset(np.array([xy[0], xy[1], z]), yaw)
     v.set_brake(True)
     run(v, 3.0)  # the 0.6 m drop and the sprung chassis' bounce on its suspension die out
@@ -28,12 +31,12 @@ def make_vehicle(terrain: Terrain | None = None, yaw: float = 0.0, xy=(0.0, 0.0)
 
 
 def run(v: Vehicle, seconds: float) -> None:
-    for _ in range(int(round(seconds * C.RATES.control_hz))):
+    for _ in range(int(round(seconds * constants.RATES.control_hz))):
         v.step()
 
 
 def wheel_loads(v: Vehicle) -> np.ndarray:
-    loads = np.zeros(C.N_WHEELS)
+    loads = np.zeros(constants.N_WHEELS)
     for cp in v.contacts():
         if cp[3] in v.wheel_links:
             loads[v.wheel_links.index(cp[3])] += cp[9]

@@ -11,18 +11,18 @@ import math
 import numpy as np
 import pytest
 
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.dem import Dem, save_dem
 from xt28_sim.sim_core import SimConfig, SimCore
 from xt28_sim.terrain import flat_terrain, plane_terrain
 
-HZ = int(C.RATES.control_hz)
+HZ = int(constants.RATES.control_hz)
 
 
 def _core(tmp_path, deg: float, heading: float) -> SimCore:
     terrain = flat_terrain(size_m=60.0) if deg == 0 else plane_terrain(deg, size_m=60.0)  # rising towards +x
     dem = save_dem(tmp_path / f"plane{deg}.npz", Dem(terrain.heights, terrain.resolution_m, (0.0, 0.0)))
-    return SimCore(SimConfig(terrain=str(dem), load_kg=C.MAX_BUNK_LOAD_KG, start_heading=heading,
+    return SimCore(SimConfig(terrain=str(dem), load_kg=constants.MAX_BUNK_LOAD_KG, start_heading=heading,
                              target_x=20 * math.cos(heading), target_y=20 * math.sin(heading), target_heading=heading))
 
 
@@ -36,7 +36,7 @@ def test_parked_vehicle_stays_put(tmp_path, deg, heading_deg, drive):
     core = _core(tmp_path, deg, math.radians(heading_deg))
     try:
         action = core._hold_action()
-        action[C.ACTION_WHEELS] = drive
+        action[constants.ACTION_WHEELS] = drive
         for _ in range(2 * HZ if drive else 1):
             core.submit(action)
             core.advance()
@@ -45,7 +45,7 @@ def test_parked_vehicle_stays_put(tmp_path, deg, heading_deg, drive):
         assert all(s.braked and s.watchdog for s in states[HZ:])
         settled, end = states[3 * HZ].position, states[-1].position
         assert np.linalg.norm(end - settled) < 0.01, f"moved {100 * np.linalg.norm(end - settled):.2f} cm in 10 s"
-        wheels = np.abs([s.qd[C.ACTION_WHEELS] for s in states[3 * HZ:]])  # [rad/s]
+        wheels = np.abs([s.qd[constants.ACTION_WHEELS] for s in states[3 * HZ:]])  # [rad/s]
         assert wheels.mean() < 0.005 and wheels.max() < 0.05  # held (a wheel may twitch as the chassis settles)
         assert states[-1].speed < 0.005
     finally:
@@ -60,7 +60,7 @@ def test_parking_brake_releases_to_torque_control(tmp_path):
             core.advance()
         assert core.env.vehicle.parked
         action = core._hold_action()
-        action[C.ACTION_WHEELS] = 0.3
+        action[constants.ACTION_WHEELS] = 0.3
         for _ in range(2 * HZ):
             core.submit(action)
             core.advance()

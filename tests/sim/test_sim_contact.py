@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 from sim_helpers import MID_PISTON, roll_pitch_yaw
 
-from xt28_sim import constants as C
-from xt28_sim import episode as E
-from xt28_sim import suspension as S
+from xt28_sim import constants, suspension
 from xt28_sim import vehicle as vehicle_module
 from xt28_sim.env import Xt28Env
+from xt28_sim.episode import CHASSIS_CONTACT, PASSED_TARGET, ROLL_LIMIT, TARGET_REACHED, TIME_LIMIT, Pose2D
 from xt28_sim.errors import ConfigError
 from xt28_sim.terrain import flat_terrain, plane_terrain
 from xt28_sim.vehicle import suspension_step_margin
@@ -29,15 +28,17 @@ SPEED_MPS = 0.5
 def _straight_action(env: Xt28Env) -> np.ndarray:
     """The action of :func:`_drive`'s controller for the env's latest snapshot."""
     snap = env.snapshot
-    observed = S.piston_action(snap.piston_length)
+    observed = suspension.piston_action(snap.piston_length)
     hold = observed + 0.1 * (0.0 - observed)
     torque = float(np.clip(2.0 * (SPEED_MPS - snap.body_velocity[0]), -0.3, 0.3))
     # on a slope, hold the grade: m g sin(pitch) R / 6 per wheel
-    torque += -math.sin(snap.pitch) * C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / 6 / 20e3
+    torque += (
+        -math.sin(snap.pitch) * constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2 * constants.WHEEL_RADIUS_M / 6 / 20e3
+    )
     share = snap.wheel_load / max(snap.wheel_load.mean(), 1e-9)
-    action = np.zeros(C.N_ACTIONS, dtype=np.float32)
-    action[C.ACTION_SUSPENSION] = hold
-    action[C.ACTION_WHEELS] = np.clip(torque * share, -1.0, 1.0)
+    action = np.zeros(constants.N_ACTIONS, dtype=np.float32)
+    action[constants.ACTION_SUSPENSION] = hold
+    action[constants.ACTION_WHEELS] = np.clip(torque * share, -1.0, 1.0)
     return action
 
 
@@ -74,29 +75,29 @@ def perlin_run():
 
 
 def test_the_explicit_suspension_law_is_stable_at_60_hz():
-    assert suspension_step_margin(C.RATES.physics_dt_s) > 0.5
+    assert suspension_step_margin(constants.RATES.physics_dt_s) > 0.5
     assert suspension_step_margin(1.0 / 20.0) < 0.0  # (at 20 Hz the same law would not be)
 
 
 def test_static_loads_balance_the_weight_and_the_pitch_moment():
-    for load in (0.0, C.MAX_BUNK_LOAD_KG):
-        n = S.static_wheel_loads(load)
-        x = np.array([C.AXLE_X_M[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
-        weight = (C.TOTAL_MASS_KG + load) * C.GRAVITY_MPS2
+    for load in (0.0, constants.MAX_BUNK_LOAD_KG):
+        n = suspension.static_wheel_loads(load)
+        x = np.array([constants.AXLE_X_M[constants.WHEEL_FRAME[w]] for w in constants.WHEEL_POSITIONS])
+        weight = (constants.TOTAL_MASS_KG + load) * constants.GRAVITY_MPS2
         assert n.sum() == pytest.approx(weight)
-        assert float(n @ x) == pytest.approx(weight * S.centre_of_mass_x(load))
+        assert float(n @ x) == pytest.approx(weight * suspension.centre_of_mass_x(load))
         assert np.all(n > 0)
     # the unloaded split the vehicle measured at rest before the suspension had springs (docs/specification.md §2)
-    frac = S.static_wheel_loads() / (C.TOTAL_MASS_KG * C.GRAVITY_MPS2)
+    frac = suspension.static_wheel_loads() / (constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2)
     assert frac[[0, 2, 4]] == pytest.approx([0.214, 0.168, 0.117], abs=0.004)
 
 
 def test_at_rest_on_level_ground_every_wheel_carries_its_static_load_steadily():
     env = Xt28Env(lesson=1, terrain=flat_terrain(size_m=50.0), max_steps=200)
     try:
-        env.reset(seed=0, options={"start": E.Pose2D(0, 0, 0), "target": E.Pose2D(20, 0, 0)})
-        hold = np.zeros(C.N_ACTIONS, dtype=np.float32)
-        hold[C.ACTION_SUSPENSION] = S.piston_action(env.vehicle.servo_reference)
+        env.reset(seed=0, options={"start": Pose2D(0, 0, 0), "target": Pose2D(20, 0, 0)})
+        hold = np.zeros(constants.N_ACTIONS, dtype=np.float32)
+        hold[constants.ACTION_SUSPENSION] = suspension.piston_action(env.vehicle.servo_reference)
         loads = []
         for _ in range(60):
             env.step(hold)
@@ -133,7 +134,7 @@ def test_driving_up_an_18_degree_plane_reads_no_slip():
     """Slip along the slope (axle x contact normal): the horizontal reading gave -5.6 % at every wheel."""
     env = Xt28Env(lesson=1, terrain=plane_terrain(18.0, 0.0, size_m=60.0), max_steps=400)
     try:
-        run = _drive(env, 200, options={"start": E.Pose2D(-8, 0, 0), "target": E.Pose2D(15, 0, 0)})
+        run = _drive(env, 200, options={"start": Pose2D(-8, 0, 0), "target": Pose2D(15, 0, 0)})
         moving = run["speed"] > 0.2
         assert moving.sum() > 100
         assert np.mean(np.abs(run["slip"][moving])) < 0.01
@@ -166,13 +167,13 @@ def test_the_solver_contact_cut_off_changes_nothing_the_sensors_read_on_perlin_g
 
 
 def test_with_10_t_on_the_bunk_no_wheel_hangs_or_carries_twice_its_static_load():
-    env = Xt28Env(lesson=1, load_kg=C.MAX_BUNK_LOAD_KG, max_steps=400)
+    env = Xt28Env(lesson=1, load_kg=constants.MAX_BUNK_LOAD_KG, max_steps=400)
     try:
         run = _drive(env, 200, seed=2)
         static = env.vehicle.static_loads
         assert np.mean(run["load"] == 0.0) <= 0.02
         assert np.max(run["load"] / static) < 2.0
-        assert run["ends"] in (None, E.TIME_LIMIT, E.TARGET_REACHED, E.PASSED_TARGET)
+        assert run["ends"] in (None, TIME_LIMIT, TARGET_REACHED, PASSED_TARGET)
     finally:
         env.close()
 
@@ -183,16 +184,20 @@ def _level_across(incline_deg: float, load_kg: float, gain: float, seconds: floa
     terrain = plane_terrain(incline_deg, uphill_heading_rad=math.pi / 2, size_m=50.0)
     env = Xt28Env(lesson=1, terrain=terrain, load_kg=load_kg, friction=1.0)
     try:
-        env.reset(seed=0, options={"start": E.Pose2D(0, 0, 0), "target": E.Pose2D(20, 0, 0)})
+        env.reset(seed=0, options={"start": Pose2D(0, 0, 0), "target": Pose2D(20, 0, 0)})
         v = env.vehicle
-        left = np.array([1.0 if w.endswith("left") else -1.0 for w in C.WHEEL_POSITIONS])
+        left = np.array([1.0 if w.endswith("left") else -1.0 for w in constants.WHEEL_POSITIONS])
         offset = float(np.mean((MID_PISTON - v.servo_reference) * left))
-        for _ in range(int(seconds * C.RATES.control_hz)):
+        for _ in range(int(seconds * constants.RATES.control_hz)):
             roll = roll_pitch_yaw(v)[0]
-            offset = float(np.clip(offset + gain * roll, -0.5 * S.PISTON_STROKE_M, 0.5 * S.PISTON_STROKE_M))
-            v.set_targets(np.zeros(2), MID_PISTON - offset * left, np.zeros(C.N_WHEELS))
+            offset = float(
+                np.clip(offset + gain * roll, -0.5 * suspension.PISTON_STROKE_M, 0.5 * suspension.PISTON_STROKE_M)
+            )
+            v.set_targets(np.zeros(2), MID_PISTON - offset * left, np.zeros(constants.N_WHEELS))
             v.step()
-        assert np.all(v.piston_lengths > S.PISTON_MIN_M - 0.01) and np.all(v.piston_lengths < S.PISTON_MAX_M + 0.01)
+        assert np.all(v.piston_lengths > suspension.PISTON_MIN_M - 0.01) and np.all(
+            v.piston_lengths < suspension.PISTON_MAX_M + 0.01
+        )
         return v.take_wheel_readings(), math.degrees(roll_pitch_yaw(v)[0])
     finally:
         env.close()
@@ -209,7 +214,7 @@ def test_with_10_t_on_the_bunk_across_a_15_degree_slope_it_levels_and_holds():
     """(The loaded machine's roll mode is slower: a levelling gain of 0.2 m/rad per step, right unloaded,
     made it oscillate +-5 deg; 0.1 converges.  With the pistons fully extended downhill the loaded
     machine's centre of mass is ~2.1 m high on a 2.2 m track: it tips near 24 deg.)"""
-    wheels, roll = _level_across(15.0, C.MAX_BUNK_LOAD_KG, gain=0.1)
+    wheels, roll = _level_across(15.0, constants.MAX_BUNK_LOAD_KG, gain=0.1)
     assert abs(roll) < 2.0 and not wheels.chassis_contact and wheels.load_n.min() > 0.0
 
 
@@ -219,7 +224,7 @@ def test_a_seed_gives_the_same_episode_in_a_fresh_env_after_other_episodes_and_i
         rng = np.random.default_rng(seed)
         out = [obs]
         for _ in range(40):
-            obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, C.N_ACTIONS).astype(np.float32))
+            obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, constants.N_ACTIONS).astype(np.float32))
             out.append(obs)
             if terminated or truncated:
                 break
@@ -254,7 +259,7 @@ def test_a_start_past_a_limit_after_settling_is_sampled_again(monkeypatch):
 
         def fails_twice(snap):
             calls.append(snap.ref_xyz[:2].copy())
-            return E.CHASSIS_CONTACT if len(calls) <= 2 else real(snap)
+            return CHASSIS_CONTACT if len(calls) <= 2 else real(snap)
 
         monkeypatch.setattr(env, "_start_problem", fails_twice)
         _, info = env.reset(seed=3)
@@ -262,10 +267,10 @@ def test_a_start_past_a_limit_after_settling_is_sampled_again(monkeypatch):
         assert not np.allclose(calls[0], calls[2])  # a new start, not the same one again
         # a start the caller gives is kept, and the reset says what is wrong with it
         calls.clear()
-        _, info = env.reset(seed=3, options={"start": E.Pose2D(0, 0, 0)})
-        assert info["start_attempts"] == 1 and info["start_problem"] == E.CHASSIS_CONTACT
+        _, info = env.reset(seed=3, options={"start": Pose2D(0, 0, 0)})
+        assert info["start_attempts"] == 1 and info["start_problem"] == CHASSIS_CONTACT
         # a terrain where no start can settle is refused with the reason
-        monkeypatch.setattr(env, "_start_problem", lambda snap: E.ROLL_LIMIT)
+        monkeypatch.setattr(env, "_start_problem", lambda snap: ROLL_LIMIT)
         with pytest.raises(ConfigError, match="roll_limit"):
             env.reset(seed=4)
     finally:

@@ -10,9 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import xt28_sim  # noqa: F401  (registers Xt28-v0)
-from xt28_sim import constants as C
-from xt28_sim import episode as E
-from xt28_sim import observation as O
+from xt28_sim import constants, episode, observation
 from xt28_sim import reward as rewards
 from xt28_sim.env import Xt28Env
 from xt28_sim.errors import ActionError, ConfigError, TerrainError
@@ -20,11 +18,11 @@ from xt28_sim.terrain import Boulder, Terrain, flat_terrain, plane_terrain
 
 FLAT = flat_terrain(size_m=50.0)
 DRIVE = np.zeros(14, dtype=np.float32)
-DRIVE[C.ACTION_WHEELS] = 0.5
+DRIVE[constants.ACTION_WHEELS] = 0.5
 
 
 def _make_env(**overrides) -> Xt28Env:
-    kwargs = dict(lesson=1, terrain=FLAT, start=E.Pose2D(0.0, 0.0, 0.0), target=E.Pose2D(20.0, 0.0, 0.0))
+    kwargs = dict(lesson=1, terrain=FLAT, start=episode.Pose2D(0.0, 0.0, 0.0), target=episode.Pose2D(20.0, 0.0, 0.0))
     kwargs.update(overrides)
     return Xt28Env(**kwargs)
 
@@ -68,7 +66,7 @@ def test_info_reports_every_reward_term_and_the_normalised_return():
         ["r_tar", "r_prog", "r_head", "r_roll", "r_speed", "r_forces", "r_slip_par", "r_slip_perp", "r_energy",
          "r_side"]
     )
-    assert info["reason"] == E.TIME_LIMIT and info["episode_steps"] == 5
+    assert info["reason"] == episode.TIME_LIMIT and info["episode_steps"] == 5
     assert info["normalised_return"] == pytest.approx(info["episode_return"] / info["max_return"])
     assert info["max_return"] == pytest.approx(rewards.max_return(env.d0)) == pytest.approx(20.0 * 12 / 0.95, rel=0.02)
     assert info["reward_terms"]["r_prog"] > 0  # driving towards the target
@@ -92,7 +90,7 @@ def test_boulder_taller_than_the_clearance_ends_with_a_chassis_contact():
     env = _make_env(terrain=FLAT.with_boulders([boulder]))
     env.reset(seed=0)
     info = _run_until_end(env, DRIVE)
-    assert info["reason"] == E.CHASSIS_CONTACT
+    assert info["reason"] == episode.CHASSIS_CONTACT
     assert env.snapshot.ref_xyz[0] > 3.0  # it got there by driving
     env.close()
 
@@ -118,36 +116,36 @@ def test_falling_through_the_terrain_is_detected():
     env.reset(seed=0)
     env.vehicle.reset(np.array([0.0, 0.0, -3.0]), 0.0)  # as if it had tunnelled through the height field
     _, _, terminated, _, info = env.step(np.zeros(14, dtype=np.float32))
-    assert terminated and info["reason"] == E.FELL_THROUGH
+    assert terminated and info["reason"] == episode.FELL_THROUGH
     env.close()
 
 
 def test_target_reached_and_passed_target_end_the_episode():
-    env = _make_env(target=E.Pose2D(0.0, 0.0, 0.0))
+    env = _make_env(target=episode.Pose2D(0.0, 0.0, 0.0))
     env.reset(seed=0)
     ref = env.snapshot.ref_xyz
     # the target at the settled reference pose: reached at once
-    env.reset(seed=0, options={"target": E.Pose2D(float(ref[0]), float(ref[1]), env.snapshot.yaw)})
+    env.reset(seed=0, options={"target": episode.Pose2D(float(ref[0]), float(ref[1]), env.snapshot.yaw)})
     _, reward, terminated, _, info = env.step(np.zeros(14, dtype=np.float32))
-    assert terminated and info["reason"] == E.TARGET_REACHED and info["is_success"]
+    assert terminated and info["reason"] == episode.TARGET_REACHED and info["is_success"]
     assert info["reward_terms"]["r_tar"] == pytest.approx(env.k_tar)
     # a target 2 m behind, same heading: the vehicle is already beyond it
-    env.reset(seed=0, options={"target": E.Pose2D(float(ref[0]) - 2.0, float(ref[1]), 0.0)})
+    env.reset(seed=0, options={"target": episode.Pose2D(float(ref[0]) - 2.0, float(ref[1]), 0.0)})
     _, _, terminated, _, info = env.step(np.zeros(14, dtype=np.float32))
-    assert terminated and info["reason"] == E.PASSED_TARGET
+    assert terminated and info["reason"] == episode.PASSED_TARGET
     env.close()
 
 
 def test_near_the_terrain_edge_ends_as_off_terrain():
-    env = _make_env(start=E.Pose2D(21.0, 0.0, 0.0), target=E.Pose2D(41.0, 0.0, 0.0))
+    env = _make_env(start=episode.Pose2D(21.0, 0.0, 0.0), target=episode.Pose2D(41.0, 0.0, 0.0))
     env.reset(seed=0)
     _, _, terminated, _, info = env.step(np.zeros(14, dtype=np.float32))
-    assert terminated and info["reason"] == E.OFF_TERRAIN
+    assert terminated and info["reason"] == episode.OFF_TERRAIN
     env.close()
 
 
 def test_roll_limit_rule():
-    assert E.rolled_over(math.radians(25.5)) and not E.rolled_over(math.radians(-24.5))
+    assert episode.rolled_over(math.radians(25.5)) and not episode.rolled_over(math.radians(-24.5))
 
 
 def test_local_height_map_follows_heading():
@@ -161,24 +159,27 @@ def test_local_height_map_follows_heading():
     assert hm[0].mean() == pytest.approx(7.25 * tan10 * math.cos(yaw), abs=0.05)  # front row uphill
     assert np.ptp(hm[0]) < 0.05 + 9.5 * tan10 * abs(math.sin(yaw))
     # facing +y: rows level, the left column (towards -x) lower
-    env.reset(seed=0, options={"start": E.Pose2D(0.0, 0.0, math.pi / 2), "target": E.Pose2D(0.0, 20.0, math.pi / 2)})
+    env.reset(
+        seed=0,
+        options={"start": episode.Pose2D(0.0, 0.0, math.pi / 2), "target": episode.Pose2D(0.0, 20.0, math.pi / 2)},
+    )
     hm = env.snapshot.heightmap_m
     assert hm[:, 0].mean() == pytest.approx(-4.75 * tan10, abs=0.1)
     assert np.abs(hm[:, 10:].mean(axis=0) + tan10 * (4.75 - 0.5 * np.arange(10, 20))).max() < 0.1
     obs = env._observe()
-    stored = O.split(obs)["heightmap"]
+    stored = observation.split(obs)["heightmap"]
     np.testing.assert_allclose(stored, (np.clip(hm, -2.5, 2.5) + 2.5) / 5.0, atol=1e-6)
     env.close()
 
 
 def test_observation_layout_is_634_values_in_documented_order():
-    assert O.OBS_SIZE == 634 and O.N_PROPRIOCEPTIVE == 34
-    assert [f.name for f in O.FIELDS] == ["target_xy", "target_heading", "linear_velocity", "roll_pitch",
+    assert observation.OBS_SIZE == 634 and observation.N_PROPRIOCEPTIVE == 34
+    assert [f.name for f in observation.FIELDS] == ["target_xy", "target_heading", "linear_velocity", "roll_pitch",
                                           "articulation", "piston", "slip", "slip_angle", "wheel_load",
                                           "heightmap"]
     env = _make_env()
     obs, _ = env.reset(seed=0)
-    f = O.split(obs)
+    f = observation.split(obs)
     ref = env.snapshot.ref_xyz
     assert f["target_xy"][0] == pytest.approx((20.0 - ref[0]) / 20.0, abs=0.01)
     assert f["wheel_load"].sum() == pytest.approx(1.0, abs=0.05)
@@ -189,17 +190,17 @@ def test_observation_layout_is_634_values_in_documented_order():
 def test_target_sampling_follows_the_paper():
     rng = np.random.default_rng(0)
     phi_max = math.pi / 3
-    start = E.Pose2D(0.0, 0.0, 1.0)
-    angles = np.array([E.sample_arc_angle(rng, phi_max) for _ in range(20000)])
+    start = episode.Pose2D(0.0, 0.0, 1.0)
+    angles = np.array([episode.sample_arc_angle(rng, phi_max) for _ in range(20000)])
     assert np.all(np.abs(angles) <= phi_max)
     assert np.mean(np.abs(angles)) / phi_max == pytest.approx(0.75, abs=0.01)  # density ~ phi^2
     for _ in range(200):
-        t = E.sample_target(rng, start, phi_max)
+        t = episode.sample_target(rng, start, phi_max)
         direction = math.atan2(t.y, t.x)
         assert math.hypot(t.x, t.y) == pytest.approx(20.0)
-        assert abs(E.wrap_angle(direction - start.heading)) <= phi_max + 1e-9
-        assert abs(E.wrap_angle(t.heading - direction)) <= phi_max / 2 + 1e-9
-    s = E.sample_start(rng)
+        assert abs(episode.wrap_angle(direction - start.heading)) <= phi_max + 1e-9
+        assert abs(episode.wrap_angle(t.heading - direction)) <= phi_max / 2 + 1e-9
+    s = episode.sample_start(rng)
     assert abs(s.x) <= 1 and abs(s.y) <= 1 and 0 <= s.heading < 2 * math.pi
 
 
@@ -254,11 +255,11 @@ def test_domain_randomisation_draws_each_episode_and_drives_that_vehicle():
     for seed in range(3):
         _, info = env.reset(seed=seed)
         mu, load = info["friction"], info["load_kg"]
-        assert 0.4 <= mu <= 1.1 and 0.0 <= load <= C.MAX_BUNK_LOAD_KG
+        assert 0.4 <= mu <= 1.1 and 0.0 <= load <= constants.MAX_BUNK_LOAD_KG
         body, cid = env.vehicle.body, env.cid
         links = range(-1, p.getNumJoints(body, physicsClientId=cid))
         masses = [p.getDynamicsInfo(body, k, physicsClientId=cid)[0] for k in links]
-        assert sum(masses) == pytest.approx(C.TOTAL_MASS_KG + load, rel=1e-6)
+        assert sum(masses) == pytest.approx(constants.TOTAL_MASS_KG + load, rel=1e-6)
         assert p.getDynamicsInfo(body, env.vehicle.wheel_links[0], physicsClientId=cid)[1] == pytest.approx(mu)
         sums = []
         for _ in range(36):  # 3 s driving straight
@@ -284,13 +285,13 @@ def test_set_target_starts_a_new_episode_from_where_the_vehicle_stands():
     for _ in range(10):
         env.step(DRIVE)
     ref, yaw = env.snapshot.ref_xyz.copy(), env.snapshot.yaw
-    target = E.Pose2D(float(ref[0]) + 3.0, float(ref[1]) + 4.0, 0.5)  # 5 m away
+    target = episode.Pose2D(float(ref[0]) + 3.0, float(ref[1]) + 4.0, 0.5)  # 5 m away
     obs = env.set_target(target)
     assert env.d0 == pytest.approx(5.0) and env.max_return == pytest.approx(5.0 * 12 / 0.95)
     assert env.k_tar == pytest.approx(0.05 * env.max_return)
     assert (env.steps, env.episode_return) == (0, 0.0)
     np.testing.assert_allclose(env.snapshot.ref_xyz, ref)  # the vehicle was not touched
-    local = O.split(obs)["target_xy"] * 20.0
+    local = observation.split(obs)["target_xy"] * 20.0
     c, s = math.cos(yaw), math.sin(yaw)
     assert local == pytest.approx([3.0 * c + 4.0 * s, -3.0 * s + 4.0 * c], abs=1e-4)
     with pytest.raises(ConfigError, match="Pose2D"):

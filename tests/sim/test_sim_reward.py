@@ -220,11 +220,11 @@ def test_reward_config_defaults_are_the_papers_and_a_change_reaches_only_its_ter
 
 
 def test_env_computes_its_reward_with_its_config():
-    from xt28_sim import constants as C
+    from xt28_sim import constants
     from xt28_sim.env import Xt28Env
 
     drive = np.zeros(14, dtype=np.float32)
-    drive[C.ACTION_WHEELS] = 0.5
+    drive[constants.ACTION_WHEELS] = 0.5
     terms = []
     for config in (rewards.PAPER, rewards.PAPER.replace(k_energy=0.0)):
         env = Xt28Env(lesson=1, reward=config)

@@ -7,11 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from xt28_sim import terrain as T
 from xt28_sim import world
 from xt28_sim.constants import GROUND_CLEARANCE_M
 from xt28_sim.lessons import IMPASSABLE, LESSONS, get_lesson
 from xt28_sim.perlin import perlin_octave
+from xt28_sim.terrain import (
+    Boulder,
+    Terrain,
+    boulders_between,
+    cap_height_range,
+    flat_terrain,
+    gaussian_bump_terrain,
+    plane_terrain,
+)
 
 
 def test_lesson_terrains_are_70_m_at_0_1_m_within_the_5_m_range():
@@ -28,13 +36,13 @@ def test_lesson_terrains_are_70_m_at_0_1_m_within_the_5_m_range():
 
 def test_height_range_cap():
     z = np.linspace(-6.0, 6.0, 100).reshape(10, 10)
-    assert np.ptp(T.cap_height_range(z)) == pytest.approx(5.0)
+    assert np.ptp(cap_height_range(z)) == pytest.approx(5.0)
 
 
 def test_boulders_are_semi_ellipsoids_in_the_papers_ranges_between_start_and_target():
     rng = np.random.default_rng(0)
-    base = T.flat_terrain()
-    boulders = T.boulders_between(rng, base, (0.0, 0.0), (20.0, 0.0), 200)
+    base = flat_terrain()
+    boulders = boulders_between(rng, base, (0.0, 0.0), (20.0, 0.0), 200)
     across = np.array([[2 * b.semi_a, 2 * b.semi_b] for b in boulders])
     heights = np.array([b.height for b in boulders])
     assert across.min() >= 0.5 and across.max() <= 3.5
@@ -42,7 +50,7 @@ def test_boulders_are_semi_ellipsoids_in_the_papers_ranges_between_start_and_tar
     xs = np.array([b.x for b in boulders])
     assert xs.min() > 0.0 and xs.max() < 20.0  # between start and target
     # rasterised: the top of a boulder is its height above its base, the rim is on the ground
-    b = T.Boulder(0.0, 0.0, 1.0, 0.5, 1.2, 0.3, 0.0)
+    b = Boulder(0.0, 0.0, 1.0, 0.5, 1.2, 0.3, 0.0)
     t = base.with_boulders([b])
     assert t.height_at(0.0, 0.0) == pytest.approx(1.2, abs=0.01)
     assert t.height_at(2.0, 0.0) == 0.0
@@ -67,9 +75,9 @@ def test_lesson_4_draws_scanned_patches_shipped_with_the_package():
 
 
 def test_plane_incline_and_gaussian_bump():
-    plane = T.plane_terrain(18.0, uphill_heading_rad=0.0, size_m=20.0)
+    plane = plane_terrain(18.0, uphill_heading_rad=0.0, size_m=20.0)
     assert plane.height_at(5.0, 3.0) - plane.height_at(0.0, 3.0) == pytest.approx(5.0 * math.tan(math.radians(18)))
-    bump = T.gaussian_bump_terrain(1.0)
+    bump = gaussian_bump_terrain(1.0)
     assert bump.heights.max() == pytest.approx(1.0, abs=1e-3)
     assert bump.height_at(0.0, 0.0) == pytest.approx(1.0, abs=1e-3)
 
@@ -79,7 +87,7 @@ def test_physics_height_field_matches_the_grid(shape):
     rng = np.random.default_rng(1)
     rows, cols = shape
     heights = 0.5 * perlin_octave(shape, 40.0, rng) + 0.02 * np.arange(cols)[None, :]
-    terrain = T.Terrain(heights, 0.1, (3.0, -7.0))
+    terrain = Terrain(heights, 0.1, (3.0, -7.0))
     cid = world.connect()
     _, shape_id = world.build_heightfield(cid, terrain)
     # the shape pool's slots reserved before it (PyBullet's doubling copies a field: world.SHAPE_POOL_RESERVE)
@@ -95,8 +103,8 @@ def test_physics_height_field_matches_the_grid(shape):
 def test_boulder_mesh_is_closed_and_wound_outward():
     from scipy.spatial import ConvexHull
 
-    b = T.Boulder(x=0.0, y=0.0, base_z=0.0, semi_a=1.2, semi_b=0.7, height=0.9, yaw=0.4)
-    verts, tris = b.mesh_vertices(), T.Boulder.mesh_triangles()
+    b = Boulder(x=0.0, y=0.0, base_z=0.0, semi_a=1.2, semi_b=0.7, height=0.9, yaw=0.4)
+    verts, tris = b.mesh_vertices(), Boulder.mesh_triangles()
     assert tris.min() == 0 and tris.max() == len(verts) - 1
     assert len(tris) == 2 * len(verts) - 4  # a closed triangulated surface of genus 0
     edges = {}

@@ -9,8 +9,7 @@ import pybullet as p
 import pytest
 from sim_helpers import MID_PISTON, disconnect, make_vehicle, roll_pitch_yaw, run, wheel_loads
 
-from xt28_sim import constants as C
-from xt28_sim import suspension as S
+from xt28_sim import constants, suspension
 from xt28_sim.errors import ConfigError
 from xt28_sim.vehicle import Vehicle, VehicleParams
 
@@ -33,7 +32,7 @@ def test_total_mass_is_16800_kg_and_load_adds_on_top():
 
 def test_wheel_loads_at_rest_sum_to_weight(flat):
     loads = wheel_loads(flat)
-    weight = C.TOTAL_MASS_KG * C.GRAVITY_MPS2
+    weight = constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2
     assert loads.sum() == pytest.approx(weight, rel=0.02)
     assert np.all(loads > 0.05 * weight / 6)  # every wheel carries load
 
@@ -44,8 +43,8 @@ def test_equal_forward_torque_drives_straight(flat):
     _, _, yaw0 = roll_pitch_yaw(v)
     v.set_brake(False)
     a = np.zeros(14)
-    a[C.ACTION_SUSPENSION] = 0.0
-    a[C.ACTION_WHEELS] = 0.4
+    a[constants.ACTION_SUSPENSION] = 0.0
+    a[constants.ACTION_WHEELS] = 0.4
     v.set_action(a)
     run(v, 8.0)
     x1, y1 = v.base_frame()[0][:2]
@@ -61,12 +60,12 @@ def test_articulation_turns_left_for_positive_angles(flat, sign):
     _, _, yaw0 = roll_pitch_yaw(v)
     v.set_brake(False)
     a = np.zeros(14)
-    a[C.ACTION_ARTICULATION] = sign
-    a[C.ACTION_WHEELS] = 0.4
+    a[constants.ACTION_ARTICULATION] = sign
+    a[constants.ACTION_WHEELS] = 0.4
     v.set_action(a)
     run(v, 5.0)  # (about 100 deg of turn: well short of the half turn where the yaw difference wraps)
     _, _, yaw1 = roll_pitch_yaw(v)
-    assert np.allclose(v.q[0:2], sign * C.ARTICULATION_LIMIT_RAD, atol=0.03)
+    assert np.allclose(v.q[0:2], sign * constants.ARTICULATION_LIMIT_RAD, atol=0.03)
     turned = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
     assert sign * turned > math.radians(20.0)
 
@@ -78,7 +77,7 @@ def test_articulation_end_stop_holds_against_six_times_the_drive_torque(sign):
     cid, v = make_vehicle(friction=0.0)
     try:
         a = np.zeros(14)
-        a[C.ACTION_ARTICULATION] = sign
+        a[constants.ACTION_ARTICULATION] = sign
         v.set_action(a)
         run(v, 3.0)
         worst = 0.0
@@ -86,7 +85,7 @@ def test_articulation_end_stop_holds_against_six_times_the_drive_torque(sign):
             p.applyExternalTorque(v.body, v.rear, [0.0, 0.0, -sign * 3.0e5], p.WORLD_FRAME, physicsClientId=cid)
             v.step(substeps=1)
             worst = max(worst, sign * float(v.q[1]))
-        assert worst < C.ARTICULATION_LIMIT_RAD + math.radians(1.0)
+        assert worst < constants.ARTICULATION_LIMIT_RAD + math.radians(1.0)
     finally:
         disconnect(cid)
 
@@ -100,13 +99,13 @@ def test_wheel_torque_clamp_holds_speed_limit(flat):
     v = flat
     v.set_brake(False)
     a = np.zeros(14)
-    a[C.ACTION_WHEELS] = 1.0  # full torque: would accelerate far beyond 1.5 rad/s
+    a[constants.ACTION_WHEELS] = 1.0  # full torque: would accelerate far beyond 1.5 rad/s
     v.set_action(a)
-    limit = C.WHEEL_SPEED_LIMIT_RADPS
+    limit = constants.WHEEL_SPEED_LIMIT_RADPS
     top, late = 0.0, []
-    for k in range(int(8 * C.RATES.control_hz)):
+    for k in range(int(8 * constants.RATES.control_hz)):
         top = max(top, v.step().max_wheel_speed_radps)
-        if k > 2 * C.RATES.control_hz:
+        if k > 2 * constants.RATES.control_hz:
             speeds = v.qd[8:14]
             late.append(float(speeds.max()))
             assert np.all(v.applied_wheel_torque[speeds > limit] == 0.0)  # above the limit: unpowered
@@ -121,28 +120,28 @@ def test_piston_reaches_its_target_within_limits(flat):
     v = flat
     for command in (0.5, -0.3, 1.0, -1.0):
         a = np.zeros(14)
-        a[C.ACTION_SUSPENSION] = command
+        a[constants.ACTION_SUSPENSION] = command
         v.set_action(a)
         run(v, 6.0)
-        target = S.PISTON_MIN_M + 0.5 * (command + 1.0) * S.PISTON_STROKE_M
+        target = suspension.PISTON_MIN_M + 0.5 * (command + 1.0) * suspension.PISTON_STROKE_M
         lengths = v.piston_lengths
-        assert np.all(lengths >= S.PISTON_MIN_M - 0.01) and np.all(lengths <= S.PISTON_MAX_M + 0.01)
+        assert np.all(lengths >= suspension.PISTON_MIN_M - 0.01) and np.all(lengths <= suspension.PISTON_MAX_M + 0.01)
         assert np.allclose(lengths, target, atol=0.02), (command, lengths, target)
 
 
 def test_suspension_torque_limit_follows_the_lever_arm():
-    theta = np.linspace(C.ARM_ANGLE_MIN_RAD, C.ARM_ANGLE_MAX_RAD, 7)
+    theta = np.linspace(constants.ARM_ANGLE_MIN_RAD, constants.ARM_ANGLE_MAX_RAD, 7)
     # virtual work: torque = F ds/dtheta, checked against a finite difference
-    ds = (S.piston_length(theta + 1e-6) - S.piston_length(theta - 1e-6)) / 2e-6
-    assert np.allclose(S.torque_limit(theta), 270e3 * np.abs(ds), rtol=1e-5)
-    assert np.allclose(S.arm_angle(S.piston_length(theta)), theta, atol=1e-4)
+    ds = (suspension.piston_length(theta + 1e-6) - suspension.piston_length(theta - 1e-6)) / 2e-6
+    assert np.allclose(suspension.torque_limit(theta), 270e3 * np.abs(ds), rtol=1e-5)
+    assert np.allclose(suspension.arm_angle(suspension.piston_length(theta)), theta, atol=1e-4)
 
 
 def test_geometry_allows_levelling_to_27_5_degrees():
-    travel = C.ARM_LENGTH_M * (math.sin(C.ARM_ANGLE_MAX_RAD) - math.sin(C.ARM_ANGLE_MIN_RAD))
-    assert math.degrees(math.atan(travel / C.TRACK_WIDTH_M)) == pytest.approx(27.5, abs=1e-6)
+    travel = constants.ARM_LENGTH_M * (math.sin(constants.ARM_ANGLE_MAX_RAD) - math.sin(constants.ARM_ANGLE_MIN_RAD))
+    assert math.degrees(math.atan(travel / constants.TRACK_WIDTH_M)) == pytest.approx(27.5, abs=1e-6)
     assert 0.9 < travel < 1.3  # "about 1 m" [P III-A]
-    assert MID_PISTON == pytest.approx(0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M))
+    assert MID_PISTON == pytest.approx(0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M))
 
 
 @pytest.mark.parametrize("bad", [dict(friction=-0.1), dict(friction=float("nan")), dict(load_kg=-1.0),

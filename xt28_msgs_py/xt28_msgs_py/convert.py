@@ -45,8 +45,7 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu, JointState
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import layout
+from xt28_msgs_py import conventions, layout
 from xt28_msgs_py.errors import CommandError, MessageError, require
 from xt28_msgs_py.layout import HEIGHTMAP_SHAPE, Pose2D
 
@@ -125,7 +124,7 @@ def _joint_msg(stamp_ns: int, frame: str, names: tuple[str, ...], pos, vel, eff)
 
 def joint_state_msg(stamp_ns: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> JointState:
     """JointState of the 14 joints: positions (14,) [rad], velocities (14,) [rad/s], efforts (14,) [N m]."""
-    return _joint_msg(stamp_ns, K.FRAME_BASE, K.JOINT_NAMES, q, qd, tau)
+    return _joint_msg(stamp_ns, conventions.FRAME_BASE, conventions.JOINT_NAMES, q, qd, tau)
 
 
 def _joint_arrays(msg: JointState, names: tuple[str, ...], what: str) -> tuple[np.ndarray, ...]:
@@ -145,7 +144,7 @@ def _joint_arrays(msg: JointState, names: tuple[str, ...], what: str) -> tuple[n
 
 def joint_state_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(q, qd, tau), each (14,), in :data:`conventions.JOINT_NAMES` order."""
-    return _joint_arrays(msg, K.JOINT_NAMES, "joint_states")
+    return _joint_arrays(msg, conventions.JOINT_NAMES, "joint_states")
 
 
 # ------------------------------------------------------------------ IMU and odometry
@@ -154,7 +153,7 @@ def imu_msg(stamp_ns: int, quaternion_xyzw: np.ndarray, angular_velocity: np.nda
     """Imu in base_link: orientation (world from body), body rates [rad/s], specific force [m/s^2] (3,) each."""
     msg = Imu()
     msg.header.stamp = ns_to_time(stamp_ns)
-    msg.header.frame_id = K.FRAME_BASE
+    msg.header.frame_id = conventions.FRAME_BASE
     _set_quaternion(msg.orientation, quaternion_xyzw)
     _set_vec(msg.angular_velocity, angular_velocity)
     _set_vec(msg.linear_acceleration, linear_acceleration)
@@ -175,8 +174,8 @@ def odometry_msg(stamp_ns: int, position: np.ndarray, quaternion_xyzw: np.ndarra
     """Odometry: base_link pose in odom (3,) [m] + (4,), twist in base_link (3,) [m/s] + (3,) [rad/s]."""
     msg = Odometry()
     msg.header.stamp = ns_to_time(stamp_ns)
-    msg.header.frame_id = K.FRAME_ODOM
-    msg.child_frame_id = K.FRAME_BASE
+    msg.header.frame_id = conventions.FRAME_ODOM
+    msg.child_frame_id = conventions.FRAME_BASE
     _set_vec(msg.pose.pose.position, position)
     _set_quaternion(msg.pose.pose.orientation, quaternion_xyzw)
     _set_vec(msg.twist.twist.linear, linear_velocity_body)
@@ -186,8 +185,8 @@ def odometry_msg(stamp_ns: int, position: np.ndarray, quaternion_xyzw: np.ndarra
 
 def odometry_arrays(msg: Odometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(position (3,), quaternion xyzw (4,), body linear velocity (3,), body angular velocity (3,))."""
-    require(msg.header.frame_id in K.TARGET_FRAMES, MessageError,
-            f"odom: header.frame_id must be one of {K.TARGET_FRAMES}, got '{msg.header.frame_id}'")
+    require(msg.header.frame_id in conventions.TARGET_FRAMES, MessageError,
+            f"odom: header.frame_id must be one of {conventions.TARGET_FRAMES}, got '{msg.header.frame_id}'")
     return (_vec(msg.pose.pose.position), _quaternion(msg.pose.pose.orientation), _vec(msg.twist.twist.linear),
             _vec(msg.twist.twist.angular))
 
@@ -195,12 +194,12 @@ def odometry_arrays(msg: Odometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
 # ------------------------------------------------------------------ wheel contact
 def wheel_contact_msg(stamp_ns: int, slip: np.ndarray, slip_angle: np.ndarray, load: np.ndarray) -> JointState:
     """Wheel contact as JointState: position = slip (6,) [-], velocity = slip angle (6,) [rad], effort = load (6,)."""
-    return _joint_msg(stamp_ns, K.FRAME_BASE, K.WHEEL_NAMES, slip, slip_angle, load)
+    return _joint_msg(stamp_ns, conventions.FRAME_BASE, conventions.WHEEL_NAMES, slip, slip_angle, load)
 
 
 def wheel_contact_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(slip, slip angle [rad], normal load / weight), each (6,), in :data:`conventions.WHEEL_NAMES` order."""
-    return _joint_arrays(msg, K.WHEEL_NAMES, "wheel_contact")
+    return _joint_arrays(msg, conventions.WHEEL_NAMES, "wheel_contact")
 
 
 # ------------------------------------------------------------------ elevation grid
@@ -210,7 +209,7 @@ def elevation_msg(stamp_ns: int, heights_m: np.ndarray) -> Image:
     require(h.shape == HEIGHTMAP_SHAPE, MessageError, f"elevation grid must be {HEIGHTMAP_SHAPE}, got {h.shape}")
     msg = Image()
     msg.header.stamp = ns_to_time(stamp_ns)
-    msg.header.frame_id = K.FRAME_FOOTPRINT
+    msg.header.frame_id = conventions.FRAME_FOOTPRINT
     msg.height, msg.width = HEIGHTMAP_SHAPE
     msg.encoding = ELEVATION_ENCODING
     msg.is_bigendian = 0
@@ -233,7 +232,7 @@ def elevation_array(msg: Image) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ target
-def target_msg(stamp_ns: int, target: Pose2D, frame_id: str = K.FRAME_MAP) -> PoseStamped:
+def target_msg(stamp_ns: int, target: Pose2D, frame_id: str = conventions.FRAME_MAP) -> PoseStamped:
     """PoseStamped of a target pose (x, y [m], heading [rad]) in ``map``."""
     msg = PoseStamped()
     msg.header.stamp = ns_to_time(stamp_ns)
@@ -245,8 +244,8 @@ def target_msg(stamp_ns: int, target: Pose2D, frame_id: str = K.FRAME_MAP) -> Po
 
 def target_pose(msg: PoseStamped) -> Pose2D:
     """The Pose2D of a target PoseStamped (frame map or odom: identical in the simulator)."""
-    require(msg.header.frame_id in K.TARGET_FRAMES, MessageError,
-            f"target: header.frame_id must be one of {K.TARGET_FRAMES}, got '{msg.header.frame_id}'")
+    require(msg.header.frame_id in conventions.TARGET_FRAMES, MessageError,
+            f"target: header.frame_id must be one of {conventions.TARGET_FRAMES}, got '{msg.header.frame_id}'")
     p = msg.pose.position
     return Pose2D(float(p.x), float(p.y), yaw_from_quaternion(_quaternion(msg.pose.orientation)))
 
@@ -259,7 +258,7 @@ def command_msg(stamp_ns: int, action: np.ndarray, brake: bool = False) -> Joint
     brake_v = np.zeros(layout.N_ACTIONS)
     if brake:
         brake_v[layout.ACTION_WHEELS] = 1.0
-    return _joint_msg(stamp_ns, K.FRAME_BASE, K.JOINT_NAMES, a, brake_v, _ZEROS14)
+    return _joint_msg(stamp_ns, conventions.FRAME_BASE, conventions.JOINT_NAMES, a, brake_v, _ZEROS14)
 
 
 def command_arrays(msg: JointState) -> tuple[np.ndarray, bool]:
@@ -271,18 +270,22 @@ def command_arrays(msg: JointState) -> tuple[np.ndarray, bool]:
     pos = np.asarray(msg.position, dtype=float)
     names = tuple(msg.name)
     if pos.size != layout.N_ACTIONS:
-        raise CommandError(K.REJECT_LENGTH, f"command: {pos.size} positions, expected {layout.N_ACTIONS}")
-    if names and (len(names) != layout.N_ACTIONS or sorted(names) != sorted(K.JOINT_NAMES)):
-        raise CommandError(K.REJECT_NAMES, f"command: names must be the 14 actuated joints, got {list(names)}")
+        raise CommandError(conventions.REJECT_LENGTH, f"command: {pos.size} positions, expected {layout.N_ACTIONS}")
+    if names and (len(names) != layout.N_ACTIONS or sorted(names) != sorted(conventions.JOINT_NAMES)):
+        raise CommandError(
+            conventions.REJECT_NAMES, f"command: names must be the 14 actuated joints, got {list(names)}"
+        )
     vel = np.asarray(msg.velocity, dtype=float)
     if vel.size not in (0, layout.N_ACTIONS):
-        raise CommandError(K.REJECT_LENGTH, f"command: {vel.size} velocities (brake requests), expected 0 or 14")
-    if names and names != K.JOINT_NAMES:
-        order = [names.index(n) for n in K.JOINT_NAMES]
+        raise CommandError(
+            conventions.REJECT_LENGTH, f"command: {vel.size} velocities (brake requests), expected 0 or 14"
+        )
+    if names and names != conventions.JOINT_NAMES:
+        order = [names.index(n) for n in conventions.JOINT_NAMES]
         pos = pos[order]
         vel = vel[order] if vel.size else vel
     if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
         bad = np.flatnonzero(~np.isfinite(pos)).tolist()
-        raise CommandError(K.REJECT_NONFINITE, f"command: non-finite values at indices {bad}")
-    brake = bool(vel.size and np.all(vel[layout.ACTION_WHEELS] >= K.BRAKE_REQUEST_THRESHOLD))
+        raise CommandError(conventions.REJECT_NONFINITE, f"command: non-finite values at indices {bad}")
+    brake = bool(vel.size and np.all(vel[layout.ACTION_WHEELS] >= conventions.BRAKE_REQUEST_THRESHOLD))
     return pos, brake

@@ -32,7 +32,7 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.mcap_record import DEFAULT_CHUNK_SIZE, Recorder, RecordingError
 from xt28_msgs_py.params import declare_config, param
 from xt28_msgs_py.spin import run_node
@@ -41,17 +41,17 @@ NODE_RECORDER = "xt28_recorder"
 
 #: (topic relative to the namespace or absolute, type, QoS its publisher offers)
 STACK_TOPICS: tuple[tuple[str, str, QoSProfile], ...] = (
-    (K.TOPIC_CLOCK, "rosgraph_msgs/msg/Clock", K.CLOCK_QOS),
-    (K.TOPIC_JOINT_STATES, "sensor_msgs/msg/JointState", K.SENSOR_QOS),
-    (K.TOPIC_IMU, "sensor_msgs/msg/Imu", K.SENSOR_QOS),
-    (K.TOPIC_ODOM, "nav_msgs/msg/Odometry", K.SENSOR_QOS),
-    (K.TOPIC_WHEEL_CONTACT, "sensor_msgs/msg/JointState", K.SENSOR_QOS),
-    (K.TOPIC_ELEVATION, "sensor_msgs/msg/Image", K.SENSOR_QOS),
-    (K.TOPIC_COMMAND, "sensor_msgs/msg/JointState", K.COMMAND_QOS),
-    (K.TOPIC_TARGET, "geometry_msgs/msg/PoseStamped", K.TARGET_QOS),
-    (K.TOPIC_ROUTE_PROGRESS, "diagnostic_msgs/msg/DiagnosticArray", K.PROGRESS_QOS),
-    (K.TOPIC_SIM_STATUS, "diagnostic_msgs/msg/DiagnosticArray", K.STATUS_QOS),
-    (K.TOPIC_POLICY_STATUS, "diagnostic_msgs/msg/DiagnosticArray", K.STATUS_QOS),
+    (conventions.TOPIC_CLOCK, "rosgraph_msgs/msg/Clock", conventions.CLOCK_QOS),
+    (conventions.TOPIC_JOINT_STATES, "sensor_msgs/msg/JointState", conventions.SENSOR_QOS),
+    (conventions.TOPIC_IMU, "sensor_msgs/msg/Imu", conventions.SENSOR_QOS),
+    (conventions.TOPIC_ODOM, "nav_msgs/msg/Odometry", conventions.SENSOR_QOS),
+    (conventions.TOPIC_WHEEL_CONTACT, "sensor_msgs/msg/JointState", conventions.SENSOR_QOS),
+    (conventions.TOPIC_ELEVATION, "sensor_msgs/msg/Image", conventions.SENSOR_QOS),
+    (conventions.TOPIC_COMMAND, "sensor_msgs/msg/JointState", conventions.COMMAND_QOS),
+    (conventions.TOPIC_TARGET, "geometry_msgs/msg/PoseStamped", conventions.TARGET_QOS),
+    (conventions.TOPIC_ROUTE_PROGRESS, "diagnostic_msgs/msg/DiagnosticArray", conventions.PROGRESS_QOS),
+    (conventions.TOPIC_SIM_STATUS, "diagnostic_msgs/msg/DiagnosticArray", conventions.STATUS_QOS),
+    (conventions.TOPIC_POLICY_STATUS, "diagnostic_msgs/msg/DiagnosticArray", conventions.STATUS_QOS),
 )
 
 
@@ -117,7 +117,7 @@ class RecorderNode(Node):
     """
 
     def __init__(self, recorder: Recorder | None = None, *, node_name: str = NODE_RECORDER,
-                 namespace: str = K.NAMESPACE, **kwargs):
+                 namespace: str = conventions.NAMESPACE, **kwargs):
         super().__init__(node_name, namespace=namespace, **kwargs)
         self.config: RecorderConfig = declare_config(self, RecorderConfig)
         if recorder is None:
@@ -152,16 +152,16 @@ class RecorderNode(Node):
         return [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
 
     def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
-        fallback = self._fallback.get(topic, (type_name, K.SENSOR_QOS))[1]
+        fallback = self._fallback.get(topic, (type_name, conventions.SENSOR_QOS))[1]
         cls = message_class(type_name)
         qos = subscription_qos(offered, fallback, self.config.queue_depth)
         self._recorded_subs[topic] = self.create_subscription(
             cls, topic, lambda data, info, t=topic, n=type_name: self._on_message(t, n, data, info), qos, raw=True,
-            event_callbacks=K.subscription_events())
+            event_callbacks=conventions.subscription_events())
 
     def _in_scope(self, topic: str) -> bool:
         ns = self.get_namespace().rstrip("/")
-        return topic == K.TOPIC_CLOCK or topic.startswith(ns + "/")
+        return topic == conventions.TOPIC_CLOCK or topic.startswith(ns + "/")
 
     def _discover(self) -> None:
         new = [t for t, sub in self._recorded_subs.items() if t not in self.matched and sub.get_publisher_count() > 0]
@@ -187,7 +187,7 @@ class RecorderNode(Node):
         if self.recorder.closed:
             return
         if topic not in self.recorder.topics:
-            offered = self._offered(topic) or [self._fallback.get(topic, (type_name, K.SENSOR_QOS))[1]]
+            offered = self._offered(topic) or [self._fallback.get(topic, (type_name, conventions.SENSOR_QOS))[1]]
             self.recorder.add_topic(topic, type_name, offered)
         now = time.time_ns()
         source = int(info.get("source_timestamp", 0) or 0) if isinstance(info, dict) else 0

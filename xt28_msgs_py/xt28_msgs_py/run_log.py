@@ -30,7 +30,7 @@ from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.mcap_record import RecordingError
 
 DIAGNOSTICS = "diagnostic_msgs/msg/DiagnosticArray"
@@ -145,7 +145,7 @@ class Run:
     """A recorded run (see the module docstring); series are empty where the topic was not recorded."""
 
     path: Path
-    namespace: str = K.NAMESPACE
+    namespace: str = conventions.NAMESPACE
     counts: dict[str, int] = field(default_factory=dict)
     types: dict[str, str] = field(default_factory=dict)
     finished: bool = True
@@ -164,9 +164,9 @@ class Run:
 
 def _namespace_of(topics: list[str]) -> str:
     for t in topics:
-        if t.endswith("/" + K.TOPIC_ODOM):
-            return t[: -len(K.TOPIC_ODOM) - 1] or "/"
-    return K.NAMESPACE
+        if t.endswith("/" + conventions.TOPIC_ODOM):
+            return t[: -len(conventions.TOPIC_ODOM) - 1] or "/"
+    return conventions.NAMESPACE
 
 
 def _diagnostic_values(msg: Any) -> dict[str, str]:
@@ -187,40 +187,42 @@ def load_run(path: str | Path, namespace: str | None = None) -> Run:
     run = Run(path=path, namespace=ns or "/", finished=status["finished"], read_error=status["error"])
 
     def name(rel: str) -> str:
-        return K.resolved(rel, ns or "/")
+        return conventions.resolved(rel, ns or "/")
 
     for m in msgs:
         run.counts[m.topic] = run.counts.get(m.topic, 0) + 1
         run.types.setdefault(m.topic, m.type_name)
         run.log_ns.append(m.log_time_ns)
         msg, topic = m.msg, m.topic
-        if topic == K.TOPIC_CLOCK:
+        if topic == conventions.TOPIC_CLOCK:
             run.clock_s.append(msg.clock.sec + 1e-9 * msg.clock.nanosec)
-        elif topic == name(K.TOPIC_ODOM):
+        elif topic == name(conventions.TOPIC_ODOM):
             p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
             run.odom.add(_stamp_s(msg), x=p.x, y=p.y, z=p.z, speed=math.hypot(v.x, v.y),
                          rpy=roll_pitch_yaw(q.x, q.y, q.z, q.w))
-        elif topic == name(K.TOPIC_IMU):
+        elif topic == name(conventions.TOPIC_IMU):
             q = msg.orientation
             run.imu.add(_stamp_s(msg), rpy=roll_pitch_yaw(q.x, q.y, q.z, q.w))
-        elif topic == name(K.TOPIC_WHEEL_CONTACT):
+        elif topic == name(conventions.TOPIC_WHEEL_CONTACT):
             run.wheels.names = tuple(msg.name)
             run.wheels.add(_stamp_s(msg), slip=list(msg.position), slip_angle=list(msg.velocity),
                            load=list(msg.effort))
-        elif topic == name(K.TOPIC_JOINT_STATES):
+        elif topic == name(conventions.TOPIC_JOINT_STATES):
             run.joints.names = tuple(msg.name)
             run.joints.add(_stamp_s(msg), qd=list(msg.velocity), tau=list(msg.effort))
-        elif topic == name(K.TOPIC_COMMAND):
+        elif topic == name(conventions.TOPIC_COMMAND):
             requests = dict(zip(msg.name, msg.velocity, strict=False))
-            brake = bool(requests) and all(requests.get(w, 0.0) >= K.BRAKE_REQUEST_THRESHOLD for w in K.WHEEL_NAMES)
+            brake = bool(requests) and all(
+                requests.get(w, 0.0) >= conventions.BRAKE_REQUEST_THRESHOLD for w in conventions.WHEEL_NAMES
+            )
             run.commands.add(_stamp_s(msg), brake=float(brake))
-        elif topic == name(K.TOPIC_TARGET):
+        elif topic == name(conventions.TOPIC_TARGET):
             q = msg.pose.orientation
             run.targets.add(_stamp_s(msg), x=msg.pose.position.x, y=msg.pose.position.y,
                             yaw=roll_pitch_yaw(q.x, q.y, q.z, q.w)[2])
         elif m.type_name == DIAGNOSTICS:
             values = _diagnostic_values(msg)
             run.status.setdefault(topic, {}).update(values)
-            if topic == name(K.TOPIC_ROUTE_PROGRESS):
+            if topic == name(conventions.TOPIC_ROUTE_PROGRESS):
                 run.progress.append((_stamp_s(msg), values))
     return run

@@ -43,7 +43,7 @@ from pathlib import Path
 from xt28_msgs_py.layout import PARENT_PID_ENV
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
 #: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
@@ -83,10 +83,10 @@ class BringupConfig:
     mode: str = "lockstep"
     max_sim_s: float = 900.0
     seed: int = 0
-    friction: float = C.DEFAULT_FRICTION
+    friction: float = constants.DEFAULT_FRICTION
     load_kg: float = 0.0
     lesson: int = 4  # with terrain "": the lesson's procedural terrain
-    #: one process: keep the nodes' parameter and type-description services (K.composed_node_options)
+    #: one process: keep the nodes' parameter and type-description services (conventions.composed_node_options)
     introspection: bool = False
 
 
@@ -116,7 +116,7 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from xt28_msgs_py import conventions as K
+    from xt28_msgs_py import conventions
     from xt28_msgs_py.recorder_node import RecorderNode
     from xt28_policy.policy_node import PolicyNode
     from xt28_sim.sim_node import SimNode
@@ -130,7 +130,7 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
     status = {"complete": False, "events": []}
     try:
         def options(*params: Parameter) -> dict:
-            return K.composed_node_options(params, introspection=cfg.introspection)
+            return conventions.composed_node_options(params, introspection=cfg.introspection)
 
         recorder = RecorderNode(context=ctx, **options(Parameter("output", value=str(cfg.out))))
         nodes.append(recorder)
@@ -141,18 +141,23 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         policy = PolicyNode(context=ctx, **options(Parameter("actor", value=cfg.policy),
                                                    Parameter("command_subscribers", value=2)))
         nodes.append(policy)
-        listener = rclpy.create_node("xt28_bringup", namespace=K.NAMESPACE, context=ctx, **options())
+        listener = rclpy.create_node("xt28_bringup", namespace=conventions.NAMESPACE, context=ctx, **options())
         nodes.append(listener)
 
         def on_progress(msg: DiagnosticArray) -> None:
             values = progress_values(msg)
             if values.get("event") and values["event"] not in status["events"]:
                 status["events"].append(values["event"])
-                progress(f"xt28-bringup: waypoint {values['event']} at t={sim.core.steps * C.RATES.control_dt_s:.1f} s "
-                         f"({values.get('reached', '?')} reached, {values.get('missed', '?')} missed)")
+                progress(
+                    f"xt28-bringup: waypoint {values['event']} at "
+                    f"t={sim.core.steps * constants.RATES.control_dt_s:.1f} s "
+                    f"({values.get('reached', '?')} reached, {values.get('missed', '?')} missed)"
+                )
             status["complete"] = values.get("complete") == "true"
 
-        listener.create_subscription(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, on_progress, K.PROGRESS_QOS)
+        listener.create_subscription(
+            DiagnosticArray, conventions.TOPIC_ROUTE_PROGRESS, on_progress, conventions.PROGRESS_QOS
+        )
         for node in nodes:
             executor.add_node(node)
         wall = time.perf_counter()
@@ -188,15 +193,26 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     Each process logs to ``<out>.<node>.log`` beside the recording.  ``route``: ``cfg.route`` already loaded
     (the waypoint process reads the file itself).
     """
-    from xt28_msgs_py import conventions as K
+    from xt28_msgs_py import conventions
     from xt28_msgs_py.run_log import load_run
 
     # what the recorder must have matched before the next node starts: the waypoint node's streams before the
     # simulator runs (so that its start-up target is always recorded, and no target for a state comes first),
     # the simulator's before the policy starts the loop (a recorder matched late would miss the first states)
-    waypoint_streams = tuple(K.resolved(t) for t in (K.TOPIC_TARGET, K.TOPIC_ROUTE_PROGRESS))
-    sim_streams = tuple(K.resolved(t) for t in (
-        K.TOPIC_CLOCK, K.TOPIC_JOINT_STATES, K.TOPIC_IMU, K.TOPIC_ODOM, K.TOPIC_WHEEL_CONTACT, K.TOPIC_ELEVATION))
+    waypoint_streams = tuple(
+        conventions.resolved(t) for t in (conventions.TOPIC_TARGET, conventions.TOPIC_ROUTE_PROGRESS)
+    )
+    sim_streams = tuple(
+        conventions.resolved(t)
+        for t in (
+            conventions.TOPIC_CLOCK,
+            conventions.TOPIC_JOINT_STATES,
+            conventions.TOPIC_IMU,
+            conventions.TOPIC_ODOM,
+            conventions.TOPIC_WHEEL_CONTACT,
+            conventions.TOPIC_ELEVATION,
+        )
+    )
 
     def ros_args(params: dict) -> list[str]:
         out = ["--ros-args"]
@@ -397,8 +413,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"xt28-bringup: error: node {nodes} before the route was complete; the others were stopped, "
               f"recording finished: {cfg.out} (logs beside it)", file=sys.stderr)
         return 1
-    print(f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
-          f"after {result.get('steps', 0) * C.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall")
+    print(
+        f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
+        f"after {result.get('steps', 0) * constants.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall"
+    )
     from xt28_policy import recording_report as report
 
     return report.main([str(cfg.out), "--terrain", cfg.terrain, "--route", str(cfg.route)])

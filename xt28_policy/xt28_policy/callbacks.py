@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from xt28_policy import curriculum
-from xt28_policy import run_state as RS
+from xt28_policy import curriculum, run_state
 from xt28_policy.actor import CLASSICAL
 from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
@@ -94,7 +93,7 @@ class CurriculumCallback(BaseCallback):
             self.checkpoint()
         if stop:
             self.stopped = stop
-            print(f"[train] {stop}: session ends at step {t}, state saved in {RS.path(self.run_dir)}; "
+            print(f"[train] {stop}: session ends at step {t}, state saved in {run_state.path(self.run_dir)}; "
                   f"continue with xt28-train --run-dir {self.run_dir} --resume", flush=True)
 
     def _on_training_end(self) -> None:
@@ -108,8 +107,10 @@ class CurriculumCallback(BaseCallback):
         """Save the run's whole state (:mod:`xt28_policy.run_state`) and ``state.json``; replaces the last one."""
         self._last_ckpt = self.model.num_timesteps
         self._save_state()
-        payload = RS.capture(self.model, self.venv, curriculum.state_dict(self.state), self.info, self.best_policy)
-        return RS.save(self.run_dir, payload)
+        payload = run_state.capture(
+            self.model, self.venv, curriculum.state_dict(self.state), self.info, self.best_policy
+        )
+        return run_state.save(self.run_dir, payload)
 
     # ------------------------------------------------------------ evaluation
     def _actor(self, obs: np.ndarray) -> np.ndarray:
@@ -163,7 +164,7 @@ class CurriculumCallback(BaseCallback):
 
     def _save_best(self, summary: dict) -> None:
         t = summary["timesteps"]
-        self.best_policy = dict(lesson=self.lesson, state_dict=RS.policy_copy(self.model))
+        self.best_policy = dict(lesson=self.lesson, state_dict=run_state.policy_copy(self.model))
         network = {k: getattr(self.ppo, k) for k in NETWORK_KEYS}
         short = {k: v for k, v in summary.items() if k != "episodes"}
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(

@@ -36,19 +36,17 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from xt28_sim import constants as C
-from xt28_sim import observation as O
-from xt28_sim import sensors
+from xt28_sim import constants, observation, sensors
 from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
 
-_LEFT = np.array(C.WHEEL_LEFT_SIGN)
-_FRONT = np.array(C.WHEEL_FRONT_SIGN)
+_LEFT = np.array(constants.WHEEL_LEFT_SIGN)
+_FRONT = np.array(constants.WHEEL_FRONT_SIGN)
 #: distance between the articulation joints' pivot and the axles [m]: the pursuit's wheelbase
-_HALF_BASE_M = C.AXLE_X_M["front"] - C.ARTICULATION_X_M["articulation_front"]
+_HALF_BASE_M = constants.AXLE_X_M["front"] - constants.ARTICULATION_X_M["articulation_front"]
 #: the tightest curvature two equal articulation angles at their limit give [1/m]
-_KAPPA_MAX = math.tan(0.5 * C.ARTICULATION_LIMIT_RAD) / _HALF_BASE_M
+_KAPPA_MAX = math.tan(0.5 * constants.ARTICULATION_LIMIT_RAD) / _HALF_BASE_M
 #: the vehicle's nose (the front frame's end) ahead of its reference point [m]
-_NOSE_M = round(C.FRAME_BOX_M["front"][1] - C.REFERENCE_X_M, 6)
+_NOSE_M = round(constants.FRAME_BOX_M["front"][1] - constants.REFERENCE_X_M, 6)
 _HM_X, _HM_Y = np.meshgrid(sensors.HEIGHTMAP_X_M, sensors.HEIGHTMAP_Y_M, indexing="ij")  # (30, 20) [m]
 _PLANE_PINV = np.linalg.pinv(np.column_stack([_HM_X.ravel(), _HM_Y.ravel(), np.ones(_HM_X.size)]))
 
@@ -120,7 +118,7 @@ class ClassicalConfig:
     avoid_range_m: tuple[float, float] = (_NOSE_M, float(sensors.HEIGHTMAP_X_M.max()))
     avoid_min_distance_m: float = 4.0
     n_arcs: int = 21
-    steer_rate_radps: float = C.ARTICULATION_MAX_SPEED_RADPS
+    steer_rate_radps: float = constants.ARTICULATION_MAX_SPEED_RADPS
     load_split: float = 1.0
     rear_follow: bool = True
 
@@ -177,7 +175,11 @@ def _is_number(v: object) -> bool:
 #: is integrated from step to step: a constant one of 0.01 held the frames in an S (front -0.05, rear +0.06
 #: of the limit) and lowered the frame (docs/design_notes.md, "A residual on incremental targets").
 RESIDUAL_CHANNELS: tuple[str, ...] = ("articulation", "pistons", "wheels")
-_RESIDUAL_SLICES = {"articulation": C.ACTION_ARTICULATION, "pistons": C.ACTION_SUSPENSION, "wheels": C.ACTION_WHEELS}
+_RESIDUAL_SLICES = {
+    "articulation": constants.ACTION_ARTICULATION,
+    "pistons": constants.ACTION_SUSPENSION,
+    "wheels": constants.ACTION_WHEELS,
+}
 
 
 #: What a residual policy's correction is added to (``corrected``): the controller's actions (integrated for the
@@ -205,7 +207,7 @@ def residual_mask(channels: tuple[str, ...]) -> np.ndarray:
     if not is_channel_selection(channels):
         raise ValueError(f"residual channels must be a non-empty selection of {list(RESIDUAL_CHANNELS)}, "
                          f"got {list(channels)!r:.120}")
-    mask = np.zeros(C.N_ACTIONS)
+    mask = np.zeros(constants.N_ACTIONS)
     for c in channels:
         mask[_RESIDUAL_SLICES[c]] = 1.0
     mask.flags.writeable = False
@@ -320,11 +322,13 @@ class ClassicalController:
         pulls towards it, so an offset shifts the pose by as much and no more), [8:14] the wheel torques."""
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim == 2:
-            rows = [None] * len(obs) if setpoints is None else np.broadcast_to(setpoints, (len(obs), C.N_ACTIONS))
+            rows = (
+                [None] * len(obs) if setpoints is None else np.broadcast_to(setpoints, (len(obs), constants.N_ACTIONS))
+            )
             return np.stack([self(o, s) for o, s in zip(obs, rows, strict=True)])
-        off = np.zeros(C.N_ACTIONS) if setpoints is None else np.asarray(setpoints, dtype=np.float64)
+        off = np.zeros(constants.N_ACTIONS) if setpoints is None else np.asarray(setpoints, dtype=np.float64)
         cfg = self.config
-        f = O.split(obs)
+        f = observation.split(obs)
         tx, ty = f["target_xy"] * TARGET_DISTANCE_DEFAULT_M
         psi = float(f["target_heading"][0]) * math.pi  # target heading relative to ours
         v_fwd = float(f["linear_velocity"][0])
@@ -343,11 +347,11 @@ class ClassicalController:
         curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
         # two equal articulation angles g give a radius R = b cot(g / 2) ... solve for g
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
-        art = min(max(gamma / C.ARTICULATION_LIMIT_RAD + float(off[0]), -1.0), 1.0)
+        art = min(max(gamma / constants.ARTICULATION_LIMIT_RAD + float(off[0]), -1.0), 1.0)
         # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
         # the front target stays within rate / gain of the present angle; the rear follows (rear_follow_rate)
         front_now, rear_now = (float(a) for a in f["articulation"])
-        gain, limit = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_LIMIT_RAD
+        gain, limit = constants.ARTICULATION_GAIN_PER_S, constants.ARTICULATION_LIMIT_RAD
         band = cfg.steer_rate_radps / (gain * limit)
         if not cfg.rear_follow:
             now = 0.5 * (front_now + rear_now)
@@ -355,7 +359,7 @@ class ClassicalController:
         else:
             art_front = min(max(art, front_now - band), front_now + band)
             # the front joint's rate under its P controller (capped at the joint's top speed), the rear's to match
-            top = C.ARTICULATION_MAX_SPEED_RADPS
+            top = constants.ARTICULATION_MAX_SPEED_RADPS
             front_rate = min(max(gain * limit * (art_front - front_now), -top), top)
             rear_rate = rear_follow_rate(front_now * limit, front_rate, rear_now * limit, v_fwd)
             rear_rate = min(max(rear_rate, -top), top)
@@ -371,11 +375,11 @@ class ClassicalController:
         # the suspension's pose)
         grade = float(ground_plane(f["heightmap"])[0])
         slope_ff = grade / math.sqrt(1.0 + grade * grade) * (
-            C.TOTAL_MASS_KG * C.GRAVITY_MPS2 * C.WHEEL_RADIUS_M / C.N_WHEELS)
+            constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2 * constants.WHEEL_RADIUS_M / constants.N_WHEELS)
         torque = min(max(cfg.speed_gain * (v_des - v_fwd), -cfg.torque_limit), cfg.torque_limit)
-        torque += slope_ff / C.WHEEL_TORQUE_LIMIT_NM
+        torque += slope_ff / constants.WHEEL_TORQUE_LIMIT_NM
         # electronic differential, traction control
-        split = min(max(curvature * 0.5 * C.TRACK_WIDTH_M, -0.5), 0.5)
+        split = min(max(curvature * 0.5 * constants.TRACK_WIDTH_M, -0.5), 0.5)
         # traction control cuts the drive torque of a spinning wheel (slip < 0), never the braking
         # (cutting it downhill lets the vehicle run away), nor near standstill (slip is ill-conditioned)
         grip = sensors.clip(1.0 - (-f["slip"] - cfg.slip_limit) / cfg.slip_limit, 0.2, 1.0)
@@ -385,14 +389,14 @@ class ClassicalController:
             grip[:] = 1.0
         # torque shared in proportion to the wheels' loads (each wheel's share of the traction it has)
         loads = np.maximum(f["wheel_load"], 0.0)
-        share = loads / loads.mean() if loads.sum() > 0.0 else np.ones(C.N_WHEELS)
+        share = loads / loads.mean() if loads.sum() > 0.0 else np.ones(constants.N_WHEELS)
         share = 1.0 + cfg.load_split * (share - 1.0)
-        wheels = sensors.clip(torque * (1.0 - split * _LEFT) * grip * share + off[C.ACTION_WHEELS], -1.0, 1.0)
+        wheels = sensors.clip(torque * (1.0 - split * _LEFT) * grip * share + off[constants.ACTION_WHEELS], -1.0, 1.0)
 
         # --- suspension: integrate roll and pitch into the piston targets, pulled gently towards a
         # raised ride height (ground clearance) so that levelling never sits the frame down
         piston = f["piston"] + (-cfg.level_gain * roll * _LEFT + cfg.pitch_level_gain * pitch * _FRONT)
-        piston += cfg.ride_gain * (cfg.ride_height + off[C.ACTION_SUSPENSION] - piston)
+        piston += cfg.ride_gain * (cfg.ride_height + off[constants.ACTION_SUSPENSION] - piston)
         piston = sensors.clip(piston, -1.0, 1.0)
 
         return np.concatenate(([art_front, art_rear], piston, wheels)).astype(np.float32)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.episode import Pose2D
 from xt28_sim.errors import Xt28SimError
 
@@ -75,7 +75,7 @@ def run(actor_spec: str, seed: int, out: Path) -> dict:
     wall = time.perf_counter()
     obs, info = env.reset(seed=seed)
     trace, speeds, rolls, slips, work = [], [], [], [], 0.0
-    every = int(2 * C.RATES.control_hz)
+    every = int(2 * constants.RATES.control_hz)
     while True:
         obs, _, terminated, truncated, info = env.step(actor(obs))
         snap = env.snapshot
@@ -85,7 +85,7 @@ def run(actor_spec: str, seed: int, out: Path) -> dict:
         slips.append(np.abs(snap.slip).mean())
         work += info["work_j"]
         if env.steps % every == 0:
-            print(f"  t={env.steps / C.RATES.control_hz:5.1f} s  distance {info['distance_m']:5.1f} m  "
+            print(f"  t={env.steps / constants.RATES.control_hz:5.1f} s  distance {info['distance_m']:5.1f} m  "
                   f"speed {snap.speed:4.2f} m/s  roll {math.degrees(snap.roll):5.1f} deg")
         if terminated or truncated:
             break
@@ -93,7 +93,7 @@ def run(actor_spec: str, seed: int, out: Path) -> dict:
     summary = {
         "reason": info["reason"],
         "steps": info["episode_steps"],
-        "sim_time_s": info["episode_steps"] / C.RATES.control_hz,
+        "sim_time_s": info["episode_steps"] / constants.RATES.control_hz,
         "wall_time_s": wall,
         "final_distance_m": info["distance_m"],
         "final_heading_error_deg": math.degrees(info["heading_error_rad"]),

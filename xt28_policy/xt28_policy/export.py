@@ -38,7 +38,7 @@ import torch
 from xt28_policy.actor import CLASSICAL  # (the metadata's "residual": the actor a residual is added to)
 from xt28_policy.errors import ExportError, LayoutVersionError, require
 from xt28_policy.networks import ActorCritic
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.files import write_atomically
 from xt28_sim.observation import LAYOUT_VERSION, N_PROPRIOCEPTIVE, OBS_SIZE
 
@@ -76,8 +76,8 @@ def save_exported(path: Path | str, policy_state: dict[str, torch.Tensor], netwo
     write_atomically(path, lambda f: torch.save(state, f))
     meta = dict(
         format=FORMAT, format_version=FORMAT_VERSION, layout_version=LAYOUT_VERSION, obs_size=OBS_SIZE,
-        n_proprioceptive=N_PROPRIOCEPTIVE, action_size=C.N_ACTIONS, action_low=-1.0, action_high=1.0,
-        action_order=list(C.ACTUATED_JOINTS),
+        n_proprioceptive=N_PROPRIOCEPTIVE, action_size=constants.N_ACTIONS, action_low=-1.0, action_high=1.0,
+        action_order=list(constants.ACTUATED_JOINTS),
         action_scaling="articulation x 30 deg; pistons -1 retracted .. 1 extended; wheel torque x 20 kN m",
         network={k: (list(v) if isinstance(v, tuple) else v) for k, v in network.items() if k in NETWORK_KEYS},
         **metadata, weights=path.name, weights_sha256=_sha256(path),
@@ -158,9 +158,9 @@ def load_exported(path: Path | str) -> ExportedActor:
     require(found == LAYOUT_VERSION, LayoutVersionError,
             f"exported actor '{meta_path}' was trained on observation layout version {found!r}, "
             f"this xt28_sim expects version {LAYOUT_VERSION}; retrain or export for layout {LAYOUT_VERSION}")
-    require(meta.get("obs_size") == OBS_SIZE and meta.get("action_size") == C.N_ACTIONS, ExportError,
+    require(meta.get("obs_size") == OBS_SIZE and meta.get("action_size") == constants.N_ACTIONS, ExportError,
             f"'{meta_path}': obs/action size {meta.get('obs_size')}/{meta.get('action_size')}, "
-            f"expected {OBS_SIZE}/{C.N_ACTIONS}")
+            f"expected {OBS_SIZE}/{constants.N_ACTIONS}")
     net = _network(meta_path, meta.get("network"))
     residual = meta.get("residual")
     require(residual in (None, CLASSICAL), ExportError,
@@ -197,7 +197,7 @@ def load_exported(path: Path | str) -> ExportedActor:
             f"'{weights_path}': SHA-256 {digest[:16]}... does not match field 'weights_sha256' of '{meta_path}' "
             f"({str(meta.get('weights_sha256'))[:16]}...): the weights were changed, truncated or belong to "
             f"another export")
-    module = ActorCritic(C.N_ACTIONS, tuple(net["cnn_channels"]), net["cnn_kernel"], net["cnn_features"],
+    module = ActorCritic(constants.N_ACTIONS, tuple(net["cnn_channels"]), net["cnn_kernel"], net["cnn_features"],
                          tuple(net["pi_layers"]), tuple(net["vf_layers"]), net["head_activation"])
     try:
         state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)

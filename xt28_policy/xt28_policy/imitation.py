@@ -123,11 +123,11 @@ def _student(spec: tuple):
     import torch
 
     from xt28_policy.networks import ActorCritic
-    from xt28_sim import constants as C
+    from xt28_sim import constants
 
     torch.set_num_threads(1)
     network, state = spec
-    module = ActorCritic(C.N_ACTIONS, **network).eval()
+    module = ActorCritic(constants.N_ACTIONS, **network).eval()
     module.load_state_dict(state)
 
     def act(obs: np.ndarray) -> np.ndarray:

@@ -19,8 +19,7 @@ import numpy as np
 from xt28_msgs_py.layout import CONTROL_PERIOD_NS, param
 from xt28_policy.actor import Actor, load_actor
 from xt28_policy.errors import Xt28PolicyError, require
-from xt28_sim import constants as C
-from xt28_sim import suspension as S
+from xt28_sim import constants, suspension
 from xt28_sim.observation import OBS_SIZE
 
 
@@ -63,12 +62,12 @@ class Decision:
 
 def hold_action(q: np.ndarray | None) -> np.ndarray:
     """The (14,) action holding articulation and pistons at joint positions ``q`` (14,), zero wheel torque."""
-    a = np.zeros(C.N_ACTIONS)
+    a = np.zeros(constants.N_ACTIONS)
     if q is not None:
         q = np.asarray(q, dtype=float)
-        a[C.ACTION_ARTICULATION] = q[C.ACTION_ARTICULATION] / C.ARTICULATION_LIMIT_RAD
-        piston = S.piston_length(q[C.ACTION_SUSPENSION])
-        a[C.ACTION_SUSPENSION] = S.piston_action(piston)
+        a[constants.ACTION_ARTICULATION] = q[constants.ACTION_ARTICULATION] / constants.ARTICULATION_LIMIT_RAD
+        piston = suspension.piston_length(q[constants.ACTION_SUSPENSION])
+        a[constants.ACTION_SUSPENSION] = suspension.piston_action(piston)
     a = np.where(np.isfinite(a), a, 0.0)
     return np.clip(a, -1.0, 1.0)
 
@@ -107,8 +106,8 @@ class PolicyCore:
             a = np.asarray(self.actor(obs), dtype=np.float64).reshape(-1)
         except Exception as e:  # an actor bug must not take the node down: stop the vehicle instead
             return self.safe_stop(q, f"actor failed: {type(e).__name__}: {e}")
-        if a.shape != (C.N_ACTIONS,):
-            return self.safe_stop(q, f"actor returned shape {a.shape}, expected ({C.N_ACTIONS},)")
+        if a.shape != (constants.N_ACTIONS,):
+            return self.safe_stop(q, f"actor returned shape {a.shape}, expected ({constants.N_ACTIONS},)")
         if not np.isfinite(a).all():
             return self.safe_stop(q, f"actor returned non-finite values at {np.flatnonzero(~np.isfinite(a)).tolist()}")
         return Decision(np.clip(a, -1.0, 1.0))

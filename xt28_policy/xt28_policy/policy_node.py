@@ -32,8 +32,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, Imu, JointState
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_msgs_py.errors import Xt28MsgsError
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
@@ -41,15 +40,15 @@ from xt28_policy.actor import Actor
 from xt28_policy.errors import Xt28PolicyError
 from xt28_policy.policy_core import Decision, PolicyConfig, PolicyCore
 from xt28_policy.ros_observation import ObservationInputs, assemble_from_messages
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.errors import Xt28SimError
 
 SENSORS = {
-    "joint_states": (JointState, K.TOPIC_JOINT_STATES),
-    "imu": (Imu, K.TOPIC_IMU),
-    "odom": (Odometry, K.TOPIC_ODOM),
-    "wheel_contact": (JointState, K.TOPIC_WHEEL_CONTACT),
-    "elevation": (Image, K.TOPIC_ELEVATION),
+    "joint_states": (JointState, conventions.TOPIC_JOINT_STATES),
+    "imu": (Imu, conventions.TOPIC_IMU),
+    "odom": (Odometry, conventions.TOPIC_ODOM),
+    "wheel_contact": (JointState, conventions.TOPIC_WHEEL_CONTACT),
+    "elevation": (Image, conventions.TOPIC_ELEVATION),
 }
 
 
@@ -61,8 +60,8 @@ class PolicyNode(Node):
         **kwargs: passed to ``rclpy.node.Node``; ``use_sim_time`` defaults to true.
     """
 
-    def __init__(self, actor: Actor | None = None, *, node_name: str = K.NODE_POLICY,
-                 namespace: str = K.NAMESPACE, parameter_overrides: list[Parameter] | None = None, **kwargs):
+    def __init__(self, actor: Actor | None = None, *, node_name: str = conventions.NODE_POLICY,
+                 namespace: str = conventions.NAMESPACE, parameter_overrides: list[Parameter] | None = None, **kwargs):
         super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, **kwargs)
         use_sim_time_by_default(self)
         self.config: PolicyConfig = declare_config(self, PolicyConfig)
@@ -70,13 +69,15 @@ class PolicyNode(Node):
         self._latest: dict[str, object] = {k: None for k in SENSORS}
         self._target: PoseStamped | None = None
         for key, (msg_type, topic) in SENSORS.items():
-            self.create_subscription(msg_type, topic, lambda m, k=key: self._on_input(k, m), K.SENSOR_QOS,
-                                     event_callbacks=K.subscription_events())
-        self.create_subscription(PoseStamped, K.TOPIC_TARGET, self._on_target, K.TARGET_QOS,
-                                 event_callbacks=K.subscription_events())
-        quiet = {"event_callbacks": K.publisher_events()}
-        self._pub_cmd = self.create_publisher(JointState, K.TOPIC_COMMAND, K.COMMAND_QOS, **quiet)
-        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_POLICY_STATUS, K.STATUS_QOS, **quiet)
+            self.create_subscription(msg_type, topic, lambda m, k=key: self._on_input(k, m), conventions.SENSOR_QOS,
+                                     event_callbacks=conventions.subscription_events())
+        self.create_subscription(PoseStamped, conventions.TOPIC_TARGET, self._on_target, conventions.TARGET_QOS,
+                                 event_callbacks=conventions.subscription_events())
+        quiet = {"event_callbacks": conventions.publisher_events()}
+        self._pub_cmd = self.create_publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS, **quiet)
+        self._pub_status = self.create_publisher(
+            DiagnosticArray, conventions.TOPIC_POLICY_STATUS, conventions.STATUS_QOS, **quiet
+        )
         self._pending: int | None = None  # tick [ns] not acted on yet
         self._acted_tick: int | None = None  # the tick [ns] the latest command answered
         self._subscribers_matched = False  # command_subscribers were matched on cmd (checked until they are)
@@ -84,8 +85,8 @@ class PolicyNode(Node):
         self.commands_resent = 0
         self._last_reason = ""
         self.commands_sent = 0
-        self.timer = self.create_timer(C.RATES.control_dt_s, self._on_tick)
-        self.get_logger().info(f"xt28 policy: actor '{self.core.actor.name}' at {C.RATES.control_hz:g} Hz on "
+        self.timer = self.create_timer(constants.RATES.control_dt_s, self._on_tick)
+        self.get_logger().info(f"xt28 policy: actor '{self.core.actor.name}' at {constants.RATES.control_hz:g} Hz on "
                                f"{'sim' if self.get_parameter('use_sim_time').value else 'wall'} time")
 
     # ------------------------------------------------------------------ inputs
@@ -104,7 +105,9 @@ class PolicyNode(Node):
 
     def _is_repeat(self, msg: JointState) -> bool:
         previous = self._latest["joint_states"]
-        return previous is not None and X.time_to_ns(msg.header.stamp) == X.time_to_ns(previous.header.stamp)
+        return previous is not None and convert.time_to_ns(msg.header.stamp) == convert.time_to_ns(
+            previous.header.stamp
+        )
 
     def _on_target(self, msg: PoseStamped) -> None:
         self._target = msg
@@ -116,16 +119,16 @@ class PolicyNode(Node):
         last = self._last_command
         if last is None or self._pending is not None:
             return False
-        return X.time_to_ns(msg.header.stamp) == X.time_to_ns(last.header.stamp)
+        return convert.time_to_ns(msg.header.stamp) == convert.time_to_ns(last.header.stamp)
 
     def _stamps(self) -> dict[str, int | None]:
-        return {k: None if m is None else X.time_to_ns(m.header.stamp) for k, m in self._latest.items()}
+        return {k: None if m is None else convert.time_to_ns(m.header.stamp) for k, m in self._latest.items()}
 
     def _target_stamp_to_wait_for(self) -> int | None:
         """The target's stamp when its source follows the state (stamped at or after the previous tick), else None."""
         if self._target is None or self._acted_tick is None:
             return None
-        stamp = X.time_to_ns(self._target.header.stamp)
+        stamp = convert.time_to_ns(self._target.header.stamp)
         return stamp if stamp >= self._acted_tick else None
 
     # ------------------------------------------------------------------ control
@@ -156,7 +159,7 @@ class PolicyNode(Node):
         q = None
         if self._latest["joint_states"] is not None:
             try:
-                q = X.joint_state_arrays(self._latest["joint_states"])[0]
+                q = convert.joint_state_arrays(self._latest["joint_states"])[0]
             except Xt28MsgsError:
                 q = None
         if kind == "stale":
@@ -177,7 +180,7 @@ class PolicyNode(Node):
     def _publish(self, decision: Decision, stamp_ns: int) -> None:
         self._acted_tick = self._pending
         self._pending = None
-        self._last_command = X.command_msg(stamp_ns, decision.action, brake=decision.brake)
+        self._last_command = convert.command_msg(stamp_ns, decision.action, brake=decision.brake)
         self._pub_cmd.publish(self._last_command)
         self.commands_sent += 1
         if decision.brake:

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from xt28_msgs_py import conventions as K
+from xt28_msgs_py import conventions
 from xt28_msgs_py.layout import SIM_STATUS_COUNTERS
 from xt28_msgs_py.mcap_record import RecordingError
 from xt28_msgs_py.run_log import Run, load_run
@@ -102,7 +102,7 @@ def summarise(run: Run) -> dict[str, Any]:
             out["energy"]["kj_per_m"] = e / 1e3 / out["distance_m"]
     if len(run.commands):
         out["commands"] = {"count": len(run.commands), "brake_requests": int(run.commands.array("brake").sum())}
-    sim = run.status.get(K.resolved(K.TOPIC_SIM_STATUS, run.namespace))
+    sim = run.status.get(conventions.resolved(conventions.TOPIC_SIM_STATUS, run.namespace))
     counters = {k: sim[k] for k in SIM_STATUS_COUNTERS if k in (sim or {})}
     if counters:
         out["simulator"] = counters

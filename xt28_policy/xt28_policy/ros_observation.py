@@ -27,11 +27,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image, Imu, JointState
 
-from xt28_msgs_py import convert as X
-from xt28_sim import constants as C
-from xt28_sim import observation as O
-from xt28_sim import sensors
-from xt28_sim import suspension as S
+from xt28_msgs_py import convert
+from xt28_sim import constants, observation, sensors, suspension
 from xt28_sim.episode import target_in_frame
 
 
@@ -54,17 +51,25 @@ def assemble_from_messages(inputs: ObservationInputs, out: np.ndarray | None = N
         xt28_msgs_py.errors.MessageError: a message breaks the conventions.
         xt28_sim.observation.ObservationError: a field is non-finite.
     """
-    q, _, _ = X.joint_state_arrays(inputs.joint_states)
-    imu_q, _, _ = X.imu_arrays(inputs.imu)
-    position, odom_q, v_body, _ = X.odometry_arrays(inputs.odom)
-    slip, slip_angle, load = X.wheel_contact_arrays(inputs.wheel_contact)
-    heights = X.elevation_array(inputs.elevation)
-    target = X.target_pose(inputs.target)
-    roll, pitch, _ = sensors.roll_pitch_yaw(X.matrix_from_quaternion(imu_q))
-    _, _, yaw = sensors.roll_pitch_yaw(X.matrix_from_quaternion(odom_q))
+    q, _, _ = convert.joint_state_arrays(inputs.joint_states)
+    imu_q, _, _ = convert.imu_arrays(inputs.imu)
+    position, odom_q, v_body, _ = convert.odometry_arrays(inputs.odom)
+    slip, slip_angle, load = convert.wheel_contact_arrays(inputs.wheel_contact)
+    heights = convert.elevation_array(inputs.elevation)
+    target = convert.target_pose(inputs.target)
+    roll, pitch, _ = sensors.roll_pitch_yaw(convert.matrix_from_quaternion(imu_q))
+    _, _, yaw = sensors.roll_pitch_yaw(convert.matrix_from_quaternion(odom_q))
     local, psi, _ = target_in_frame(target, position[:2], yaw)
-    return O.assemble(
-        target_xy=local, target_heading=psi, linear_velocity=v_body, roll_pitch=np.array([roll, pitch]),
-        articulation=q[C.ACTION_ARTICULATION], piston_length=S.piston_length(q[C.ACTION_SUSPENSION]),
-        slip=slip, slip_angle=slip_angle, wheel_load=load, heightmap_m=heights, out=out,
+    return observation.assemble(
+        target_xy=local,
+        target_heading=psi,
+        linear_velocity=v_body,
+        roll_pitch=np.array([roll, pitch]),
+        articulation=q[constants.ACTION_ARTICULATION],
+        piston_length=suspension.piston_length(q[constants.ACTION_SUSPENSION]),
+        slip=slip,
+        slip_angle=slip_angle,
+        wheel_load=load,
+        heightmap_m=heights,
+        out=out,
     )

@@ -24,8 +24,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from xt28_policy import curriculum
-from xt28_policy import run_state as RS
+from xt28_policy import curriculum, run_state
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
 from xt28_policy.config_cli import add_config_options, given
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
@@ -136,7 +135,7 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "init 'classical' (a clone of the classical controller) does not fit a residual run, which adds its "
             "actions to the controller's: start it from a fresh network (--init random; its action head starts "
             "at zero) or from a residual export")
-    require(not (run_dir / "state.json").exists() and not RS.path(run_dir).exists(), CheckpointError,
+    require(not (run_dir / "state.json").exists() and not run_state.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
     controller = None  # (a residual run records the controller it corrects: today's, or its --init export's)
     if init not in (None, "classical"):  # (refused now, not after the envs are made, and no run folder left)
@@ -160,7 +159,7 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
 def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes: dict) -> _Plan:
     from xt28_policy.imitation import ImitationConfig
 
-    payload = RS.load(run_dir)
+    payload = run_state.load(run_dir)
     info = payload["info"] if payload else curriculum.load_run_info(run_dir)
     state = curriculum.state_from_dict(payload["curriculum"]) if payload else curriculum.load_state(run_dir)
     imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
@@ -205,7 +204,11 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
     lesson = state.lesson
     lr = ppo.learning_rate(lesson)
     saved = plan.payload
-    legacy = None if saved is not None or RS.path(run_dir).is_file() else curriculum.latest_checkpoint(run_dir, lesson)
+    legacy = (
+        None
+        if saved is not None or run_state.path(run_dir).is_file()
+        else curriculum.latest_checkpoint(run_dir, lesson)
+    )
     # episode seeds differ per session: seed + the step this session starts at (a saved state restores its own)
     first_step = (saved["model"]["num_timesteps"] if saved else curriculum.checkpoint_timesteps(legacy) if legacy
                   else state.lesson_start_timesteps)
@@ -227,15 +230,22 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
             model = make_ppo(venv, ppo, lesson, seed=run.seed)
             venv.seed(run.seed + first_step)  # (SB3 seeded the envs with the bare seed)
             if saved is not None:
-                RS.restore_model(model, saved)
-                exact = RS.restore_envs(model, venv, saved)
-                source = (f"{RS.path(run_dir)}" + ("" if exact else f" (saved with {len(saved['envs'])} envs, now "
-                                                   f"{n_envs}: episodes start anew, not an exact continuation)"))
+                run_state.restore_model(model, saved)
+                exact = run_state.restore_envs(model, venv, saved)
+                source = f"{run_state.path(run_dir)}" + (
+                    ""
+                    if exact
+                    else f" (saved with {len(saved['envs'])} envs, now "
+                    f"{n_envs}: episodes start anew, not an exact continuation)"
+                )
             elif state.index > 0:
                 previous = state.lessons[state.index - 1]
                 best = plan.best_policy
-                require(best is not None and best["lesson"] == previous, CheckpointError,
-                        f"'{run_dir}': lesson {previous} left no best policy in {RS.FILE} to start lesson {lesson}")
+                require(
+                    best is not None and best["lesson"] == previous,
+                    CheckpointError,
+                    f"'{run_dir}': lesson {previous} left no best policy in {run_state.FILE} to start lesson {lesson}",
+                )
                 model.policy.load_state_dict(best["state_dict"])
                 model.num_timesteps = state.lesson_start_timesteps  # the step count goes on
                 source = f"lesson {previous}'s best policy (fresh Adam state)"
@@ -274,17 +284,17 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
             if state.index == 0 and ppo.critic_warmup_steps > 0:
                 callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
             if saved is not None:
-                RS.restore_rng(saved)  # the last thing before learn: nothing may draw from them in between
+                run_state.restore_rng(saved)  # the last thing before learn: nothing may draw from them in between
             model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
             state = callback.state
         plan.payload, plan.best_policy = None, callback.best_policy
-        if legacy is not None and RS.path(run_dir).is_file():  # replaced by run_state.pt
+        if legacy is not None and run_state.path(run_dir).is_file():  # replaced by run_state.pt
             shutil.rmtree(legacy.parent, ignore_errors=True)
         if callback.stopped:
             plan.state = state
             return model, True
         state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s())
-        RS.save(run_dir, RS.between_lessons(curriculum.state_dict(state), plan.info, plan.best_policy))
+        run_state.save(run_dir, run_state.between_lessons(curriculum.state_dict(state), plan.info, plan.best_policy))
         curriculum.save_state(run_dir, state)
         plan.state = state
         return model, False

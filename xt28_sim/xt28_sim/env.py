@@ -58,12 +58,8 @@ import gymnasium as gym
 import numpy as np
 import pybullet as p
 
-from xt28_sim import constants as C
-from xt28_sim import episode as E
-from xt28_sim import observation as O
+from xt28_sim import constants, episode, observation, sensors, suspension, world
 from xt28_sim import reward as rewards
-from xt28_sim import sensors, world
-from xt28_sim import suspension as S
 from xt28_sim.errors import ActionError, ConfigError, require
 from xt28_sim.lessons import Lesson, get_lesson
 from xt28_sim.terrain import Terrain, boulders_between
@@ -121,11 +117,11 @@ class DomainRandomisation:
     """
 
     friction: tuple[float, float] = (0.4, 1.1)
-    load_kg: tuple[float, float] = (0.0, C.MAX_BUNK_LOAD_KG)
+    load_kg: tuple[float, float] = (0.0, constants.MAX_BUNK_LOAD_KG)
 
     def __post_init__(self):
         for name, (lo, hi), top in (("friction", self.friction, np.inf), ("load_kg", self.load_kg,
-                                                                          C.MAX_BUNK_LOAD_KG)):
+                                                                          constants.MAX_BUNK_LOAD_KG)):
             require(np.isfinite(lo) and 0.0 <= lo <= hi <= top, ConfigError,
                     f"DomainRandomisation.{name} must be a range (low, high) with 0 <= low <= high <= {top:g}, "
                     f"got {(lo, hi)!r}")
@@ -137,16 +133,16 @@ class DomainRandomisation:
 class Xt28Env(gym.Env):
     """The Xt28 driving to a target pose; see the module docstring."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": C.RATES.control_hz}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": constants.RATES.control_hz}
 
     def __init__(
         self,
         lesson: int = 1,
         terrain: Terrain | None = None,
-        friction: float = C.DEFAULT_FRICTION,
+        friction: float = constants.DEFAULT_FRICTION,
         load_kg: float = 0.0,
-        start: E.Pose2D | None = None,
-        target: E.Pose2D | None = None,
+        start: episode.Pose2D | None = None,
+        target: episode.Pose2D | None = None,
         terrain_seed: int = 0,
         max_steps: int | None = None,
         phi_max: float | None = None,
@@ -170,7 +166,7 @@ class Xt28Env(gym.Env):
         )
         for name, pose in (("start", start), ("target", target)):
             require(
-                pose is None or isinstance(pose, E.Pose2D),
+                pose is None or isinstance(pose, episode.Pose2D),
                 ConfigError,
                 f"{name} must be an xt28_sim.episode.Pose2D(x, y, heading) or None, got {pose!r}",
             )
@@ -188,8 +184,8 @@ class Xt28Env(gym.Env):
         self.render_mode = render_mode
         self._fixed_start, self._fixed_target = start, target
 
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (C.N_ACTIONS,), np.float32)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (O.OBS_SIZE,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (constants.N_ACTIONS,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (observation.OBS_SIZE,), np.float32)
 
         self._lesson_terrain = terrain is None  # lesson boulders only on the lesson's own terrain
         self.base_terrain = terrain if terrain is not None else self.lesson.seeded_terrain(terrain_seed)
@@ -203,13 +199,13 @@ class Xt28Env(gym.Env):
         self._boulder_bodies: list[int] = []
         self.vehicle = Vehicle(self.cid, self.params, shapes=self.world.vehicle_shapes)
         self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
-        self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
+        self._weight_n = self.params.total_mass_kg * constants.GRAVITY_MPS2
         # one terrain query per step: the height map's cells, the wheels and the reference point
-        n_query = sensors.HEIGHTMAP_CELLS + C.N_WHEELS + 1
+        n_query = sensors.HEIGHTMAP_CELLS + constants.N_WHEELS + 1
         self._query_x, self._query_y = np.empty(n_query), np.empty(n_query)
         self._query_cells = tuple(q[: sensors.HEIGHTMAP_CELLS].reshape(sensors.HEIGHTMAP_SHAPE)  # views
                                   for q in (self._query_x, self._query_y))
-        self._work_max_j = POWER_BOUND_W * C.RATES.control_dt_s
+        self._work_max_j = POWER_BOUND_W * constants.RATES.control_dt_s
         self.start = self.target = None
         self.snapshot: VehicleSnapshot | None = None
 
@@ -225,8 +221,8 @@ class Xt28Env(gym.Env):
         given_start = options.get("start", self._fixed_start)
         given_target = options.get("target", self._fixed_target)
         for attempt in range(1, START_ATTEMPTS + 1):  # noqa: B007 - attempt is reported afterwards
-            start = given_start or E.sample_start(rng, self.base_terrain.centre_xy)
-            target = given_target or E.sample_target(rng, start, self.phi_max)
+            start = given_start or episode.sample_start(rng, self.base_terrain.centre_xy)
+            target = given_target or episode.sample_target(rng, start, self.phi_max)
             self._start_at(start, target, rng)
             problem = self._start_problem(self.snapshot)
             if problem is None or given_start is not None:
@@ -238,16 +234,16 @@ class Xt28Env(gym.Env):
             )
         self.start, self.target = start, target
         obs = self.set_target(target)
-        return obs, {"reason": E.RUNNING, "max_return": self.max_return, "d0_m": self.d0,
+        return obs, {"reason": episode.RUNNING, "max_return": self.max_return, "d0_m": self.d0,
                      "start_attempts": attempt, "start_problem": problem, "friction": self.params.friction,
                      "load_kg": self.params.load_kg}
 
     def _set_params(self, params: VehicleParams) -> None:
         """The domain of the next vehicle body (built at every start)."""
         self.params = replace(params)
-        self._weight_n = self.params.total_mass_kg * C.GRAVITY_MPS2
+        self._weight_n = self.params.total_mass_kg * constants.GRAVITY_MPS2
 
-    def _start_at(self, start: E.Pose2D, target: E.Pose2D, rng: np.random.Generator) -> None:
+    def _start_at(self, start: episode.Pose2D, target: episode.Pose2D, rng: np.random.Generator) -> None:
         """Place this episode's boulders, drop the vehicle at ``start``, settle it and measure it."""
         # A new vehicle body every episode: PyBullet keeps the contact pairs, their caches and warm starts
         # of a body across resets (restoreState does not clear them), so that an episode's trajectory
@@ -275,11 +271,11 @@ class Xt28Env(gym.Env):
     def _start_problem(snap: VehicleSnapshot) -> str | None:
         """Why a settled start cannot begin an episode (it would end at its first step), or None."""
         if snap.fell_through:
-            return E.FELL_THROUGH
+            return episode.FELL_THROUGH
         if snap.chassis_contact:
-            return E.CHASSIS_CONTACT
-        if E.rolled_over(snap.roll):
-            return E.ROLL_LIMIT
+            return episode.CHASSIS_CONTACT
+        if episode.rolled_over(snap.roll):
+            return episode.ROLL_LIMIT
         return None
 
 
@@ -287,22 +283,22 @@ class Xt28Env(gym.Env):
         """The action that holds articulation and pistons where they are (the pistons' servo references),
         with zero wheel torque: what the simulator holds after a reset and at a safe stop."""
         v = self.vehicle
-        a = np.zeros(C.N_ACTIONS)
-        a[C.ACTION_ARTICULATION] = v.q[C.ACTION_ARTICULATION] / C.ARTICULATION_LIMIT_RAD
-        a[C.ACTION_SUSPENSION] = S.piston_action(v.servo_reference)
+        a = np.zeros(constants.N_ACTIONS)
+        a[constants.ACTION_ARTICULATION] = v.q[constants.ACTION_ARTICULATION] / constants.ARTICULATION_LIMIT_RAD
+        a[constants.ACTION_SUSPENSION] = suspension.piston_action(v.servo_reference)
         return np.clip(a, -1.0, 1.0)
 
-    def set_target(self, target: E.Pose2D) -> np.ndarray:
+    def set_target(self, target: episode.Pose2D) -> np.ndarray:
         """Start a new episode towards ``target`` from where the vehicle is now (no drop, no settling).
 
         Sets the distance d_0, the target bonus, the maximum return and zeroes the
         step and return counters; returns the observation towards the new target.
         A route is driven as a sequence of such episodes.
         """
-        if not isinstance(target, E.Pose2D):
+        if not isinstance(target, episode.Pose2D):
             raise ConfigError(f"target must be an xt28_sim.episode.Pose2D(x, y, heading), got {target!r}")
         self.target = target
-        _, _, self._d = E.target_in_frame(target, self.snapshot.ref_xyz[:2], self.snapshot.yaw)
+        _, _, self._d = episode.target_in_frame(target, self.snapshot.ref_xyz[:2], self.snapshot.yaw)
         self.d0 = self._d
         # (a target closer than the tolerance would make the maximum return ~0: floor d0 there)
         d0 = max(self.d0, rewards.TARGET_DISTANCE_M)
@@ -312,37 +308,37 @@ class Xt28Env(gym.Env):
         self.episode_return = 0.0
         return self._observe()
 
-    def _drop_and_settle(self, start: E.Pose2D, rng: np.random.Generator) -> None:
+    def _drop_and_settle(self, start: episode.Pose2D, rng: np.random.Generator) -> None:
         v = self.vehicle
         # wheel centres at mid stroke relative to the reference frame, rotated by the start heading
         c, s = math.cos(start.heading), math.sin(start.heading)
-        drop = float(S.wheel_drop(C.ARM_ANGLE_MID_RAD))
+        drop = float(suspension.wheel_drop(constants.ARM_ANGLE_MID_RAD))
         ground = []
-        for w in C.WHEEL_POSITIONS:
-            hx, hy, _ = C.ARM_HINGE_M[w]
-            lx = hx - C.ARM_LENGTH_M * math.cos(C.ARM_ANGLE_MID_RAD) - C.REFERENCE_X_M
+        for w in constants.WHEEL_POSITIONS:
+            hx, hy, _ = constants.ARM_HINGE_M[w]
+            lx = hx - constants.ARM_LENGTH_M * math.cos(constants.ARM_ANGLE_MID_RAD) - constants.REFERENCE_X_M
             ground.append(float(self.terrain.height_at(start.x + c * lx - s * hy, start.y + s * lx + c * hy)))
-        z = max(ground) + C.WHEEL_RADIUS_M + drop + 0.05
+        z = max(ground) + constants.WHEEL_RADIUS_M + drop + 0.05
         v.reset(np.array([start.x, start.y, z]), start.heading)
         v.set_brake(True)
-        mid = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
-        v.set_targets(np.zeros(2), np.full(C.N_WHEELS, mid), np.zeros(C.N_WHEELS))
-        for _ in range(int(SETTLE_S * C.RATES.control_hz)):
+        mid = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
+        v.set_targets(np.zeros(2), np.full(constants.N_WHEELS, mid), np.zeros(constants.N_WHEELS))
+        for _ in range(int(SETTLE_S * constants.RATES.control_hz)):
             v.step()
         # the simple suspension controller: level roll about a random ride height and attitude
         offset = self._warmup_offsets(rng)
-        left = np.array(C.WHEEL_LEFT_SIGN)
-        for _ in range(int(SUSPENSION_WARMUP_S * C.RATES.control_hz)):
+        left = np.array(constants.WHEEL_LEFT_SIGN)
+        for _ in range(int(SUSPENSION_WARMUP_S * constants.RATES.control_hz)):
             _, R, _, _ = v.base_frame()
             roll, _, _ = sensors.roll_pitch_yaw(R)
             # roll > 0 lifts the left side: extend the right, retract the left
-            level = -0.5 * C.TRACK_WIDTH_M * math.sin(roll) * left
-            v.set_targets(np.zeros(2), mid + offset + 0.5 * level, np.zeros(C.N_WHEELS))
+            level = -0.5 * constants.TRACK_WIDTH_M * math.sin(roll) * left
+            v.set_targets(np.zeros(2), mid + offset + 0.5 * level, np.zeros(constants.N_WHEELS))
             v.step()
-        for _ in range(int(SETTLE_AFTER_WARMUP_S * C.RATES.control_hz)):  # the sprung mass comes to rest
+        for _ in range(int(SETTLE_AFTER_WARMUP_S * constants.RATES.control_hz)):  # the sprung mass comes to rest
             v.step()
         v.set_brake(False)
-        v.set_targets(np.zeros(2), v.servo_reference, np.zeros(C.N_WHEELS))
+        v.set_targets(np.zeros(2), v.servo_reference, np.zeros(constants.N_WHEELS))
 
     @staticmethod
     def _warmup_offsets(rng: np.random.Generator) -> np.ndarray:
@@ -352,17 +348,17 @@ class Xt28Env(gym.Env):
         (offsets linear in the wheel's position), which the chassis follows without unloading a wheel;
         independent offsets of +-10 % per wheel (up to 12 cm at the wheel) lifted wheels off level ground.
         Pitch is not levelled: on an 18 deg slope that pitched the chassis' nose into the ground."""
-        front, left = np.array(C.WHEEL_FRONT_SIGN), np.array(C.WHEEL_LEFT_SIGN)
+        front, left = np.array(constants.WHEEL_FRONT_SIGN), np.array(constants.WHEEL_LEFT_SIGN)
         ride, pitch, roll = rng.uniform(0.0, 0.2), rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03)
-        each = rng.uniform(-0.02, 0.02, C.N_WHEELS)
-        return (ride + pitch * front + roll * left + each) * S.PISTON_STROKE_M
+        each = rng.uniform(-0.02, 0.02, constants.N_WHEELS)
+        return (ride + pitch * front + roll * left + each) * suspension.PISTON_STROKE_M
 
     # ------------------------------------------------------------------- step
     def step(self, action):
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != (C.N_ACTIONS,):
+        if a.shape != (constants.N_ACTIONS,):
             raise ActionError(
-                f"action must have shape ({C.N_ACTIONS},) in the order {', '.join(C.ACTUATED_JOINTS)}; "
+                f"action must have shape ({constants.N_ACTIONS},) in the order {', '.join(constants.ACTUATED_JOINTS)}; "
                 f"got shape {a.shape}"
             )
         if not np.isfinite(a).all():
@@ -372,7 +368,7 @@ class Xt28Env(gym.Env):
         readings = self.drive(a)
         snap = self.measure()
         d_prev = self._d
-        local, psi, d = E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
+        local, psi, d = episode.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
         self._d = d
         reached = rewards.target_reached(d, psi)
         inputs = rewards.RewardInputs(
@@ -385,8 +381,8 @@ class Xt28Env(gym.Env):
         self.episode_return += reward
 
         reason = self._end_reason(reached, snap)
-        terminated = reason not in (E.RUNNING, E.TIME_LIMIT)
-        truncated = reason == E.TIME_LIMIT
+        terminated = reason not in (episode.RUNNING, episode.TIME_LIMIT)
+        truncated = reason == episode.TIME_LIMIT
         info = {
             "reason": reason,
             "reward_terms": terms,
@@ -398,7 +394,7 @@ class Xt28Env(gym.Env):
             "speed_mps": snap.speed,
             "slip": snap.slip.copy(),
             "wheel_load": snap.wheel_load.copy(),
-            "is_success": reason == E.TARGET_REACHED,
+            "is_success": reason == episode.TARGET_REACHED,
         }
         if terminated or truncated:
             info.update(
@@ -411,25 +407,25 @@ class Xt28Env(gym.Env):
 
     def _end_reason(self, reached: bool, snap: VehicleSnapshot) -> str:
         if snap.fell_through:
-            return E.FELL_THROUGH
+            return episode.FELL_THROUGH
         if reached:
-            return E.TARGET_REACHED
+            return episode.TARGET_REACHED
         if snap.chassis_contact:
-            return E.CHASSIS_CONTACT
-        if E.rolled_over(snap.roll):
-            return E.ROLL_LIMIT
+            return episode.CHASSIS_CONTACT
+        if episode.rolled_over(snap.roll):
+            return episode.ROLL_LIMIT
         x, y = snap.ref_xyz[:2].tolist()
-        if E.passed_target(self.target, (x, y)):
-            return E.PASSED_TARGET
+        if episode.passed_target(self.target, (x, y)):
+            return episode.PASSED_TARGET
         x0, x1, y0, y1 = self._extent
         if min(x - x0, x1 - x, y - y0, y1 - y) < EDGE_MARGIN_M:
-            return E.OFF_TERRAIN
+            return episode.OFF_TERRAIN
         if self.steps >= self.max_steps:
-            return E.TIME_LIMIT
-        return E.RUNNING
+            return episode.TIME_LIMIT
+        return episode.RUNNING
 
     # ---------------------------------------------------------------- sensing
-    def drive(self, action: np.ndarray, substeps: int = C.RATES.substeps) -> StepReadings:
+    def drive(self, action: np.ndarray, substeps: int = constants.RATES.substeps) -> StepReadings:
         """The first half of :meth:`step`: ``substeps`` physics steps under a validated ``action``.
 
         :meth:`step` is ``drive`` + :meth:`measure` + reward and end checks; a driver that integrates a
@@ -473,8 +469,8 @@ class Xt28Env(gym.Env):
         qx[n_hm:-1], qy[n_hm:-1] = centres[:, 0], centres[:, 1]
         qx[-1], qy[-1] = pos[0], pos[1]
         z = self.terrain.height_at(qx, qy)
-        ground = z[n_hm : n_hm + C.N_WHEELS].tolist()
-        fell = any(c[2] < g - 0.25 * C.WHEEL_RADIUS_M for c, g in zip(centre_rows, ground, strict=True))
+        ground = z[n_hm : n_hm + constants.N_WHEELS].tolist()
+        fell = any(c[2] < g - 0.25 * constants.WHEEL_RADIUS_M for c, g in zip(centre_rows, ground, strict=True))
         heightmap = (z[:n_hm] - z[-1]).reshape(sensors.HEIGHTMAP_SHAPE)
         return VehicleSnapshot(
             ref_xyz=pos, R=R, roll=roll, pitch=pitch, yaw=yaw, body_velocity=R.T @ vel,
@@ -486,8 +482,8 @@ class Xt28Env(gym.Env):
     def _observe(self, target_local: tuple[np.ndarray, float] | None = None) -> np.ndarray:
         """The observation of the latest snapshot; ``target_local``: the target in its frame, if computed."""
         snap = self.snapshot
-        local, psi = target_local or E.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)[:2]
-        return O.assemble(
+        local, psi = target_local or episode.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)[:2]
+        return observation.assemble(
             target_xy=local, target_heading=psi, linear_velocity=snap.body_velocity,
             roll_pitch=np.array([snap.roll, snap.pitch]), articulation=snap.articulation,
             piston_length=snap.piston_length, slip=snap.slip, slip_angle=snap.slip_angle,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from xt28_msgs_py.layout import Pose2D  # noqa: F401 - re-exported
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.reward import TARGET_DISTANCE_M
 from xt28_sim.sensors import wrap_angle
 
@@ -68,4 +68,4 @@ def passed_target(target: Pose2D, ref_xy: np.ndarray, margin_m: float = TARGET_D
 
 
 def rolled_over(roll_rad: float) -> bool:
-    return abs(roll_rad) > C.ROLL_LIMIT_RAD
+    return abs(roll_rad) > constants.ROLL_LIMIT_RAD

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from xt28_sim import terrain as T
+from xt28_sim import terrain
 from xt28_sim.constants import GROUND_CLEARANCE_M
 from xt28_sim.errors import ConfigError
 
@@ -47,11 +47,11 @@ class Lesson:
     max_steps: int
     boulders: tuple[BoulderGroup, ...] = ()
 
-    def base_terrain(self, rng: np.random.Generator) -> T.Terrain:
+    def base_terrain(self, rng: np.random.Generator) -> terrain.Terrain:
         """A new base terrain for this lesson (the boulders come per episode)."""
         return _BASE_TERRAINS[self.number](rng)
 
-    def seeded_terrain(self, seed: int | None) -> T.Terrain:
+    def seeded_terrain(self, seed: int | None) -> terrain.Terrain:
         """The base terrain of ``seed`` (``base_terrain(np.random.default_rng(seed))``), made once per process and
         shared, read-only (lessons 1 and 2 share their terrains too: one generator); None: a new random one."""
         if seed is None:
@@ -61,19 +61,19 @@ class Lesson:
         return _seeded(_BASE_TERRAINS[self.number], int(seed))
 
 
-def _level_perlin(rng: np.random.Generator) -> T.Terrain:
+def _level_perlin(rng: np.random.Generator) -> terrain.Terrain:
     # "level with Perlin noise": gentle unevenness of +-0.3 m over ~8 m
-    return T.perlin_terrain(rng, amplitude_m=0.3, wavelength_m=8.0, octaves=3, name="lesson1_perlin")
+    return terrain.perlin_terrain(rng, amplitude_m=0.3, wavelength_m=8.0, octaves=3, name="lesson1_perlin")
 
 
-def _hilly_perlin(rng: np.random.Generator) -> T.Terrain:
+def _hilly_perlin(rng: np.random.Generator) -> terrain.Terrain:
     # "tougher (hilly) Perlin": hills of +-2 m over ~35 m with rougher detail; range capped to 5 m
-    hills = T.perlin_terrain(rng, amplitude_m=2.0, wavelength_m=35.0, octaves=2)
-    detail = T.perlin_terrain(rng, amplitude_m=0.35, wavelength_m=6.0, octaves=3)
-    return T.Terrain(T.cap_height_range(hills.heights + detail.heights), name="lesson3_hilly")
+    hills = terrain.perlin_terrain(rng, amplitude_m=2.0, wavelength_m=35.0, octaves=2)
+    detail = terrain.perlin_terrain(rng, amplitude_m=0.35, wavelength_m=6.0, octaves=3)
+    return terrain.Terrain(terrain.cap_height_range(hills.heights + detail.heights), name="lesson3_hilly")
 
 
-def _scanned(rng: np.random.Generator) -> T.Terrain:
+def _scanned(rng: np.random.Generator) -> terrain.Terrain:
     """One of the shipped training patches of the scans (the evaluation patches are kept apart)."""
     from xt28_sim.scan.shipped import load_shipped, manifest
 
@@ -81,7 +81,7 @@ def _scanned(rng: np.random.Generator) -> T.Terrain:
     return load_shipped(train[int(rng.integers(len(train)))])
 
 
-_BASE_TERRAINS: dict[int, Callable[[np.random.Generator], T.Terrain]] = {
+_BASE_TERRAINS: dict[int, Callable[[np.random.Generator], terrain.Terrain]] = {
     1: _level_perlin,
     2: _level_perlin,
     3: _hilly_perlin,
@@ -99,7 +99,7 @@ LESSONS: dict[int, Lesson] = {
         "same + 8 semi-ellipsoids between start and target",
         math.pi / 9,
         400,
-        (BoulderGroup(8, T.BOULDER_SIZE_RANGE_M, T.BOULDER_HEIGHT_RANGE_M),),
+        (BoulderGroup(8, terrain.BOULDER_SIZE_RANGE_M, terrain.BOULDER_HEIGHT_RANGE_M),),
     ),
     3: Lesson(3, "tougher (hilly) Perlin + 6 impassable and 6 smaller semi-ellipsoids", math.pi / 9, 400,
               (IMPASSABLE, SMALL)),
@@ -108,10 +108,10 @@ LESSONS: dict[int, Lesson] = {
 
 
 @functools.lru_cache(maxsize=8)
-def _seeded(make: Callable[[np.random.Generator], T.Terrain], seed: int) -> T.Terrain:
-    terrain = make(np.random.default_rng(seed))
-    terrain.heights.flags.writeable = False  # (shared by every env of this seed in the process)
-    return terrain
+def _seeded(make: Callable[[np.random.Generator], terrain.Terrain], seed: int) -> terrain.Terrain:
+    base = make(np.random.default_rng(seed))
+    base.heights.flags.writeable = False  # (shared by every env of this seed in the process)
+    return base
 
 
 def get_lesson(number: int) -> Lesson:

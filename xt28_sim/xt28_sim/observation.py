@@ -32,8 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xt28_sim import constants as C
-from xt28_sim import suspension as S
+from xt28_sim import constants, suspension
 from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
 from xt28_sim.errors import Xt28SimError
 from xt28_sim.sensors import HEIGHTMAP_CELLS, HEIGHTMAP_SHAPE, scale_heightmap
@@ -76,7 +75,7 @@ OBS_SIZE = sum(f.size for f in FIELDS)
 N_PROPRIOCEPTIVE = SLICES["heightmap"].start  # 34 values before the height map
 assert OBS_SIZE == 634, OBS_SIZE
 
-PISTON_MID_M = 0.5 * (S.PISTON_MIN_M + S.PISTON_MAX_M)
+PISTON_MID_M = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
 #: (name, slice, size) of each field, in order
 _PLACES = tuple((f.name, SLICES[f.name], f.size) for f in FIELDS)
 # assemble() builds its parts in this order: keep it FIELDS' order
@@ -113,8 +112,8 @@ def assemble(
         np.asarray([target_heading], dtype=float) / np.pi,
         np.asarray(linear_velocity, dtype=float),
         np.asarray(roll_pitch, dtype=float),
-        np.asarray(articulation, dtype=float) / C.ARTICULATION_LIMIT_RAD,
-        (np.asarray(piston_length, dtype=float) - PISTON_MID_M) / (0.5 * S.PISTON_STROKE_M),
+        np.asarray(articulation, dtype=float) / constants.ARTICULATION_LIMIT_RAD,
+        (np.asarray(piston_length, dtype=float) - PISTON_MID_M) / (0.5 * suspension.PISTON_STROKE_M),
         np.asarray(slip, dtype=float),
         np.asarray(slip_angle, dtype=float),
         np.asarray(wheel_load, dtype=float),

@@ -32,10 +32,10 @@ import math
 import numpy as np
 
 from xt28_msgs_py.layout import HEIGHTMAP_SHAPE  # noqa: F401 - re-exported (the elevation message's shape)
-from xt28_sim import constants as C
+from xt28_sim import constants
 
 SLIP_SPEED_GUARD_MPS = 0.1  # v_eps
-_COS2_SIDEWALL = float(np.cos(C.SIDEWALL_ANGLE_RAD) ** 2)
+_COS2_SIDEWALL = float(np.cos(constants.SIDEWALL_ANGLE_RAD) ** 2)
 Z_UP = np.array([0.0, 0.0, 1.0])
 
 # Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells.
@@ -61,7 +61,7 @@ def _rows(a) -> list:
 
 
 def wheel_slip(
-    velocities, axles, angular_velocities, normals, radius_m: float = C.WHEEL_RADIUS_M
+    velocities, axles, angular_velocities, normals, radius_m: float = constants.WHEEL_RADIUS_M
 ) -> tuple[list[float], list[float]]:
     """Longitudinal slip [-] and slip angle [rad] of each wheel, as two lists (module docstring).
 
@@ -80,7 +80,9 @@ def wheel_slip(
     return slip, angle
 
 
-def wheel_slip_one(velocity, axle, angular_velocity, normal, radius_m: float = C.WHEEL_RADIUS_M) -> tuple[float, float]:
+def wheel_slip_one(
+    velocity, axle, angular_velocity, normal, radius_m: float = constants.WHEEL_RADIUS_M
+) -> tuple[float, float]:
     """:func:`wheel_slip` of one wheel in contact (``normal`` its unit contact normal; each argument an
     (x, y, z) sequence of floats): (slip, slip angle)."""
     vx, vy, vz = velocity

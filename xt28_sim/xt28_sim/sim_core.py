@@ -36,7 +36,7 @@ from xt28_msgs_py.layout import (  # noqa: F401 - the command outcomes are re-ex
     REJECT_STALE,
     param,
 )
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.env import Xt28Env
 from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
@@ -59,7 +59,7 @@ class SimConfig:
     lesson: int = param(1, "curriculum lesson 1-4 (terrain generator and lesson boulders)")
     terrain: str = param("", "'' = the lesson's procedural terrain; a shipped terrain name (forest_route); a DEM path")
     terrain_seed: int = param(0, "seed of the procedural terrain")
-    friction: float = param(C.DEFAULT_FRICTION, "tyre-ground friction coefficient mu [-]")
+    friction: float = param(constants.DEFAULT_FRICTION, "tyre-ground friction coefficient mu [-]")
     load_kg: float = param(0.0, "load on the bunk [kg], 0-10000")
     start_x: float = param(0.0, "start x of base_link in map [m]")
     start_y: float = param(0.0, "start y of base_link in map [m]")
@@ -172,7 +172,7 @@ class SimCore:
         self.time_ns = 0  # the first reset moves it to one control period
         self.steps = 0  # control steps since the last reset
         self._timeout_ns = int(config.watchdog_timeout_s * 1e9) - PHYSICS_PERIOD_NS // 2  # (ns rounding)
-        self._held = np.zeros(C.N_ACTIONS)
+        self._held = np.zeros(constants.N_ACTIONS)
         self._held_stamp_ns: int | None = None  # the stamp of the state the held command answers
         self._brake_request = False
         self._last_valid_ns = 0
@@ -212,7 +212,7 @@ class SimCore:
     @property
     def time_up(self) -> bool:
         """``max_sim_s`` of simulated time have passed since the reset (the simulation stops advancing)."""
-        limit = round(self.config.max_sim_s * C.RATES.control_hz)
+        limit = round(self.config.max_sim_s * constants.RATES.control_hz)
         return limit > 0 and self.steps >= limit
 
     @property
@@ -238,7 +238,7 @@ class SimCore:
                 answering an older state counts as ``late`` (None: not counted).
         """
         a = np.asarray(action, dtype=np.float64).ravel()
-        if a.size != C.N_ACTIONS:
+        if a.size != constants.N_ACTIONS:
             self.counters.rejected_length += 1
             return REJECT_LENGTH
         if not np.isfinite(a).all():
@@ -273,7 +273,7 @@ class SimCore:
         """
         v = self.env.vehicle
         event = None
-        substeps = C.RATES.substeps
+        substeps = constants.RATES.substeps
         before = substeps  # physics steps of this period before the watchdog trips
         if not self.watchdog_active:
             due = self._last_valid_ns + self._timeout_ns - self.time_ns
@@ -316,9 +316,9 @@ class SimCore:
         if self._v_prev is None:
             acc_world = np.zeros(3)
         else:
-            acc_world = (vel_world - self._v_prev) / C.RATES.control_dt_s
+            acc_world = (vel_world - self._v_prev) / constants.RATES.control_dt_s
         self._v_prev = vel_world
-        specific_force = R.T @ (acc_world + np.array([0.0, 0.0, C.GRAVITY_MPS2]))
+        specific_force = R.T @ (acc_world + np.array([0.0, 0.0, constants.GRAVITY_MPS2]))
         return SimState(
             stamp_ns=self.time_ns, q=v.q.copy(), qd=v.qd.copy(), tau=v.tau.copy(), position=snap.ref_xyz.copy(),
             quaternion=np.asarray(orn, dtype=float), linear_velocity=snap.body_velocity.copy(),

@@ -39,18 +39,17 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, Imu, JointState
 from std_srvs.srv import Trigger
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_msgs_py.errors import CommandError
 from xt28_msgs_py.layout import SIM_STATUS_COUNTERS
 from xt28_msgs_py.params import declare_config
 from xt28_msgs_py.spin import run_node
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.errors import Xt28SimError
 from xt28_sim.sim_core import SimConfig, SimCore, SimState
 
-STATUS_EVERY_STEPS = int(C.RATES.control_hz)  # 1 Hz of sim time
-MAX_CATCH_UP_STEPS = C.RATES.substeps  # realtime: physics steps run at most per timer callback
+STATUS_EVERY_STEPS = int(constants.RATES.control_hz)  # 1 Hz of sim time
+MAX_CATCH_UP_STEPS = constants.RATES.substeps  # realtime: physics steps run at most per timer callback
 
 
 class SimNodeError(Xt28SimError):
@@ -66,25 +65,31 @@ class SimNode(Node):
         **kwargs: passed to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ...).
     """
 
-    def __init__(self, core: SimCore | None = None, *, node_name: str = K.NODE_SIM,
-                 namespace: str = K.NAMESPACE, **kwargs):
+    def __init__(self, core: SimCore | None = None, *, node_name: str = conventions.NODE_SIM,
+                 namespace: str = conventions.NAMESPACE, **kwargs):
         super().__init__(node_name, namespace=namespace, **kwargs)
         self.config: SimConfig = declare_config(self, SimConfig, core.config if core is not None else None)
         if self.get_parameter("use_sim_time").value:
             raise SimNodeError("the simulator publishes /clock: run it with use_sim_time:=false")
         self.core = core if core is not None else SimCore(self.config)
         self.lockstep = self.config.mode == "lockstep"
-        quiet = {"event_callbacks": K.publisher_events()}
-        self._pub_clock = self.create_publisher(ClockMsg, K.TOPIC_CLOCK, K.CLOCK_QOS, **quiet)
-        self._pub_joints = self.create_publisher(JointState, K.TOPIC_JOINT_STATES, K.SENSOR_QOS, **quiet)
-        self._pub_imu = self.create_publisher(Imu, K.TOPIC_IMU, K.SENSOR_QOS, **quiet)
-        self._pub_odom = self.create_publisher(Odometry, K.TOPIC_ODOM, K.SENSOR_QOS, **quiet)
-        self._pub_wheels = self.create_publisher(JointState, K.TOPIC_WHEEL_CONTACT, K.SENSOR_QOS, **quiet)
-        self._pub_elevation = self.create_publisher(Image, K.TOPIC_ELEVATION, K.SENSOR_QOS, **quiet)
-        self._pub_status = self.create_publisher(DiagnosticArray, K.TOPIC_SIM_STATUS, K.STATUS_QOS, **quiet)
-        self.create_subscription(JointState, K.TOPIC_COMMAND, self._on_command, K.COMMAND_QOS,
-                                 event_callbacks=K.subscription_events())
-        self.create_service(Trigger, K.SERVICE_RESET, self._on_reset)
+        quiet = {"event_callbacks": conventions.publisher_events()}
+        self._pub_clock = self.create_publisher(ClockMsg, conventions.TOPIC_CLOCK, conventions.CLOCK_QOS, **quiet)
+        self._pub_joints = self.create_publisher(
+            JointState, conventions.TOPIC_JOINT_STATES, conventions.SENSOR_QOS, **quiet
+        )
+        self._pub_imu = self.create_publisher(Imu, conventions.TOPIC_IMU, conventions.SENSOR_QOS, **quiet)
+        self._pub_odom = self.create_publisher(Odometry, conventions.TOPIC_ODOM, conventions.SENSOR_QOS, **quiet)
+        self._pub_wheels = self.create_publisher(
+            JointState, conventions.TOPIC_WHEEL_CONTACT, conventions.SENSOR_QOS, **quiet
+        )
+        self._pub_elevation = self.create_publisher(Image, conventions.TOPIC_ELEVATION, conventions.SENSOR_QOS, **quiet)
+        self._pub_status = self.create_publisher(
+            DiagnosticArray, conventions.TOPIC_SIM_STATUS, conventions.STATUS_QOS, **quiet
+        )
+        self.create_subscription(JointState, conventions.TOPIC_COMMAND, self._on_command, conventions.COMMAND_QOS,
+                                 event_callbacks=conventions.subscription_events())
+        self.create_service(Trigger, conventions.SERVICE_RESET, self._on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._logged_rejects: set[str] = set()
         self._time_up_logged = False
@@ -98,7 +103,7 @@ class SimNode(Node):
             self._phase = 0  # physics steps since the last published state (0-4)
             self._ticks = 0
             self._wall0 = time.perf_counter()
-            period = C.RATES.physics_dt_s / self.config.real_time_factor
+            period = constants.RATES.physics_dt_s / self.config.real_time_factor
             self.create_timer(period, self._on_realtime_tick, clock=self._steady)
         # sim/status once a second of wall time as well, also while the simulation waits (a stalled or
         # flooded lockstep loop, the time limit): 1 Hz of sim time alone stops when sim time does
@@ -116,27 +121,29 @@ class SimNode(Node):
         """The sim time last published on /clock [ns]."""
         if self.lockstep:
             return self.core.time_ns
-        base = self.core.time_ns - (K.CONTROL_PERIOD_NS if self._phase > 0 else 0)
-        return base + self._phase * K.PHYSICS_PERIOD_NS
+        base = self.core.time_ns - (conventions.CONTROL_PERIOD_NS if self._phase > 0 else 0)
+        return base + self._phase * conventions.PHYSICS_PERIOD_NS
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg: JointState) -> None:
         core = self.core
-        stamp = X.time_to_ns(msg.header.stamp)
+        stamp = convert.time_to_ns(msg.header.stamp)
         if self.lockstep and stamp != core.time_ns:
-            core.count_rejected(K.REJECT_STALE)
-            self._log_reject(K.REJECT_STALE, f"stamp {stamp} ns does not answer the state at {core.time_ns} ns")
+            core.count_rejected(conventions.REJECT_STALE)
+            self._log_reject(
+                conventions.REJECT_STALE, f"stamp {stamp} ns does not answer the state at {core.time_ns} ns"
+            )
             return
         try:
-            action, brake = X.command_arrays(msg)
+            action, brake = convert.command_arrays(msg)
         except CommandError as e:
             core.count_rejected(e.reason)
             self._log_reject(e.reason, str(e))
         else:
             outcome = core.submit(action, brake=brake, received_ns=None if self.lockstep else self.clock_ns,
                                   stamp_ns=stamp)
-            if outcome == K.CLAMPED:
-                self._log_reject(K.CLAMPED, "command values outside [-1, 1] were clamped")
+            if outcome == conventions.CLAMPED:
+                self._log_reject(conventions.CLAMPED, "command values outside [-1, 1] were clamped")
         if self.lockstep and not self._stopped_at_limit():
             self._step_and_publish()
 
@@ -186,17 +193,17 @@ class SimNode(Node):
         if self._phase == 0 and self._stopped_at_limit():
             return
         # physics steps due by now (a callback within half a step of its slot counts for it)
-        due = round((time.perf_counter() - self._wall0) * self.config.real_time_factor * C.RATES.physics_hz)
+        due = round((time.perf_counter() - self._wall0) * self.config.real_time_factor * constants.RATES.physics_hz)
         for _ in range(min(due - self._ticks, MAX_CATCH_UP_STEPS)):
             self._ticks += 1
             self._phase += 1
             if self._phase == 1:
                 self._advance()  # integrate this control period under the latest valid command
-            if self._phase == C.RATES.substeps:
+            if self._phase == constants.RATES.substeps:
                 self._phase = 0
                 self._publish_state(self.core.state)
             else:
-                self._pub_clock.publish(X.clock_msg(self.clock_ns))
+                self._pub_clock.publish(convert.clock_msg(self.clock_ns))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         state = self.core.reset()
@@ -213,12 +220,12 @@ class SimNode(Node):
     def _publish_state(self, s: SimState) -> None:
         """Sensor streams first, then /clock, all stamped ``s.stamp_ns``."""
         t = s.stamp_ns
-        self._pub_joints.publish(X.joint_state_msg(t, s.q, s.qd, s.tau))
-        self._pub_imu.publish(X.imu_msg(t, s.quaternion, s.angular_velocity, s.linear_acceleration))
-        self._pub_odom.publish(X.odometry_msg(t, s.position, s.quaternion, s.linear_velocity, s.angular_velocity))
-        self._pub_wheels.publish(X.wheel_contact_msg(t, s.slip, s.slip_angle, s.wheel_load))
-        self._pub_elevation.publish(X.elevation_msg(t, s.heightmap_m))
-        self._pub_clock.publish(X.clock_msg(t))
+        self._pub_joints.publish(convert.joint_state_msg(t, s.q, s.qd, s.tau))
+        self._pub_imu.publish(convert.imu_msg(t, s.quaternion, s.angular_velocity, s.linear_acceleration))
+        self._pub_odom.publish(convert.odometry_msg(t, s.position, s.quaternion, s.linear_velocity, s.angular_velocity))
+        self._pub_wheels.publish(convert.wheel_contact_msg(t, s.slip, s.slip_angle, s.wheel_load))
+        self._pub_elevation.publish(convert.elevation_msg(t, s.heightmap_m))
+        self._pub_clock.publish(convert.clock_msg(t))
         self._last_publish_wall = time.perf_counter()
         self.publish_wall_times.append(self._last_publish_wall)
 
@@ -237,7 +244,7 @@ class SimNode(Node):
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = X.ns_to_time(s.stamp_ns)
+        msg.header.stamp = convert.ns_to_time(s.stamp_ns)
         self._pub_status.publish(msg)
         self._last_status_wall = time.perf_counter()
 

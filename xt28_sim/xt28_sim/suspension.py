@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from xt28_sim import constants as C
+from xt28_sim import constants
 
-_CX, _CZ = C.ACTUATOR_CHASSIS_PIN_M
-_A = C.ACTUATOR_ARM_PIN_M
+_CX, _CZ = constants.ACTUATOR_CHASSIS_PIN_M
+_A = constants.ACTUATOR_ARM_PIN_M
 
 
 def piston_length(theta: np.ndarray | float) -> np.ndarray:
@@ -37,7 +37,7 @@ def lever_arm(theta: np.ndarray | float) -> np.ndarray:
 
 
 # A dense table inverts s(theta) (monotone over the range, checked below).
-_THETA_TABLE = np.linspace(C.ARM_ANGLE_MIN_RAD, C.ARM_ANGLE_MAX_RAD, 2001)
+_THETA_TABLE = np.linspace(constants.ARM_ANGLE_MIN_RAD, constants.ARM_ANGLE_MAX_RAD, 2001)
 _S_TABLE = piston_length(_THETA_TABLE)
 if not np.all(np.diff(_S_TABLE) > 0):
     raise AssertionError("suspension geometry: piston length must grow with arm angle over the range")
@@ -64,31 +64,37 @@ def piston_length_of_action(action: np.ndarray | float) -> np.ndarray:
 
 def torque_limit(theta: np.ndarray | float) -> np.ndarray:
     """Hinge torque limit [N m] from the cylinder force limit at ``theta``."""
-    return C.ACTUATOR_FORCE_LIMIT_N * np.abs(lever_arm(theta))
+    return constants.ACTUATOR_FORCE_LIMIT_N * np.abs(lever_arm(theta))
 
 
 def wheel_drop(theta: np.ndarray | float) -> np.ndarray:
     """Wheel centre below the hinge [m] (negative: above)."""
-    return C.ARM_LENGTH_M * np.sin(np.asarray(theta, dtype=float))
+    return constants.ARM_LENGTH_M * np.sin(np.asarray(theta, dtype=float))
 
 
 # ---------------------------------------------------------------------------- static loads and preload
 #: The mass that hangs on an arm outside the springs, as a point mass at the wheel centre:
 #: the wheel and half the arm (its centre of mass is mid-arm) [kg].
-HANGING_MASS_KG = C.MASS_WHEEL_KG + 0.5 * C.MASS_ARM_KG
+HANGING_MASS_KG = constants.MASS_WHEEL_KG + 0.5 * constants.MASS_ARM_KG
 
 
 def centre_of_mass_x(load_kg: float = 0.0) -> float:
     """x of the whole vehicle's centre of mass in the layout frame [m], straight, arms at mid stroke,
     with ``load_kg`` on the bunk."""
-    arm_x = C.ARM_LENGTH_M * np.cos(C.ARM_ANGLE_MID_RAD)
-    moment = sum(m * C.FRAME_COM_M[f][0] for f, m in (
-        ("front", C.MASS_FRONT_FRAME_KG), ("middle", C.MASS_MIDDLE_FRAME_KG), ("rear", C.MASS_REAR_FRAME_KG)))
-    for w in C.WHEEL_POSITIONS:
-        axle = C.AXLE_X_M[C.WHEEL_FRAME[w]]
-        moment += C.MASS_WHEEL_KG * axle + C.MASS_ARM_KG * (axle + 0.5 * arm_x)
-    moment += load_kg * C.BUNK_LOAD_POSITION_M[0]
-    return float(moment / (C.TOTAL_MASS_KG + load_kg))
+    arm_x = constants.ARM_LENGTH_M * np.cos(constants.ARM_ANGLE_MID_RAD)
+    moment = sum(
+        m * constants.FRAME_COM_M[f][0]
+        for f, m in (
+            ("front", constants.MASS_FRONT_FRAME_KG),
+            ("middle", constants.MASS_MIDDLE_FRAME_KG),
+            ("rear", constants.MASS_REAR_FRAME_KG),
+        )
+    )
+    for w in constants.WHEEL_POSITIONS:
+        axle = constants.AXLE_X_M[constants.WHEEL_FRAME[w]]
+        moment += constants.MASS_WHEEL_KG * axle + constants.MASS_ARM_KG * (axle + 0.5 * arm_x)
+    moment += load_kg * constants.BUNK_LOAD_POSITION_M[0]
+    return float(moment / (constants.TOTAL_MASS_KG + load_kg))
 
 
 def static_wheel_loads(load_kg: float = 0.0) -> np.ndarray:
@@ -99,9 +105,9 @@ def static_wheel_loads(load_kg: float = 0.0) -> np.ndarray:
     position, N_i = W / 6 + W x_cm x_i / sum_j x_j^2 (the axles are symmetric about
     the middle one, so sum_j x_j = 0), which the vertical force and pitch moment fix.
     """
-    weight = (C.TOTAL_MASS_KG + load_kg) * C.GRAVITY_MPS2
-    x = np.array([C.AXLE_X_M[C.WHEEL_FRAME[w]] for w in C.WHEEL_POSITIONS])
-    return weight / C.N_WHEELS + weight * centre_of_mass_x(load_kg) * x / float(np.sum(x * x))
+    weight = (constants.TOTAL_MASS_KG + load_kg) * constants.GRAVITY_MPS2
+    x = np.array([constants.AXLE_X_M[constants.WHEEL_FRAME[w]] for w in constants.WHEEL_POSITIONS])
+    return weight / constants.N_WHEELS + weight * centre_of_mass_x(load_kg) * x / float(np.sum(x * x))
 
 
 def hold_torque_scale(load_kg: float = 0.0) -> np.ndarray:
@@ -111,4 +117,4 @@ def hold_torque_scale(load_kg: float = 0.0) -> np.ndarray:
     the hanging mass at the wheel centre's horizontal distance from the hinge,
     L cos(theta): tau_hold(theta) = (N_i - m_hang g) L cos(theta).
     """
-    return (static_wheel_loads(load_kg) - HANGING_MASS_KG * C.GRAVITY_MPS2) * C.ARM_LENGTH_M
+    return (static_wheel_loads(load_kg) - HANGING_MASS_KG * constants.GRAVITY_MPS2) * constants.ARM_LENGTH_M

@@ -45,9 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from xt28_sim import constants as C
-from xt28_sim import sensors
-from xt28_sim import suspension as S
+from xt28_sim import constants, sensors, suspension
 from xt28_sim.errors import ConfigError, require
 
 BASE = -1
@@ -58,20 +56,20 @@ ARM_LINKS = tuple(range(2, 8))
 WHEEL_LINKS = tuple(range(8, 14))
 LOAD_LINK = 14
 
-_REF = np.array([C.REFERENCE_X_M, 0.0, 0.0])
-_COM_FROM_REF = np.array(C.FRAME_COM_M["front"]) - _REF  # front-frame centre of mass in the reference frame
+_REF = np.array([constants.REFERENCE_X_M, 0.0, 0.0])
+_COM_FROM_REF = np.array(constants.FRAME_COM_M["front"]) - _REF  # front-frame centre of mass in the reference frame
 _FRAME_ORIGIN = {  # link-frame origins in the layout frame
     "front": _REF,
-    "middle": np.array([C.ARTICULATION_X_M["articulation_front"], 0.0, 0.0]),
-    "rear": np.array([C.ARTICULATION_X_M["articulation_rear"], 0.0, 0.0]),
+    "middle": np.array([constants.ARTICULATION_X_M["articulation_front"], 0.0, 0.0]),
+    "rear": np.array([constants.ARTICULATION_X_M["articulation_rear"], 0.0, 0.0]),
 }
 
 # Per-joint power bounds for W_max (the energy term's normaliser): motor limit x top speed.
-_ARM_SPEED_MAX = C.PISTON_MAX_SPEED_MPS / float(np.min(np.abs(S.lever_arm(S._THETA_TABLE))))
+_ARM_SPEED_MAX = constants.PISTON_MAX_SPEED_MPS / float(np.min(np.abs(suspension.lever_arm(suspension._THETA_TABLE))))
 POWER_BOUND_W = (
-    2 * C.ARTICULATION_TORQUE_LIMIT_NM * C.ARTICULATION_MAX_SPEED_RADPS
-    + C.N_WHEELS * C.ACTUATOR_FORCE_LIMIT_N * C.PISTON_MAX_SPEED_MPS
-    + C.N_WHEELS * C.WHEEL_TORQUE_LIMIT_NM * C.WHEEL_SPEED_LIMIT_RADPS
+    2 * constants.ARTICULATION_TORQUE_LIMIT_NM * constants.ARTICULATION_MAX_SPEED_RADPS
+    + constants.N_WHEELS * constants.ACTUATOR_FORCE_LIMIT_N * constants.PISTON_MAX_SPEED_MPS
+    + constants.N_WHEELS * constants.WHEEL_TORQUE_LIMIT_NM * constants.WHEEL_SPEED_LIMIT_RADPS
 )
 
 
@@ -84,7 +82,7 @@ class VehicleParams:
         load_kg: extra load on the bunk [kg], 0 to 10 000.
     """
 
-    friction: float = C.DEFAULT_FRICTION
+    friction: float = constants.DEFAULT_FRICTION
     load_kg: float = 0.0
 
     def __post_init__(self) -> None:
@@ -94,14 +92,14 @@ class VehicleParams:
             f"friction must be a finite coefficient >= 0, got {self.friction!r}",
         )
         require(
-            np.isfinite(self.load_kg) and 0.0 <= self.load_kg <= C.MAX_BUNK_LOAD_KG,
+            np.isfinite(self.load_kg) and 0.0 <= self.load_kg <= constants.MAX_BUNK_LOAD_KG,
             ConfigError,
-            f"load_kg must be in [0, {C.MAX_BUNK_LOAD_KG:.0f}] kg, got {self.load_kg!r}",
+            f"load_kg must be in [0, {constants.MAX_BUNK_LOAD_KG:.0f}] kg, got {self.load_kg!r}",
         )
 
     @property
     def total_mass_kg(self) -> float:
-        return C.TOTAL_MASS_KG + self.load_kg
+        return constants.TOTAL_MASS_KG + self.load_kg
 
 
 #: A contact point counts when the bodies are closer than this [m] (PyBullet also reports points up to
@@ -126,30 +124,32 @@ SOLVER_CONTACT_DISTANCE_M = 0.01
 #: (out of B, towards A), the distance (negative: penetration) and the normal force.
 CP_LINK_A, CP_POSITION_ON_A, CP_NORMAL_ON_B, CP_DISTANCE, CP_NORMAL_FORCE = 3, 5, 7, 8, 9
 # The cylinder pin geometry (suspension module), for the per-step law on floats.
-_PIN_CX, _PIN_CZ = C.ACTUATOR_CHASSIS_PIN_M
-_PIN_A = C.ACTUATOR_ARM_PIN_M
-_PISTON_GAIN_DT = C.PISTON_GAIN_PER_S * C.RATES.physics_dt_s  # the P controller per physics step
-_PISTON_STEP_MAX_M = C.PISTON_MAX_SPEED_MPS * C.RATES.physics_dt_s
-_K_SPRING, _C_DAMPER = C.SUSPENSION_STIFFNESS_N_PER_M, C.SUSPENSION_DAMPING_N_S_PER_M
+_PIN_CX, _PIN_CZ = constants.ACTUATOR_CHASSIS_PIN_M
+_PIN_A = constants.ACTUATOR_ARM_PIN_M
+_PISTON_GAIN_DT = constants.PISTON_GAIN_PER_S * constants.RATES.physics_dt_s  # the P controller per physics step
+_PISTON_STEP_MAX_M = constants.PISTON_MAX_SPEED_MPS * constants.RATES.physics_dt_s
+_K_SPRING, _C_DAMPER = constants.SUSPENSION_STIFFNESS_N_PER_M, constants.SUSPENSION_DAMPING_N_S_PER_M
 
 
-def suspension_step_margin(dt_s: float = C.RATES.physics_dt_s) -> float:
+def suspension_step_margin(dt_s: float = constants.RATES.physics_dt_s) -> float:
     """Stability margin of the explicit suspension law at the physics step: the worst case over the
     stroke of 4 - (a + 2 b) for a wheel in the air (its arm swinging freely on the gas spring), with
     a = k_theta dt^2 / I and b = c_theta dt / I, k_theta and c_theta the spring and damper through the
     lever arm squared and I the arm and wheel's inertia about the hinge.  Semi-implicit Euler on
     x'' = -(k x + c x') / I is stable for 0 < b < 2 and a + 2 b < 4 (Jury's test); > 0 means stable."""
-    inertia = C.MASS_WHEEL_KG * C.ARM_LENGTH_M**2 + C.MASS_ARM_KG * C.ARM_LENGTH_M**2 / 3.0
-    lever = S.lever_arm(S._THETA_TABLE)
-    a = C.SUSPENSION_STIFFNESS_N_PER_M * lever**2 * dt_s**2 / inertia
-    b = C.SUSPENSION_DAMPING_N_S_PER_M * lever**2 * dt_s / inertia
+    inertia = (
+        constants.MASS_WHEEL_KG * constants.ARM_LENGTH_M**2 + constants.MASS_ARM_KG * constants.ARM_LENGTH_M**2 / 3.0
+    )
+    lever = suspension.lever_arm(suspension._THETA_TABLE)
+    a = constants.SUSPENSION_STIFFNESS_N_PER_M * lever**2 * dt_s**2 / inertia
+    b = constants.SUSPENSION_DAMPING_N_S_PER_M * lever**2 * dt_s / inertia
     if np.any(b >= 2.0):
         return float(2.0 - b.max())
     return float(np.min(4.0 - (a + 2.0 * b)))
 
 
 _FRAME_RGBA = (0.85, 0.6, 0.1, 1.0)
-_ARM_CENTRE = [-0.5 * C.ARM_LENGTH_M, 0.0, 0.0]  # the arm box's centre from its hinge
+_ARM_CENTRE = [-0.5 * constants.ARM_LENGTH_M, 0.0, 0.0]  # the arm box's centre from its hinge
 _LOAD_HALF_M = [1.5, 0.9, 0.5]  # the bunk load's box (half extents)
 
 
@@ -221,26 +221,26 @@ class Vehicle:
         self.load_link = order.get(LOAD_LINK)
         self._wheel_index = {link: k for k, link in enumerate(self.wheel_links)}
         self._configure()
-        self.action = np.zeros(C.N_ACTIONS)
+        self.action = np.zeros(constants.N_ACTIONS)
         self._art_target = np.zeros(2)
-        self._piston_target = np.full(C.N_WHEELS, S.piston_length(C.ARM_ANGLE_MID_RAD))
+        self._piston_target = np.full(constants.N_WHEELS, suspension.piston_length(constants.ARM_ANGLE_MID_RAD))
         #: the cylinders' servo references s_ref [m] (module docstring), one per wheel
         self._servo_ref = self._piston_target.tolist()
         #: (N_i - m_hang g) L per wheel: the hold torque is this times cos(theta) [N m]
-        self._hold = S.hold_torque_scale(params.load_kg).tolist()
+        self._hold = suspension.hold_torque_scale(params.load_kg).tolist()
         #: level static loads [N] and their share of the weight, wheel order
-        self.static_loads_n = S.static_wheel_loads(params.load_kg)
-        self.static_loads = self.static_loads_n / (params.total_mass_kg * C.GRAVITY_MPS2)
-        self._wheel_torque = np.zeros(C.N_WHEELS)
-        self.applied_wheel_torque = np.zeros(C.N_WHEELS)
+        self.static_loads_n = suspension.static_wheel_loads(params.load_kg)
+        self.static_loads = self.static_loads_n / (params.total_mass_kg * constants.GRAVITY_MPS2)
+        self._wheel_torque = np.zeros(constants.N_WHEELS)
+        self.applied_wheel_torque = np.zeros(constants.N_WHEELS)
         self.braked = False
         #: with the parking brake on: the wheel angles it holds [rad] (None: off)
         self._parked_at: list[float] | None = None
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
-        self._piston_length = S.piston_length(self.q[2:8])
-        self._arm_states = [(0.0, 0.0)] * C.N_WHEELS
+        self._piston_length = suspension.piston_length(self.q[2:8])
+        self._arm_states = [(0.0, 0.0)] * constants.N_WHEELS
         self._clear_sensing()
         self.last_contacts: tuple = ()
         self._last_links: tuple = ()
@@ -254,11 +254,11 @@ class Vehicle:
         fo = _FRAME_ORIGIN
         n = len(links)
         return p.createMultiBody(
-            baseMass=C.MASS_FRONT_FRAME_KG,
+            baseMass=constants.MASS_FRONT_FRAME_KG,
             baseCollisionShapeIndex=shapes["front"][0],
             baseVisualShapeIndex=shapes["front"][1],
             basePosition=[0, 0, 3],
-            baseInertialFramePosition=(np.array(C.FRAME_COM_M["front"]) - fo["front"]).tolist(),
+            baseInertialFramePosition=(np.array(constants.FRAME_COM_M["front"]) - fo["front"]).tolist(),
             linkMasses=[k.mass for k in links],
             linkCollisionShapeIndices=[k.collision for k in links],
             linkVisualShapeIndices=[k.visual for k in links],
@@ -284,7 +284,7 @@ class Vehicle:
             return cache[key]
 
         def frame_box(frame: str) -> tuple[int, int]:
-            x0, x1, hw, z0, z1 = C.FRAME_BOX_M[frame]
+            x0, x1, hw, z0, z1 = constants.FRAME_BOX_M[frame]
             half = [0.5 * (x1 - x0), hw, 0.5 * (z1 - z0)]
             centre = (np.array([0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)]) - _FRAME_ORIGIN[frame]).tolist()
             col = p.createCollisionShape(
@@ -296,9 +296,9 @@ class Vehicle:
             return col, vis
 
         def front_visual() -> int:  # the frame box with the cabin on top
-            x0, x1, hw, z0, z1 = C.FRAME_BOX_M["front"]
-            cab_half = [0.5 * (C.CABIN_X_M[1] - C.CABIN_X_M[0]), 0.65, 0.75]
-            cab_centre = [0.5 * sum(C.CABIN_X_M) - _REF[0], 0.0, z1 + 0.75]
+            x0, x1, hw, z0, z1 = constants.FRAME_BOX_M["front"]
+            cab_half = [0.5 * (constants.CABIN_X_M[1] - constants.CABIN_X_M[0]), 0.65, 0.75]
+            cab_centre = [0.5 * sum(constants.CABIN_X_M) - _REF[0], 0.0, z1 + 0.75]
             frame_centre = [0.5 * (x0 + x1) - _REF[0], 0.0, 0.5 * (z0 + z1)]
             return p.createVisualShapeArray(
                 shapeTypes=[p.GEOM_BOX, p.GEOM_BOX],
@@ -323,8 +323,10 @@ class Vehicle:
         out = {"front": (cached("box_front", lambda: frame_box("front"))[0], cached("front_visual", front_visual))}
         out["middle"] = cached("box_middle", lambda: frame_box("middle"))
         out["rear"] = cached("box_rear", lambda: frame_box("rear"))
-        out["arm"] = cached("arm", lambda: box([0.5 * C.ARM_LENGTH_M, 0.1, 0.1], _ARM_CENTRE, [0.2, 0.2, 0.2, 1]))
-        out["wheel"] = cached("wheel", lambda: sphere(C.WHEEL_RADIUS_M, [0.1, 0.1, 0.1, 1]))
+        out["arm"] = cached(
+            "arm", lambda: box([0.5 * constants.ARM_LENGTH_M, 0.1, 0.1], _ARM_CENTRE, [0.2, 0.2, 0.2, 1])
+        )
+        out["wheel"] = cached("wheel", lambda: sphere(constants.WHEEL_RADIUS_M, [0.1, 0.1, 0.1, 1]))
         if self.params.load_kg > 0:
             out["load"] = cached("load", lambda: box(_LOAD_HALF_M, [0, 0, 0], [0.55, 0.35, 0.2, 1]))
         return out
@@ -339,23 +341,41 @@ class Vehicle:
             return _Link(mass, col, vis, list(position), list(com), parent, joint_type, axis)
 
         links = [
-            on("middle", C.MASS_MIDDLE_FRAME_KG, fo["middle"] - fo["front"],
-               np.array(C.FRAME_COM_M["middle"]) - fo["middle"], 0, p.JOINT_REVOLUTE, [0, 0, -1]),
-            on("rear", C.MASS_REAR_FRAME_KG, fo["rear"] - fo["middle"],
-               np.array(C.FRAME_COM_M["rear"]) - fo["rear"], MIDDLE + 1, p.JOINT_REVOLUTE, [0, 0, -1]),
+            on("middle", constants.MASS_MIDDLE_FRAME_KG, fo["middle"] - fo["front"],
+               np.array(constants.FRAME_COM_M["middle"]) - fo["middle"], 0, p.JOINT_REVOLUTE, [0, 0, -1]),
+            on("rear", constants.MASS_REAR_FRAME_KG, fo["rear"] - fo["middle"],
+               np.array(constants.FRAME_COM_M["rear"]) - fo["rear"], MIDDLE + 1, p.JOINT_REVOLUTE, [0, 0, -1]),
         ]
         frame_parent = {"front": 0, "middle": MIDDLE + 1, "rear": REAR + 1}
-        for w in C.WHEEL_POSITIONS:  # joint axis -y: a positive angle swings the trailing arm (and wheel) down
-            frame = C.WHEEL_FRAME[w]
-            hinge = np.array(C.ARM_HINGE_M[w]) - fo[frame]
-            links.append(on("arm", C.MASS_ARM_KG, hinge, _ARM_CENTRE, frame_parent[frame], p.JOINT_REVOLUTE,
+        for w in constants.WHEEL_POSITIONS:  # joint axis -y: a positive angle swings the trailing arm (and wheel) down
+            frame = constants.WHEEL_FRAME[w]
+            hinge = np.array(constants.ARM_HINGE_M[w]) - fo[frame]
+            links.append(on("arm", constants.MASS_ARM_KG, hinge, _ARM_CENTRE, frame_parent[frame], p.JOINT_REVOLUTE,
                             [0, -1, 0]))
-        for k in range(len(C.WHEEL_POSITIONS)):
-            links.append(on("wheel", C.MASS_WHEEL_KG, [-C.ARM_LENGTH_M, 0.0, 0.0], [0, 0, 0], ARM_LINKS[k] + 1,
-                            p.JOINT_REVOLUTE, [0, 1, 0]))
+        for k in range(len(constants.WHEEL_POSITIONS)):
+            links.append(
+                on(
+                    "wheel",
+                    constants.MASS_WHEEL_KG,
+                    [-constants.ARM_LENGTH_M, 0.0, 0.0],
+                    [0, 0, 0],
+                    ARM_LINKS[k] + 1,
+                    p.JOINT_REVOLUTE,
+                    [0, 1, 0],
+                )
+            )
         if self.params.load_kg > 0:
-            links.append(on("load", self.params.load_kg, np.array(C.BUNK_LOAD_POSITION_M) - fo["middle"], [0, 0, 0],
-                            MIDDLE + 1, p.JOINT_FIXED, [0, 0, 1]))
+            links.append(
+                on(
+                    "load",
+                    self.params.load_kg,
+                    np.array(constants.BUNK_LOAD_POSITION_M) - fo["middle"],
+                    [0, 0, 0],
+                    MIDDLE + 1,
+                    p.JOINT_FIXED,
+                    [0, 0, 1],
+                )
+            )
         return links
 
     def _configure(self) -> None:
@@ -369,20 +389,24 @@ class Vehicle:
         # Arms and load carry mass but touch nothing: the wheels and frames are the contact geometry.
         for link_id in (*self.arm_links, *(() if self.load_link is None else (self.load_link,))):
             p.setCollisionFilterGroupMask(body, link_id, 0, 0, physicsClientId=cid)
-        # joint limits as rigid end stops (C.END_STOP_TORQUE_NM)
+        # joint limits as rigid end stops (constants.END_STOP_TORQUE_NM)
         for j in (self.middle, self.rear):
             p.changeDynamics(
-                body, j, jointLowerLimit=-C.ARTICULATION_LIMIT_RAD, jointUpperLimit=C.ARTICULATION_LIMIT_RAD,
-                jointLimitForce=C.END_STOP_TORQUE_NM, physicsClientId=cid,
+                body,
+                j,
+                jointLowerLimit=-constants.ARTICULATION_LIMIT_RAD,
+                jointUpperLimit=constants.ARTICULATION_LIMIT_RAD,
+                jointLimitForce=constants.END_STOP_TORQUE_NM,
+                physicsClientId=cid,
             )
         for j in self.arm_links:
             p.changeDynamics(
-                body, j, jointLowerLimit=C.ARM_ANGLE_MIN_RAD, jointUpperLimit=C.ARM_ANGLE_MAX_RAD,
-                jointLimitForce=C.END_STOP_TORQUE_NM, physicsClientId=cid,
+                body, j, jointLowerLimit=constants.ARM_ANGLE_MIN_RAD, jointUpperLimit=constants.ARM_ANGLE_MAX_RAD,
+                jointLimitForce=constants.END_STOP_TORQUE_NM, physicsClientId=cid,
             )
         # Wheels and suspension arms are torque-driven: switch off their default velocity motors.
         p.setJointMotorControlArray(
-            body, self.wheel_links + self.arm_links, p.VELOCITY_CONTROL, forces=[0.0] * (2 * C.N_WHEELS),
+            body, self.wheel_links + self.arm_links, p.VELOCITY_CONTROL, forces=[0.0] * (2 * constants.N_WHEELS),
             physicsClientId=cid,
         )
 
@@ -395,9 +419,13 @@ class Vehicle:
         com = np.asarray(position, dtype=float) + R @ _COM_FROM_REF
         p.resetBasePositionAndOrientation(body, com.tolist(), quat, physicsClientId=cid)
         p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
-        piston = np.full(C.N_WHEELS, S.piston_length(C.ARM_ANGLE_MID_RAD)) if piston is None else piston
+        piston = (
+            np.full(constants.N_WHEELS, suspension.piston_length(constants.ARM_ANGLE_MID_RAD))
+            if piston is None
+            else piston
+        )
         q0 = np.zeros(14)
-        q0[C.ACTION_SUSPENSION] = S.arm_angle(piston)
+        q0[constants.ACTION_SUSPENSION] = suspension.arm_angle(piston)
         for k, j in enumerate(self.joints):
             p.resetJointState(body, j, float(q0[k]), 0.0, physicsClientId=cid)
         self._art_target[:] = 0.0
@@ -412,15 +440,17 @@ class Vehicle:
         """Map a validated action in [-1, 1]^14 to the controllers' targets and the wheel torques."""
         a = sensors.clip(action, -1.0, 1.0)
         self.action = a
-        self._art_target = a[C.ACTION_ARTICULATION] * C.ARTICULATION_LIMIT_RAD
-        self._piston_target = S.piston_length_of_action(a[C.ACTION_SUSPENSION])
-        self._wheel_torque = a[C.ACTION_WHEELS] * C.WHEEL_TORQUE_LIMIT_NM
+        self._art_target = a[constants.ACTION_ARTICULATION] * constants.ARTICULATION_LIMIT_RAD
+        self._piston_target = suspension.piston_length_of_action(a[constants.ACTION_SUSPENSION])
+        self._wheel_torque = a[constants.ACTION_WHEELS] * constants.WHEEL_TORQUE_LIMIT_NM
 
     def set_targets(self, articulation_rad: np.ndarray, piston_m: np.ndarray, wheel_torque_nm: np.ndarray) -> None:
         """Set the controllers in physical units (used by settling and the classical controller)."""
-        self._art_target = np.clip(articulation_rad, -C.ARTICULATION_LIMIT_RAD, C.ARTICULATION_LIMIT_RAD)
-        self._piston_target = np.clip(piston_m, S.PISTON_MIN_M, S.PISTON_MAX_M)
-        self._wheel_torque = np.clip(wheel_torque_nm, -C.WHEEL_TORQUE_LIMIT_NM, C.WHEEL_TORQUE_LIMIT_NM)
+        self._art_target = np.clip(
+            articulation_rad, -constants.ARTICULATION_LIMIT_RAD, constants.ARTICULATION_LIMIT_RAD
+        )
+        self._piston_target = np.clip(piston_m, suspension.PISTON_MIN_M, suspension.PISTON_MAX_M)
+        self._wheel_torque = np.clip(wheel_torque_nm, -constants.WHEEL_TORQUE_LIMIT_NM, constants.WHEEL_TORQUE_LIMIT_NM)
 
     def set_brake(self, on: bool, park: bool = False) -> None:
         """Brake the wheels, or release them to torque control.
@@ -434,7 +464,11 @@ class Vehicle:
         """
         if self.braked and not on:
             p.setJointMotorControlArray(
-                self.body, self.wheel_links, p.VELOCITY_CONTROL, forces=[0.0] * C.N_WHEELS, physicsClientId=self.cid
+                self.body,
+                self.wheel_links,
+                p.VELOCITY_CONTROL,
+                forces=[0.0] * constants.N_WHEELS,
+                physicsClientId=self.cid,
             )
         parked = on and park
         if parked != (self._parked_at is not None):
@@ -463,7 +497,7 @@ class Vehicle:
         self.q = np.array([s[0] for s in states])
         self.qd = np.array([s[1] for s in states])
         self.tau = np.array(tau)
-        self._piston_length = S.piston_length(self.q[2:8])
+        self._piston_length = suspension.piston_length(self.q[2:8])
 
     def _apply_joint_controllers(self) -> None:
         """The articulation's P controller, from the latest joint readings (and the wheel brakes).
@@ -473,34 +507,40 @@ class Vehicle:
         with gain x dt = 0.25 (stable, no overshoot).
         """
         # (on two floats: Python arithmetic, the same values as numpy's, at a fraction of its cost)
-        k_art, v_art = C.ARTICULATION_GAIN_PER_S, C.ARTICULATION_MAX_SPEED_RADPS
+        k_art, v_art = constants.ARTICULATION_GAIN_PER_S, constants.ARTICULATION_MAX_SPEED_RADPS
         speeds = [min(max(k_art * (t - a), -v_art), v_art)
                   for t, a in zip(self._art_target.tolist(), self.q[0:2].tolist(), strict=True)]
         p.setJointMotorControlArray(
             self.body, self.joints[:2], p.VELOCITY_CONTROL, targetVelocities=speeds,
-            forces=[C.ARTICULATION_TORQUE_LIMIT_NM] * 2, physicsClientId=self.cid,
+            forces=[constants.ARTICULATION_TORQUE_LIMIT_NM] * 2, physicsClientId=self.cid,
         )
         if self._parked_at is not None:  # hold the wheels' angles with the motors' full torque
             p.setJointMotorControlArray(
-                self.body, self.wheel_links, p.POSITION_CONTROL, targetPositions=self._parked_at,
-                targetVelocities=[0.0] * C.N_WHEELS, forces=[C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS,
-                positionGains=[1.0] * C.N_WHEELS, velocityGains=[1.0] * C.N_WHEELS, physicsClientId=self.cid,
+                self.body,
+                self.wheel_links,
+                p.POSITION_CONTROL,
+                targetPositions=self._parked_at,
+                targetVelocities=[0.0] * constants.N_WHEELS,
+                forces=[constants.WHEEL_TORQUE_LIMIT_NM] * constants.N_WHEELS,
+                positionGains=[1.0] * constants.N_WHEELS,
+                velocityGains=[1.0] * constants.N_WHEELS,
+                physicsClientId=self.cid,
             )
         elif self.braked:  # hold the wheels' speed at zero with the motors' full torque
             p.setJointMotorControlArray(
-                self.body, self.wheel_links, p.VELOCITY_CONTROL, targetVelocities=[0.0] * C.N_WHEELS,
-                forces=[C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS, physicsClientId=self.cid,
+                self.body, self.wheel_links, p.VELOCITY_CONTROL, targetVelocities=[0.0] * constants.N_WHEELS,
+                forces=[constants.WHEEL_TORQUE_LIMIT_NM] * constants.N_WHEELS, physicsClientId=self.cid,
             )
 
     def _suspension_torques(self, arm_states, targets: list[float]) -> list[float]:
         """The cylinders' hinge torques [N m] at the arms' states (PyBullet joint-state tuples), after
         moving the servo references one physics step towards the ``targets`` [m] (module docstring)."""
         step_max = _PISTON_STEP_MAX_M
-        gain_dt, k, c, f_max = _PISTON_GAIN_DT, _K_SPRING, _C_DAMPER, C.ACTUATOR_FORCE_LIMIT_N
+        gain_dt, k, c, f_max = _PISTON_GAIN_DT, _K_SPRING, _C_DAMPER, constants.ACTUATOR_FORCE_LIMIT_N
         cx, cz, a = _PIN_CX, _PIN_CZ, _PIN_A
         refs, hold, cos, sin = self._servo_ref, self._hold, math.cos, math.sin
         torques = []
-        for i in range(C.N_WHEELS):
+        for i in range(constants.N_WHEELS):
             theta, theta_dot = arm_states[i][0], arm_states[i][1]
             cos_t, sin_t = cos(theta), sin(theta)
             dx, dz = cx + a * cos_t, cz + a * sin_t
@@ -514,7 +554,7 @@ class Vehicle:
             torques.append(force * lever)
         return torques
 
-    def step(self, substeps: int = C.RATES.substeps) -> StepReadings:
+    def step(self, substeps: int = constants.RATES.substeps) -> StepReadings:
         """Advance ``substeps`` physics steps under the current commands.
 
         At every physics step: the suspension law sets the arms' torques
@@ -528,7 +568,7 @@ class Vehicle:
         (:meth:`take_wheel_readings`).
         """
         cid, body, joints, arms = self.cid, self.body, self.joints, self.arm_links
-        dt = C.RATES.physics_dt_s
+        dt = constants.RATES.physics_dt_s
         braked = self.braked
         self._apply_joint_controllers()
         speeds = self.qd[8:14].tolist()
@@ -569,9 +609,9 @@ class Vehicle:
     # ---------------------------------------------------------------- sensing
     def _clear_sensing(self) -> None:
         self._acc_n = 0
-        self._acc_load = [0.0] * C.N_WHEELS
-        self._acc_slip = [0.0] * C.N_WHEELS
-        self._acc_angle = [0.0] * C.N_WHEELS
+        self._acc_load = [0.0] * constants.N_WHEELS
+        self._acc_slip = [0.0] * constants.N_WHEELS
+        self._acc_angle = [0.0] * constants.N_WHEELS
         self._acc_chassis = False
 
     def _sense(self) -> None:
@@ -580,8 +620,8 @@ class Vehicle:
         contacts = p.getContactPoints(bodyA=body, physicsClientId=cid)
         links = p.getLinkStates(body, self.wheel_links, computeLinkVelocity=1, physicsClientId=cid)
         wheel_index = self._wheel_index
-        load = [0.0] * C.N_WHEELS
-        nx, ny, nz = [0.0] * C.N_WHEELS, [0.0] * C.N_WHEELS, [0.0] * C.N_WHEELS
+        load = [0.0] * constants.N_WHEELS
+        nx, ny, nz = [0.0] * constants.N_WHEELS, [0.0] * constants.N_WHEELS, [0.0] * constants.N_WHEELS
         chassis = False
         for cp in contacts:
             if cp[CP_DISTANCE] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
@@ -600,7 +640,7 @@ class Vehicle:
         acc_load, acc_slip, acc_angle = self._acc_load, self._acc_slip, self._acc_angle
         slip_one = sensors.wheel_slip_one
         axles = []
-        for k in range(C.N_WHEELS):
+        for k in range(constants.N_WHEELS):
             state = links[k]
             x, y, z, w = state[1]
             # the wheel's y axis (its rotation axis) in the world: column 1 of R(q)
@@ -686,15 +726,15 @@ class _WheelMotors:
 
     def __init__(self, torques: list[float], braked: bool):
         self.sign = [1.0 if t > 0.0 else (-1.0 if t < 0.0 else 0.0) for t in torques]
-        self.target = [g * C.WHEEL_SPEED_LIMIT_RADPS for g in self.sign]
+        self.target = [g * constants.WHEEL_SPEED_LIMIT_RADPS for g in self.sign]
         self.force = [abs(t) for t in torques]
         #: the force limits in effect (what the actuator power counts)
-        self.forces = [C.WHEEL_TORQUE_LIMIT_NM] * C.N_WHEELS if braked else [0.0] * C.N_WHEELS
+        self.forces = [constants.WHEEL_TORQUE_LIMIT_NM] * constants.N_WHEELS if braked else [0.0] * constants.N_WHEELS
         self._sent: tuple[bool, ...] | None = None
 
     def send(self, vehicle: Vehicle, speeds: list[float], fastest: float) -> None:
         """Set the motors for wheel ``speeds`` [rad/s] (``fastest``: their largest magnitude, known already)."""
-        limit = C.WHEEL_SPEED_LIMIT_RADPS
+        limit = constants.WHEEL_SPEED_LIMIT_RADPS
         if fastest <= limit:
             clamped = _UNCLAMPED
         else:
@@ -708,7 +748,7 @@ class _WheelMotors:
             self._sent = clamped
 
 
-_UNCLAMPED = (False,) * C.N_WHEELS
+_UNCLAMPED = (False,) * constants.N_WHEELS
 
 
 def _actuator_power(states, arm_torques: list[float], wheel_forces: list[float]) -> float:

@@ -29,8 +29,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from xt28_msgs_py import conventions as K
-from xt28_msgs_py import convert as X
+from xt28_msgs_py import conventions, convert
 from xt28_msgs_py.layout import param
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
@@ -68,7 +67,7 @@ class WaypointNode(Node):
     the file once); None: the node reads the file.
     """
 
-    def __init__(self, *, node_name: str = K.NODE_WAYPOINTS, namespace: str = K.NAMESPACE,
+    def __init__(self, *, node_name: str = conventions.NODE_WAYPOINTS, namespace: str = conventions.NAMESPACE,
                  parameter_overrides: list[Parameter] | None = None, route: Route | None = None, **kwargs):
         super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, **kwargs)
         use_sim_time_by_default(self)
@@ -77,11 +76,13 @@ class WaypointNode(Node):
             raise RouteFileError("parameter route_file is empty: give the path of a route file (.yaml/.json/.csv)")
         route = route if route is not None else load_route(self.config.route_file)
         self.tracker = RouteTracker(route, self.config.waypoint_timeout_s)
-        quiet = {"event_callbacks": K.publisher_events()}
-        self._pub_target = self.create_publisher(PoseStamped, K.TOPIC_TARGET, K.TARGET_QOS, **quiet)
-        self._pub_progress = self.create_publisher(DiagnosticArray, K.TOPIC_ROUTE_PROGRESS, K.PROGRESS_QOS, **quiet)
-        self.create_subscription(Odometry, K.TOPIC_ODOM, self._on_odom, K.SENSOR_QOS,
-                                 event_callbacks=K.subscription_events())
+        quiet = {"event_callbacks": conventions.publisher_events()}
+        self._pub_target = self.create_publisher(PoseStamped, conventions.TOPIC_TARGET, conventions.TARGET_QOS, **quiet)
+        self._pub_progress = self.create_publisher(
+            DiagnosticArray, conventions.TOPIC_ROUTE_PROGRESS, conventions.PROGRESS_QOS, **quiet
+        )
+        self.create_subscription(Odometry, conventions.TOPIC_ODOM, self._on_odom, conventions.SENSOR_QOS,
+                                 event_callbacks=conventions.subscription_events())
         self.create_timer(1.0 / self.config.progress_hz, lambda: self._publish_progress(None))
         self._stamp_ns = 0
         route = self.tracker.route
@@ -92,14 +93,14 @@ class WaypointNode(Node):
     def _publish_target(self, stamp_ns: int) -> None:
         wp = self.tracker.current
         if wp is not None:
-            self._pub_target.publish(X.target_msg(stamp_ns, wp.pose))
+            self._pub_target.publish(convert.target_msg(stamp_ns, wp.pose))
 
     def _on_odom(self, msg: Odometry) -> None:
         if self.tracker.complete:
             return
-        position, quaternion, _, _ = X.odometry_arrays(msg)
-        self._stamp_ns = X.time_to_ns(msg.header.stamp)
-        event = self.tracker.update(position[:2], X.yaw_from_quaternion(quaternion), self._stamp_ns)
+        position, quaternion, _, _ = convert.odometry_arrays(msg)
+        self._stamp_ns = convert.time_to_ns(msg.header.stamp)
+        event = self.tracker.update(position[:2], convert.yaw_from_quaternion(quaternion), self._stamp_ns)
         if not self.tracker.complete:
             self._publish_target(self._stamp_ns)  # the target for this state (a new one after an event)
         if event is None:
@@ -126,7 +127,7 @@ class WaypointNode(Node):
             message=text, hardware_id="xt28_waypoints", values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = X.ns_to_time(self._stamp_ns if event else self.get_clock().now().nanoseconds)
+        msg.header.stamp = convert.ns_to_time(self._stamp_ns if event else self.get_clock().now().nanoseconds)
         self._pub_progress.publish(msg)
 
 

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xt28_policy.experiments import figures as F
+from xt28_policy.experiments import figures
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, actor_in_process, episode_seed, make_env, rollout
-from xt28_sim import constants as C
+from xt28_sim import constants
 from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 
 NAME = "bump"
@@ -44,13 +44,13 @@ class BumpConfig:
 FULL = BumpConfig()
 QUICK = BumpConfig(start_x_m=-5.0, max_steps=60, frame_x_m=(-4.5, -3.5), frame_size=(160, 120))
 PAPER = {"slip_max": "1.5 %", "slip_mean": "0.15 %"}
-WHEELS = C.WHEEL_POSITIONS
+WHEELS = constants.WHEEL_POSITIONS
 
 
 def run(ctx: Context) -> Outcome:
     cfg = QUICK if ctx.quick else FULL
     env = make_env(EnvSpec(f"bump:{cfg.height_m:g}", max_steps=cfg.max_steps, render=True))
-    y = -0.5 * C.TRACK_WIDTH_M
+    y = -0.5 * constants.TRACK_WIDTH_M
     spec = EpisodeSpec("bump", 0, episode_seed(ctx.seed, "bump", 0), Pose2D(cfg.start_x_m, y, 0.0),
                        Pose2D(cfg.start_x_m + cfg.distance_m, y, 0.0))
     frames: list[tuple[float, np.ndarray]] = []
@@ -67,7 +67,7 @@ def run(ctx: Context) -> Outcome:
             frames.append((float(env.snapshot.ref_xyz[0]), _frame(env, cfg.frame_size)))
     finally:
         env.close()
-    figures = [_snapshots(ctx, frames, result.reason), _slip_bars(ctx, result)]
+    figure_files = [_snapshots(ctx, frames, result.reason), _slip_bars(ctx, result)]
     per_wheel = [{"wheel": w, "slip_max_pct": f"{100 * result.slip_max[i]:.3f}",
                   "slip_mean_pct": f"{100 * result.slip_mean[i]:.3f}"} for i, w in enumerate(WHEELS)]
     metrics = [
@@ -81,7 +81,7 @@ def run(ctx: Context) -> Outcome:
         Metric("roll", "mean |roll| (max)", f"{result.roll_deg_mean:.2f}° ({result.roll_deg_max:.1f}°)"),
         Metric("outcome", "episode end, normalised return", f"{result.reason}, {result.normalised_return:.2f}"),
     ]
-    return Outcome(metrics, [result], {"slip_per_wheel": per_wheel}, figures,
+    return Outcome(metrics, [result], {"slip_per_wheel": per_wheel}, figure_files,
                    f"bump {cfg.height_m:g} m (sigma 2 m) at the origin; start ({cfg.start_x_m:g}, {y:.2f}) m heading "
                    f"+x, target {cfg.distance_m:g} m ahead; left wheels over the top; {cfg.max_steps} steps max.")
 
@@ -94,18 +94,18 @@ def _frame(env, size: tuple[int, int]) -> np.ndarray:
 
 def _snapshots(ctx: Context, frames: list[tuple[float, np.ndarray]], reason: str) -> str:
     n = len(frames)
-    fig, axes = F.plt.subplots(1, n, figsize=(3.2 * n, 2.8), squeeze=False)
+    fig, axes = figures.plt.subplots(1, n, figsize=(3.2 * n, 2.8), squeeze=False)
     for ax, (x, img) in zip(axes[0], frames, strict=True):
         ax.imshow(img)
         ax.set_axis_off()
         ax.set_title(f"x = {x:.1f} m", fontsize=9)
     fig.suptitle(f"Xt28 over a 1 m Gaussian bump ({reason})", fontsize=10)
-    F.save(fig, ctx.out_dir / "bump_snapshots.png")
+    figures.save(fig, ctx.out_dir / "bump_snapshots.png")
     return "bump_snapshots.png"
 
 
 def _slip_bars(ctx: Context, r) -> str:
-    fig, (ax0, ax1) = F.plt.subplots(1, 2, figsize=(9, 3.2))
+    fig, (ax0, ax1) = figures.plt.subplots(1, 2, figsize=(9, 3.2))
     idx = np.arange(len(WHEELS))
     ax0.bar(idx - 0.2, 100 * r.slip_max, 0.4, label="max")
     ax0.bar(idx + 0.2, 100 * r.slip_mean, 0.4, label="mean")
@@ -115,5 +115,5 @@ def _slip_bars(ctx: Context, r) -> str:
     ax1.plot(r.xy[:, 0], r.cum_norm, label="normalised cumulative reward")
     ax1.set_xlabel("x [m]")
     ax1.legend(fontsize=8)
-    F.save(fig, ctx.out_dir / "bump_slip.png")
+    figures.save(fig, ctx.out_dir / "bump_slip.png")
     return "bump_slip.png"

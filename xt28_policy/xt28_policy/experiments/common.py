@@ -22,8 +22,7 @@ import numpy as np
 
 from xt28_policy.errors import Xt28PolicyError
 from xt28_policy.parallel import Workers
-from xt28_sim import constants as C
-from xt28_sim import episode as E
+from xt28_sim import constants, episode
 
 MIN_TASK_EPISODES = 10  # a task builds an env (a second or two for a 700 x 700 height field): not fewer episodes
 SLIP_MIN_SPEED_MPS = 0.2  # slip statistics leave out slower steps
@@ -51,7 +50,7 @@ class EnvSpec:
     """
 
     terrain: str
-    friction: float = C.DEFAULT_FRICTION
+    friction: float = constants.DEFAULT_FRICTION
     load_kg: float = 0.0
     max_steps: int = 500
     lesson: int = 4
@@ -66,8 +65,8 @@ class EpisodeSpec:
     case: str
     index: int
     seed: int
-    start: E.Pose2D
-    target: E.Pose2D
+    start: episode.Pose2D
+    target: episode.Pose2D
 
 
 @dataclass
@@ -90,8 +89,8 @@ class EpisodeResult:
     case: str
     index: int
     seed: int
-    start: E.Pose2D
-    target: E.Pose2D
+    start: episode.Pose2D
+    target: episode.Pose2D
     reason: str
     normalised_return: float
     episode_return: float
@@ -109,7 +108,7 @@ class EpisodeResult:
 
     @property
     def success(self) -> bool:
-        return self.reason == E.TARGET_REACHED
+        return self.reason == episode.TARGET_REACHED
 
     def row(self) -> dict:
         """One CSV row (scalars only)."""
@@ -140,17 +139,20 @@ def case_rng(seed: int, label: str) -> np.random.Generator:
 def _vehicle_reach_m() -> float:
     """The vehicle's farthest point from its reference point, seen from above [m]: a frame's corner or a
     tyre's front or back (the rear frame's end, 7.8 m behind it)."""
-    frames = [(x, w) for x0, x1, w, _, _ in C.FRAME_BOX_M.values() for x in (x0, x1)]
-    tyres = [(hx - C.ARM_LENGTH_M * math.cos(C.ARM_ANGLE_MID_RAD) + dx, abs(hy))
-             for hx, hy, _ in C.ARM_HINGE_M.values() for dx in (-C.WHEEL_RADIUS_M, C.WHEEL_RADIUS_M)]
-    return max(math.hypot(x - C.REFERENCE_X_M, y) for x, y in frames + tyres)
+    frames = [(x, w) for x0, x1, w, _, _ in constants.FRAME_BOX_M.values() for x in (x0, x1)]
+    tyres = [
+        (hx - constants.ARM_LENGTH_M * math.cos(constants.ARM_ANGLE_MID_RAD) + dx, abs(hy))
+        for hx, hy, _ in constants.ARM_HINGE_M.values()
+        for dx in (-constants.WHEEL_RADIUS_M, constants.WHEEL_RADIUS_M)
+    ]
+    return max(math.hypot(x - constants.REFERENCE_X_M, y) for x, y in frames + tyres)
 
 
 #: Boulders keep this far from the terrain's centre [m]: the vehicle's reach (:func:`_vehicle_reach_m`)
 #: around any start of the box, in any heading, and 0.5 m for its first swing.  Within 5 m only, as
 #: before, 17 of 240 episodes of six such terrains started with the rear frame over a boulder, 8-18 cm
 #: above it, and ended in a chassis contact within their first 40 steps (``docs/design_notes.md``).
-BOULDER_CLEAR_RADIUS_M = round(_vehicle_reach_m() + math.sqrt(2.0) * E.START_BOX_M + 0.5, 2)
+BOULDER_CLEAR_RADIUS_M = round(_vehicle_reach_m() + math.sqrt(2.0) * episode.START_BOX_M + 0.5, 2)
 #: Boulders have their centres within this distance of the terrain's centre [m] (the target ring stays clear).
 BOULDER_RING_OUTER_M = 17.0
 
@@ -270,8 +272,10 @@ def turned(spec: EpisodeSpec, angle_rad: float) -> EpisodeSpec:
     same episode relative to the vehicle: 20 m ahead at the same bearing and relative heading)."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     dx, dy = spec.target.x - spec.start.x, spec.target.y - spec.start.y
-    start = E.Pose2D(spec.start.x, spec.start.y, spec.start.heading + angle_rad)
-    target = E.Pose2D(spec.start.x + c * dx - s * dy, spec.start.y + s * dx + c * dy, spec.target.heading + angle_rad)
+    start = episode.Pose2D(spec.start.x, spec.start.y, spec.start.heading + angle_rad)
+    target = episode.Pose2D(
+        spec.start.x + c * dx - s * dy, spec.start.y + s * dx + c * dy, spec.target.heading + angle_rad
+    )
     return EpisodeSpec(spec.case, spec.index, spec.seed, start, target)
 
 
@@ -386,13 +390,13 @@ def fmt_pm(values, digits: int = 2, scale: float = 1.0, unit: str = "") -> str:
 
 def success_pct(results: list[EpisodeResult]) -> str:
     """Success rate counted from the episode-end reasons, e.g. ``"92.5 % (37/40)"``."""
-    n_ok = sum(r.reason == E.TARGET_REACHED for r in results)
+    n_ok = sum(r.reason == episode.TARGET_REACHED for r in results)
     return f"{100.0 * n_ok / max(len(results), 1):.1f} % ({n_ok}/{len(results)})"
 
 
 def reasons(results: list[EpisodeResult]) -> dict[str, int]:
     """Episode-end reason counts in ``END_REASONS`` order (zero counts left out)."""
-    counts = {k: sum(r.reason == k for r in results) for k in E.END_REASONS}
+    counts = {k: sum(r.reason == k for r in results) for k in episode.END_REASONS}
     return {k: v for k, v in counts.items() if v}
 
 

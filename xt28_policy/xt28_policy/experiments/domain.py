@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xt28_policy.experiments import figures as F
+from xt28_policy.experiments import figures
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import (
     TRACE_TERMS,
@@ -32,14 +32,13 @@ from xt28_policy.experiments.common import (
     reasons,
     run_groups,
 )
-from xt28_sim import constants as C
-from xt28_sim import episode as E
+from xt28_sim import constants, episode
 
 NAME = "domain"
 TITLE = "Domain sensitivity (friction × load)"
 DOMAIN_TERRAIN = "eval_bcts_4_00"
 PHI_MAX_RAD = math.pi / 3
-TRAINING_CASE = (C.DEFAULT_FRICTION, 0.0)
+TRAINING_CASE = (constants.DEFAULT_FRICTION, 0.0)
 
 
 @dataclass(frozen=True)
@@ -47,7 +46,7 @@ class DomainConfig:
     """Attributes: frictions: mu values; loads_kg: bunk loads [kg]; n_episodes: per case; max_steps: truncation."""
 
     frictions: tuple[float, ...] = tuple(round(0.2 + 0.1 * k, 1) for k in range(10))
-    loads_kg: tuple[float, ...] = (0.0, C.MAX_BUNK_LOAD_KG)
+    loads_kg: tuple[float, ...] = (0.0, constants.MAX_BUNK_LOAD_KG)
     n_episodes: int = 40
     max_steps: int = 500
 
@@ -72,8 +71,8 @@ def episodes(seed: int, case: str, n: int) -> list[EpisodeSpec]:
     rng = case_rng(seed, "domain")
     out = []
     for k in range(n):
-        start = E.sample_start(rng)
-        target = E.sample_target(rng, start, PHI_MAX_RAD)
+        start = episode.sample_start(rng)
+        target = episode.sample_target(rng, start, PHI_MAX_RAD)
         out.append(EpisodeSpec(case, k, episode_seed(seed, "domain", k), start, target))
     return out
 
@@ -98,8 +97,8 @@ def run(ctx: Context) -> Outcome:
         metrics.append(Metric(f"case_{case_label(mu, load)}", f"μ = {mu:.1f}, load {load:.0f} kg",
                               f"{fmt_pm(r.normalised_return for r in rs)}; {fmt_reasons(rs)}"))
     metrics = _summary(cfg, by_case) + metrics
-    figures = [_return_figure(ctx, cfg, by_case), _terms_figure(ctx, by_case)]
-    return Outcome(metrics, results, {"cases": _fill(rows)}, figures,
+    figure_files = [_return_figure(ctx, cfg, by_case), _terms_figure(ctx, by_case)]
+    return Outcome(metrics, results, {"cases": _fill(rows)}, figure_files,
                    f"terrain `{key}`; {len(cases)} cases × {cfg.n_episodes} episodes (the same start/target pairs "
                    f"in every case); targets 20 m, arc sampler φ_max = π/3; {cfg.max_steps} steps max.")
 
@@ -139,14 +138,14 @@ def _summary(cfg: DomainConfig, by_case: dict) -> list[Metric]:
         out.append(Metric("loaded_fail", "target missed, loaded (unloaded)",
                           f"{100 * fail:.0f} % ({100 * fail0:.0f} %)", PAPER["loaded_fail"]))
         high = cases(ld, lambda mu: mu > 0.8 + 1e-9)
-        n_roll = sum(r.reason == E.ROLL_LIMIT for r in high)
+        n_roll = sum(r.reason == episode.ROLL_LIMIT for r in high)
         out.append(Metric("roll_high_mu", "roll failures, loaded, μ > 0.8", f"{n_roll} / {len(high)}",
                           PAPER["roll_high_mu"]))
     return out
 
 
 def _return_figure(ctx: Context, cfg: DomainConfig, by_case: dict) -> str:
-    fig, (ax0, ax1) = F.plt.subplots(1, 2, figsize=(12, 4.2))
+    fig, (ax0, ax1) = figures.plt.subplots(1, 2, figsize=(12, 4.2))
     for k, load in enumerate(cfg.loads_kg):
         mus = [mu for mu in cfg.frictions]
         stats = [mean_std(r.normalised_return for r in by_case[(mu, load)]) for mu in mus]
@@ -158,16 +157,16 @@ def _return_figure(ctx: Context, cfg: DomainConfig, by_case: dict) -> str:
     ax0.set_title("a) return, mean ± std", fontsize=10)
     labels = [f"{mu:.1f}/{load / 1000:.0f}t" for mu in cfg.frictions for load in cfg.loads_kg]
     counts = [reasons(by_case[(mu, load)]) for mu in cfg.frictions for load in cfg.loads_kg]
-    F.reasons_bars(ax1, labels, counts, E.END_REASONS)
+    figures.reasons_bars(ax1, labels, counts, episode.END_REASONS)
     ax1.set_title("b) episode ends (μ / load)", fontsize=10)
-    F.save(fig, ctx.out_dir / "domain_return.png")
+    figures.save(fig, ctx.out_dir / "domain_return.png")
     return "domain_return.png"
 
 
 def _terms_figure(ctx: Context, by_case: dict) -> str:
     ranked = sorted(by_case, key=lambda c: _mean(by_case[c]))
     chosen = list(dict.fromkeys([*ranked[:2], *([TRAINING_CASE] if TRAINING_CASE in by_case else [])]))
-    fig, axes = F.plt.subplots(1, len(TRACE_TERMS), figsize=(13, 3.6))
+    fig, axes = figures.plt.subplots(1, len(TRACE_TERMS), figsize=(13, 3.6))
     for mu, load in chosen:
         rs = by_case[(mu, load)]
         n = min(len(r.terms) for r in rs)
@@ -181,5 +180,5 @@ def _terms_figure(ctx: Context, by_case: dict) -> str:
         ax.set_title(name, fontsize=10)
         ax.set_xlabel("control step")
     axes[0].legend(fontsize=8)
-    F.save(fig, ctx.out_dir / "domain_reward_terms.png")
+    figures.save(fig, ctx.out_dir / "domain_reward_terms.png")
     return "domain_reward_terms.png"

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from xt28_policy.experiments import figures as F
+from xt28_policy.experiments import figures
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import (
     EnvSpec,
@@ -62,7 +62,7 @@ def _run(ctx: Context, name: str, terrain: tuple[str, bytes], paper: dict[str, s
     terrain = build_terrain(terrain_key)  # (cached)
     results = run_groups(ctx.actor_spec, [(env_spec, eps)], ctx.workers)
     fig = f"{name}_paths.png"
-    F.paths_figure(ctx.out_dir / fig, terrain, results, title)
+    figures.paths_figure(ctx.out_dir / fig, terrain, results, title)
     has_value = bool(results) and results[0].value is not None
     metrics = [
         Metric("success", "success", success_pct(results), paper["success"]),

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xt28_policy.experiments import figures as F
+from xt28_policy.experiments import figures
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import (
     EnvSpec,
@@ -31,15 +31,14 @@ from xt28_policy.experiments.common import (
     fmt_pm,
     make_env,
 )
-from xt28_sim import constants as C
-from xt28_sim import episode as E
+from xt28_sim import constants, episode
 from xt28_sim import reward as rewards
 from xt28_waypoints.route import load_route, routes_dir
 
 NAME = "route"
 TITLE = "Forest route (9 waypoints)"
 ROUTE_TERRAIN = "forest_route"
-FATAL = (E.ROLL_LIMIT, E.CHASSIS_CONTACT, E.FELL_THROUGH, E.OFF_TERRAIN)
+FATAL = (episode.ROLL_LIMIT, episode.CHASSIS_CONTACT, episode.FELL_THROUGH, episode.OFF_TERRAIN)
 
 
 #: The route file the demo drives too (xt28_waypoints/data/routes/forest_route.yaml).
@@ -73,12 +72,12 @@ class Leg:
     xy: np.ndarray
 
     def row(self) -> dict:
-        return {"leg": self.index + 1, "reason": self.reason, "reached": int(self.reason == E.TARGET_REACHED),
+        return {"leg": self.index + 1, "reason": self.reason, "reached": int(self.reason == episode.TARGET_REACHED),
                 "normalised_return": f"{self.normalised_return:.5f}", "steps": self.steps,
                 "speed_max_mps": f"{self.speed_max_mps:.3f}"}
 
 
-def drive_route(env, actor, start: E.Pose2D, waypoints: tuple[E.Pose2D, ...], seed: int) -> list[Leg]:
+def drive_route(env, actor, start: episode.Pose2D, waypoints: tuple[episode.Pose2D, ...], seed: int) -> list[Leg]:
     """Drive the waypoints in order in one env (one drop at ``start``); legs after a terminal failure are absent."""
     obs, _ = env.reset(seed=seed, options={"start": start, "target": waypoints[0]})
     legs = []
@@ -109,7 +108,7 @@ def run(ctx: Context) -> Outcome:
         legs = drive_route(env, actor_in_process(ctx.actor_spec), START, waypoints, episode_seed(ctx.seed, NAME, 0))
     finally:
         env.close()
-    reached = sum(leg.reason == E.TARGET_REACHED for leg in legs)
+    reached = sum(leg.reason == episode.TARGET_REACHED for leg in legs)
     top = max(leg.speed_max_mps for leg in legs)
     metrics = [
         Metric("reached", "waypoints reached", f"{reached} / {len(waypoints)}", PAPER["reached"]),
@@ -127,25 +126,25 @@ def run(ctx: Context) -> Outcome:
 
 
 def _figure(ctx: Context, terrain, waypoints, legs: list[Leg]) -> None:
-    fig, ax = F.plt.subplots(figsize=(7, 6.4))
+    fig, ax = figures.plt.subplots(figsize=(7, 6.4))
     pts = np.array([[p.x, p.y] for p in (START, *waypoints)])
     lo, hi = pts.min(axis=0) - 6.0, pts.max(axis=0) + 6.0
-    F.terrain_background(ax, terrain, (lo[0], hi[0], lo[1], hi[1]), step=2)
+    figures.terrain_background(ax, terrain, (lo[0], hi[0], lo[1], hi[1]), step=2)
     ax.contour(*_grid(terrain), terrain.heights[::4, ::4], levels=15, colors="k", linewidths=0.3, alpha=0.5)
     lc = None
     for leg in legs:
-        speeds = np.r_[0.0, np.linalg.norm(np.diff(leg.xy, axis=0), axis=1) * C.RATES.control_hz]
-        lc = F.coloured_path(ax, leg.xy, speeds, "plasma", 0.0, 1.2, lw=2.5)
+        speeds = np.r_[0.0, np.linalg.norm(np.diff(leg.xy, axis=0), axis=1) * constants.RATES.control_hz]
+        lc = figures.coloured_path(ax, leg.xy, speeds, "plasma", 0.0, 1.2, lw=2.5)
     if lc is not None:
         fig.colorbar(lc, ax=ax, label="speed [m/s]", shrink=0.8)
-    F.pose_arrow(ax, START, "black", 2.5, 0.3)
+    figures.pose_arrow(ax, START, "black", 2.5, 0.3)
     done = {leg.index: leg.reason for leg in legs}
     for i, wp in enumerate(waypoints):
-        ok = done.get(i) == E.TARGET_REACHED
-        F.pose_arrow(ax, wp, "tab:green" if ok else "tab:red", 2.5, 0.3)
+        ok = done.get(i) == episode.TARGET_REACHED
+        figures.pose_arrow(ax, wp, "tab:green" if ok else "tab:red", 2.5, 0.3)
         ax.annotate(str(i + 1), (wp.x, wp.y), xytext=(4, 4), textcoords="offset points", fontsize=9, weight="bold")
     ax.set_title("forest route: waypoints (green reached, red missed), path by speed", fontsize=10)
-    F.save(fig, ctx.out_dir / "route.png")
+    figures.save(fig, ctx.out_dir / "route.png")
 
 
 def _grid(terrain) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from xt28_policy.experiments import figures as F
+from xt28_policy.experiments import figures
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import (
     EnvSpec,
@@ -26,7 +26,7 @@ from xt28_policy.experiments.common import (
     run_groups,
     success_pct,
 )
-from xt28_sim import episode as E
+from xt28_sim import episode
 
 NAME = "slopes"
 TITLE = "Even slopes 18° and 27°"
@@ -59,9 +59,9 @@ def ring_set(seed: int, case: str, n: int, centre_xy: tuple[float, float] = (0.0
     rng = case_rng(seed, f"ring{n}")
     out = []
     for k in range(n):
-        x, y = rng.uniform(-E.START_BOX_M, E.START_BOX_M, size=2)
-        start = E.Pose2D(centre_xy[0] + float(x), centre_xy[1] + float(y), 2.0 * math.pi * k / n)
-        out.append(EpisodeSpec(case, k, episode_seed(seed, case, k), start, E.sample_target(rng, start, phi_max)))
+        x, y = rng.uniform(-episode.START_BOX_M, episode.START_BOX_M, size=2)
+        start = episode.Pose2D(centre_xy[0] + float(x), centre_xy[1] + float(y), 2.0 * math.pi * k / n)
+        out.append(EpisodeSpec(case, k, episode_seed(seed, case, k), start, episode.sample_target(rng, start, phi_max)))
     return out
 
 
@@ -83,7 +83,7 @@ def run(ctx: Context) -> Outcome:
             Metric(f"{a:g}_reasons", f"{a:g}°: episode ends", fmt_reasons(rs)),
         ]
         panels.append((f"{a:g}° plane (uphill +x): {success_pct(rs)}", build_terrain(f"plane:{a:g}"), rs))
-    F.poses_figure(ctx.out_dir / "slopes_topview.png", panels)
+    figures.poses_figure(ctx.out_dir / "slopes_topview.png", panels)
     return Outcome(metrics, results, figures=["slopes_topview.png"],
                    notes=f"{cfg.n_headings} start headings 2πk/{cfg.n_headings}, start box ±1 m; targets 20 m, "
                          f"arc sampler φ_max = π/9; planes rise towards +x; {cfg.max_steps} steps max.")
