@@ -53,25 +53,21 @@ _PLANE_PINV = np.linalg.pinv(np.column_stack([_HM_X.ravel(), _HM_Y.ravel(), np.o
 
 @dataclass(frozen=True)
 class ClassicalConfig:
-    """Gains and limits of the classical controller.
+    """Gains and limits of the classical controller (the measurements behind the defaults:
+    ``docs/design_notes.md``, "Classical controller").
 
     Attributes:
         cruise_speed_mps: speed far from the target (below the 0.8 m/s reward limit).
         approach_gain_per_s: desired speed = gain * distance near the target [1/s].
         min_speed_mps: creep speed on the last metres.
-        blocked_speed_mps: speed when no arc ahead is clear of obstacles.  The default, the cruise speed, slows
-            nothing: 0.3 m/s ran episodes among boulders out of time and kept none of them off the boulders
-            (``docs/design_notes.md``, "Passing boulders at cruise speed").
+        blocked_speed_mps: speed when no arc ahead is clear of obstacles (default: the cruise speed, slowing
+            nothing; why: ``docs/design_notes.md``, "Classical controller").
         speed_gain: wheel torque per speed error, as a fraction of full torque per m/s.
-        torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward (at 0.6 the launch
-            from standstill, 0.67 g, spun the wheels: 64-98 % slip in the first control step).
-        lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).  With a
-            6 m minimum the vehicle reached the target line too late: 0.5-0.9 m to the side at its closest, 6 of 20
-            lesson-1 evaluation episodes reached; with 3 m all 20 (4 m: 19).
+        torque_limit: cap of |wheel torque| (fraction of full) besides the slope feed-forward.
+        lookahead_min_m, lookahead_fraction: pure-pursuit look-ahead = max(min, fraction * distance).
         approach_lookahead_m, approach_distance_m: within ``approach_distance_m`` of the target the minimum is
             ``approach_lookahead_m`` instead (0: off): the vehicle settles on the target line sooner on its last
-            metres.  2 m within 4 m reached 54 of 60 episodes of lesson 4's evaluation terrain against 47 without,
-            and 60 of 60 on lesson 1, as without (``docs/design_notes.md``).
+            metres.
         level_gain: piston change per control step per radian of roll (normalised stroke).
         pitch_level_gain: the same per radian of pitch.
         ride_height: the mean piston position levelling is pulled towards (normalised, 0 = mid stroke).
@@ -83,9 +79,8 @@ class ClassicalConfig:
         obstacle_slope: height step to a neighbouring cell per metre that makes a high cell an obstacle [-].
         corridor_half_width_m: half width of the swept corridor checked for obstacles [m].
         avoid_range_m: (near, far) arc length checked ahead [m]: from the vehicle's nose (the front frame's
-            end, 2.1 m ahead of the reference point) to the height map's edge.  Checked from the reference
-            point (0), a boulder beside the cabin, which no steering can avoid any more, blocked every arc
-            (same section).  avoid_min_distance_m: no avoidance closer to the target than this [m].
+            end, 2.1 m ahead of the reference point) to the height map's edge.
+            avoid_min_distance_m: no avoidance closer to the target than this [m].
         n_arcs: candidate curvatures between the articulation limits.
         load_split: 0 shares the drive torque equally, 1 in proportion to the wheel loads (why:
             ``docs/design_notes.md``, "Classical controller").

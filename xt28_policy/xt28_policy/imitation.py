@@ -50,10 +50,8 @@ class ImitationConfig:
         batch_size: minibatch size [samples].
         learning_rate: Adam step size.
         value_coef: weight of the value loss against the action loss.
-        log_std: the policy's log sigma after pretraining (PPO explores with it).  The paper's reward is very
-            sensitive to action noise: the cloned policy's return on a lesson-1 training terrain was +45
-            deterministic, +7 with sigma 0.05, -12 with sigma 0.1 and -31 with sigma 0.2 (energy and the two
-            slip products); with a negative return, ending the episode early is what PPO learns.  Hence 0.05.
+        log_std: the policy's log sigma after pretraining (PPO explores with it; sigma 0.05, why:
+            ``docs/design_notes.md``, "Warm starts").
         gamma: discount of the value targets (PPO's).
         dagger_rounds: rounds of rolling out the clone and labelling its states (0: plain cloning).
         dagger_steps: control steps collected per round.

@@ -20,9 +20,8 @@ One file per run, replaced at every checkpoint (never accumulated); ~22 MB for t
 Resumed from it, a run continues as if it had never stopped: the same actions are sampled, the same
 minibatches drawn and the same episodes driven (tested to the metrics).  It is a zip of one ``torch.save``
 payload, read with ``weights_only=True``: tensors, numbers and strings, nothing that executes.  The payload is
-stored, not deflated: its float32 tensors deflate by only 28 % (21.6 -> 15.5 MB) at 0.54 s a save and 0.13 s a
-load, against 0.02 s each stored (measured on a run of this repository), and git deflates what is committed
-anyway.  Files written deflated by earlier versions read as before.
+stored, not deflated (why: ``docs/design_notes.md``, "Run states"); files written deflated by earlier versions
+read as before.
 """
 
 from __future__ import annotations

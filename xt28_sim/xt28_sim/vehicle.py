@@ -106,19 +106,9 @@ class VehicleParams:
 #: ~2 cm apart, inside its contact margin).
 CONTACT_DISTANCE_M = 1e-3
 #: Contact points farther apart than this [m] are left out of the constraint solver (PyBullet's
-#: ``contactProcessingThreshold``, set on the wheels and frames; a pair takes the smaller of its two bodies').
-#: PyBullet keeps up to four points per wheel in its manifold, from the height field's neighbouring
-#: triangles and earlier steps, and by default hands all of them to the solver as speculative contacts:
-#: driving on lesson-1 ground, 17 of the 24 are more than 1 mm apart and carry 0.02 % of the normal force
-#: (300 steps of the classical controller).  The solver's 50 cone-friction iterations over them were most of
-#: the physics.  With the points beyond 1 cm left out the bare physics runs ~1.4x as fast (lesson 1, classical
-#: controller, 1200 steps: 379 -> 555 control steps/s; random actions, ``benchmarks/bench_env.py``: ~540 ->
-#: ~700), its episodes end the same way at the same steps, ``benchmarks/bench_contact.py`` reads the same
-#: loads, slip, load spread and reward factors in every scenario but the 27 deg plane (at the friction limit:
-#: zero-load readings 4.3 -> 5.8 %), and on Perlin ground it drives as every point does (test_sim_contact).
-#: 1 cm keeps the points a wheel can close within one physics step at 0.6 m/s; 1 mm (the sensors'
-#: :data:`CONTACT_DISTANCE_M`, faster still) lets a vehicle levelling across a 27 deg slope tip over and a
-#: parked one creep on 18 deg (tests/sim: test_sim_contact, test_sim_brake).
+#: ``contactProcessingThreshold``, set on the wheels and frames; a pair takes the smaller of its two bodies'): the
+#: speculative points of the height field's neighbouring triangles were most of the physics, and the sensors read
+#: the same without them (the measurements: ``docs/design_notes.md``, "Contact points the solver sees").
 SOLVER_CONTACT_DISTANCE_M = 0.01
 #: Fields of a PyBullet contact point (``getContactPoints``): body A's link, the point on A, the normal on B
 #: (out of B, towards A), the distance (negative: penetration) and the normal force.

@@ -32,20 +32,15 @@ from xt28_sim.terrain import Boulder, Terrain
 #: PyBullet's friction is the product of the two bodies' coefficients; the
 #: ground has 1 so that the wheels' coefficient is the contact's mu.
 GROUND_FRICTION_FACTOR = 1.0
-#: Solver settings: PyBullet's 50 iterations, with an early exit only once the residual is 1e-6.
-#: The friction of a rolling wheel converges slowly: with 30 iterations and an exit at 1e-3 (a third
-#: cheaper) wheels in contact read 7 % slip while rolling straight on lesson-1 ground with next to no
-#: torque (stick-slip of an unconverged friction impulse at every physics step); with these 0.7 %.
+#: Solver settings: PyBullet's 50 iterations, with an early exit only once the residual is 1e-6 (a rolling
+#: wheel's friction converges slowly; why: ``docs/design_notes.md``, "Solver settings").
 SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL = 1e-6
 
 
-#: collision shapes each new client makes first, and never uses: PyBullet's shape pool doubles when its last
-#: slot is taken, and each doubling with a height field in the pool took ~0.25 s (PyBullet 3.2.7, measured:
-#: at shapes 1, 3, 7, 15, ... after the field; two of them while a vehicle's shapes were made, one every few
-#: episodes of boulders).  With these taken up front (~1 ms) the field sits at slot 255 and the next doubling
-#: comes 256 shapes later: an environment is made in ~0.5 s less, and its first ~60 episodes with boulders
-#: reset without one.
+#: collision shapes each new client makes first, and never uses, so that PyBullet's shape pool does not double
+#: (~0.25 s each with a height field in it) while vehicles and boulders are made (``docs/design_notes.md``,
+#: "PyBullet's shape pool").
 SHAPE_POOL_RESERVE = 255
 
 
