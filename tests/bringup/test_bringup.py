@@ -262,6 +262,26 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
                 os.kill(pid, 9)
 
 
+def test_a_node_that_sigterm_does_not_end_exits_once_its_supervisor_is_gone(tmp_path):
+    """The parent watch's last resort: a node process that ignores SIGTERM (as one stuck in its clean-up would)
+    exits by itself GIVE_UP_S after its supervisor is gone (1 s here), saying so."""
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.layout import PARENT_PID_ENV
+
+    code = ("import signal, time; from xt28_msgs_py import spin; spin.GIVE_UP_S = 1.0; "
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN); spin.watch_parent(); time.sleep(60)")
+    script = f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{tmp_path}/stuck.log" 2>&1 & echo $!'
+    pid = int(subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout)
+    try:
+        _wait_for(lambda: not _alive(pid), 20, "the stuck process to exit")
+    finally:
+        if _alive(pid):
+            os.kill(pid, 9)
+    assert "is gone and SIGTERM did not end it in 1 s; exiting now" in (tmp_path / "stuck.log").read_text()
+
+
 def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain):
     import signal
 
