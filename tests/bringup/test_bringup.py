@@ -262,24 +262,39 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
                 os.kill(pid, 9)
 
 
-def test_a_node_that_sigterm_does_not_end_exits_once_its_supervisor_is_gone(tmp_path):
-    """The parent watch's last resort: a node process that ignores SIGTERM (as one stuck in its clean-up would)
-    exits by itself GIVE_UP_S after its supervisor is gone (1 s here), saying so."""
+def test_a_node_whose_clean_up_hangs_is_ended_by_the_kernel(tmp_path):
+    """A node ending on SIGTERM whose clean-up hangs in C with the GIL held (as rclpy's destroy_node was seen to,
+    its supervisor gone: no Python thread can act) is ended by SIGALRM, CLEANUP_LIMIT_S later (1 s here)."""
+    import signal
     import subprocess
     import sys
+    import time
 
-    from xt28_msgs_py.layout import PARENT_PID_ENV
-
-    code = ("import signal, time; from xt28_msgs_py import spin; spin.GIVE_UP_S = 1.0; "
-            "signal.signal(signal.SIGTERM, signal.SIG_IGN); spin.watch_parent(); time.sleep(60)")
-    script = f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{tmp_path}/stuck.log" 2>&1 & echo $!'
-    pid = int(subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout)
+    code = """
+import re
+import rclpy.node
+from xt28_msgs_py import spin
+spin.CLEANUP_LIMIT_S = 1
+def hang(node):  # catastrophic backtracking: minutes inside the regex engine, which holds the GIL
+    print("cleaning up", flush=True)
+    re.match(r"(a+)+$", "a" * 40 + "b")
+def make():
+    node = rclpy.node.Node("stuck_cleanup")
+    print("up", flush=True)
+    return node
+spin.run_node(make, args=[], prog="stuck", on_exit=hang)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
-        _wait_for(lambda: not _alive(pid), 20, "the stuck process to exit")
+        assert proc.stdout.readline().strip() == "up"  # (rclpy's signal handlers in place)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.stdout.readline().strip() == "cleaning up"
+        t0 = time.monotonic()
+        assert proc.wait(timeout=20) == -signal.SIGALRM
+        assert time.monotonic() - t0 < 5
     finally:
-        if _alive(pid):
-            os.kill(pid, 9)
-    assert "is gone and SIGTERM did not end it in 1 s; exiting now" in (tmp_path / "stuck.log").read_text()
+        proc.kill()
 
 
 def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain):

@@ -10,9 +10,14 @@ A node started by a supervisor that sets ``XT28_PARENT_PID`` to its own pid
 process is gone: beside the parent-death signal the supervisor asks the kernel
 for, which one forest-route run in about ten was seen to miss (its waypoint
 node kept spinning, orphaned, and ended at once on a SIGTERM sent by hand).
-Should SIGTERM not end it within :data:`GIVE_UP_S` (a waypoint node under the
-test suite's load was once seen alive 30 s after its supervisor was killed,
-SIGTERM resent every 5 s), it exits at once, saying so on stderr.
+
+A node's clean-up (its ``on_exit``, ``destroy_node``, rclpy's shutdown) has
+:data:`CLEANUP_LIMIT_S` once the node is ending, and so has a node whose
+supervisor is gone: then the kernel ends the process (SIGALRM, whose default
+action needs no Python).  A waypoint node under the test suite's load was found
+still alive ten minutes after its supervisor was SIGKILLed, spinning at half a
+core inside rclpy's ``Node.destroy_node`` (``destroy_when_not_in_use``, DDS's
+tear-down) with the GIL held, so that no Python thread of it could act.
 """
 
 from __future__ import annotations
@@ -32,14 +37,14 @@ from xt28_msgs_py.layout import PARENT_PID_ENV
 
 #: how often a node looks whether its supervisor is still there, and resends SIGTERM until it has ended
 PARENT_POLL_S, RESEND_S = 0.5, 5.0
-#: how long after its supervisor is gone a node that SIGTERM has not ended exits without its clean-up [s]
-GIVE_UP_S = 20.0
+#: how long a node's clean-up may take, and a node whose supervisor is gone may live on [s] (then SIGALRM)
+CLEANUP_LIMIT_S = 20
 
 
 def watch_parent() -> threading.Thread | None:
     """With ``XT28_PARENT_PID`` set: a daemon thread that sends this process SIGTERM (then again every RESEND_S)
-    once its parent is no longer that process (it died, and the process was given to another parent), and ends
-    the process after GIVE_UP_S if it is still there."""
+    once its parent is no longer that process (it died, and the process was given to another parent), and has the
+    kernel end the process CLEANUP_LIMIT_S later if it is still there."""
     value = os.environ.get(PARENT_PID_ENV, "")
     if not value.isdigit():
         return None
@@ -48,13 +53,10 @@ def watch_parent() -> threading.Thread | None:
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(PARENT_POLL_S)
-        end = time.monotonic() + GIVE_UP_S
-        while time.monotonic() < end:
+        signal.alarm(CLEANUP_LIMIT_S)  # (the kernel's, should this process hang where no Python thread can run)
+        while True:
             os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(min(RESEND_S, max(0.0, end - time.monotonic())))
-        print(f"{os.path.basename(sys.argv[0])}: its supervisor (pid {parent}) is gone and SIGTERM did not end it "
-              f"in {GIVE_UP_S:g} s; exiting now", file=sys.stderr, flush=True)
-        os._exit(128 + signal.SIGTERM)
+            time.sleep(RESEND_S)
 
     thread = threading.Thread(target=watch, name="xt28-parent-watch", daemon=True)
     thread.start()
@@ -93,6 +95,7 @@ def run_node(
         print(f"{prog}: {e}", file=sys.stderr)
         sys.exit(2)
     finally:
+        signal.alarm(CLEANUP_LIMIT_S)  # a clean-up that hangs (in C, the GIL held) is ended by the kernel
         if node is not None:
             if on_exit is not None:
                 on_exit(node)
