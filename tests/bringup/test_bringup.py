@@ -224,6 +224,7 @@ def test_sigterm_finishes_the_recording(tmp_path, domain, processes):
 
 def test_nodes_die_with_a_killed_bringup_and_the_recording_is_finished(tmp_path, domain):
     proc, _ = _start(tmp_path, "--processes")
+    children: list[int] = []
     try:
         _wait_for(_recording(tmp_path), 120, "the recording to grow")
         children = _children(proc.pid)
@@ -234,6 +235,9 @@ def test_nodes_die_with_a_killed_bringup_and_the_recording_is_finished(tmp_path,
                   lambda: f"the four nodes to exit; alive: {_cmdlines(c for c in children if _alive(c))}")
     finally:
         proc.kill()
+        for c in children:  # (a failure leaves no orphan to slow the rest of the suite)
+            if _alive(c):
+                os.kill(c, 9)
     assert _finished(tmp_path / "run.mcap")  # the recorder got SIGTERM from the kernel and finished its file
 
 
