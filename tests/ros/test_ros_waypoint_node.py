@@ -109,3 +109,6 @@ def test_console_entry_point_exits_with_the_message(tmp_path, capsys):
         waypoint_node.main(["waypoint_node", "--ros-args", "-p", f"route_file:={bad}"])
     assert info.value.code == 2
     assert "line 2 (waypoint 0): field 'heading_deg' must be a number" in capsys.readouterr().err
+    import signal
+
+    assert signal.alarm(0) == 0  # the clean-up's time limit (xt28_msgs_py.spin) is not left armed in the caller

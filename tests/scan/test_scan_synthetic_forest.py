@@ -52,44 +52,37 @@ def test_build_recovers_the_ground_under_the_trees(forest, tmp_path, capsys, whi
 
 
 def test_evaluate_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
-    """xt28-evaluate --terrain takes a laser scan: its DEM is built once, cached, and the episodes run on it."""
-    from xt28_policy.evaluate import main as evaluate
-    from xt28_sim.terrain_spec import cache_dir, load_terrain_spec
-
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    laz = forest[0]
-    assert evaluate(["classical", "--lessons", "1", "--episodes", "1", "--terrain", str(laz),
-                     "--out", str(tmp_path / "eval")]) == 0
-    out = capsys.readouterr().out
-    assert "building a 0.2 m DEM from the scan" in out and "on terrain" in out
-    assert len(list(cache_dir().glob("forest-*.npz"))) == 1
-    summary = json.loads((tmp_path / "eval" / "evaluation.json").read_text())["lessons"][0]
-    assert summary["terrain"] == str(laz) and summary["n_episodes"] == 1
-    terrain = load_terrain_spec(str(laz))  # from the cache now
-    assert "building" not in capsys.readouterr().out
-    assert terrain.extent[1] - terrain.extent[0] == pytest.approx(SIZE_M, abs=1.0)
-
-
-def test_evaluation_episodes_carry_a_terrain_file_to_workers_that_never_saw_it(forest, tmp_path, monkeypatch):
-    """A DEM (here a scan's) packed once travels with the evaluation's episodes: worker processes load it when no
-    file of it is left on the machine, and the episodes equal those run in this process."""
+    """xt28-evaluate --terrain takes a laser scan: its DEM is built once, cached, and the episodes run on it; packed
+    once, the DEM travels with the episodes: worker processes load it when no file of it is left on the machine,
+    with the same episodes."""
     import shutil
     import tempfile
     from pathlib import Path
 
     from xt28_policy.evaluate import evaluate_spec
-    from xt28_sim.terrain_spec import pack_terrain
+    from xt28_policy.evaluate import main as evaluate
+    from xt28_sim.terrain_spec import cache_dir, load_terrain_spec, pack_terrain
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     laz = Path(shutil.copy(forest[0], tmp_path / "site.laz"))
+    assert evaluate(["classical", "--lessons", "1", "--episodes", "2", "--workers", "2", "--terrain", str(laz),
+                     "--out", str(tmp_path / "eval")]) == 0
+    out = capsys.readouterr().out
+    assert "building a 0.2 m DEM from the scan" in out and "on terrain" in out
+    assert len(list(cache_dir().glob("site-*.npz"))) == 1
+    summary = json.loads((tmp_path / "eval" / "evaluation.json").read_text())["lessons"][0]
+    assert summary["terrain"] == str(laz) and summary["n_episodes"] == 2
+    terrain = load_terrain_spec(str(laz))  # from the cache now
+    assert "building" not in capsys.readouterr().out
+    assert terrain.extent[1] - terrain.extent[0] == pytest.approx(SIZE_M, abs=1.0)
+
     packed = pack_terrain(str(laz))
     assert packed.key.startswith("dem:site-") and packed.name == "site" and packed.dem
-    here = evaluate_spec("classical", 1, 2, workers=1, terrain=packed)
     for path in (laz, *(tmp_path / "cache").rglob("*.npz"),
                  *Path(tempfile.gettempdir(), "xt28-terrains").glob(f"{packed.key.partition(':')[2]}*")):
         path.unlink()  # no file of it left on this machine: only what the episodes carry
     there = evaluate_spec("classical", 1, 2, workers=2, terrain=packed)
-    assert there.episodes == here.episodes and len(here.episodes) == 2 and there.terrain == str(laz)
+    assert [vars(e) for e in there.episodes] == summary["episodes"] and there.terrain == str(laz)
 
 
 def test_experiments_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):

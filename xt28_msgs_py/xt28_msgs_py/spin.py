@@ -96,8 +96,11 @@ def run_node(
         sys.exit(2)
     finally:
         signal.alarm(CLEANUP_LIMIT_S)  # a clean-up that hangs (in C, the GIL held) is ended by the kernel
-        if node is not None:
-            if on_exit is not None:
-                on_exit(node)
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                if on_exit is not None:
+                    on_exit(node)
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            signal.alarm(0)  # (done: a caller that goes on, a test's process, is not ended later)
