@@ -269,9 +269,11 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
 def test_a_node_whose_clean_up_hangs_is_ended_by_the_kernel(tmp_path):
     """A node ending on SIGTERM whose clean-up hangs in C with the GIL held (as rclpy's destroy_node was seen to,
     its supervisor gone: no Python thread can act) is ended by SIGALRM, CLEANUP_LIMIT_S later (1 s here)."""
+    import queue
     import signal
     import subprocess
     import sys
+    import threading
     import time
 
     code = """
@@ -289,11 +291,18 @@ def make():
 spin.run_node(make, args=[], prog="stuck", on_exit=hang)
 """
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line.strip()) for line in proc.stdout], daemon=True).start()
     try:
-        assert proc.stdout.readline().strip() == "up"  # (rclpy's signal handlers in place)
-        time.sleep(0.5)
-        proc.send_signal(signal.SIGTERM)
-        assert proc.stdout.readline().strip() == "cleaning up"
+        assert lines.get(timeout=60) == "up"  # (rclpy's signal handlers in place)
+        end = time.monotonic() + 30
+        while True:  # SIGTERM until the node ends its spin (rclpy was seen to miss one: so does xt28's watch)
+            proc.send_signal(signal.SIGTERM)
+            try:
+                assert lines.get(timeout=2.0) == "cleaning up"
+                break
+            except queue.Empty:
+                assert time.monotonic() < end, "SIGTERM did not end the node's spin"
         t0 = time.monotonic()
         assert proc.wait(timeout=20) == -signal.SIGALRM
         assert time.monotonic() - t0 < 5
