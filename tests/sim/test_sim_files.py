@@ -31,3 +31,25 @@ def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
     with pytest.raises(RuntimeError, match="disk full"):
         write_atomically(path, broken)
     assert path.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["a.bin"]
+
+
+def test_a_terrain_spec_is_loaded_once_per_process_while_its_file_is_unchanged(tmp_path):
+    """The route check, the simulator and the report of a one-process bring-up share one load of the terrain."""
+    import os
+
+    import numpy as np
+    import pytest
+
+    from xt28_sim.dem import Dem, save_dem
+    from xt28_sim.terrain_spec import load_terrain_spec
+
+    path = save_dem(tmp_path / "site.npz", Dem(np.zeros((50, 60)), 0.2, (0.0, 0.0)))
+    first = load_terrain_spec(str(path))
+    assert load_terrain_spec(str(path)) is first
+    assert load_terrain_spec("forest_route") is load_terrain_spec("forest_route")
+    with pytest.raises(ValueError):
+        first.heights[0, 0] = 1.0  # (shared: read-only)
+    save_dem(path, Dem(np.ones((50, 60)), 0.2, (0.0, 0.0)))
+    os.utime(path, ns=(0, 10**9))  # (a new modification time, whatever the file system's resolution)
+    second = load_terrain_spec(str(path))
+    assert second is not first and second.heights.max() == 1.0

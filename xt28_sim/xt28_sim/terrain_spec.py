@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,8 +33,16 @@ SCAN_SUFFIXES = (".las", ".laz", ".ply", ".pcd", ".xyz")
 SCAN_RESOLUTION_M = 0.2
 
 
+#: terrains loaded in this process, by spec and the file's state (the last few; a changed file loads anew)
+_LOADED: OrderedDict[tuple, Terrain] = OrderedDict()
+LOADED_KEPT = 4
+
+
 def load_terrain_spec(spec: str, progress: Callable[[str], None] | None = None) -> Terrain | None:
     """The terrain ``spec`` names (module docstring); None for ``""``.
+
+    Loaded once per process while its file is unchanged (a one-process bring-up checks the route against it, the
+    simulator drives on it and the report draws it): the same :class:`Terrain`, its heights read-only.
 
     Raises:
         TerrainError: ``spec`` is neither a shipped name nor a readable DEM or scan file (the message lists the
@@ -41,6 +50,21 @@ def load_terrain_spec(spec: str, progress: Callable[[str], None] | None = None) 
     """
     if not spec:
         return None
+    path = Path(spec)
+    stat = path.stat() if path.is_file() else None
+    key = (spec, str(path.resolve()) if stat else "", stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0)
+    if key in _LOADED:
+        _LOADED.move_to_end(key)
+        return _LOADED[key]
+    terrain = _load(spec, progress)
+    terrain.heights.flags.writeable = False  # (shared by every user of it in the process)
+    _LOADED[key] = terrain
+    while len(_LOADED) > LOADED_KEPT:
+        _LOADED.popitem(last=False)
+    return terrain
+
+
+def _load(spec: str, progress: Callable[[str], None] | None) -> Terrain:
     from xt28_sim.scan.shipped import is_shipped, load_shipped, shipped_names
 
     if is_shipped(spec):
