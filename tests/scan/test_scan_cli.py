@@ -22,6 +22,15 @@ def _run(capsys, *argv: str) -> tuple[int, str, str]:
     return rc, out, err
 
 
+def _assert_four_apart(summary_file: Path, size_m: float) -> None:
+    """Four patches in the summary ``xt28-dem patches`` wrote, no two of them overlapping."""
+    summary = json.loads(summary_file.read_text())
+    assert len(summary) == 4
+    for i, a in enumerate(summary):
+        for b in summary[i + 1 :]:
+            assert abs(a["x0"] - b["x0"]) >= size_m - 1e-6 or abs(a["y0"] - b["y0"]) >= size_m - 1e-6
+
+
 @pytest.fixture(scope="module")
 def forest(tmp_path_factory) -> Path:
     """A synthetic airborne scan of a 60 m forest with classes (``scan_helpers.write_forest``): the real scans'
@@ -48,11 +57,7 @@ def test_patches_of_a_synthetic_scan_are_non_overlapping(tmp_path, capsys, fores
     rc, _, err = _run(capsys, "patches", str(forest), str(tmp_path / "out"), "--size", "20", "--resolution", "0.5",
                       "--count", "4", "--max-far", "0.2")
     assert rc == 0, err
-    summary = json.loads((tmp_path / "out" / "forest_patches.json").read_text())
-    assert len(summary) == 4
-    for i, a in enumerate(summary):
-        for b in summary[i + 1 :]:
-            assert abs(a["x0"] - b["x0"]) >= 20 - 1e-6 or abs(a["y0"] - b["y0"]) >= 20 - 1e-6
+    _assert_four_apart(tmp_path / "out" / "forest_patches.json", 20)
 
 
 def test_build_a_patch_with_preview_and_info(tmp_path, capsys, chablais3):
@@ -96,11 +101,7 @@ def test_patches_are_non_overlapping(tmp_path, capsys):
         "0.2",
     )
     assert rc == 0, err
-    summary = json.loads((tmp_path / "out" / "chablais3_patches.json").read_text())
-    assert len(summary) == 4
-    for i, a in enumerate(summary):
-        for b in summary[i + 1 :]:
-            assert abs(a["x0"] - b["x0"]) >= 30 - 1e-6 or abs(a["y0"] - b["y0"]) >= 30 - 1e-6
+    _assert_four_apart(tmp_path / "out" / "chablais3_patches.json", 30)
 
 
 def _truncated_laz(tmp_path: Path, scan: Path) -> Path:
