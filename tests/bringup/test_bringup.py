@@ -332,6 +332,34 @@ def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tm
     assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
 
 
+def test_a_node_that_raises_in_one_process_ends_the_run_named_and_the_vehicle_braked(tmp_path, domain, monkeypatch,
+                                                                                      capsys):
+    """One process: a node's callback that raises ends the run with the node's name and status 1, the simulator
+    runs on until its watchdog has braked the vehicle, and the recording is finished with it."""
+    from xt28_policy import bringup, policy_node
+
+    calls = {"n": 0}
+    original = policy_node.PolicyNode._on_input
+
+    def failing(self, key, msg):
+        calls["n"] += 1
+        if calls["n"] > 60:
+            raise RuntimeError("an injected fault")
+        return original(self, key, msg)
+
+    monkeypatch.setattr(policy_node.PolicyNode, "_on_input", failing)
+    out = tmp_path / "crash.mcap"
+    assert bringup.main(["--route", str(ROUTE), "--terrain", "", "--policy", "classical", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "error: node 'xt28_policy' raised RuntimeError: an injected fault before the route was complete" in err, err
+    assert _finished(out)
+    with AnyReader([out]) as reader:
+        status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/xt28/sim/status"]
+    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
+
+
 @pytest.mark.parametrize(("processes", "introspection"), [(False, False), (True, False), (False, True)])
 def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes, introspection):
     """--max-sim-s 5 ends the run after exactly 5 s of simulated time, however fast the machine is (one process

@@ -177,6 +177,12 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         except KeyboardInterrupt as e:
             status["interrupted"] = _signal_name(e)
             progress(f"xt28-bringup: {status['interrupted']}; finishing the recording")
+        except Exception as exc:  # a node's callback raised: name it, brake the vehicle, finish the recording
+            name = _raising_node(exc, nodes)
+            status["crashed"] = (name, f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:300])
+            progress(f"xt28-bringup: node '{name}' raised {status['crashed'][1]}; finishing the recording")
+            if name != sim.get_name():
+                _brake_after_crash(executor, sim, [n for n in nodes if n.get_name() == name])
         status.update(steps=sim.core.steps, wall_s=time.perf_counter() - wall)
     finally:
         for node in reversed(nodes):
@@ -185,6 +191,33 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
             node.destroy_node()  # the recorder finishes its file here
         rclpy.try_shutdown(context=ctx)
     return status
+
+
+def _raising_node(exc: BaseException, nodes: list) -> str:
+    """The name of the node whose method raised ``exc`` (the deepest frame of one of ``nodes``), or "?"."""
+    name, tb = "?", exc.__traceback__
+    while tb is not None:
+        owner = tb.tb_frame.f_locals.get("self")
+        if any(owner is node for node in nodes):
+            name = owner.get_name()
+        tb = tb.tb_next
+    return name
+
+
+def _brake_after_crash(executor, sim, crashed: list) -> None:
+    """After a node other than the simulator raised: the crashed node leaves the executor and the simulator
+    runs on without commands until its watchdog has braked the vehicle (as with a crashed node process), every
+    state recorded."""
+    for node in crashed:
+        executor.remove_node(node)
+    periods = int(sim.config.watchdog_timeout_s / constants.RATES.control_dt_s) + 3
+    for _ in range(periods):
+        sim._step_and_publish()
+        for _ in range(3):
+            executor.spin_once(timeout_sec=0.01)
+    sim._publish_status()
+    for _ in range(10):
+        executor.spin_once(timeout_sec=0.01)
 
 
 def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
@@ -408,6 +441,11 @@ def main(argv: list[str] | None = None) -> int:
         name = result["interrupted"]
         print(f"xt28-bringup: stopped by {name}; recording finished: {cfg.out}", flush=True)
         return 128 + int(getattr(signal, name, signal.SIGINT))
+    if result.get("crashed"):
+        name, what = result["crashed"]
+        print(f"xt28-bringup: error: node '{name}' raised {what} before the route was complete; the vehicle "
+              f"braked, recording finished: {cfg.out}", file=sys.stderr)
+        return 1
     if result.get("exited"):
         nodes = ", ".join(f"'{n}' exited with code {rc}" for n, rc in result["exited"].items())
         print(f"xt28-bringup: error: node {nodes} before the route was complete; the others were stopped, "
