@@ -44,6 +44,10 @@ THIRD_PARTY = {
     "mcap": ("python3-mcap-pip", "mcap"),
     "mcap_ros2": ("python3-mcap-ros2-support-pip", "mcap-ros2-support"),
 }
+#: what a package needs at run time but never imports by name: (package, its key in package.xml, the pinned dist.)
+RUNTIME_ONLY = (
+    ("xt28_sim", "python3-lazrs-pip", "lazrs"),  # laspy's LAZ backend
+)
 
 
 def all_declared(package: str) -> set[str]:
@@ -141,3 +145,9 @@ def test_every_third_party_import_is_declared_and_pinned(package):
         if dist.lower().replace("_", "-") not in pins:
             problems.append(f"{module}: requirements.txt does not pin {dist}")
     assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize(("package", "key", "dist"), RUNTIME_ONLY)
+def test_runtime_only_dependencies_are_declared_and_pinned(package, key, dist):
+    assert key in all_declared(package), f"{package}/package.xml lacks <exec_depend>{key}"
+    assert dist in pinned(), f"requirements.txt does not pin {dist}"

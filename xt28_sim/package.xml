@@ -24,6 +24,7 @@
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-gymnasium-pip</exec_depend>
   <exec_depend>python3-laspy-pip</exec_depend>
+  <exec_depend>python3-lazrs-pip</exec_depend>
   <exec_depend>python3-open3d-pip</exec_depend>
   <exec_depend>python3-cloth-simulation-filter-pip</exec_depend>
 

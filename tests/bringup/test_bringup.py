@@ -266,6 +266,28 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
                 os.kill(pid, 9)
 
 
+def test_a_node_whose_supervisor_is_gone_ends_even_if_it_hangs_after_its_clean_up(tmp_path):
+    """Once the supervisor is gone the kernel's limit stands: a node process that hangs after ``run_node`` has
+    returned (in its interpreter's teardown, say) is still ended, CLEANUP_LIMIT_S on (1 s here)."""
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.layout import PARENT_PID_ENV
+
+    code = ("import time, rclpy.node; from xt28_msgs_py import spin; spin.CLEANUP_LIMIT_S = 1; "
+            "spin.run_node(lambda: rclpy.node.Node('orphan'), args=[], prog='orphan'); print('returned', flush=True); "
+            "time.sleep(60)")
+    # (the shell, its supervisor, lives on 3 s: the node is spinning when it goes)
+    script = f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{tmp_path}/orphan.log" 2>&1 & echo $!; sleep 3'
+    pid = int(subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout)
+    try:
+        _wait_for(lambda: not _alive(pid), 30, "the orphaned node to be ended")
+    finally:
+        if _alive(pid):
+            os.kill(pid, 9)
+    assert "returned" in (tmp_path / "orphan.log").read_text()  # (its spin ended, then the hang was cut short)
+
+
 def test_a_node_whose_clean_up_hangs_is_ended_by_the_kernel(tmp_path):
     """A node ending on SIGTERM whose clean-up hangs in C with the GIL held (as rclpy's destroy_node was seen to,
     its supervisor gone: no Python thread can act) is ended by SIGALRM, CLEANUP_LIMIT_S later (1 s here)."""

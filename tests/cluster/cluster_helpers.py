@@ -54,3 +54,12 @@ def ray_check(name: str, *args: str) -> dict:
     """``ray_checks.py NAME ARGS`` in a private network; its JSON result."""
     out = in_private_network([sys.executable, str(HERE / "ray_checks.py"), name, *args])
     return json.loads(out.strip().splitlines()[-1])
+
+
+def plane_dem(path: Path, incline_deg: float, size_m: float, resolution_m: float) -> Path:
+    """A plane as a DEM file (small: what the cluster tests check is Ray, not the ground)."""
+    from xt28_sim.dem import Dem, save_dem
+    from xt28_sim.terrain import plane_terrain
+
+    plane = plane_terrain(incline_deg, size_m=size_m, resolution_m=resolution_m)
+    return save_dem(path, Dem(plane.heights, plane.resolution_m, (0.0, 0.0)))

@@ -35,15 +35,13 @@ def _plane_env() -> EnvSpec:
     import tempfile
     from pathlib import Path
 
-    from xt28_policy.experiments.common import user_terrain
-    from xt28_sim.dem import Dem, save_dem
-    from xt28_sim.terrain import plane_terrain
+    from cluster_helpers import plane_dem
 
-    plane = plane_terrain(18.0, size_m=40.0)
+    from xt28_policy.experiments.common import user_terrain
+
     with tempfile.TemporaryDirectory() as tmp:
-        key, dem = user_terrain(str(save_dem(Path(tmp) / "plane18.npz", Dem(plane.heights, plane.resolution_m,
-                                                                               (0.0, 0.0)))))
-    return EnvSpec(key, max_steps=40, dem=dem)
+        packed = user_terrain(str(plane_dem(Path(tmp) / "plane18.npz", 18.0, 40.0, 0.1)))
+    return EnvSpec(packed.key, max_steps=40, dem=packed.dem)
 
 
 ENV = _plane_env()

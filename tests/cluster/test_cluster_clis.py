@@ -7,24 +7,15 @@ import json
 import subprocess
 import sys
 
-from cluster_helpers import in_private_network, needs_private_network
+from cluster_helpers import in_private_network, needs_private_network, plane_dem
 
 pytestmark = needs_private_network
-
-
-def _plane_dem(path):
-    """A 5-degree plane of 50 m at 0.2 m as a DEM file (a twentieth of a lesson's cells: what is checked is Ray)."""
-    from xt28_sim.dem import Dem, save_dem
-    from xt28_sim.terrain import plane_terrain
-
-    plane = plane_terrain(5.0, size_m=50.0, resolution_m=0.2)
-    return save_dem(path, Dem(plane.heights, plane.resolution_m, (0.0, 0.0)))
 
 
 def test_the_clis_take_ray_and_write_the_same_numbers(tmp_path):
     """``xt28-evaluate --ray`` and ``xt28-experiments run --ray`` (embedded) against the local runs."""
     local, remote = tmp_path / "local", tmp_path / "ray"
-    dem = str(_plane_dem(tmp_path / "plane5.npz"))
+    dem = str(plane_dem(tmp_path / "plane5.npz", 5.0, 50.0, 0.2))  # (a twentieth of a lesson's cells)
     evaluate = [sys.executable, "-m", "xt28_policy.evaluate", "classical", "--lessons", "1", "--episodes", "2",
                 "--workers", "2", "--terrain", dem]
     subprocess.run([*evaluate, "--out", str(local)], check=True, capture_output=True, timeout=300)

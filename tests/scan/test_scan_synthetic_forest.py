@@ -8,6 +8,7 @@ and, with the classes dropped, with the CSF filter.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +16,6 @@ from scan_helpers import FOREST_SIZE_M, forest_surface, write_forest
 
 from xt28_sim.dem import load_dem
 from xt28_sim.scan.cli import main
-
-SIZE_M = FOREST_SIZE_M
-surface = forest_surface
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +29,7 @@ def _dem_error(path, capsys) -> float:
     rows, cols = dem.heights.shape
     x = dem.origin_xy[0] - 500_000.0 + dem.resolution_m * np.arange(cols)
     y = dem.origin_xy[1] - 6_000_000.0 + dem.resolution_m * np.arange(rows)
-    truth = surface(*np.meshgrid(x, y))
+    truth = forest_surface(*np.meshgrid(x, y))
     return float(np.sqrt(np.mean((dem.heights - truth) ** 2)))
 
 
@@ -51,16 +49,27 @@ def test_build_recovers_the_ground_under_the_trees(forest, tmp_path, capsys, whi
     assert info["shape"] == [80, 80] and info["resolution_m"] == 0.5
 
 
+def _remove_every_copy(laz: Path, tmp_path: Path, key: str) -> None:
+    """No file of the scan's DEM left on this machine: the scan, its DEM in the test's cache, and any packed copy
+    (in this environment's cache and in the default one, which worker processes started before the test use)."""
+    from xt28_sim.terrain_spec import packed_dir
+
+    name = key.partition(":")[2]
+    folders = {packed_dir(), Path.home() / ".cache" / "xt28" / "packed"}
+    for path in {laz, *(tmp_path / "cache").rglob("*.npz"), *(f for d in folders for f in d.glob(f"{name}*"))}:
+        path.unlink()
+
+
 def test_evaluate_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
     """xt28-evaluate --terrain takes a laser scan: its DEM is built once, cached, and the episodes run on it; packed
     once, the DEM travels with the episodes: worker processes load it when no file of it is left on the machine,
     with the same episodes."""
     import shutil
-    import tempfile
     from pathlib import Path
 
     from xt28_policy.evaluate import evaluate_spec
     from xt28_policy.evaluate import main as evaluate
+    from xt28_sim import terrain_spec
     from xt28_sim.terrain_spec import cache_dir, load_terrain_spec, pack_terrain
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
@@ -72,15 +81,14 @@ def test_evaluate_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch):
     assert len(list(cache_dir().glob("site-*.npz"))) == 1
     summary = json.loads((tmp_path / "eval" / "evaluation.json").read_text())["lessons"][0]
     assert summary["terrain"] == str(laz) and summary["n_episodes"] == 2
-    terrain = load_terrain_spec(str(laz))  # from the cache now
+    terrain_spec._LOADED.clear()  # (this process's own loads forgotten: the DEM comes from the cache on disk)
+    terrain = load_terrain_spec(str(laz))
     assert "building" not in capsys.readouterr().out
-    assert terrain.extent[1] - terrain.extent[0] == pytest.approx(SIZE_M, abs=1.0)
+    assert terrain.extent[1] - terrain.extent[0] == pytest.approx(FOREST_SIZE_M, abs=1.0)
 
     packed = pack_terrain(str(laz))
     assert packed.key.startswith("dem:site-") and packed.name == "site" and packed.dem
-    for path in (laz, *(tmp_path / "cache").rglob("*.npz"),
-                 *Path(tempfile.gettempdir(), "xt28-terrains").glob(f"{packed.key.partition(':')[2]}*")):
-        path.unlink()  # no file of it left on this machine: only what the episodes carry
+    _remove_every_copy(laz, tmp_path, packed.key)
     there = evaluate_spec("classical", 1, 2, workers=2, terrain=packed)
     assert [vars(e) for e in there.episodes] == summary["episodes"] and there.terrain == str(laz)
 
@@ -89,7 +97,6 @@ def test_experiments_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch
     """xt28-experiments --terrain takes a laser scan (its DEM built once, cached); its episodes carry the DEM, so
     worker processes that never saw a file run them on it, with the numbers of this process."""
     import shutil
-    import tempfile
     from pathlib import Path
 
     from xt28_policy.experiments import common
@@ -107,13 +114,12 @@ def test_experiments_on_a_scan_of_ones_own(forest, tmp_path, capsys, monkeypatch
     here = (out / "rough" / "classical" / "episodes.csv").read_text()
     assert here.count("\n") == 1 + QUICK.n_episodes, here
 
-    key, dem = common.user_terrain(str(laz))  # (from the cache now)
+    packed = common.user_terrain(str(laz))  # (from the cache now)
+    key, dem = packed.key, packed.dem
     assert "building" not in capsys.readouterr().out and key in summary["notes"]
     env_spec, eps = episodes("rough", key, 0, QUICK, dem)
     local = common.run_groups("classical", [(env_spec, eps)], Workers(1), chunk=1)
-    for path in (Path(laz), *(tmp_path / "cache").rglob("*.npz"), *Path(tempfile.gettempdir(), "xt28-terrains")
-                 .glob(f"{key.partition(':')[2]}*")):
-        path.unlink()  # no file of it left on this machine: only what the episodes carry
+    _remove_every_copy(Path(laz), tmp_path, key)
     remote = common.run_groups("classical", [(env_spec, eps)], Workers(2), chunk=1)
     assert len(remote) == len(local) == QUICK.n_episodes
     for a, b in zip(local, remote, strict=True):  # field by field, arrays element by element

@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable
 
 import rclpy
+from rclpy.exceptions import NotInitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -39,6 +40,11 @@ from xt28_msgs_py.layout import PARENT_PID_ENV
 PARENT_POLL_S, RESEND_S = 0.5, 5.0
 #: how long a node's clean-up may take, and a node whose supervisor is gone may live on [s] (then SIGALRM)
 CLEANUP_LIMIT_S = 20
+
+
+#: set once the parent watch has found the supervisor gone: the process then ends within CLEANUP_LIMIT_S, whatever
+#: it does meanwhile (its clean-up does not disarm that)
+_SUPERVISOR_GONE = threading.Event()
 
 
 def watch_parent() -> threading.Thread | None:
@@ -53,6 +59,7 @@ def watch_parent() -> threading.Thread | None:
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(PARENT_POLL_S)
+        _SUPERVISOR_GONE.set()
         signal.alarm(CLEANUP_LIMIT_S)  # (the kernel's, should this process hang where no Python thread can run)
         while True:
             os.kill(os.getpid(), signal.SIGTERM)
@@ -88,14 +95,15 @@ def run_node(
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:  # rclpy can fail inside a take while SIGINT shuts the context down
+    except (RuntimeError, NotInitializedException):  # a take, or the node's making, while a signal shuts rclpy down
         if rclpy.ok():
             raise
     except fatal as e:
         print(f"{prog}: {e}", file=sys.stderr)
         sys.exit(2)
     finally:
-        signal.alarm(CLEANUP_LIMIT_S)  # a clean-up that hangs (in C, the GIL held) is ended by the kernel
+        if not _SUPERVISOR_GONE.is_set():  # (else the watch's limit stands)
+            signal.alarm(CLEANUP_LIMIT_S)  # a clean-up that hangs (in C, the GIL held) is ended by the kernel
         try:
             if node is not None:
                 if on_exit is not None:
@@ -103,4 +111,5 @@ def run_node(
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:
-            signal.alarm(0)  # (done: a caller that goes on, a test's process, is not ended later)
+            if not _SUPERVISOR_GONE.is_set():
+                signal.alarm(0)  # (done: a caller that goes on, a test's process, is not ended later)

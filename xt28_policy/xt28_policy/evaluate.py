@@ -90,6 +90,10 @@ def run_episodes(actor, env, seeds) -> list[Episode]:
     return out
 
 
+def _progress(message: str) -> None:
+    print(f"xt28-evaluate: {message}", flush=True)
+
+
 def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int],
             terrain: PackedTerrain | None = None) -> list[Episode]:
     import torch
@@ -122,7 +126,7 @@ def evaluate_spec(spec: str | PackedActor, lesson: int, n_episodes: int = 20, wo
     seeds = list(range(n_episodes))
     # a terrain checked (a scan: its DEM built, cached) once and carried with the episodes, to any machine
     packed_terrain = None if not terrain else terrain if isinstance(terrain, PackedTerrain) else \
-        pack_terrain(terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True))
+        pack_terrain(terrain, progress=_progress)
     workers = workers if isinstance(workers, Workers) else Workers(workers)
     # (its files read once and carried with the episodes, to any machine)
     packed = spec if isinstance(spec, PackedActor) else pack_actor(resolve_spec(spec))
@@ -185,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         name = load_packed(packed).name
         workers = Workers(a.workers, a.ray)
         # (a bad --terrain fails here, before any episode; read once for every lesson)
-        terrain = pack_terrain(a.terrain, progress=lambda m: print(f"xt28-evaluate: {m}", flush=True)) \
+        terrain = pack_terrain(a.terrain, progress=_progress) \
             if a.terrain else ""
         for lesson in a.lessons:
             results.append(evaluate_spec(packed, lesson, a.episodes, workers, terrain=terrain))

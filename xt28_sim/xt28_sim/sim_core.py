@@ -57,7 +57,8 @@ class SimConfig:
 
     mode: str = param("lockstep", "lockstep: one control period per command; realtime: 60 Hz paced to the wall clock")
     lesson: int = param(1, "curriculum lesson 1-4 (terrain generator and lesson boulders)")
-    terrain: str = param("", "'' = the lesson's procedural terrain; a shipped terrain name (forest_route); a DEM path")
+    terrain: str = param("", "'' = the lesson's procedural terrain; a shipped terrain name (forest_route), a DEM path "
+                             "or a laser scan (.laz/.las)")
     terrain_seed: int = param(0, "seed of the procedural terrain")
     friction: float = param(constants.DEFAULT_FRICTION, "tyre-ground friction coefficient mu [-]")
     load_kg: float = param(0.0, "load on the bunk [kg], 0-10000")

@@ -52,7 +52,8 @@ def load_terrain_spec(spec: str, progress: Callable[[str], None] | None = None) 
         return None
     path = Path(spec)
     stat = path.stat() if path.is_file() else None
-    key = (spec, str(path.resolve()) if stat else "", stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0)
+    key = (spec, str(path.resolve()), stat.st_ino, stat.st_mtime_ns, stat.st_ctime_ns, stat.st_size) if stat \
+        else (spec,)
     if key in _LOADED:
         _LOADED.move_to_end(key)
         return _LOADED[key]
@@ -155,11 +156,20 @@ def load_packed_terrain(packed: PackedTerrain) -> Terrain:
         return load_shipped(packed.name)
     from xt28_sim.dem import load_terrain
 
-    folder = Path(tempfile.gettempdir()) / "xt28-terrains"
+    folder = packed_dir()
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{packed.key.partition(':')[2]}.npz"
-    if not target.is_file() or target.stat().st_size != len(packed.dem):
-        partial = folder / f".{target.name}.{os.getpid()}"
-        partial.write_bytes(packed.dem)
+    digest = packed.key.rpartition("-")[2]
+    if not (target.is_file() and hashlib.sha256(target.read_bytes()).hexdigest().startswith(digest)):
+        fd, partial = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.")
+        with os.fdopen(fd, "wb") as f:
+            f.write(packed.dem)
+        os.chmod(partial, 0o644)
         os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
     return load_terrain(target, name=packed.name)
+
+
+def packed_dir() -> Path:
+    """Where a machine keeps the DEMs that came packed with work (:func:`load_packed_terrain`): the user's own
+    cache, beside the scans' DEMs, each file named by its content's digest and checked against it."""
+    return cache_dir().parent / "packed"

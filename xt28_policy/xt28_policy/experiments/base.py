@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from xt28_policy.actor import PackedActor
-from xt28_policy.experiments.common import EpisodeResult
+from xt28_policy.experiments.common import EpisodeResult, register_dem
 from xt28_policy.parallel import Workers
 
 
@@ -38,7 +38,10 @@ class Context:
     def scanned_terrain(self, default: str) -> tuple[str, bytes]:
         """The key of the experiment's scanned terrain (the given one, else the shipped ``default``) and the DEM
         its env specs carry (``EnvSpec.dem``)."""
-        return (self.terrain, self.terrain_dem) if self.terrain else (f"shipped:{default}", b"")
+        if not self.terrain:
+            return f"shipped:{default}", b""
+        register_dem(self.terrain, self.terrain_dem)  # (build_terrain of this process reads it too)
+        return self.terrain, self.terrain_dem
 
 
 @dataclass(frozen=True)

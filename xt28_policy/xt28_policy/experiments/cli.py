@@ -25,9 +25,11 @@ from pathlib import Path
 from xt28_policy.actor import pack_actor, resolve_spec
 from xt28_policy.errors import Xt28PolicyError
 from xt28_policy.experiments import report
+from xt28_policy.experiments.common import user_terrain
 from xt28_policy.experiments.runner import (
     DEFAULT_OUT,
     EXPERIMENTS,
+    SCANNED_EXPERIMENTS,
     describe_actor,
     display_path,
     find_policy,
@@ -94,6 +96,9 @@ def _run(a: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]
     per_actor = {}
+    # the terrain of one's own read once, here (a bad one fails before any experiment runs): every experiment and
+    # actor of this run drives on the same, and the episodes carry it to wherever they run
+    own_terrain = user_terrain(a.terrain) if a.terrain is not None else None
     for spec in _actors(a.actor, a.cmd):
         t_actor = time.perf_counter()
         info = describe_actor(spec)  # a bad actor fails here, named as given
@@ -102,7 +107,7 @@ def _run(a: argparse.Namespace) -> int:
         # configuration) cannot change the actor half-way, and the episodes carry them to wherever they run
         packed = pack_actor(resolve_spec(spec))
         for name in names:
-            terrain = a.terrain if name in ("rough", "route", "domain") else None
+            terrain = own_terrain if name in SCANNED_EXPERIMENTS else None
             _print_summary(run_experiment(name, packed, a.quick, a.workers, a.seed, a.out, terrain, info, spec,
                                           ray=a.ray))
         per_actor[info["spec"]] = round(time.perf_counter() - t_actor, 1)

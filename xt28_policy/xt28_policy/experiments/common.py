@@ -233,10 +233,11 @@ def build_terrain(key: str):
 _DEM_FILES: dict[str, bytes] = {}
 
 
-def user_terrain(spec: str) -> tuple[str, bytes]:
-    """The key of a terrain a user names (``xt28-experiments --terrain``: a shipped name, a DEM file or a laser scan,
-    read through the one parser, ``xt28_sim.terrain_spec.pack_terrain``) and the DEM its episodes must carry
-    (``EnvSpec.dem``; empty for a shipped name), so that they load the same terrain on any machine.
+def user_terrain(spec: str):
+    """A terrain a user names (``xt28-experiments --terrain``: a shipped name, a DEM file or a laser scan), read
+    through the one parser and packed (``xt28_sim.terrain_spec.PackedTerrain``): its ``key`` is the terrain key
+    here, its ``dem`` what the episodes carry (``EnvSpec.dem``; empty for a shipped name), so that they load the
+    same terrain on any machine.  Pack it once for a whole run: every experiment then drives on the same terrain.
 
     Raises:
         ExperimentError: ``spec`` is neither a shipped name nor a readable DEM or scan (one line naming it).
@@ -248,17 +249,21 @@ def user_terrain(spec: str) -> tuple[str, bytes]:
         packed = pack_terrain(spec, progress=lambda line: print(line, flush=True))
     except (Xt28SimError, OSError) as exc:
         raise ExperimentError(f"--terrain: {exc}") from exc
-    if packed.dem:
-        _DEM_FILES[packed.key] = packed.dem
-    return packed.key, packed.dem
+    register_dem(packed.key, packed.dem)
+    return packed
+
+
+def register_dem(key: str, dem: bytes) -> None:
+    """Give this process the DEM of a ``dem:`` terrain key (nothing for an empty ``dem``)."""
+    if dem:
+        _DEM_FILES.setdefault(key, dem)
 
 
 def make_env(spec: EnvSpec):
     """A fresh ``Xt28Env`` for ``spec``."""
     from xt28_sim.env import Xt28Env
 
-    if spec.dem:
-        _DEM_FILES.setdefault(spec.terrain, spec.dem)
+    register_dem(spec.terrain, spec.dem)
     return Xt28Env(lesson=spec.lesson, terrain=build_terrain(spec.terrain), friction=spec.friction,
                    load_kg=spec.load_kg, max_steps=spec.max_steps, render_mode="rgb_array" if spec.render else None)
 

@@ -21,8 +21,11 @@ from xt28_policy.experiments import bump, domain, obstacles, route, slopes
 from xt28_policy.experiments.base import Context, Outcome
 from xt28_policy.experiments.common import ExperimentError, user_terrain
 from xt28_policy.parallel import Workers
+from xt28_sim.terrain_spec import PackedTerrain
 
 DEFAULT_OUT = Path("docs/results")
+#: the experiments on scanned terrain, which ``--terrain`` can give another terrain
+SCANNED_EXPERIMENTS = ("rough", "route", "domain")
 POLICY_DIR = Path(__file__).resolve().parent.parent / "data" / "policy"
 
 
@@ -144,7 +147,8 @@ def markdown_table(summary: dict) -> str:
 
 
 def run_experiment(name: str, actor_spec: str | PackedActor = "classical", quick: bool = False,
-                   workers: int | None = None, seed: int = 0, out_root: Path = DEFAULT_OUT, terrain: str | None = None,
+                   workers: int | None = None, seed: int = 0, out_root: Path = DEFAULT_OUT,
+                   terrain: str | PackedTerrain | None = None,
                    actor_info: dict | None = None, display: str | None = None, ray: str | None = None) -> dict:
     """Run experiment ``name`` with ``actor_spec`` (a spec, or one packed with its files, ``pack_actor``); write its
     files; return its summary (also ``summary.json``).
@@ -154,10 +158,12 @@ def run_experiment(name: str, actor_spec: str | PackedActor = "classical", quick
     :mod:`xt28_policy.parallel`); the numbers are the same as with local processes.
     """
     exp = get_experiment(name)
-    if terrain is not None and name not in ("rough", "route", "domain"):
-        raise ExperimentError(f"--terrain applies to the scanned-terrain experiments rough, route, domain, "
+    if terrain is not None and name not in SCANNED_EXPERIMENTS:
+        raise ExperimentError(f"--terrain applies to the scanned-terrain experiments {', '.join(SCANNED_EXPERIMENTS)}, "
                               f"not to '{name}'")
-    terrain_key, terrain_dem = user_terrain(terrain) if terrain is not None else (None, b"")
+    packed_terrain = None if terrain is None else terrain if isinstance(terrain, PackedTerrain) \
+        else user_terrain(terrain)
+    terrain_key, terrain_dem = (packed_terrain.key, packed_terrain.dem) if packed_terrain else (None, b"")
     if isinstance(actor_spec, PackedActor):
         spec = actor_spec
         info = actor_info or describe_actor(spec.spec)
@@ -179,7 +185,8 @@ def run_experiment(name: str, actor_spec: str | PackedActor = "classical", quick
         "experiment": name, "title": exp.title, "section": exp.section, "actor": info, "quick": quick,
         "seed": seed, "workers": workers, "backend": backend.describe(), "wall_s": round(wall, 1),
         "n_episodes": n_episodes,
-        "command": command_of(name, display or spec.spec, quick, seed, terrain), "notes": outcome.notes,
+        "command": command_of(name, display or spec.spec, quick, seed, packed_terrain.spec if packed_terrain else None),
+        "notes": outcome.notes,
         "figures": outcome.figures, "metrics": [asdict(m) for m in outcome.metrics],
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, ensure_ascii=False) + "\n")
