@@ -150,18 +150,23 @@ _UNPACKED: dict[str, Actor] = {}
 
 def load_packed(packed: PackedActor) -> Actor:
     """The actor of a :class:`PackedActor`, its files written once per machine into a folder named by their
-    digest under the temporary directory (loaded once per process)."""
+    digest in the user's own cache (``xt28_sim.terrain_spec.packed_dir``, beside packed terrains; each file
+    checked against its content before use), loaded once per process."""
     if not packed.files:
         return load_actor(packed.spec)
     key = packed.digest
     if key not in _UNPACKED:
-        folder = Path(tempfile.gettempdir()) / "xt28-actors" / key[:24]
+        from xt28_sim.terrain_spec import packed_dir
+
+        folder = packed_dir() / "actors" / key[:24]
         folder.mkdir(parents=True, exist_ok=True)
         for name, content in packed.files:
             target = folder / name
             if not target.is_file() or target.read_bytes() != content:
-                partial = folder / f".{name}.{os.getpid()}"
-                partial.write_bytes(content)
+                fd, partial = tempfile.mkstemp(dir=folder, prefix=f".{name}.")
+                with os.fdopen(fd, "wb") as f:
+                    f.write(content)
+                os.chmod(partial, 0o644)
                 os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
         first = folder / packed.files[0][0]
         _UNPACKED[key] = load_actor(CLASSICAL_CONFIG + str(first) if classical_config_path(packed.spec) else first)
