@@ -207,18 +207,20 @@ def _finished(path: Path) -> bool:
         return make_reader(f).get_summary() is not None
 
 
-@pytest.mark.parametrize("processes", [False, True])
-def test_sigterm_finishes_the_recording(tmp_path, domain, processes):
+@pytest.mark.parametrize(("signame", "processes"), [("SIGTERM", False), ("SIGTERM", True), ("SIGINT", False),
+                                                   ("SIGINT", True)])
+def test_sigterm_and_sigint_finish_the_recording(tmp_path, domain, signame, processes):
     import signal
 
+    signum = getattr(signal, signame)
     proc, log = _start(tmp_path, *(["--processes"] if processes else []))
     try:
         _wait_for(_recording(tmp_path), 120, "the recording to grow")
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+        proc.send_signal(signum)
+        assert proc.wait(timeout=60) == 128 + signum
     finally:
         proc.kill()
-    assert "stopped by SIGTERM; recording finished" in log.read_text()
+    assert f"stopped by {signame}; recording finished" in log.read_text()
     assert _finished(tmp_path / "run.mcap") and _counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
 
 
