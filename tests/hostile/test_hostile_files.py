@@ -82,7 +82,7 @@ def test_route_off_its_terrain_is_refused_before_any_node(tmp_path, capsys):
     assert load_route(path).waypoints[0].x == 5000.0  # a valid file
     assert bringup(["--route", str(path), "--policy", "classical", "--out", str(tmp_path / "x.mcap")]) == 2
     line = _one_line(capsys.readouterr().err)
-    assert "waypoint 0 at (5000, 0) m is off terrain" in line
+    assert "waypoint 0 at (5000, 0) m is off terrain" in line and str(path) in line  # (the file named)
     assert not (tmp_path / "x.mcap").exists()
 
 

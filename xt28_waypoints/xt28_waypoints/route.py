@@ -93,6 +93,7 @@ class Route:
     name: str = ""
     frame_id: str = "map"
     start: Pose2D | None = None  # where the vehicle starts (YAML ``start``), if the file says
+    source: str = ""  # the file it was read from ("": made in code)
 
     def __len__(self) -> int:
         return len(self.waypoints)
@@ -212,7 +213,7 @@ def _load_yaml(path: Path, text: str) -> Route:
         where = f"{path}: line {nodes['start'].start_mark.line + 1} (start)"
         s = _waypoint(where, data["start"])
         start = Pose2D(s.x, s.y, s.heading_rad)
-    return Route(waypoints, name=str(data.get("name", path.stem)), frame_id=frame, start=start)
+    return Route(waypoints, name=str(data.get("name", path.stem)), frame_id=frame, start=start, source=str(path))
 
 
 def _load_csv(path: Path, text: str) -> Route:
@@ -244,7 +245,7 @@ def _load_csv(path: Path, text: str) -> Route:
         waypoints.append(_waypoint(where, entry))
     if not waypoints:
         raise RouteFileError(f"{path}: line {header_line}: no waypoints after the header")
-    return Route(tuple(waypoints), name=path.stem)
+    return Route(tuple(waypoints), name=path.stem, source=str(path))
 
 
 def load_route(path: str | Path) -> Route:
@@ -282,7 +283,8 @@ def check_on_terrain(route: Route, extent: tuple[float, float, float, float], wh
     for name, pose in poses:
         if not (x0 + margin_m <= pose.x <= x1 - margin_m and y0 + margin_m <= pose.y <= y1 - margin_m):
             raise RouteFileError(
-                f"route '{route.name}': {name} at ({pose.x:g}, {pose.y:g}) m is off {where}, which spans "
+                f"{route.source + ': ' if route.source else ''}route '{route.name}': {name} at ({pose.x:g}, "
+                f"{pose.y:g}) m is off {where}, which spans "
                 f"x {x0:g}..{x1:g} m, y {y0:g}..{y1:g} m (keep {margin_m:g} m from its edges)")
 
 
