@@ -1,5 +1,6 @@
 """Checks that need Ray, run by the tests of tests/cluster in a private network namespace (loopback only).
 
+    python ray_checks.py embedded DIR  # on one embedded Ray: episodes and training (one start for both)
     python ray_checks.py episodes      # on one embedded Ray: equal, kill-worker and niceness
     python ray_checks.py training DIR  # on one embedded Ray: vec-env and train
     python ray_checks.py equal         # episodes: local processes vs embedded Ray, equal results
@@ -276,9 +277,16 @@ def training(folder: str) -> dict:
     return {"vec-env": vec_env(), "train": train(folder)}
 
 
+def embedded(folder: str) -> dict:
+    """:func:`episodes` and :func:`training` on one embedded Ray (one start: Ray's start-up is seconds of the
+    suite's longest chain)."""
+    return {"episodes": episodes(), "training": training(folder)}
+
+
 if __name__ == "__main__":
     checks = {"equal": equal, "kill-worker": kill_worker, "niceness": niceness, "vec-env": vec_env,
-              "two-nodes": two_nodes, "train": train, "episodes": episodes, "training": training}
+              "two-nodes": two_nodes, "train": train, "episodes": episodes, "training": training,
+              "embedded": embedded}
     try:
         print(json.dumps(checks[sys.argv[1]](*sys.argv[2:])), flush=True)
     finally:

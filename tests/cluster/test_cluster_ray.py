@@ -4,7 +4,9 @@ Ray never binds a loopback address on a machine with a network interface (it tak
 interface's), so every Ray check runs in a private network namespace that has only loopback
 (``unshare -n``, root), where Ray binds 127.0.0.1 and no traffic leaves the machine.  Ray's files go
 to a temporary folder of the test's own.  Without ``unshare`` rights the tests are skipped, saying so.
-The other files here: training envs in Ray actors, a two-node cluster, the CLIs with ``--ray``.
+Training envs in Ray actors are checked on the same embedded Ray (one start): the Ray VecEnv steps alike compiled
+or not and ends on a dead actor; a training through it takes the subprocess run's steps and resumes.  The other
+files here: a two-node cluster, the CLIs with ``--ray``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,15 @@ def test_the_private_network_has_only_loopback():
 
 
 @pytest.fixture(scope="module")
-def embedded() -> dict:
-    """The episode checks on one embedded Ray (one start): the same results as local processes, a killed worker."""
-    return ray_check("episodes")
+def ray_checks(tmp_path_factory) -> dict:
+    """The episode and the training checks on one embedded Ray (one start)."""
+    return ray_check("embedded", str(tmp_path_factory.mktemp("ray_training")))
+
+
+@pytest.fixture(scope="module")
+def embedded(ray_checks) -> dict:
+    """The episode checks: the same results as local processes, a killed worker, the workers' priority."""
+    return ray_checks["episodes"]
 
 
 def test_ray_tasks_give_the_same_episodes_as_local_processes(embedded):
@@ -41,3 +49,20 @@ def test_a_worker_killed_mid_task_has_its_task_run_again(embedded):
 def test_ray_workers_run_at_the_callers_priority(embedded):
     """Not at Ray's default nice 15, where every other process on the machine comes first."""
     assert embedded["niceness"]["workers"] == [embedded["niceness"]["driver"]], embedded["niceness"]
+
+
+# ------------------------------------------------------------------ training envs in Ray actors (same Ray)
+def test_training_through_ray_actors_takes_the_same_steps_and_resumes(ray_checks):
+    found = ray_checks["training"]["train"]
+    assert found["metrics_equal"] and found["weights_equal"] and found["rows"] >= 1, found
+    assert found["steps"][0] == found["steps"][1] == 256, found
+
+
+def test_the_ray_vec_env_steps_alike_compiled_or_not_and_ends_on_a_dead_actor(ray_checks):
+    found = dict(ray_checks["training"]["vec-env"])
+    idle = {k: found.pop(k) for k in ("idle_cores_True", "idle_cores_False")}
+    assert found == {"default_compiled": False, "compiled_True": True, "compiled_False": False, "equal": True,
+                     "envs_per_actor": 2, "dead_actor": "a training env's Ray actor died", "closed_True": True,
+                     "closed_False": True}
+    # the default, ordinary calls: idle actors wait without a core (a compiled graph's poll holds one per actor)
+    assert idle["idle_cores_False"] < 0.2, idle
