@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -156,6 +154,7 @@ def load_packed(packed: PackedActor) -> Actor:
         return load_actor(packed.spec)
     key = packed.digest
     if key not in _UNPACKED:
+        from xt28_sim.files import write_atomically
         from xt28_sim.terrain_spec import packed_dir
 
         folder = packed_dir() / "actors" / key[:24]
@@ -163,11 +162,7 @@ def load_packed(packed: PackedActor) -> Actor:
         for name, content in packed.files:
             target = folder / name
             if not target.is_file() or target.read_bytes() != content:
-                fd, partial = tempfile.mkstemp(dir=folder, prefix=f".{name}.")
-                with os.fdopen(fd, "wb") as f:
-                    f.write(content)
-                os.chmod(partial, 0o644)
-                os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
+                write_atomically(target, lambda f, c=content: f.write(c))  # (whole or not at all: workers at once)
         first = folder / packed.files[0][0]
         _UNPACKED[key] = load_actor(CLASSICAL_CONFIG + str(first) if classical_config_path(packed.spec) else first)
     return _UNPACKED[key]

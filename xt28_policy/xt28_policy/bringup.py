@@ -44,6 +44,7 @@ from xt28_msgs_py.layout import PARENT_PID_ENV
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
 from xt28_sim import constants
+from xt28_sim.terrain_spec import SPEC_HELP
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
 #: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
@@ -396,8 +397,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
     parser.add_argument("--terrain", default=DEFAULT_TERRAIN,
-                        help="a shipped terrain name, a DEM file written by xt28-dem, or a laser scan (.laz/.las; its "
-                             "ground becomes a DEM once, cached)")
+                        help=f"the terrain: {SPEC_HELP}")
     parser.add_argument("--policy", default=DEFAULT_POLICY,
                         help="'shipped' (default: the shipped PPO actor), 'classical' (the classical controller), "
                              "'classical:FILE.json' (configured by a JSON object of ClassicalConfig fields) "

@@ -27,7 +27,7 @@ import numpy as np
 from xt28_policy.actor import PackedActor, pack_actor, resolve_spec
 from xt28_policy.envs import eval_terrain_seed, make_env
 from xt28_policy.parallel import Workers
-from xt28_sim.terrain_spec import PackedTerrain, load_packed_terrain, pack_terrain
+from xt28_sim.terrain_spec import SPEC_HELP, PackedTerrain, load_packed_terrain, pack_terrain
 
 
 @dataclass(frozen=True)
@@ -176,8 +176,7 @@ def main(argv: list[str] | None = None) -> int:
                         "(--workers CPUs); 'auto', 'ray://HOST:10001' or 'HOST:6379' joins a cluster (same numbers)")
     p.add_argument("--out", type=Path, default=None, help="folder for evaluation.json/.csv/.md")
     p.add_argument("--terrain", default="", metavar="NAME|DEM|SCAN",
-                   help="evaluate on this terrain instead of the lessons' own: a shipped name, a DEM file (.npz) or "
-                        "a laser scan (.laz/.las; its DEM is built once and cached)")
+                   help=f"evaluate on this terrain instead of the lessons' own: {SPEC_HELP}")
     a = p.parse_args(argv)
     from xt28_policy.actor import load_packed
     from xt28_policy.errors import Xt28PolicyError

@@ -29,6 +29,7 @@ from xt28_msgs_py import conventions
 from xt28_msgs_py.layout import SIM_STATUS_COUNTERS
 from xt28_msgs_py.mcap_record import RecordingError
 from xt28_msgs_py.run_log import Run, load_run
+from xt28_sim.terrain_spec import SPEC_HELP
 
 RETURN_KEYS = ("normalised_return", "normalized_return")
 
@@ -222,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="xt28-report", description=__doc__.split("\n\n")[0])
     parser.add_argument("mcap", type=Path, help="a recorded run (.mcap; an unfinished one reads up to its last chunk)")
     parser.add_argument("--terrain", default="",
-                        help="terrain drawn under the trajectory: a shipped name, a DEM file or a scan (.laz/.las)")
+                        help=f"terrain drawn under the trajectory: {SPEC_HELP}")
     parser.add_argument("--route", type=Path, default=None, help="route file whose waypoints are drawn")
     parser.add_argument("--namespace", default=None, help="the vehicle's namespace (default: found from odom)")
     parser.add_argument("-o", "--output", type=Path, default=None, help="figure path (default: FILE with .png)")

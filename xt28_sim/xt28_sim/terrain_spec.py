@@ -19,15 +19,18 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from xt28_sim.errors import TerrainError, require
+from xt28_sim.files import write_atomically
 from xt28_sim.terrain import Terrain
 
+#: what a terrain spec may be, for the --terrain help of every program that takes one
+SPEC_HELP = ("a shipped name, a DEM file written by xt28-dem, or a laser scan (.laz/.las; its ground becomes a DEM "
+             "once, cached)")
 SCAN_SUFFIXES = (".las", ".laz", ".ply", ".pcd", ".xyz")
 #: the grid spacing of a DEM built from a scan given as a terrain [m] (the shipped patches' spacing)
 SCAN_RESOLUTION_M = 0.2
@@ -148,8 +151,8 @@ def pack_terrain(spec: str, progress: Callable[[str], None] | None = None) -> Pa
 
 
 def load_packed_terrain(packed: PackedTerrain) -> Terrain:
-    """The terrain of a :class:`PackedTerrain`; a DEM is written once per machine under the temporary directory,
-    in a file named by its key."""
+    """The terrain of a :class:`PackedTerrain`; a DEM is written once per machine into :func:`packed_dir`, in a
+    file named by its key (one already there is used when its content has the key's digest)."""
     if not packed.dem:
         from xt28_sim.scan.shipped import load_shipped
 
@@ -161,11 +164,7 @@ def load_packed_terrain(packed: PackedTerrain) -> Terrain:
     target = folder / f"{packed.key.partition(':')[2]}.npz"
     digest = packed.key.rpartition("-")[2]
     if not (target.is_file() and hashlib.sha256(target.read_bytes()).hexdigest().startswith(digest)):
-        fd, partial = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.")
-        with os.fdopen(fd, "wb") as f:
-            f.write(packed.dem)
-        os.chmod(partial, 0o644)
-        os.replace(partial, target)  # (whole or not at all, for workers writing it at once)
+        write_atomically(target, lambda f: f.write(packed.dem))  # (whole or not at all: workers write it at once)
     return load_terrain(target, name=packed.name)
 
 

@@ -36,6 +36,7 @@ from xt28_policy.experiments.runner import (
     run_experiment,
 )
 from xt28_sim.errors import Xt28SimError
+from xt28_sim.terrain_spec import SPEC_HELP
 
 PROG = "xt28-experiments"
 
@@ -60,8 +61,7 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--seed", type=int, default=0, help="run seed (starts, targets, reset seeds)")
         s.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results folder (default docs/results)")
         s.add_argument("--terrain", default=None, metavar="NAME|DEM|SCAN",
-                       help="terrain replacing rough/route/domain's own: a shipped name, a DEM file written by "
-                            "xt28-dem, or a laser scan (.laz/.las; its ground becomes a DEM once, cached)")
+                       help=f"terrain replacing rough/route/domain's own: {SPEC_HELP}")
     r = sub.add_parser("report", help="write docs/RESULTS.md from the results")
     r.add_argument("--results", type=Path, default=DEFAULT_OUT)
     r.add_argument("--out", type=Path, default=report.DEFAULT_REPORT)
