@@ -400,3 +400,30 @@ def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes, 
     first_state_s = 1 / 12  # (the reset leaves sim time at one control period)
     assert last == pytest.approx(first_state_s + 5.0, abs=1e-6)
     assert {kv.key: kv.value for kv in status[-1].status[0].values}["time_up"] == "True"
+
+
+def test_one_process_reads_its_route_terrain_and_actor_once(tmp_path, domain, monkeypatch, capsys):
+    """xt28-bringup in one process: the route file, the terrain and the actor are each loaded once, for the checks
+    before the nodes start, the nodes and the report (#16: "nothing loaded three times")."""
+    from xt28_policy import actor, bringup
+    from xt28_sim import terrain_spec
+    from xt28_waypoints import route, waypoint_node
+
+    calls: Counter = Counter()
+
+    def counted(name, function):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return function(*args, **kwargs)
+        return wrapper
+
+    route_loader = counted("route", route.load_route)
+    for module in (route, bringup, waypoint_node):
+        monkeypatch.setattr(module, "load_route", route_loader)
+    monkeypatch.setattr(terrain_spec, "_load", counted("terrain", terrain_spec._load))
+    monkeypatch.setattr(terrain_spec, "_LOADED", terrain_spec.OrderedDict())  # (nothing from earlier tests)
+    monkeypatch.setattr(actor, "load_actor", counted("actor", actor.load_actor))
+    out = tmp_path / "once.mcap"
+    assert bringup.main(["--policy", "classical", "--max-sim-s", "1", "--out", str(out)]) == 0
+    assert "figure" in capsys.readouterr().out  # (the report was written, with the terrain and the route)
+    assert calls == {"route": 1, "terrain": 1, "actor": 1}

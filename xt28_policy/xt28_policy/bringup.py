@@ -44,7 +44,7 @@ from xt28_msgs_py.layout import PARENT_PID_ENV
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
 from xt28_sim import constants
-from xt28_sim.terrain_spec import SPEC_HELP
+from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
 #: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
@@ -108,10 +108,11 @@ class BringupConfig:
         )
 
 
-def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
+def run_in_process(cfg: BringupConfig, progress=print, route=None, actor=None) -> dict:
     """The four nodes in one executor until the route is complete (or the time is up); returns a result dict.
 
-    ``route``: ``cfg.route`` already loaded (None: read here, once)."""
+    ``route``: ``cfg.route`` already loaded (None: read here, once); ``actor``: ``cfg.policy`` already loaded
+    (None: the policy node loads it)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -139,8 +140,8 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None) -> dict:
         sim = SimNode(context=ctx, **options(*(Parameter(k, value=v) for k, v in cfg.sim_parameters(route).items())))
         nodes.append(sim)
         nodes.append(WaypointNode(context=ctx, route=route, **options(Parameter("route_file", value=str(cfg.route)))))
-        policy = PolicyNode(context=ctx, **options(Parameter("actor", value=cfg.policy),
-                                                   Parameter("command_subscribers", value=2)))
+        policy = PolicyNode(context=ctx, actor=actor, **options(Parameter("actor", value=cfg.policy),
+                                                                Parameter("command_subscribers", value=2)))
         nodes.append(policy)
         listener = rclpy.create_node("xt28_bringup", namespace=conventions.NAMESPACE, context=ctx, **options())
         nodes.append(listener)
@@ -383,7 +384,6 @@ STOP = _StopSignal()
 def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
     """The route's poses must lie on the terrain the simulator will build (checked before any node starts)."""
     from xt28_sim.lessons import get_lesson
-    from xt28_sim.terrain_spec import load_terrain_spec
 
     terrain = load_terrain_spec(cfg.terrain)
     if terrain is None:  # the lesson's procedural terrain, of the simulator's terrain seed (left at its default)
@@ -421,14 +421,17 @@ def main(argv: list[str] | None = None) -> int:
         _check_route_on_terrain(route, cfg)
         from xt28_policy.actor import load_actor
 
-        load_actor(cfg.policy)  # a broken actor file fails here, before any node starts
+        actor = load_actor(cfg.policy)  # a broken actor file fails here, before any node starts
         print(f"xt28-bringup: route '{route.name}' ({len(route)} waypoints) on terrain '{cfg.terrain}', "
               f"actor {cfg.policy}, {cfg.mode}, recording to {cfg.out}", flush=True)
         STOP.name = None
         # SIGTERM and SIGINT (Ctrl-C) finish the recording: the run loops stop at the flag
         previous = {sig: signal.signal(sig, STOP) for sig in (signal.SIGTERM, signal.SIGINT)}
         try:
-            result = (run_processes if args.processes else run_in_process)(cfg, route=route)
+            if args.processes:  # (each node's process reads its files itself)
+                result = run_processes(cfg, route=route)
+            else:
+                result = run_in_process(cfg, route=route, actor=actor)
         except KeyboardInterrupt as e:  # (a caller's own handler)
             result = {"interrupted": _signal_name(e)}
         finally:
@@ -457,7 +460,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     from xt28_policy import recording_report as report
 
-    return report.main([str(cfg.out), "--terrain", cfg.terrain, "--route", str(cfg.route)])
+    # the route as loaded above, the terrain from this process's cache (terrain_spec): neither is read again
+    return report.report_run(cfg.out, load_terrain_spec(cfg.terrain), route)
 
 
 if __name__ == "__main__":

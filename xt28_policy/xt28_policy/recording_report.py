@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not args.mcap.is_file():
             raise ReportError(f"no such recording: {args.mcap}")
-        run = load_run(args.mcap, args.namespace)
+        # the terrain and the route first: a bad one is refused before a long recording is read
         from xt28_sim.terrain_spec import load_terrain_spec  # (the one parser: names, DEMs, scans)
 
         terrain = load_terrain_spec(args.terrain) if args.terrain else None
@@ -241,18 +241,29 @@ def main(argv: list[str] | None = None) -> int:
             from xt28_waypoints.route import load_route
 
             route = load_route(args.route)
-    except (RecordingError, OSError, ValueError) as e:  # (terrain and route errors are ValueErrors)
+    except (OSError, ValueError) as e:  # (terrain and route errors are ValueErrors)
+        print(f"xt28-report: {e}", file=sys.stderr)
+        return 2
+    return report_run(args.mcap, terrain, route, namespace=args.namespace, output=args.output, json_path=args.json)
+
+
+def report_run(mcap: Path, terrain=None, route=None, *, namespace: str | None = None, output: Path | None = None,
+               json_path: Path | None = None) -> int:
+    """Print the summary of the recording ``mcap`` and write its figure (``terrain`` and ``route``, drawn under
+    it, already loaded: a Terrain and a Route, or None); the exit status of ``xt28-report``."""
+    try:
+        run = load_run(mcap, namespace)
+    except (RecordingError, OSError, ValueError) as e:
         print(f"xt28-report: {e}", file=sys.stderr)
         return 2
     summary = summarise(run)
     print(format_summary(summary))
-    fig = plot_run(run, args.output or args.mcap.with_suffix(".png"), terrain, route)
+    fig = plot_run(run, output or Path(mcap).with_suffix(".png"), terrain, route)
     print(f"  figure            {fig}")
-    if args.json is not None:
-        args.json.write_text(json.dumps(summary, indent=2))
-        print(f"  summary           {args.json}")
+    if json_path is not None:
+        json_path.write_text(json.dumps(summary, indent=2))
+        print(f"  summary           {json_path}")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
