@@ -1,14 +1,17 @@
 """Hostile and broken files through every consumer: one line naming the file (and the field), a non-zero exit.
 
-Table-driven: each broken route, exported actor, DEM and recording goes through its loader and the
+Table-driven: each broken route, exported actor, DEM and recording goes through its loader, the
 command-line programs that take it (``xt28-bringup``, ``xt28-evaluate``, ``xt28-dem info``,
-``xt28-report``, ``xt28-mcap-recover``; the nodes in ``test_nodes_refuse_broken_files``).
+``xt28-report``, ``xt28-mcap-recover``) and the node that reads it (``waypoint_node``, ``policy_node``,
+``sim_node``: their ``main`` in this process; as installed programs in ``test_nodes_refuse_broken_files``).
 """
 
 from __future__ import annotations
 
 import io
+import itertools
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -19,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from ros_domains import ros_domain
 
 from xt28_policy.actor import SHIPPED_POLICY
 from xt28_policy.errors import ExportError
@@ -57,9 +61,38 @@ def _one_line(text: str) -> str:
     return lines[0]
 
 
+_domains = itertools.count()
+
+
+def _node_refuses(main, prog: str, parameter: str, value, monkeypatch, capsys) -> str:
+    """Run a node's ``main`` here with ``-p parameter:=value``: it must exit with status 2 before spinning and
+    print one line, which is returned."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain(os.getpid() * 17 + next(_domains))))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(["--ros-args", "-p", f"{parameter}:={value}"])
+    assert e.value.code == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"{prog}: ") and len(line) < 1000, line  # (not the 398 MB line of an alias bomb)
+    return line
+
+
+def _report_refuses(option: str, path: Path, folder: Path, capsys) -> str:
+    """``xt28-report REC --<option> path`` (REC any file: the option is refused first): status 2 and one line."""
+    from xt28_policy.recording_report import main as report
+
+    recording = _write(folder, "any.mcap", b"")
+    capsys.readouterr()
+    assert report([str(recording), f"--{option}", str(path)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-report: ") and str(path) in line
+    return line
+
+
 @pytest.mark.parametrize("case", ROUTES)
-def test_broken_route(case, tmp_path, capsys):
+def test_broken_route(case, tmp_path, capsys, monkeypatch):
     from xt28_policy.bringup import main as bringup
+    from xt28_waypoints.waypoint_node import main as waypoint_node
 
     name, content, says = ROUTES[case]
     path = _write(tmp_path, name, content)
@@ -72,6 +105,9 @@ def test_broken_route(case, tmp_path, capsys):
     assert bringup(["--route", str(path), "--policy", "classical", "--out", str(tmp_path / "x.mcap")]) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("xt28-bringup: error:") and str(path) in line and says in line
+    line = _node_refuses(waypoint_node, "waypoint_node", "route_file", path, monkeypatch, capsys)
+    assert str(path) in line and says in line
+    assert says in _report_refuses("route", path, tmp_path, capsys)
 
 
 def test_route_off_its_terrain_is_refused_before_any_node(tmp_path, capsys):
@@ -161,9 +197,10 @@ ACTORS = {
 
 
 @pytest.mark.parametrize("case", ACTORS)
-def test_broken_actor(case, tmp_path, capsys):
+def test_broken_actor(case, tmp_path, capsys, monkeypatch):
     from xt28_policy.bringup import main as bringup
     from xt28_policy.evaluate import main as evaluate
+    from xt28_policy.policy_node import main as policy_node
 
     folder = tmp_path / "actor"
     folder.mkdir()
@@ -182,6 +219,7 @@ def test_broken_actor(case, tmp_path, capsys):
     assert bringup(["--policy", str(pt), "--out", str(tmp_path / "x.mcap")]) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("xt28-bringup: error:") and str(folder) in line
+    assert str(folder) in _node_refuses(policy_node, "policy_node", "actor", pt, monkeypatch, capsys)
     assert "this must never run" not in capsys.readouterr().out
 
 
@@ -256,9 +294,11 @@ DEMS = {
 
 
 @pytest.mark.parametrize("case", [*DEMS, "bad CRC", "not a zip"])
-def test_broken_dem(case, tmp_path, capsys):
+def test_broken_dem(case, tmp_path, capsys, monkeypatch):
     from xt28_policy.bringup import main as bringup
+    from xt28_policy.evaluate import main as evaluate
     from xt28_sim.scan.cli import main as dem_cli
+    from xt28_sim.sim_node import main as sim_node
 
     path = tmp_path / "broken.npz"
     if case in DEMS:
@@ -283,6 +323,12 @@ def test_broken_dem(case, tmp_path, capsys):
     assert bringup(["--terrain", str(path), "--policy", "classical", "--out", str(tmp_path / "x.mcap")]) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("xt28-bringup: error:") and str(path) in line and says in line
+    assert evaluate(["classical", "--terrain", str(path), "--episodes", "1"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-evaluate: error:") and str(path) in line and says in line
+    assert says in _report_refuses("terrain", path, tmp_path, capsys)
+    line = _node_refuses(sim_node, "sim_node", "terrain", path, monkeypatch, capsys)
+    assert str(path) in line and says in line
 
 
 def test_dem_info_prints_valid_json_for_non_finite_stats(tmp_path, capsys):

@@ -26,6 +26,7 @@ the 0.1 m grid could show.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,9 +91,12 @@ def load_dem(path: str | Path) -> Dem:
     require(path.is_file(), TerrainError, f"DEM file '{path}' does not exist")
     size = path.stat().st_size
     require(size <= MAX_DEM_BYTES, TerrainError, f"DEM file '{path}' has {size} bytes, at most {MAX_DEM_BYTES}")
+    # (numpy takes a file that is not a zip archive for a pickle, and would say so: the wrong hint)
+    require(zipfile.is_zipfile(path), TerrainError,
+            f"DEM file '{path}' is not a readable .npz DEM: not a zip archive (xt28-dem build writes DEMs)")
     try:
         data = np.load(path, allow_pickle=False)
-    except Exception as exc:  # zipfile/ValueError/OSError for non-npz input
+    except Exception as exc:  # zipfile/ValueError/OSError for a damaged archive
         raise TerrainError(f"DEM file '{path}' is not a readable .npz DEM: {_one_line(exc)}") from None
     with data:
         def field(key: str, kind: str | None = None, shape: tuple | None = None, required: bool = True):
