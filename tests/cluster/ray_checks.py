@@ -152,25 +152,29 @@ def _short_training(address: str) -> int:
     from pathlib import Path
 
     from xt28_policy.config import PPOConfig, RunConfig
+    from xt28_policy.train import Session
     from xt28_policy.train import train as run_training
 
     ppo = PPOConfig().replace(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
     run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
                     eval_max_steps=100, torch_threads=1)
     with tempfile.TemporaryDirectory() as tmp:
-        model = run_training(Path(tmp) / "run", ppo, run, lessons=(1,), progress_bar=False, ray=address)
+        session = Session(progress_bar=False, ray=address)
+        model = run_training(Path(tmp) / "run", ppo, run, lessons=(1,), session=session)
     return model.num_timesteps
 
 
 def train(folder: str) -> dict:
     """One lesson of 256 steps (2 envs x 64-step rollouts) through subprocesses, and through Ray actors (two
     envs in one actor) stopped at step 128 and resumed through Ray: the same metrics and weights."""
+    from dataclasses import replace
     from pathlib import Path
 
     import torch
 
     from xt28_policy.config import PPOConfig, RunConfig
     from xt28_policy.stop import StopRequest
+    from xt28_policy.train import Session
     from xt28_policy.train import train as run_training
 
     torch.set_num_threads(1)
@@ -178,10 +182,10 @@ def train(folder: str) -> dict:
     run = RunConfig(steps_per_lesson=256, eval_every_steps=256, eval_episodes=1, checkpoint_every_steps=128,
                     eval_max_steps=100, torch_threads=1)
     base, through_ray = Path(folder) / "subprocess", Path(folder) / "ray"
-    a = run_training(base, ppo, run, lessons=(1,), progress_bar=False, subprocess=True)
-    run_training(through_ray, ppo, run, lessons=(1,), progress_bar=False, ray="", envs_per_actor=2,
-                 stop=StopRequest(at_timesteps=128))
-    b = run_training(through_ray, resume=True, progress_bar=False, ray="", envs_per_actor=2)
+    a = run_training(base, ppo, run, lessons=(1,), session=Session(progress_bar=False))
+    through = Session(progress_bar=False, ray="", envs_per_actor=2)
+    run_training(through_ray, ppo, run, lessons=(1,), session=replace(through, stop=StopRequest(at_timesteps=128)))
+    b = run_training(through_ray, resume=True, session=through)
     sa, sb = a.policy.state_dict(), b.policy.state_dict()
     return {"metrics_equal": _metrics(base) == _metrics(through_ray), "rows": len(_metrics(base)),
             "weights_equal": all(torch.equal(sa[k], sb[k]) for k in sa), "steps": [a.num_timesteps, b.num_timesteps]}

@@ -5,8 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from xt28_policy.train import Session
+
 #: tiny PPO settings for tests (the paper's are the defaults)
 SMALL = dict(n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
+
+#: a training session with its envs in the test's process and no progress bar
+QUIET = Session(progress_bar=False, subprocess=False)
 
 
 def make_obs(n: int, seed: int = 0) -> np.ndarray:

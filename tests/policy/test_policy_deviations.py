@@ -270,17 +270,17 @@ def test_a_resumed_residual_run_corrects_the_controller_it_recorded_not_todays_d
     slower = ClassicalConfig(cruise_speed_mps=0.5)
     (run / "lesson1").mkdir()
     (run / "lesson1" / "best_policy.json").write_text(json.dumps({"classical_config": config_dict(slower)}))
-    assert _plan_resume(run, None, None, None, {}).classical_config == slower
+    assert _plan_resume(run, None, {}).classical_config == slower
     assert "the one " + str(run / "lesson1" / "best_policy.json") + " names" in capsys.readouterr().out
     assert curriculum.load_run_info(run)["classical_config"] == config_dict(slower)
     (run / "lesson1" / "best_policy.json").unlink()
     curriculum.save_run_info(run, info)
-    assert _plan_resume(run, None, None, None, {}).classical_config == ClassicalConfig()
+    assert _plan_resume(run, None, {}).classical_config == ClassicalConfig()
     assert "names no classical controller" in capsys.readouterr().out
     assert curriculum.load_run_info(run)["classical_config"] == config_dict(ClassicalConfig())
     # a run recorded on another controller than today's default goes on correcting that one, in its envs too
     curriculum.save_run_info(run, {**info, "classical_config": config_dict(slower)})
-    plan = _plan_resume(run, None, None, None, {})
+    plan = _plan_resume(run, None, {})
     assert plan.classical_config == slower and "named no" not in capsys.readouterr().out
     venv = make_vec_env(1, 1, subprocess=False, residual=True, classical_config=plan.classical_config)
     try:
@@ -290,7 +290,7 @@ def test_a_resumed_residual_run_corrects_the_controller_it_recorded_not_todays_d
     # a malformed record is refused before any env is made, naming the run and the field
     curriculum.save_run_info(run, {**info, "classical_config": {"cruise_speed_mps": "fast"}})
     with pytest.raises(CheckpointError, match=r"field 'classical_config': field 'cruise_speed_mps'"):
-        _plan_resume(run, None, None, None, {})
+        _plan_resume(run, None, {})
 
 
 def test_a_residual_run_on_the_setpoints_exports_an_actor_that_corrects_them(tmp_path):

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from policy_helpers import SMALL
+from policy_helpers import QUIET, SMALL
 
 from xt28_policy import curriculum
 from xt28_policy.classical import ClassicalController
@@ -15,7 +15,7 @@ from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.errors import PolicyConfigError
 from xt28_policy.export import load_exported
 from xt28_policy.imitation import Demonstrations, ImitationConfig, collect, discounted_returns, pretrain
-from xt28_policy.train import train
+from xt28_policy.train import Session, train
 
 
 def test_discounted_returns_by_hand():
@@ -104,8 +104,8 @@ def warm_run(tmp_path_factory):
     run = RunConfig(steps_per_lesson=128, eval_every_steps=128, eval_episodes=1, checkpoint_every_steps=128,
                     eval_max_steps=100, torch_threads=1)
     imitation = ImitationConfig(steps=200, epochs=2, batch_size=64, dagger_rounds=1, dagger_steps=100, dagger_epochs=1)
-    train(folder, PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False, subprocess=False,
-          init="classical", imitation=imitation, publish_dir=folder / "pub")
+    train(folder, PPOConfig().replace(**SMALL), run, lessons=(1,), init="classical", imitation=imitation,
+          session=Session(progress_bar=False, subprocess=False, publish_dir=folder / "pub"))
     return folder, run
 
 
@@ -141,7 +141,7 @@ def test_run_from_an_exported_policy_continues_its_network(tmp_path, warm_run):
     exported = curriculum.lesson_dir(first, 1) / "best_policy.pt"
     second = tmp_path / "second"
     model = train(second, PPOConfig().replace(**SMALL), run.replace(steps_per_lesson=64), lessons=(1,),
-                  progress_bar=False, subprocess=False, init=str(exported), imitation=ImitationConfig(log_std=-2.0))
+                  init=str(exported), imitation=ImitationConfig(log_std=-2.0), session=QUIET)
     warm = curriculum.load_init(second)
     assert warm["exported"] == str(exported) and warm["kind"] == "behaviour_cloning"
     meta = load_exported(curriculum.lesson_dir(second, 1) / "best_policy.pt").metadata
@@ -184,5 +184,5 @@ def test_an_exported_policy_of_another_network_is_refused(tmp_path):
     run = RunConfig(steps_per_lesson=64, eval_every_steps=64, eval_episodes=1, checkpoint_every_steps=64,
                     eval_max_steps=100, torch_threads=1)
     with pytest.raises((CheckpointError, RuntimeError)):
-        train(tmp_path / "second", PPOConfig().replace(**SMALL), run, lessons=(1,), progress_bar=False,
-              subprocess=False, init=str(exported), imitation=ImitationConfig())
+        train(tmp_path / "second", PPOConfig().replace(**SMALL), run, lessons=(1,), init=str(exported),
+              imitation=ImitationConfig(), session=QUIET)

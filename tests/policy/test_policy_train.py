@@ -5,21 +5,27 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from policy_helpers import SMALL, make_obs
+from policy_helpers import QUIET, SMALL, make_obs
 
 from xt28_policy import curriculum, run_state
 from xt28_policy.config import PPOConfig, RunConfig
-from xt28_policy.errors import CheckpointError
+from xt28_policy.errors import CheckpointError, PolicyConfigError
 from xt28_policy.export import load_exported
 from xt28_policy.report import read_metrics
 from xt28_policy.stop import StopRequest
 from xt28_policy.train import main, train
 
 STEPS = 256  # per lesson: 2 rollouts of 2 envs x 64 steps
+
+
+def _published(run_dir: Path, stop: StopRequest | None = None):
+    """A quiet session in this process that publishes to run_dir/pub (and stops at ``stop``)."""
+    return replace(QUIET, publish_dir=run_dir / "pub", stop=stop)
 
 
 def _run(**overrides) -> RunConfig:
@@ -32,8 +38,7 @@ def _run(**overrides) -> RunConfig:
 def trained(tmp_path_factory):
     """A two-lesson run of 256 steps each, 2 in-process envs, published to pub/."""
     run_dir = tmp_path_factory.mktemp("run")
-    model = train(run_dir, PPOConfig().replace(**SMALL), _run(), lessons=(1, 2), publish_dir=run_dir / "pub",
-                  progress_bar=False, subprocess=False)
+    model = train(run_dir, PPOConfig().replace(**SMALL), _run(), lessons=(1, 2), session=_published(run_dir))
     return run_dir, model
 
 
@@ -45,16 +50,15 @@ def interrupted(tmp_path_factory):
     """
     run_dir = tmp_path_factory.mktemp("interrupted") / "run"
     copies = {}
-    first = train(run_dir, PPOConfig().replace(**SMALL), _run(), lessons=(1, 2), publish_dir=run_dir / "pub",
-                  progress_bar=False, subprocess=False, stop=StopRequest(at_timesteps=128))
+    first = train(run_dir, PPOConfig().replace(**SMALL), _run(), lessons=(1, 2),
+                  session=_published(run_dir, stop=StopRequest(at_timesteps=128)))
     assert first.num_timesteps < 2 * 128  # stopped (SB3 had taken one more step, not saved)
     copies[128] = run_dir.with_name("at128")
     shutil.copytree(run_dir, copies[128])
-    train(run_dir, resume=True, publish_dir=run_dir / "pub", progress_bar=False, subprocess=False,
-          stop=StopRequest(at_timesteps=384))
+    train(run_dir, resume=True, session=_published(run_dir, stop=StopRequest(at_timesteps=384)))
     copies[384] = run_dir.with_name("at384")
     shutil.copytree(run_dir, copies[384])
-    model = train(run_dir, resume=True, publish_dir=run_dir / "pub", progress_bar=False, subprocess=False)
+    model = train(run_dir, resume=True, session=_published(run_dir))
     return run_dir, model, copies
 
 
@@ -105,7 +109,7 @@ def test_run_state_is_one_compact_file(interrupted):
 
 def test_resume_with_other_n_envs_starts_fresh_episodes(interrupted, tmp_path, capsys):
     run_dir = _copy_at_384(interrupted, tmp_path)
-    model = train(run_dir, resume=True, progress_bar=False, subprocess=False, n_envs=1)
+    model = train(run_dir, resume=True, session=replace(QUIET, n_envs=1))
     assert curriculum.load_state(run_dir).finished and model.num_timesteps >= 2 * STEPS
     assert "episodes start anew" in capsys.readouterr().out
 
@@ -114,7 +118,7 @@ def test_broken_run_state_is_one_clear_error(interrupted, tmp_path):
     run_dir = _copy_at_384(interrupted, tmp_path)
     run_state.path(run_dir).write_bytes(run_state.path(run_dir).read_bytes()[:1000])
     with pytest.raises(CheckpointError, match="run_state.pt' is not a readable run state"):
-        train(run_dir, resume=True, progress_bar=False, subprocess=False)
+        train(run_dir, resume=True, session=QUIET)
 
 
 def test_domain_randomisation_switch_reaches_the_training_envs():
@@ -204,7 +208,7 @@ def test_best_export_equals_best_policy_of_the_run_state(trained):
 
 def test_resume_changes_target_kl_and_continues_the_lesson(interrupted, tmp_path):
     run_dir = _copy_at_384(interrupted, tmp_path)
-    model = train(run_dir, resume=True, progress_bar=False, subprocess=False, target_kl=0.05)
+    model = train(run_dir, resume=True, session=QUIET, changes={"target_kl": 0.05})
     assert curriculum.load_state(run_dir).finished
     assert model.target_kl == 0.05 and json.loads((run_dir / "run.json").read_text())["ppo"]["target_kl"] == 0.05
     assert model.num_timesteps == 2 * STEPS  # continued from step 384, not from 0
@@ -218,9 +222,18 @@ def test_resume_changes_target_kl_and_continues_the_lesson(interrupted, tmp_path
 def test_new_run_refuses_existing_and_resume_needs_run(trained, tmp_path):
     run_dir, _ = trained
     with pytest.raises(CheckpointError, match="--resume"):
-        train(run_dir, lessons=(1,), progress_bar=False, subprocess=False)
+        train(run_dir, lessons=(1,), session=QUIET)
     with pytest.raises(CheckpointError, match="not a training run directory"):
-        train(tmp_path / "empty", resume=True, progress_bar=False, subprocess=False)
+        train(tmp_path / "empty", resume=True, session=QUIET)
+
+
+def test_changes_are_only_what_a_resumed_run_may_change(trained, tmp_path):
+    run_dir, _ = trained
+    with pytest.raises(PolicyConfigError, match=r"changes \['gamma'\] cannot change on resume; these can: target_kl"):
+        train(run_dir, resume=True, session=QUIET, changes={"gamma": 0.9})
+    with pytest.raises(PolicyConfigError, match="a new run takes them in its PPOConfig and RunConfig"):
+        train(tmp_path / "new", session=QUIET, changes={"target_kl": 0.02})
+    assert not (tmp_path / "new").exists()
 
 
 def test_export_best_cli(trained, tmp_path):
@@ -261,8 +274,8 @@ def test_critic_warmup_freezes_the_actor_and_the_cnn():
 
 def test_learning_rates_and_warmup_change_on_resume(interrupted, tmp_path):
     run_dir = _copy_at_384(interrupted, tmp_path)
-    train(run_dir, resume=True, progress_bar=False, subprocess=False, learning_rates=(1e-5, 2e-5, 3e-5, 4e-5),
-          critic_warmup_steps=64)
+    train(run_dir, resume=True, session=QUIET,
+          changes={"learning_rates": (1e-5, 2e-5, 3e-5, 4e-5), "critic_warmup_steps": 64})
     ppo = json.loads((run_dir / "run.json").read_text())["ppo"]
     assert ppo["learning_rates"] == [1e-5, 2e-5, 3e-5, 4e-5] and ppo["critic_warmup_steps"] == 64
 
@@ -270,6 +283,6 @@ def test_learning_rates_and_warmup_change_on_resume(interrupted, tmp_path):
 def test_resuming_a_finished_run_says_so_and_trains_nothing(trained, capsys):
     run_dir, _ = trained
     before = (run_dir / "metrics.csv").read_text()
-    assert train(run_dir, resume=True, progress_bar=False, subprocess=False) is None
+    assert train(run_dir, resume=True, session=QUIET) is None
     assert "has finished its lessons (1, 2): nothing to train" in capsys.readouterr().out
     assert (run_dir / "metrics.csv").read_text() == before

@@ -66,17 +66,18 @@ def test_a_new_run_is_built_from_the_options(calls, tmp_path):
                             critic_warmup_steps=500)  # n_envs goes to train() itself: the run's, not the paper's
     assert run == RunConfig(eval_every_steps=5000, torch_threads=1, steps_per_lesson=9000, action_delay_steps=2,
                             domain_randomisation=True)
-    assert lessons == (1, 4) and kwargs["n_envs"] == 3 and kwargs["init"] == "classical"
+    session = kwargs["session"]
+    assert lessons == (1, 4) and session.n_envs == 3 and kwargs["init"] == "classical"
     assert kwargs["imitation"] == ImitationConfig(steps=800, lessons=(1, 4))
-    assert kwargs["stop"].at_timesteps == 100 and kwargs["stop"].after_s is None and not kwargs["resume"]
-    assert not {"update_dtype", "steps_per_lesson", "torch_threads"} & set(kwargs)  # in the configs
+    assert session.stop.at_timesteps == 100 and session.stop.after_s is None and not kwargs["resume"]
+    assert kwargs["changes"] is None  # (update_dtype, steps_per_lesson, torch_threads: in the configs)
 
 
 def test_defaults_are_the_papers(calls, tmp_path):
     assert train_module.main(["--run-dir", str(tmp_path)]) == 0
     (args, kwargs), = calls
     assert args[1] == PPOConfig() and args[2].replace(torch_threads=2) == RunConfig()
-    assert kwargs["n_envs"] is None and kwargs["imitation"] is None and kwargs["init"] is None
+    assert kwargs["session"].n_envs is None and kwargs["imitation"] is None and kwargs["init"] is None
 
 
 def test_resume_takes_only_what_a_running_run_may_change(calls, tmp_path):
@@ -86,9 +87,8 @@ def test_resume_takes_only_what_a_running_run_may_change(calls, tmp_path):
     assert train_module.main(argv) == 0
     (args, kwargs), = calls
     assert args[1] is None and args[2] is None and kwargs["resume"]
-    assert {k: kwargs[k] for k in ("n_envs", "steps_per_lesson", "torch_threads", "update_dtype", "target_kl",
-                                   "learning_rates", "critic_warmup_steps")} == dict(
-        n_envs=2, steps_per_lesson=4000, torch_threads=1, update_dtype="bfloat16", target_kl=0.02,
+    assert kwargs["session"].n_envs == 2 and kwargs["changes"] == dict(
+        steps_per_lesson=4000, torch_threads=1, update_dtype="bfloat16", target_kl=0.02,
         learning_rates=(1e-4, 1e-4, 1e-4, 1e-5), critic_warmup_steps=0)
 
 

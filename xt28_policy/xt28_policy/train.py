@@ -21,7 +21,7 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from xt28_policy import curriculum, run_state
@@ -76,42 +76,73 @@ class _Plan:
 
 
 
+@dataclass(frozen=True)
+class Session:
+    """How one session of a run runs: what the run is comes from its configs, these each session chooses anew.
+
+    Attributes:
+        n_envs: training environments (None: a new run's ``PPOConfig.n_envs``, a resumed run's own; a changed
+            number on resume starts fresh episodes, not an exact continuation).
+        subprocess: each environment in a process of its own (False: all in this process, for tests).
+        ray: the environments in Ray actors (:class:`~xt28_policy.ray_vec_env.RayVecEnv`; "": Ray embedded, else
+            a cluster address) instead of subprocesses: the same steps.  None: not.
+        envs_per_actor: with ``ray``: environments stepped in turn by one actor (None: one actor per CPU).
+        publish_dir: after each evaluation copy the best policy and the metrics here (None: nowhere).
+        progress_bar: SB3's progress bar.
+        stop: ends the session early at a rollout boundary, the state saved (SIGINT and SIGTERM do the same).
+    """
+
+    n_envs: int | None = None
+    subprocess: bool = True
+    ray: str | None = None
+    envs_per_actor: int | None = None
+    publish_dir: Path | None = None
+    progress_bar: bool = True
+    stop: StopRequest | None = None
+
+
+#: the fields a resumed run may change (``option(..., resume=True)`` in xt28_policy.config), but n_envs, a
+#: Session's: name -> the config class that holds it
+RESUME_CHANGES = {f.name: cls for cls in (PPOConfig, RunConfig) for f in fields(cls)
+                  if f.metadata.get("resume") and f.name != "n_envs"}
+
+
 def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = None, lessons: tuple[int, ...] = LESSONS,
-          resume: bool = False, publish_dir: Path | None = None, progress_bar: bool = True,
-          n_envs: int | None = None, subprocess: bool = True, steps_per_lesson: int | None = None,
-          update_dtype: str | None = None, torch_threads: int | None = None, init: str | None = None,
-          imitation=None, target_kl: float | None = None, learning_rates: tuple | None = None,
-          critic_warmup_steps: int | None = None, stop: StopRequest | None = None, ray: str | None = None,
-          envs_per_actor: int | None = None):
-    """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model.
+          *, resume: bool = False, init: str | None = None, imitation=None, session: Session = Session(),
+          changes: dict | None = None):
+    """Run (or resume) the curriculum in ``run_dir``; returns the last lesson's SB3 model (None: nothing to train).
 
-    ``init="classical"`` starts the first lesson's fresh network from a behaviour-cloning warm start on the
-    classical controller (:mod:`xt28_policy.imitation`, settings ``imitation``); the path of an exported
-    policy (``.pt``) starts it from that policy's actor and critic (log sigma from ``imitation.log_std``,
-    fresh Adam state); ``None`` from a random network.
+    A new run is made of ``ppo``, ``run`` and ``lessons``.  ``init="classical"`` starts the first lesson's fresh
+    network from a behaviour-cloning warm start on the classical controller (:mod:`xt28_policy.imitation`,
+    settings ``imitation``); the path of an exported policy (``.pt``) starts it from that policy's actor and
+    critic (log sigma from ``imitation.log_std``, fresh Adam state); ``None`` from a random network.
 
-    On resume everything comes from the run's ``run_state.pt`` (configs, curriculum position, weights,
-    Adam, random generators, the episodes in progress): the run continues as if never stopped.
-    ``n_envs``, ``update_dtype``, ``torch_threads``, ``steps_per_lesson`` (for the lessons not finished),
-    ``target_kl``, ``learning_rates`` and ``critic_warmup_steps`` may be changed then; a changed ``n_envs``
-    starts fresh episodes.  ``stop`` ends the session early at a rollout boundary, state saved; SIGINT and
-    SIGTERM do the same.  ``ray``: the training envs in Ray actors (:class:`~xt28_policy.ray_vec_env.RayVecEnv`,
-    ``envs_per_actor`` each; "" Ray embedded, else a cluster address) instead of subprocesses: the same steps.
+    On resume everything comes from the run's ``run_state.pt`` (configs, curriculum position, weights, Adam,
+    random generators, the episodes in progress): the run continues as if never stopped.  ``changes`` then
+    names the settings that may change, by their config fields (:data:`RESUME_CHANGES`: ``target_kl``,
+    ``learning_rates``, ``critic_warmup_steps``, ``update_dtype``, ``torch_threads``, and ``steps_per_lesson``
+    for the lessons not finished).  ``session``: how this session runs (:class:`Session`).
 
     Raises:
         CheckpointError: resume without a run there, or a new run where one already is.
+        PolicyConfigError: ``changes`` for a new run (its configs hold them), or a field that cannot change.
     """
     import torch
 
     run_dir = Path(run_dir)
+    changes = dict(changes or {})
+    unknown = sorted(set(changes) - set(RESUME_CHANGES))
+    require(not unknown, PolicyConfigError,
+            f"changes {unknown} cannot change on resume; these can: {', '.join(RESUME_CHANGES)} (and n_envs, a "
+            "Session's)")
+    require(resume or not changes, PolicyConfigError,
+            f"changes {sorted(changes)} are for a resumed run; a new run takes them in its PPOConfig and RunConfig")
     if resume:
-        changes = dict(update_dtype=update_dtype, target_kl=target_kl, critic_warmup_steps=critic_warmup_steps,
-                       learning_rates=None if learning_rates is None else tuple(learning_rates))
-        plan = _plan_resume(run_dir, n_envs, steps_per_lesson, torch_threads, changes)
+        plan = _plan_resume(run_dir, session.n_envs, changes)
     else:
-        plan = _plan_new(run_dir, ppo or PPOConfig(), run or RunConfig(), lessons, n_envs, init, imitation)
+        plan = _plan_new(run_dir, ppo or PPOConfig(), run or RunConfig(), lessons, session.n_envs, init, imitation)
     torch.set_num_threads(plan.run.torch_threads)
-    stop = stop or StopRequest()
+    stop = session.stop or StopRequest()
     model = None
     if plan.state.finished:
         lessons_done = ", ".join(str(k) for k in plan.state.lessons)
@@ -120,7 +151,7 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
               flush=True)
     with stop.on_signals():
         while not plan.state.finished:
-            model, stopped = _run_lesson(plan, subprocess, publish_dir, progress_bar, stop, ray, envs_per_actor)
+            model, stopped = _run_lesson(plan, session, stop)
             if stopped:
                 break
     return model
@@ -156,7 +187,9 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
     return _Plan(run_dir, info, ppo, run, n_envs, init, imitation, state)
 
 
-def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes: dict) -> _Plan:
+def _plan_resume(run_dir: Path, n_envs: int | None, changes: dict) -> _Plan:
+    """The plan of a resumed run, with ``changes`` (:data:`RESUME_CHANGES` fields) applied: those of PPOConfig
+    recorded in run.json, ``torch_threads`` for this session, ``steps_per_lesson`` in the curriculum's state."""
     from xt28_policy.imitation import ImitationConfig
 
     payload = run_state.load(run_dir)
@@ -165,13 +198,14 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
     imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
     ppo = config_from_dict(PPOConfig, info["ppo"])
     run = config_from_dict(RunConfig, info["run"])
-    if torch_threads is not None:
-        run = run.replace(torch_threads=int(torch_threads))
-    if steps_per_lesson is not None:  # a longer (or shorter) budget for the lessons not finished yet
-        state = state.with_(steps_per_lesson=int(steps_per_lesson))
-    changes = {k: v for k, v in changes.items() if v is not None and v != getattr(ppo, k)}
-    if changes:
-        ppo = ppo.replace(**changes)
+    if "torch_threads" in changes:
+        run = run.replace(torch_threads=int(changes["torch_threads"]))
+    if "steps_per_lesson" in changes:  # a longer (or shorter) budget for the lessons not finished yet
+        state = state.with_(steps_per_lesson=int(changes["steps_per_lesson"]))
+    ppo_changes = {k: v for k, v in changes.items()
+                   if RESUME_CHANGES[k] is PPOConfig and v is not None and v != getattr(ppo, k)}
+    if ppo_changes:
+        ppo = ppo.replace(**ppo_changes)
         info = {**info, "ppo": ppo.to_dict()}
         curriculum.save_run_info(run_dir, info)
     if run.residual and "classical_config" not in info:  # a run from before the controller was recorded
@@ -191,93 +225,32 @@ def _plan_resume(run_dir: Path, n_envs, steps_per_lesson, torch_threads, changes
                  payload=payload if payload and payload["model"] is not None else None, best_policy=best)
 
 
-def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, stop: StopRequest,
-                ray: str | None = None, envs_per_actor: int | None = None):
+def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
     """Train the current lesson of ``plan`` to its budget (or to ``stop``); returns (model, stopped early)."""
     from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
-    from xt28_policy.envs import make_vec_env
-    from xt28_policy.export import NETWORK_KEYS
-    from xt28_policy.imitation import warm_start
-    from xt28_policy.model import make_ppo, set_learning_rate, set_update_dtype
+    from xt28_policy.model import set_learning_rate, set_update_dtype
 
-    run_dir, ppo, run, state, n_envs = plan.run_dir, plan.ppo, plan.run, plan.state, plan.n_envs
-    lesson = state.lesson
-    lr = ppo.learning_rate(lesson)
-    saved = plan.payload
-    legacy = (
-        None
-        if saved is not None or run_state.path(run_dir).is_file()
-        else curriculum.latest_checkpoint(run_dir, lesson)
-    )
+    run_dir, ppo, run, state = plan.run_dir, plan.ppo, plan.run, plan.state
+    lesson, lr, saved = state.lesson, ppo.learning_rate(state.lesson), plan.payload
+    legacy = (None if saved is not None or run_state.path(run_dir).is_file()
+              else curriculum.latest_checkpoint(run_dir, lesson))
     # episode seeds differ per session: seed + the step this session starts at (a saved state restores its own)
     first_step = (saved["model"]["num_timesteps"] if saved else curriculum.checkpoint_timesteps(legacy) if legacy
                   else state.lesson_start_timesteps)
-    venv = make_vec_env(lesson, n_envs, seed=run.seed + first_step, subprocess=subprocess,
-                        randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
-                        action_delay_steps=run.action_delay_steps, ray=ray, envs_per_actor=envs_per_actor,
-                        residual=run.residual, residual_channels=run.residual_channels, residual_on=run.residual_on,
-                        classical_config=plan.classical_config)
-    if ppo.normalise_returns:
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=ppo.gamma)
+    venv = _lesson_envs(plan, session, first_step)
     try:
-        warm = None
-        if legacy is not None:
-            model = _load_model(legacy, venv, lr)
-            source = f"{legacy} (a checkpoint from before run_state.pt: episodes start anew)"
-        else:
-            model = make_ppo(venv, ppo, lesson, seed=run.seed)
-            venv.seed(run.seed + first_step)  # (SB3 seeded the envs with the bare seed)
-            if saved is not None:
-                run_state.restore_model(model, saved)
-                exact = run_state.restore_envs(model, venv, saved)
-                source = f"{run_state.path(run_dir)}" + (
-                    ""
-                    if exact
-                    else f" (saved with {len(saved['envs'])} envs, now "
-                    f"{n_envs}: episodes start anew, not an exact continuation)"
-                )
-            elif state.index > 0:
-                previous = state.lessons[state.index - 1]
-                best = plan.best_policy
-                require(
-                    best is not None and best["lesson"] == previous,
-                    CheckpointError,
-                    f"'{run_dir}': lesson {previous} left no best policy in {run_state.FILE} to start lesson {lesson}",
-                )
-                model.policy.load_state_dict(best["state_dict"])
-                model.num_timesteps = state.lesson_start_timesteps  # the step count goes on
-                source = f"lesson {previous}'s best policy (fresh Adam state)"
-            elif plan.init == "classical":
-                network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
-                warm = warm_start(model, lesson, plan.imitation, n_envs, workers=os.cpu_count() or 1, seed=run.seed,
-                                  network=network)
-                curriculum.save_init(run_dir, warm)
-                state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
-                curriculum.save_state(run_dir, state)
-                source = "a behaviour-cloning warm start"
-            elif plan.init is not None:
-                warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual,
-                                          run.residual_channels, run.residual_on)
-                curriculum.save_init(run_dir, warm)
-                source = f"the exported policy {plan.init}"
-            else:
-                source = "a fresh network"
-                if run.residual:
-                    from xt28_policy.model import zero_action_head
-
-                    zero_action_head(model)
-                    source += " (its action head zeroed: the classical controller's actions at first)"
+        model, source, warm = _starting_model(plan, venv, first_step, legacy)
+        state = plan.state  # (a warm start adds its wall time)
         set_learning_rate(model, lr)
         set_update_dtype(model, ppo.update_dtype)
         model.target_kl = ppo.target_kl
         model.set_logger(_logger(run_dir))
-        print(f"[train] lesson {lesson} (lr {lr:g}, {n_envs} envs) from {source} at step {model.num_timesteps}; "
+        print(f"[train] lesson {lesson} (lr {lr:g}, {plan.n_envs} envs) from {source} at step {model.num_timesteps}; "
               f"lesson ends at step {state.lesson_end_timesteps}", flush=True)
         best = plan.best_policy if plan.best_policy is not None and plan.best_policy["lesson"] == lesson else None
-        callback = CurriculumCallback(run_dir, state, ppo, run, n_envs, venv, plan.info, best, publish_dir,
-                                      init=curriculum.load_init(run_dir), evaluate_first=warm is not None, stop=stop)
+        callback = CurriculumCallback(run_dir, state, ppo, run, plan.n_envs, venv, plan.info, best,
+                                      session.publish_dir, init=curriculum.load_init(run_dir),
+                                      evaluate_first=warm is not None, stop=stop)
         remaining = state.lesson_end_timesteps - model.num_timesteps
         if remaining > 0:
             callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
@@ -285,7 +258,7 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
                 callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
             if saved is not None:
                 run_state.restore_rng(saved)  # the last thing before learn: nothing may draw from them in between
-            model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
+            model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=session.progress_bar)
             state = callback.state
         plan.payload, plan.best_policy = None, callback.best_policy
         if legacy is not None and run_state.path(run_dir).is_file():  # replaced by run_state.pt
@@ -300,6 +273,76 @@ def _run_lesson(plan: _Plan, subprocess: bool, publish_dir, progress_bar: bool, 
         return model, False
     finally:
         venv.close()
+
+
+def _lesson_envs(plan: _Plan, session: Session, first_step: int):
+    """The current lesson's training envs (seeded from ``first_step``), with the run's wrappers."""
+    from xt28_policy.envs import make_vec_env
+
+    run = plan.run
+    venv = make_vec_env(plan.state.lesson, plan.n_envs, seed=run.seed + first_step, subprocess=session.subprocess,
+                        randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
+                        action_delay_steps=run.action_delay_steps, ray=session.ray,
+                        envs_per_actor=session.envs_per_actor, residual=run.residual,
+                        residual_channels=run.residual_channels, residual_on=run.residual_on,
+                        classical_config=plan.classical_config)
+    if plan.ppo.normalise_returns:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=plan.ppo.gamma)
+    return venv
+
+
+def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None):
+    """The model the current lesson starts from, in this order: a pre-run_state checkpoint (``legacy``), the run's
+    saved state, the previous lesson's best policy, the run's ``init`` (a warm start or an export), a fresh network.
+
+    Returns (model, where it came from in words, the warm start's record or None).
+    """
+    from xt28_policy.export import NETWORK_KEYS
+    from xt28_policy.imitation import warm_start
+    from xt28_policy.model import make_ppo
+
+    run_dir, ppo, run, state, saved = plan.run_dir, plan.ppo, plan.run, plan.state, plan.payload
+    lesson = state.lesson
+    if legacy is not None:
+        model = _load_model(legacy, venv, ppo.learning_rate(lesson))
+        return model, f"{legacy} (a checkpoint from before run_state.pt: episodes start anew)", None
+    model = make_ppo(venv, ppo, lesson, seed=run.seed)
+    venv.seed(run.seed + first_step)  # (SB3 seeded the envs with the bare seed)
+    if saved is not None:
+        run_state.restore_model(model, saved)
+        exact = run_state.restore_envs(model, venv, saved)
+        return model, f"{run_state.path(run_dir)}" + (
+            "" if exact else f" (saved with {len(saved['envs'])} envs, now {plan.n_envs}: episodes start anew, "
+                             "not an exact continuation)"), None
+    if state.index > 0:
+        previous = state.lessons[state.index - 1]
+        best = plan.best_policy
+        require(best is not None and best["lesson"] == previous, CheckpointError,
+                f"'{run_dir}': lesson {previous} left no best policy in {run_state.FILE} to start lesson {lesson}")
+        model.policy.load_state_dict(best["state_dict"])
+        model.num_timesteps = state.lesson_start_timesteps  # the step count goes on
+        return model, f"lesson {previous}'s best policy (fresh Adam state)", None
+    if plan.init == "classical":
+        network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
+        warm = warm_start(model, lesson, plan.imitation, plan.n_envs, workers=os.cpu_count() or 1, seed=run.seed,
+                          network=network)
+        curriculum.save_init(run_dir, warm)
+        plan.state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
+        curriculum.save_state(run_dir, plan.state)
+        return model, "a behaviour-cloning warm start", warm
+    if plan.init is not None:
+        warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual, run.residual_channels,
+                                  run.residual_on)
+        curriculum.save_init(run_dir, warm)
+        return model, f"the exported policy {plan.init}", warm
+    if run.residual:
+        from xt28_policy.model import zero_action_head
+
+        zero_action_head(model)
+        return model, "a fresh network (its action head zeroed: the classical controller's actions at first)", None
+    return model, "a fresh network", None
 
 
 def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, ...] | None = None,
@@ -443,9 +486,10 @@ def main(argv: list[str] | None = None) -> int:
             run_fields.setdefault("torch_threads", min(RunConfig.torch_threads, os.cpu_count() or 1))
             run = RunConfig().replace(**run_fields)
             imitation = ImitationConfig(**warm) if init else None
-        train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, publish_dir=a.publish, init=init,
-              imitation=imitation, progress_bar=not a.no_progress_bar, n_envs=n_envs, stop=stop, ray=a.ray,
-              envs_per_actor=a.envs_per_actor, **(changes if a.resume else {}))
+        session = Session(n_envs=n_envs, ray=a.ray, envs_per_actor=a.envs_per_actor, publish_dir=a.publish,
+                          progress_bar=not a.no_progress_bar, stop=stop)
+        train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, init=init, imitation=imitation,
+              session=session, changes=changes if a.resume else None)
     except (Xt28PolicyError, Xt28SimError, OSError) as e:
         print(f"xt28-train: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
