@@ -334,10 +334,14 @@ spin.run_node(make, args=[], prog="stuck", on_exit=hang)
         proc.kill()
 
 
-def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain):
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain, mode):
+    """--processes: a SIGKILLed policy ends the run with its name and status 1, and the vehicle is braked by the
+    watchdog first, recorded (in lockstep the simulator runs on without commands once none has come for
+    policy_lost_s)."""
     import signal
 
-    proc, log = _start(tmp_path, "--processes", "--mode", "realtime")
+    proc, log = _start(tmp_path, "--processes", "--mode", mode)
     try:
         _wait_for(_recording(tmp_path), 120, "the recording to grow")
         children = _children(proc.pid)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -95,6 +96,44 @@ def test_lockstep_advances_one_control_period_per_command(ros_context, executor,
     cmd.publish(convert.command_msg(t0, DRIVE))
     spin_until(executor, lambda: fresh_core.counters.stale == 1, what="stale count")
     assert fresh_core.steps == 5 and fresh_core.counters.accepted == 5
+
+
+def _spin_for(executor, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def test_lockstep_runs_on_until_braked_when_its_policy_is_gone(ros_context, executor, fresh_core):
+    """Lockstep: after policy_lost_s of wall time without an answer (once there was one: a crashed policy), the
+    simulation runs on without commands until its watchdog has braked the vehicle, every state published, then
+    waits; an answer resumes the loop."""
+    sim = _sim(ros_context, fresh_core, policy_lost_s=0.3)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    cmd = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
+    joints, status = peer.got[conventions.TOPIC_JOINT_STATES], peer.got[conventions.TOPIC_SIM_STATUS]
+    spin_until(executor, lambda: joints and sim.count_publishers(conventions.TOPIC_COMMAND) == 1, what="match")
+    _spin_for(executor, 0.6)
+    assert fresh_core.steps == 0  # no policy yet (still starting): the loop waits, however long
+    for k in range(1, 4):
+        cmd.publish(convert.command_msg(fresh_core.time_ns, DRIVE))
+        spin_until(executor, lambda k=k: fresh_core.steps == k, what=f"step {k}")
+    moving = fresh_core.state.linear_velocity.copy()
+    # the policy is gone: no more answers
+    ran_on = 3 + sim.periods_to_brake
+    spin_until(executor, lambda: fresh_core.steps == ran_on, timeout_s=15.0, what="the run-on")
+    spin_until(executor, lambda: stamp(joints[-1]) == fresh_core.time_ns, what="the last state published")
+    def last_status() -> dict:
+        return {kv.key: kv.value for kv in status[-1].status[0].values} if status else {}
+
+    spin_until(executor, lambda: last_status().get("steps") == str(ran_on), what="the status after the run-on")
+    assert last_status()["watchdog"] == "True" and last_status()["braked"] == "True"
+    assert np.linalg.norm(moving) > 0.05  # (it was driving when its policy went)
+    _spin_for(executor, 0.8)
+    assert fresh_core.steps == ran_on  # braked: the loop waits again
+    cmd.publish(convert.command_msg(fresh_core.time_ns, DRIVE))  # an answer resumes it
+    spin_until(executor, lambda: fresh_core.steps == ran_on + 1, what="the answer's step")
 
 
 def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executor, fresh_core):

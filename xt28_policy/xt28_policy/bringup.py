@@ -21,8 +21,9 @@ and the report figure written next to it (``xt28-report``).
 Supervision (``--processes``): the nodes die with the bring-up (a parent-death
 signal: SIGTERM, on which the recorder finishes its file), also when it is
 SIGKILLed; a node that exits before the route is complete ends the run: the
-others get :data:`CRASH_GRACE_S` to act on it (the simulator's watchdog brakes
-the vehicle and the recorder records it), are stopped, and the bring-up names
+others are given the time to act on it (the simulator's watchdog brakes the
+vehicle, in lockstep once it has waited ``policy_lost_s`` for a command and
+run on without one, and the recorder records it), are stopped, and the bring-up names
 the node and its exit code and exits with status 1.  Exit status: 0 the route
 complete (or the time up), 1 a node exited early, 2 bad input, 128 + signal
 after SIGINT/SIGTERM.
@@ -50,6 +51,9 @@ from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_rout
 #: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
 #: watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
 CRASH_GRACE_S = 1.5
+#: at the end of a --processes run: how long the policy gets to exit before the others are stopped [s] (less
+#: than SimConfig.policy_lost_s)
+POLICY_EXIT_WAIT_S = 1.0
 
 #: ``--processes``: the policy starts once the recorder has matched the simulator's and the waypoint node's
 #: streams, or after this long [s wall] with a warning
@@ -212,14 +216,40 @@ def _brake_after_crash(executor, sim, crashed: list) -> None:
     state recorded."""
     for node in crashed:
         executor.remove_node(node)
-    periods = int(sim.config.watchdog_timeout_s / constants.RATES.control_dt_s) + 3
-    for _ in range(periods):
-        sim._step_and_publish()
+    for _ in range(sim.periods_to_brake):
+        sim.run_on_without_command()
         for _ in range(3):
             executor.spin_once(timeout_sec=0.01)
-    sim._publish_status()
     for _ in range(10):
         executor.spin_once(timeout_sec=0.01)
+
+
+def _crash_grace_s(cfg: BringupConfig) -> float:
+    """How long the other nodes get after one exited early: in realtime the watchdog brakes within
+    :data:`CRASH_GRACE_S`; in lockstep the simulator first waits ``policy_lost_s`` for a command (SimConfig),
+    then runs on one control period per heartbeat until its watchdog has braked the vehicle."""
+    if cfg.mode == "realtime":
+        return CRASH_GRACE_S
+    from xt28_sim.sim_core import SimConfig
+
+    sim = SimConfig()
+    periods = int(sim.watchdog_timeout_s / constants.RATES.control_dt_s) + 3  # (SimNode.periods_to_brake)
+    return sim.policy_lost_s + (periods + 2) * sim.heartbeat_s + CRASH_GRACE_S
+
+
+def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig, limit_s: float) -> None:
+    """Until the simulator's log says that its watchdog has braked the vehicle (lockstep: that it ran on without
+    commands until then), and the recorder has had a moment for those states; at most ``limit_s``."""
+    from xt28_sim.sim_node import RAN_ON_LOG, WATCHDOG_LOG
+
+    mark = WATCHDOG_LOG if cfg.mode == "realtime" else RAN_ON_LOG
+    seen = sim_log.read_text().count(mark) if sim_log.is_file() else 0
+    end = time.perf_counter() + limit_s
+    while time.perf_counter() < end and sim_proc.poll() is None:
+        if sim_log.read_text().count(mark) > seen:
+            time.sleep(0.5)  # the last states reach the recorder
+            return
+        time.sleep(0.05)
 
 
 def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
@@ -311,30 +341,47 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
                 break
             exited = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
             if exited:
+                limit_s = _crash_grace_s(cfg)
                 progress(f"xt28-bringup: {', '.join(f'{n} exited with code {rc}' for n, rc in exited.items())}; "
-                         f"stopping the others in {CRASH_GRACE_S:g} s")
-                time.sleep(CRASH_GRACE_S)
+                         f"stopping the others once the simulator has braked the vehicle (at most {limit_s:g} s)")
+                _wait_for_brake(logs["sim"], procs["sim"], cfg, limit_s)
                 break
             time.sleep(0.05)
     except KeyboardInterrupt as e:
         interrupted = _signal_name(e)
         progress(f"xt28-bringup: {interrupted}; finishing the recording")
     finally:
-        # the policy first (in lockstep no command, no further state), then the others, the recorder last
-        for group in (["policy"], ["waypoints", "sim"], ["recorder"]):
-            group = [name for name in group if name in procs]
-            for name in group:
-                if procs[name].poll() is None:
-                    procs[name].send_signal(signal.SIGINT)
-            for name in group:
-                try:
-                    procs[name].wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    procs[name].kill()
+        # the policy first (in lockstep no command, no further state), then the others, the recorder last; the
+        # others go once the policy has exited or after POLICY_EXIT_WAIT_S (a slow clean-up: its spin has ended
+        # at the signal, and a lockstep simulator left waiting for policy_lost_s would run on without it)
+        signalled: set[str] = set()
+        _stop(procs, ["policy"], signalled, POLICY_EXIT_WAIT_S, kill=False)
+        _stop(procs, ["waypoints", "sim"], signalled, 20.0)
+        _stop(procs, ["recorder"], signalled, 20.0)
+        _stop(procs, ["policy"], signalled, 20.0)  # (its clean-up, if it is still at it: signalled once is enough)
     run = load_run(cfg.out)
     return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
             "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()},
             "exited": exited, "interrupted": interrupted}
+
+
+def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kill: bool = True) -> None:
+    """SIGINT to the named processes still running and not ``signalled`` yet (added to it), then wait up to
+    ``wait_s`` for each; ``kill``: SIGKILL one that is still there."""
+    for name in names:
+        proc = procs.get(name)
+        if proc is not None and proc.poll() is None and name not in signalled:
+            proc.send_signal(signal.SIGINT)
+            signalled.add(name)
+    for name in names:
+        proc = procs.get(name)
+        if proc is None:
+            continue
+        try:
+            proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            if kill:
+                proc.kill()
 
 
 def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_s: float) -> list[str]:

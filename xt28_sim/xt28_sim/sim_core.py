@@ -73,6 +73,9 @@ class SimConfig:
     watchdog_timeout_s: float = param(0.25, "no valid command for this long (sim time) -> wheels braked [s]")
     real_time_factor: float = param(1.0, "realtime mode: sim seconds per wall second")
     heartbeat_s: float = param(0.25, "lockstep: re-publish the latest state after this wall time without command [s]")
+    policy_lost_s: float = param(2.0, "lockstep: after this wall time without a command answering the state (once "
+                                      "one has), the policy is taken for gone: the simulation runs on without "
+                                      "commands until its watchdog has braked the vehicle [s]; 0: never")
     max_sim_s: float = param(0.0, "stop advancing after this much simulated time since the reset [s]; 0: never")
 
     def __post_init__(self) -> None:
@@ -85,6 +88,8 @@ class SimConfig:
         require(0 < self.real_time_factor <= 100, ConfigError,
                 f"real_time_factor must be in (0, 100], got {self.real_time_factor}")
         require(self.heartbeat_s > 0, ConfigError, f"heartbeat_s must be > 0 s, got {self.heartbeat_s}")
+        require(math.isfinite(self.policy_lost_s) and self.policy_lost_s >= 0, ConfigError,
+                f"policy_lost_s must be a time >= 0 s (0: never), got {self.policy_lost_s}")
         require(math.isfinite(self.max_sim_s) and self.max_sim_s >= 0, ConfigError,
                 f"max_sim_s must be a time >= 0 s (0: no limit), got {self.max_sim_s}")
 

@@ -13,7 +13,12 @@ Modes:
   names) still advances the period but is not applied: the last valid command
   is held and the watchdog keeps counting.  A command with another stamp is
   stale: counted and ignored.  With no command for ``heartbeat_s`` of wall
-  time the latest state is published again (late joiners).
+  time the latest state is published again (late joiners).  With no answer
+  for ``policy_lost_s`` of wall time after the first one, the policy is taken
+  for gone (a crashed process): the simulation runs on without commands, one
+  control period per heartbeat, until its watchdog has braked the vehicle
+  (:attr:`SimNode.periods_to_brake`), every state published; then it waits
+  again, and an answer resumes the loop.
 * ``realtime``: a steady wall-clock timer at 60 Hz x ``real_time_factor``
   publishes ``/clock`` at every physics step; at the first physics step of
   each control period the core integrates that period's five 60 Hz steps
@@ -50,6 +55,12 @@ from xt28_sim.sim_core import SimConfig, SimCore, SimState
 
 STATUS_EVERY_STEPS = int(constants.RATES.control_hz)  # 1 Hz of sim time
 MAX_CATCH_UP_STEPS = constants.RATES.substeps  # realtime: physics steps run at most per timer callback
+
+
+#: the log line of a simulator that ran on without commands until its watchdog had braked the vehicle
+RAN_ON_LOG = "ran on without commands"
+#: the log line of a watchdog that braked the vehicle
+WATCHDOG_LOG = "watchdog: no valid command"
 
 
 class SimNodeError(Xt28SimError):
@@ -95,6 +106,8 @@ class SimNode(Node):
         self._time_up_logged = False
         self._last_publish_wall = 0.0
         self._last_status_wall = 0.0
+        self._last_answer_wall: float | None = None  # (lockstep: the latest command that advanced the loop)
+        self._ran_on = 0  # control periods run on without a command since the policy was taken for gone
         #: wall times [s, perf_counter] of the latest state publications (realtime jitter measurements)
         self.publish_wall_times: deque[float] = deque(maxlen=10_000)
         if self.lockstep:
@@ -145,6 +158,7 @@ class SimNode(Node):
             if outcome == conventions.CLAMPED:
                 self._log_reject(conventions.CLAMPED, "command values outside [-1, 1] were clamped")
         if self.lockstep and not self._stopped_at_limit():
+            self._last_answer_wall, self._ran_on = time.perf_counter(), 0
             self._step_and_publish()
 
     def _stopped_at_limit(self) -> bool:
@@ -172,7 +186,7 @@ class SimNode(Node):
         _, event = self.core.advance()
         if event == "watchdog_tripped":
             self.get_logger().warning(
-                f"watchdog: no valid command for {self.config.watchdog_timeout_s:.2f} s of sim time: "
+                f"{WATCHDOG_LOG} for {self.config.watchdog_timeout_s:.2f} s of sim time: "
                 "wheels braked, articulation and suspensions held"
             )
             self._publish_status()
@@ -185,8 +199,33 @@ class SimNode(Node):
         if time.perf_counter() - self._last_status_wall >= 0.9:
             self._publish_status()
 
+    @property
+    def periods_to_brake(self) -> int:
+        """Control periods without a command in which the watchdog brakes the vehicle, and three more recorded
+        braked: how far the simulation runs on when its policy is gone."""
+        return int(self.config.watchdog_timeout_s / constants.RATES.control_dt_s) + 3
+
+    def run_on_without_command(self) -> None:
+        """One control period without a command (the policy gone): the last valid command is held until the
+        watchdog brakes the vehicle.  After :attr:`periods_to_brake` of them, says so in the log
+        (:data:`RAN_ON_LOG`) and in sim/status."""
+        if self._ran_on == 0:
+            self.get_logger().warning("no command answers the state: the simulation runs on without commands "
+                                      "until its watchdog has braked the vehicle")
+        self._ran_on += 1
+        self._step_and_publish()
+        if self._ran_on == self.periods_to_brake:
+            self.get_logger().warning(f"{RAN_ON_LOG} for {self._ran_on} control periods: the vehicle is braked, "
+                                      "waiting for commands")
+            self._publish_status()
+
     def _on_heartbeat(self) -> None:
-        if time.perf_counter() - self._last_publish_wall >= self.config.heartbeat_s:
+        now = time.perf_counter()
+        lost = self.config.policy_lost_s
+        if (lost > 0 and self._last_answer_wall is not None and now - self._last_answer_wall >= lost
+                and self._ran_on < self.periods_to_brake and not self._stopped_at_limit()):
+            self.run_on_without_command()
+        elif now - self._last_publish_wall >= self.config.heartbeat_s:
             self._publish_state(self.core.state)
 
     def _on_realtime_tick(self) -> None:
