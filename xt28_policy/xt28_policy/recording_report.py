@@ -241,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             from xt28_waypoints.route import load_route
 
             route = load_route(args.route)
-    except (OSError, ValueError) as e:  # (terrain and route errors are ValueErrors)
+    except (RecordingError, OSError, ValueError) as e:  # (terrain and route errors are ValueErrors)
         print(f"xt28-report: {e}", file=sys.stderr)
         return 2
     return report_run(args.mcap, terrain, route, namespace=args.namespace, output=args.output, json_path=args.json)
