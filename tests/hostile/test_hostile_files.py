@@ -45,6 +45,7 @@ ROUTES = {
     "too big": ("big.yaml", "waypoints:\n" + GOOD_WAYPOINT * 40_000, "at most 1048576 bytes"),
     "far away": ("far.yaml", "waypoints:\n  - {x: 1.0e+300, y: 0.0, heading_deg: 0.0}\n", "field 'x'"),
     "not a number": ("nan.csv", "x,y,heading_deg\n1,2,abc\n", "field 'heading_deg'"),
+    "too many waypoints": ("many.csv", "x,y,heading_deg\n" + "1,0,0\n" * 10_001, "10001 waypoints, at most 10000"),
 }
 
 
@@ -167,6 +168,7 @@ ACTORS = {
     "truncated, hash updated": (lambda f: (_truncate(f), _rehash(f)), "do not load"),
     "empty weights": (lambda f: (f / "policy.pt").write_bytes(b""), "has 0 bytes"),
     "empty metadata": (lambda f: (f / "policy.json").write_text(""), "has 0 bytes"),
+    "huge metadata": (lambda f: (f / "policy.json").write_text(" " * (2 << 20)), "has 2097152 bytes, expected 1.."),
     "other layout": (_edit_meta(lambda m: m.update(layout_version=99)), "layout version 99"),
     "field types": (_edit_meta(lambda m: m["network"].update(cnn_channels="16,32")), "network.cnn_channels"),
     "float layer": (_edit_meta(lambda m: m["network"].update(pi_layers=[128.5, 128])), "network.pi_layers"),
@@ -290,6 +292,8 @@ DEMS = {
     "resolution 0": (lambda p: p.update(resolution_m=np.array(0.0)), "field 'resolution_m' = 0.0 m"),
     "NaN origin": (lambda p: p.update(origin_xy=np.array([np.nan, 0.0])), "field 'origin_xy' is not finite"),
     "stats not JSON": (lambda p: p.update(stats_json=np.array("{")), "field 'stats_json' is not valid JSON"),
+    "huge stats": (lambda p: p.update(stats_json=np.array("{" + " " * 500_000 + "}")),
+                   "field 'stats_json' unpacks to 2000"),  # (numpy's strings: 4 bytes a character)
 }
 
 
@@ -329,6 +333,21 @@ def test_broken_dem(case, tmp_path, capsys, monkeypatch):
     assert says in _report_refuses("terrain", path, tmp_path, capsys)
     line = _node_refuses(sim_node, "sim_node", "terrain", path, monkeypatch, capsys)
     assert str(path) in line and says in line
+
+
+def test_dem_that_unpacks_to_too_much_is_refused_before_it_is_unpacked(tmp_path, monkeypatch):
+    """A compressed archive is small on disk and may unpack to anything: the sizes in its directory are checked
+    against the limit first (here 500 kB: a flat 500 x 500 DEM, a few kB on disk, unpacks to 1 MB)."""
+    from xt28_sim import dem
+
+    path = save_dem(tmp_path / "bomb.npz", Dem(np.zeros((500, 500)), 0.5, (0.0, 0.0)))
+    assert path.stat().st_size < 20_000
+    monkeypatch.setattr(dem, "MAX_DEM_UNPACKED_BYTES", 500_000)
+    read = []
+    monkeypatch.setattr(dem.np, "load", lambda *a, **k: read.append(a) or np.lib.npyio.load(*a, **k))
+    with pytest.raises(TerrainError, match=r"unpacks to 100\d{4} bytes, at most 500000") as e:
+        load_dem(path)
+    assert str(path) in str(e.value) and not read  # refused from the directory, before any member was read
 
 
 def test_dem_info_prints_valid_json_for_non_finite_stats(tmp_path, capsys):

@@ -82,6 +82,12 @@ def save_dem(path: str | Path, dem: Dem) -> Path:
 
 #: a DEM file larger than this is refused before it is read [bytes] (a 1 km x 1 km DEM at 0.1 m is ~100 MB)
 MAX_DEM_BYTES = 1 << 30
+#: ... and one whose members unpack to more than this [bytes] (that DEM: 400 MB of heights, 100 MB of mask; a
+#: compressed archive of zeros is small on disk and can unpack to anything)
+MAX_DEM_UNPACKED_BYTES = 1 << 30
+#: ... or one whose member other than the heights and the mask unpacks to more than this [bytes]
+MAX_DEM_FIELD_BYTES = 1 << 20
+_GRID_MEMBERS = ("heights_mm.npy", "far_mask.npy")
 
 
 def load_dem(path: str | Path) -> Dem:
@@ -94,6 +100,7 @@ def load_dem(path: str | Path) -> Dem:
     # (numpy takes a file that is not a zip archive for a pickle, and would say so: the wrong hint)
     require(zipfile.is_zipfile(path), TerrainError,
             f"DEM file '{path}' is not a readable .npz DEM: not a zip archive (xt28-dem build writes DEMs)")
+    _check_unpacked_sizes(path)
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as exc:  # zipfile/ValueError/OSError for a damaged archive
@@ -143,6 +150,22 @@ def load_dem(path: str | Path) -> Dem:
             stats=stats,
             far_mask=far_mask,
         )
+
+
+def _check_unpacked_sizes(path: Path) -> None:
+    """The sizes the archive's directory gives its members, against the limits, before anything is unpacked."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = {info.filename: info.file_size for info in archive.infolist()}
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise TerrainError(f"DEM file '{path}' is not a readable .npz DEM: {_one_line(exc)}") from None
+    unpacked = sum(members.values())
+    require(unpacked <= MAX_DEM_UNPACKED_BYTES, TerrainError,
+            f"DEM file '{path}' unpacks to {unpacked} bytes, at most {MAX_DEM_UNPACKED_BYTES}")
+    for name, size in members.items():
+        require(name in _GRID_MEMBERS or size <= MAX_DEM_FIELD_BYTES, TerrainError,
+                f"DEM file '{path}': field '{name.removesuffix('.npy')}' unpacks to {size} bytes, at most "
+                f"{MAX_DEM_FIELD_BYTES}")
 
 
 def _one_line(exc: BaseException) -> str:
