@@ -62,6 +62,19 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
         lambda _: status_wall.append(time.monotonic()),
         conventions.STATUS_QOS,
     )
+    warnings: list[str] = []
+    logger = sim.get_logger()
+
+    class CountingLogger:  # sim's logger, its warnings also kept here
+        def warning(self, text, *args, **kwargs):
+            warnings.append(text)
+            return logger.warning(text, *args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(logger, name)
+
+    counting = CountingLogger()
+    sim.get_logger = lambda: counting
     for node in (sim, policy, waypoints, listener):
         executor.add_node(node)
     spin_until(executor, lambda: fresh_core.steps >= 24, timeout_s=30.0, what="driving")
@@ -94,9 +107,12 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
     # the policy sent the same command again: a repeat whose first copy was taken after all is stale and not
     # counted (CI, lockstep: 27 of 27 answers accepted, the 5 repeats of a command late in the queue rejected)
     assert accepted >= 0.95 * answers, (accepted, answers, resent)
+    # ... and of the loop's own periods: each advance of the loop (lockstep) or period of the clock (realtime)
+    # had a valid command, so a policy starved of states cannot pass by sending less
+    assert accepted >= 0.95 * steps_flood, (accepted, steps_flood)
     gaps = [b - a for a, b in zip(status_wall, status_wall[1:], strict=False) if b > t0]
     assert gaps and max(gaps) < 1.6, max(gaps)  # sim/status at least about once a second throughout
-    assert sim._logged_rejects <= {
-        conventions.REJECT_STALE,
-        conventions.REJECT_LENGTH,
-    }  # (each kind is warned about once)
+    # warned about once per kind, not per junk command
+    rejects = [w for w in warnings if w.startswith("command ")]
+    assert 1 <= len(rejects) <= 2 and len(set(rejects)) == len(rejects), rejects
+    assert sim._logged_rejects <= {conventions.REJECT_STALE, conventions.REJECT_LENGTH}

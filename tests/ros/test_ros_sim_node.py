@@ -136,6 +136,22 @@ def test_lockstep_runs_on_until_braked_when_its_policy_is_gone(ros_context, exec
     spin_until(executor, lambda: fresh_core.steps == ran_on + 1, what="the answer's step")
 
 
+def test_status_keeps_one_hertz_while_the_loop_waits(ros_context, executor, fresh_core):
+    """A lockstep simulator that gets no command (no policy, or a stalled one) does not advance sim time, yet its
+    sim/status goes on at about 1 Hz of wall time (the issue: it was published only when the simulation stepped)."""
+    sim = _sim(ros_context, fresh_core)
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    arrivals: list[float] = []
+    peer.create_subscription(DiagnosticArray, conventions.TOPIC_SIM_STATUS, lambda _: arrivals.append(time.monotonic()),
+                             conventions.STATUS_QOS)
+    spin_until(executor, lambda: arrivals, what="the first status")
+    _spin_for(executor, 3.2)
+    assert fresh_core.steps == 0  # waiting all along
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:], strict=False)]
+    assert len(arrivals) >= 3 and max(gaps) < 1.6, gaps
+
+
 def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executor, fresh_core):
     sim = _sim(ros_context, fresh_core)
     executor.add_node(sim)
