@@ -152,7 +152,9 @@ def test_bad_route_file_fails_clearly(tmp_path, capsys, domain):
 
 
 # ------------------------------------------------------------------ signals and supervision
-def _start(tmp_path: Path, *args: str):
+def _start(tmp_path: Path, *args: str, own_group: bool = False):
+    """xt28-bringup on the forest route as a process (``own_group``: leading a process group of its own, as a
+    shell's foreground job does)."""
     import subprocess
     import sys
 
@@ -160,7 +162,8 @@ def _start(tmp_path: Path, *args: str):
     # the default forest route: minutes of driving, so that the run is stopped while it drives
     proc = subprocess.Popen([sys.executable, "-m", "xt28_policy.bringup", "--policy", "classical",
                              "--out", str(tmp_path / "run.mcap"), *args],
-                            stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            process_group=0 if own_group else None)
     return proc, tmp_path / "bringup.log"
 
 
@@ -221,6 +224,29 @@ def test_sigterm_and_sigint_finish_the_recording(tmp_path, domain, signame, proc
     finally:
         proc.kill()
     assert f"stopped by {signame}; recording finished" in log.read_text()
+    assert _finished(tmp_path / "run.mcap") and _counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
+
+
+def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
+    """A terminal's Ctrl-C is SIGINT to the whole foreground process group: the --processes bring-up and its four
+    nodes get it at once, and the recording is finished all the same, no node left behind."""
+    import signal
+
+    proc, log = _start(tmp_path, "--processes", own_group=True)
+    children: list[int] = []
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        children = _children(proc.pid)
+        assert len(children) == 4 and all(os.getpgid(c) == proc.pid for c in children)  # (one group)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) == 128 + signal.SIGINT
+        _wait_for(lambda: not any(_alive(c) for c in children), 30, "the four nodes to exit")
+    finally:
+        proc.kill()
+        for c in children:
+            if _alive(c):
+                os.kill(c, signal.SIGKILL)
+    assert "stopped by SIGINT; recording finished" in log.read_text()
     assert _finished(tmp_path / "run.mcap") and _counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
 
 
