@@ -55,8 +55,8 @@ def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
 
 #: the test files that take longest (most of a minute or more, measured), in that order: collected first, so that
 #: pytest-xdist starts them first and the short files fill the processes around them (longest first)
-SLOWEST_FIRST = ("policy/test_policy_train.py", "cluster/test_cluster_ray.py", "bringup/test_bringup.py",
-                 "policy/test_policy_imitation.py", "cluster/test_cluster_two_nodes.py",
+SLOWEST_FIRST = ("policy/test_policy_train.py", "cluster/test_cluster_ray.py", "bringup/test_bringup_supervision.py",
+                 "bringup/test_bringup.py", "policy/test_policy_imitation.py", "cluster/test_cluster_two_nodes.py",
                  "experiments/test_experiments_suite.py", "policy/test_policy_deviations.py",
                  "cluster/test_cluster_clis.py", "sim/test_sim_env.py", "sim/test_sim_contact.py")
 

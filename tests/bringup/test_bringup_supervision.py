@@ -1,0 +1,269 @@
+"""Bring-up under signals, crashes and a lost supervisor: the recording is finished, no node is left behind, and
+the bring-up says which node ended how (the runs of the route itself: test_bringup.py)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from bringup_helpers import ROUTE, counts_mcap, finished
+from rosbags.highlevel import AnyReader
+
+from xt28_waypoints.route import routes_dir
+
+
+def _start(tmp_path: Path, *args: str, own_group: bool = False):
+    """xt28-bringup on the forest route as a process (``own_group``: leading a process group of its own, as a
+    shell's foreground job does)."""
+    import subprocess
+    import sys
+
+    log = open(tmp_path / "bringup.log", "w")
+    # the default forest route: minutes of driving, so that the run is stopped while it drives
+    proc = subprocess.Popen([sys.executable, "-m", "xt28_policy.bringup", "--policy", "classical",
+                             "--out", str(tmp_path / "run.mcap"), *args],
+                            stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            process_group=0 if own_group else None)
+    return proc, tmp_path / "bringup.log"
+
+
+def _wait_for(predicate, timeout_s: float, what) -> None:
+    import time
+
+    end = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < end, f"timed out waiting for {what() if callable(what) else what}"
+        time.sleep(0.2)
+
+
+def _cmdlines(pids) -> list[str]:
+    """The command lines of ``pids`` (for a failure's message)."""
+    found = []
+    for pid in pids:
+        try:
+            found.append(f"{pid}: " + Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")[-120:])
+        except FileNotFoundError:
+            pass
+    return found
+
+
+def _recording(tmp_path: Path, kb: int = 300):
+    """A predicate: the recording has grown past ``kb`` kB (the nodes are up and the vehicle drives)."""
+    path = tmp_path / "run.mcap"
+    return lambda: path.is_file() and path.stat().st_size > kb * 1024
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize(("signame", "processes"), [("SIGTERM", False), ("SIGTERM", True), ("SIGINT", False),
+                                                   ("SIGINT", True)])
+def test_sigterm_and_sigint_finish_the_recording(tmp_path, domain, signame, processes):
+    import signal
+
+    signum = getattr(signal, signame)
+    proc, log = _start(tmp_path, *(["--processes"] if processes else []))
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        proc.send_signal(signum)
+        assert proc.wait(timeout=60) == 128 + signum
+    finally:
+        proc.kill()
+    assert f"stopped by {signame}; recording finished" in log.read_text()
+    assert finished(tmp_path / "run.mcap") and counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
+
+
+def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
+    """A terminal's Ctrl-C is SIGINT to the whole foreground process group: the --processes bring-up and its four
+    nodes get it at once, and the recording is finished all the same, no node left behind."""
+    import signal
+
+    proc, log = _start(tmp_path, "--processes", own_group=True)
+    children: list[int] = []
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        children = _children(proc.pid)
+        assert len(children) == 4 and all(os.getpgid(c) == proc.pid for c in children)  # (one group)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) == 128 + signal.SIGINT
+        _wait_for(lambda: not any(_alive(c) for c in children), 30, "the four nodes to exit")
+    finally:
+        proc.kill()
+        for c in children:
+            if _alive(c):
+                os.kill(c, signal.SIGKILL)
+    assert "stopped by SIGINT; recording finished" in log.read_text()
+    assert finished(tmp_path / "run.mcap") and counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
+
+
+def test_nodes_die_with_a_killed_bringup_and_the_recording_isfinished(tmp_path, domain):
+    proc, _ = _start(tmp_path, "--processes")
+    children: list[int] = []
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        children = _children(proc.pid)
+        assert len(children) == 4
+        proc.kill()  # SIGKILL: no chance to clean up
+        proc.wait(timeout=10)
+        _wait_for(lambda: not any(_alive(c) for c in children), 30,
+                  lambda: f"the four nodes to exit; alive: {_cmdlines(c for c in children if _alive(c))}")
+    finally:
+        proc.kill()
+        for c in children:  # (a failure leaves no orphan to slow the rest of the suite)
+            if _alive(c):
+                os.kill(c, 9)
+    assert finished(tmp_path / "run.mcap")  # the recorder got SIGTERM from the kernel and finished its file
+
+
+def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
+    """Two waypoint nodes whose parent, a shell, exits at once (so no parent-death signal is asked for): the one
+    told its supervisor's pid (XT28_PARENT_PID, as xt28-bringup --processes sets it) ends by itself; the other,
+    orphaned, keeps spinning until it is killed."""
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.layout import PARENT_PID_ENV
+
+    route = routes_dir() / "forest_route.yaml"
+    node = f'"{sys.executable}" -m xt28_waypoints.waypoint_node --ros-args -p route_file:="{route}"'
+    script = (f'{PARENT_PID_ENV}=$$ {node} > "{tmp_path}/watched.log" 2>&1 & echo $!; '
+              f'{node} > "{tmp_path}/orphan.log" 2>&1 & echo $!')
+    env = {k: v for k, v in os.environ.items() if k != PARENT_PID_ENV}
+    watched, orphan = map(int, subprocess.run(["sh", "-c", script], capture_output=True, text=True, env=env,
+                                              timeout=30, check=True).stdout.split())
+    try:
+        _wait_for(lambda: not _alive(watched), 30, "the watched node to end")
+        assert _alive(orphan)  # (the node does not end by itself: the watch ended the other)
+    finally:
+        for pid in (watched, orphan):
+            if _alive(pid):
+                os.kill(pid, 9)
+
+
+def test_a_node_whose_supervisor_is_gone_ends_even_if_it_hangs_after_its_clean_up(tmp_path):
+    """Once the supervisor is gone the kernel's limit stands: a node process that hangs after ``run_node`` has
+    returned (in its interpreter's teardown, say) is still ended, CLEANUP_LIMIT_S on (1 s here)."""
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.layout import PARENT_PID_ENV
+
+    code = ("import time, rclpy.node; from xt28_msgs_py import spin; spin.CLEANUP_LIMIT_S = 1; "
+            "spin.run_node(lambda: rclpy.node.Node('orphan'), args=[], prog='orphan'); print('returned', flush=True); "
+            "time.sleep(60)")
+    # (the shell, its supervisor, lives on 3 s: the node is spinning when it goes)
+    script = f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{tmp_path}/orphan.log" 2>&1 & echo $!; sleep 3'
+    pid = int(subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout)
+    try:
+        _wait_for(lambda: not _alive(pid), 30, "the orphaned node to be ended")
+    finally:
+        if _alive(pid):
+            os.kill(pid, 9)
+    assert "returned" in (tmp_path / "orphan.log").read_text()  # (its spin ended, then the hang was cut short)
+
+
+def test_a_node_whose_clean_up_hangs_is_ended_by_the_kernel(tmp_path):
+    """A node ending on SIGTERM whose clean-up hangs in C with the GIL held (as rclpy's destroy_node was seen to,
+    its supervisor gone: no Python thread can act) is ended by SIGALRM, CLEANUP_LIMIT_S later (1 s here)."""
+    import queue
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    code = """
+import re
+import rclpy.node
+from xt28_msgs_py import spin
+spin.CLEANUP_LIMIT_S = 1
+def hang(node):  # catastrophic backtracking: minutes inside the regex engine, which holds the GIL
+    print("cleaning up", flush=True)
+    re.match(r"(a+)+$", "a" * 40 + "b")
+def make():
+    node = rclpy.node.Node("stuck_cleanup")
+    print("up", flush=True)
+    return node
+spin.run_node(make, args=[], prog="stuck", on_exit=hang)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line.strip()) for line in proc.stdout], daemon=True).start()
+    try:
+        assert lines.get(timeout=60) == "up"  # (rclpy's signal handlers in place)
+        end = time.monotonic() + 30
+        while True:  # SIGTERM until the node ends its spin (rclpy was seen to miss one: so does xt28's watch)
+            proc.send_signal(signal.SIGTERM)
+            try:
+                assert lines.get(timeout=2.0) == "cleaning up"
+                break
+            except queue.Empty:
+                assert time.monotonic() < end, "SIGTERM did not end the node's spin"
+        t0 = time.monotonic()
+        assert proc.wait(timeout=20) == -signal.SIGALRM
+        assert time.monotonic() - t0 < 5
+    finally:
+        proc.kill()
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tmp_path, domain, mode):
+    """--processes: a SIGKILLed policy ends the run with its name and status 1, and the vehicle is braked by the
+    watchdog first, recorded (in lockstep the simulator runs on without commands once none has come for
+    policy_lost_s)."""
+    import signal
+
+    proc, log = _start(tmp_path, "--processes", "--mode", mode)
+    try:
+        _wait_for(_recording(tmp_path), 120, "the recording to grow")
+        children = _children(proc.pid)
+        policy = next(c for c in children if "policy" in Path(f"/proc/{c}/cmdline").read_text())
+        os.kill(policy, signal.SIGKILL)
+        assert proc.wait(timeout=60) == 1
+    finally:
+        proc.kill()
+    text = log.read_text()
+    assert "node 'policy' exited with code -9 before the route was complete" in text, text[-2000:]
+    assert finished(tmp_path / "run.mcap")
+    with AnyReader([tmp_path / "run.mcap"]) as reader:
+        status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/xt28/sim/status"]
+    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
+
+
+def test_a_node_that_raises_in_one_process_ends_the_run_named_and_the_vehicle_braked(tmp_path, domain, monkeypatch,
+                                                                                      capsys):
+    """One process: a node's callback that raises ends the run with the node's name and status 1, the simulator
+    runs on until its watchdog has braked the vehicle, and the recording is finished with it."""
+    from xt28_policy import bringup, policy_node
+
+    calls = {"n": 0}
+    original = policy_node.PolicyNode._on_input
+
+    def failing(self, key, msg):
+        calls["n"] += 1
+        if calls["n"] > 60:
+            raise RuntimeError("an injected fault")
+        return original(self, key, msg)
+
+    monkeypatch.setattr(policy_node.PolicyNode, "_on_input", failing)
+    out = tmp_path / "crash.mcap"
+    assert bringup.main(["--route", str(ROUTE), "--terrain", "", "--policy", "classical", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "error: node 'xt28_policy' raised RuntimeError: an injected fault before the route was complete" in err, err
+    assert finished(out)
+    with AnyReader([out]) as reader:
+        status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/xt28/sim/status"]
+    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
