@@ -267,3 +267,37 @@ def test_a_node_that_raises_in_one_process_ends_the_run_named_and_the_vehicle_br
                   if c.topic == "/xt28/sim/status"]
     values = {kv.key: kv.value for kv in status[-1].status[0].values}
     assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
+
+
+@pytest.mark.parametrize("processes", [True, False])
+def test_a_full_disk_ends_the_bringup_naming_the_recorder_and_what_it_wrote_is_recoverable(tmp_path, domain,
+                                                                                          processes):
+    """The recording's disk fills up mid-run (here: a file-size limit of 300 kB on the bring-up's processes, whose
+    writes beyond it fail as on a full disk): the recorder ends with one line naming the file and why, the
+    bring-up names the recorder and that line, says the recording is unfinished and exits 1, and
+    xt28-mcap-recover makes what was written readable."""
+    import resource
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.recovery import main as recover
+
+    def small_disk() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+
+    with open(tmp_path / "bringup.log", "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "xt28_policy.bringup", *(["--processes"] if processes else []),
+                                 "--policy", "classical", "--out", str(tmp_path / "run.mcap")], stdout=log,
+                                stderr=subprocess.STDOUT,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=small_disk)
+        try:
+            assert proc.wait(timeout=120) == 1
+        finally:
+            proc.kill()
+    text = (tmp_path / "bringup.log").read_text()
+    error = next(line for line in text.splitlines() if line.startswith("xt28-bringup: error:"))
+    said = "node 'recorder' exited with code 2 (" if processes else "node 'xt28_recorder' raised RecordingError"
+    assert said in error and "File too large" in error, text[-3000:]
+    assert f"the recording: {tmp_path / 'run.mcap'} is unfinished" in error
+    assert recover([str(tmp_path / "run.mcap"), "-o", str(tmp_path / "recovered.mcap")]) == 0
+    assert sum(counts_mcap(tmp_path / "recovered.mcap").values()) > 100

@@ -145,3 +145,38 @@ def test_a_signal_during_a_write_waits_for_the_message_then_finishes(tmp_path: P
     assert signal.getsignal(signal.SIGTERM) is before
     with open(path, "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count == 1
+
+
+def test_a_full_disk_is_one_error_and_leaves_the_finished_chunks(tmp_path):
+    """A write that fails (ENOSPC: a full disk) is one RecordingError naming the file; nothing more is written,
+    close() does not fail again, and the file holds every chunk finished before, for xt28-mcap-recover."""
+    import errno
+
+    from xt28_msgs_py.mcap_schema import RecordingError
+
+    path = tmp_path / "full.mcap"
+
+    class FullDisk:  # a file that takes 20 kB, then reports a full disk
+        def __init__(self):
+            self.f = open(path, "wb")  # noqa: SIM115
+
+        def write(self, data):
+            if self.f.tell() + len(data) > 20_000:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            return self.f.write(data)
+
+        def flush(self):
+            self.f.flush()
+
+    disk = FullDisk()
+    rec = Recorder(disk, chunk_size=4096)
+    with pytest.raises(RecordingError, match="writing the recording a stream failed after .* No space left on device"):
+        for i in range(10_000):
+            for topic, msg, _ in stack_messages(i):
+                rec.write(topic, msg)
+    assert rec.failed == "No space left on device" and 0 < rec.messages_durable < rec.messages_written
+    with pytest.raises(RecordingError, match="failed earlier"):
+        rec.write(*stack_messages(0)[0][:2])
+    rec.close()  # (no summary is tried: nothing raises)
+    disk.f.close()
+    assert recover(path, tmp_path / "recovered.mcap").messages == rec.messages_durable

@@ -70,10 +70,16 @@ class _ChunkStream:
 
     def __init__(self, target: str | Path | BinaryIO, fsync: bool):
         self._own = isinstance(target, str | Path)
+        self.name = str(target) if self._own else "a stream"
+        #: the error that made a write fail (a full disk): the file then ends at its last whole record
+        self.failed: str | None = None
         if self._own:
             path = Path(target)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._f: Any = open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self._f: Any = open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
+            except OSError as e:
+                raise RecordingError(f"cannot write the recording {path}: {e.strerror or e}") from None
         else:
             self._f = target
         self._fsync = fsync and self._own
@@ -81,13 +87,21 @@ class _ChunkStream:
         self.writes = 0
 
     def write(self, data: Any) -> int:
+        if self.failed:
+            raise RecordingError(f"writing the recording {self.name} failed earlier: {self.failed}")
         view = memoryview(data)
         done = 0
-        while done < len(view):
-            n = self._f.write(view[done:])
-            done += len(view) - done if n is None else n
-        if self._fsync:
-            os.fsync(self._f.fileno())
+        try:
+            while done < len(view):
+                n = self._f.write(view[done:])
+                done += len(view) - done if n is None else n
+            if self._fsync:
+                os.fsync(self._f.fileno())
+        except OSError as e:  # (a full disk, a lost mount): nothing more is written
+            self.failed = e.strerror or str(e)
+            self.position += done
+            raise RecordingError(f"writing the recording {self.name} failed after {self.position} bytes: "
+                                 f"{self.failed}; its finished chunks are readable with xt28-mcap-recover") from None
         self.position += done
         self.writes += 1
         return done
@@ -101,7 +115,10 @@ class _ChunkStream:
 
     def close(self) -> None:
         if self._own and not self._f.closed:
-            self._f.close()
+            try:
+                self._f.close()
+            except OSError:  # (a write that failed already said why)
+                pass
 
 
 # ------------------------------------------------------------------ recorder
@@ -227,14 +244,26 @@ class Recorder:
         if self.closed:
             return
         self.closed = True
-        self._writer.finish()
-        self.messages_durable = self.messages_written
-        self._stream.flush()
-        self._stream.close()
+        if self._stream.failed:  # no summary or footer can be written: the file ends at its last whole record
+            self._stream.close()
+            return
+        try:
+            self._writer.finish()
+            self.messages_durable = self.messages_written
+            self._stream.flush()
+        finally:
+            self._stream.close()
+
+    @property
+    def failed(self) -> str | None:
+        """Why writing the file failed (a full disk), None while it has not: then it has no summary or footer."""
+        return self._stream.failed
 
     def _check_open(self) -> None:
         if self.closed:
             raise RecordingError(f"recorder of {self.path or 'a stream'} is closed")
+        if self._stream.failed:
+            raise RecordingError(f"writing the recording {self._stream.name} failed earlier: {self._stream.failed}")
 
     def __enter__(self) -> Recorder:
         return self

@@ -201,10 +201,18 @@ class RecorderNode(Node):
         """
         if self.recorder.closed:
             return
-        self.recorder.close()
+        try:
+            self.recorder.close()
+        except RecordingError:  # (the summary did not fit on the disk: said below)
+            pass
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.recorder.message_counts.items()))
-        text = f"recorded {self.recorder.messages_written} messages to {self.recorder.path or 'a stream'}: " \
-               f"{counts or 'none'}"
+        where = self.recorder.path or "a stream"
+        if self.recorder.failed:
+            text = (f"the recording {where} is unfinished ({self.recorder.failed}): {self.recorder.messages_durable} "
+                    f"of {self.recorder.messages_written} messages in finished chunks; xt28-mcap-recover {where} "
+                    "makes them readable")
+        else:
+            text = f"recorded {self.recorder.messages_written} messages to {where}: {counts or 'none'}"
         if to_stderr or not self.context.ok():
             print(f"[{NODE_RECORDER}] {text}", file=sys.stderr, flush=True)
         else:

@@ -196,7 +196,14 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None, actor=None) -
                 executor.remove_node(node)
             node.destroy_node()  # the recorder finishes its file here
         rclpy.try_shutdown(context=ctx)
+        if nodes and nodes[0].recorder.failed:  # (the recorder is the first node: a full disk)
+            status["recording_error"] = _unfinished(cfg.out, nodes[0].recorder.failed)
     return status
+
+
+def _unfinished(out: Path, why: str = "") -> str:
+    return (f"{out} is unfinished{f' ({why})' if why else ''}: it reads up to its last whole chunk; "
+            f"xt28-mcap-recover {out} finishes it")
 
 
 def _raising_node(exc: BaseException, nodes: list) -> str:
@@ -243,10 +250,10 @@ def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig, limit_s: float)
     from xt28_sim.sim_node import RAN_ON_LOG, WATCHDOG_LOG
 
     mark = WATCHDOG_LOG if cfg.mode == "realtime" else RAN_ON_LOG
-    seen = sim_log.read_text().count(mark) if sim_log.is_file() else 0
+    seen = _text(sim_log).count(mark)
     end = time.perf_counter() + limit_s
     while time.perf_counter() < end and sim_proc.poll() is None:
-        if sim_log.read_text().count(mark) > seen:
+        if _text(sim_log).count(mark) > seen:
             time.sleep(0.5)  # the last states reach the recorder
             return
         time.sleep(0.05)
@@ -259,6 +266,7 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     (the waypoint process reads the file itself).
     """
     from xt28_msgs_py import conventions
+    from xt28_msgs_py.mcap_schema import RecordingError
     from xt28_msgs_py.run_log import load_run
 
     # what the recorder must have matched before the next node starts: the waypoint node's streams before the
@@ -317,34 +325,39 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         # once the recorder has matched the streams before it: the same recording whatever the start-up timing
         for names, streams, then in ((("recorder", "waypoints"), waypoint_streams, "the simulator"),
                                      (("sim",), sim_streams, "the policy")):
-            if STOP.name:
+            if STOP.name or _any_exited(procs):
                 break
             for name in names:
                 start(name)
             unmatched = _wait_for_recorder(logs["recorder"], procs, streams, RECORDER_MATCH_TIMEOUT_S)
-            if unmatched:
+            if unmatched and not _any_exited(procs):
                 progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
                          f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting {then} anyway")
-        if not STOP.name:
+        if not STOP.name and not _any_exited(procs):  # (a node that exited at its start ends the run below)
             start("policy")
         while time.perf_counter() - wall < wall_limit_s:
             if STOP.name:
                 interrupted = STOP.name
                 progress(f"xt28-bringup: {interrupted}; finishing the recording")
                 break
-            text = logs["waypoints"].read_text()
-            if "route complete" in text:
+            if "route complete" in _text(logs["waypoints"]):
                 complete = True
                 break
-            if "sim time limit reached" in logs["sim"].read_text():
+            if "sim time limit reached" in _text(logs["sim"]):
                 time.sleep(0.5)  # the last messages reach the recorder
                 break
             exited = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
             if exited:
-                limit_s = _crash_grace_s(cfg)
-                progress(f"xt28-bringup: {', '.join(f'{n} exited with code {rc}' for n, rc in exited.items())}; "
-                         f"stopping the others once the simulator has braked the vehicle (at most {limit_s:g} s)")
-                _wait_for_brake(logs["sim"], procs["sim"], cfg, limit_s)
+                said = ", ".join(f"{n} exited with code {rc}" for n, rc in exited.items())
+                if "sim" in procs and "sim" not in exited:
+                    limit_s = _crash_grace_s(cfg)
+                    progress(f"xt28-bringup: {said}; stopping the others once the simulator has braked the vehicle "
+                             f"(at most {limit_s:g} s)")
+                    _wait_for_brake(logs["sim"], procs["sim"], cfg, limit_s)
+                else:
+                    progress(f"xt28-bringup: {said}; stopping the others")
+                # (what a node that ended itself said last: its error; a killed one's last line is any line)
+                exited = {n: (rc, _last_line(logs[n]) if rc > 0 else "") for n, rc in exited.items()}
                 break
             time.sleep(0.05)
     except KeyboardInterrupt as e:
@@ -359,10 +372,34 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         _stop(procs, ["waypoints", "sim"], signalled, 20.0)
         _stop(procs, ["recorder"], signalled, 20.0)
         _stop(procs, ["policy"], signalled, 20.0)  # (its clean-up, if it is still at it: signalled once is enough)
-    run = load_run(cfg.out)
+    try:
+        run = load_run(cfg.out)
+    except RecordingError as e:  # (a recorder that could not write it: a full disk)
+        return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": 0, "steps": 0,
+                "returncodes": {n: p.returncode for n, p in procs.items()}, "exited": exited,
+                "interrupted": interrupted, "recording_error": f"not readable: {e}"}
     return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
             "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()},
-            "exited": exited, "interrupted": interrupted}
+            "exited": exited, "interrupted": interrupted,
+            **({} if run.finished else {"recording_error": _unfinished(cfg.out)})}
+
+
+def _text(log: Path) -> str:
+    """A node's log so far ("" before the node has started)."""
+    try:
+        return log.read_text(errors="replace")
+    except FileNotFoundError:
+        return ""
+
+
+def _last_line(log: Path) -> str:
+    """The last line a node wrote (what a node that exited said of it, e.g. its one-line error)."""
+    lines = [line.strip() for line in _text(log).splitlines() if line.strip()]
+    return lines[-1][:300] if lines else ""
+
+
+def _any_exited(procs: dict) -> bool:
+    return any(p.poll() is not None for p in procs.values())
 
 
 def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kill: bool = True) -> None:
@@ -389,7 +426,7 @@ def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_
     the topics still unmatched."""
     end = time.perf_counter() + timeout_s
     while True:
-        matched = {t for line in log.read_text().splitlines() if "]: matched " in line
+        matched = {t for line in _text(log).splitlines() if "]: matched " in line
                    for t in line.split("]: matched ", 1)[1].split(", ")}
         missing = [t for t in topics if t not in matched]
         if not missing or time.perf_counter() > end or any(p.poll() is not None for p in procs.values()) \
@@ -491,15 +528,18 @@ def main(argv: list[str] | None = None) -> int:
         name = result["interrupted"]
         print(f"xt28-bringup: stopped by {name}; recording finished: {cfg.out}", flush=True)
         return 128 + int(getattr(signal, name, signal.SIGINT))
+    recording = (f"the recording: {result['recording_error']}" if result.get("recording_error")
+                 else f"recording finished: {cfg.out}")
     if result.get("crashed"):
         name, what = result["crashed"]
         print(f"xt28-bringup: error: node '{name}' raised {what} before the route was complete; the vehicle "
-              f"braked, recording finished: {cfg.out}", file=sys.stderr)
+              f"braked, {recording}", file=sys.stderr)
         return 1
     if result.get("exited"):
-        nodes = ", ".join(f"'{n}' exited with code {rc}" for n, rc in result["exited"].items())
+        nodes = ", ".join(f"'{n}' exited with code {rc}" + (f" ({said})" if said else "")
+                          for n, (rc, said) in result["exited"].items())
         print(f"xt28-bringup: error: node {nodes} before the route was complete; the others were stopped, "
-              f"recording finished: {cfg.out} (logs beside it)", file=sys.stderr)
+              f"{recording} (logs beside it)", file=sys.stderr)
         return 1
     print(
         f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
