@@ -19,6 +19,7 @@ cluster every node needs the project installed (the container image does).
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -112,12 +113,37 @@ def connect(address: str, cpus: int | None = None) -> None:
 
 
 def ray_map(fn: Callable[..., Any], args: list[tuple], address: str, cpus: int | None = None) -> list[Any]:
-    """Each call of ``fn`` as a Ray task (one CPU, retried after a worker's death); results in order."""
+    """Each call of ``fn`` as a Ray task (one CPU, retried after a worker's death); results in order.
+
+    An argument object that several calls share (the actor, an episode group's env spec with its terrain's DEM)
+    goes into Ray's object store once, not serialised with every task (:func:`shared_once`)."""
     connect(address, cpus)
     import ray
 
     remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(_then_free_worlds).options(name=fn.__name__)
-    return ray.get([remote.remote(fn, *a) for a in args])
+    return ray.get([remote.remote(fn, *a) for a in shared_once(args, ray.put)])
+
+
+_SCALARS = (bool, int, float, complex, str, bytes, type(None))
+
+
+def shared_once(args: list[tuple], put: Callable[[Any], Any]) -> list[tuple]:
+    """``args`` with each argument object that appears in more than one call (the same object, not an equal one)
+    replaced by ``put(object)``, called once per object; small values (numbers, strings, None) are left as they
+    are.  Ray passes a top-level ``ray.put`` reference to the task as the object itself."""
+    uses = Counter(id(x) for call in args for x in call if not isinstance(x, _SCALARS))
+    refs: dict[int, Any] = {}
+    out = []
+    for call in args:
+        replaced = []
+        for x in call:
+            if uses.get(id(x), 0) > 1:
+                if id(x) not in refs:
+                    refs[id(x)] = put(x)
+                x = refs[id(x)]
+            replaced.append(x)
+        out.append(tuple(replaced))
+    return out
 
 
 def _then_free_worlds(fn: Callable[..., Any], *args: Any) -> Any:
