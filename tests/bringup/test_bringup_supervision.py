@@ -158,17 +158,20 @@ def test_a_node_whose_supervisor_is_gone_ends_even_if_it_hangs_after_its_clean_u
     from xt28_msgs_py.layout import PARENT_PID_ENV
 
     code = ("import time, rclpy.node; from xt28_msgs_py import spin; spin.CLEANUP_LIMIT_S = 1; "
-            "spin.run_node(lambda: rclpy.node.Node('orphan'), args=[], prog='orphan'); print('returned', flush=True); "
-            "time.sleep(60)")
-    # (the shell, its supervisor, lives on 3 s: the node is spinning when it goes)
-    script = f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{tmp_path}/orphan.log" 2>&1 & echo $!; sleep 3'
+            "spin.run_node(lambda: (print('making', flush=True), rclpy.node.Node('orphan'))[1], args=[], "
+            "prog='orphan'); print('returned', flush=True); time.sleep(60)")
+    # (the shell, its supervisor, lives on until the node is made, and 1 s more: the node is spinning when it goes,
+    # however slowly a loaded machine started it)
+    log = tmp_path / "orphan.log"
+    script = (f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{log}" 2>&1 & echo $!; '
+              f'until grep -q making "{log}"; do sleep 0.1; done; sleep 1')
     pid = int(subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout)
     try:
         _wait_for(lambda: not _alive(pid), 30, "the orphaned node to be ended")
     finally:
         if _alive(pid):
             os.kill(pid, 9)
-    assert "returned" in (tmp_path / "orphan.log").read_text()  # (its spin ended, then the hang was cut short)
+    assert "returned" in log.read_text()  # (its spin ended, then the hang was cut short)
 
 
 def test_a_node_whose_clean_up_hangs_is_ended_by_the_kernel(tmp_path):

@@ -48,8 +48,9 @@ from xt28_sim import constants
 from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
-#: after a node exits early, the others run this long before they are stopped [s wall]: the simulator's
-#: watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
+#: after a node exits early in realtime, the others run at most this long before they are stopped [s wall]: the
+#: simulator's watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
+#: (in lockstep the simulator first waits SimConfig.policy_lost_s for a command: :func:`_crash_grace_s`)
 CRASH_GRACE_S = 1.5
 #: at the end of a --processes run: how long the policy gets to exit before the others are stopped [s] (less
 #: than SimConfig.policy_lost_s)
@@ -239,9 +240,8 @@ def _crash_grace_s(cfg: BringupConfig) -> float:
         return CRASH_GRACE_S
     from xt28_sim.sim_core import SimConfig
 
-    sim = SimConfig()
-    periods = int(sim.watchdog_timeout_s / constants.RATES.control_dt_s) + 3  # (SimNode.periods_to_brake)
-    return sim.policy_lost_s + (periods + 2) * sim.heartbeat_s + CRASH_GRACE_S
+    sim = SimConfig()  # (the bring-up leaves these at their defaults)
+    return sim.policy_lost_s + (sim.periods_to_brake + 2) * sim.heartbeat_s + CRASH_GRACE_S
 
 
 def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig, limit_s: float) -> None:
@@ -524,12 +524,12 @@ def main(argv: list[str] | None = None) -> int:
     except (Xt28WaypointsError, OSError, ValueError) as exc:  # (the stack's file errors are ValueErrors)
         print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    if result.get("interrupted"):
-        name = result["interrupted"]
-        print(f"xt28-bringup: stopped by {name}; recording finished: {cfg.out}", flush=True)
-        return 128 + int(getattr(signal, name, signal.SIGINT))
     recording = (f"the recording: {result['recording_error']}" if result.get("recording_error")
                  else f"recording finished: {cfg.out}")
+    if result.get("interrupted"):
+        name = result["interrupted"]
+        print(f"xt28-bringup: stopped by {name}; {recording}", flush=True)
+        return 128 + int(getattr(signal, name, signal.SIGINT))
     if result.get("crashed"):
         name, what = result["crashed"]
         print(f"xt28-bringup: error: node '{name}' raised {what} before the route was complete; the vehicle "

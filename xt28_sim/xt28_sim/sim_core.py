@@ -98,6 +98,12 @@ class SimConfig:
         return Pose2D(self.start_x, self.start_y, self.start_heading)
 
     @property
+    def periods_to_brake(self) -> int:
+        """Control periods without a command in which the watchdog brakes the vehicle, and three more recorded
+        braked: how far a lockstep simulator whose policy is gone runs on (the simulator node)."""
+        return int(self.watchdog_timeout_s / constants.RATES.control_dt_s) + 3
+
+    @property
     def target(self) -> Pose2D:
         return Pose2D(self.target_x, self.target_y, self.target_heading)
 

@@ -201,9 +201,8 @@ class SimNode(Node):
 
     @property
     def periods_to_brake(self) -> int:
-        """Control periods without a command in which the watchdog brakes the vehicle, and three more recorded
-        braked: how far the simulation runs on when its policy is gone."""
-        return int(self.config.watchdog_timeout_s / constants.RATES.control_dt_s) + 3
+        """How far the simulation runs on when its policy is gone (:attr:`SimConfig.periods_to_brake`)."""
+        return self.config.periods_to_brake
 
     def run_on_without_command(self) -> None:
         """One control period without a command (the policy gone): the last valid command is held until the
