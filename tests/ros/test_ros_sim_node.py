@@ -181,6 +181,39 @@ def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executo
     assert (values["rejected_non_finite"], values["rejected_length"], values["rejected_names"]) == ("1", "1", "1")
 
 
+def test_watchdog_trips_are_counted_each_and_logged_at_most_every_five_seconds(ros_context, executor, fresh_core):
+    """A loop that keeps losing its commands trips the watchdog again and again: every trip counted (sim/status),
+    the log told once in WATCHDOG_LOG_EVERY_S, not once per trip."""
+    from xt28_sim.sim_node import WATCHDOG_LOG
+
+    sim = _sim(ros_context, fresh_core)
+    warned: list[str] = []
+    logger = sim.get_logger()
+
+    class CountingLogger:
+        def warning(self, text, *args, **kwargs):
+            warned.append(text)
+            return logger.warning(text, *args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(logger, name)
+
+    counting = CountingLogger()
+    sim.get_logger = lambda: counting
+    executor.add_node(sim)
+    peer = _peer(ros_context, executor)
+    cmd = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
+    spin_until(executor, lambda: sim.count_publishers(conventions.TOPIC_COMMAND) == 1, what="command match")
+    invalid = np.r_[DRIVE[:13], np.nan]
+    for _ in range(3):  # each round: a valid command, then invalid ones until the watchdog trips
+        for action in [DRIVE] + [invalid] * 4:
+            n = fresh_core.steps
+            cmd.publish(convert.command_msg(fresh_core.time_ns, action))
+            spin_until(executor, lambda n=n: fresh_core.steps == n + 1, what="a step")
+    assert fresh_core.counters.watchdog_trips == 3
+    assert [w for w in warned if w.startswith(WATCHDOG_LOG)] == [warned[-1]] and len(warned) == 2  # (+ non-finite)
+
+
 def test_reset_service_restarts_the_episode(ros_context, executor, fresh_core):
     sim = _sim(ros_context, fresh_core)
     executor.add_node(sim)

@@ -33,6 +33,7 @@ The simulator is the clock source: it runs on wall time (``use_sim_time`` must s
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
@@ -61,6 +62,9 @@ MAX_CATCH_UP_STEPS = constants.RATES.substeps  # realtime: physics steps run at 
 RAN_ON_LOG = "ran on without commands"
 #: the log line of a watchdog that braked the vehicle
 WATCHDOG_LOG = "watchdog: no valid command"
+#: watchdog trips are logged at most this often [s wall] (each is counted in sim/status): a loop that keeps
+#: losing its commands (a flood, an overloaded machine) does not flood the log in turn
+WATCHDOG_LOG_EVERY_S = 5.0
 
 
 class SimNodeError(Xt28SimError):
@@ -108,6 +112,8 @@ class SimNode(Node):
         self._last_status_wall = 0.0
         self._last_answer_wall: float | None = None  # (lockstep: the latest command that advanced the loop)
         self._ran_on = 0  # control periods run on without a command since the policy was taken for gone
+        self._watchdog_logged_wall = -math.inf  # (watchdog trips: reported at most every WATCHDOG_LOG_EVERY_S)
+        self._trips_unlogged = 0
         #: wall times [s, perf_counter] of the latest state publications (realtime jitter measurements)
         self.publish_wall_times: deque[float] = deque(maxlen=10_000)
         if self.lockstep:
@@ -185,12 +191,17 @@ class SimNode(Node):
     def _advance(self) -> None:
         _, event = self.core.advance()
         if event == "watchdog_tripped":
-            self.get_logger().warning(
-                f"{WATCHDOG_LOG} for {self.config.watchdog_timeout_s:.2f} s of sim time: "
-                "wheels braked, articulation and suspensions held"
-            )
+            self._trips_unlogged += 1
+            now = time.perf_counter()
+            if now - self._watchdog_logged_wall >= WATCHDOG_LOG_EVERY_S:  # (trips and releases: counted in status)
+                again = f" ({self._trips_unlogged} trips since the last report)" if self._trips_unlogged > 1 else ""
+                self.get_logger().warning(
+                    f"{WATCHDOG_LOG} for {self.config.watchdog_timeout_s:.2f} s of sim time: "
+                    f"wheels braked, articulation and suspensions held{again}"
+                )
+                self._watchdog_logged_wall, self._trips_unlogged = now, 0
             self._publish_status()
-        elif event == "watchdog_released":
+        elif event == "watchdog_released" and self._trips_unlogged == 0:  # (the release of a trip reported)
             self.get_logger().info("watchdog released: valid commands again")
         if self.core.steps % STATUS_EVERY_STEPS == 0:
             self._publish_status()
