@@ -151,20 +151,21 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
 
 def test_a_node_whose_supervisor_is_gone_ends_even_if_it_hangs_after_its_clean_up(tmp_path):
     """Once the supervisor is gone the kernel's limit stands: a node process that hangs after ``run_node`` has
-    returned (in its interpreter's teardown, say) is still ended, CLEANUP_LIMIT_S on (1 s here)."""
+    returned (in its interpreter's teardown, say) is still ended, CLEANUP_LIMIT_S on (3 s here)."""
     import subprocess
     import sys
 
     from xt28_msgs_py.layout import PARENT_PID_ENV
 
-    code = ("import time, rclpy.node; from xt28_msgs_py import spin; spin.CLEANUP_LIMIT_S = 1; "
-            "spin.run_node(lambda: (print('making', flush=True), rclpy.node.Node('orphan'))[1], args=[], "
-            "prog='orphan'); print('returned', flush=True); time.sleep(60)")
-    # (the shell, its supervisor, lives on until the node is made, and 1 s more: the node is spinning when it goes,
-    # however slowly a loaded machine started it)
+    code = ("import time, rclpy.node; from xt28_msgs_py import spin; spin.CLEANUP_LIMIT_S = 3; "
+            "make = lambda: (n := rclpy.node.Node('orphan'), n.create_timer(0.2, lambda: print('spinning', "
+            "flush=True)))[0]; spin.run_node(make, args=[], prog='orphan'); print('returned', flush=True); "
+            "time.sleep(60)")
+    # (the shell, its supervisor, lives on until the node spins, however slowly a loaded machine started it; its
+    # clean-up then has 3 s, the loaded machine's margin)
     log = tmp_path / "orphan.log"
     script = (f'{PARENT_PID_ENV}=$$ "{sys.executable}" -c "{code}" > "{log}" 2>&1 & echo $!; '
-              f'until grep -q making "{log}"; do sleep 0.1; done; sleep 1')
+              f'until grep -q spinning "{log}"; do sleep 0.1; done')
     pid = int(subprocess.run(["sh", "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout)
     try:
         _wait_for(lambda: not _alive(pid), 30, "the orphaned node to be ended")
