@@ -11,6 +11,7 @@ from bringup_helpers import ROUTE, counts_mcap
 from ros_domains import ros_domain
 from rosbags.highlevel import AnyReader
 
+from xt28_msgs_py.layout import diagnostic_values
 from xt28_policy.bringup import BringupConfig, main, run_in_process, run_processes
 
 STATE_TOPICS = ["/clock", "/xt28/joint_states", "/xt28/imu", "/xt28/odom", "/xt28/wheel_contact", "/xt28/elevation"]
@@ -68,7 +69,7 @@ def _sim_time_streams(path: Path) -> dict[str, list]:
             item = bytes(raw)
             if c.topic.endswith("/route/progress"):
                 msg = reader.deserialize(raw, c.msgtype)
-                values = {kv.key: kv.value for kv in msg.status[0].values}
+                values = diagnostic_values(msg)
                 if not values["event"]:
                     continue
                 item = (_ns(msg.header.stamp), values)
@@ -103,7 +104,7 @@ def _check_completed_route(result: dict, mcap: Path, mode: str) -> None:
         # the recording holds the waypoint node's start-up target (stamp 0) first, whatever the start-up timing
         first_target = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
                             if c.topic == "/xt28/target")
-    done = next(m for m in progress if {kv.key: kv.value for kv in m.status[0].values}.get("complete") == "true")
+    done = next(m for m in progress if diagnostic_values(m).get("complete") == "true")
     assert states[-1] == done.header.stamp and commands[-1] != done.header.stamp
     # and it begins with the run: the first state and the command that answered it
     assert commands[0] == states[0] and len(set(map(_ns, commands))) == len(commands)
@@ -155,7 +156,7 @@ def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes, 
     last = clocks[-1].sec + clocks[-1].nanosec * 1e-9
     first_state_s = 1 / 12  # (the reset leaves sim time at one control period)
     assert last == pytest.approx(first_state_s + 5.0, abs=1e-6)
-    assert {kv.key: kv.value for kv in status[-1].status[0].values}["time_up"] == "True"
+    assert diagnostic_values(status[-1])["time_up"] == "True"
 
 
 def test_one_process_reads_its_route_terrain_and_actor_once(tmp_path, domain, monkeypatch, capsys):
@@ -183,3 +184,14 @@ def test_one_process_reads_its_route_terrain_and_actor_once(tmp_path, domain, mo
     assert bringup.main(["--policy", "classical", "--max-sim-s", "1", "--out", str(out)]) == 0
     assert "figure" in capsys.readouterr().out  # (the report was written, with the terrain and the route)
     assert calls == {"route": 1, "terrain": 1, "actor": 1}
+
+
+@pytest.mark.parametrize("processes", [False, True])
+def test_an_output_that_cannot_be_written_is_refused_before_any_node(tmp_path, capsys, domain, processes):
+    (tmp_path / "taken.mcap").mkdir()
+    blocked = tmp_path / "file"
+    blocked.write_text("a file, not a folder")
+    for out, says in ((tmp_path / "taken.mcap", "is a folder"), (blocked / "run.mcap", "its folder cannot be made")):
+        assert main(["--out", str(out), "--policy", "classical", *(["--processes"] if processes else [])]) == 2
+        line = capsys.readouterr().err.strip()
+        assert line.startswith("xt28-bringup: error: --out") and str(out) in line and says in line and "\n" not in line

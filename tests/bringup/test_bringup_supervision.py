@@ -10,6 +10,7 @@ import pytest
 from bringup_helpers import ROUTE, counts_mcap, finished
 from rosbags.highlevel import AnyReader
 
+from xt28_msgs_py.layout import diagnostic_values
 from xt28_waypoints.route import routes_dir
 
 
@@ -241,7 +242,7 @@ def test_a_crashed_node_ends_the_bringup_with_its_name_and_the_vehicle_braked(tm
     with AnyReader([tmp_path / "run.mcap"]) as reader:
         status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
                   if c.topic == "/xt28/sim/status"]
-    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    values = diagnostic_values(status[-1])
     assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
 
 
@@ -269,7 +270,7 @@ def test_a_node_that_raises_in_one_process_ends_the_run_named_and_the_vehicle_br
     with AnyReader([out]) as reader:
         status = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
                   if c.topic == "/xt28/sim/status"]
-    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    values = diagnostic_values(status[-1])
     assert values["watchdog"] == "True" and values["braked"] == "True"  # braked by the watchdog, and recorded
 
 
@@ -302,6 +303,6 @@ def test_a_full_disk_ends_the_bringup_naming_the_recorder_and_what_it_wrote_is_r
     error = next(line for line in text.splitlines() if line.startswith("xt28-bringup: error:"))
     said = "node 'recorder' exited with code 2 (" if processes else "node 'xt28_recorder' raised RecordingError"
     assert said in error and "File too large" in error, text[-3000:]
-    assert f"the recording: {tmp_path / 'run.mcap'} is unfinished" in error
+    assert f"{tmp_path / 'run.mcap'} is unfinished" in error and error.count("xt28-mcap-recover") == 1  # (said once)
     assert recover([str(tmp_path / "run.mcap"), "-o", str(tmp_path / "recovered.mcap")]) == 0
     assert sum(counts_mcap(tmp_path / "recovered.mcap").values()) > 100

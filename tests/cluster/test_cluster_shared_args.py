@@ -6,7 +6,8 @@ from xt28_policy.parallel import shared_once
 
 
 def test_an_object_shared_by_several_calls_is_put_once_and_passed_by_its_reference():
-    dem = b"\x00" * 100_000  # (a terrain's DEM: the same bytes object in every call of a group)
+    dem = b"\x00" * 100_000  # (a terrain's DEM, inside each spec: only the calls' own arguments are shared by
+    # identity, so spec_b, another object, carries its copy; Ray passes a top-level reference as its value)
     actor, spec_a, spec_b = object(), {"terrain": "a", "dem": dem}, {"terrain": "b", "dem": dem}
     args = [(actor, spec_a, [0, 1]), (actor, spec_a, [2, 3]), (actor, spec_b, [4]), (actor, {"x": 1}, [5])]
     put: list = []

@@ -343,8 +343,8 @@ def test_dem_that_unpacks_to_too_much_is_refused_before_it_is_unpacked(tmp_path,
     path = save_dem(tmp_path / "bomb.npz", Dem(np.zeros((500, 500)), 0.5, (0.0, 0.0)))
     assert path.stat().st_size < 20_000
     monkeypatch.setattr(dem, "MAX_DEM_UNPACKED_BYTES", 500_000)
-    read = []
-    monkeypatch.setattr(dem.np, "load", lambda *a, **k: read.append(a) or np.lib.npyio.load(*a, **k))
+    read, load = [], np.load
+    monkeypatch.setattr(dem.np, "load", lambda *a, **k: read.append(a) or load(*a, **k))
     with pytest.raises(TerrainError, match=r"unpacks to 100\d{4} bytes, at most 500000") as e:
         load_dem(path)
     assert str(path) in str(e.value) and not read  # refused from the directory, before any member was read

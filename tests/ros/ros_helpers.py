@@ -88,3 +88,22 @@ def publish_state(peer: Peer, state, with_clock: bool = True) -> None:
 
 def stamp(msg) -> int:
     return convert.time_to_ns(msg.header.stamp)
+
+
+def count_warnings(node: Node) -> list[str]:
+    """From now on, the text of every warning ``node`` logs is also appended to the list returned (its logger is
+    wrapped: the warnings still go to the log)."""
+    warned: list[str] = []
+    logger = node.get_logger()
+
+    class Counting:
+        def warning(self, text, *args, **kwargs):
+            warned.append(text)
+            return logger.warning(text, *args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(logger, name)
+
+    counting = Counting()
+    node.get_logger = lambda: counting
+    return warned

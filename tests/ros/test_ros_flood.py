@@ -13,11 +13,12 @@ import os
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
-from ros_helpers import Peer, spin_until
+from ros_helpers import Peer, count_warnings, spin_until
 
 from xt28_msgs_py import conventions
 from xt28_policy.policy_node import PolicyNode
@@ -62,19 +63,7 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
         lambda _: status_wall.append(time.monotonic()),
         conventions.STATUS_QOS,
     )
-    warnings: list[str] = []
-    logger = sim.get_logger()
-
-    class CountingLogger:  # sim's logger, its warnings also kept here
-        def warning(self, text, *args, **kwargs):
-            warnings.append(text)
-            return logger.warning(text, *args, **kwargs)
-
-        def __getattr__(self, name):
-            return getattr(logger, name)
-
-    counting = CountingLogger()
-    sim.get_logger = lambda: counting
+    warnings = count_warnings(sim)
     for node in (sim, policy, waypoints, listener):
         executor.add_node(node)
     spin_until(executor, lambda: fresh_core.steps >= 24, timeout_s=30.0, what="driving")
@@ -113,6 +102,6 @@ def test_a_flood_of_junk_commands_does_not_stall_the_loop(ros_context, executor,
     gaps = [b - a for a, b in zip(status_wall, status_wall[1:], strict=False) if b > t0]
     assert gaps and max(gaps) < 1.6, max(gaps)  # sim/status at least about once a second throughout
     # warned about once per kind, not per junk command
-    rejects = [w for w in warnings if w.startswith("command ")]
-    assert 1 <= len(rejects) <= 2 and len(set(rejects)) == len(rejects), rejects
+    kinds = Counter(w.split(":")[0] for w in warnings if w.startswith("command "))  # "command <reason>: ..."
+    assert kinds and set(kinds.values()) == {1}, warnings
     assert sim._logged_rejects <= {conventions.REJECT_STALE, conventions.REJECT_LENGTH}

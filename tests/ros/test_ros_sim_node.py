@@ -11,12 +11,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import Peer, spin_until, stamp
+from ros_helpers import Peer, count_warnings, spin_until, stamp
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, Imu, JointState
 from std_srvs.srv import Trigger
 
 from xt28_msgs_py import conventions, convert
+from xt28_msgs_py.layout import diagnostic_values
 from xt28_sim.sim_core import SimConfig
 from xt28_sim.sim_node import SimNode
 
@@ -108,7 +109,10 @@ def test_lockstep_runs_on_until_braked_when_its_policy_is_gone(ros_context, exec
     """Lockstep: after policy_lost_s of wall time without an answer (once there was one: a crashed policy), the
     simulation runs on without commands until its watchdog has braked the vehicle, every state published, then
     waits; an answer resumes the loop."""
+    from xt28_sim.sim_node import RAN_ON_LOG
+
     sim = _sim(ros_context, fresh_core, policy_lost_s=0.3)
+    warned = count_warnings(sim)
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
     cmd = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
@@ -125,10 +129,15 @@ def test_lockstep_runs_on_until_braked_when_its_policy_is_gone(ros_context, exec
     spin_until(executor, lambda: fresh_core.steps == ran_on, timeout_s=15.0, what="the run-on")
     spin_until(executor, lambda: stamp(joints[-1]) == fresh_core.time_ns, what="the last state published")
     def last_status() -> dict:
-        return {kv.key: kv.value for kv in status[-1].status[0].values} if status else {}
+        return diagnostic_values(status[-1]) if status else {}
 
     spin_until(executor, lambda: last_status().get("steps") == str(ran_on), what="the status after the run-on")
     assert last_status()["watchdog"] == "True" and last_status()["braked"] == "True"
+    # every state of the run-on published, and said in the log (the --processes bring-up waits for that line)
+    stamps = {stamp(m) for m in joints}
+    period = conventions.CONTROL_PERIOD_NS
+    assert all(fresh_core.time_ns - k * period in stamps for k in range(sim.periods_to_brake))
+    assert sum(w.startswith(RAN_ON_LOG) for w in warned) == 1
     assert np.linalg.norm(moving) > 0.05  # (it was driving when its policy went)
     _spin_for(executor, 0.8)
     assert fresh_core.steps == ran_on  # braked: the loop waits again
@@ -177,41 +186,40 @@ def test_invalid_commands_are_rejected_counted_and_reported(ros_context, executo
         spin_until(executor, lambda n=n: fresh_core.steps == n + 1, what="step")
     status = peer.got[conventions.TOPIC_SIM_STATUS]
     spin_until(executor, lambda: status, what="status")
-    values = {kv.key: kv.value for kv in status[-1].status[0].values}
+    values = diagnostic_values(status[-1])
     assert (values["rejected_non_finite"], values["rejected_length"], values["rejected_names"]) == ("1", "1", "1")
 
 
-def test_watchdog_trips_are_counted_each_and_logged_at_most_every_five_seconds(ros_context, executor, fresh_core):
+def test_watchdog_trips_are_counted_each_and_logged_at_most_every_five_seconds(ros_context, executor, fresh_core,
+                                                                               monkeypatch):
     """A loop that keeps losing its commands trips the watchdog again and again: every trip counted (sim/status),
-    the log told once in WATCHDOG_LOG_EVERY_S, not once per trip."""
+    the log told once in WATCHDOG_LOG_EVERY_S, not once per trip; the next report says how many trips it covers."""
+    from xt28_sim import sim_node
     from xt28_sim.sim_node import WATCHDOG_LOG
 
     sim = _sim(ros_context, fresh_core)
-    warned: list[str] = []
-    logger = sim.get_logger()
-
-    class CountingLogger:
-        def warning(self, text, *args, **kwargs):
-            warned.append(text)
-            return logger.warning(text, *args, **kwargs)
-
-        def __getattr__(self, name):
-            return getattr(logger, name)
-
-    counting = CountingLogger()
-    sim.get_logger = lambda: counting
+    warned = count_warnings(sim)
     executor.add_node(sim)
     peer = _peer(ros_context, executor)
     cmd = peer.publisher(JointState, conventions.TOPIC_COMMAND, conventions.COMMAND_QOS)
     spin_until(executor, lambda: sim.count_publishers(conventions.TOPIC_COMMAND) == 1, what="command match")
     invalid = np.r_[DRIVE[:13], np.nan]
-    for _ in range(3):  # each round: a valid command, then invalid ones until the watchdog trips
+
+    def trip() -> None:  # a valid command, then invalid ones until the watchdog trips
         for action in [DRIVE] + [invalid] * 4:
             n = fresh_core.steps
             cmd.publish(convert.command_msg(fresh_core.time_ns, action))
             spin_until(executor, lambda n=n: fresh_core.steps == n + 1, what="a step")
+
+    for _ in range(3):
+        trip()
     assert fresh_core.counters.watchdog_trips == 3
-    assert [w for w in warned if w.startswith(WATCHDOG_LOG)] == [warned[-1]] and len(warned) == 2  # (+ non-finite)
+    reports = [w for w in warned if w.startswith(WATCHDOG_LOG)]
+    assert len(reports) == 1 and "since the last report" not in reports[0]
+    monkeypatch.setattr(sim_node, "WATCHDOG_LOG_EVERY_S", 0.0)  # (as if 5 s had passed)
+    trip()
+    reports = [w for w in warned if w.startswith(WATCHDOG_LOG)]
+    assert len(reports) == 2 and reports[1].endswith("(3 trips since the last report)"), reports
 
 
 def test_reset_service_restarts_the_episode(ros_context, executor, fresh_core):
@@ -309,7 +317,7 @@ def test_realtime_counts_the_periods_driven_by_a_late_command(ros_context, execu
     late, periods = c.late - late0, c.accepted - accepted0
     if lag:
         assert late >= periods - 2 and c.watchdog_trips == 0, (late, periods)  # (a lag of one period: < 0.25 s)
-        spin_until(executor, lambda: int(dict((kv.key, kv.value) for kv in peer.got[conventions.TOPIC_SIM_STATUS][-1]
-                                               .status[0].values)["late"]) >= late, timeout_s=5.0, what="status")
+        status = peer.got[conventions.TOPIC_SIM_STATUS]
+        spin_until(executor, lambda: int(diagnostic_values(status[-1])["late"]) >= late, timeout_s=5.0, what="status")
     else:
         assert late <= periods // 2, (late, periods)  # (an answer within a physics step: 16 ms on a loaded machine)

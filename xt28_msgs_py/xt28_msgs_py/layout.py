@@ -101,3 +101,9 @@ def param(default: Any, doc: str) -> Any:
     """A dataclass field with a default and a doc (``xt28_msgs_py.params.declare_config`` makes it a ROS
     parameter whose description is the doc): the field of every node configuration of the stack."""
     return dataclasses.field(default=default, metadata={"doc": doc})
+
+
+def diagnostic_values(msg: Any) -> dict[str, str]:
+    """The key/values of a ``diagnostic_msgs/DiagnosticArray`` (sim/status, policy/status, route/progress: one
+    status each; of several, a later key wins), from a message or a recording's decoded copy of one."""
+    return {kv.key: kv.value for status in msg.status for kv in status.values}

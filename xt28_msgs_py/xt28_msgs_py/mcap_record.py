@@ -59,6 +59,11 @@ __all__ = [
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
+def recover_hint(path: str | Path) -> str:
+    """What to do with an unfinished recording (one home for the words)."""
+    return f"xt28-mcap-recover {path} makes its finished chunks readable"
+
+
 # ------------------------------------------------------------------ output stream
 class _ChunkStream:
     """What the MCAP writer writes to: straight to the file descriptor (no user-space buffer), counting writes.
@@ -71,7 +76,8 @@ class _ChunkStream:
     def __init__(self, target: str | Path | BinaryIO, fsync: bool):
         self._own = isinstance(target, str | Path)
         self.name = str(target) if self._own else "a stream"
-        #: the error that made a write fail (a full disk): the file then ends at its last whole record
+        #: the error that made a write fail (a full disk): nothing more is written; the file may end in a partial
+        #: record after its finished chunks, which xt28-mcap-recover reads
         self.failed: str | None = None
         if self._own:
             path = Path(target)
@@ -86,9 +92,13 @@ class _ChunkStream:
         self.position = 0
         self.writes = 0
 
+    def failed_error(self) -> RecordingError:
+        """The error for anything written after a failed write."""
+        return RecordingError(f"writing the recording {self.name} failed earlier: {self.failed}")
+
     def write(self, data: Any) -> int:
         if self.failed:
-            raise RecordingError(f"writing the recording {self.name} failed earlier: {self.failed}")
+            raise self.failed_error()
         view = memoryview(data)
         done = 0
         try:
@@ -101,7 +111,7 @@ class _ChunkStream:
             self.failed = e.strerror or str(e)
             self.position += done
             raise RecordingError(f"writing the recording {self.name} failed after {self.position} bytes: "
-                                 f"{self.failed}; its finished chunks are readable with xt28-mcap-recover") from None
+                                 f"{self.failed}") from None
         self.position += done
         self.writes += 1
         return done
@@ -244,7 +254,7 @@ class Recorder:
         if self.closed:
             return
         self.closed = True
-        if self._stream.failed:  # no summary or footer can be written: the file ends at its last whole record
+        if self._stream.failed:  # no summary or footer can be written: the finished chunks are what it holds
             self._stream.close()
             return
         try:
@@ -263,7 +273,7 @@ class Recorder:
         if self.closed:
             raise RecordingError(f"recorder of {self.path or 'a stream'} is closed")
         if self._stream.failed:
-            raise RecordingError(f"writing the recording {self._stream.name} failed earlier: {self._stream.failed}")
+            raise self._stream.failed_error()
 
     def __enter__(self) -> Recorder:
         return self

@@ -33,7 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from xt28_msgs_py import conventions
-from xt28_msgs_py.mcap_record import DEFAULT_CHUNK_SIZE, Recorder, RecordingError
+from xt28_msgs_py.mcap_record import DEFAULT_CHUNK_SIZE, Recorder, RecordingError, recover_hint
 from xt28_msgs_py.params import declare_config, param
 from xt28_msgs_py.spin import run_node
 
@@ -209,8 +209,7 @@ class RecorderNode(Node):
         where = self.recorder.path or "a stream"
         if self.recorder.failed:
             text = (f"the recording {where} is unfinished ({self.recorder.failed}): {self.recorder.messages_durable} "
-                    f"of {self.recorder.messages_written} messages in finished chunks; xt28-mcap-recover {where} "
-                    "makes them readable")
+                    f"of {self.recorder.messages_written} messages in finished chunks; {recover_hint(where)}")
         else:
             text = f"recorded {self.recorder.messages_written} messages to {where}: {counts or 'none'}"
         if to_stderr or not self.context.ok():

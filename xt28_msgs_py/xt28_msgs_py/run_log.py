@@ -31,6 +31,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
 from xt28_msgs_py import conventions
+from xt28_msgs_py.layout import diagnostic_values
 from xt28_msgs_py.mcap_record import RecordingError
 
 DIAGNOSTICS = "diagnostic_msgs/msg/DiagnosticArray"
@@ -169,14 +170,6 @@ def _namespace_of(topics: list[str]) -> str:
     return conventions.NAMESPACE
 
 
-def _diagnostic_values(msg: Any) -> dict[str, str]:
-    values: dict[str, str] = {}
-    for st in msg.status:
-        for kv in st.values:
-            values[kv.key] = kv.value
-    return values
-
-
 def load_run(path: str | Path, namespace: str | None = None) -> Run:
     """Read the stack's streams of a recording (see the module docstring); ``namespace`` default: guessed."""
     path = Path(path)
@@ -221,7 +214,7 @@ def load_run(path: str | Path, namespace: str | None = None) -> Run:
             run.targets.add(_stamp_s(msg), x=msg.pose.position.x, y=msg.pose.position.y,
                             yaw=roll_pitch_yaw(q.x, q.y, q.z, q.w)[2])
         elif m.type_name == DIAGNOSTICS:
-            values = _diagnostic_values(msg)
+            values = diagnostic_values(msg)
             run.status.setdefault(topic, {}).update(values)
             if topic == name(conventions.TOPIC_ROUTE_PROGRESS):
                 run.progress.append((_stamp_s(msg), values))

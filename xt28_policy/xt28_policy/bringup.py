@@ -42,15 +42,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from xt28_msgs_py.layout import PARENT_PID_ENV
+from xt28_msgs_py.mcap_schema import RecordingError
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
 from xt28_sim import constants
 from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
-#: after a node exits early in realtime, the others run at most this long before they are stopped [s wall]: the
+#: after the policy exits early in realtime, the others run this long before they are stopped [s wall]: the
 #: simulator's watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
-#: (in lockstep the simulator first waits SimConfig.policy_lost_s for a command: :func:`_crash_grace_s`)
+#: (in lockstep the simulator first waits SimConfig.policy_lost_s for a command: :func:`_wait_for_brake`)
 CRASH_GRACE_S = 1.5
 #: at the end of a --processes run: how long the policy gets to exit before the others are stopped [s] (less
 #: than SimConfig.policy_lost_s)
@@ -188,8 +189,8 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None, actor=None) -
             name = _raising_node(exc, nodes)
             status["crashed"] = (name, f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:300])
             progress(f"xt28-bringup: node '{name}' raised {status['crashed'][1]}; finishing the recording")
-            if name != sim.get_name():
-                _brake_after_crash(executor, sim, [n for n in nodes if n.get_name() == name])
+            if name != sim.get_name():  # (the policy leaves too: no command may release the brake)
+                _brake_after_crash(executor, sim, [n for n in nodes if n.get_name() in (name, policy.get_name())])
         status.update(steps=sim.core.steps, wall_s=time.perf_counter() - wall)
     finally:
         for node in reversed(nodes):
@@ -203,8 +204,9 @@ def run_in_process(cfg: BringupConfig, progress=print, route=None, actor=None) -
 
 
 def _unfinished(out: Path, why: str = "") -> str:
-    return (f"{out} is unfinished{f' ({why})' if why else ''}: it reads up to its last whole chunk; "
-            f"xt28-mcap-recover {out} finishes it")
+    from xt28_msgs_py.mcap_record import recover_hint
+
+    return f"{out} is unfinished{f' ({why})' if why else ''}; {recover_hint(out)}"
 
 
 def _raising_node(exc: BaseException, nodes: list) -> str:
@@ -232,28 +234,19 @@ def _brake_after_crash(executor, sim, crashed: list) -> None:
         executor.spin_once(timeout_sec=0.01)
 
 
-def _crash_grace_s(cfg: BringupConfig) -> float:
-    """How long the other nodes get after one exited early: in realtime the watchdog brakes within
-    :data:`CRASH_GRACE_S`; in lockstep the simulator first waits ``policy_lost_s`` for a command (SimConfig),
-    then runs on one control period per heartbeat until its watchdog has braked the vehicle."""
-    if cfg.mode == "realtime":
-        return CRASH_GRACE_S
+def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig) -> None:
+    """After the policy exited: until the simulator's watchdog has braked the vehicle and the recorder has had a
+    moment for those states, or a signal.  Realtime: :data:`CRASH_GRACE_S` (the watchdog brakes within 0.25 s of
+    sim time).  Lockstep: until the simulator's log says it ran on without commands until braked (it first waits
+    ``policy_lost_s`` for an answer), at most as long as that takes (``SimConfig.run_on_wall_s``) and the grace."""
     from xt28_sim.sim_core import SimConfig
+    from xt28_sim.sim_node import RAN_ON_LOG
 
-    sim = SimConfig()  # (the bring-up leaves these at their defaults)
-    return sim.policy_lost_s + (sim.periods_to_brake + 2) * sim.heartbeat_s + CRASH_GRACE_S
-
-
-def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig, limit_s: float) -> None:
-    """Until the simulator's log says that its watchdog has braked the vehicle (lockstep: that it ran on without
-    commands until then), and the recorder has had a moment for those states; at most ``limit_s``."""
-    from xt28_sim.sim_node import RAN_ON_LOG, WATCHDOG_LOG
-
-    mark = WATCHDOG_LOG if cfg.mode == "realtime" else RAN_ON_LOG
-    seen = _text(sim_log).count(mark)
-    end = time.perf_counter() + limit_s
-    while time.perf_counter() < end and sim_proc.poll() is None:
-        if _text(sim_log).count(mark) > seen:
+    lockstep = cfg.mode == "lockstep"
+    seen = _text(sim_log).count(RAN_ON_LOG)
+    end = time.perf_counter() + CRASH_GRACE_S + (SimConfig().run_on_wall_s if lockstep else 0.0)
+    while time.perf_counter() < end and sim_proc.poll() is None and not STOP.name:
+        if lockstep and _text(sim_log).count(RAN_ON_LOG) > seen:
             time.sleep(0.5)  # the last states reach the recorder
             return
         time.sleep(0.05)
@@ -266,7 +259,6 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     (the waypoint process reads the file itself).
     """
     from xt28_msgs_py import conventions
-    from xt28_msgs_py.mcap_schema import RecordingError
     from xt28_msgs_py.run_log import load_run
 
     # what the recorder must have matched before the next node starts: the waypoint node's streams before the
@@ -349,12 +341,11 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
             exited = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
             if exited:
                 said = ", ".join(f"{n} exited with code {rc}" for n, rc in exited.items())
-                if "sim" in procs and "sim" not in exited:
-                    limit_s = _crash_grace_s(cfg)
-                    progress(f"xt28-bringup: {said}; stopping the others once the simulator has braked the vehicle "
-                             f"(at most {limit_s:g} s)")
-                    _wait_for_brake(logs["sim"], procs["sim"], cfg, limit_s)
-                else:
+                if "policy" in exited and "sim" in procs and "sim" not in exited:
+                    progress(f"xt28-bringup: {said}; stopping the others once the simulator's watchdog has braked "
+                             "the vehicle")
+                    _wait_for_brake(logs["sim"], procs["sim"], cfg)
+                else:  # (the policy stops first below, and the simulator's watchdog brakes before it is stopped)
                     progress(f"xt28-bringup: {said}; stopping the others")
                 # (what a node that ended itself said last: its error; a killed one's last line is any line)
                 exited = {n: (rc, _last_line(logs[n]) if rc > 0 else "") for n, rc in exited.items()}
@@ -374,7 +365,7 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         _stop(procs, ["policy"], signalled, 20.0)  # (its clean-up, if it is still at it: signalled once is enough)
     try:
         run = load_run(cfg.out)
-    except RecordingError as e:  # (a recorder that could not write it: a full disk)
+    except (RecordingError, OSError) as e:  # (a recorder that could not write it: a full disk, no such file)
         return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": 0, "steps": 0,
                 "returncodes": {n: p.returncode for n, p in procs.items()}, "exited": exited,
                 "interrupted": interrupted, "recording_error": f"not readable: {e}"}
@@ -465,6 +456,18 @@ class _StopSignal:
 STOP = _StopSignal()
 
 
+def _check_output(out: Path) -> None:
+    """The recording can be written at ``out`` (checked before any node starts: the recorder would fail there)."""
+    if out.is_dir():
+        raise OSError(f"--out {out} is a folder; give the path of the .mcap file to write")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OSError(f"--out {out}: its folder cannot be made: {e.strerror or e}") from None
+    if not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise OSError(f"--out {out} cannot be written (permissions)")
+
+
 def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
     """The route's poses must lie on the terrain the simulator will build (checked before any node starts)."""
     from xt28_sim.lessons import get_lesson
@@ -501,6 +504,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = BringupConfig(route=args.route, terrain=args.terrain, policy=args.policy,
                             out=args.out, mode=args.mode, max_sim_s=args.max_sim_s, seed=args.seed,
                             introspection=args.introspection)
+        _check_output(cfg.out)
         route = load_route(cfg.route)
         _check_route_on_terrain(route, cfg)
         from xt28_policy.actor import load_actor
@@ -521,11 +525,14 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-    except (Xt28WaypointsError, OSError, ValueError) as exc:  # (the stack's file errors are ValueErrors)
+    except (Xt28WaypointsError, RecordingError, OSError, ValueError) as exc:  # (file errors are ValueErrors)
         print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     recording = (f"the recording: {result['recording_error']}" if result.get("recording_error")
                  else f"recording finished: {cfg.out}")
+    said = " ".join(str(v) for v in (result.get("crashed") or ())) + str(result.get("exited") or "")
+    if result.get("recording_error") and "xt28-mcap-recover" in said:  # (the recorder said what to do already)
+        recording = f"the recording {cfg.out} is unfinished"
     if result.get("interrupted"):
         name = result["interrupted"]
         print(f"xt28-bringup: stopped by {name}; {recording}", flush=True)

@@ -265,5 +265,6 @@ def report_run(mcap: Path, terrain=None, route=None, *, namespace: str | None = 
         print(f"  summary           {json_path}")
     return 0
 
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -198,12 +198,13 @@ def _plan_resume(run_dir: Path, n_envs: int | None, changes: dict) -> _Plan:
     imitation = config_from_dict(ImitationConfig, info["imitation"]) if info.get("imitation") else None
     ppo = config_from_dict(PPOConfig, info["ppo"])
     run = config_from_dict(RunConfig, info["run"])
-    if "torch_threads" in changes:
-        run = run.replace(torch_threads=int(changes["torch_threads"]))
-    if "steps_per_lesson" in changes:  # a longer (or shorter) budget for the lessons not finished yet
+    changes = {k: v for k, v in changes.items() if v is not None}
+    # RunConfig's for this session (run.json keeps the run's own); steps_per_lesson: the budget of the lessons not
+    # finished yet, which the curriculum's state holds
+    run = run.replace(**{k: v for k, v in changes.items() if RESUME_CHANGES[k] is RunConfig})
+    if "steps_per_lesson" in changes:
         state = state.with_(steps_per_lesson=int(changes["steps_per_lesson"]))
-    ppo_changes = {k: v for k, v in changes.items()
-                   if RESUME_CHANGES[k] is PPOConfig and v is not None and v != getattr(ppo, k)}
+    ppo_changes = {k: v for k, v in changes.items() if RESUME_CHANGES[k] is PPOConfig and v != getattr(ppo, k)}
     if ppo_changes:
         ppo = ppo.replace(**ppo_changes)
         info = {**info, "ppo": ppo.to_dict()}

@@ -104,6 +104,12 @@ class SimConfig:
         return int(self.watchdog_timeout_s / constants.RATES.control_dt_s) + 3
 
     @property
+    def run_on_wall_s(self) -> float:
+        """Wall time from a lockstep policy's last answer until its simulator has run on to the brake: it waits
+        ``policy_lost_s``, then runs on a control period per heartbeat (and one heartbeat's slack each side)."""
+        return self.policy_lost_s + (self.periods_to_brake + 2) * self.heartbeat_s
+
+    @property
     def target(self) -> Pose2D:
         return Pose2D(self.target_x, self.target_y, self.target_heading)
 

@@ -30,7 +30,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from xt28_msgs_py import conventions, convert
-from xt28_msgs_py.layout import param
+from xt28_msgs_py.layout import diagnostic_values, param
 from xt28_msgs_py.params import declare_config, use_sim_time_by_default
 from xt28_msgs_py.spin import run_node
 from xt28_waypoints.route import (
@@ -133,7 +133,7 @@ class WaypointNode(Node):
 
 def progress_values(msg: DiagnosticArray) -> dict[str, str]:
     """The key/values of a route progress message."""
-    return {kv.key: kv.value for kv in msg.status[0].values}
+    return diagnostic_values(msg)
 
 
 def main(args: list[str] | None = None) -> None:
