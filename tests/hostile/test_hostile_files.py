@@ -202,6 +202,7 @@ ACTORS = {
 def test_broken_actor(case, tmp_path, capsys, monkeypatch):
     from xt28_policy.bringup import main as bringup
     from xt28_policy.evaluate import main as evaluate
+    from xt28_policy.experiments.cli import main as experiments
     from xt28_policy.policy_node import main as policy_node
 
     folder = tmp_path / "actor"
@@ -222,6 +223,9 @@ def test_broken_actor(case, tmp_path, capsys, monkeypatch):
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("xt28-bringup: error:") and str(folder) in line
     assert str(folder) in _node_refuses(policy_node, "policy_node", "actor", pt, monkeypatch, capsys)
+    assert experiments(["run", "bump", "--actor", str(pt), "--out", str(tmp_path / "exp")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-experiments: error:") and str(folder) in line
     assert "this must never run" not in capsys.readouterr().out
 
 
@@ -301,6 +305,7 @@ DEMS = {
 def test_broken_dem(case, tmp_path, capsys, monkeypatch):
     from xt28_policy.bringup import main as bringup
     from xt28_policy.evaluate import main as evaluate
+    from xt28_policy.experiments.cli import main as experiments
     from xt28_sim.scan.cli import main as dem_cli
     from xt28_sim.sim_node import main as sim_node
 
@@ -333,6 +338,9 @@ def test_broken_dem(case, tmp_path, capsys, monkeypatch):
     assert says in _report_refuses("terrain", path, tmp_path, capsys)
     line = _node_refuses(sim_node, "sim_node", "terrain", path, monkeypatch, capsys)
     assert str(path) in line and says in line
+    assert experiments(["run", "slopes", "--terrain", str(path), "--out", str(tmp_path / "exp")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("xt28-experiments: error:") and str(path) in line and says in line
 
 
 def test_dem_that_unpacks_to_too_much_is_refused_before_it_is_unpacked(tmp_path, monkeypatch):
