@@ -20,7 +20,7 @@ One file per run, replaced at every checkpoint (never accumulated); ~22 MB for t
 Resumed from it, a run continues as if it had never stopped: the same actions are sampled, the same
 minibatches drawn and the same episodes driven (tested to the metrics).  It is a zip of one ``torch.save``
 payload, read with ``weights_only=True``: tensors, numbers and strings, nothing that executes.  The payload is
-stored, not deflated (why: ``docs/design_notes.md``, "Run states"); files written deflated by earlier versions
+deflated at the fastest level (why: ``docs/design_notes.md``, "Run states"); files stored by earlier versions
 read as before.
 """
 
@@ -56,7 +56,7 @@ def save(run_dir: Path, payload: dict) -> Path:
     torch.save(payload, buf)
 
     def write(f) -> None:
-        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_STORED) as z:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
             z.writestr(_MEMBER, buf.getvalue())
 
     return write_atomically(path(run_dir), write)
