@@ -125,7 +125,7 @@ def test_lockstep_runs_on_until_braked_when_its_policy_is_gone(ros_context, exec
         spin_until(executor, lambda k=k: fresh_core.steps == k, what=f"step {k}")
     moving = fresh_core.state.linear_velocity.copy()
     # the policy is gone: no more answers
-    ran_on = 3 + sim.periods_to_brake
+    ran_on = 3 + sim.config.periods_to_brake
     spin_until(executor, lambda: fresh_core.steps == ran_on, timeout_s=15.0, what="the run-on")
     spin_until(executor, lambda: stamp(joints[-1]) == fresh_core.time_ns, what="the last state published")
     def last_status() -> dict:
@@ -136,7 +136,7 @@ def test_lockstep_runs_on_until_braked_when_its_policy_is_gone(ros_context, exec
     # every state of the run-on published, and said in the log (the --processes bring-up waits for that line)
     stamps = {stamp(m) for m in joints}
     period = conventions.CONTROL_PERIOD_NS
-    assert all(fresh_core.time_ns - k * period in stamps for k in range(sim.periods_to_brake))
+    assert all(fresh_core.time_ns - k * period in stamps for k in range(sim.config.periods_to_brake))
     assert sum(w.startswith(RAN_ON_LOG) for w in warned) == 1
     assert np.linalg.norm(moving) > 0.05  # (it was driving when its policy went)
     _spin_for(executor, 0.8)

@@ -92,13 +92,7 @@ class _ChunkStream:
         self.position = 0
         self.writes = 0
 
-    def failed_error(self) -> RecordingError:
-        """The error for anything written after a failed write."""
-        return RecordingError(f"writing the recording {self.name} failed earlier: {self.failed}")
-
     def write(self, data: Any) -> int:
-        if self.failed:
-            raise self.failed_error()
         view = memoryview(data)
         done = 0
         try:
@@ -272,8 +266,8 @@ class Recorder:
     def _check_open(self) -> None:
         if self.closed:
             raise RecordingError(f"recorder of {self.path or 'a stream'} is closed")
-        if self._stream.failed:
-            raise self._stream.failed_error()
+        if self._stream.failed:  # (nothing reaches the stream after a failed write: it is refused here)
+            raise RecordingError(f"writing the recording {self._stream.name} failed earlier: {self._stream.failed}")
 
     def __enter__(self) -> Recorder:
         return self

@@ -226,7 +226,7 @@ def _brake_after_crash(executor, sim, crashed: list) -> None:
     state recorded."""
     for node in crashed:
         executor.remove_node(node)
-    for _ in range(sim.periods_to_brake):
+    for _ in range(sim.config.periods_to_brake):
         sim.run_on_without_command()
         for _ in range(3):
             executor.spin_once(timeout_sec=0.01)

@@ -17,7 +17,7 @@ Modes:
   for ``policy_lost_s`` of wall time after the first one, the policy is taken
   for gone (a crashed process): the simulation runs on without commands, one
   control period per heartbeat, until its watchdog has braked the vehicle
-  (:attr:`SimNode.periods_to_brake`), every state published; then it waits
+  (:attr:`SimConfig.periods_to_brake`), every state published; then it waits
   again, and an answer resumes the loop.
 * ``realtime``: a steady wall-clock timer at 60 Hz x ``real_time_factor``
   publishes ``/clock`` at every physics step; at the first physics step of
@@ -210,21 +210,16 @@ class SimNode(Node):
         if time.perf_counter() - self._last_status_wall >= 0.9:
             self._publish_status()
 
-    @property
-    def periods_to_brake(self) -> int:
-        """How far the simulation runs on when its policy is gone (:attr:`SimConfig.periods_to_brake`)."""
-        return self.config.periods_to_brake
-
     def run_on_without_command(self) -> None:
         """One control period without a command (the policy gone): the last valid command is held until the
-        watchdog brakes the vehicle.  After :attr:`periods_to_brake` of them, says so in the log
+        watchdog brakes the vehicle.  After ``config.periods_to_brake`` of them, says so in the log
         (:data:`RAN_ON_LOG`) and in sim/status."""
         if self._ran_on == 0:
             self.get_logger().warning("no command answers the state: the simulation runs on without commands "
                                       "until its watchdog has braked the vehicle")
         self._ran_on += 1
         self._step_and_publish()
-        if self._ran_on == self.periods_to_brake:
+        if self._ran_on == self.config.periods_to_brake:
             self.get_logger().warning(f"{RAN_ON_LOG} for {self._ran_on} control periods: the vehicle is braked, "
                                       "waiting for commands")
             self._publish_status()
@@ -233,7 +228,7 @@ class SimNode(Node):
         now = time.perf_counter()
         lost = self.config.policy_lost_s
         if (lost > 0 and self._last_answer_wall is not None and now - self._last_answer_wall >= lost
-                and self._ran_on < self.periods_to_brake and not self._stopped_at_limit()):
+                and self._ran_on < self.config.periods_to_brake and not self._stopped_at_limit()):
             self.run_on_without_command()
         elif now - self._last_publish_wall >= self.config.heartbeat_s:
             self._publish_state(self.core.state)
