@@ -58,6 +58,11 @@ class Dem:
         return Terrain(self.heights, self.resolution_m, origin, name=name, source=self.source)
 
 
+#: the fields of a DEM file that hold a grid (the heights in mm above ``z0_m``, and the optional mask of cells far
+#: from any ground return): the only ones allowed past :data:`MAX_DEM_FIELD_BYTES`
+HEIGHTS_FIELD, MASK_FIELD = "heights_mm", "far_mask"
+
+
 def save_dem(path: str | Path, dem: Dem) -> Path:
     """Write ``dem`` to ``path`` (.npz); nothing is left behind if writing fails."""
     path = Path(path)
@@ -67,7 +72,7 @@ def save_dem(path: str | Path, dem: Dem) -> Path:
     payload = {
         "format": np.array(DEM_FORMAT),
         "version": np.array(DEM_VERSION),
-        "heights_mm": np.round((heights - z0) * 1000.0).astype(np.int32),
+        HEIGHTS_FIELD: np.round((heights - z0) * 1000.0).astype(np.int32),
         "z0_m": np.array(z0),
         "resolution_m": np.array(float(dem.resolution_m)),
         "origin_xy": np.asarray(dem.origin_xy, dtype=float),
@@ -76,7 +81,7 @@ def save_dem(path: str | Path, dem: Dem) -> Path:
         "stats_json": np.array(json.dumps(dem.stats, sort_keys=True)),
     }
     if dem.far_mask is not None:
-        payload["far_mask"] = np.asarray(dem.far_mask, dtype=bool)
+        payload[MASK_FIELD] = np.asarray(dem.far_mask, dtype=bool)
     return write_atomically(path, lambda f: np.savez_compressed(f, **payload))
 
 
@@ -87,7 +92,7 @@ MAX_DEM_BYTES = 1 << 30
 MAX_DEM_UNPACKED_BYTES = 1 << 30
 #: ... or one whose member other than the heights and the mask unpacks to more than this [bytes]
 MAX_DEM_FIELD_BYTES = 1 << 20
-_GRID_MEMBERS = ("heights_mm.npy", "far_mask.npy")
+_GRID_MEMBERS = (f"{HEIGHTS_FIELD}.npy", f"{MASK_FIELD}.npy")  # (as numpy names them in the archive)
 
 
 def load_dem(path: str | Path) -> Dem:
@@ -132,10 +137,11 @@ def load_dem(path: str | Path) -> Dem:
             require(np.isfinite(v), TerrainError, f"DEM file '{path}': field '{key}' is not finite ({v})")
         require(0.0 < resolution <= 100.0, TerrainError,
                 f"DEM file '{path}': field 'resolution_m' = {resolution} m, expected a grid spacing in (0, 100] m")
-        heights_mm = field("heights_mm", "iu", (None, None))
+        heights_mm = field(HEIGHTS_FIELD, "iu", (None, None))
         require(min(heights_mm.shape) >= 2, TerrainError,
-                f"DEM file '{path}': field 'heights_mm' has shape {heights_mm.shape}, expected at least 2 x 2 nodes")
-        far_mask = field("far_mask", "b", heights_mm.shape, required=False)
+                f"DEM file '{path}': field '{HEIGHTS_FIELD}' has shape {heights_mm.shape}, expected at least 2 x 2 "
+                "nodes")
+        far_mask = field(MASK_FIELD, "b", heights_mm.shape, required=False)
         try:
             stats = json.loads(str(field("stats_json", "U", ())))
         except (json.JSONDecodeError, RecursionError) as exc:
