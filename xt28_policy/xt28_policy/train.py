@@ -119,9 +119,9 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
 
     On resume everything comes from the run's ``run_state.pt`` (configs, curriculum position, weights, Adam,
     random generators, the episodes in progress): the run continues as if never stopped.  ``changes`` then
-    names the settings that may change, by their config fields (:data:`RESUME_CHANGES`: ``target_kl``,
-    ``learning_rates``, ``critic_warmup_steps``, ``update_dtype``, ``torch_threads``, and ``steps_per_lesson``
-    for the lessons not finished).  ``session``: how this session runs (:class:`Session`).
+    names the settings that may change, by their config fields (:data:`RESUME_CHANGES`, the fields marked
+    ``resume`` in :mod:`xt28_policy.config`; ``steps_per_lesson`` changes the lessons not finished).
+    ``session``: how this session runs (:class:`Session`).
 
     Raises:
         CheckpointError: resume without a run there, or a new run where one already is.
