@@ -258,120 +258,143 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
     Each process logs to ``<out>.<node>.log`` beside the recording.  ``route``: ``cfg.route`` already loaded
     (the waypoint process reads the file itself).
     """
-    from xt28_msgs_py import conventions
-    from xt28_msgs_py.run_log import load_run
-
-    # what the recorder must have matched before the next node starts: the waypoint node's streams before the
-    # simulator runs (so that its start-up target is always recorded, and no target for a state comes first),
-    # the simulator's before the policy starts the loop (a recorder matched late would miss the first states)
-    waypoint_streams = tuple(
-        conventions.resolved(t) for t in (conventions.TOPIC_TARGET, conventions.TOPIC_ROUTE_PROGRESS)
-    )
-    sim_streams = tuple(
-        conventions.resolved(t)
-        for t in (
-            conventions.TOPIC_CLOCK,
-            conventions.TOPIC_JOINT_STATES,
-            conventions.TOPIC_IMU,
-            conventions.TOPIC_ODOM,
-            conventions.TOPIC_WHEEL_CONTACT,
-            conventions.TOPIC_ELEVATION,
-        )
-    )
-
-    def ros_args(params: dict) -> list[str]:
-        out = ["--ros-args"]
-        for k, v in params.items():
-            value = f"'{v}'" if isinstance(v, str) else str(v).lower() if isinstance(v, bool) else repr(v)
-            out += ["-p", f"{k}:={value}"]  # YAML values: strings quoted (an empty one too)
-        return out
-
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
-    commands = {  # node: (installed executable, its module, parameters)
-        "recorder": ("recorder_node", "xt28_msgs_py.recorder_node", {"output": str(cfg.out)}),
-        "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters(route)),
-        "waypoints": ("waypoint_node", "xt28_waypoints.waypoint_node", {"route_file": str(cfg.route)}),
-        # the policy starts the (lockstep) loop: its first command waits for the simulator and the recorder
-        "policy": ("policy_node", "xt28_policy.policy_node", {"actor": cfg.policy, "command_subscribers": 2}),
-    }
-    logs = {name: cfg.out.with_suffix(f".{name}.log") for name in commands}
-    procs = {}
-    bindir = Path(sys.executable).parent
-
-    child_env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}  # (the nodes also watch for this process to go)
-
-    def start(name: str) -> None:
-        exe, module, params = commands[name]
-        installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
-        command = [installed] if installed else [sys.executable, "-m", module]
-        with open(logs[name], "w") as log:
-            procs[name] = subprocess.Popen([*command, *ros_args(params)], stdout=log, stderr=subprocess.STDOUT,
-                                           preexec_fn=_die_with_parent, env=child_env)
-
+    nodes = _NodeProcesses(cfg, route)
     wall = time.perf_counter()
     complete, interrupted, exited = False, None, {}
-    # the sim stops itself after max_sim_s of sim time; the wall limit only guards against a stalled stack
-    wall_limit_s = 120.0 + 20.0 * cfg.max_sim_s
     try:
-        # recorder and waypoint node, then the simulator, then the policy (which starts the lockstep loop), each
-        # once the recorder has matched the streams before it: the same recording whatever the start-up timing
-        for names, streams, then in ((("recorder", "waypoints"), waypoint_streams, "the simulator"),
-                                     (("sim",), sim_streams, "the policy")):
-            if STOP.name or _any_exited(procs):
-                break
-            for name in names:
-                start(name)
-            unmatched = _wait_for_recorder(logs["recorder"], procs, streams, RECORDER_MATCH_TIMEOUT_S)
-            if unmatched and not _any_exited(procs):
-                progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
-                         f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting {then} anyway")
-        if not STOP.name and not _any_exited(procs):  # (a node that exited at its start ends the run below)
-            start("policy")
-        while time.perf_counter() - wall < wall_limit_s:
-            if STOP.name:
-                interrupted = STOP.name
-                progress(f"xt28-bringup: {interrupted}; finishing the recording")
-                break
-            if "route complete" in _text(logs["waypoints"]):
-                complete = True
-                break
-            if "sim time limit reached" in _text(logs["sim"]):
-                time.sleep(0.5)  # the last messages reach the recorder
-                break
-            exited = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
-            if exited:
-                said = ", ".join(f"{n} exited with code {rc}" for n, rc in exited.items())
-                if "policy" in exited and "sim" in procs and "sim" not in exited:
-                    progress(f"xt28-bringup: {said}; stopping the others once the simulator's watchdog has braked "
-                             "the vehicle")
-                    _wait_for_brake(logs["sim"], procs["sim"], cfg)
-                else:  # (the policy stops first below, and the simulator's watchdog brakes before it is stopped)
-                    progress(f"xt28-bringup: {said}; stopping the others")
-                # (what a node that ended itself said last: its error; a killed one's last line is any line)
-                exited = {n: (rc, _last_line(logs[n]) if rc > 0 else "") for n, rc in exited.items()}
-                break
-            time.sleep(0.05)
+        _start_in_order(nodes, progress)
+        complete, interrupted, exited = _watch(nodes, cfg, progress, wall)
     except KeyboardInterrupt as e:
         interrupted = _signal_name(e)
         progress(f"xt28-bringup: {interrupted}; finishing the recording")
     finally:
-        # the policy first (in lockstep no command, no further state), then the others, the recorder last; the
-        # others go once the policy has exited or after POLICY_EXIT_WAIT_S (a slow clean-up: its spin has ended
-        # at the signal, and a lockstep simulator left waiting for policy_lost_s would run on without it)
+        nodes.stop()
+    return _processes_result(cfg, nodes, complete, interrupted, exited, time.perf_counter() - wall)
+
+
+def _ros_args(params: dict) -> list[str]:
+    """``params`` as a node's command-line parameters (YAML values: strings quoted, an empty one too)."""
+    out = ["--ros-args"]
+    for k, v in params.items():
+        value = f"'{v}'" if isinstance(v, str) else str(v).lower() if isinstance(v, bool) else repr(v)
+        out += ["-p", f"{k}:={value}"]
+    return out
+
+
+class _NodeProcesses:
+    """The four nodes of a ``--processes`` bring-up: started (the installed executable, else ``python -m``),
+    each logging to ``<out>.<node>.log`` and watching for this process to go, and stopped in order."""
+
+    def __init__(self, cfg: BringupConfig, route=None):
+        self.commands = {  # node: (installed executable, its module, parameters)
+            "recorder": ("recorder_node", "xt28_msgs_py.recorder_node", {"output": str(cfg.out)}),
+            "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters(route)),
+            "waypoints": ("waypoint_node", "xt28_waypoints.waypoint_node", {"route_file": str(cfg.route)}),
+            # the policy starts the (lockstep) loop: its first command waits for the simulator and the recorder
+            "policy": ("policy_node", "xt28_policy.policy_node", {"actor": cfg.policy, "command_subscribers": 2}),
+        }
+        self.logs = {name: cfg.out.with_suffix(f".{name}.log") for name in self.commands}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}
+
+    def start(self, name: str) -> None:
+        exe, module, params = self.commands[name]
+        bindir = Path(sys.executable).parent
+        installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
+        command = [installed] if installed else [sys.executable, "-m", module]
+        with open(self.logs[name], "w") as log:
+            self.procs[name] = subprocess.Popen([*command, *_ros_args(params)], stdout=log,
+                                                stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, env=self._env)
+
+    def exited(self) -> dict[str, int]:
+        """The nodes that have exited: name -> exit status."""
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self) -> None:
+        """The policy first (in lockstep no command, no further state), then the others, the recorder last; the
+        others go once the policy has exited or after POLICY_EXIT_WAIT_S (a slow clean-up: its spin has ended
+        at the signal, and a lockstep simulator left waiting for policy_lost_s would run on without it)."""
         signalled: set[str] = set()
-        _stop(procs, ["policy"], signalled, POLICY_EXIT_WAIT_S, kill=False)
-        _stop(procs, ["waypoints", "sim"], signalled, 20.0)
-        _stop(procs, ["recorder"], signalled, 20.0)
-        _stop(procs, ["policy"], signalled, 20.0)  # (its clean-up, if it is still at it: signalled once is enough)
+        _stop(self.procs, ["policy"], signalled, POLICY_EXIT_WAIT_S, kill=False)
+        _stop(self.procs, ["waypoints", "sim"], signalled, 20.0)
+        _stop(self.procs, ["recorder"], signalled, 20.0)
+        _stop(self.procs, ["policy"], signalled, 20.0)  # (its clean-up, if it is still at it: signalled once)
+
+
+def _start_in_order(nodes: _NodeProcesses, progress) -> None:
+    """Recorder and waypoint node, then the simulator, then the policy (which starts the lockstep loop), each
+    once the recorder has matched the streams before it: the same recording whatever the start-up timing.
+    A signal or a node that exited ends the start-up (and then the watch ends the run)."""
+    from xt28_msgs_py import conventions
+
+    def resolved(*topics: str) -> tuple[str, ...]:
+        return tuple(conventions.resolved(t) for t in topics)
+
+    # what the recorder must have matched before the next node starts: the waypoint node's streams before the
+    # simulator runs (so that its start-up target is always recorded, and no target for a state comes first),
+    # the simulator's before the policy starts the loop (a recorder matched late would miss the first states)
+    steps = ((("recorder", "waypoints"), resolved(conventions.TOPIC_TARGET, conventions.TOPIC_ROUTE_PROGRESS),
+              "the simulator"),
+             (("sim",), resolved(conventions.TOPIC_CLOCK, conventions.TOPIC_JOINT_STATES, conventions.TOPIC_IMU,
+                                 conventions.TOPIC_ODOM, conventions.TOPIC_WHEEL_CONTACT,
+                                 conventions.TOPIC_ELEVATION), "the policy"))
+    for names, streams, then in steps:
+        if STOP.name or _any_exited(nodes.procs):
+            break
+        for name in names:
+            nodes.start(name)
+        unmatched = _wait_for_recorder(nodes.logs["recorder"], nodes.procs, streams, RECORDER_MATCH_TIMEOUT_S)
+        if unmatched and not _any_exited(nodes.procs):
+            progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
+                     f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting {then} anyway")
+    if not STOP.name and not _any_exited(nodes.procs):
+        nodes.start("policy")
+
+
+def _watch(nodes: _NodeProcesses, cfg: BringupConfig, progress, wall: float) -> tuple[bool, str | None, dict]:
+    """From the start-up (at ``wall``, perf_counter) until the route is complete, the sim time is up, a signal,
+    or a node exits (then, after the policy, until the simulator's watchdog has braked the vehicle); (complete,
+    the signal's name, the exited nodes: name -> (exit status, what a node that ended itself said last))."""
+    # the sim stops itself after max_sim_s of sim time; the wall limit only guards against a stalled stack
+    wall_limit_s = 120.0 + 20.0 * cfg.max_sim_s
+    while time.perf_counter() - wall < wall_limit_s:
+        if STOP.name:
+            progress(f"xt28-bringup: {STOP.name}; finishing the recording")
+            return False, STOP.name, {}
+        if "route complete" in _text(nodes.logs["waypoints"]):
+            return True, None, {}
+        if "sim time limit reached" in _text(nodes.logs["sim"]):
+            time.sleep(0.5)  # the last messages reach the recorder
+            return False, None, {}
+        exited = nodes.exited()
+        if exited:
+            said = ", ".join(f"{n} exited with code {rc}" for n, rc in exited.items())
+            if "policy" in exited and "sim" in nodes.procs and "sim" not in exited:
+                progress(f"xt28-bringup: {said}; stopping the others once the simulator's watchdog has braked "
+                         "the vehicle")
+                _wait_for_brake(nodes.logs["sim"], nodes.procs["sim"], cfg)
+            else:  # (the policy stops first, and the simulator's watchdog brakes before it is stopped)
+                progress(f"xt28-bringup: {said}; stopping the others")
+            # (what a node that ended itself said last: its error; a killed one's last line is any line)
+            return False, None, {n: (rc, _last_line(nodes.logs[n]) if rc > 0 else "") for n, rc in exited.items()}
+        time.sleep(0.05)
+    return False, None, {}
+
+
+def _processes_result(cfg: BringupConfig, nodes: _NodeProcesses, complete: bool, interrupted: str | None,
+                      exited: dict, wall_s: float) -> dict:
+    """What :func:`run_processes` returns, the recording read back (``recording_error`` where it cannot be
+    read, as after a full disk, or is unfinished)."""
+    from xt28_msgs_py.run_log import load_run
+
+    result = {"complete": complete, "wall_s": wall_s, "returncodes": {n: p.returncode for n, p in nodes.procs.items()},
+              "exited": exited, "interrupted": interrupted}
     try:
         run = load_run(cfg.out)
     except (RecordingError, OSError) as e:  # (a recorder that could not write it: a full disk, no such file)
-        return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": 0, "steps": 0,
-                "returncodes": {n: p.returncode for n, p in procs.items()}, "exited": exited,
-                "interrupted": interrupted, "recording_error": f"not readable: {e}"}
-    return {"complete": complete, "wall_s": time.perf_counter() - wall, "messages": sum(run.counts.values()),
-            "steps": run.counts.get("/xt28/cmd", 0), "returncodes": {n: p.returncode for n, p in procs.items()},
-            "exited": exited, "interrupted": interrupted,
+        return {**result, "messages": 0, "steps": 0, "recording_error": f"not readable: {e}"}
+    return {**result, "messages": sum(run.counts.values()), "steps": run.counts.get("/xt28/cmd", 0),
             **({} if run.finished else {"recording_error": _unfinished(cfg.out)})}
 
 
