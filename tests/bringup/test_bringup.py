@@ -7,7 +7,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from bringup_helpers import ROUTE, counts_mcap
+from bringup_helpers import ROUTE, counts_mcap, long_drive_on_a_plane
 from ros_domains import ros_domain
 from rosbags.highlevel import AnyReader
 
@@ -145,7 +145,8 @@ def test_bad_route_file_fails_clearly(tmp_path, capsys, domain):
 def test_max_sim_s_is_simulated_time_in_both_modes(tmp_path, domain, processes, introspection):
     """--max-sim-s 5 ends the run after exactly 5 s of simulated time, however fast the machine is (one process
     also with the nodes' introspection services kept)."""
-    cfg = BringupConfig(route=ROUTE, terrain="", lesson=1, policy="classical", out=tmp_path / "run.mcap",
+    terrain, route = long_drive_on_a_plane(tmp_path)
+    cfg = BringupConfig(route=route, terrain=str(terrain), policy="classical", out=tmp_path / "run.mcap",
                         max_sim_s=5.0, introspection=introspection)
     result = (run_processes if processes else run_in_process)(cfg, progress=lambda _: None)
     assert not result["complete"]

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 import pytest
-from bringup_helpers import ROUTE, counts_mcap, finished
+from bringup_helpers import ROUTE, counts_mcap, finished, long_drive_on_a_plane
 from rosbags.highlevel import AnyReader
 
 from xt28_msgs_py.layout import diagnostic_values
@@ -15,15 +15,15 @@ from xt28_waypoints.route import routes_dir
 
 
 def _start(tmp_path: Path, *args: str, own_group: bool = False):
-    """xt28-bringup on the forest route as a process (``own_group``: leading a process group of its own, as a
-    shell's foreground job does)."""
+    """xt28-bringup of a long drive on a plane as a process (``own_group``: leading a process group of its own, as
+    a shell's foreground job does)."""
     import subprocess
     import sys
 
+    terrain, route = long_drive_on_a_plane(tmp_path)
     log = open(tmp_path / "bringup.log", "w")
-    # the default forest route: minutes of driving, so that the run is stopped while it drives
-    proc = subprocess.Popen([sys.executable, "-m", "xt28_policy.bringup", "--policy", "classical",
-                             "--out", str(tmp_path / "run.mcap"), *args],
+    proc = subprocess.Popen([sys.executable, "-m", "xt28_policy.bringup", "--policy", "classical", "--terrain",
+                             str(terrain), "--route", str(route), "--out", str(tmp_path / "run.mcap"), *args],
                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
                             process_group=0 if own_group else None)
     return proc, tmp_path / "bringup.log"
