@@ -71,3 +71,26 @@ def test_target_kl_reaches_sb3():
         assert make_ppo(venv, PPOConfig().replace(target_kl=0.02)).target_kl == 0.02
     finally:
         venv.close()
+
+
+def test_bfloat16_updates_on_a_cpu_that_emulates_them_are_warned_of(monkeypatch):
+    """bfloat16 CNN updates are ~9x slower than float32 where the CPU has no native bfloat16 (torch emulates it):
+    asking for them there is warned of, naming the setting and the way out; float32, or a native CPU, is not."""
+    import torch
+
+    from xt28_policy import model
+
+    flags = ""
+    try:
+        flags = open("/proc/cpuinfo").read()
+    except OSError:
+        pass
+    if flags:  # (Linux: the probe agrees with the CPU's own flags)
+        assert model.native_bfloat16() == any(f in flags.split() for f in ("avx512_bf16", "amx_tile"))
+    for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"):
+        monkeypatch.setattr(torch.cpu, name, lambda: False, raising=False)
+    said = model.bfloat16_warning("bfloat16")
+    assert "update_dtype 'bfloat16'" in said and "--update-dtype float32" in said
+    assert model.bfloat16_warning("float32") is None
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True, raising=False)
+    assert model.native_bfloat16() and model.bfloat16_warning("bfloat16") is None

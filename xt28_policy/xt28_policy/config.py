@@ -56,7 +56,8 @@ class PPOConfig:
             default: the paper is silent).  The value targets then have unit scale; the observations, the
             exported actor and every reported return are unchanged.
         update_dtype: precision of the height-map CNN during PPO updates: "float32" (the paper's) or
-            "bfloat16" (CPU autocast of the convolutions and FC 64 only, ~3x faster on CPUs with AVX-512 BF16;
+            "bfloat16" (CPU autocast of the convolutions and FC 64 only, ~3x faster on CPUs with AVX-512 BF16,
+            ~9x slower where torch emulates it: :func:`xt28_policy.model.native_bfloat16`;
             the heads, log-probabilities, losses and weights stay float32; rollouts, evaluation and the
             exported actor always run in float32).
     """

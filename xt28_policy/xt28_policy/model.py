@@ -86,6 +86,24 @@ def set_update_dtype(model: PPO, update_dtype: str) -> None:
         extractor.update_bfloat16 = update_dtype == "bfloat16"
 
 
+def native_bfloat16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX), as torch sees it.  Elsewhere torch
+    emulates it: the CNN's update then runs slower than in float32, not faster (measured on an AVX2-only AMD
+    EPYC, one thread, a minibatch of 800 height maps forward and back: 5.63 s against 0.65 s)."""
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # (torch.cpu's own, private: absent -> no)
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+
+
+def bfloat16_warning(update_dtype: str) -> str | None:
+    """What to tell a user who asks for bfloat16 updates on a CPU without native bfloat16; None otherwise."""
+    if update_dtype != "bfloat16" or native_bfloat16():
+        return None
+    capability = torch.backends.cpu.get_cpu_capability()
+    return (f"update_dtype 'bfloat16' on a CPU without native bfloat16 (torch: {capability}, no AVX-512 BF16 or "
+            "AMX): torch emulates it and the PPO updates run ~9x slower than in float32; "
+            "pass --update-dtype float32 (a resumed run may change it)")
+
+
 def zero_action_head(model: PPO) -> None:
     """Zero the action head's weights and bias: the Gaussian's mean is 0 for every observation (a residual run's
     start, where the env adds the policy's action to the classical controller's); the rest learns from there."""
