@@ -30,7 +30,7 @@ from xt28_policy import loopback
 from xt28_policy.callbacks import TorchThreadsCallback
 from xt28_policy.config import PPOConfig
 from xt28_policy.envs import make_vec_env
-from xt28_policy.model import make_ppo
+from xt28_policy.model import make_ppo, native_bfloat16
 
 
 class _Timer(BaseCallback):
@@ -96,8 +96,9 @@ def main() -> None:
             p.error, "--vec-env ray needs unshare -n (root) and ip, so that Ray binds only loopback")
         if status is not None:
             raise SystemExit(status)
-    print(f"{os.cpu_count()} CPU cores, torch {torch.__version__} ({a.threads} update threads), "
-          f"horizon {a.n_steps}/env, minibatch {PPOConfig.batch_size}, {PPOConfig.n_epochs} epochs")
+    print(f"{os.cpu_count()} CPU cores ({torch.backends.cpu.get_cpu_capability()}, native bfloat16: "
+          f"{'yes' if native_bfloat16() else 'no, emulated'}), torch {torch.__version__} ({a.threads} update "
+          f"threads), horizon {a.n_steps}/env, minibatch {PPOConfig.batch_size}, {PPOConfig.n_epochs} epochs")
     print("| n_envs | update dtype | envs | steps | wall [s] | steps/s | rollout-only steps/s | rollout share "
           "| update share |")
     print("|---|---|---|---|---|---|---|---|---|")
