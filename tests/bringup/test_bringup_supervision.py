@@ -10,6 +10,7 @@ import pytest
 from bringup_helpers import ROUTE, counts_mcap, finished, long_drive_on_a_plane
 from rosbags.highlevel import AnyReader
 
+from xt28_msgs_py import conventions
 from xt28_msgs_py.layout import diagnostic_values
 from xt28_waypoints.route import routes_dir
 
@@ -94,6 +95,9 @@ def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
         _wait_for(_recording(tmp_path), 120, "the recording to grow")
         children = _children(proc.pid)
         assert len(children) == 4 and all(os.getpgid(c) == proc.pid for c in children)  # (one group)
+        if not any(os.environ.get(name) for name in conventions.FASTDDS_PROFILE_ENVS):  # (the nodes' discovery)
+            assert all(f"FASTRTPS_DEFAULT_PROFILES_FILE={conventions.FASTDDS_PROFILE}"
+                       in Path(f"/proc/{c}/environ").read_bytes().decode().split("\0") for c in children)
         os.killpg(proc.pid, signal.SIGINT)
         assert proc.wait(timeout=60) == 128 + signal.SIGINT
         _wait_for(lambda: not any(_alive(c) for c in children), 30, "the four nodes to exit")

@@ -170,3 +170,26 @@ def test_assembled_observation_equals_the_environment_observation(fresh_core):
             np.testing.assert_allclose(obs_ros, obs_env, rtol=0, atol=1e-5)
         core.submit(np.r_[0.3, 0.3, RNG.uniform(-0.2, 0.2, 6), np.full(6, 0.5)])
         core.advance()
+
+
+def test_the_discovery_profile_of_node_processes_is_fast_dds_s_and_a_users_own_stands():
+    """The Fast DDS profile xt28-bringup --processes gives its nodes: Fast DDS reads it without an error (a broken
+    one says XMLPARSER Error and is ignored), it announces every 0.3 s; and a profile the user named stands."""
+    import os
+    import subprocess
+    import sys
+    import xml.etree.ElementTree as ET
+
+    from xt28_msgs_py import conventions
+
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    announce = ET.parse(conventions.FASTDDS_PROFILE).find(".//d:leaseAnnouncement", ns)
+    assert (int(announce.find("d:sec", ns).text), int(announce.find("d:nanosec", ns).text)) == (0, 300_000_000)
+    env = {**os.environ, **conventions.fastdds_env({})}
+    assert {env[name] for name in conventions.FASTDDS_PROFILE_ENVS} == {str(conventions.FASTDDS_PROFILE)}
+    probe = "import rclpy; rclpy.init(); rclpy.create_node('probe'); print('up')"
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=60)
+    assert r.stdout.strip() == "up" and "XMLPARSER" not in r.stdout + r.stderr, r.stderr
+    for name in conventions.FASTDDS_PROFILE_ENVS:
+        assert conventions.fastdds_env({name: "/users/own.xml"}) == {}
+    assert conventions.fastdds_env({"FASTRTPS_DEFAULT_PROFILES_FILE": ""}) != {}  # (empty names no file)

@@ -20,6 +20,8 @@ trainer share them without rclpy); they are never re-typed here.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -151,3 +153,19 @@ def composed_node_options(parameter_overrides=(), *, introspection: bool = False
         return {"parameter_overrides": overrides}
     return {"parameter_overrides": [*overrides, Parameter("start_type_description_service", value=False)],
             "start_parameter_services": False}
+
+
+# ------------------------------------------------------------------ discovery of node processes
+#: the Fast DDS profile of the stack's node processes on one machine (``data/fastdds_discovery.xml`` says why:
+#: a joining participant matched within 0.2 s instead of ~2.5 s)
+FASTDDS_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_discovery.xml"
+#: the variables that name a Fast DDS profile file: Fast DDS 2 (Jazzy) reads the first, Fast DDS 3 the second
+FASTDDS_PROFILE_ENVS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def fastdds_env(environ) -> dict[str, str]:
+    """What a supervisor adds to the environment of the node processes it starts: :data:`FASTDDS_PROFILE` under
+    both names, or nothing where ``environ`` names a profile of the user's own already (theirs stands)."""
+    if any(environ.get(name) for name in FASTDDS_PROFILE_ENVS):
+        return {}
+    return {name: str(FASTDDS_PROFILE) for name in FASTDDS_PROFILE_ENVS}

@@ -296,7 +296,10 @@ class _NodeProcesses:
         }
         self.logs = {name: cfg.out.with_suffix(f".{name}.log") for name in self.commands}
         self.procs: dict[str, subprocess.Popen] = {}
-        self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}
+        from xt28_msgs_py.conventions import fastdds_env
+
+        # (the nodes also watch for this process to go; and are matched at once, not at the next announcement)
+        self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)}
 
     def start(self, name: str) -> None:
         exe, module, params = self.commands[name]
