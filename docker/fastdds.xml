@@ -7,7 +7,10 @@
   transport first and then see each other's discovery yet never their data.
   This profile replaces the built-in transports with UDPv4 alone, so every
   participant talks over the compose network. Discovery stays the default
-  simple discovery (multicast on the bridge network, ROS_DOMAIN_ID ports).
+  simple discovery (multicast on the bridge network, ROS_DOMAIN_ID ports),
+  announced every 0.3 s instead of 3 s, as the bring-up's node processes do
+  (xt28_msgs_py/data/fastdds_discovery.xml says why): a service that starts
+  later is matched within a fraction of a second.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -26,6 +29,12 @@
           <transport_id>xt28_udpv4</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>10</sec></leaseDuration>
+            <leaseAnnouncement><sec>0</sec><nanosec>300000000</nanosec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
   </profiles>

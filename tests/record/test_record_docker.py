@@ -124,6 +124,12 @@ def test_fastdds_profile_replaces_builtin_transports_with_udpv4():
     participant = root.find(".//d:participant", ns)
     assert participant.get("is_default_profile") == "true"
     assert participant.find(".//d:useBuiltinTransports", ns).text == "false"
+    # discovery announced as the bring-up's node processes announce it (xt28_msgs_py/data/fastdds_discovery.xml)
+    from xt28_msgs_py.conventions import FASTDDS_PROFILE
+
+    local = ET.parse(FASTDDS_PROFILE).getroot()
+    for field in ("leaseDuration", "leaseAnnouncement"):
+        assert ET.tostring(participant.find(f".//d:{field}", ns)) == ET.tostring(local.find(f".//d:{field}", ns))
 
 
 def _pid_of(fragment: str) -> int | None:
