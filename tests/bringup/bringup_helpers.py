@@ -17,16 +17,16 @@ ROUTE = routes_dir() / "lesson1_straight.yaml"
 def long_drive_on_a_plane(folder: Path) -> tuple[Path, Path]:
     """A long drive on a small ground of its own, written to ``folder``: (its DEM, its route).  A 3 deg
     plane of 60 m x 60 m at 0.2 m (a seventh of the forest terrain's cells: the simulator builds it in a tenth of
-    the time) and three legs of 15 m (more than a minute of driving: a test stops the run while it drives)."""
+    the time) and three legs of 14-15 m (more than a minute of driving: a test stops the run while it drives)."""
     from xt28_sim.dem import Dem, save_dem
     from xt28_sim.terrain import plane_terrain
 
     plane = plane_terrain(3.0, size_m=60.0, resolution_m=0.2)
     dem = save_dem(folder / "plane3.npz", Dem(plane.heights, plane.resolution_m, (0.0, 0.0)))
     route = folder / "long_drive.yaml"
-    route.write_text("frame_id: map\nname: long drive on a plane\nstart: {x: -22.0, y: -15.0, heading_deg: 0.0}\n"
-                     "waypoints:\n  - {x: -7.0, y: -15.0, heading_deg: 0.0}\n"
-                     "  - {x: 8.0, y: -15.0, heading_deg: 0.0}\n  - {x: 20.0, y: -5.0, heading_deg: 60.0}\n")
+    route.write_text("frame_id: map\nname: long drive on a plane\nstart: {x: -20.0, y: -15.0, heading_deg: 0.0}\n"
+                     "waypoints:\n  - {x: -5.0, y: -15.0, heading_deg: 0.0}\n"
+                     "  - {x: 10.0, y: -15.0, heading_deg: 0.0}\n  - {x: 20.0, y: -5.0, heading_deg: 60.0}\n")
     return dem, route
 
 

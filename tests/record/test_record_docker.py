@@ -127,9 +127,10 @@ def test_fastdds_profile_replaces_builtin_transports_with_udpv4():
     # discovery announced as the bring-up's node processes announce it (xt28_msgs_py/data/fastdds_discovery.xml)
     from xt28_msgs_py.conventions import FASTDDS_PROFILE
 
-    local = ET.parse(FASTDDS_PROFILE).getroot()
-    for field in ("leaseDuration", "leaseAnnouncement"):
-        assert ET.tostring(participant.find(f".//d:{field}", ns)) == ET.tostring(local.find(f".//d:{field}", ns))
+    def announcement(root) -> list[tuple[str, str]]:
+        return [(e.tag, e.text) for e in root.find(".//d:leaseAnnouncement", ns)]
+
+    assert announcement(participant) == announcement(ET.parse(FASTDDS_PROFILE).getroot())
 
 
 def _pid_of(fragment: str) -> int | None:

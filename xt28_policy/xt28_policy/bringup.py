@@ -270,7 +270,7 @@ def run_processes(cfg: BringupConfig, progress=print, route=None) -> dict:
         progress(f"xt28-bringup: {interrupted}; finishing the recording")
     finally:
         nodes.stop()
-    return _processes_result(cfg, nodes, complete, interrupted, exited, time.perf_counter() - wall)
+    return _processes_result(cfg, nodes, complete, interrupted, exited, wall)
 
 
 def _ros_args(params: dict) -> list[str]:
@@ -386,17 +386,19 @@ def _watch(nodes: _NodeProcesses, cfg: BringupConfig, progress, wall: float) -> 
 
 
 def _processes_result(cfg: BringupConfig, nodes: _NodeProcesses, complete: bool, interrupted: str | None,
-                      exited: dict, wall_s: float) -> dict:
+                      exited: dict, wall: float) -> dict:
     """What :func:`run_processes` returns, the recording read back (``recording_error`` where it cannot be
-    read, as after a full disk, or is unfinished)."""
+    read, as after a full disk, or is unfinished); ``wall_s`` from ``wall`` (perf_counter) to the read."""
     from xt28_msgs_py.run_log import load_run
 
-    result = {"complete": complete, "wall_s": wall_s, "returncodes": {n: p.returncode for n, p in nodes.procs.items()},
+    result = {"complete": complete, "returncodes": {n: p.returncode for n, p in nodes.procs.items()},
               "exited": exited, "interrupted": interrupted}
     try:
         run = load_run(cfg.out)
     except (RecordingError, OSError) as e:  # (a recorder that could not write it: a full disk, no such file)
-        return {**result, "messages": 0, "steps": 0, "recording_error": f"not readable: {e}"}
+        return {**result, "wall_s": time.perf_counter() - wall, "messages": 0, "steps": 0,
+                "recording_error": f"not readable: {e}"}
+    result["wall_s"] = time.perf_counter() - wall
     return {**result, "messages": sum(run.counts.values()), "steps": run.counts.get("/xt28/cmd", 0),
             **({} if run.finished else {"recording_error": _unfinished(cfg.out)})}
 

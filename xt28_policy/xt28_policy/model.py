@@ -100,7 +100,8 @@ def bfloat16_warning(update_dtype: str) -> str | None:
         return None
     capability = torch.backends.cpu.get_cpu_capability()
     return (f"update_dtype 'bfloat16' on a CPU without native bfloat16 (torch: {capability}, no AVX-512 BF16 or "
-            "AMX): torch emulates it and the PPO updates run ~9x slower than in float32; "
+            "AMX): torch emulates it (on an AVX2-only CPU the CNN's forward and backward pass ran ~9x slower "
+            "than in float32); "
             "pass --update-dtype float32 (a resumed run may change it)")
 
 

@@ -17,7 +17,6 @@
       <rtps>
         <builtin>
           <discovery_config>
-            <leaseDuration><sec>10</sec></leaseDuration>
             <leaseAnnouncement><sec>0</sec><nanosec>300000000</nanosec></leaseAnnouncement>
           </discovery_config>
         </builtin>
