@@ -49,9 +49,9 @@ from xt28_sim import constants
 from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
-#: after the policy exits early in realtime, the others run this long before they are stopped [s wall]: the
-#: simulator's watchdog (0.25 s of sim time without a command) brakes the vehicle, and the recorder records it
-#: (in lockstep the simulator first waits SimConfig.policy_lost_s for a command: :func:`_wait_for_brake`)
+#: after the policy exits early, the others run until the simulator says its watchdog has braked the vehicle,
+#: at most this long beyond what that takes [s wall] (:func:`_wait_for_brake`: in realtime the watchdog brakes
+#: 0.25 s of sim time after the last command; in lockstep the simulator first waits SimConfig.policy_lost_s)
 CRASH_GRACE_S = 1.5
 #: at the end of a --processes run: how long the policy gets to exit before the others are stopped [s] (less
 #: than SimConfig.policy_lost_s)
@@ -234,19 +234,23 @@ def _brake_after_crash(executor, sim, crashed: list) -> None:
         executor.spin_once(timeout_sec=0.01)
 
 
-def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig) -> None:
-    """After the policy exited: until the simulator's watchdog has braked the vehicle and the recorder has had a
-    moment for those states, or a signal.  Realtime: :data:`CRASH_GRACE_S` (the watchdog brakes within 0.25 s of
-    sim time).  Lockstep: until the simulator's log says it ran on without commands until braked (it first waits
-    ``policy_lost_s`` for an answer), at most as long as that takes (``SimConfig.run_on_wall_s``) and the grace."""
+def _wait_for_brake(sim_log: Path, sim_proc, cfg: BringupConfig, before: str) -> None:
+    """After the policy exited: until the simulator's log says its watchdog has braked the vehicle, and the
+    recorder has had a moment for those states, or a signal.  Realtime: the watchdog's own line (it brakes 0.25 s
+    of sim time after the last command), at most :data:`CRASH_GRACE_S` beyond the watchdog's log throttle (a trip
+    logged less than ``WATCHDOG_LOG_EVERY_S`` before is not logged again).  Lockstep: the line that says it ran on
+    without commands until braked (it first waits ``policy_lost_s`` for an answer), at most as long as that takes
+    (``SimConfig.run_on_wall_s``) and the grace.  ``before``: the simulator's log as read before the policy's
+    exit was seen (a line written since counts, however soon after the exit it came)."""
     from xt28_sim.sim_core import SimConfig
-    from xt28_sim.sim_node import RAN_ON_LOG
+    from xt28_sim.sim_node import RAN_ON_LOG, WATCHDOG_LOG, WATCHDOG_LOG_EVERY_S
 
     lockstep = cfg.mode == "lockstep"
-    seen = _text(sim_log).count(RAN_ON_LOG)
-    end = time.perf_counter() + CRASH_GRACE_S + (SimConfig().run_on_wall_s if lockstep else 0.0)
+    braked_line = RAN_ON_LOG if lockstep else WATCHDOG_LOG
+    seen = before.count(braked_line)
+    end = time.perf_counter() + CRASH_GRACE_S + (SimConfig().run_on_wall_s if lockstep else WATCHDOG_LOG_EVERY_S)
     while time.perf_counter() < end and sim_proc.poll() is None and not STOP.name:
-        if lockstep and _text(sim_log).count(RAN_ON_LOG) > seen:
+        if _text(sim_log).count(braked_line) > seen:
             time.sleep(0.5)  # the last states reach the recorder
             return
         time.sleep(0.05)
@@ -367,7 +371,8 @@ def _watch(nodes: _NodeProcesses, cfg: BringupConfig, progress, wall: float) -> 
             return False, STOP.name, {}
         if "route complete" in _text(nodes.logs["waypoints"]):
             return True, None, {}
-        if "sim time limit reached" in _text(nodes.logs["sim"]):
+        sim_log = _text(nodes.logs["sim"])
+        if "sim time limit reached" in sim_log:
             time.sleep(0.5)  # the last messages reach the recorder
             return False, None, {}
         exited = nodes.exited()
@@ -376,7 +381,7 @@ def _watch(nodes: _NodeProcesses, cfg: BringupConfig, progress, wall: float) -> 
             if "policy" in exited and "sim" in nodes.procs and "sim" not in exited:
                 progress(f"xt28-bringup: {said}; stopping the others once the simulator's watchdog has braked "
                          "the vehicle")
-                _wait_for_brake(nodes.logs["sim"], nodes.procs["sim"], cfg)
+                _wait_for_brake(nodes.logs["sim"], nodes.procs["sim"], cfg, before=sim_log)
             else:  # (the policy stops first, and the simulator's watchdog brakes before it is stopped)
                 progress(f"xt28-bringup: {said}; stopping the others")
             # (what a node that ended itself said last: its error; a killed one's last line is any line)
