@@ -291,6 +291,8 @@ class _NodeProcesses:
     each logging to ``<out>.<node>.log`` and watching for this process to go, and stopped in order."""
 
     def __init__(self, cfg: BringupConfig, route=None):
+        from xt28_msgs_py.conventions import fastdds_env
+
         self.commands = {  # node: (installed executable, its module, parameters)
             "recorder": ("recorder_node", "xt28_msgs_py.recorder_node", {"output": str(cfg.out)}),
             "sim": ("sim_node", "xt28_sim.sim_node", cfg.sim_parameters(route)),
@@ -300,8 +302,6 @@ class _NodeProcesses:
         }
         self.logs = {name: cfg.out.with_suffix(f".{name}.log") for name in self.commands}
         self.procs: dict[str, subprocess.Popen] = {}
-        from xt28_msgs_py.conventions import fastdds_env
-
         # (the nodes also watch for this process to go; and are matched at once, not at the next announcement)
         self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)}
 
@@ -347,15 +347,15 @@ def _start_in_order(nodes: _NodeProcesses, progress) -> None:
                                  conventions.TOPIC_ODOM, conventions.TOPIC_WHEEL_CONTACT,
                                  conventions.TOPIC_ELEVATION), "the policy"))
     for names, streams, then in steps:
-        if STOP.name or _any_exited(nodes.procs):
+        if STOP.name or nodes.exited():
             break
         for name in names:
             nodes.start(name)
         unmatched = _wait_for_recorder(nodes.logs["recorder"], nodes.procs, streams, RECORDER_MATCH_TIMEOUT_S)
-        if unmatched and not _any_exited(nodes.procs):
+        if unmatched and not nodes.exited():
             progress(f"xt28-bringup: warning: the recorder has not matched {', '.join(unmatched)} after "
                      f"{RECORDER_MATCH_TIMEOUT_S:g} s; starting {then} anyway")
-    if not STOP.name and not _any_exited(nodes.procs):
+    if not STOP.name and not nodes.exited():
         nodes.start("policy")
 
 
@@ -420,10 +420,6 @@ def _last_line(log: Path) -> str:
     """The last line a node wrote (what a node that exited said of it, e.g. its one-line error)."""
     lines = [line.strip() for line in _text(log).splitlines() if line.strip()]
     return lines[-1][:300] if lines else ""
-
-
-def _any_exited(procs: dict) -> bool:
-    return any(p.poll() is not None for p in procs.values())
 
 
 def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kill: bool = True) -> None:
