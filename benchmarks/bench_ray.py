@@ -7,13 +7,13 @@ subprocess VecEnv vs the Ray VecEnv.
 2. Training envs: ``--envs`` lesson-1 training environments (default the PPO default, the paper's 10)
    stepped with random actions for ``--vec-steps`` steps each, in SB3's ``SubprocVecEnv`` and in
    :class:`RayVecEnv` (``--envs-per-actor``, default as ``xt28-train --ray`` groups them: spread evenly over
-   the CPUs, an actor per CPU; and one env per actor; its steps through ordinary actor calls, the default,
-   and the default grouping through the compiled graph). Ray's cost is about 1 ms per actor call, so its
-   share falls with the envs each call steps. The subprocess and ordinary-call VecEnvs are built first and
-   stepped in turn for ``--rounds`` rounds (medians), so that a drift of the machine's speed meets each
-   alike (their idle processes wait without a core). A compiled graph's readers busy-poll (each idle actor
-   holds a core), so each compiled one is measured alone afterwards, the others closed. The cores the
-   process tree used while stepping are shown beside each rate.
+   the CPUs, an actor per CPU; and one env per actor), the driver talking to the actors over direct
+   connections (``socket``, the default), by ordinary actor calls (``calls``: about 1 ms of Ray's bookkeeping
+   each, so their share falls with the envs each call steps) and through a compiled graph (``compiled``).
+   The subprocess, socket and ordinary-call VecEnvs are built first and stepped in turn for ``--rounds``
+   rounds (medians), so that a drift of the machine's speed meets each alike (their idle processes wait
+   without a core). A compiled graph's readers busy-poll, so it is measured alone afterwards, the others
+   closed. The cores the process tree used while stepping are shown beside each rate.
 Each prints the rates and Ray's overhead (target <= 15 %); Ray's start-up is paid once and shown apart.
 
     python benchmarks/bench_ray.py [--episodes 16] [--steps 200] [--workers 2] [--envs 10] [--envs-per-actor K]
@@ -85,14 +85,13 @@ def main() -> int:
 
     grouping = a.envs_per_actor or default_envs_per_actor(a.envs, a.workers)
     configs = {f"SubprocVecEnv, {a.envs} envs": dict(subprocess=True)}
-    for k, compiled in ((grouping, False), (1, False), (grouping, True)):
-        how = "compiled graph" if compiled else "ordinary calls"
-        configs.setdefault(f"RayVecEnv, {a.envs} envs, {k} per actor, {how}",
-                           dict(ray="", envs_per_actor=k, ray_compiled=compiled))
-    together = {name: b for name, b in configs.items() if not b.get("ray_compiled")}
+    for k, transport in ((grouping, "socket"), (grouping, "calls"), (1, "socket"), (grouping, "compiled")):
+        configs.setdefault(f"RayVecEnv, {a.envs} envs, {k} per actor, {transport}",
+                           dict(ray="", envs_per_actor=k, ray_transport=transport))
+    together = {name: b for name, b in configs.items() if b.get("ray_transport") != "compiled"}
     rates = _vec_rates(together, a)
     for name, backend in configs.items():
-        if backend.get("ray_compiled"):
+        if name not in together:
             rates.update(_vec_rates({name: backend}, a))
     baseline = next(iter(configs))
     base = rates[baseline][0]
@@ -101,7 +100,7 @@ def main() -> int:
     for name in configs:
         rate, cores = rates[name]
         extra = "" if name == baseline else f"; overhead {100 * (base / rate - 1):+.1f} % (target <= 15 %)"
-        print(f"  {name + ':':<48} {rate:7.1f} env steps/s, {cores:4.2f} cores busy{extra}")
+        print(f"  {name + ':':<44} {rate:7.1f} env steps/s, {cores:4.2f} cores busy{extra}")
     parallel.shutdown()
     print(f"load average after {os.getloadavg()[0]:.2f}")
     return 0 if same else 1

@@ -8,13 +8,13 @@ and reports
   * the share of wall time in rollout collection (simulation in the subprocesses + policy
     inference) and in PPO updates.
 
-With ``--vec-env`` it also trains through the Ray VecEnv (``ray``: ordinary actor calls, the default of
-``xt28-train --ray``; ``ray-compiled``: its compiled graph, whose idle readers busy-poll, also while the
-update runs) on an embedded Ray, the script then re-running itself in a private network namespace
-(``unshare -n``, root) so that no Ray traffic leaves the machine.
+With ``--vec-env`` it also trains through the Ray VecEnv on an embedded Ray (``ray``: direct connections to
+the actors, the default of ``xt28-train --ray``; ``ray-calls``: ordinary actor calls; ``ray-compiled``: its
+compiled graph, whose idle readers busy-poll, also while the update runs), the script then re-running itself
+in a private network namespace (``unshare -n``, root) so that no Ray traffic leaves the machine.
 
     python benchmarks/bench_train.py [--n-envs 2 3 4] [--iterations 2] [--n-steps 1280]
-                                     [--vec-env subprocess ray ray-compiled]
+                                     [--vec-env subprocess ray ray-calls ray-compiled]
 """
 
 from __future__ import annotations
@@ -64,7 +64,8 @@ def run(n_envs: int, iterations: int, n_steps: int, threads: int, update_dtype: 
     torch.set_num_threads(threads)
     cfg = PPOConfig(n_envs=n_envs, n_steps=n_steps, update_dtype=update_dtype)
     ray = None if vec_env == "subprocess" else ""
-    venv = make_vec_env(1, n_envs, seed=0, ray=ray, ray_compiled=vec_env == "ray-compiled")
+    transport = {"ray": "socket", "ray-calls": "calls", "ray-compiled": "compiled"}.get(vec_env, "socket")
+    venv = make_vec_env(1, n_envs, seed=0, ray=ray, ray_transport=transport)
     try:
         model = make_ppo(venv, cfg, lesson=1, seed=0)
         timer = _Timer()
@@ -88,7 +89,8 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1), help="torch threads of the update")
     p.add_argument("--update-dtype", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"],
                    help="precision of the CNN in the update (PPOConfig.update_dtype)")
-    p.add_argument("--vec-env", nargs="+", default=["subprocess"], choices=["subprocess", "ray", "ray-compiled"],
+    p.add_argument("--vec-env", nargs="+", default=["subprocess"],
+                   choices=["subprocess", "ray", "ray-calls", "ray-compiled"],
                    help="the training envs: SB3's SubprocVecEnv, or the Ray VecEnv on an embedded Ray")
     a = p.parse_args()
     if set(a.vec_env) - {"subprocess"}:

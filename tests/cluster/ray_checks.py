@@ -7,7 +7,7 @@
     python ray_checks.py niceness      # the embedded Ray's workers run at this process's priority
     python ray_checks.py kill-worker   # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
     python ray_checks.py train DIR     # a short training through Ray actors (stopped and resumed) vs subprocesses
-    python ray_checks.py vec-env       # RayVecEnv: compiled steps = ordinary calls; a dead actor ends it cleanly
+    python ray_checks.py vec-env       # RayVecEnv: the same steps by each transport; a dead actor ends it
     python ray_checks.py two-nodes     # a two-node cluster on this machine: episodes and training envs on both
 
 Each prints one JSON line with what it found; the test asserts on it.
@@ -124,11 +124,11 @@ def two_nodes() -> dict:
         from xt28_policy.envs import make_vec_env
         from xt28_policy.ray_vec_env import RayVecEnv
 
-        venv = make_vec_env(1, 2, seed=0, ray=cluster.address, ray_compiled=True)
+        venv = make_vec_env(1, 2, seed=0, ray=cluster.address)
         inner = venv.venv
         assert isinstance(inner, RayVecEnv)
         found["env_nodes"] = len(set(inner.nodes()))
-        found["compiled"] = inner.compiled  # the compiled step graph spans the two nodes
+        found["transport"] = inner.transport  # direct connections to the actors on both nodes
         venv.reset()
         for _ in range(5):
             venv.step(np.zeros((2, 14), dtype=np.float32))
@@ -225,10 +225,10 @@ def _small_env(seed: int):
 
 
 def vec_env() -> dict:
-    """Three lesson-1 envs (in two actors: spread over Ray's 2 CPUs) stepped 20 times through the compiled graph
-    and through ordinary calls (the default):
-    the same observations and rewards; the cores its idle actors use (the compiled graph's busy-poll); then
-    one actor killed: the next step raises ``ParallelError`` and ``close`` ends the rest without an error."""
+    """Three lesson-1 envs (in two actors: spread over Ray's 2 CPUs) stepped 20 times through each transport
+    (direct connections, the default; ordinary calls; the compiled graph): the same observations and rewards, and
+    the same attributes read and methods called; the cores the idle actors use (the compiled graph's busy-poll);
+    then one actor killed: the next step raises ``ParallelError`` and ``close`` ends the rest without an error."""
     import ray
 
     from xt28_policy.parallel import ParallelError
@@ -236,10 +236,10 @@ def vec_env() -> dict:
 
     actions = np.random.default_rng(1).uniform(-1, 1, (20, 3, 14)).astype(np.float32)
     runs, found = {}, {}
-    found["default_compiled"] = inspect.signature(RayVecEnv).parameters["compiled"].default
-    for compiled in (True, False):
-        venv = RayVecEnv([_small_env(i) for i in range(3)], "", compiled=compiled)
-        found[f"compiled_{compiled}"] = venv.compiled
+    found["default"] = inspect.signature(RayVecEnv).parameters["transport"].default
+    for transport in ("socket", "calls", "compiled"):
+        venv = RayVecEnv([_small_env(i) for i in range(3)], "", transport=transport)
+        found[f"transport_{transport}"] = venv.transport
         found["envs_per_actor"] = venv.envs_per_actor  # automatic: 3 envs over 2 CPUs
         venv.seed(0)
         obs, rews = [venv.reset()], []
@@ -247,19 +247,49 @@ def vec_env() -> dict:
             o, r, _, _ = venv.step(a)
             obs.append(o)
             rews.append(r)
-        runs[compiled] = (np.array(obs), np.array(rews))
-        found[f"idle_cores_{compiled}"] = _idle_actor_cores()
-        if compiled:
+        calls = [venv.get_attr("max_steps"), venv.get_attr("max_steps", [2]), venv.has_attr("max_steps"),
+                 venv.has_attr("no_such_attribute"),
+                 [a.round(6).tolist() for a in venv.env_method("hold_action", indices=[0, 2])]]
+        venv.set_attr("max_steps", 77, [1])
+        calls.append(venv.get_attr("max_steps"))
+        runs[transport] = (np.array(obs), np.array(rews), calls)
+        found[f"idle_cores_{transport}"] = _idle_actor_cores()
+        if transport != "calls":
             ray.kill(venv._actors[1])
             try:
                 venv.step(actions[0])
-                found["dead_actor"] = "no error"
+                found[f"dead_actor_{transport}"] = "no error"
             except ParallelError as e:
-                found["dead_actor"] = str(e)[:31]
+                found[f"dead_actor_{transport}"] = str(e)[:31]
         venv.close()
-        found[f"closed_{compiled}"] = venv.closed
-    found["equal"] = all(np.array_equal(x, y) for x, y in zip(runs[True], runs[False], strict=True))
+        found[f"closed_{transport}"] = venv.closed
+    base = runs["socket"]
+    found["calls"] = base[2][:4] + base[2][5:]
+    found["fallback"] = _fallback(actions[0][:1])
+    found["equal"] = all(np.array_equal(base[0], r[0]) and np.array_equal(base[1], r[1]) and base[2] == r[2]
+                         for r in runs.values())
     return found
+
+
+def _fallback(action: np.ndarray) -> str:
+    """The transport of a RayVecEnv whose driver cannot connect to its actor (as a Ray Client outside the
+    cluster), and whether it steps: "calls, stepped"."""
+    from xt28_policy import ray_vec_env
+
+    def refuse(address, token):
+        raise ConnectionRefusedError(f"{address}: refused by the check")
+
+    real, ray_vec_env._Channel.connect = ray_vec_env._Channel.connect, refuse
+    try:
+        venv = ray_vec_env.RayVecEnv([_small_env(0)], "")
+    finally:
+        ray_vec_env._Channel.connect = real
+    try:
+        venv.reset()
+        venv.step(action)
+        return f"{venv.transport}, stepped"
+    finally:
+        venv.close()
 
 
 def _niceness(_) -> int:

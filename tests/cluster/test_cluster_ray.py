@@ -4,8 +4,8 @@ Ray never binds a loopback address on a machine with a network interface (it tak
 interface's), so every Ray check runs in a private network namespace that has only loopback
 (``unshare -n``, root), where Ray binds 127.0.0.1 and no traffic leaves the machine.  Ray's files go
 to a temporary folder of the test's own.  Without ``unshare`` rights the tests are skipped, saying so.
-Training envs in Ray actors are checked on the same embedded Ray (one start): the Ray VecEnv steps alike compiled
-or not and ends on a dead actor; a training through it takes the subprocess run's steps and resumes.  The other
+Training envs in Ray actors are checked on the same embedded Ray (one start): the Ray VecEnv steps alike by each
+transport and ends on a dead actor; a training through it takes the subprocess run's steps and resumes.  The other
 files here: a two-node cluster, the CLIs with ``--ray``.
 """
 
@@ -58,11 +58,15 @@ def test_training_through_ray_actors_takes_the_same_steps_and_resumes(ray_checks
     assert found["steps"][0] == found["steps"][1] == 256, found
 
 
-def test_the_ray_vec_env_steps_alike_compiled_or_not_and_ends_on_a_dead_actor(ray_checks):
+def test_the_ray_vec_env_steps_alike_by_every_transport_and_ends_on_a_dead_actor(ray_checks):
     found = dict(ray_checks["training"]["vec-env"])
-    idle = {k: found.pop(k) for k in ("idle_cores_True", "idle_cores_False")}
-    assert found == {"default_compiled": False, "compiled_True": True, "compiled_False": False, "equal": True,
-                     "envs_per_actor": 2, "dead_actor": "a training env's Ray actor died", "closed_True": True,
-                     "closed_False": True}
-    # the default, ordinary calls: idle actors wait without a core (a compiled graph's poll holds one per actor)
-    assert idle["idle_cores_False"] < 0.2, idle
+    idle = {k: found.pop(k) for k in list(found) if k.startswith("idle_cores_")}
+    died = "a training env's Ray actor died"
+    assert found == {"default": "socket", "transport_socket": "socket", "transport_calls": "calls",
+                     "transport_compiled": "compiled", "equal": True, "envs_per_actor": 2,
+                     "calls": [[400, 400, 400], [400], True, False, [400, 77, 400]],
+                     "dead_actor_socket": died, "dead_actor_compiled": died,
+                     "closed_socket": True, "closed_calls": True, "closed_compiled": True,
+                     "fallback": "calls, stepped"}  # a driver that cannot reach its actors: ordinary calls
+    # direct connections and ordinary calls: idle actors wait without a core (a compiled graph's poll may hold one)
+    assert idle["idle_cores_socket"] < 0.2 and idle["idle_cores_calls"] < 0.2, idle

@@ -10,4 +10,4 @@ pytestmark = needs_private_network
 
 def test_a_two_node_cluster_runs_episodes_and_training_envs_on_both_nodes():
     found = ray_check("two-nodes")
-    assert found == {"nodes": 2, "used": 2, "equal": True, "env_nodes": 2, "compiled": True, "trained_steps": 128}
+    assert found == {"nodes": 2, "used": 2, "equal": True, "env_nodes": 2, "transport": "socket", "trained_steps": 128}

@@ -207,13 +207,13 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
 
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
                  action_rate_penalty: float = 0.0, action_delay_steps: int = 0, ray: str | None = None,
-                 envs_per_actor: int | None = None, ray_compiled: bool = False, residual: bool = False,
+                 envs_per_actor: int | None = None, ray_transport: str = "socket", residual: bool = False,
                  residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
                  classical_config=None):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
-    or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), stepped
-    by ordinary actor calls, or through a compiled graph with ``ray_compiled``
-    (:class:`~xt28_policy.ray_vec_env.RayVecEnv`).
+    or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), the driver
+    talking to them by ``ray_transport`` (:class:`~xt28_policy.ray_vec_env.RayVecEnv`: "socket", "calls" or
+    "compiled").
 
     ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
     ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's);
@@ -232,7 +232,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     if ray is not None:
         from xt28_policy.ray_vec_env import RayVecEnv
 
-        venv = RayVecEnv(fns, ray, envs_per_actor, compiled=ray_compiled)
+        venv = RayVecEnv(fns, ray, envs_per_actor, transport=ray_transport)
     elif subprocess and n_envs > 1:
         venv = SubprocVecEnv(fns, start_method="forkserver")
     else:

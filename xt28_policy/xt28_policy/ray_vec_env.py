@@ -8,17 +8,28 @@ options, ``get_attr``/``set_attr``/``env_method``), so a run through Ray takes
 the same steps as one through subprocesses (tested) and everything around it
 (curriculum, the run state and ``--resume``, export) is unchanged.
 
-The steps are ordinary actor calls (one per actor and step, about 1 ms of Ray's
-bookkeeping each: hence several environments per actor; the actors report no
-task events, which only Ray's dashboard and state API read).  A Ray Compiled
-Graph (``compiled=True``: one ``step`` per actor, compiled once into shared-memory
-channels) saves Ray's per-call bookkeeping, but its readers busy-poll: each idle
-actor and the driver while it waits hold a core at 100 % (measured: two idle
-actors 0.94 core each; embedded on 2 cores the 4 envs stepped at 374 env steps/s
-compiled against 462-476 with ordinary calls, ``benchmarks/bench_ray.py``).  So
-it pays only where every actor and the learner own a core; where a graph cannot be
-compiled (Ray Client ``ray://`` connections) the steps are ordinary calls
-anyway.  The other calls (reset, attributes, methods) are always ordinary ones.
+How the driver talks to the actors (``transport``):
+
+- ``"socket"`` (the default): each actor opens a TCP port on its node and the
+  driver connects to it once (a random token proves it is the driver); every
+  call after that (steps, resets, attributes, methods) is one length-prefixed
+  pickle each way on that connection, as ``SubprocVecEnv``'s pipes carry them.
+  Both ends wait in a blocking ``recv`` (no core while idle).  Ray places the
+  actors, starts them with the envs and kills them; a killed actor closes its
+  connection.  Where the driver cannot reach an actor's node (a Ray Client
+  ``ray://`` driver outside the cluster) the steps fall back to ordinary calls,
+  saying so.
+- ``"calls"``: ordinary actor calls, one per actor and step, about 1 ms of
+  Ray's bookkeeping each (hence several environments per actor; the actors
+  report no task events, which only Ray's dashboard and state API read).
+- ``"compiled"``: the steps through a Ray Compiled Graph (one ``step`` per
+  actor, compiled once into shared-memory channels), which saves Ray's per-call
+  bookkeeping, but whose readers busy-poll: each idle actor and the driver while
+  it waits hold a core at 100 %, so it pays only where every actor and the
+  learner own a core; where a graph cannot be compiled (Ray Client) the steps
+  are ordinary calls.
+
+The rates of each: ``benchmarks/bench_ray.py``.
 
 An actor that dies ends the run with an error (``ParallelError``); the run's
 state of the last checkpoint is on disk and ``--resume`` continues from it.
@@ -26,8 +37,15 @@ state of the last checkpoint is on disk and ``--resume`` continues from it.
 
 from __future__ import annotations
 
+import hmac
 import os
 import pickle
+import secrets
+import socket
+import struct
+import threading
+import time
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -36,7 +54,94 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
-from xt28_policy.parallel import ParallelError, connect
+from xt28_policy.parallel import RAY_TRANSPORTS, ParallelError, connect
+
+#: seconds the driver has to connect to an actor's port (and an actor waits for it)
+CONNECT_TIMEOUT_S = 10.0
+_TOKEN_BYTES = 16
+
+
+class _Channel:
+    """Length-prefixed pickles over one TCP connection, one message each way per call.
+
+    ``TCP_NODELAY`` (a step is one small message each way: no waiting for the last one's acknowledgement) and
+    keep-alive probes (a node that vanishes without closing the connection is noticed within ~25 s)."""
+
+    _HEADER = struct.Struct("!Q")
+
+    def __init__(self, sock: socket.socket):
+        sock.settimeout(None)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
+        for name, value in (("TCP_KEEPIDLE", 10), ("TCP_KEEPINTVL", 5), ("TCP_KEEPCNT", 3)):
+            if hasattr(socket, name):  # (Linux)
+                sock.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
+        self.sock = sock
+
+    @classmethod
+    def connect(cls, address: tuple[str, int], token: bytes) -> _Channel:
+        sock = socket.create_connection(address, timeout=CONNECT_TIMEOUT_S)
+        try:
+            sock.sendall(token)
+        except OSError:
+            sock.close()
+            raise
+        return cls(sock)
+
+    def send(self, obj: Any) -> None:
+        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        self.sock.sendall(self._HEADER.pack(len(data)) + data)
+
+    def recv(self) -> Any:
+        (n,) = self._HEADER.unpack(self._exactly(self._HEADER.size))
+        return pickle.loads(self._exactly(n))
+
+    def _exactly(self, n: int) -> bytes:
+        buf = bytearray(n)
+        view, got = memoryview(buf), 0
+        while got < n:
+            k = self.sock.recv_into(view[got:])
+            if k == 0:
+                raise EOFError("the connection was closed")
+            got += k
+        return bytes(buf)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _accept(server: socket.socket, token: bytes) -> socket.socket | None:
+    """The first connection to ``server`` that presents ``token`` within CONNECT_TIMEOUT_S (None: none did)."""
+    end = time.monotonic() + CONNECT_TIMEOUT_S
+    while (left := end - time.monotonic()) > 0:
+        server.settimeout(left)
+        try:
+            conn, _ = server.accept()
+        except OSError:  # (socket.timeout is one)
+            return None
+        try:
+            conn.settimeout(max(0.1, end - time.monotonic()))
+            got = b""
+            while len(got) < len(token):
+                part = conn.recv(len(token) - len(got))
+                if not part:
+                    break
+                got += part
+            if hmac.compare_digest(got, token):
+                return conn
+        except OSError:
+            pass
+        conn.close()  # not the driver: wait on
+    return None
+
+
+def _picklable(error: Exception) -> Exception:
+    """``error`` if it pickles, else a RuntimeError with its traceback's text."""
+    try:
+        pickle.dumps(error)
+        return error
+    except Exception:
+        return RuntimeError("".join(traceback.format_exception(error)).strip())
 
 
 class _EnvHost:
@@ -54,10 +159,45 @@ class _EnvHost:
 
         return ray.get_runtime_context().get_node_id()
 
+    def listen(self, token: bytes) -> tuple[str, int]:
+        """Open a port on this node's address for the driver's connection (the first that sends ``token``, within
+        CONNECT_TIMEOUT_S) and serve this actor's methods on it, one call after another, until it closes."""
+        import ray
+
+        host = ray.util.get_node_ip_address()
+        server = socket.create_server((host, 0))
+        threading.Thread(target=self._serve, args=(server, token), name="xt28-env-channel", daemon=True).start()
+        return host, server.getsockname()[1]
+
+    def _serve(self, server: socket.socket, token: bytes) -> None:
+        with server:
+            conn = _accept(server, token)
+        if conn is None:  # the driver did not come: it uses ordinary calls
+            return
+        channel = _Channel(conn)
+        try:
+            while True:
+                method, args = channel.recv()
+                try:
+                    reply = (True, getattr(self, method)(*args))
+                except Exception as e:
+                    reply = (False, _picklable(e))
+                channel.send(reply)
+                if method == "close":
+                    return
+        except (EOFError, OSError):  # the driver went
+            return
+        finally:
+            channel.close()
+
     def step(self, actions: np.ndarray) -> bytes:
-        """Step each environment (auto-reset as SB3's); the results pickled: a compiled graph's channel buffers
-        are reused by its next execution, so no array may stay a view of one (the actions are copied for the
-        same reason: wrappers keep them)."""
+        """:meth:`step_results` pickled: a compiled graph's channel buffers are reused by its next execution, so
+        no array may stay a view of one."""
+        return pickle.dumps(self.step_results(actions), protocol=pickle.HIGHEST_PROTOCOL)
+
+    def step_results(self, actions: np.ndarray) -> list[tuple]:
+        """Step each environment (auto-reset as SB3's): (obs, reward, done, info, reset_info) each; the actions
+        are copied (wrappers keep them, and a compiled graph reuses their buffer)."""
         out = []
         for env, action in zip(self.envs, np.array(actions, copy=True), strict=True):
             obs, reward, terminated, truncated, info = env.step(action)
@@ -68,7 +208,7 @@ class _EnvHost:
                 info["terminal_observation"] = obs
                 obs, reset_info = env.reset()
             out.append((obs, reward, done, info, reset_info))
-        return pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+        return out
 
     def reset(self, seeds: list, options: list) -> list[tuple]:
         out = []
@@ -120,14 +260,17 @@ class RayVecEnv(VecEnv):
         envs_per_actor: environments stepped in turn by one actor (fewer, larger messages); None: as many as
             spread the environments evenly over the cluster's CPUs (an actor per CPU, so that a cluster can place
             every actor; the rates of each grouping: ``benchmarks/bench_ray.py``).
-        compiled: step through a Ray Compiled Graph (module docstring: its readers busy-poll); False (the
-            default): ordinary actor calls.
+        transport: how the driver talks to the actors (module docstring): "socket" (the default), "calls" or
+            "compiled" (``parallel.RAY_TRANSPORTS``).  :attr:`transport` says which is in effect (a fallback says
+            so).
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int | None = None,
-                 compiled: bool = False):
+                 transport: str = "socket"):
         if not (envs_per_actor is None or isinstance(envs_per_actor, int) and envs_per_actor >= 1):
             raise ParallelError(f"envs_per_actor must be None (automatic) or an int >= 1, got {envs_per_actor!r}")
+        if transport not in RAY_TRANSPORTS:
+            raise ParallelError(f"transport must be one of {', '.join(RAY_TRANSPORTS)}, got {transport!r}")
         n = len(env_fns)
         # embedded: as many logical CPUs as actors (an explicit envs_per_actor may oversubscribe the cores)
         connect(address, os.cpu_count() if envs_per_actor is None else max(1, -(-n // envs_per_actor)))
@@ -147,8 +290,12 @@ class RayVecEnv(VecEnv):
         super().__init__(n, observation_space, action_space)
         self._pending = None
         self.closed = False
-        #: the compiled graph of one step of every actor, or None (ordinary calls)
-        self._graph = self._compile_step() if compiled else None
+        #: the compiled graph of one step of every actor, or None
+        self._graph = self._compile_step() if transport == "compiled" else None
+        #: one connection per actor, or None
+        self._channels = self._open_channels() if transport == "socket" else None
+        #: the transport in effect
+        self.transport = "compiled" if self._graph is not None else ("socket" if self._channels else "calls")
 
     def _compile_step(self):
         from ray.dag import InputNode, MultiOutputNode
@@ -162,12 +309,28 @@ class RayVecEnv(VecEnv):
                   f"{' '.join(str(e).split())[:160]})", flush=True)
             return None
 
+    def _open_channels(self) -> list[_Channel] | None:
+        """A connection to every actor's port (module docstring), or None where one cannot be made."""
+        token = secrets.token_bytes(_TOKEN_BYTES)
+        addresses = self._get([actor.listen.remote(token) for actor in self._actors])
+        channels: list[_Channel] = []
+        try:
+            for address in addresses:
+                channels.append(_Channel.connect(tuple(address), token))
+        except OSError as e:  # the actors that got no connection stop waiting after CONNECT_TIMEOUT_S
+            for channel in channels:
+                channel.close()
+            print(f"[ray] the training envs' calls are ordinary Ray calls (no direct connection to the actor at "
+                  f"{address[0]}:{address[1]}: {' '.join(str(e).split())[:160]})", flush=True)
+            return None
+        return channels
+
     @property
     def compiled(self) -> bool:
         """Whether the steps go through a compiled graph."""
         return self._graph is not None
 
-    # ---------------------------------------------------------------- Ray calls
+    # ---------------------------------------------------------------- calls to the actors
     def _get(self, refs):
         """``ray.get(refs)`` (or ``refs()``, a callable that gets them), an actor's death as ``ParallelError``."""
         died = (self._ray.exceptions.RayActorError, self._ray.exceptions.RayChannelError)
@@ -175,6 +338,37 @@ class RayVecEnv(VecEnv):
             return refs() if callable(refs) else self._ray.get(refs)
         except died as e:
             raise ParallelError(f"a training env's Ray actor died: {' '.join(str(e).split())[:300]}") from e
+
+    def _send(self, calls: list[tuple[int, str, tuple]]):
+        """Start ``method(*args)`` on actor ``a`` for each (a, method, args); :meth:`_receive` gets the results."""
+        if self._channels is None:
+            return [getattr(self._actors[a], method).remote(*args) for a, method, args in calls]
+        try:
+            for a, method, args in calls:
+                self._channels[a].send((method, args))
+        except OSError as e:
+            raise self._died(e) from e
+        return [a for a, _, _ in calls]
+
+    def _receive(self, started) -> list:
+        """The results of :meth:`_send`'s calls, in order (every reply is read before an error is raised)."""
+        if self._channels is None:
+            return self._get(started)
+        try:
+            replies = [self._channels[a].recv() for a in started]
+        except (EOFError, OSError) as e:
+            raise self._died(e) from e
+        for ok, value in replies:
+            if not ok:
+                raise value
+        return [value for _, value in replies]
+
+    def _call(self, calls: list[tuple[int, str, tuple]]) -> list:
+        return self._receive(self._send(calls))
+
+    @staticmethod
+    def _died(e: BaseException) -> ParallelError:
+        return ParallelError(f"a training env's Ray actor died: its connection ended ({type(e).__name__}: {e})")
 
     def _by_actor(self, indices: VecEnvIndices) -> list[tuple[int, list[int], list[int]]]:
         """(actor, its local indices, the global ones) for the requested environments, in index order."""
@@ -186,9 +380,10 @@ class RayVecEnv(VecEnv):
             glob.append(i)
         return [(a, local, glob) for a, (local, glob) in groups.items()]
 
-    def _gather(self, indices: VecEnvIndices, call: Callable[[Any, list[int]], Any]) -> list:
+    def _gather(self, indices: VecEnvIndices, method: str, *args) -> list:
+        """``method(*args, local)`` on each actor of the ``indices``, the values in index order."""
         groups = self._by_actor(indices)
-        parts = self._get([call(self._actors[a], local) for a, local, _ in groups])
+        parts = self._call([(a, method, (*args, local)) for a, local, _ in groups])
         found = {}
         for (_, _, glob), values in zip(groups, parts, strict=True):
             found.update(zip(glob, values, strict=True))
@@ -204,21 +399,24 @@ class RayVecEnv(VecEnv):
         if self._graph is not None:
             self._pending = self._get(lambda: self._graph.execute(*chunks))
         else:
-            self._pending = [actor.step.remote(chunk) for actor, chunk in zip(self._actors, chunks, strict=True)]
+            self._pending = self._send([(a, "step_results" if self._channels else "step", (chunk,))
+                                        for a, chunk in enumerate(chunks)])
 
     def step_wait(self):
         if self._graph is not None:  # no time limit (an auto-reset may build a terrain); a death still ends it
-            parts = self._get(lambda: [ref.get(timeout=-1) for ref in self._pending])
+            parts = [pickle.loads(part) for part in self._get(lambda: [ref.get(timeout=-1) for ref in self._pending])]
+        elif self._channels is not None:
+            parts = self._receive(self._pending)
         else:
-            parts = self._get(self._pending)
-        results = [r for part in parts for r in pickle.loads(part)]
+            parts = [pickle.loads(part) for part in self._get(self._pending)]
+        results = [r for part in parts for r in part]
         self._pending = None
         obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
         return np.stack(obs), np.stack(rews), np.stack(dones), infos
 
     def reset(self):
-        parts = self._get([actor.reset.remote([self._seeds[i] for i in slot], [self._options[i] for i in slot])
-                           for actor, slot in zip(self._actors, self._slots, strict=True)])
+        parts = self._call([(a, "reset", ([self._seeds[i] for i in slot], [self._options[i] for i in slot]))
+                            for a, slot in enumerate(self._slots)])
         obs, self.reset_infos = zip(*[r for part in parts for r in part], strict=True)
         self._reset_seeds()
         self._reset_options()
@@ -231,26 +429,27 @@ class RayVecEnv(VecEnv):
             if self._graph is not None:
                 graph, self._graph = self._graph, None
                 graph.teardown()
-            self._get([actor.close.remote() for actor in self._actors])
+            self._call([(a, "close", ()) for a in range(len(self._actors))])
         except ParallelError:
             pass  # an actor is dead already: the others are killed below
         finally:
+            for channel in self._channels or ():
+                channel.close()
             for actor in self._actors:
                 self._ray.kill(actor)
             self.closed = True
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return self._gather(indices, lambda actor, local: actor.get_attr.remote(attr_name, local))
+        return self._gather(indices, "get_attr", attr_name)
 
     def has_attr(self, attr_name: str) -> bool:
-        return all(self._gather(None, lambda actor, local: actor.has_attr.remote(attr_name, local)))
+        return all(self._gather(None, "has_attr", attr_name))
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        self._get([self._actors[a].set_attr.remote(attr_name, value, local) for a, local, _ in self._by_actor(indices)])
+        self._call([(a, "set_attr", (attr_name, value, local)) for a, local, _ in self._by_actor(indices)])
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
-        return self._gather(indices, lambda actor, local: actor.env_method.remote(method_name, method_args,
-                                                                                   method_kwargs, local))
+        return self._gather(indices, "env_method", method_name, method_args, method_kwargs)
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return self._gather(indices, lambda actor, local: actor.is_wrapped.remote(wrapper_class, local))
+        return self._gather(indices, "is_wrapped", wrapper_class)

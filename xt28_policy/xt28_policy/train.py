@@ -28,6 +28,7 @@ from xt28_policy import curriculum, run_state
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
 from xt28_policy.config_cli import add_config_options, given
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
+from xt28_policy.parallel import RAY_TRANSPORTS
 from xt28_policy.stop import StopRequest
 
 #: where the shipped policy lives (package data)
@@ -87,6 +88,8 @@ class Session:
         ray: the environments in Ray actors (:class:`~xt28_policy.ray_vec_env.RayVecEnv`; "": Ray embedded, else
             a cluster address) instead of subprocesses: the same steps.  None: not.
         envs_per_actor: with ``ray``: environments stepped in turn by one actor (None: one actor per CPU).
+        ray_transport: with ``ray``: how the learner talks to the actors ("socket", "calls", "compiled":
+            :mod:`xt28_policy.ray_vec_env`).
         publish_dir: after each evaluation copy the best policy and the metrics here (None: nowhere).
         progress_bar: SB3's progress bar.
         stop: ends the session early at a rollout boundary, the state saved (SIGINT and SIGTERM do the same).
@@ -96,6 +99,7 @@ class Session:
     subprocess: bool = True
     ray: str | None = None
     envs_per_actor: int | None = None
+    ray_transport: str = "socket"
     publish_dir: Path | None = None
     progress_bar: bool = True
     stop: StopRequest | None = None
@@ -286,7 +290,8 @@ def _lesson_envs(plan: _Plan, session: Session, first_step: int):
     venv = make_vec_env(plan.state.lesson, plan.n_envs, seed=run.seed + first_step, subprocess=session.subprocess,
                         randomise=run.domain_randomisation, action_rate_penalty=run.action_rate_penalty,
                         action_delay_steps=run.action_delay_steps, ray=session.ray,
-                        envs_per_actor=session.envs_per_actor, residual=run.residual,
+                        envs_per_actor=session.envs_per_actor, ray_transport=session.ray_transport,
+                        residual=run.residual,
                         residual_channels=run.residual_channels, residual_on=run.residual_on,
                         classical_config=plan.classical_config)
     if plan.ppo.normalise_returns:
@@ -427,6 +432,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--envs-per-actor", type=int, default=None, metavar="K",
                    help="with --ray: environments stepped in turn by one Ray actor (default: the envs spread evenly "
                         "over the cluster's CPUs, an actor per CPU)")
+    p.add_argument("--ray-transport", choices=RAY_TRANSPORTS, default=RAY_TRANSPORTS[0],
+                   help="with --ray: how the learner talks to the actors: 'socket' (default: a direct connection "
+                        "to each, no core while idle), 'calls' (ordinary Ray calls, ~1 ms each) or 'compiled' (a "
+                        "Ray Compiled Graph, whose idle readers busy-poll a core each)")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy); "
@@ -489,7 +498,8 @@ def main(argv: list[str] | None = None) -> int:
             run_fields.setdefault("torch_threads", min(RunConfig.torch_threads, os.cpu_count() or 1))
             run = RunConfig().replace(**run_fields)
             imitation = ImitationConfig(**warm) if init else None
-        session = Session(n_envs=n_envs, ray=a.ray, envs_per_actor=a.envs_per_actor, publish_dir=a.publish,
+        session = Session(n_envs=n_envs, ray=a.ray, envs_per_actor=a.envs_per_actor,
+                          ray_transport=a.ray_transport, publish_dir=a.publish,
                           progress_bar=not a.no_progress_bar, stop=stop)
         train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, init=init, imitation=imitation,
               session=session, changes=changes if a.resume else None)
