@@ -9,6 +9,8 @@
 # then run any --ray command against it, e.g.
 #   xt28-experiments all --ray HEAD:6379          (or xt28-evaluate POLICY --lessons 1 4 --ray HEAD:6379)
 #   xt28-train --run-dir training/big --n-envs 64 --ray HEAD:6379   (the learner here)
+#     (the learner connects to each env actor's ephemeral port on its node; behind a firewall that passes only
+#      Ray's ports add --ray-transport calls)
 # The workers import the xt28 packages from the image, so every node runs the same image.  --shm-size:
 # Ray's object store lives in /dev/shm.  The results land in the experiments service's volume.
 name: xt28-ray
