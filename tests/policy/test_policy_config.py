@@ -94,3 +94,23 @@ def test_bfloat16_updates_on_a_cpu_that_emulates_them_are_warned_of(monkeypatch)
     assert model.bfloat16_warning("float32") is None
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True, raising=False)
     assert model.native_bfloat16() and model.bfloat16_warning("bfloat16") is None
+
+
+def test_a_rollout_that_is_no_multiple_of_the_minibatch_is_one_line_not_sb3s_warning():
+    import warnings
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo, minibatch_note
+
+    assert minibatch_note(PPOConfig(), 10) is None  # the paper's 10 envs: 12 800 = 16 x 800
+    assert minibatch_note(PPOConfig(), 4) == ("4 envs x 1280 steps = 5120 per rollout is no multiple of the "
+                                              "minibatch 800: each epoch ends on a minibatch of 320")
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("error", message="You have specified a mini-batch size")  # (SB3's)
+            make_ppo(venv, PPOConfig())
+    finally:
+        venv.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import torch
 from stable_baselines3 import PPO
@@ -54,19 +56,39 @@ def make_ppo(env: VecEnv, cfg: PPOConfig, lesson: int = 1, seed: int | None = 0,
 
     Quiet (``verbose`` 0, no ``tensorboard_log``) it logs nowhere: SB3's own default would create an empty
     ``SB3-<date>`` folder in the temp directory at every ``learn``.  ``xt28-train`` sets its run's logger.
+    SB3's warning of a rollout that is no multiple of the minibatch is left out: :func:`minibatch_note` says
+    it in one line (``xt28-train`` prints it).
     """
-    model = PPO(
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="You have specified a mini-batch size", category=UserWarning)
+        model = _ppo(env, cfg, lesson, seed, tensorboard_log, verbose)
+    if tensorboard_log is None and verbose == 0:
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+def minibatch_note(cfg: PPOConfig, n_envs: int) -> str | None:
+    """A line on the truncated minibatch where ``n_envs`` x ``n_steps`` is no multiple of ``batch_size`` (None
+    where it is, as with the paper's 10 envs: 12 800 = 16 x 800)."""
+    rollout = n_envs * cfg.n_steps
+    rest = rollout % cfg.batch_size
+    if rest == 0:
+        return None
+    return (f"{n_envs} envs x {cfg.n_steps} steps = {rollout} per rollout is no multiple of the minibatch "
+            f"{cfg.batch_size}: each epoch ends on a minibatch of {rest}")
+
+
+def _ppo(env: VecEnv, cfg: PPOConfig, lesson: int, seed: int | None, tensorboard_log: str | None,
+         verbose: int) -> PPO:
+    return PPO(
         "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps, batch_size=cfg.batch_size,
         n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
         clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm,
         target_kl=cfg.target_kl,
         policy_kwargs=policy_kwargs(cfg), seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
     )
-    if tensorboard_log is None and verbose == 0:
-        from stable_baselines3.common.logger import Logger
-
-        model.set_logger(Logger(folder=None, output_formats=[]))
-    return model
 
 
 def set_learning_rate(model: PPO, lr: float) -> None:

@@ -233,7 +233,7 @@ def _plan_resume(run_dir: Path, n_envs: int | None, changes: dict) -> _Plan:
 def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
     """Train the current lesson of ``plan`` to its budget (or to ``stop``); returns (model, stopped early)."""
     from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
-    from xt28_policy.model import bfloat16_warning, set_learning_rate, set_update_dtype
+    from xt28_policy.model import bfloat16_warning, minibatch_note, set_learning_rate, set_update_dtype
 
     run_dir, ppo, run, state = plan.run_dir, plan.ppo, plan.run, plan.state
     lesson, lr, saved = state.lesson, ppo.learning_rate(state.lesson), plan.payload
@@ -250,6 +250,8 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
         set_update_dtype(model, ppo.update_dtype)
         if (slow := bfloat16_warning(ppo.update_dtype)) is not None:
             print(f"[train] warning: {slow}", flush=True)
+        if (note := minibatch_note(ppo, plan.n_envs)) is not None:
+            print(f"[train] note: {note}", flush=True)
         model.target_kl = ppo.target_kl
         model.set_logger(_logger(run_dir))
         print(f"[train] lesson {lesson} (lr {lr:g}, {plan.n_envs} envs) from {source} at step {model.num_timesteps}; "
