@@ -193,3 +193,15 @@ def test_the_discovery_profile_of_node_processes_is_fast_dds_s_and_a_users_own_s
     for name in conventions.FASTDDS_PROFILE_ENVS:
         assert conventions.fastdds_env({name: "/users/own.xml"}) == {}
     assert conventions.fastdds_env({"FASTRTPS_DEFAULT_PROFILES_FILE": ""}) != {}  # (empty names no file)
+
+
+def test_a_default_profile_file_in_the_working_directory_stands_too(tmp_path):
+    """Fast DDS loads DEFAULT_FASTRTPS_PROFILES.xml (2) / DEFAULT_FASTDDS_PROFILES.xml (3) from the working
+    directory by itself: a user who keeps one there gets no profile of ours beside it."""
+    from xt28_msgs_py import conventions
+
+    assert conventions.fastdds_env({}, cwd=tmp_path) != {}
+    for name in conventions.FASTDDS_CWD_PROFILES:
+        (tmp_path / name).write_text("<dds/>")
+        assert conventions.fastdds_env({}, cwd=tmp_path) == {}
+        (tmp_path / name).unlink()

@@ -161,11 +161,18 @@ def composed_node_options(parameter_overrides=(), *, introspection: bool = False
 FASTDDS_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_discovery.xml"
 #: the variables that name a Fast DDS profile file: Fast DDS 2 (Jazzy) reads the first, Fast DDS 3 the second
 FASTDDS_PROFILE_ENVS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+#: the files Fast DDS 2 and 3 load from the working directory by themselves (with a profile named as above too)
+FASTDDS_CWD_PROFILES = ("DEFAULT_FASTRTPS_PROFILES.xml", "DEFAULT_FASTDDS_PROFILES.xml")
 
 
-def fastdds_env(environ) -> dict[str, str]:
-    """What a supervisor adds to the environment of the node processes it starts: :data:`FASTDDS_PROFILE` under
-    both names, or nothing where ``environ`` names a profile of the user's own already (theirs stands)."""
+def fastdds_env(environ, cwd: Path | str | None = None) -> dict[str, str]:
+    """What a supervisor adds to the environment of the node processes it starts (in ``cwd``, default this
+    process's): :data:`FASTDDS_PROFILE` under both names, or nothing where the user has a profile of their own
+    already (theirs stands): named by ``environ``, or a default file that Fast DDS loads from the working
+    directory (:data:`FASTDDS_CWD_PROFILES`)."""
     if any(environ.get(name) for name in FASTDDS_PROFILE_ENVS):
+        return {}
+    folder = Path.cwd() if cwd is None else Path(cwd)
+    if any((folder / name).is_file() for name in FASTDDS_CWD_PROFILES):
         return {}
     return {name: str(FASTDDS_PROFILE) for name in FASTDDS_PROFILE_ENVS}
