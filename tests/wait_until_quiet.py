@@ -1,7 +1,8 @@
 """Wait until this machine's CPUs are idle (scripts/test.sh, before the wallclock tests: they measure rates and
 deadlines of wall-clock time, and what the first phase leaves running as it winds down, or anything else on the
-machine, takes their time).  Idle: at least IDLE_SHARE of every core's time idle over a WINDOW_S window; at most
-LIMIT_S of waiting, then it goes on, saying so.
+machine, takes their time).  Idle: at least IDLE_SHARE of every core's time idle over a WINDOW_S window, time
+spent by niced processes (niceness > 0, e.g. a training at nice 19) counted as idle, since they give way to the
+tests; at most LIMIT_S of waiting, then it goes on, saying so.
 
     python tests/wait_until_quiet.py
 """
@@ -18,7 +19,8 @@ LIMIT_S = 30.0
 def _idle_and_total() -> tuple[int, int]:
     with open("/proc/stat") as f:
         fields = [int(v) for v in f.readline().split()[1:]]
-    return fields[3] + fields[4], sum(fields[:8])  # idle + iowait, all but guest time (counted in user)
+    # nice + idle + iowait, of all but guest time (counted in user)
+    return fields[1] + fields[3] + fields[4], sum(fields[:8])
 
 
 def idle_share(window_s: float = WINDOW_S) -> float:
@@ -33,8 +35,8 @@ def main() -> None:
     share = idle_share()
     while share < IDLE_SHARE:
         if time.monotonic() - start > LIMIT_S:
-            print(f"[test] the CPUs are still only {share:.0%} idle after {LIMIT_S:g} s; the wallclock tests run "
-                  "anyway, and may read the load", flush=True)
+            print(f"[test] the CPUs are still only {share:.0%} idle (or niced) after {LIMIT_S:g} s; the wallclock "
+                  "tests run anyway, and may read the load", flush=True)
             return
         share = idle_share()
     waited = time.monotonic() - start

@@ -228,7 +228,8 @@ def vec_env() -> dict:
     """Three lesson-1 envs (in two actors: spread over Ray's 2 CPUs) stepped 20 times through each transport
     (direct connections, the default; ordinary calls; the compiled graph): the same observations and rewards, and
     the same attributes read and methods called; the cores the idle actors use (the compiled graph's busy-poll);
-    then one actor killed: the next step raises ``ParallelError`` and ``close`` ends the rest without an error."""
+    then one actor killed: a step after its death raises ``ParallelError`` and ``close`` ends the rest without an
+    error."""
     import ray
 
     from xt28_policy.parallel import ParallelError
@@ -255,12 +256,18 @@ def vec_env() -> dict:
         runs[transport] = (np.array(obs), np.array(rews), calls)
         found[f"idle_cores_{transport}"] = _idle_actor_cores()
         if transport != "calls":
+            # (ray.kill returns before the actor's process is gone: over a direct connection the actor may answer
+            # a step or two more; the first step after its death raises)
             ray.kill(venv._actors[1])
-            try:
-                venv.step(actions[0])
-                found[f"dead_actor_{transport}"] = "no error"
-            except ParallelError as e:
-                found[f"dead_actor_{transport}"] = str(e)[:31]
+            found[f"dead_actor_{transport}"] = "no error"
+            end = time.monotonic() + 20
+            while time.monotonic() < end:
+                try:
+                    venv.step(actions[0])
+                except ParallelError as e:
+                    found[f"dead_actor_{transport}"] = str(e)[:31]
+                    break
+                time.sleep(0.05)
         venv.close()
         found[f"closed_{transport}"] = venv.closed
     base = runs["socket"]
