@@ -114,32 +114,33 @@ def test_report_puts_paper_policy_and_baseline_side_by_side(quick_all, tmp_path)
     assert str(quick_all) not in text and str(Path.cwd()) not in text  # no absolute paths of this machine
 
 
-def test_same_seed_same_table_any_workers(tmp_path):
-    tables = []
-    for k, workers in enumerate((1, 2)):
-        out = tmp_path / f"r{k}"
-        assert cli.main(["run", "slopes", "--actor", "classical", "--quick", "--workers", str(workers),
-                         "--seed", "5", "--out", str(out)]) == 0
+def test_same_seed_same_table_any_workers(quick_all, tmp_path):
+    """The suite's slopes with one worker (``quick_all``) and this run alone with two: the same table."""
+    assert cli.main(["run", "slopes", "--actor", "classical", "--quick", "--workers", "2", "--seed", "0",
+                     "--out", str(tmp_path)]) == 0
+
+    def table(out: Path) -> tuple[str, str]:
         folder = out / "slopes" / "classical"
-        tables.append(((folder / "table.md").read_text(), (folder / "episodes.csv").read_text()))
-    assert tables[0] == tables[1]
+        return (folder / "table.md").read_text(), (folder / "episodes.csv").read_text()
+
+    assert table(tmp_path) == table(quick_all)
 
 
-def test_a_configured_classical_controller_runs_as_the_default_one_does(tmp_path, capsys):
+def test_a_configured_classical_controller_runs_as_the_default_one_does(quick_all, tmp_path, capsys):
     """``--actor classical:FILE.json``: the controller with some fields of its configuration from a file, in its
-    own results folder, named so in the summary; a file that is no configuration is refused, naming the field."""
+    own results folder, named so in the summary (against the suite's default one, ``quick_all``); a file that is
+    no configuration is refused, naming the field."""
     slow = tmp_path / "slow.json"
     slow.write_text(json.dumps({"cruise_speed_mps": 0.4}))
-    runs = {}
-    for actor in ("classical", f"classical:{slow}"):
-        assert cli.main(["run", "slopes", "--actor", actor, "--quick", "--workers", "1", "--seed", "5",
-                         "--out", str(tmp_path / "r")]) == 0
-    for tag in ("classical", "classical_slow"):
-        runs[tag] = json.loads((tmp_path / "r" / "slopes" / tag / "summary.json").read_text())
+    assert cli.main(["run", "slopes", "--actor", f"classical:{slow}", "--quick", "--workers", "1", "--seed", "0",
+                     "--out", str(tmp_path / "r")]) == 0
+    folders = {"classical": quick_all / "slopes" / "classical", "classical_slow": tmp_path / "r" / "slopes" /
+               "classical_slow"}
+    runs = {tag: json.loads((folder / "summary.json").read_text()) for tag, folder in folders.items()}
     configured = runs["classical_slow"]
     assert configured["actor"]["name"].endswith("configured by slow.json")
     assert "--actor classical:" in configured["command"] and configured["command"].split()[4].endswith("slow.json")
-    speeds = {tag: (tmp_path / "r" / "slopes" / tag / "episodes.csv").read_text() for tag in runs}
+    speeds = {tag: (folder / "episodes.csv").read_text() for tag, folder in folders.items()}
     assert speeds["classical"] != speeds["classical_slow"]  # (it drove otherwise)
     slow.write_text(json.dumps({"cruise_speed_mps": "fast"}))
     capsys.readouterr()
