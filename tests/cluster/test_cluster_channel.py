@@ -1,5 +1,6 @@
-"""The direct connection between a training driver and its envs' Ray actors (``ray_vec_env._Channel``), without
-Ray: framed messages both ways, a connection without the token refused, an ended connection noticed."""
+"""The direct connection between a training driver and its envs' Ray actors (``ray_vec_env._Channel``, the actor's
+serving loop), without Ray: framed messages both ways, a connection without the token refused and a silent one
+not holding the port, an ended connection noticed, failed requests answered with the stream kept in step."""
 
 from __future__ import annotations
 
@@ -31,16 +32,18 @@ def test_messages_go_both_ways_whole_large_or_small():
     driver = _Channel.connect(address, b"t" * 16)
     thread.join(5)
     actor = _Channel(got[0])
-    big = {"obs": np.arange(300_000, dtype=np.float32), "info": [{"reason": "target_reached"}]}  # 1.2 MB
-    for message in ("step", big, (True, [1, 2.5, None])):
+    messages = ["step", {"obs": np.arange(300_000, dtype=np.float32), "info": [{"reason": "target_reached"}]},
+                (True, [1, 2.5, None])]  # (the second 1.2 MB)
+    echo = threading.Thread(target=lambda: [actor.send(actor.recv()) for _ in messages], daemon=True)
+    echo.start()
+    for message in messages:
         driver.send(message)
-        received = actor.recv()
-        actor.send(received)
         back = driver.recv()
         if isinstance(message, dict):
             assert np.array_equal(back["obs"], message["obs"]) and back["info"] == message["info"]
         else:
             assert back == message
+    echo.join(5)
     driver.close()
     with pytest.raises(EOFError):
         actor.recv()
@@ -67,9 +70,65 @@ def test_a_connection_without_the_token_is_refused_and_the_driver_still_gets_in(
 
 
 def test_an_actor_waits_only_so_long_for_its_driver(monkeypatch):
-    monkeypatch.setattr(ray_vec_env, "CONNECT_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(ray_vec_env, "ACCEPT_WINDOW_S", 0.3)
     server, _ = _server()
     thread, got = _accept_in_thread(server, b"z" * 16)
     thread.join(5)
     assert got == [None]
     server.close()
+
+
+def test_a_stray_connection_that_says_nothing_does_not_hold_the_port(monkeypatch):
+    monkeypatch.setattr(ray_vec_env, "TOKEN_TIMEOUT_S", 0.3)
+    server, address = _server()
+    token = b"s" * 16
+    thread, got = _accept_in_thread(server, token)
+    stray = socket.create_connection(address)  # (a port scan: connects, sends nothing)
+    driver = _Channel.connect(address, token)
+    thread.join(5)
+    assert got and got[0] is not None
+    driver.send("in")
+    assert _Channel(got[0]).recv() == "in"
+    for sock in (stray, driver, server):
+        sock.close()
+
+
+class _Env:
+    """What an actor's env is asked for: an attribute, one that does not pickle."""
+
+    def get_wrapper_attr(self, name):
+        return (lambda: None) if name == "unpicklable" else 7
+
+    def close(self):
+        pass
+
+
+def test_an_actor_answers_every_request_even_one_that_fails_and_stays_in_step():
+    """A call that raises, a result that does not pickle, a request that does not unpickle: each answered with its
+    error, and the next call answered as usual; close ends the actor's thread."""
+    host = ray_vec_env._EnvHost.__new__(ray_vec_env._EnvHost)
+    host.envs = [_Env()]
+    server, address = _server()
+    token = b"e" * 16
+    serving = threading.Thread(target=host._serve, args=(server, token), daemon=True)
+    serving.start()
+    driver = _Channel.connect(address, token)
+    driver.sock.settimeout(10)
+
+    def ask(request):
+        driver.send_encoded(request if isinstance(request, bytes) else _Channel.encode(request))
+        return driver.recv()
+
+    assert ask(("get_attr", ("x", [0]))) == (True, [7])
+    ok, error = ask(("get_attr", ("unpicklable", [0])))
+    assert not ok and isinstance(error, Exception)
+    garbage = b"no pickle"
+    ok, error = ask(len(garbage).to_bytes(8, "big") + garbage)
+    assert not ok and isinstance(error, Exception)
+    ok, error = ask(("no_such_method", ()))
+    assert not ok and isinstance(error, AttributeError)
+    assert ask(("get_attr", ("x", [0]))) == (True, [7])
+    assert ask(("close", ())) == (True, None)
+    serving.join(5)
+    assert not serving.is_alive()
+    driver.close()

@@ -17,8 +17,8 @@ How the driver talks to the actors (``transport``):
   Both ends wait in a blocking ``recv`` (no core while idle).  Ray places the
   actors, starts them with the envs and kills them; a killed actor closes its
   connection.  Where the driver cannot reach an actor's node (a Ray Client
-  ``ray://`` driver outside the cluster) the steps fall back to ordinary calls,
-  saying so.
+  ``ray://`` driver outside the cluster) every call falls back to ordinary
+  calls, saying so.
 - ``"calls"``: ordinary actor calls, one per actor and step, about 1 ms of
   Ray's bookkeeping each (hence several environments per actor; the actors
   report no task events, which only Ray's dashboard and state API read).
@@ -56,8 +56,13 @@ from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from xt28_policy.parallel import RAY_TRANSPORTS, ParallelError, connect
 
-#: seconds the driver has to connect to an actor's port (and an actor waits for it)
+#: seconds the driver waits for one connection to an actor's port to be made
 CONNECT_TIMEOUT_S = 10.0
+#: seconds an actor's port stays open for the driver, from the actor's ``listen`` (the actors finish building
+#: their envs at different times, and the driver connects once all have)
+ACCEPT_WINDOW_S = 600.0
+#: seconds a connection to an actor's port has to present the token before it is dropped
+TOKEN_TIMEOUT_S = 5.0
 _TOKEN_BYTES = 16
 
 
@@ -65,7 +70,9 @@ class _Channel:
     """Length-prefixed pickles over one TCP connection, one message each way per call.
 
     ``TCP_NODELAY`` (a step is one small message each way: no waiting for the last one's acknowledgement) and
-    keep-alive probes (a node that vanishes without closing the connection is noticed within ~25 s)."""
+    keep-alive probes (a node that vanishes without closing an idle connection is noticed within ~25 s).
+    Messages are pickled before any byte is sent and read whole before they are unpickled, so that a message
+    that does not pickle or unpickle leaves the stream in step."""
 
     _HEADER = struct.Struct("!Q")
 
@@ -88,13 +95,24 @@ class _Channel:
             raise
         return cls(sock)
 
-    def send(self, obj: Any) -> None:
+    @staticmethod
+    def encode(obj: Any) -> bytes:
         data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-        self.sock.sendall(self._HEADER.pack(len(data)) + data)
+        return _Channel._HEADER.pack(len(data)) + data
+
+    def send(self, obj: Any) -> None:
+        self.send_encoded(self.encode(obj))
+
+    def send_encoded(self, message: bytes) -> None:
+        self.sock.sendall(message)
+
+    def recv_bytes(self) -> bytes:
+        """One whole message, still pickled."""
+        (n,) = self._HEADER.unpack(self._exactly(self._HEADER.size))
+        return self._exactly(n)
 
     def recv(self) -> Any:
-        (n,) = self._HEADER.unpack(self._exactly(self._HEADER.size))
-        return pickle.loads(self._exactly(n))
+        return pickle.loads(self.recv_bytes())
 
     def _exactly(self, n: int) -> bytes:
         buf = bytearray(n)
@@ -111,8 +129,9 @@ class _Channel:
 
 
 def _accept(server: socket.socket, token: bytes) -> socket.socket | None:
-    """The first connection to ``server`` that presents ``token`` within CONNECT_TIMEOUT_S (None: none did)."""
-    end = time.monotonic() + CONNECT_TIMEOUT_S
+    """The first connection to ``server`` that presents ``token`` within ACCEPT_WINDOW_S (None: none did); each
+    connection has TOKEN_TIMEOUT_S to present it, so that a stray one (a port scan) cannot hold the port."""
+    end = time.monotonic() + ACCEPT_WINDOW_S
     while (left := end - time.monotonic()) > 0:
         server.settimeout(left)
         try:
@@ -120,7 +139,7 @@ def _accept(server: socket.socket, token: bytes) -> socket.socket | None:
         except OSError:  # (socket.timeout is one)
             return None
         try:
-            conn.settimeout(max(0.1, end - time.monotonic()))
+            conn.settimeout(TOKEN_TIMEOUT_S)
             got = b""
             while len(got) < len(token):
                 part = conn.recv(len(token) - len(got))
@@ -135,13 +154,14 @@ def _accept(server: socket.socket, token: bytes) -> socket.socket | None:
     return None
 
 
-def _picklable(error: Exception) -> Exception:
-    """``error`` if it pickles, else a RuntimeError with its traceback's text."""
+def _error_reply(error: Exception) -> bytes:
+    """The encoded reply of a failed call: ``error`` itself where it survives pickling both ways, else a
+    RuntimeError with its traceback's text."""
     try:
-        pickle.dumps(error)
-        return error
+        pickle.loads(pickle.dumps(error, protocol=pickle.HIGHEST_PROTOCOL))
+        return _Channel.encode((False, error))
     except Exception:
-        return RuntimeError("".join(traceback.format_exception(error)).strip())
+        return _Channel.encode((False, RuntimeError("".join(traceback.format_exception(error)).strip())))
 
 
 class _EnvHost:
@@ -161,7 +181,7 @@ class _EnvHost:
 
     def listen(self, token: bytes) -> tuple[str, int]:
         """Open a port on this node's address for the driver's connection (the first that sends ``token``, within
-        CONNECT_TIMEOUT_S) and serve this actor's methods on it, one call after another, until it closes."""
+        ACCEPT_WINDOW_S) and serve this actor's methods on it, one call after another, until it closes."""
         import ray
 
         host = ray.util.get_node_ip_address()
@@ -172,17 +192,19 @@ class _EnvHost:
     def _serve(self, server: socket.socket, token: bytes) -> None:
         with server:
             conn = _accept(server, token)
-        if conn is None:  # the driver did not come: it uses ordinary calls
+        if conn is None:  # no driver came (it uses ordinary calls)
             return
         channel = _Channel(conn)
         try:
             while True:
-                method, args = channel.recv()
-                try:
-                    reply = (True, getattr(self, method)(*args))
+                request, method = channel.recv_bytes(), None
+                try:  # (a request that does not unpickle, a call that raises, a result that does not pickle:
+                    # each answered as an error, the stream kept in step)
+                    method, args = pickle.loads(request)
+                    reply = _Channel.encode((True, getattr(self, method)(*args)))
                 except Exception as e:
-                    reply = (False, _picklable(e))
-                channel.send(reply)
+                    reply = _error_reply(e)
+                channel.send_encoded(reply)
                 if method == "close":
                     return
         except (EOFError, OSError):  # the driver went
@@ -294,6 +316,7 @@ class RayVecEnv(VecEnv):
         self._graph = self._compile_step() if transport == "compiled" else None
         #: one connection per actor, or None
         self._channels = self._open_channels() if transport == "socket" else None
+        self._broken = False  # a call on the connections was cut off half way: they are out of step
         #: the transport in effect
         self.transport = "compiled" if self._graph is not None else ("socket" if self._channels else "calls")
 
@@ -317,7 +340,7 @@ class RayVecEnv(VecEnv):
         try:
             for address in addresses:
                 channels.append(_Channel.connect(tuple(address), token))
-        except OSError as e:  # the actors that got no connection stop waiting after CONNECT_TIMEOUT_S
+        except OSError as e:  # (the actors that got no connection stop waiting after ACCEPT_WINDOW_S)
             for channel in channels:
                 channel.close()
             print(f"[ray] the training envs' calls are ordinary Ray calls (no direct connection to the actor at "
@@ -340,14 +363,20 @@ class RayVecEnv(VecEnv):
             raise ParallelError(f"a training env's Ray actor died: {' '.join(str(e).split())[:300]}") from e
 
     def _send(self, calls: list[tuple[int, str, tuple]]):
-        """Start ``method(*args)`` on actor ``a`` for each (a, method, args); :meth:`_receive` gets the results."""
+        """Start ``method(*args)`` on actor ``a`` for each (a, method, args); :meth:`_receive` gets the results.
+        Every request is pickled before the first is sent (one that does not pickle sends none)."""
         if self._channels is None:
             return [getattr(self._actors[a], method).remote(*args) for a, method, args in calls]
+        self._usable()
+        messages = [_Channel.encode((method, args)) for _, method, args in calls]
         try:
-            for a, method, args in calls:
-                self._channels[a].send((method, args))
-        except OSError as e:
-            raise self._died(e) from e
+            for (a, _, _), message in zip(calls, messages, strict=True):
+                self._channels[a].send_encoded(message)
+        except BaseException as e:  # (a connection half written to is out of step: no more calls on it)
+            self._broken = True
+            if isinstance(e, OSError):
+                raise self._died(e) from e
+            raise
         return [a for a, _, _ in calls]
 
     def _receive(self, started) -> list:
@@ -355,13 +384,29 @@ class RayVecEnv(VecEnv):
         if self._channels is None:
             return self._get(started)
         try:
-            replies = [self._channels[a].recv() for a in started]
-        except (EOFError, OSError) as e:
-            raise self._died(e) from e
-        for ok, value in replies:
-            if not ok:
-                raise value
-        return [value for _, value in replies]
+            replies = [self._channels[a].recv_bytes() for a in started]
+        except BaseException as e:  # (a reply half read, or the actor gone: no more calls on these connections)
+            self._broken = True
+            if isinstance(e, (EOFError, OSError)):
+                raise self._died(e) from e
+            raise
+        values, error = [], None
+        for reply in replies:
+            try:
+                ok, value = pickle.loads(reply)
+            except Exception as e:  # (a result this process cannot unpickle: the stream stays in step)
+                ok, value = False, e
+            if not ok and error is None:
+                error = value
+            values.append(value)
+        if error is not None:
+            raise error
+        return values
+
+    def _usable(self) -> None:
+        if self._broken:
+            raise ParallelError("a training env's Ray actor connection broke off in an earlier call: close the "
+                                "VecEnv and make a new one")
 
     def _call(self, calls: list[tuple[int, str, tuple]]) -> list:
         return self._receive(self._send(calls))
@@ -403,14 +448,14 @@ class RayVecEnv(VecEnv):
                                         for a, chunk in enumerate(chunks)])
 
     def step_wait(self):
+        pending, self._pending = self._pending, None  # (taken whether or not the replies come)
         if self._graph is not None:  # no time limit (an auto-reset may build a terrain); a death still ends it
-            parts = [pickle.loads(part) for part in self._get(lambda: [ref.get(timeout=-1) for ref in self._pending])]
+            parts = [pickle.loads(part) for part in self._get(lambda: [ref.get(timeout=-1) for ref in pending])]
         elif self._channels is not None:
-            parts = self._receive(self._pending)
+            parts = self._receive(pending)
         else:
-            parts = [pickle.loads(part) for part in self._get(self._pending)]
+            parts = [pickle.loads(part) for part in self._get(pending)]
         results = [r for part in parts for r in part]
-        self._pending = None
         obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
         return np.stack(obs), np.stack(rews), np.stack(dones), infos
 
@@ -429,9 +474,12 @@ class RayVecEnv(VecEnv):
             if self._graph is not None:
                 graph, self._graph = self._graph, None
                 graph.teardown()
-            self._call([(a, "close", ()) for a in range(len(self._actors))])
-        except ParallelError:
-            pass  # an actor is dead already: the others are killed below
+            if self._channels is not None and self._pending is not None and not self._broken:
+                self._receive(self._pending)  # (a step still under way: its replies first, as SubprocVecEnv)
+            if not self._broken:
+                self._call([(a, "close", ()) for a in range(len(self._actors))])
+        except Exception:
+            pass  # an actor is dead already, or its envs failed to close: every actor is killed below
         finally:
             for channel in self._channels or ():
                 channel.close()
