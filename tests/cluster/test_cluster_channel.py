@@ -4,6 +4,7 @@ not holding the port, an ended connection noticed, failed requests answered with
 
 from __future__ import annotations
 
+import pickle
 import socket
 import threading
 
@@ -12,6 +13,14 @@ import pytest
 
 from xt28_policy import ray_vec_env
 from xt28_policy.ray_vec_env import _accept, _Channel
+
+
+def _send(channel: _Channel, obj) -> None:
+    channel.send_encoded(_Channel.encode(obj))
+
+
+def _recv(channel: _Channel):
+    return pickle.loads(channel.recv_bytes())
 
 
 def _server() -> tuple[socket.socket, tuple[str, int]]:
@@ -34,11 +43,11 @@ def test_messages_go_both_ways_whole_large_or_small():
     actor = _Channel(got[0])
     messages = ["step", {"obs": np.arange(300_000, dtype=np.float32), "info": [{"reason": "target_reached"}]},
                 (True, [1, 2.5, None])]  # (the second 1.2 MB)
-    echo = threading.Thread(target=lambda: [actor.send(actor.recv()) for _ in messages], daemon=True)
+    echo = threading.Thread(target=lambda: [_send(actor, _recv(actor)) for _ in messages], daemon=True)
     echo.start()
     for message in messages:
-        driver.send(message)
-        back = driver.recv()
+        _send(driver, message)
+        back = _recv(driver)
         if isinstance(message, dict):
             assert np.array_equal(back["obs"], message["obs"]) and back["info"] == message["info"]
         else:
@@ -46,7 +55,7 @@ def test_messages_go_both_ways_whole_large_or_small():
     echo.join(5)
     driver.close()
     with pytest.raises(EOFError):
-        actor.recv()
+        _recv(actor)
     actor.close()
     server.close()
 
@@ -63,8 +72,8 @@ def test_a_connection_without_the_token_is_refused_and_the_driver_still_gets_in(
     driver = _Channel.connect(address, token)
     thread.join(5)
     assert got and got[0] is not None
-    driver.send("hello")
-    assert _Channel(got[0]).recv() == "hello"
+    _send(driver, "hello")
+    assert _recv(_Channel(got[0])) == "hello"
     driver.close()
     server.close()
 
@@ -87,8 +96,8 @@ def test_a_stray_connection_that_says_nothing_does_not_hold_the_port(monkeypatch
     driver = _Channel.connect(address, token)
     thread.join(5)
     assert got and got[0] is not None
-    driver.send("in")
-    assert _Channel(got[0]).recv() == "in"
+    _send(driver, "in")
+    assert _recv(_Channel(got[0])) == "in"
     for sock in (stray, driver, server):
         sock.close()
 
@@ -117,7 +126,7 @@ def test_an_actor_answers_every_request_even_one_that_fails_and_stays_in_step():
 
     def ask(request):
         driver.send_encoded(request if isinstance(request, bytes) else _Channel.encode(request))
-        return driver.recv()
+        return _recv(driver)
 
     assert ask(("get_attr", ("x", [0]))) == (True, [7])
     ok, error = ask(("get_attr", ("unpicklable", [0])))

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from xt28_policy.errors import PolicyConfigError, require
+from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT
 
 #: at most this many training terrains, so that their seeds stay below the evaluation seeds
 MAX_TRAIN_ENVS = 1000
@@ -207,7 +208,8 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
 
 def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = True, randomise: bool = False,
                  action_rate_penalty: float = 0.0, action_delay_steps: int = 0, ray: str | None = None,
-                 envs_per_actor: int | None = None, ray_transport: str = "socket", residual: bool = False,
+                 envs_per_actor: int | None = None, ray_transport: str = DEFAULT_RAY_TRANSPORT,
+                 residual: bool = False,
                  residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
                  classical_config=None):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,

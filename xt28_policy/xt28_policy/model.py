@@ -61,7 +61,13 @@ def make_ppo(env: VecEnv, cfg: PPOConfig, lesson: int = 1, seed: int | None = 0,
     """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="You have specified a mini-batch size", category=UserWarning)
-        model = _ppo(env, cfg, lesson, seed, tensorboard_log, verbose)
+        model = PPO(
+            "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
+            clip_range=cfg.clip_range, clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef,
+            max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=policy_kwargs(cfg), seed=seed,
+            tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
+        )
     if tensorboard_log is None and verbose == 0:
         from stable_baselines3.common.logger import Logger
 
@@ -79,16 +85,6 @@ def minibatch_note(cfg: PPOConfig, n_envs: int) -> str | None:
     return (f"{n_envs} envs x {cfg.n_steps} steps = {rollout} per rollout is no multiple of the minibatch "
             f"{cfg.batch_size}: each epoch ends on a minibatch of {rest}")
 
-
-def _ppo(env: VecEnv, cfg: PPOConfig, lesson: int, seed: int | None, tensorboard_log: str | None,
-         verbose: int) -> PPO:
-    return PPO(
-        "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
-        clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm,
-        target_kl=cfg.target_kl,
-        policy_kwargs=policy_kwargs(cfg), seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
-    )
 
 
 def set_learning_rate(model: PPO, lr: float) -> None:

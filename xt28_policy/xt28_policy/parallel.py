@@ -30,8 +30,10 @@ from xt28_policy.errors import Xt28PolicyError
 
 #: times Ray runs a task again after its worker died (system failures; an exception in the task is not retried)
 RAY_TASK_RETRIES = 3
-#: how a training driver talks to its envs' Ray actors (:mod:`xt28_policy.ray_vec_env`), the default first
-RAY_TRANSPORTS = ("socket", "calls", "compiled")
+#: how a training driver talks to its envs' Ray actors by default, and every way it can
+#: (:mod:`xt28_policy.ray_vec_env`)
+DEFAULT_RAY_TRANSPORT = "socket"
+RAY_TRANSPORTS = (DEFAULT_RAY_TRANSPORT, "calls", "compiled")
 #: Ray starts its workers at nice 15 (``RAY_worker_niceness``), so that on a busy machine the episodes and the
 #: training envs in them wait behind every other process: beside two busy processes on 2 cores a Ray VecEnv of
 #: three envs took more than 140 s to be made (18 s at 0).  An embedded Ray runs them at the caller's priority,

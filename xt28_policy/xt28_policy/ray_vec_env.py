@@ -54,7 +54,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
-from xt28_policy.parallel import RAY_TRANSPORTS, ParallelError, connect
+from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT, RAY_TRANSPORTS, ParallelError, connect
 
 #: seconds the driver waits for one connection to an actor's port to be made
 CONNECT_TIMEOUT_S = 10.0
@@ -100,9 +100,6 @@ class _Channel:
         data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
         return _Channel._HEADER.pack(len(data)) + data
 
-    def send(self, obj: Any) -> None:
-        self.send_encoded(self.encode(obj))
-
     def send_encoded(self, message: bytes) -> None:
         self.sock.sendall(message)
 
@@ -110,9 +107,6 @@ class _Channel:
         """One whole message, still pickled."""
         (n,) = self._HEADER.unpack(self._exactly(self._HEADER.size))
         return self._exactly(n)
-
-    def recv(self) -> Any:
-        return pickle.loads(self.recv_bytes())
 
     def _exactly(self, n: int) -> bytes:
         buf = bytearray(n)
@@ -288,7 +282,7 @@ class RayVecEnv(VecEnv):
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], address: str = "", envs_per_actor: int | None = None,
-                 transport: str = "socket"):
+                 transport: str = DEFAULT_RAY_TRANSPORT):
         if not (envs_per_actor is None or isinstance(envs_per_actor, int) and envs_per_actor >= 1):
             raise ParallelError(f"envs_per_actor must be None (automatic) or an int >= 1, got {envs_per_actor!r}")
         if transport not in RAY_TRANSPORTS:
@@ -347,11 +341,6 @@ class RayVecEnv(VecEnv):
                   f"{address[0]}:{address[1]}: {' '.join(str(e).split())[:160]})", flush=True)
             return None
         return channels
-
-    @property
-    def compiled(self) -> bool:
-        """Whether the steps go through a compiled graph."""
-        return self._graph is not None
 
     # ---------------------------------------------------------------- calls to the actors
     def _get(self, refs):

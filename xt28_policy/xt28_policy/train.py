@@ -28,7 +28,7 @@ from xt28_policy import curriculum, run_state
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
 from xt28_policy.config_cli import add_config_options, given
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
-from xt28_policy.parallel import RAY_TRANSPORTS
+from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT, RAY_TRANSPORTS
 from xt28_policy.stop import StopRequest
 
 #: where the shipped policy lives (package data)
@@ -99,7 +99,7 @@ class Session:
     subprocess: bool = True
     ray: str | None = None
     envs_per_actor: int | None = None
-    ray_transport: str = "socket"
+    ray_transport: str = DEFAULT_RAY_TRANSPORT
     publish_dir: Path | None = None
     progress_bar: bool = True
     stop: StopRequest | None = None
@@ -434,7 +434,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--envs-per-actor", type=int, default=None, metavar="K",
                    help="with --ray: environments stepped in turn by one Ray actor (default: the envs spread evenly "
                         "over the cluster's CPUs, an actor per CPU)")
-    p.add_argument("--ray-transport", choices=RAY_TRANSPORTS, default=RAY_TRANSPORTS[0],
+    p.add_argument("--ray-transport", choices=RAY_TRANSPORTS, default=DEFAULT_RAY_TRANSPORT,
                    help="with --ray: how the learner talks to the actors: 'socket' (default: a direct connection "
                         "to each, no core while idle), 'calls' (ordinary Ray calls, ~1 ms each) or 'compiled' (a "
                         "Ray Compiled Graph, whose idle readers busy-poll a core each)")
