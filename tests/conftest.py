@@ -17,6 +17,10 @@ import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+# the suite's processes come back to the terrains they left (a lesson's, the slopes' planes): keep their worlds
+# (xt28_sim.world, ~300 MB each, at most XT28_POOL_WORLDS); five of the files that build most fields, one after
+# another in one process, beside a training at nice 19: 150 -> 131 CPU-s, 184 -> 161 s (one A/B pair)
+os.environ.setdefault("XT28_POOL_EVICTION", "oldest")
 
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402

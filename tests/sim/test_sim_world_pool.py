@@ -48,6 +48,7 @@ def test_a_closed_envs_world_serves_the_next_env_of_its_terrain_only():
 
 
 def test_as_many_worlds_are_kept_as_the_process_allows(monkeypatch):
+    monkeypatch.setenv(world.POOL_EVICTION_ENV, "on-miss")  # (the default; the suite's conftest keeps the oldest)
     envs = [Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0 + k)) for k in range(3)]
     cids = [e.cid for e in envs]
     monkeypatch.setenv(world.POOL_WORLDS_ENV, "2")
@@ -64,6 +65,26 @@ def test_as_many_worlds_are_kept_as_the_process_allows(monkeypatch):
     monkeypatch.setenv(world.POOL_WORLDS_ENV, "many")
     with pytest.raises(ConfigError, match="XT28_POOL_WORLDS must be a whole number of worlds >= 0, got 'many'"):
         world.pool_size()
+
+
+def test_kept_worlds_of_other_terrains_stay_until_the_oldest_must_go_when_asked(monkeypatch):
+    monkeypatch.setenv(world.POOL_EVICTION_ENV, "oldest")
+    monkeypatch.setenv(world.POOL_WORLDS_ENV, "2")
+    first = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))
+    cid = first.cid
+    first.close()
+    for k in (1, 2):  # another terrain each: the first one's world is kept until a third is closed
+        other = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0 + k))
+        assert other.cid != cid and _connected(cid)
+        if k == 1:
+            back = Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))  # back to the first terrain: its world
+            assert back.cid == cid and np.isfinite(back.reset(seed=0)[0]).all()
+            back.close()
+        other.close()
+    assert not _connected(cid)  # kept: the two later terrains' worlds; the first one's was the oldest
+    monkeypatch.setenv(world.POOL_EVICTION_ENV, "lru")
+    with pytest.raises(ConfigError, match="XT28_POOL_EVICTION must be one of on-miss, oldest, got 'lru'"):
+        Xt28Env(lesson=1, terrain=flat_terrain(size_m=20.0))
 
 
 def test_a_closed_env_cannot_touch_the_env_that_took_its_world():

@@ -10,9 +10,12 @@ environment's world (:func:`open_world`, :func:`close_world`) is kept, up to
 :data:`POOL_WORLDS` of them per process, for the next environment on the same
 terrain: with every body but the terrain's own removed and the world's
 settings applied again, it is what a new client would be (tested: the same
-episodes, bit for bit).  A world of another terrain disconnects the kept ones
-before it is built, so a process never holds more worlds than it had open at
-once (a worker running one episode task after another keeps one).
+episodes, bit for bit).  By default a world of another terrain disconnects the
+kept ones before it is built, so a process never holds more worlds than it had
+open at once (a worker running one episode task after another keeps one);
+:data:`POOL_EVICTION_ENV` = ``oldest`` keeps them instead, the oldest going
+first beyond :data:`POOL_WORLDS`: for a process that comes back to terrains it
+left (a test suite, a notebook alternating terrains), at ~300 MB per kept world.
 """
 
 from __future__ import annotations
@@ -132,6 +135,10 @@ POOL_WORLDS_ENV = "XT28_POOL_WORLDS"
 #: closed worlds kept per process by default: a training lesson's in-process envs and its evaluation env (each
 #: ~300 MB for a 700 x 700 field while kept, until the process closes them or opens a world of another terrain)
 POOL_WORLDS = 3
+#: environment variable: when kept worlds go: "on-miss" (the default: all of them, before a world of another terrain
+#: is built) or "oldest" (only beyond :func:`pool_size`, the oldest first)
+POOL_EVICTION_ENV = "XT28_POOL_EVICTION"
+POOL_EVICTIONS = ("on-miss", "oldest")
 
 
 @dataclasses.dataclass(eq=False)
@@ -167,6 +174,15 @@ def pool_size() -> int:
     return n
 
 
+def pool_eviction() -> str:
+    """When this process's kept worlds are disconnected (:data:`POOL_EVICTION_ENV`, one of :data:`POOL_EVICTIONS`;
+    default "on-miss")."""
+    value = os.environ.get(POOL_EVICTION_ENV, "").strip() or POOL_EVICTIONS[0]
+    if value not in POOL_EVICTIONS:
+        raise ConfigError(f"{POOL_EVICTION_ENV} must be one of {', '.join(POOL_EVICTIONS)}, got {value!r}")
+    return value
+
+
 def terrain_key(terrain: Terrain, visual: bool = False) -> tuple:
     """What makes two worlds the same: the grid's samples (a digest), spacing, origin and boulders."""
     digest = hashlib.blake2b(np.ascontiguousarray(terrain.heights).view(np.uint8), digest_size=16).hexdigest()
@@ -176,9 +192,10 @@ def terrain_key(terrain: Terrain, visual: bool = False) -> tuple:
 
 def open_world(terrain: Terrain, visual: bool = False) -> World:
     """A world of ``terrain``: a kept one of the same terrain if this process has one, else (the kept worlds
-    disconnected first) a new client with its height field and boulders (``visual``: with the field's render
-    mesh, for pictures)."""
+    disconnected first, unless :func:`pool_eviction` is "oldest") a new client with its height field and boulders
+    (``visual``: with the field's render mesh, for pictures)."""
     pool_size()  # (a bad XT28_POOL_WORLDS is refused here, when an env is made, not when it is closed)
+    eviction = pool_eviction()
     key = terrain_key(terrain, visual)
     with _pool_lock:
         found = next((w for w in reversed(_pool) if w.key == key and w.pid == os.getpid()), None)
@@ -187,7 +204,8 @@ def open_world(terrain: Terrain, visual: bool = False) -> World:
     if found is not None and _intact(found):
         configure(found.cid)
         return found
-    clear_pool()  # (never more worlds than this process had open at once)
+    if eviction == "on-miss":
+        clear_pool()  # (never more worlds than this process had open at once)
     cid = connect()
     ground, _ = build_heightfield(cid, terrain, visual=visual)
     return World(cid, ground, add_boulders(cid, terrain.boulders), key)
