@@ -255,7 +255,12 @@ def ground_plane(heightmap01: np.ndarray) -> np.ndarray:
 def obstacle_cells(heightmap01: np.ndarray, cfg: ClassicalConfig) -> np.ndarray:
     """(30, 20) bool: cells of the (scaled, [0, 1]) height map that are obstacles (high above its plane, steep)."""
     h = _heights_m(heightmap01)
-    a, b, c = ground_plane(heightmap01)
+    return _obstacles(h, _PLANE_PINV @ h.ravel(), cfg)
+
+
+def _obstacles(h: np.ndarray, plane: np.ndarray, cfg: ClassicalConfig) -> np.ndarray:
+    """:func:`obstacle_cells` of the heights ``h`` (30, 20) [m] and their ``plane`` (:func:`ground_plane`)."""
+    a, b, c = plane
     high = h - (a * _HM_X + b * _HM_Y + c) > cfg.obstacle_height_m
     step = np.zeros_like(h)
     dx, dy = np.abs(np.diff(h, axis=0)), np.abs(np.diff(h, axis=1))
@@ -283,9 +288,14 @@ class ClassicalController:
 
         Returns (curvature [1/m], blocked: no candidate is clear).
         """
+        h = _heights_m(heightmap01)
+        return self._steer(curvature, h, _PLANE_PINV @ h.ravel(), distance_m)
+
+    def _steer(self, curvature: float, h: np.ndarray, plane: np.ndarray, distance_m: float) -> tuple[float, bool]:
+        """:meth:`steer` on the heights ``h`` (30, 20) [m] and their plane (:func:`ground_plane`)."""
         if distance_m < self.config.avoid_min_distance_m:
             return curvature, False
-        obstacles = obstacle_cells(heightmap01, self.config)
+        obstacles = _obstacles(h, plane, self.config)
         if not obstacles.any():
             return curvature, False
         first_hit = np.where(obstacles, self._reach, np.inf).min(axis=(1, 2))  # (n,) [m]
@@ -322,58 +332,75 @@ class ClassicalController:
             )
             return np.stack([self(o, s) for o, s in zip(obs, rows, strict=True)])
         off = np.zeros(constants.N_ACTIONS) if setpoints is None else np.asarray(setpoints, dtype=np.float64)
-        cfg = self.config
         f = observation.split(obs)
         tx, ty = f["target_xy"] * TARGET_DISTANCE_DEFAULT_M
-        psi = float(f["target_heading"][0]) * math.pi  # target heading relative to ours
-        v_fwd = float(f["linear_velocity"][0])
-        roll, pitch = (float(a) for a in f["roll_pitch"])
         d = math.hypot(tx, ty)
+        v_fwd = float(f["linear_velocity"][0])
+        h = _heights_m(f["heightmap"])
+        plane = _PLANE_PINV @ h.ravel()  # (fitted once: the obstacles' and the slope feed-forward's)
+        curvature, blocked = self._pursuit(f, tx, ty, d, h, plane)
+        art_front, art_rear = self._articulation(f, curvature, v_fwd, float(off[0]))
+        wheels = self._wheel_torques(f, curvature, blocked, tx, d, v_fwd, float(plane[0]),
+                                     off[constants.ACTION_WHEELS])
+        piston = self._levelling(f, off[constants.ACTION_SUSPENSION])
+        return np.concatenate(([art_front, art_rear], piston, wheels)).astype(np.float32)
 
-        # --- steering: pure pursuit along the line through the target with its heading; the
-        # look-ahead point is ahead of our projection on that line and may lie beyond the target,
-        # so that the vehicle settles on the line and arrives aligned with the target heading
+    def _pursuit(self, f: dict, tx: float, ty: float, d: float, h: np.ndarray, plane: np.ndarray
+                 ) -> tuple[float, bool]:
+        """Pure pursuit along the line through the target with its heading, round the obstacles of the heights
+        ``h`` (:meth:`steer`): (curvature [1/m], blocked).  The look-ahead point is ahead of our projection on
+        that line and may lie beyond the target, so that the vehicle settles on the line and arrives aligned
+        with the target heading."""
+        cfg = self.config
+        psi = float(f["target_heading"][0]) * math.pi  # target heading relative to ours
         hx, hy = math.cos(psi), math.sin(psi)
         along = -(tx * hx + ty * hy)  # our position on the line, < 0 before the target
         near = cfg.approach_lookahead_m > 0.0 and d <= cfg.approach_distance_m
         ahead = along + max(cfg.approach_lookahead_m if near else cfg.lookahead_min_m, cfg.lookahead_fraction * d)
         cx, cy = tx + ahead * hx, ty + ahead * hy
         look2 = max(cx * cx + cy * cy, 1e-6)
-        curvature, blocked = self.steer(2.0 * cy / look2, f["heightmap"], d)  # pure pursuit: kappa = 2 y / L^2
+        return self._steer(2.0 * cy / look2, h, plane, d)  # pure pursuit: kappa = 2 y / L^2
+
+    def _articulation(self, f: dict, curvature: float, v_fwd: float, offset: float) -> tuple[float, float]:
+        """The two articulation actions for ``curvature`` (front target offset by ``offset``): the front joint
+        steered no faster than ``steer_rate_radps``, the rear following it (:func:`rear_follow_rate`)."""
+        cfg = self.config
         # two equal articulation angles g give a radius R = b cot(g / 2) ... solve for g
         gamma = 2.0 * math.atan(_HALF_BASE_M * curvature)
-        art = min(max(gamma / constants.ARTICULATION_LIMIT_RAD + float(off[0]), -1.0), 1.0)
-        # steer no faster than steer_rate_radps: the articulation's P controller turns at gain x error, so
-        # the front target stays within rate / gain of the present angle; the rear follows (rear_follow_rate)
+        art = min(max(gamma / constants.ARTICULATION_LIMIT_RAD + offset, -1.0), 1.0)
+        # the articulation's P controller turns at gain x error, so the front target stays within rate / gain of
+        # the present angle
         front_now, rear_now = (float(a) for a in f["articulation"])
         gain, limit = constants.ARTICULATION_GAIN_PER_S, constants.ARTICULATION_LIMIT_RAD
         band = cfg.steer_rate_radps / (gain * limit)
         if not cfg.rear_follow:
             now = 0.5 * (front_now + rear_now)
             art_front = art_rear = min(max(art, now - band), now + band)
-        else:
-            art_front = min(max(art, front_now - band), front_now + band)
-            # the front joint's rate under its P controller (capped at the joint's top speed), the rear's to match
-            top = constants.ARTICULATION_MAX_SPEED_RADPS
-            front_rate = min(max(gain * limit * (art_front - front_now), -top), top)
-            rear_rate = rear_follow_rate(front_now * limit, front_rate, rear_now * limit, v_fwd)
-            rear_rate = min(max(rear_rate, -top), top)
-            art_rear = min(max(rear_now + rear_rate / (gain * limit), -1.0), 1.0)
+            return art_front, art_rear
+        art_front = min(max(art, front_now - band), front_now + band)
+        # the front joint's rate under its P controller (capped at the joint's top speed), the rear's to match
+        top = constants.ARTICULATION_MAX_SPEED_RADPS
+        front_rate = min(max(gain * limit * (art_front - front_now), -top), top)
+        rear_rate = rear_follow_rate(front_now * limit, front_rate, rear_now * limit, v_fwd)
+        rear_rate = min(max(rear_rate, -top), top)
+        return art_front, min(max(rear_now + rear_rate / (gain * limit), -1.0), 1.0)
 
-        # --- speed: P on forward speed + feed-forward against the slope (brakes downhill)
+    def _wheel_torques(self, f: dict, curvature: float, blocked: bool, tx: float, d: float, v_fwd: float,
+                       grade: float, offsets: np.ndarray) -> np.ndarray:
+        """(6,) wheel actions: a P controller on the forward speed plus a feed-forward against the ground's
+        slope ``grade`` along our heading (dh/dx of the height map's plane; the chassis pitch also holds the
+        suspension's pose), split by the turn (an electronic differential), cut on spinning or locking wheels
+        and shared by the wheel loads; each offset by ``offsets``."""
+        cfg = self.config
         v_des = max(cfg.min_speed_mps, min(cfg.cruise_speed_mps, cfg.approach_gain_per_s * d))
         if blocked:
             v_des = min(v_des, cfg.blocked_speed_mps)
         if tx < 0:  # target missed (behind us, we cannot reverse): creep on past it rather than stall
             v_des = cfg.min_speed_mps
-        # the ground's slope along our heading from the height map (the chassis pitch also holds
-        # the suspension's pose)
-        grade = float(ground_plane(f["heightmap"])[0])
         slope_ff = grade / math.sqrt(1.0 + grade * grade) * (
             constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2 * constants.WHEEL_RADIUS_M / constants.N_WHEELS)
         torque = min(max(cfg.speed_gain * (v_des - v_fwd), -cfg.torque_limit), cfg.torque_limit)
         torque += slope_ff / constants.WHEEL_TORQUE_LIMIT_NM
-        # electronic differential, traction control
         split = min(max(curvature * 0.5 * constants.TRACK_WIDTH_M, -0.5), 0.5)
         # traction control cuts the drive torque of a spinning wheel (slip < 0), never the braking
         # (cutting it downhill lets the vehicle run away), nor near standstill (slip is ill-conditioned)
@@ -386,12 +413,13 @@ class ClassicalController:
         loads = np.maximum(f["wheel_load"], 0.0)
         share = loads / loads.mean() if loads.sum() > 0.0 else np.ones(constants.N_WHEELS)
         share = 1.0 + cfg.load_split * (share - 1.0)
-        wheels = sensors.clip(torque * (1.0 - split * _LEFT) * grip * share + off[constants.ACTION_WHEELS], -1.0, 1.0)
+        return sensors.clip(torque * (1.0 - split * _LEFT) * grip * share + offsets, -1.0, 1.0)
 
-        # --- suspension: integrate roll and pitch into the piston targets, pulled gently towards a
-        # raised ride height (ground clearance) so that levelling never sits the frame down
+    def _levelling(self, f: dict, ride_offsets: np.ndarray) -> np.ndarray:
+        """(6,) piston actions: roll (and pitch) integrated into the piston targets, pulled gently towards a
+        raised ride height (offset by ``ride_offsets``) so that levelling never sits the frame down."""
+        cfg = self.config
+        roll, pitch = (float(a) for a in f["roll_pitch"])
         piston = f["piston"] + (-cfg.level_gain * roll * _LEFT + cfg.pitch_level_gain * pitch * _FRONT)
-        piston += cfg.ride_gain * (cfg.ride_height + off[constants.ACTION_SUSPENSION] - piston)
-        piston = sensors.clip(piston, -1.0, 1.0)
-
-        return np.concatenate(([art_front, art_rear], piston, wheels)).astype(np.float32)
+        piston += cfg.ride_gain * (cfg.ride_height + ride_offsets - piston)
+        return sensors.clip(piston, -1.0, 1.0)
