@@ -28,6 +28,34 @@ def test_summary_hand_worked():
     assert "| 1 | 4 | 25 % | 0.200 ±" in format_table("x", [r])
 
 
+def test_misses_are_summarised_at_their_closest_by_medians():
+    eps = (Episode(0, "target_reached", 0.8, 200, True, 0.1, 0.05, -2.0, 0.5),
+           Episode(1, "passed_target", 0.4, 250, False, 0.6, -0.6, 20.0, 1.0),
+           Episode(2, "passed_target", 0.4, 250, False, 0.2, 0.1, -12.0, 0.8),
+           Episode(3, "time_limit", 0.1, 400, False, 3.0, 0.3, 5.0, 0.0))
+    r = LessonResult(1, 10_001, eps)
+    assert r.misses == dict(n=3, distance_m=0.6, line_offset_m=0.3, heading_error_deg=12.0, speed_mps=0.8)
+    assert "0.60 m away, 0.30 m off the line, 12.0° off its heading, at 0.80 m/s" in format_table("x", [r])
+    assert LessonResult(1, 10_001, eps[:1]).misses == {"n": 0}
+    assert format_table("x", [LessonResult(1, 10_001, eps[:1])]).splitlines()[-1].endswith("| none |")
+
+
+def test_an_episodes_closest_approach_is_where_the_env_judged_it():
+    """The closest approach of a real episode agrees with how it ended: a reached target was within the env's
+    0.3 m; a target driven past was passed off its line or heading (else the env would have judged it reached)."""
+    from xt28_sim.reward import TARGET_DISTANCE_M, TARGET_HEADING_RAD
+
+    for e in evaluate_spec("classical", 1, n_episodes=2).episodes:
+        assert np.isfinite([e.closest_m, e.closest_line_offset_m, e.closest_heading_error_deg,
+                            e.closest_speed_mps]).all()
+        assert abs(e.closest_line_offset_m) <= e.closest_m + 1e-9
+        if e.success:
+            assert e.closest_m < TARGET_DISTANCE_M
+        elif e.reason == "passed_target":
+            assert e.closest_m >= TARGET_DISTANCE_M or abs(e.closest_heading_error_deg) >= np.degrees(
+                TARGET_HEADING_RAD) - 1e-9
+
+
 def test_eval_terrain_is_kept_apart():
     assert eval_terrain_seed(1) == 10_001 and eval_terrain_seed(4) == 10_004
     assert eval_terrain_seed(1) >= MAX_TRAIN_ENVS
@@ -47,6 +75,8 @@ def test_cli_writes_json_csv_md(tmp_path, capsys):
     assert summary["lesson"] == 1 and summary["n_episodes"] == 1 and len(summary["episodes"]) == 1
     rows = list(csv.DictReader(open(tmp_path / "evaluation.csv")))
     assert rows[0]["seed"] == "0" and rows[0]["reason"] == summary["episodes"][0]["reason"]
+    assert float(rows[0]["closest_m"]) == pytest.approx(summary["episodes"][0]["closest_m"], abs=1e-4)
+    assert summary["misses_at_closest"]["n"] == sum(not e["success"] for e in summary["episodes"])
     assert (tmp_path / "evaluation.md").read_text().startswith("Actor: classical")
 
 

@@ -32,13 +32,21 @@ from xt28_sim.terrain_spec import SPEC_HELP, PackedTerrain, load_packed_terrain,
 
 @dataclass(frozen=True)
 class Episode:
-    """One evaluation episode: its seed, end reason, normalised return and length [control steps]."""
+    """One evaluation episode: its seed, end reason, normalised return and length [control steps], and where it
+    came closest to the target (after the step at which the reference point was nearest the target position):
+    the distance [m], the signed offset from the target line (the line through the target along its heading;
+    + left of it) [m], the heading error (target heading minus ours; + the target turned left) [deg] and the
+    forward speed [m/s] there.  A target is reached within 0.3 m and 9 deg, so a miss says by how much and how."""
 
     seed: int
     reason: str
     normalised_return: float
     steps: int
     success: bool
+    closest_m: float = math.nan
+    closest_line_offset_m: float = math.nan
+    closest_heading_error_deg: float = math.nan
+    closest_speed_mps: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -66,6 +74,18 @@ class LessonResult:
     def reasons(self) -> dict[str, int]:
         return dict(Counter(e.reason for e in self.episodes).most_common())
 
+    @property
+    def misses(self) -> dict[str, float]:
+        """The episodes that did not reach their target, at their closest: the medians of the distance, of
+        |line offset| and of |heading error|, and of the speed there (only ``n``, 0, without misses)."""
+        missed = [e for e in self.episodes if not e.success]
+        if not missed:
+            return dict(n=0)
+        return dict(n=len(missed), distance_m=float(np.median([e.closest_m for e in missed])),
+                    line_offset_m=float(np.median([abs(e.closest_line_offset_m) for e in missed])),
+                    heading_error_deg=float(np.median([abs(e.closest_heading_error_deg) for e in missed])),
+                    speed_mps=float(np.median([e.closest_speed_mps for e in missed])))
+
     def summary(self) -> dict:
         """JSON-ready summary with the episodes."""
         return dict(lesson=self.lesson, terrain_seed=self.terrain_seed, terrain=self.terrain,
@@ -73,21 +93,35 @@ class LessonResult:
                     success_rate=self.success_rate, normalised_return_mean=self.return_mean,
                     normalised_return_std=self.return_std,
                     mean_steps=float(np.mean([e.steps for e in self.episodes])),
-                    reasons=self.reasons, episodes=[asdict(e) for e in self.episodes])
+                    reasons=self.reasons, misses_at_closest=self.misses,
+                    episodes=[asdict(e) for e in self.episodes])
 
 
 def run_episodes(actor, env, seeds) -> list[Episode]:
-    """Roll the actor out deterministically in ``env``, one episode per seed."""
+    """Roll the actor out deterministically in ``env`` (an :class:`~xt28_sim.env.Xt28Env`, wrapped or not), one
+    episode per seed."""
     out = []
+    base = env.unwrapped
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
+        closest = (math.inf, math.nan, math.nan, math.nan)
         while True:
             obs, _, terminated, truncated, info = env.step(np.asarray(actor(obs), dtype=np.float32).reshape(-1))
+            closest = min(closest, _to_target(base), key=lambda c: c[0])
             if terminated or truncated:
                 break
         out.append(Episode(int(seed), info["reason"], float(info["normalised_return"]), int(info["episode_steps"]),
-                           bool(info["is_success"])))
+                           bool(info["is_success"]), *closest))
     return out
+
+
+def _to_target(env) -> tuple[float, float, float, float]:
+    """(distance [m], offset from the target line [m], heading error [deg], forward speed [m/s]) now."""
+    snap, target = env.snapshot, env.target
+    dx, dy = float(snap.ref_xyz[0]) - target.x, float(snap.ref_xyz[1]) - target.y
+    offset = -dx * math.sin(target.heading) + dy * math.cos(target.heading)
+    error = math.atan2(math.sin(target.heading - snap.yaw), math.cos(target.heading - snap.yaw))
+    return math.hypot(dx, dy), offset, math.degrees(error), float(snap.body_velocity[0])
 
 
 def _progress(message: str) -> None:
@@ -141,11 +175,16 @@ def format_table(name: str, results: list[LessonResult]) -> str:
     """A markdown table of the results."""
     terrains = sorted({r.terrain for r in results if r.terrain})
     lines = [f"Actor: {name}" + (f", on terrain {', '.join(terrains)}" if terrains else ""), "",
-             "| lesson | episodes | success | normalised return | episode ends |", "|---|---|---|---|---|"]
+             "| lesson | episodes | success | normalised return | episode ends | misses at their closest (medians) |",
+             "|---|---|---|---|---|---|"]
     for r in results:
         reasons = ", ".join(f"{k} {v}" for k, v in r.reasons.items())
+        m = r.misses
+        misses = "none" if m["n"] == 0 else (
+            f"{m['distance_m']:.2f} m away, {m['line_offset_m']:.2f} m off the line, "
+            f"{m['heading_error_deg']:.1f}° off its heading, at {m['speed_mps']:.2f} m/s")
         lines.append(f"| {r.lesson} | {len(r.episodes)} | {100 * r.success_rate:.0f} % | "
-                     f"{r.return_mean:.3f} ± {r.return_std:.3f} | {reasons} |")
+                     f"{r.return_mean:.3f} ± {r.return_std:.3f} | {reasons} | {misses} |")
     return "\n".join(lines)
 
 
@@ -156,10 +195,13 @@ def write_results(out_dir: Path, name: str, results: list[LessonResult]) -> None
         {"actor": name, "lessons": [r.summary() for r in results]}, indent=1))
     with open(out_dir / "evaluation.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["lesson", "seed", "reason", "normalised_return", "steps", "success"])
+        w.writerow(["lesson", "seed", "reason", "normalised_return", "steps", "success", "closest_m",
+                    "closest_line_offset_m", "closest_heading_error_deg", "closest_speed_mps"])
         for r in results:
             for e in r.episodes:
-                w.writerow([r.lesson, e.seed, e.reason, f"{e.normalised_return:.6f}", e.steps, int(e.success)])
+                w.writerow([r.lesson, e.seed, e.reason, f"{e.normalised_return:.6f}", e.steps, int(e.success),
+                            f"{e.closest_m:.4f}", f"{e.closest_line_offset_m:.4f}",
+                            f"{e.closest_heading_error_deg:.3f}", f"{e.closest_speed_mps:.4f}"])
     (out_dir / "evaluation.md").write_text(format_table(name, results) + "\n")
 
 
