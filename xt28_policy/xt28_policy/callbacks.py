@@ -156,8 +156,11 @@ class CurriculumCallback(BaseCallback):
             publish(self.run_dir, self.publish_dir)
         left = self.state.lesson_end_timesteps - t
         eta = f"{left / rate / 3600:.2f} h" if rate > 0 else "?"
+        m = result.misses
+        misses = "" if m["n"] == 0 else (f", misses at their closest {m['distance_m']:.2f} m, "
+                                         f"{m['heading_error_deg']:.1f}° at {m['speed_mps']:.2f} m/s")
         print(f"[eval] lesson {self.lesson} step {t}: success {100 * result.success_rate:.0f} %, "
-              f"return {result.return_mean:.3f} ± {result.return_std:.3f}, ends {result.reasons}"
+              f"return {result.return_mean:.3f} ± {result.return_std:.3f}, ends {result.reasons}{misses}"
               f"{' (new best)' if is_best else ''}; {rate:.0f} steps/s, lesson ETA {eta}, "
               f"eval took {time.monotonic() - t0:.1f} s", flush=True)
         return result
