@@ -37,6 +37,10 @@ def test_misses_are_summarised_at_their_closest_by_medians():
     assert r.misses == dict(n=3, distance_m=0.6, line_offset_m=0.3, heading_error_deg=12.0, speed_mps=0.8)
     assert "0.60 m away, 0.30 m off the line, 12.0° off its heading, at 0.80 m/s" in format_table("x", [r])
     assert LessonResult(1, 10_001, eps[:1]).misses == {"n": 0}
+    # an episode without a closest approach (none measured) counts in no median and is null in the JSON
+    unmeasured = LessonResult(1, 10_001, (*eps, Episode(4, "time_limit", 0.0, 400, False)))
+    assert unmeasured.misses == r.misses
+    assert json.loads(json.dumps(unmeasured.summary(), allow_nan=False))["episodes"][4]["closest_m"] is None
     assert format_table("x", [LessonResult(1, 10_001, eps[:1])]).splitlines()[-1].endswith("| none |")
 
 

@@ -78,13 +78,13 @@ class LessonResult:
     def misses(self) -> dict[str, float]:
         """The episodes that did not reach their target, at their closest: the medians of the distance, of
         |line offset| and of |heading error|, and of the speed there (only ``n``, 0, without misses)."""
-        missed = [e for e in self.episodes if not e.success]
+        missed = [e for e in self.episodes if not e.success and math.isfinite(e.closest_m)]
         if not missed:
             return dict(n=0)
-        return dict(n=len(missed), distance_m=float(np.median([e.closest_m for e in missed])),
-                    line_offset_m=float(np.median([abs(e.closest_line_offset_m) for e in missed])),
-                    heading_error_deg=float(np.median([abs(e.closest_heading_error_deg) for e in missed])),
-                    speed_mps=float(np.median([e.closest_speed_mps for e in missed])))
+        return dict(n=len(missed), distance_m=_median([e.closest_m for e in missed]),
+                    line_offset_m=_median([abs(e.closest_line_offset_m) for e in missed]),
+                    heading_error_deg=_median([abs(e.closest_heading_error_deg) for e in missed]),
+                    speed_mps=_median([e.closest_speed_mps for e in missed]))
 
     def summary(self) -> dict:
         """JSON-ready summary with the episodes."""
@@ -94,7 +94,16 @@ class LessonResult:
                     normalised_return_std=self.return_std,
                     mean_steps=float(np.mean([e.steps for e in self.episodes])),
                     reasons=self.reasons, misses_at_closest=self.misses,
-                    episodes=[asdict(e) for e in self.episodes])
+                    episodes=[_finite_or_none(asdict(e)) for e in self.episodes])
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values))
+
+
+def _finite_or_none(record: dict) -> dict:
+    """``record`` with its non-finite floats as None (JSON has no NaN; an episode without a closest approach)."""
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()}
 
 
 def run_episodes(actor, env, seeds) -> list[Episode]:
@@ -107,7 +116,8 @@ def run_episodes(actor, env, seeds) -> list[Episode]:
         closest = (math.inf, math.nan, math.nan, math.nan)
         while True:
             obs, _, terminated, truncated, info = env.step(np.asarray(actor(obs), dtype=np.float32).reshape(-1))
-            closest = min(closest, _to_target(base), key=lambda c: c[0])
+            if info["distance_m"] < closest[0]:
+                closest = _to_target(base, info)
             if terminated or truncated:
                 break
         out.append(Episode(int(seed), info["reason"], float(info["normalised_return"]), int(info["episode_steps"]),
@@ -115,13 +125,15 @@ def run_episodes(actor, env, seeds) -> list[Episode]:
     return out
 
 
-def _to_target(env) -> tuple[float, float, float, float]:
-    """(distance [m], offset from the target line [m], heading error [deg], forward speed [m/s]) now."""
+def _to_target(env, info: dict) -> tuple[float, float, float, float]:
+    """(distance [m], offset from the target line [m], heading error [deg], forward speed [m/s]) after the step
+    whose ``info`` is given: the distance and heading error the env judged the step by, the rest from its
+    snapshot."""
     snap, target = env.snapshot, env.target
     dx, dy = float(snap.ref_xyz[0]) - target.x, float(snap.ref_xyz[1]) - target.y
     offset = -dx * math.sin(target.heading) + dy * math.cos(target.heading)
-    error = math.atan2(math.sin(target.heading - snap.yaw), math.cos(target.heading - snap.yaw))
-    return math.hypot(dx, dy), offset, math.degrees(error), float(snap.body_velocity[0])
+    return (float(info["distance_m"]), offset, math.degrees(float(info["heading_error_rad"])),
+            float(snap.body_velocity[0]))
 
 
 def _progress(message: str) -> None:

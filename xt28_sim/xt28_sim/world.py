@@ -198,7 +198,8 @@ def open_world(terrain: Terrain, visual: bool = False) -> World:
     eviction = pool_eviction()
     key = terrain_key(terrain, visual)
     with _pool_lock:
-        found = next((w for w in reversed(_pool) if w.key == key and w.pid == os.getpid()), None)
+        _pool[:] = [w for w in _pool if w.pid == os.getpid()]  # (a forked child's copies are its parent's)
+        found = next((w for w in reversed(_pool) if w.key == key), None)
         if found is not None:
             _pool.remove(found)
     if found is not None and _intact(found):
@@ -231,6 +232,7 @@ def close_world(world: World) -> None:
         _disconnect(world)
         return
     with _pool_lock:
+        _pool[:] = [w for w in _pool if w.pid == os.getpid()]  # (a forked child's copies are its parent's)
         _pool.append(world)
         evicted = _pool[:-keep] if len(_pool) > keep else []
         del _pool[: len(evicted)]
