@@ -38,6 +38,7 @@ THIRD_PARTY = {
     "laspy": ("python3-laspy-pip", "laspy"),
     "open3d": ("python3-open3d-pip", "open3d"),
     "CSF": ("python3-cloth-simulation-filter-pip", "cloth-simulation-filter"),
+    "threadpoolctl": ("python3-threadpoolctl-pip", "threadpoolctl"),
     "torch": ("python3-torch-pip", "torch"),
     "stable_baselines3": ("python3-stable-baselines3-pip", "stable_baselines3"),
     "ray": ("python3-ray-pip", "ray"),

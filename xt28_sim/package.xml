@@ -27,6 +27,7 @@
   <exec_depend>python3-lazrs-pip</exec_depend>
   <exec_depend>python3-open3d-pip</exec_depend>
   <exec_depend>python3-cloth-simulation-filter-pip</exec_depend>
+  <exec_depend>python3-threadpoolctl-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -7,7 +7,7 @@ import pytest
 from scan_helpers import make_plane_points
 
 from xt28_sim.errors import ScanError
-from xt28_sim.scan.dem_build import DemConfig, GridSpec, build_dem, dedupe_xy
+from xt28_sim.scan.dem_build import DemConfig, GridSpec, build_dem, dedupe_xy, interpolate_grid, triangulate
 
 
 def _plane(x, y):
@@ -70,3 +70,28 @@ def test_square_grid_has_the_paper_node_count():
     assert grid.shape == (700, 700)
     xs, ys = grid.axes()
     assert xs[-1] == pytest.approx(69.9)
+
+
+def test_the_triangulation_runs_blas_on_one_thread_and_gives_the_threads_back(monkeypatch):
+    """scipy's barycentric transforms make a tiny LAPACK call per triangle, which OpenBLAS's threads turn into
+    minutes on busy cores (dem_build.one_blas_thread): the interpolation runs them on one thread, and the
+    caller's thread counts are as they were afterwards."""
+    from threadpoolctl import threadpool_info
+
+    from xt28_sim.scan import dem_build
+
+    before = {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+    inside = []
+    real = dem_build.LinearNDInterpolator
+
+    def spy(*args, **kwargs):
+        inside.append({i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(dem_build, "LinearNDInterpolator", spy)
+    rng = np.random.default_rng(0)
+    points = np.column_stack([rng.uniform(0, 10, (200, 2)), rng.normal(size=200)])
+    heights = interpolate_grid(triangulate(points), GridSpec((1.0, 1.0), (8, 8), 1.0))
+    assert np.isfinite(heights[2:-2, 2:-2]).all()
+    assert before and inside and set(inside[0].values()) == {1}
+    assert {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"} == before

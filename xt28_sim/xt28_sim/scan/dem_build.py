@@ -11,8 +11,9 @@ there is a guess across a gap in the data.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -146,16 +147,32 @@ def triangulate(ground: np.ndarray, name: str = "ground") -> Triangulation:
     return Triangulation(tri, ground[:, 2].copy(), (float(centre[0]), float(centre[1])))
 
 
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Within: every BLAS library loaded (numpy's and scipy's OpenBLAS) on one thread.
+
+    scipy's barycentric transforms of a triangulation (``LinearNDInterpolator``) make one tiny LAPACK call per
+    triangle, and OpenBLAS hands each to its threads: with every core busy elsewhere (a training, a test suite)
+    the hand-overs wait for descheduled threads.  Measured, 47 k triangles of 23.5 k points: 0.15 s on one
+    thread, 310 s on this project's 2 cores beside a training at nice 19 (0.15 s on one thread there too).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        yield
+
+
 def interpolate_grid(tri: Triangulation, grid: GridSpec, chunk_rows: int = 512) -> np.ndarray:
     """Piecewise-planar heights (rows, cols) [m] at the grid nodes; NaN outside the hull."""
     xs, ys = grid.axes()
-    interp = LinearNDInterpolator(tri.tri, tri.z)
     out = np.empty(grid.shape)
     xs = xs - tri.offset_xy[0]
-    for r0 in range(0, grid.shape[0], chunk_rows):
-        yy = ys[r0 : r0 + chunk_rows] - tri.offset_xy[1]
-        X, Y = np.meshgrid(xs, yy)
-        out[r0 : r0 + len(yy)] = interp(X, Y)
+    with one_blas_thread():
+        interp = LinearNDInterpolator(tri.tri, tri.z)
+        for r0 in range(0, grid.shape[0], chunk_rows):
+            yy = ys[r0 : r0 + chunk_rows] - tri.offset_xy[1]
+            X, Y = np.meshgrid(xs, yy)
+            out[r0 : r0 + len(yy)] = interp(X, Y)
     return out
 
 

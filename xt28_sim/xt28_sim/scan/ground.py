@@ -25,6 +25,7 @@ from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import QhullError
 
 from xt28_sim.errors import ScanError, require
+from xt28_sim.scan.dem_build import one_blas_thread
 from xt28_sim.scan.io import PointCloud
 
 GROUND_CLASS = 2  # ASPRS LAS classification "ground"
@@ -174,11 +175,12 @@ def refine_ground(xyz: np.ndarray, cell_m: float, tolerance_m: float) -> np.ndar
     if skeleton.shape[0] < 3:
         return xyz
     centre = skeleton[:, :2].mean(axis=0)
-    try:
-        tin = LinearNDInterpolator(skeleton[:, :2] - centre, skeleton[:, 2])
-    except (QhullError, ValueError):  # all on a line
-        return xyz
-    residual = xyz[:, 2] - tin(xyz[:, :2] - centre)
+    with one_blas_thread():
+        try:
+            tin = LinearNDInterpolator(skeleton[:, :2] - centre, skeleton[:, 2])
+        except (QhullError, ValueError):  # all on a line
+            return xyz
+        residual = xyz[:, 2] - tin(xyz[:, :2] - centre)
     close = np.isfinite(residual) & (np.abs(residual) <= tolerance_m)
     return xyz[close]  # the skeleton's own points lie on the TIN (residual 0), so they stay
 
