@@ -10,7 +10,7 @@ import pytest
 from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import Delaunay
 
-from xt28_sim.scan.dem_build import DemConfig, GridSpec, build_dem
+from xt28_sim.scan.dem_build import DemConfig, GridSpec, build_dem, one_thread
 from xt28_sim.scan.ground import GroundConfig, ground_points
 from xt28_sim.terrain import Terrain
 
@@ -29,7 +29,8 @@ def holdout_rmse(ground: np.ndarray, resolution_m: float, seed: int = 0) -> tupl
     held = rng.random(ground.shape[0]) < HOLDOUT_FRACTION
     train, test = ground[~held], ground[held]
     centre = train[:, :2].mean(axis=0)
-    plain = LinearNDInterpolator(train[:, :2] - centre, train[:, 2])(test[:, :2] - centre)
+    with one_thread("blas"):  # (scipy's transforms: a tiny LAPACK call per triangle, slow on busy threads)
+        plain = LinearNDInterpolator(train[:, :2] - centre, train[:, 2])(test[:, :2] - centre)
     inside = np.isfinite(plain)
     dem = build_dem(train, DemConfig(resolution_m=resolution_m))
     ours = Terrain(dem.heights, dem.resolution_m, dem.origin_xy).height_at(test[:, 0], test[:, 1])
@@ -60,7 +61,8 @@ def csf_vs_class2_rmse(cloud, resolution_m: float = 0.5) -> tuple[float, int, in
     ref = build_dem(class2, DemConfig(resolution_m=resolution_m), grid)
     got = build_dem(csf, DemConfig(resolution_m=resolution_m), grid)
     X, Y = np.meshgrid(*grid.axes())
-    hull = Delaunay(class2[:, :2] - lo).find_simplex(np.column_stack([X.ravel() - lo[0], Y.ravel() - lo[1]])) >= 0
+    with one_thread("blas"):  # (find_simplex walks by the same transforms)
+        hull = Delaunay(class2[:, :2] - lo).find_simplex(np.column_stack([X.ravel() - lo[0], Y.ravel() - lo[1]])) >= 0
     keep = hull.reshape(X.shape) & ~ref.far_mask
     return float(np.sqrt(np.mean((got.heights - ref.heights)[keep] ** 2))), csf.shape[0], class2.shape[0]
 

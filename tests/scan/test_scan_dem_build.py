@@ -74,7 +74,7 @@ def test_square_grid_has_the_paper_node_count():
 
 def test_the_triangulation_runs_blas_on_one_thread_and_gives_the_threads_back(monkeypatch):
     """scipy's barycentric transforms make a tiny LAPACK call per triangle, which OpenBLAS's threads turn into
-    minutes on busy cores (dem_build.one_blas_thread): the interpolation runs them on one thread, and the
+    minutes on busy cores (dem_build.one_thread): the interpolation runs them on one thread, and the
     caller's thread counts are as they were afterwards."""
     from threadpoolctl import threadpool_info
 

@@ -140,3 +140,27 @@ def test_experiments_refuse_a_bad_terrain_in_one_line(tmp_path, capsys, monkeypa
     assert experiments(["run", "rough", "--quick", "--terrain", terrain, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert expected in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_the_csf_ground_is_the_same_every_run_on_one_openmp_thread(forest, monkeypatch):
+    """CSF's OpenMP sums depend on the threads' order (23 563 or 23 564 ground points from run to run on two
+    threads): it runs on one, so a scan gives the same ground, and DEM, every time."""
+    import CSF
+    from threadpoolctl import threadpool_info
+
+    from xt28_sim.scan.ground import csf_ground
+    from xt28_sim.scan.io import read_cloud
+
+    threads = []
+
+    class Spy(CSF.CSF):
+        def do_filtering(self, *args):
+            threads.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "openmp"})
+            return super().do_filtering(*args)
+
+    monkeypatch.setattr(CSF, "CSF", Spy)
+    xyz = read_cloud(forest[1]).xyz
+    runs = [csf_ground(xyz) for _ in range(3)]
+    assert threads == [{1}] * 3
+    for other in runs[1:]:
+        np.testing.assert_array_equal(other, runs[0])

@@ -148,17 +148,21 @@ def triangulate(ground: np.ndarray, name: str = "ground") -> Triangulation:
 
 
 @contextlib.contextmanager
-def one_blas_thread() -> Iterator[None]:
-    """Within: every BLAS library loaded (numpy's and scipy's OpenBLAS) on one thread.
+def one_thread(api: str = "blas") -> Iterator[None]:
+    """Within: every thread pool of ``api`` loaded ("blas": numpy's and scipy's OpenBLAS; "openmp": e.g. the
+    CSF filter's libgomp) on one thread; the caller's thread counts come back afterwards.
 
     scipy's barycentric transforms of a triangulation (``LinearNDInterpolator``) make one tiny LAPACK call per
     triangle, and OpenBLAS hands each to its threads: with every core busy elsewhere (a training, a test suite)
     the hand-overs wait for descheduled threads.  Measured, 47 k triangles of 23.5 k points: 0.15 s on one
-    thread, 310 s on this project's 2 cores beside a training at nice 19 (0.15 s on one thread there too).
+    thread, 310 s on this project's 2 cores beside a training at nice 19.  The CSF filter's OpenMP loops are as
+    fine-grained, and their sums depend on the threads' order: on two threads a 96 k-point cloud gave 23 563
+    or 23 564 ground points from run to run, in 1.0-2.4 s beside the training; on one thread always 23 564, in
+    0.37 s.
     """
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(1, user_api="blas"):
+    with threadpool_limits(1, user_api=api):
         yield
 
 
@@ -167,7 +171,7 @@ def interpolate_grid(tri: Triangulation, grid: GridSpec, chunk_rows: int = 512) 
     xs, ys = grid.axes()
     out = np.empty(grid.shape)
     xs = xs - tri.offset_xy[0]
-    with one_blas_thread():
+    with one_thread("blas"):
         interp = LinearNDInterpolator(tri.tri, tri.z)
         for r0 in range(0, grid.shape[0], chunk_rows):
             yy = ys[r0 : r0 + chunk_rows] - tri.offset_xy[1]

@@ -25,7 +25,7 @@ from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import QhullError
 
 from xt28_sim.errors import ScanError, require
-from xt28_sim.scan.dem_build import one_blas_thread
+from xt28_sim.scan.dem_build import one_thread
 from xt28_sim.scan.io import PointCloud
 
 GROUND_CLASS = 2  # ASPRS LAS classification "ground"
@@ -145,7 +145,7 @@ def csf_ground(xyz: np.ndarray, config: GroundConfig = GroundConfig(), name: str
     csf.setPointCloud(pts - centre)
     ground, off_ground = CSF.VecInt(), CSF.VecInt()
     try:
-        with _quiet_stdout():  # CSF prints its progress from C++
+        with _quiet_stdout(), one_thread("openmp"):  # CSF prints its progress from C++; one thread: dem_build
             csf.do_filtering(ground, off_ground, False)
     except Exception as exc:
         raise ScanError(f"point cloud '{name}': the CSF ground filter failed: {exc}") from exc
@@ -175,7 +175,7 @@ def refine_ground(xyz: np.ndarray, cell_m: float, tolerance_m: float) -> np.ndar
     if skeleton.shape[0] < 3:
         return xyz
     centre = skeleton[:, :2].mean(axis=0)
-    with one_blas_thread():
+    with one_thread("blas"):
         try:
             tin = LinearNDInterpolator(skeleton[:, :2] - centre, skeleton[:, 2])
         except (QhullError, ValueError):  # all on a line
