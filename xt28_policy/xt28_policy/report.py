@@ -110,6 +110,11 @@ def _run_label(run_dir: Path) -> str:
         parts.append(f"critic warm-up {ppo['critic_warmup_steps'] // 1000} k")
     if ppo.get("log_std_init"):
         parts.append(f"log sigma {ppo['log_std_init']:g}")
+    from xt28_policy.config import PPOConfig
+
+    for key, text in (("gamma", "gamma"), ("gae_lambda", "GAE lambda")):
+        if ppo.get(key) is not None and ppo[key] != getattr(PPOConfig(), key):
+            parts.append(f"{text} {ppo[key]:g}")
     if ppo.get("target_kl"):
         parts.append(f"target KL {ppo['target_kl']:g}")
     for key, text in (("action_rate_penalty", "action-rate penalty"), ("action_delay_steps", "action delay"),
