@@ -156,10 +156,7 @@ class CurriculumCallback(BaseCallback):
             publish(self.run_dir, self.publish_dir)
         left = self.state.lesson_end_timesteps - t
         eta = f"{left / rate / 3600:.2f} h" if rate > 0 else "?"
-        m = result.misses
-        misses = "" if m["n"] == 0 else (f", misses at their closest {m['distance_m']:.2f} m, "
-                                         f"{m['line_offset_m']:.2f} m off the line, {m['heading_error_deg']:.1f}° "
-                                         f"at {m['speed_mps']:.2f} m/s")
+        misses = f", misses at their closest {result.misses_text()}" if result.misses["n"] else ""
         print(f"[eval] lesson {self.lesson} step {t}: success {100 * result.success_rate:.0f} %, "
               f"return {result.return_mean:.3f} ± {result.return_std:.3f}, ends {result.reasons}{misses}"
               f"{' (new best)' if is_best else ''}; {rate:.0f} steps/s, lesson ETA {eta}, "

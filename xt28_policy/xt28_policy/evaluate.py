@@ -81,10 +81,18 @@ class LessonResult:
         missed = [e for e in self.episodes if not e.success and math.isfinite(e.closest_m)]
         if not missed:
             return dict(n=0)
-        return dict(n=len(missed), distance_m=_median([e.closest_m for e in missed]),
-                    line_offset_m=_median([abs(e.closest_line_offset_m) for e in missed]),
-                    heading_error_deg=_median([abs(e.closest_heading_error_deg) for e in missed]),
-                    speed_mps=_median([e.closest_speed_mps for e in missed]))
+        return dict(n=len(missed), distance_m=float(np.median([e.closest_m for e in missed])),
+                    line_offset_m=float(np.median([abs(e.closest_line_offset_m) for e in missed])),
+                    heading_error_deg=float(np.median([abs(e.closest_heading_error_deg) for e in missed])),
+                    speed_mps=float(np.median([e.closest_speed_mps for e in missed])))
+
+    def misses_text(self) -> str:
+        """:attr:`misses` in words ("none" without misses), as the table and the training's [eval] lines give it."""
+        m = self.misses
+        if m["n"] == 0:
+            return "none"
+        return (f"{m['distance_m']:.2f} m away, {m['line_offset_m']:.2f} m off the line, "
+                f"{m['heading_error_deg']:.1f}° off its heading, at {m['speed_mps']:.2f} m/s")
 
     def summary(self) -> dict:
         """JSON-ready summary with the episodes."""
@@ -95,10 +103,6 @@ class LessonResult:
                     mean_steps=float(np.mean([e.steps for e in self.episodes])),
                     reasons=self.reasons, misses_at_closest=self.misses,
                     episodes=[_finite_or_none(asdict(e)) for e in self.episodes])
-
-
-def _median(values: list[float]) -> float:
-    return float(np.median(values))
 
 
 def _finite_or_none(record: dict) -> dict:
@@ -191,12 +195,8 @@ def format_table(name: str, results: list[LessonResult]) -> str:
              "|---|---|---|---|---|---|"]
     for r in results:
         reasons = ", ".join(f"{k} {v}" for k, v in r.reasons.items())
-        m = r.misses
-        misses = "none" if m["n"] == 0 else (
-            f"{m['distance_m']:.2f} m away, {m['line_offset_m']:.2f} m off the line, "
-            f"{m['heading_error_deg']:.1f}° off its heading, at {m['speed_mps']:.2f} m/s")
         lines.append(f"| {r.lesson} | {len(r.episodes)} | {100 * r.success_rate:.0f} % | "
-                     f"{r.return_mean:.3f} ± {r.return_std:.3f} | {reasons} | {misses} |")
+                     f"{r.return_mean:.3f} ± {r.return_std:.3f} | {reasons} | {r.misses_text()} |")
     return "\n".join(lines)
 
 

@@ -112,8 +112,9 @@ def _run_label(run_dir: Path) -> str:
         parts.append(f"log sigma {ppo['log_std_init']:g}")
     from xt28_policy.config import PPOConfig
 
+    paper = PPOConfig()
     for key, text in (("gamma", "gamma"), ("gae_lambda", "GAE lambda")):
-        if ppo.get(key) is not None and ppo[key] != getattr(PPOConfig(), key):
+        if ppo.get(key) is not None and ppo[key] != getattr(paper, key):
             parts.append(f"{text} {ppo[key]:g}")
     if ppo.get("target_kl"):
         parts.append(f"target KL {ppo['target_kl']:g}")

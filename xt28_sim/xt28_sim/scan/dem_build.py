@@ -153,12 +153,8 @@ def one_thread(api: str = "blas") -> Iterator[None]:
     CSF filter's libgomp) on one thread; the caller's thread counts come back afterwards.
 
     scipy's barycentric transforms of a triangulation (``LinearNDInterpolator``) make one tiny LAPACK call per
-    triangle, and OpenBLAS hands each to its threads: with every core busy elsewhere (a training, a test suite)
-    the hand-overs wait for descheduled threads.  Measured, 47 k triangles of 23.5 k points: 0.15 s on one
-    thread, 310 s on this project's 2 cores beside a training at nice 19.  The CSF filter's OpenMP loops are as
-    fine-grained, and their sums depend on the threads' order: on two threads a 96 k-point cloud gave 23 563
-    or 23 564 ground points from run to run, in 1.0-2.4 s beside the training; on one thread always 23 564, in
-    0.37 s.
+    triangle, which OpenBLAS's threads slow by orders of magnitude on busy cores; CSF's OpenMP sums depend on the
+    threads' order, so on one thread a scan gives the same ground every run (measurements: docs/scans.md).
     """
     from threadpoolctl import threadpool_limits
 
