@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from xt28_policy.config import PPOConfig, RunConfig, config_from_dict
@@ -71,6 +72,42 @@ def test_target_kl_reaches_sb3():
         assert make_ppo(venv, PPOConfig().replace(target_kl=0.02)).target_kl == 0.02
     finally:
         venv.close()
+
+
+def test_state_dependent_exploration_reaches_sb3_and_keeps_the_deterministic_action():
+    """``use_sde``: SB3's gSDE, noise weights per hidden unit of the actor's last layer (128 x 14), drawn anew
+    every ``sde_sample_freq`` steps; a rollout's noise is a function of the state (the same state, the same
+    action until the next draw); the deterministic action is the network's mean, as without gSDE."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    assert PPOConfig().use_sde is False and PPOConfig().sde_sample_freq == -1  # the paper's Gaussian
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        plain = make_ppo(venv, PPOConfig())
+        sde = make_ppo(venv, PPOConfig().replace(use_sde=True, sde_sample_freq=4, log_std_init=-2.5))
+        assert sde.use_sde and sde.sde_sample_freq == 4 and tuple(sde.policy.log_std.shape) == (128, 14)
+        assert tuple(plain.policy.log_std.shape) == (14,)
+        obs = venv.reset()
+        sde.policy.reset_noise(1)
+        first = [sde.predict(obs, deterministic=False)[0] for _ in range(2)]
+        assert np.array_equal(*first)  # state-dependent: the same state, the same noise
+        sde.policy.reset_noise(1)
+        assert not np.array_equal(sde.predict(obs, deterministic=False)[0], first[0])  # new weights, new noise
+        with torch.no_grad():
+            mean = sde.policy.action_net(sde.policy.mlp_extractor.forward_actor(
+                sde.policy.extract_features(torch.as_tensor(obs), sde.policy.pi_features_extractor)))
+        assert np.allclose(sde.predict(obs, deterministic=True)[0], np.clip(mean.numpy(), -1, 1))
+    finally:
+        venv.close()
+    for bad, match in (({"use_sde": True, "sde_sample_freq": 0}, "sde_sample_freq must be -1"),
+                       ({"use_sde": 1}, "use_sde must be a bool"),
+                       ({"sde_sample_freq": 8}, "needs state-dependent exploration")):
+        with pytest.raises(PolicyConfigError, match=match):
+            PPOConfig().replace(**bad)
 
 
 def test_bfloat16_updates_on_a_cpu_that_emulates_them_are_warned_of(monkeypatch):

@@ -1,5 +1,5 @@
 """The documented deviations from the paper, each switchable: action delay, action-rate penalty, return
-normalisation; and a run with all of them on still resumes exactly."""
+normalisation, state-dependent exploration; and a run with all of them on still resumes exactly."""
 
 from __future__ import annotations
 
@@ -67,7 +67,8 @@ def test_action_rate_penalty_is_the_weighted_mean_squared_change():
 
 ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1",
         "--eval-every", "128", "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar",
-        "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns"]
+        "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns", "--use-sde",
+        "--log-std-init", "-2.5"]  # (gSDE's weights drawn once per rollout: the saved ones drive the resumed rollout)
 
 
 def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
@@ -80,6 +81,8 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     info = json.loads((whole / "run.json").read_text())
     assert info["ppo"]["normalise_returns"] is True
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1
+    assert info["ppo"]["use_sde"] is True and info["ppo"]["sde_sample_freq"] == -1
+    assert stopped["model"]["noise"]["matrices"].shape == (1, 128, 14)  # (gSDE's weights drawn for the rollout)
 
     def rows(d):
         return read_metrics(d / "metrics.csv", wall=False)

@@ -43,7 +43,16 @@ class PPOConfig:
         critic_warmup_steps: control steps at the start of a run's first lesson during which only the critic
             learns (the shared CNN and the actor are frozen): a warm-started actor is not moved by the
             advantages of a critic that does not know its returns yet.  0: off (the paper's: it starts at random).
-        log_std_init: initial log sigma of the state-independent diagonal Gaussian.
+        log_std_init: initial log sigma of the state-independent diagonal Gaussian (with ``use_sde``: of the
+            exploration weights, so the action's sigma is about ``exp(log_std_init)`` times the norm of the actor's
+            last hidden layer, ~4.3 for a fresh network: -2.5 gives ~0.36).
+        use_sde: generalised state-dependent exploration (gSDE, Raffin et al. 2021; SB3's ``use_sde``): the
+            action noise is a linear function of the actor's last hidden layer, with weights drawn anew every
+            ``sde_sample_freq`` steps, so it is smooth in time instead of white (our deviation, off by default: the
+            paper's Gaussian is state-independent).  The deterministic action, and so the exported actor, is the
+            same network's mean either way.
+        sde_sample_freq: with ``use_sde``, control steps between new exploration weights (-1: once per rollout,
+            SB3's default).
         cnn_channels: filters of the two 3x3 convolutions over the (1, 30, 20) height map.
         cnn_kernel: convolution kernel size [cells].
         cnn_features: width of the FC layer after the convolutions (ReLU).
@@ -77,6 +86,8 @@ class PPOConfig:
     learning_rates: tuple[float, float, float, float] = option((2.5e-4, 1e-4, 1e-4, 1e-5), resume=True)
     critic_warmup_steps: int = option(0, flag="--critic-warmup", resume=True)
     log_std_init: float = 0.0
+    use_sde: bool = False
+    sde_sample_freq: int = -1
     cnn_channels: tuple[int, int] = (16, 32)
     cnn_kernel: int = 3
     cnn_features: int = 64
@@ -96,6 +107,12 @@ class PPOConfig:
                 f"got {self.learning_rates!r}")
         require(isinstance(self.critic_warmup_steps, int) and self.critic_warmup_steps >= 0, PolicyConfigError,
                 f"critic_warmup_steps must be an int >= 0, got {self.critic_warmup_steps!r}")
+        require(isinstance(self.use_sde, bool), PolicyConfigError, f"use_sde must be a bool, got {self.use_sde!r}")
+        f = self.sde_sample_freq
+        require(isinstance(f, int) and not isinstance(f, bool) and (f == -1 or f > 0), PolicyConfigError,
+                f"sde_sample_freq must be -1 (once per rollout) or a positive number of steps, got {f!r}")
+        require(self.use_sde or f == -1, PolicyConfigError,
+                f"sde_sample_freq {f} needs state-dependent exploration (--use-sde)")
         require(self.target_kl is None or self.target_kl > 0, PolicyConfigError,
                 f"target_kl must be None or > 0, got {self.target_kl!r}")
         require(self.update_dtype in ("float32", "bfloat16"), PolicyConfigError,

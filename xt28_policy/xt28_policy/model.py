@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -33,6 +34,38 @@ class Xt28FeaturesExtractor(BaseFeaturesExtractor):
             with torch.autocast("cpu", dtype=torch.bfloat16):
                 return self.net(observations).float()
         return self.net(observations)
+
+
+class Xt28Policy(ActorCriticPolicy):
+    """SB3's actor-critic (what ``"MlpPolicy"`` names) that carries gSDE's exploration noise over a resume.
+
+    With ``use_sde`` SB3 draws the exploration weights at the start of every rollout, before the callbacks run,
+    so the run's state (saved at a rollout boundary by a callback) is taken after the draw: a resumed session
+    would draw them again and explore otherwise.  :meth:`noise` gives the weights in use, for the saved state;
+    :meth:`carry_noise` has the next draw put them back instead (without touching the random generator), as the
+    uninterrupted run had them.
+    """
+
+    _carried: dict | None = None
+
+    def noise(self) -> dict | None:
+        """The exploration weights in use (detached copies; None without gSDE or before the first draw)."""
+        dist = self.action_dist
+        if not self.use_sde or getattr(dist, "exploration_matrices", None) is None:
+            return None
+        return dict(mat=dist.exploration_mat.detach().clone(), matrices=dist.exploration_matrices.detach().clone())
+
+    def carry_noise(self, noise: dict | None) -> None:
+        """Use ``noise`` (what :meth:`noise` gave) at the next draw instead of drawing."""
+        self._carried = noise
+
+    def reset_noise(self, n_envs: int = 1) -> None:
+        carried, self._carried = self._carried, None
+        if carried is not None and carried["matrices"].shape[0] == n_envs:  # (another env count: a fresh draw)
+            self.action_dist.exploration_mat = carried["mat"]
+            self.action_dist.exploration_matrices = carried["matrices"]
+            return
+        super().reset_noise(n_envs)
 
 
 def policy_kwargs(cfg: PPOConfig) -> dict:
@@ -62,10 +95,11 @@ def make_ppo(env: VecEnv, cfg: PPOConfig, lesson: int = 1, seed: int | None = 0,
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="You have specified a mini-batch size", category=UserWarning)
         model = PPO(
-            "MlpPolicy", env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps,
+            Xt28Policy, env, learning_rate=cfg.learning_rate(lesson), n_steps=cfg.n_steps,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
             clip_range=cfg.clip_range, clip_range_vf=cfg.clip_range_vf, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef,
-            max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=policy_kwargs(cfg), seed=seed,
+            max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, use_sde=cfg.use_sde,
+            sde_sample_freq=cfg.sde_sample_freq, policy_kwargs=policy_kwargs(cfg), seed=seed,
             tensorboard_log=tensorboard_log, verbose=verbose, device="cpu",
         )
     if tensorboard_log is None and verbose == 0:

@@ -110,6 +110,9 @@ def _run_label(run_dir: Path) -> str:
         parts.append(f"critic warm-up {ppo['critic_warmup_steps'] // 1000} k")
     if ppo.get("log_std_init"):
         parts.append(f"log sigma {ppo['log_std_init']:g}")
+    if ppo.get("use_sde"):
+        every = ppo.get("sde_sample_freq", -1)
+        parts.append("gSDE" + (f" every {every} steps" if every > 0 else ""))
     from xt28_policy.config import PPOConfig
 
     paper = PPOConfig()

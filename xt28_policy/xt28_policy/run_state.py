@@ -8,7 +8,8 @@ One file per run, replaced at every checkpoint (never accumulated); ~22 MB for t
     curriculum                  the :class:`~xt28_policy.curriculum.CurriculumState` (lesson, step counts,
                                 wall time, best evaluations)
     model                       None between two lessons; else the policy's and Adam's state dicts, SB3's step
-                                and update counters, the episode starts and episode-statistics buffers
+                                and update counters, the episode starts and episode-statistics buffers, and
+                                with gSDE the exploration weights in use (``noise``)
     envs                        per training env, how its episode in progress began and its actions since
                                 (:class:`~xt28_policy.envs.EpisodeReplay`) and VecMonitor's running sums
     return_normaliser           with ``normalise_returns``: VecNormalize's running return statistics and the
@@ -109,6 +110,7 @@ def capture(model, venv, curriculum: dict, info: dict, best_policy: dict | None)
             ep_info_buffer=[_encode(e) for e in model.ep_info_buffer],
             ep_success_buffer=[_encode(e) for e in model.ep_success_buffer],
             episode_count=int(monitor.episode_count),
+            noise=model.policy.noise() if hasattr(model.policy, "noise") else None,  # (gSDE's weights in use)
         ),
     )
 
@@ -134,6 +136,8 @@ def restore_model(model, payload: dict) -> None:
     window = model._stats_window_size
     model.ep_info_buffer = deque((_decode(e) for e in m["ep_info_buffer"]), maxlen=window)
     model.ep_success_buffer = deque((_decode(e) for e in m["ep_success_buffer"]), maxlen=window)
+    if m.get("noise") is not None:  # (gSDE: the first rollout explores with the weights the saved one had drawn)
+        model.policy.carry_noise(m["noise"])
 
 
 def restore_envs(model, venv, payload: dict) -> bool:
