@@ -129,9 +129,14 @@ def test_unknown_init_is_refused(tmp_path):
         train(tmp_path, PPOConfig().replace(**SMALL), RunConfig(), lessons=(1,), init="expert")
 
 
-def test_demonstrations_from_several_lessons():
-    demos = collect((1, 4), ImitationConfig(steps=200, noise_std=0.0), n_envs=1, workers=1, progress=False)
+def test_demonstrations_from_several_lessons_the_same_from_worker_processes():
+    """Each lesson's terrain is a job of its own, driven alike in this process or in worker processes (so a
+    session without subprocesses, as the tests', drives a warm start's demonstrations in its own process)."""
+    demos, parallel = (collect((1, 4), ImitationConfig(steps=200, noise_std=0.0), n_envs=1, workers=w,
+                               progress=False) for w in (1, 2))
     assert len(demos) >= 200 and demos.episodes >= 2
+    for field in ("obs", "actions", "returns"):
+        assert np.array_equal(getattr(demos, field), getattr(parallel, field)), field
     with pytest.raises(PolicyConfigError, match="lessons"):
         ImitationConfig(lessons=(5,))
 

@@ -244,7 +244,7 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
                   else state.lesson_start_timesteps)
     venv = _lesson_envs(plan, session, first_step)
     try:
-        model, source, warm = _starting_model(plan, venv, first_step, legacy)
+        model, source, warm = _starting_model(plan, venv, first_step, legacy, session.subprocess)
         state = plan.state  # (a warm start adds its wall time)
         set_learning_rate(model, lr)
         set_update_dtype(model, ppo.update_dtype)
@@ -303,10 +303,11 @@ def _lesson_envs(plan: _Plan, session: Session, first_step: int):
     return venv
 
 
-def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None):
+def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, subprocess: bool = True):
     """The model the current lesson starts from, in this order: a pre-run_state checkpoint (``legacy``), the run's
     saved state, the previous lesson's best policy, the run's ``init`` (a warm start or an export), a fresh network.
 
+    ``subprocess``: the session's (False: a warm start's demonstrations are driven in this process too).
     Returns (model, where it came from in words, the warm start's record or None).
     """
     from xt28_policy.export import NETWORK_KEYS
@@ -336,7 +337,8 @@ def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None):
         return model, f"lesson {previous}'s best policy (fresh Adam state)", None
     if plan.init == "classical":
         network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
-        warm = warm_start(model, lesson, plan.imitation, plan.n_envs, workers=os.cpu_count() or 1, seed=run.seed,
+        workers = (os.cpu_count() or 1) if subprocess else 1  # (the same demonstrations either way)
+        warm = warm_start(model, lesson, plan.imitation, plan.n_envs, workers=workers, seed=run.seed,
                           network=network)
         curriculum.save_init(run_dir, warm)
         plan.state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
