@@ -74,21 +74,22 @@ def test_target_kl_reaches_sb3():
         venv.close()
 
 
-def test_state_dependent_exploration_reaches_sb3_and_keeps_the_deterministic_action():
+def test_state_dependent_exploration_reaches_sb3_and_keeps_the_deterministic_action(tmp_path):
     """``use_sde``: SB3's gSDE, noise weights per hidden unit of the actor's last layer (128 x 14), drawn anew
-    every ``sde_sample_freq`` steps; a rollout's noise is a function of the state (the same state, the same
-    action until the next draw); the deterministic action is the network's mean, as without gSDE."""
+    every ``sde_sample_freq`` steps; the noise is a function of the state (the same state, the same action until
+    the next draw); the exported actor is the network's deterministic action, as without gSDE."""
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from xt28_policy.envs import make_env
+    from xt28_policy.export import NETWORK_KEYS, load_exported, save_exported
     from xt28_policy.model import make_ppo
 
     assert PPOConfig().use_sde is False and PPOConfig().sde_sample_freq == -1  # the paper's Gaussian
     venv = DummyVecEnv([lambda: make_env(1, 0)])
     try:
-        plain = make_ppo(venv, PPOConfig())
-        sde = make_ppo(venv, PPOConfig().replace(use_sde=True, sde_sample_freq=4, log_std_init=-2.5))
+        cfg = PPOConfig().replace(use_sde=True, sde_sample_freq=4, log_std_init=-2.5)
+        plain, sde = make_ppo(venv, PPOConfig()), make_ppo(venv, cfg)
         assert sde.use_sde and sde.sde_sample_freq == 4 and tuple(sde.policy.log_std.shape) == (128, 14)
         assert tuple(plain.policy.log_std.shape) == (14,)
         obs = venv.reset()
@@ -98,9 +99,11 @@ def test_state_dependent_exploration_reaches_sb3_and_keeps_the_deterministic_act
         sde.policy.reset_noise(1)
         assert not np.array_equal(sde.predict(obs, deterministic=False)[0], first[0])  # new weights, new noise
         with torch.no_grad():
-            mean = sde.policy.action_net(sde.policy.mlp_extractor.forward_actor(
-                sde.policy.extract_features(torch.as_tensor(obs), sde.policy.pi_features_extractor)))
-        assert np.allclose(sde.predict(obs, deterministic=True)[0], np.clip(mean.numpy(), -1, 1))
+            sde.policy.action_net.bias.add_(0.3)  # (a mean off zero, so that the check sees it)
+        exported = load_exported(save_exported(tmp_path / "sde.pt", sde.policy.state_dict(),
+                                               {k: getattr(cfg, k) for k in NETWORK_KEYS},
+                                               dict(lesson=1, num_timesteps=0)))
+        assert np.allclose(exported(obs[0]), sde.predict(obs, deterministic=True)[0][0], atol=1e-6)
     finally:
         venv.close()
     for bad, match in (({"use_sde": True, "sde_sample_freq": 0}, "sde_sample_freq must be -1"),

@@ -210,6 +210,9 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert main(["--run-dir", str(tmp_path / "clone"), "--residual", "--init", "classical",
                  "--no-progress-bar"]) != 0
     assert "does not fit a residual run" in capsys.readouterr().err
+    assert main(["--run-dir", str(tmp_path / "sde"), "--init", "classical", "--use-sde", "--no-progress-bar"]) != 0
+    assert "use_sde (gSDE) with a warm start" in capsys.readouterr().err  # (its sigma would mean another thing)
+    assert not (tmp_path / "sde").exists()
     # published correcting the wheel torques only: the actor ignores the rest of its network's action, and the
     # published evaluation is that actor's, run again on the run's evaluation episodes
     assert main(["--export-best", str(run), "--residual-channels", "wheels", "--publish", str(tmp_path / "pub")]) == 0

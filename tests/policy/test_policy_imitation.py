@@ -84,7 +84,12 @@ def test_dagger_round_drives_with_the_clone(small_model, demos):
     clone = _student(spec)
     expected = small_model.predict(demos.obs[:1], deterministic=True)[0][0]
     np.testing.assert_allclose(clone(demos.obs[0]), expected, atol=1e-5)
+    torch.set_num_threads(2)  # (the clone above set one)
+    rng = torch.random.get_rng_state()
     new = collect(1, ImitationConfig(steps=100, noise_std=0.0), n_envs=1, workers=1, progress=False, student=spec)
+    # driven in this process, the round leaves it as a worker process would: torch's generator and threads as
+    # they were (a run then draws the same numbers whether its demonstrations were driven here or in workers)
+    assert torch.get_num_threads() == 2 and torch.equal(torch.random.get_rng_state(), rng)
     teacher = ClassicalController()
     assert len(new) >= 100
     np.testing.assert_allclose(new.actions[-1], teacher(new.obs[-1]), atol=1e-6)  # labels stay the teacher's

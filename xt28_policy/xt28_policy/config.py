@@ -50,7 +50,8 @@ class PPOConfig:
             action noise is a linear function of the actor's last hidden layer, with weights drawn anew every
             ``sde_sample_freq`` steps, so it is smooth in time instead of white (our deviation, off by default: the
             paper's Gaussian is state-independent).  The deterministic action, and so the exported actor, is the
-            same network's mean either way.
+            same network's mean either way (a run from a fresh network only: a warm start's sigma is
+            state-independent).
         sde_sample_freq: with ``use_sde``, control steps between new exploration weights (-1: once per rollout,
             SB3's default).
         cnn_channels: filters of the two 3x3 convolutions over the (1, 30, 20) height map.

@@ -173,12 +173,22 @@ def _collect_worker(args: tuple) -> tuple:
 
 
 class _InProcess:
-    """``map`` in this process (one worker: no pool to start)."""
+    """``map`` in this process (one worker: no pool to start), leaving this process as a worker process would:
+    torch's global random generator and thread count are as before afterwards (a DAgger round's clone is built
+    from torch's generator and sets one thread), so a run draws the same numbers whether its demonstrations were
+    driven here or in workers."""
 
     def __enter__(self):
+        import torch
+
+        self._threads, self._rng = torch.get_num_threads(), torch.random.get_rng_state()
         return self
 
     def __exit__(self, *exc):
+        import torch
+
+        torch.set_num_threads(self._threads)
+        torch.random.set_rng_state(self._rng)
         return False
 
     @staticmethod

@@ -49,7 +49,7 @@ class Xt28Policy(ActorCriticPolicy):
     _carried: dict | None = None
 
     def noise(self) -> dict | None:
-        """The exploration weights in use (detached copies; None without gSDE or before the first draw)."""
+        """The exploration weights in use (detached copies; None without gSDE)."""
         dist = self.action_dist
         if not self.use_sde or getattr(dist, "exploration_matrices", None) is None:
             return None

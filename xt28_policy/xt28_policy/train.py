@@ -170,6 +170,10 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "init 'classical' (a clone of the classical controller) does not fit a residual run, which adds its "
             "actions to the controller's: start it from a fresh network (--init random; its action head starts "
             "at zero) or from a residual export")
+    require(not (ppo.use_sde and init is not None), PolicyConfigError,
+            "use_sde (gSDE) with a warm start (--init): the warm start sets a state-independent sigma "
+            "(--init-log-std), which under gSDE would be the log sigma of its noise weights, several times the "
+            "action sigma meant; start a gSDE run from a fresh network")
     require(not (run_dir / "state.json").exists() and not run_state.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
     controller = None  # (a residual run records the controller it corrects: today's, or its --init export's)
