@@ -25,7 +25,7 @@ def test_runs_are_compared_in_one_plot_and_a_table(tmp_path, capsys):
     warm = _run(tmp_path / "warm", {"ppo": {"critic_warmup_steps": 50_000, "normalise_returns": True,
                                             "gamma": 0.995, "gae_lambda": 0.95, "use_sde": True,
                                             "sde_sample_freq": 8},
-                                    "run": {"action_delay_steps": 1}, "init": "classical"},
+                                    "run": {"action_delay_steps": 1, "reward_k_d_m": 15.0}, "init": "classical"},
                 [(0, 0.85, 0.79, 1), (25_600, 0.8, 0.78, 0)])
     png = tmp_path / "curves.png"
     assert main([str(paper), str(warm), "--out", str(png)]) == 0
@@ -33,7 +33,7 @@ def test_runs_are_compared_in_one_plot_and_a_table(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[2] == "| paper (the paper) | 76,800 | 0.21 h | 35 %, 0.200 (51,200) | 15 %, 0.190 |"
     assert out[3] == ("| warm (init classical, normalised returns, critic warm-up 50 k, gSDE every 8 steps, "
-                      "gamma 0.995, action delay 1) "
+                      "gamma 0.995, action delay 1, heading scale 15 m) "
                       "| 25,600 | "
                       "0.07 h | 85 %, 0.790 (0) | 80 %, 0.780 |")
 

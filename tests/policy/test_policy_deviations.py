@@ -68,7 +68,8 @@ def test_action_rate_penalty_is_the_weighted_mean_squared_change():
 ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1",
         "--eval-every", "128", "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar",
         "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns", "--use-sde",
-        "--log-std-init", "-2.5"]  # (gSDE's weights drawn once per rollout: the saved ones drive the resumed rollout)
+        "--log-std-init", "-2.5",  # (gSDE's weights drawn once per rollout: the saved ones drive the resumed rollout)
+        "--reward-k-d-m", "15"]
 
 
 def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
@@ -82,6 +83,7 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert info["ppo"]["normalise_returns"] is True
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1
     assert info["ppo"]["use_sde"] is True and info["ppo"]["sde_sample_freq"] == -1
+    assert info["run"]["reward_k_d_m"] == 15.0
     assert stopped["model"]["noise"]["matrices"].shape == (1, 128, 14)  # (gSDE's weights drawn for the rollout)
 
     def rows(d):
@@ -90,6 +92,36 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert rows(parts) == rows(whole) and len(rows(whole)) == 2
     a, b = run_state.load(whole)["best_policy"]["state_dict"], run_state.load(parts)["best_policy"]["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_heading_scale_shapes_the_training_reward_only():
+    """``--reward-k-d-m``: the training envs' r_head narrows (the same step, a smaller heading term); the
+    evaluation's env, made without it, keeps the paper's reward."""
+    from xt28_policy.config import RunConfig
+    from xt28_policy.envs import make_env, make_vec_env
+    from xt28_policy.train import _training_reward
+    from xt28_sim.reward import PAPER
+
+    assert RunConfig().reward_k_d_m == PAPER.k_d_m == 5.0 and _training_reward(RunConfig()) is PAPER
+    wide = _training_reward(RunConfig(reward_k_d_m=15.0))
+    assert wide == PAPER.replace(k_d_m=15.0)
+    venv = make_vec_env(1, 1, subprocess=False, reward=wide)
+    try:
+        assert venv.get_attr("reward_config") == [wide]
+    finally:
+        venv.close()
+    heads = []
+    for reward in (None, wide):
+        env = make_env(1, 0, reward=reward)
+        try:
+            env.reset(seed=5)
+            heads.append(env.step(np.zeros(14, np.float32))[4]["reward_terms"]["r_head"])
+        finally:
+            env.close()
+    assert heads[1] < heads[0] <= 1.0
+    for bad in (0.0, float("nan"), True):
+        with pytest.raises(PolicyConfigError, match="reward_k_d_m"):
+            RunConfig(reward_k_d_m=bad)
 
 
 def test_residual_env_adds_the_policy_action_to_the_classical_controllers():

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
+from xt28_sim.reward import K_D_M
 
 LESSONS = (1, 2, 3, 4)
 
@@ -159,6 +160,11 @@ class RunConfig:
             step (``xt28_policy.envs.ActionRatePenalty``; 0: off, the paper's).
         action_delay_steps: control steps between an action and its application in training
             (``xt28_policy.envs.ActionDelay``; 0: none, the paper's).
+        reward_k_d_m: the training reward's heading scale (``xt28_sim.reward.RewardConfig.k_d_m``: r_head's
+            width is d / k_d; the paper's 5 m).  A larger one counts the heading error from farther out: with
+            5 m a 14 deg error costs r_head 8 % at 3 m from the target, with 15 m 53 % (our deviation: the
+            policies learnt from a random network miss the target pose off its line, README).  The training
+            episodes' returns in the metrics are of that reward; the evaluation's are the paper's.
         residual: the policy's action is added to the classical controller's (``xt28_policy.envs.
             ResidualOnClassical``, the sum clipped to [-1, 1]); a fresh network's action head starts at zero,
             so the run starts where the controller is (our deviation: residual RL; the paper's policy acts
@@ -182,6 +188,7 @@ class RunConfig:
     domain_randomisation: bool = False
     action_rate_penalty: float = 0.0
     action_delay_steps: int = option(0, flag="--action-delay")
+    reward_k_d_m: float = K_D_M
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
     residual_on: str = option("actions", choices=RESIDUAL_TARGETS)
@@ -196,6 +203,9 @@ class RunConfig:
         w = self.action_rate_penalty
         require(isinstance(w, (int, float)) and 0 <= w < 1e3, PolicyConfigError,
                 f"action_rate_penalty must be a weight in [0, 1000), got {w!r}")
+        k = self.reward_k_d_m
+        require(isinstance(k, (int, float)) and not isinstance(k, bool) and 0 < k < 1e3, PolicyConfigError,
+                f"reward_k_d_m must be a heading scale in (0, 1000) m, got {k!r}")
         require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
         require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")

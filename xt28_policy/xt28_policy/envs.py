@@ -24,14 +24,17 @@ MAX_TRAIN_ENVS = 1000
 
 
 def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False, randomise: bool = False,
-             max_steps: int | None = None) -> gym.Env:
+             max_steps: int | None = None, reward=None) -> gym.Env:
     """One ``Xt28Env`` of a lesson on the terrain of ``terrain_seed`` (lesson 4 + eval_patch: an eval scan).
 
     ``randomise``: friction and bunk load drawn anew every episode (``xt28_sim.env.DomainRandomisation``'s
     default ranges, mu 0.4-1.1, 0-10 t); else the paper's mu 0.7, unloaded.  ``max_steps``: the episodes'
-    limit (None: the lesson's).
+    limit (None: the lesson's).  ``reward``: its ``xt28_sim.reward.RewardConfig`` (None: the paper's).
     """
     from xt28_sim.env import DomainRandomisation, Xt28Env
+    from xt28_sim.reward import PAPER
+
+    reward = PAPER if reward is None else reward
 
     if lesson == 4 and eval_patch:
         from pathlib import Path
@@ -40,9 +43,9 @@ def make_env(lesson: int, terrain_seed: int, eval_patch: bool = False, randomise
 
         names = [Path(e["file"]).stem for e in manifest()["eval"]]
         name = names[int(np.random.default_rng(terrain_seed).integers(len(names)))]
-        return Xt28Env(lesson=lesson, terrain=load_shipped(name), max_steps=max_steps)
+        return Xt28Env(lesson=lesson, terrain=load_shipped(name), max_steps=max_steps, reward=reward)
     return Xt28Env(lesson=lesson, terrain_seed=terrain_seed, randomise=DomainRandomisation() if randomise else None,
-                   max_steps=max_steps)
+                   max_steps=max_steps, reward=reward)
 
 
 class EpisodeReplay(gym.Wrapper):
@@ -188,13 +191,13 @@ class ResidualOnClassical(gym.Wrapper):
 def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
             action_delay_steps: int = 0, residual: bool = False,
             residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
-            classical_config=None) -> Callable[[], gym.Env]:
+            classical_config=None, reward=None) -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
             # (at a rollout boundary, state saved); the env processes end when it closes them
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        env = make_env(lesson, terrain_seed, randomise=randomise)
+        env = make_env(lesson, terrain_seed, randomise=randomise, reward=reward)
         if action_delay_steps:
             env = ActionDelay(env, action_delay_steps)
         if action_rate_penalty:
@@ -211,7 +214,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
                  envs_per_actor: int | None = None, ray_transport: str = DEFAULT_RAY_TRANSPORT,
                  residual: bool = False,
                  residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
-                 classical_config=None):
+                 classical_config=None, reward=None):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
     or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), the driver
     talking to them by ``ray_transport`` (:class:`~xt28_policy.ray_vec_env.RayVecEnv`: "socket", "calls" or
@@ -220,7 +223,8 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     ``randomise``: domain randomisation in every env (see :func:`make_env`); ``action_rate_penalty``,
     ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's);
     ``residual``: :class:`ResidualOnClassical` on ``residual_channels`` (None: all), correcting ``residual_on``
-    of the controller configured by ``classical_config`` (None: today's defaults) (off: the paper's).
+    of the controller configured by ``classical_config`` (None: today's defaults) (off: the paper's);
+    ``reward``: the envs' ``xt28_sim.reward.RewardConfig`` (None: the paper's).
 
     Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
     :class:`EpisodeReplay` (``venv.env_method("snapshot")`` / ``"restore"``).
@@ -230,7 +234,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
     fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps, residual, residual_channels,
-                   residual_on, classical_config) for i in range(n_envs)]
+                   residual_on, classical_config, reward) for i in range(n_envs)]
     if ray is not None:
         from xt28_policy.ray_vec_env import RayVecEnv
 

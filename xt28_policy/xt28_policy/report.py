@@ -125,6 +125,10 @@ def _run_label(run_dir: Path) -> str:
                       ("domain_randomisation", "domain randomisation")):
         if run.get(key):
             parts.append(text if run[key] is True else f"{text} {run[key]:g}")
+    from xt28_sim.reward import K_D_M
+
+    if run.get("reward_k_d_m") not in (None, K_D_M):
+        parts.append(f"heading scale {run['reward_k_d_m']:g} m")
     return f"{run_dir.name} ({', '.join(parts) or 'the paper'})"
 
 

@@ -299,12 +299,19 @@ def _lesson_envs(plan: _Plan, session: Session, first_step: int):
                         envs_per_actor=session.envs_per_actor, ray_transport=session.ray_transport,
                         residual=run.residual,
                         residual_channels=run.residual_channels, residual_on=run.residual_on,
-                        classical_config=plan.classical_config)
+                        classical_config=plan.classical_config, reward=_training_reward(run))
     if plan.ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=plan.ppo.gamma)
     return venv
+
+
+def _training_reward(run: RunConfig):
+    """The training envs' reward: the paper's, with the run's heading scale (the evaluation's stays the paper's)."""
+    from xt28_sim.reward import PAPER
+
+    return PAPER if run.reward_k_d_m == PAPER.k_d_m else PAPER.replace(k_d_m=float(run.reward_k_d_m))
 
 
 def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, subprocess: bool = True):
