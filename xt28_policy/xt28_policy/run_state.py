@@ -1,7 +1,7 @@
 """The whole state of a training run in one file, ``run_state.pt``: what ``xt28-train --resume`` continues exactly.
 
-One file per run, replaced at every checkpoint (never accumulated); ~22 MB for the paper's network
-(the policy and its Adam moments, plus the lesson's best policy).  Its content:
+One file per run, replaced at every checkpoint (never accumulated); 10-17 MB for the paper's network (the
+policy and its Adam moments, plus the lesson's best policy, deflated: the runs in ``training/``).  Its content:
 
     format                      :data:`FORMAT`
     info                        what ``run.json`` holds: lessons, n_envs, PPOConfig, RunConfig, init
