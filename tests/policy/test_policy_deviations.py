@@ -74,11 +74,14 @@ ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "6
 
 def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     whole, parts = tmp_path / "whole", tmp_path / "parts"
-    assert main(["--run-dir", str(whole), "--steps-per-lesson", "256", *ARGS]) == 0
-    assert main(["--run-dir", str(parts), "--steps-per-lesson", "256", "--stop-at-step", "128", *ARGS]) == 0
+    # (the whole run evaluates through --eval-workers' path, the exported actor (with one episode in this process;
+    # across processes: test_policy_evaluate.py), the interrupted one first through SB3's own: the same run)
+    assert main(["--run-dir", str(whole), "--steps-per-lesson", "256", *ARGS, "--eval-workers", "2"]) == 0
+    assert main(["--run-dir", str(parts), "--steps-per-lesson", "256", "--stop-at-step", "128", *ARGS,
+                 "--eval-workers", "1"]) == 0
     stopped = run_state.load(parts)
     assert stopped["model"]["num_timesteps"] == 128 and stopped["return_normaliser"]["count"] > 1
-    assert main(["--run-dir", str(parts), "--resume", "--no-progress-bar"]) == 0
+    assert main(["--run-dir", str(parts), "--resume", "--no-progress-bar", "--eval-workers", "2"]) == 0
     info = json.loads((whole / "run.json").read_text())
     assert info["ppo"]["normalise_returns"] is True
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1

@@ -144,3 +144,37 @@ def test_a_packed_actor_loads_where_its_files_are_not(tmp_path):
     assert pack_actor("shipped").digest == pack_actor(SHIPPED_POLICY).digest  # (the same files)
     with pytest.raises(ExportError, match="nope.json' not found"):
         pack_actor(f"classical:{tmp_path / 'nope.json'}")
+
+
+def test_a_residual_networks_episodes_in_worker_processes_are_those_it_drives_in_the_trainer(small_model):
+    """``network_episodes`` (the training's evaluation split over processes, ``xt28-train --eval-workers``) of a
+    residual run's network: the same episodes, bit for bit, as SB3's deterministic action added to the
+    controller's in this process (a plain run's: the all-deviations run of test_policy_deviations.py); and with
+    one chunk, run in this process, torch's generator and threads are left as they were."""
+    import torch
+
+    from xt28_policy.actor import CLASSICAL
+    from xt28_policy.classical import ClassicalConfig
+    from xt28_policy.config import PPOConfig
+    from xt28_policy.envs import ResidualOnClassical, make_env
+    from xt28_policy.evaluate import network_episodes, run_episodes
+    from xt28_policy.export import NETWORK_KEYS, actor_state_dict
+
+    network = {k: getattr(PPOConfig(), k) for k in NETWORK_KEYS}
+    state = actor_state_dict(small_model.policy.state_dict())
+    ts, seeds, slower = eval_terrain_seed(1), [0, 1], ClassicalConfig(cruise_speed_mps=0.5)
+    residual = {"residual": CLASSICAL, "residual_channels": ["pistons", "wheels"], "residual_on": "actions",
+                "classical_config": slower}
+    env = ResidualOnClassical(make_env(1, ts, eval_patch=True, max_steps=30), ("pistons", "wheels"), "actions",
+                              slower)
+    try:
+        here = run_episodes(lambda obs: small_model.predict(obs, deterministic=True)[0], env, seeds)
+    finally:
+        env.close()
+    assert network_episodes(network, state, 1, ts, seeds, workers=2, max_steps=30, residual=residual) == here
+    torch.set_num_threads(2)
+    rng = torch.random.get_rng_state()
+    assert network_episodes(network, state, 1, ts, seeds[:1], workers=2, max_steps=30, residual=residual) == here[:1]
+    assert torch.get_num_threads() == 2 and torch.equal(torch.random.get_rng_state(), rng)
+    torch.set_num_threads(1)
+    assert [e.steps for e in here] == [30, 30]

@@ -22,8 +22,8 @@ from xt28_policy.actor import CLASSICAL
 from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
-from xt28_policy.evaluate import LessonResult, run_episodes
-from xt28_policy.export import NETWORK_KEYS, save_exported
+from xt28_policy.evaluate import LessonResult, network_episodes, run_episodes
+from xt28_policy.export import NETWORK_KEYS, actor_state_dict, save_exported
 from xt28_policy.report import append_metrics, plot_learning_curve, publish
 from xt28_policy.stop import StopRequest
 
@@ -43,12 +43,16 @@ class CurriculumCallback(BaseCallback):
         init: the run's warm-start record (``init.json``), written into every export; None for a random start.
         evaluate_first: evaluate before the first update (a warm-started network is a candidate best policy).
         stop: when to end this session early (None: at the lesson's end only).
+        eval_workers: processes the evaluation's episodes are split over (1: in this process; the same episodes
+            either way, :func:`xt28_policy.evaluate.network_episodes`).
     """
 
     def __init__(self, run_dir: Path, state: curriculum.CurriculumState, ppo: PPOConfig, run: RunConfig, n_envs: int,
                  venv, info: dict, best_policy: dict | None = None, publish_dir: Path | None = None,
-                 init: dict | None = None, evaluate_first: bool = False, stop: StopRequest | None = None):
+                 init: dict | None = None, evaluate_first: bool = False, stop: StopRequest | None = None,
+                 eval_workers: int = 1):
         super().__init__()
+        self.eval_workers = eval_workers
         self.init, self.evaluate_first = init, evaluate_first
         self.run_dir, self.state, self.ppo, self.run, self.n_envs = Path(run_dir), state, ppo, run, n_envs
         self.venv, self.info, self.best_policy = venv, info, best_policy
@@ -120,13 +124,19 @@ class CurriculumCallback(BaseCallback):
         """20 deterministic episodes on the lesson's held-out terrain; keeps the best policy; appends metrics.csv."""
         t0 = time.monotonic()
         ts = eval_terrain_seed(self.lesson, self.run.eval_terrain_seed_base)
-        if self._eval_env is None:
-            self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=self.run.eval_max_steps or None)
-            if self.run.residual:
-                self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
-                                                     self.run.residual_on, self.controller_config)
-        result = LessonResult(self.lesson, ts, tuple(run_episodes(self._actor, self._eval_env,
-                                                                  range(self.run.eval_episodes))))
+        seeds, max_steps = list(range(self.run.eval_episodes)), self.run.eval_max_steps or None
+        if self.eval_workers > 1:
+            episodes = network_episodes({k: getattr(self.ppo, k) for k in NETWORK_KEYS},
+                                        actor_state_dict(self.model.policy.state_dict()), self.lesson, ts, seeds,
+                                        self.eval_workers, max_steps, self._residual_record())
+        else:
+            if self._eval_env is None:
+                self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=max_steps)
+                if self.run.residual:
+                    self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
+                                                         self.run.residual_on, self.controller_config)
+            episodes = run_episodes(self._actor, self._eval_env, seeds)
+        result = LessonResult(self.lesson, ts, tuple(episodes))
         t = self.model.num_timesteps
         summary = result.summary()
         summary.update(timesteps=t, lesson_timesteps=t - self.state.lesson_start_timesteps)
@@ -162,6 +172,13 @@ class CurriculumCallback(BaseCallback):
               f"{' (new best)' if is_best else ''}; {rate:.0f} steps/s, lesson ETA {eta}, "
               f"eval took {time.monotonic() - t0:.1f} s", flush=True)
         return result
+
+    def _residual_record(self) -> dict | None:
+        """What an export of a residual run's network says of its controller (None: a plain run)."""
+        if not self.run.residual:
+            return None
+        return {"residual": CLASSICAL, "residual_channels": list(self.run.residual_channels),
+                "residual_on": self.run.residual_on, "classical_config": self.controller_config}
 
     def _save_best(self, summary: dict) -> None:
         t = summary["timesteps"]

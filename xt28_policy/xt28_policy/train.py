@@ -93,6 +93,8 @@ class Session:
         publish_dir: after each evaluation copy the best policy and the metrics here (None: nowhere).
         progress_bar: SB3's progress bar.
         stop: ends the session early at a rollout boundary, the state saved (SIGINT and SIGTERM do the same).
+        eval_workers: local processes the evaluations' episodes are split over (1: in this process); the same
+            episodes either way.
     """
 
     n_envs: int | None = None
@@ -103,6 +105,12 @@ class Session:
     publish_dir: Path | None = None
     progress_bar: bool = True
     stop: StopRequest | None = None
+    eval_workers: int = 1
+
+    def __post_init__(self) -> None:
+        w = self.eval_workers
+        require(isinstance(w, int) and not isinstance(w, bool) and w >= 1, PolicyConfigError,
+                f"eval_workers must be an int >= 1, got {w!r}")
 
 
 #: the fields a resumed run may change (``option(..., resume=True)`` in xt28_policy.config), but n_envs, a
@@ -263,7 +271,7 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
         best = plan.best_policy if plan.best_policy is not None and plan.best_policy["lesson"] == lesson else None
         callback = CurriculumCallback(run_dir, state, ppo, run, plan.n_envs, venv, plan.info, best,
                                       session.publish_dir, init=curriculum.load_init(run_dir),
-                                      evaluate_first=warm is not None, stop=stop)
+                                      evaluate_first=warm is not None, stop=stop, eval_workers=session.eval_workers)
         remaining = state.lesson_end_timesteps - model.num_timesteps
         if remaining > 0:
             callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
@@ -452,6 +460,9 @@ def _parser() -> argparse.ArgumentParser:
                         "to each, no core while idle), 'calls' (ordinary Ray calls, ~1 ms each) or 'compiled' (a "
                         "Ray Compiled Graph, whose idle readers busy-poll a core each)")
     p.add_argument("--no-progress-bar", action="store_true")
+    p.add_argument("--eval-workers", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
+                   help="local processes the evaluations' episodes are split over (the same episodes as in one; "
+                        "default: up to 2, the cores of this machine); may change on --resume")
     p.add_argument("--export-best", type=Path, default=None, metavar="RUN_DIR",
                    help="only publish RUN_DIR's best policy (to --publish, default the package's data/policy); "
                         "with --residual-channels, a residual one correcting only those (evaluated again)")
@@ -515,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
             imitation = ImitationConfig(**warm) if init else None
         session = Session(n_envs=n_envs, ray=a.ray, envs_per_actor=a.envs_per_actor,
                           ray_transport=a.ray_transport, publish_dir=a.publish,
-                          progress_bar=not a.no_progress_bar, stop=stop)
+                          progress_bar=not a.no_progress_bar, stop=stop, eval_workers=a.eval_workers)
         train(a.run_dir, ppo, run, tuple(a.lessons), resume=a.resume, init=init, imitation=imitation,
               session=session, changes=changes if a.resume else None)
     except (Xt28PolicyError, Xt28SimError, OSError) as e:
