@@ -33,9 +33,8 @@ def main() -> None:
     network = {k: tuple(v) if isinstance(v, list) else v for k, v in shipped.metadata["network"].items()
                if k in NETWORK_KEYS}
     state = shipped.module.state_dict()
-    residual = None if shipped.base is None else {
-        "residual": shipped.metadata["residual"], "residual_channels": list(shipped.channels),
-        "residual_on": shipped.on, "classical_config": shipped.base.config}
+    residual = {k: shipped.metadata.get(k) for k in ("residual", "residual_channels", "residual_on",
+                                                      "classical_config")}
     ts, seeds = eval_terrain_seed(a.lesson), list(range(a.episodes))
     first, timings = None, []
     for n in a.workers:

@@ -154,7 +154,7 @@ def test_a_residual_networks_episodes_in_worker_processes_are_those_it_drives_in
     import torch
 
     from xt28_policy.actor import CLASSICAL
-    from xt28_policy.classical import ClassicalConfig
+    from xt28_policy.classical import ClassicalConfig, config_dict
     from xt28_policy.config import PPOConfig
     from xt28_policy.envs import ResidualOnClassical, make_env
     from xt28_policy.evaluate import network_episodes, run_episodes
@@ -164,7 +164,7 @@ def test_a_residual_networks_episodes_in_worker_processes_are_those_it_drives_in
     state = actor_state_dict(small_model.policy.state_dict())
     ts, seeds, slower = eval_terrain_seed(1), [0, 1], ClassicalConfig(cruise_speed_mps=0.5)
     residual = {"residual": CLASSICAL, "residual_channels": ["pistons", "wheels"], "residual_on": "actions",
-                "classical_config": slower}
+                "classical_config": config_dict(slower)}
     env = ResidualOnClassical(make_env(1, ts, eval_patch=True, max_steps=30), ("pistons", "wheels"), "actions",
                               slower)
     try:

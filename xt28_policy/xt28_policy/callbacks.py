@@ -128,7 +128,7 @@ class CurriculumCallback(BaseCallback):
         if self.eval_workers > 1:
             episodes = network_episodes({k: getattr(self.ppo, k) for k in NETWORK_KEYS},
                                         actor_state_dict(self.model.policy.state_dict()), self.lesson, ts, seeds,
-                                        self.eval_workers, max_steps, self._residual_record())
+                                        self.eval_workers, max_steps, self._residual_metadata())
         else:
             if self._eval_env is None:
                 self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=max_steps)
@@ -173,12 +173,12 @@ class CurriculumCallback(BaseCallback):
               f"eval took {time.monotonic() - t0:.1f} s", flush=True)
         return result
 
-    def _residual_record(self) -> dict | None:
-        """What an export of a residual run's network says of its controller (None: a plain run)."""
+    def _residual_metadata(self) -> dict:
+        """What an export of this run's network says of the controller it corrects (a plain run: residual None)."""
         if not self.run.residual:
-            return None
+            return {"residual": None}
         return {"residual": CLASSICAL, "residual_channels": list(self.run.residual_channels),
-                "residual_on": self.run.residual_on, "classical_config": self.controller_config}
+                "residual_on": self.run.residual_on, "classical_config": config_dict(self.controller_config)}
 
     def _save_best(self, summary: dict) -> None:
         t = summary["timesteps"]
@@ -188,9 +188,7 @@ class CurriculumCallback(BaseCallback):
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
-            residual=CLASSICAL if self.run.residual else None,
-            **({"residual_channels": list(self.run.residual_channels), "residual_on": self.run.residual_on,
-                "classical_config": config_dict(self.controller_config)} if self.run.residual else {}),
+            **self._residual_metadata(),
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

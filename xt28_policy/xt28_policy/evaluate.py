@@ -163,30 +163,27 @@ def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int
         env.close()
 
 
-def _network_worker(network: dict, state: dict, residual: dict | None, lesson: int, terrain_seed: int,
+def _network_worker(network: dict, state: dict, residual: dict, lesson: int, terrain_seed: int,
                     seeds: list[int], max_steps: int | None) -> list[Episode]:
     import torch
 
+    from xt28_policy.classical import config_from_dict
     from xt28_policy.export import ExportedActor
-    from xt28_policy.networks import ActorCritic
+    from xt28_policy.networks import ActorCritic, torch_state_kept
     from xt28_sim import constants
 
-    threads = torch.get_num_threads()  # (run in the trainer's own process, with one chunk: left as they were)
-    torch.set_num_threads(1)
-    try:
-        with torch.random.fork_rng():
-            module = ActorCritic(constants.N_ACTIONS, **network)
+    with torch_state_kept():  # (run in the trainer's own process, with one chunk: its torch left as it was)
+        torch.set_num_threads(1)
+        module = ActorCritic(constants.N_ACTIONS, **network)
         module.load_state_dict(state)
-        metadata = {} if residual is None else {k: v for k, v in residual.items() if k != "classical_config"}
-        actor = ExportedActor(module, metadata, Path("training-network.pt"),
-                              None if residual is None else residual["classical_config"])
+        config = residual.get("classical_config")
+        actor = ExportedActor(module, residual, Path("training-network.pt"),
+                              None if config is None else config_from_dict(config, "the trained network's controller"))
         env = make_env(lesson, terrain_seed, eval_patch=True, max_steps=max_steps)
         try:
             return run_episodes(actor, env, seeds)
         finally:
             env.close()
-    finally:
-        torch.set_num_threads(threads)
 
 
 def network_episodes(network: dict, state: dict, lesson: int, terrain_seed: int, seeds: list[int],
@@ -195,15 +192,16 @@ def network_episodes(network: dict, state: dict, lesson: int, terrain_seed: int,
     copy of the lesson's evaluation env (``make_env(lesson, terrain_seed, eval_patch=True, max_steps)``).
 
     ``network``: the architecture (``xt28_policy.export.NETWORK_KEYS``); ``state``: its actor-critic weights
-    (``xt28_policy.export.actor_state_dict``); ``residual``: for a residual network, ``{"residual": "classical",
-    "residual_channels", "residual_on", "classical_config"}`` (its controller), else None.  The actor is the
+    (``xt28_policy.export.actor_state_dict``); ``residual``: for a residual network, what its export's metadata
+    says of its controller (``{"residual": "classical", "residual_channels", "residual_on", "classical_config"}``,
+    the last as ``xt28_policy.classical.config_dict`` writes it), else None.  The actor is the
     exported one (:class:`~xt28_policy.export.ExportedActor`), whose action is SB3's deterministic one bit for
     bit, so the episodes are those the network drives in the trainer's process; nothing in this process draws
     from a random generator.
     """
     n = max(1, min(int(workers), len(seeds)))
     chunks = [list(seeds[i::n]) for i in range(n)]
-    parts = Workers(n).map(_network_worker, [(network, state, residual, lesson, terrain_seed, chunk, max_steps)
+    parts = Workers(n).map(_network_worker, [(network, state, residual or {}, lesson, terrain_seed, chunk, max_steps)
                                              for chunk in chunks])
     return sorted((e for part in parts for e in part), key=lambda e: e.seed)
 

@@ -179,17 +179,14 @@ class _InProcess:
     driven here or in workers."""
 
     def __enter__(self):
-        import torch
+        from xt28_policy.networks import torch_state_kept
 
-        self._threads, self._rng = torch.get_num_threads(), torch.random.get_rng_state()
+        self._kept = torch_state_kept()
+        self._kept.__enter__()
         return self
 
     def __exit__(self, *exc):
-        import torch
-
-        torch.set_num_threads(self._threads)
-        torch.random.set_rng_state(self._rng)
-        return False
+        return self._kept.__exit__(*exc)
 
     @staticmethod
     def map(fn, jobs):

@@ -12,6 +12,8 @@ Both the SB3 model (:mod:`xt28_policy.model`) and the exported actor
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
@@ -76,3 +78,15 @@ class ActorCritic(nn.Module):
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """(n, 634) -> (n,) the critic's estimate of the discounted return."""
         return self.value_net(self.mlp_extractor.value_net(self.features_extractor.net(obs)))[:, 0]
+
+
+@contextlib.contextmanager
+def torch_state_kept():
+    """Within it, work a worker process would do may run in this process: torch's global random generator and
+    thread count are as before afterwards (a clone built from the generator, ``set_num_threads(1)``)."""
+    threads = torch.get_num_threads()
+    try:
+        with torch.random.fork_rng():
+            yield
+    finally:
+        torch.set_num_threads(threads)
