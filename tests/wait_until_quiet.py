@@ -1,8 +1,9 @@
 """Wait until this machine's CPUs are idle (scripts/test.sh, before the wallclock tests: they measure rates and
 deadlines of wall-clock time, and what the first phase leaves running as it winds down, or anything else on the
 machine, takes their time).  Idle: at least IDLE_SHARE of every core's time idle over a WINDOW_S window, time
-spent by niced processes (niceness > 0, e.g. a training at nice 19) counted as idle, since they give way to the
-tests; at most LIMIT_S of waiting, then it goes on, saying so.
+spent by niced processes (niceness > 0, e.g. a training at nice 19) counted as idle where they give way to the
+tests: not those of another session whose autogroup is not niced (``xt28_policy.priority``: there their
+niceness counts only within their own session); at most LIMIT_S of waiting, then it goes on, saying so.
 
     python tests/wait_until_quiet.py
 """
@@ -10,6 +11,8 @@ tests; at most LIMIT_S of waiting, then it goes on, saying so.
 from __future__ import annotations
 
 import time
+
+from xt28_policy import priority
 
 IDLE_SHARE = 0.9
 WINDOW_S = 1.0
@@ -23,11 +26,25 @@ def _idle_and_total() -> tuple[int, int]:
     return fields[1] + fields[3] + fields[4], sum(fields[:8])
 
 
+def _ticks(pids) -> dict[int, tuple[int, int]]:
+    found = {pid: priority.cpu_ticks(pid) for pid in pids}
+    return {pid: t for pid, t in found.items() if t is not None}
+
+
 def idle_share(window_s: float = WINDOW_S) -> float:
+    """The share of all cores' time idle (or niced and giving way) over ``window_s``."""
+    niced = priority.niced()
     idle0, total0 = _idle_and_total()
+    ticks0 = _ticks(niced)
     time.sleep(window_s)
     idle1, total1 = _idle_and_total()
-    return (idle1 - idle0) / max(total1 - total0, 1)
+    ticks1 = _ticks(niced)
+    idle = idle1 - idle0
+    for pid in ticks1.keys() & ticks0.keys():
+        user, system = (b - a for a, b in zip(ticks0[pid], ticks1[pid], strict=True))
+        # /proc/stat has counted a niced process's user time as idle ("nice") and its system time as busy
+        idle += system if niced[pid] else -user
+    return idle / max(total1 - total0, 1)
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from xt28_policy import curriculum, run_state
+from xt28_policy import curriculum, priority, run_state
 from xt28_policy.config import LESSONS, PPOConfig, RunConfig, config_from_dict
 from xt28_policy.config_cli import add_config_options, given
 from xt28_policy.errors import CheckpointError, PolicyConfigError, require
@@ -515,6 +515,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"the warm-start options ({', '.join(sorted(warm))}) need --init classical or --init FILE.pt")
     if init not in (None, "classical") and not Path(init).is_file():
         p.error(f"--init: '{init}' is neither random, classical nor an exported policy file (.pt)")
+    yielding = priority.give_way()  # (a niced run in a session of its own: its autogroup niced too)
+    if yielding:
+        print(f"[train] {yielding}", flush=True)
     try:
         if a.resume:
             ppo, run, imitation = None, None, None
