@@ -6,7 +6,9 @@ and reports
   * throughput: control steps per wall second, rollout collection + PPO updates (target >= 400;
     the paper: ~49 steps per CPU-second over 28 cores),
   * the share of wall time in rollout collection (simulation in the subprocesses + policy
-    inference) and in PPO updates.
+    inference) and in PPO updates,
+  * the ceiling the updates alone set: steps per second of update time (what the throughput would be
+    if the simulation took no time).
 
 With ``--vec-env`` it also trains through the Ray VecEnv on an embedded Ray (``ray``: direct connections to
 the actors, the default of ``xt28-train --ray``; ``ray-calls``: ordinary actor calls; ``ray-compiled``: its
@@ -78,7 +80,8 @@ def run(n_envs: int, iterations: int, n_steps: int, threads: int, update_dtype: 
     return dict(n_envs=n_envs, update_dtype=update_dtype, vec_env=vec_env, steps=model.num_timesteps, wall_s=wall,
                 steps_per_s=model.num_timesteps / wall,
                 rollout_share=timer.rollout_s / wall, update_share=timer.update_s / wall,
-                sim_steps_per_s=model.num_timesteps / timer.rollout_s)
+                sim_steps_per_s=model.num_timesteps / timer.rollout_s,
+                update_ceiling=model.num_timesteps / max(timer.update_s, 1e-9))
 
 
 def main() -> None:
@@ -102,15 +105,15 @@ def main() -> None:
           f"{'yes' if native_bfloat16() else 'no, emulated'}), torch {torch.__version__} ({a.threads} update "
           f"threads), horizon {a.n_steps}/env, minibatch {PPOConfig.batch_size}, {PPOConfig.n_epochs} epochs")
     print("| n_envs | update dtype | envs | steps | wall [s] | steps/s | rollout-only steps/s | rollout share "
-          "| update share |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| update share | update-only ceiling steps/s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for n in a.n_envs:
         for dtype in a.update_dtype:
             for vec_env in a.vec_env:
                 r = run(n, a.iterations, a.n_steps, a.threads, dtype, vec_env)
                 print(f"| {r['n_envs']} | {dtype} | {vec_env} | {r['steps']} | {r['wall_s']:.1f} | "
                       f"{r['steps_per_s']:.0f} | {r['sim_steps_per_s']:.0f} | {100 * r['rollout_share']:.0f} % | "
-                      f"{100 * r['update_share']:.0f} % |", flush=True)
+                      f"{100 * r['update_share']:.0f} % | {r['update_ceiling']:.0f} |", flush=True)
 
 
 if __name__ == "__main__":
