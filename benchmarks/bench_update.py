@@ -2,11 +2,11 @@
 
 Each setting times what SB3's PPO does per minibatch: ``evaluate_actions`` of the policy (the shared CNN and both
 heads) on ``--batch`` observations, a loss, ``backward`` and the Adam step (the PPO loss's own arithmetic is a
-few elementwise terms and left out).  The paper's update passes every sample of a rollout through such
-minibatches ``n_epochs`` times (a cost proportional to the samples: a rollout of 5120 ends each epoch on a
-minibatch of 320), so the updates alone cap training at
+few elementwise terms and left out).  Each of the paper's ``n_epochs`` passes over a rollout of N samples is
+N // batch minibatches and one of the rest (SB3's PPO: a rollout of 5120 ends each epoch on one of 320), so the
+updates alone cap training at
 
-    ceiling = batch / (n_epochs x t_minibatch)   [PPO steps per second]
+    ceiling = N / (n_epochs x ((N // batch) x t(batch) + t(N % batch)))   [PPO steps per second]
 
 whatever the simulation's speed (``bench_train.py`` measures whole iterations).  Settings: torch threads, the
 CNN's update precision (``PPOConfig.update_dtype``; bfloat16 only where the CPU has it natively unless asked:
@@ -46,28 +46,31 @@ class _Spaces(gym.Env):
         return np.zeros(observation.OBS_SIZE, np.float32), 0.0, False, False, {}
 
 
-def minibatch_s(update_dtype: str, threads: int, batch: int, repeats: int, onednn: bool) -> float:
-    """Median seconds of one minibatch update (3 warm-up steps first)."""
+def minibatch_s(update_dtype: str, threads: int, sizes: list[int], repeats: int, onednn: bool) -> list[float]:
+    """Median seconds of one minibatch update of each size in ``sizes`` (3 warm-up steps first)."""
     torch.set_num_threads(threads)
     model = make_ppo(DummyVecEnv([_Spaces]), PPOConfig(n_envs=1, update_dtype=update_dtype), seed=0)
     policy = model.policy
     policy.set_training_mode(True)
     rng = np.random.default_rng(0)
-    obs = torch.as_tensor(rng.uniform(0.0, 1.0, (batch, observation.OBS_SIZE)).astype(np.float32))
-    actions = torch.as_tensor(rng.uniform(-1.0, 1.0, (batch, constants.N_ACTIONS)).astype(np.float32))
-    times = []
-    with torch.backends.mkldnn.flags(enabled=onednn):
-        for k in range(repeats + 3):
-            t = time.perf_counter()
-            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-            loss = -log_prob.mean() + 0.5 * values.square().mean() - 0.01 * entropy.mean()
-            policy.optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
-            policy.optimizer.step()
-            if k >= 3:
-                times.append(time.perf_counter() - t)
-    return float(np.median(times))
+    medians = []
+    for batch in sizes:
+        obs = torch.as_tensor(rng.uniform(0.0, 1.0, (batch, observation.OBS_SIZE)).astype(np.float32))
+        actions = torch.as_tensor(rng.uniform(-1.0, 1.0, (batch, constants.N_ACTIONS)).astype(np.float32))
+        times = []
+        with torch.backends.mkldnn.flags(enabled=onednn):
+            for k in range(repeats + 3):
+                t = time.perf_counter()
+                values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+                loss = -log_prob.mean() + 0.5 * values.square().mean() - 0.01 * entropy.mean()
+                policy.optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
+                policy.optimizer.step()
+                if k >= 3:
+                    times.append(time.perf_counter() - t)
+        medians.append(float(np.median(times)))
+    return medians
 
 
 def main() -> None:
@@ -84,15 +87,18 @@ def main() -> None:
     print(f"{os.cpu_count()} CPU cores ({torch.backends.cpu.get_cpu_capability()}, native bfloat16: "
           f"{'yes' if native_bfloat16() else 'no, emulated'}), torch {torch.__version__}; minibatch {cfg.batch_size}, "
           f"{cfg.n_epochs} epochs over each rollout of {a.n_envs} envs x {cfg.n_steps} steps")
-    print("| update dtype | threads | oneDNN | ms per minibatch | update s per rollout | ceiling PPO steps/s |")
-    print("|---|---|---|---|---|---|")
+    full, rest = divmod(steps, cfg.batch_size)
+    print(f"| update dtype | threads | oneDNN | ms per minibatch of {cfg.batch_size} | ms per minibatch of {rest} "
+          "| update s per rollout | ceiling PPO steps/s |")
+    print("|---|---|---|---|---|---|---|")
     for dtype in a.update_dtype:
         for threads in a.threads:
             for onednn in (True, False):
-                t = minibatch_s(dtype, threads, cfg.batch_size, a.repeats, onednn)
-                per_rollout = cfg.n_epochs * steps / cfg.batch_size * t
-                print(f"| {dtype} | {threads} | {'on' if onednn else 'off'} | {1e3 * t:.0f} | {per_rollout:.1f} | "
-                      f"{steps / per_rollout:.0f} |", flush=True)
+                t, t_rest = minibatch_s(dtype, threads, [cfg.batch_size, rest or 1], a.repeats, onednn)
+                per_rollout = cfg.n_epochs * (full * t + (t_rest if rest else 0.0))
+                print(f"| {dtype} | {threads} | {'on' if onednn else 'off'} | {1e3 * t:.0f} | "
+                      f"{1e3 * t_rest if rest else 0:.0f} | {per_rollout:.1f} | {steps / per_rollout:.0f} |",
+                      flush=True)
 
 
 if __name__ == "__main__":

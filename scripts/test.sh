@@ -23,7 +23,7 @@ if [ "$#" -eq 0 ]; then
     # whole suite again would import all of it (~4 s) for these six tests
     mapfile -t targets < <(grep -rl --include='test_*.py' --include='*_test.py' 'mark.wallclock' tests | sort)
 fi
-python tests/wait_until_quiet.py  # (alone means alone: what the first phase leaves winding down too)
+python tests/wait_until_quiet.py || echo "[test] could not tell whether the CPUs are idle; the wallclock tests run anyway"  # (alone means alone: what the first phase leaves winding down too)
 python -m pytest -q -p no:xdist -m wallclock "${targets[@]}" || alone=$?
 if [ "$parallel" -eq 5 ] && [ "$alone" -eq 5 ]; then exit 5; fi
 for status in "$parallel" "$alone"; do

@@ -1,9 +1,10 @@
 """Wait until this machine's CPUs are idle (scripts/test.sh, before the wallclock tests: they measure rates and
 deadlines of wall-clock time, and what the first phase leaves running as it winds down, or anything else on the
 machine, takes their time).  Idle: at least IDLE_SHARE of every core's time idle over a WINDOW_S window, time
-spent by niced processes (niceness > 0, e.g. a training at nice 19) counted as idle where they give way to the
-tests: not those of another session whose autogroup is not niced (``xt28_policy.priority``: there their
-niceness counts only within their own session); at most LIMIT_S of waiting, then it goes on, saying so.
+spent by processes that give way to the tests counted as idle (``xt28_policy.priority.others``: a training at nice
+19 in this session, or one whose session's autogroup is niced; not one niced in another session whose autogroup
+is not, since its niceness counts only within its session); at most LIMIT_S of waiting, then it goes on,
+saying so.
 
     python tests/wait_until_quiet.py
 """
@@ -32,19 +33,24 @@ def _ticks(pids) -> dict[int, tuple[int, int]]:
 
 
 def idle_share(window_s: float = WINDOW_S) -> float:
-    """The share of all cores' time idle (or niced and giving way) over ``window_s``."""
-    niced = priority.niced()
+    """The share of all cores' time idle, or spent by processes that give way to this one, over ``window_s``."""
+    others = priority.others()
     idle0, total0 = _idle_and_total()
-    ticks0 = _ticks(niced)
+    ticks0 = _ticks(others)
     time.sleep(window_s)
     idle1, total1 = _idle_and_total()
-    ticks1 = _ticks(niced)
+    ticks1 = _ticks(others)
     idle = idle1 - idle0
     for pid in ticks1.keys() & ticks0.keys():
         user, system = (b - a for a, b in zip(ticks0[pid], ticks1[pid], strict=True))
-        # /proc/stat has counted a niced process's user time as idle ("nice") and its system time as busy
-        idle += system if niced[pid] else -user
-    return idle / max(total1 - total0, 1)
+        niced, gives_way = others[pid]
+        # /proc/stat has counted a niced process's user time as idle ("nice"), the rest of all time as busy
+        if gives_way:
+            idle += system + (0 if niced else user)
+        elif niced:
+            idle -= user
+    # (a process's times are its exact run time, /proc/stat's are sampled per tick: the sum may overshoot a little)
+    return min(max(idle / max(total1 - total0, 1), 0.0), 1.0)
 
 
 def main() -> None:

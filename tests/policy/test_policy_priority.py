@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -37,7 +36,8 @@ def test_a_niced_process_leading_its_own_session_nices_its_autogroup():
 def test_in_a_terminals_session_it_says_how_and_leaves_the_session_alone():
     mine = priority.autogroup()
     said, group, *_ = _run([sys.executable, "-c", _PROBE], new_session=False)
-    assert said.startswith("note: nice 19 counts only against this terminal's session") and "setsid" in said, said
+    assert mine is not None, "this process is in the root autogroup"
+    assert said.startswith("note: nice 19 counts only against this session's processes") and "setsid" in said, said
     assert group == f"{mine[0]} nice {mine[1]}" and priority.autogroup() == mine
 
 
@@ -48,7 +48,7 @@ def test_nothing_to_do_at_niceness_zero_or_without_autogroups(monkeypatch, tmp_p
     monkeypatch.setattr(priority, "_ENABLED", tmp_path / "no_such_file")  # (not Linux, or autogroups off)
     assert not priority.autogroups_on() and priority.autogroup() is None
     assert priority.give_way() is None  # without autogroups a niceness counts against every process
-    assert all(priority.niced().values())
+    assert all(gives_way == niced for niced, gives_way in priority.others().values())  # (one group: the root)
 
 
 @needs_autogroups
@@ -57,15 +57,24 @@ def test_niced_processes_of_another_session_do_not_give_way_until_their_autogrou
     apart = subprocess.Popen(["nice", "-n", "19", *sleeper], start_new_session=True)
     beside = subprocess.Popen(["nice", "-n", "19", *sleeper])
     try:
+        found = {}
         for _ in range(100):  # (until both run their python at nice 19)
-            found = priority.niced()
+            found = priority.others()
             if apart.pid in found and beside.pid in found:
                 break
             subprocess.run(["sleep", "0.05"])
-        assert found[apart.pid] is False and found[beside.pid] is True, found
+        assert found.get(apart.pid) == (True, False) and found.get(beside.pid) == (True, True), found
         assert priority.cpu_ticks(apart.pid) is not None and priority.cpu_ticks(2**22 + 1) is None
-        Path(f"/proc/{apart.pid}/autogroup").write_text("19")
-        assert priority.niced()[apart.pid] is True
+        priority.set_autogroup_nice(apart.pid, 19)
+        assert priority.others()[apart.pid] == (True, True)
+        # a process at nice 0 in a niced session gives way too (its time is no "nice" time to /proc/stat)
+        plain = subprocess.Popen(sleeper, start_new_session=True)
+        try:
+            priority.set_autogroup_nice(plain.pid, 5)
+            assert priority.others().get(plain.pid) == (False, True)
+        finally:
+            plain.kill()
+            plain.wait()
     finally:
         for proc in (apart, beside):
             proc.kill()
