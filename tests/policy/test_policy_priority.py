@@ -12,8 +12,9 @@ import pytest
 
 from xt28_policy import priority
 
-needs_autogroups = pytest.mark.skipif(not priority.autogroups_on(),
-                                      reason="the kernel shares no CPU time by autogroup (sched_autogroup_enabled)")
+needs_autogroups = pytest.mark.skipif(priority.autogroup() is None,
+                                      reason="no autogroup weighs this process (sched_autogroup_enabled 0, the root "
+                                             "autogroup, or a CPU cgroup)")
 
 _PROBE = ("from xt28_policy import priority; print(priority.give_way()); "
           "print(open('/proc/self/autogroup').read().strip())")
@@ -36,7 +37,6 @@ def test_a_niced_process_leading_its_own_session_nices_its_autogroup():
 def test_in_a_terminals_session_it_says_how_and_leaves_the_session_alone():
     mine = priority.autogroup()
     said, group, *_ = _run([sys.executable, "-c", _PROBE], new_session=False)
-    assert mine is not None, "this process is in the root autogroup"
     assert said.startswith("note: nice 19 counts only against this session's processes") and "setsid" in said, said
     assert group == f"{mine[0]} nice {mine[1]}" and priority.autogroup() == mine
 
