@@ -87,3 +87,17 @@ def test_xt28_train_in_a_session_of_its_own_nices_its_autogroup(tmp_path):
                   "--no-progress-bar"], new_session=True)
     assert lines[0].startswith("[train] nice 19: this session's autogroup set to nice 19 too"), lines
     assert "exit 1" in lines and lines[-1].startswith("xt28-train: error:"), lines  # (no run there to resume)
+
+
+def test_autogroups_count_in_the_root_cpu_cgroup_only(tmp_path):
+    v1 = ["12:pids:/user.slice", "4:cpu,cpuacct:{}", "0::/"]
+    assert not priority.in_cpu_cgroup([v.format("/") for v in v1], tmp_path)
+    assert priority.in_cpu_cgroup([v.format("/docker/0123abcd") for v in v1], tmp_path)  # (v1 decides on v2's root)
+    assert not priority.in_cpu_cgroup(["0::/user.slice/session-2.scope"], tmp_path)  # no cpu controller below root
+    (tmp_path / "user.slice").mkdir()
+    (tmp_path / "user.slice" / "cpu.weight").write_text("100\n")
+    assert priority.in_cpu_cgroup(["0::/user.slice/session-2.scope"], tmp_path)
+    assert not priority.in_cpu_cgroup(["0::/"], tmp_path)
+    (tmp_path / "cpu.weight").write_text("100\n")  # a container's namespaced view: its own group is its root
+    assert priority.in_cpu_cgroup(["0::/"], tmp_path)
+    assert not priority.in_cpu_cgroup(["1:name=systemd:/"], tmp_path)  # (no cpu hierarchy at all)

@@ -45,8 +45,14 @@ def _in_cpu_cgroup(pid: int | str) -> bool:
         lines = Path(f"/proc/{pid}/cgroup").read_bytes().decode(errors="replace").splitlines()
     except OSError:
         return False
+    return in_cpu_cgroup(lines, _CGROUP2)
+
+
+def in_cpu_cgroup(cgroup_lines: list[str], cgroup2_root: Path) -> bool:
+    """Whether the lines of a /proc/PID/cgroup place the process in a CPU cgroup other than the root, with the
+    unified (v2) hierarchy mounted at ``cgroup2_root``."""
     unified = None
-    for line in lines:
+    for line in cgroup_lines:
         _, controllers, path = line.split(":", 2)
         if "cpu" in controllers.split(","):  # cgroup v1: the cpu controller's own hierarchy decides
             return path != "/"
@@ -57,7 +63,7 @@ def _in_cpu_cgroup(pid: int | str) -> bool:
     # cgroup v2: the root group has no cpu.weight; in a cgroup namespace (a container) the root seen is the
     # container's own group, which has one where the cpu controller is on
     first = unified.strip("/").split("/")[0]
-    return (_CGROUP2 / "cpu.weight").exists() or (bool(first) and (_CGROUP2 / first / "cpu.weight").exists())
+    return (cgroup2_root / "cpu.weight").exists() or (bool(first) and (cgroup2_root / first / "cpu.weight").exists())
 
 
 def autogroup(pid: int | str = "self") -> tuple[str, int] | None:
