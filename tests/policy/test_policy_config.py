@@ -113,6 +113,58 @@ def test_state_dependent_exploration_reaches_sb3_and_keeps_the_deterministic_act
             PPOConfig().replace(**bad)
 
 
+def test_observation_scaling_lives_in_the_network_and_its_export(tmp_path):
+    """``normalise_observations``: the 34 proprioceptive values standardised by running statistics inside the
+    network (the identity until the first update; the height map as it is); the exported actor carries them,
+    takes raw observations and acts as SB3's deterministic policy; an export without the key loads unscaled."""
+    import json
+
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.envs import make_env
+    from xt28_policy.export import NETWORK_KEYS, load_exported, save_exported
+    from xt28_policy.model import make_ppo
+    from xt28_sim.observation import N_PROPRIOCEPTIVE
+
+    assert PPOConfig().normalise_observations is False  # the paper's raw observations
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        cfg = PPOConfig().replace(normalise_observations=True)
+        model, plain = make_ppo(venv, cfg), make_ppo(venv, PPOConfig())
+        scaler = model.policy.features_extractor.net.scaler
+        assert plain.policy.features_extractor.net.scaler is None and float(scaler.count) == 0.0
+        obs = venv.reset()
+        raw = torch.as_tensor(obs)
+        features = model.policy.features_extractor(raw)
+        assert torch.equal(features[:, -N_PROPRIOCEPTIVE:], raw[:, :N_PROPRIOCEPTIVE])  # the identity at first
+        seen = np.random.default_rng(0).normal(0.3, 2.0, (500, N_PROPRIOCEPTIVE))
+        scaler.update(seen[:200])
+        scaler.update(seen[200:])
+        assert np.allclose(scaler.mean.numpy(), seen.mean(0)) and np.allclose(scaler.var.numpy(), seen.var(0))
+        scaled = model.policy.features_extractor(raw)[:, -N_PROPRIOCEPTIVE:]
+        expected = np.clip((obs[:, :N_PROPRIOCEPTIVE] - seen.mean(0)) / np.sqrt(seen.var(0) + 1e-8), -10, 10)
+        assert np.allclose(scaled.detach().numpy(), expected, atol=1e-5)
+        with torch.no_grad():
+            model.policy.action_net.bias.add_(0.3)  # (a mean off zero, so that the check sees it)
+        path = save_exported(tmp_path / "scaled.pt", model.policy.state_dict(),
+                             {k: getattr(cfg, k) for k in NETWORK_KEYS}, dict(lesson=1, num_timesteps=0))
+        exported = load_exported(path)
+        assert json.loads(path.with_suffix(".json").read_text())["network"]["normalise_observations"] is True
+        assert float(exported.module.features_extractor.net.scaler.count) == 500.0
+        assert np.allclose(exported(obs[0]), model.predict(obs, deterministic=True)[0][0], atol=1e-6)
+        old = save_exported(tmp_path / "old.pt", plain.policy.state_dict(),
+                            {k: getattr(PPOConfig(), k) for k in NETWORK_KEYS}, dict(lesson=1, num_timesteps=0))
+        meta = json.loads(old.with_suffix(".json").read_text())
+        del meta["network"]["normalise_observations"]  # (as an export written before the option)
+        old.with_suffix(".json").write_text(json.dumps(meta))
+        assert load_exported(old).module.features_extractor.net.scaler is None
+    finally:
+        venv.close()
+    with pytest.raises(PolicyConfigError, match="normalise_observations must be a bool"):
+        PPOConfig().replace(normalise_observations=1)
+
+
 def test_bfloat16_updates_on_a_cpu_that_emulates_them_are_warned_of(monkeypatch):
     """bfloat16 CNN updates are ~9x slower than float32 where the CPU has no native bfloat16 (torch emulates it):
     asking for them there is warned of, naming the setting and the way out; float32, or a native CPU, is not."""

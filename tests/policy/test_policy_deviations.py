@@ -69,7 +69,7 @@ ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "6
         "--eval-every", "128", "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar",
         "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns", "--use-sde",
         "--log-std-init", "-2.5",  # (gSDE's weights drawn once per rollout: the saved ones drive the resumed rollout)
-        "--reward-k-d-m", "15"]
+        "--reward-k-d-m", "15", "--normalise-observations"]
 
 
 def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
@@ -81,12 +81,14 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
                  "--eval-workers", "1"]) == 0
     stopped = run_state.load(parts)
     assert stopped["model"]["num_timesteps"] == 128 and stopped["return_normaliser"]["count"] > 1
+    # (the observation scaler has taken in both rollouts before the checkpoint at step 128: nothing pending)
+    assert float(stopped["model"]["policy"]["features_extractor.net.scaler.count"]) == 128.0
     assert main(["--run-dir", str(parts), "--resume", "--no-progress-bar", "--eval-workers", "2"]) == 0
     info = json.loads((whole / "run.json").read_text())
     assert info["ppo"]["normalise_returns"] is True
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1
     assert info["ppo"]["use_sde"] is True and info["ppo"]["sde_sample_freq"] == -1
-    assert info["run"]["reward_k_d_m"] == 15.0
+    assert info["run"]["reward_k_d_m"] == 15.0 and info["ppo"]["normalise_observations"] is True
     assert stopped["model"]["noise"]["matrices"].shape == (1, 128, 14)  # (gSDE's weights drawn for the rollout)
 
     def rows(d):
@@ -248,6 +250,10 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert main(["--run-dir", str(tmp_path / "sde"), "--init", "classical", "--use-sde", "--no-progress-bar"]) != 0
     assert "use_sde (gSDE) with a warm start" in capsys.readouterr().err  # (its sigma would mean another thing)
     assert not (tmp_path / "sde").exists()
+    assert main(["--run-dir", str(tmp_path / "scaled"), "--init", "classical", "--normalise-observations",
+                 "--no-progress-bar"]) != 0
+    assert "normalise_observations with a warm start" in capsys.readouterr().err  # (fitted to raw observations)
+    assert not (tmp_path / "scaled").exists()
     # published correcting the wheel torques only: the actor ignores the rest of its network's action, and the
     # published evaluation is that actor's, run again on the run's evaluation episodes
     assert main(["--export-best", str(run), "--residual-channels", "wheels", "--publish", str(tmp_path / "pub")]) == 0

@@ -250,6 +250,37 @@ class CriticWarmupCallback(BaseCallback):
         return True
 
 
+class ObservationScalerCallback(BaseCallback):
+    """With ``PPOConfig.normalise_observations``: the network's :class:`~xt28_policy.networks.ObservationScaler`
+    takes in each rollout's proprioceptive observations after the update on that rollout, at the next rollout's
+    start (before the evaluation and checkpoint there: put first in the callbacks) or at the lesson's end, so
+    that a rollout and its update see one scaling and a saved state holds nothing pending."""
+
+    def __init__(self):
+        super().__init__()
+        self._pending = None
+
+    def _on_rollout_end(self) -> None:  # (before the update: the buffer holds the rollout's raw observations)
+        from xt28_sim.observation import N_PROPRIOCEPTIVE
+
+        obs = self.model.rollout_buffer.observations
+        self._pending = np.array(obs.reshape(-1, obs.shape[-1])[:, :N_PROPRIOCEPTIVE], dtype=np.float64)
+
+    def _take_in(self) -> None:
+        if self._pending is not None:
+            self.model.policy.features_extractor.net.scaler.update(self._pending)
+            self._pending = None
+
+    def _on_rollout_start(self) -> None:
+        self._take_in()
+
+    def _on_training_end(self) -> None:
+        self._take_in()
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class TorchThreadsCallback(BaseCallback):
     """One torch thread while collecting rollouts, ``update_threads`` for the PPO update.
 

@@ -66,6 +66,10 @@ class PPOConfig:
             standard deviation (SB3's ``VecNormalize(norm_obs=False, norm_reward=True)``; our deviation, off by
             default: the paper is silent).  The value targets then have unit scale; the observations, the
             exported actor and every reported return are unchanged.
+        normalise_observations: standardise the 34 proprioceptive observations by running statistics of the
+            training rollouts inside the network (:class:`xt28_policy.networks.ObservationScaler`, updated
+            between rollouts; our deviation, off by default: the paper is silent); the exported actor carries
+            the statistics and takes raw observations.  Not with a warm start (``--init``).
         update_dtype: precision of the height-map CNN during PPO updates: "float32" (the paper's) or
             "bfloat16" (CPU autocast of the convolutions and FC 64 only, ~3x faster on CPUs with AVX-512 BF16,
             ~9x slower where torch emulates it: :func:`xt28_policy.model.native_bfloat16`;
@@ -98,6 +102,7 @@ class PPOConfig:
     head_activation: str = option("tanh", choices=("tanh", "relu"))
     ortho_init: bool = True
     normalise_returns: bool = False
+    normalise_observations: bool = False
     update_dtype: str = option("float32", choices=("float32", "bfloat16"), resume=True)
 
     def __post_init__(self):
@@ -109,7 +114,9 @@ class PPOConfig:
                 f"got {self.learning_rates!r}")
         require(isinstance(self.critic_warmup_steps, int) and self.critic_warmup_steps >= 0, PolicyConfigError,
                 f"critic_warmup_steps must be an int >= 0, got {self.critic_warmup_steps!r}")
-        require(isinstance(self.use_sde, bool), PolicyConfigError, f"use_sde must be a bool, got {self.use_sde!r}")
+        for name in ("use_sde", "normalise_returns", "normalise_observations"):
+            v = getattr(self, name)
+            require(isinstance(v, bool), PolicyConfigError, f"{name} must be a bool, got {v!r}")
         f = self.sde_sample_freq
         require(isinstance(f, int) and not isinstance(f, bool) and (f == -1 or f > 0), PolicyConfigError,
                 f"sde_sample_freq must be -1 (once per rollout) or a positive number of steps, got {f!r}")

@@ -48,7 +48,10 @@ MAX_METADATA_BYTES = 1 << 20
 MAX_WEIGHTS_BYTES = 256 << 20
 MAX_JSON_DEPTH = 16
 _PREFIXES = ("features_extractor.net.", "mlp_extractor.", "action_net.", "value_net.")
-NETWORK_KEYS = ("cnn_channels", "cnn_kernel", "cnn_features", "pi_layers", "vf_layers", "head_activation")
+NETWORK_KEYS = ("cnn_channels", "cnn_kernel", "cnn_features", "pi_layers", "vf_layers", "head_activation",
+                "normalise_observations")
+#: network keys an export written before them may lack, and what they meant there
+NETWORK_DEFAULTS = {"normalise_observations": False}
 
 
 def actor_state_dict(policy_state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -198,7 +201,8 @@ def load_exported(path: Path | str) -> ExportedActor:
             f"({str(meta.get('weights_sha256'))[:16]}...): the weights were changed, truncated or belong to "
             f"another export")
     module = ActorCritic(constants.N_ACTIONS, tuple(net["cnn_channels"]), net["cnn_kernel"], net["cnn_features"],
-                         tuple(net["pi_layers"]), tuple(net["vf_layers"]), net["head_activation"])
+                         tuple(net["pi_layers"]), tuple(net["vf_layers"]), net["head_activation"],
+                         net["normalise_observations"])
     try:
         state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
         module.load_state_dict(state)
@@ -244,8 +248,9 @@ def _read_metadata(meta_path: Path) -> dict:
 def _network(meta_path: Path, net) -> dict:
     """The metadata's network description, each field checked (type and range) before a network is built."""
     require(isinstance(net, dict), ExportError, f"'{meta_path}': field 'network' must be an object, got {net!r:.80}")
-    missing = [k for k in NETWORK_KEYS if k not in net]
+    missing = [k for k in NETWORK_KEYS if k not in net and k not in NETWORK_DEFAULTS]
     require(not missing, ExportError, f"'{meta_path}': network description lacks {missing}")
+    net = {**NETWORK_DEFAULTS, **net}
 
     def positive_ints(key: str, n: tuple[int, int]) -> None:
         v = net[key]
@@ -264,4 +269,7 @@ def _network(meta_path: Path, net) -> dict:
     act = net["head_activation"]
     require(act in ("tanh", "relu"), ExportError,
             f"'{meta_path}': field 'network.head_activation' must be 'tanh' or 'relu', got {act!r:.80}")
+    scaled = net["normalise_observations"]
+    require(isinstance(scaled, bool), ExportError,
+            f"'{meta_path}': field 'network.normalise_observations' must be true or false, got {scaled!r:.80}")
     return net

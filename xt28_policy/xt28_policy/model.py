@@ -23,8 +23,9 @@ class Xt28FeaturesExtractor(BaseFeaturesExtractor):
     """
 
     def __init__(self, observation_space: gym.spaces.Box, cnn_channels: tuple[int, int] = (16, 32),
-                 cnn_kernel: int = 3, cnn_features: int = 64, update_bfloat16: bool = False):
-        net = HeightmapFeatures(tuple(cnn_channels), cnn_kernel, cnn_features)
+                 cnn_kernel: int = 3, cnn_features: int = 64, update_bfloat16: bool = False,
+                 normalise_observations: bool = False):
+        net = HeightmapFeatures(tuple(cnn_channels), cnn_kernel, cnn_features, normalise_observations)
         super().__init__(observation_space, net.features_dim)
         self.net = net
         self.update_bfloat16 = update_bfloat16
@@ -74,7 +75,8 @@ def policy_kwargs(cfg: PPOConfig) -> dict:
         features_extractor_class=Xt28FeaturesExtractor,
         features_extractor_kwargs=dict(cnn_channels=tuple(cfg.cnn_channels), cnn_kernel=cfg.cnn_kernel,
                                        cnn_features=cfg.cnn_features,
-                                       update_bfloat16=cfg.update_dtype == "bfloat16"),
+                                       update_bfloat16=cfg.update_dtype == "bfloat16",
+                                       normalise_observations=cfg.normalise_observations),
         share_features_extractor=True,
         net_arch=dict(pi=list(cfg.pi_layers), vf=list(cfg.vf_layers)),
         activation_fn=ACTIVATIONS[cfg.head_activation],

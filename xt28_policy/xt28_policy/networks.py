@@ -5,7 +5,7 @@ Both the SB3 model (:mod:`xt28_policy.model`) and the exported actor
 
     obs (n, 634) --> heightmap obs[:, 34:] as (n, 1, 30, 20) --> conv 16 3x3 --> ReLU
                      --> conv 32 3x3 --> ReLU --> flatten --> FC 64 --> ReLU --+
-                 --> obs[:, :34] --------------------------------------------+--> features (n, 98)
+                 --> obs[:, :34] (--> ObservationScaler) ------------------------+--> features (n, 98)
     features --> FC 128 --> FC 128 --> linear 14   (actor: action mean)
     features --> FC 128 --> FC 128 --> linear 1    (critic: value)
 """
@@ -23,10 +23,58 @@ from xt28_sim.sensors import HEIGHTMAP_SHAPE
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
-class HeightmapFeatures(nn.Module):
-    """(n, 634) observations -> (n, cnn_features + 34) features: CNN over the height map, concatenated."""
+class ObservationScaler(nn.Module):
+    """The 34 proprioceptive observations standardised by running statistics (``PPOConfig.normalise_observations``,
+    our deviation): ``clip((x - mean) / sqrt(var + 1e-8), -10, 10)``, as SB3's ``VecNormalize`` scales
+    observations, but inside the network, so that the exported actor carries its statistics and takes the raw
+    observations.  The height map is left as it is (one scale for every cell keeps the CNN's view of shapes).
 
-    def __init__(self, cnn_channels: tuple[int, int] = (16, 32), kernel: int = 3, cnn_features: int = 64):
+    The statistics are buffers (float64: mean, var, count; saved with the weights), the identity until the first
+    :meth:`update` (count 0).  The trainer updates them between rollouts only
+    (:class:`xt28_policy.callbacks.ObservationScalerCallback`), so that a rollout and the update on it see one scaling.
+    """
+
+    EPSILON = 1e-8
+    CLIP = 10.0
+
+    def __init__(self, size: int = N_PROPRIOCEPTIVE):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        scaled = (x - self.mean.to(x.dtype)) / torch.sqrt(self.var.to(x.dtype) + self.EPSILON)
+        return torch.clamp(scaled, -self.CLIP, self.CLIP)
+
+    @torch.no_grad()
+    def update(self, batch) -> None:
+        """Take in ``batch`` (n, size) observations: the statistics of all seen so far (Chan et al.'s merge of
+        the batch's mean and variance into the running ones)."""
+        b = torch.as_tensor(batch, dtype=torch.float64).reshape(-1, self.mean.numel())
+        n = float(b.shape[0])
+        if n == 0:
+            return
+        b_mean, b_var = b.mean(dim=0), b.var(dim=0, unbiased=False)
+        count = float(self.count)
+        if count == 0.0:
+            mean, var = b_mean, b_var
+        else:
+            total = count + n
+            delta = b_mean - self.mean
+            mean = self.mean + delta * (n / total)
+            var = (self.var * count + b_var * n + delta * delta * (count * n / total)) / total
+        self.mean.copy_(mean)
+        self.var.copy_(var)
+        self.count.fill_(count + n)
+
+
+class HeightmapFeatures(nn.Module):
+    """(n, 634) observations -> (n, cnn_features + 34) features: CNN over the height map, concatenated (with
+    ``normalise_observations`` the 34 through an :class:`ObservationScaler`, ``scaler``)."""
+
+    def __init__(self, cnn_channels: tuple[int, int] = (16, 32), kernel: int = 3, cnn_features: int = 64,
+                 normalise_observations: bool = False):
         super().__init__()
         c1, c2 = cnn_channels
         rows, cols = HEIGHTMAP_SHAPE
@@ -36,10 +84,12 @@ class HeightmapFeatures(nn.Module):
         flat = c2 * (rows - 2 * (kernel - 1)) * (cols - 2 * (kernel - 1))
         self.fc = nn.Sequential(nn.Linear(flat, cnn_features), nn.ReLU())
         self.features_dim = cnn_features + N_PROPRIOCEPTIVE
+        self.scaler = ObservationScaler() if normalise_observations else None
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         hm = obs[:, N_PROPRIOCEPTIVE:OBS_SIZE].reshape(-1, 1, *HEIGHTMAP_SHAPE)
-        return torch.cat((self.fc(self.cnn(hm)), obs[:, :N_PROPRIOCEPTIVE]), dim=1)
+        own = obs[:, :N_PROPRIOCEPTIVE]
+        return torch.cat((self.fc(self.cnn(hm)), own if self.scaler is None else self.scaler(own)), dim=1)
 
 
 def mlp(in_dim: int, layers: tuple[int, ...], activation: str) -> nn.Sequential:
@@ -59,10 +109,12 @@ class ActorCritic(nn.Module):
     """
 
     def __init__(self, n_actions: int, cnn_channels: tuple[int, int], cnn_kernel: int, cnn_features: int,
-                 pi_layers: tuple[int, ...], vf_layers: tuple[int, ...], head_activation: str):
+                 pi_layers: tuple[int, ...], vf_layers: tuple[int, ...], head_activation: str,
+                 normalise_observations: bool = False):
         super().__init__()
         self.features_extractor = nn.Module()
-        self.features_extractor.net = HeightmapFeatures(tuple(cnn_channels), cnn_kernel, cnn_features)
+        self.features_extractor.net = HeightmapFeatures(tuple(cnn_channels), cnn_kernel, cnn_features,
+                                                        normalise_observations)
         dim = self.features_extractor.net.features_dim
         self.mlp_extractor = nn.Module()
         self.mlp_extractor.policy_net = mlp(dim, tuple(pi_layers), head_activation)

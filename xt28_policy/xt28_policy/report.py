@@ -103,7 +103,8 @@ def _run_label(run_dir: Path) -> str:
     parts = []
     if info.get("init"):
         parts.append(f"init {Path(str(info['init'])).name}")
-    for key, text in (("normalise_returns", "normalised returns"),):
+    for key, text in (("normalise_returns", "normalised returns"),
+                      ("normalise_observations", "normalised observations")):
         if ppo.get(key):
             parts.append(text)
     if ppo.get("critic_warmup_steps"):

@@ -182,6 +182,10 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "use_sde (gSDE) with a warm start (--init): the warm start sets a state-independent sigma "
             "(--init-log-std), which under gSDE would be the log sigma of its noise weights, several times the "
             "action sigma meant; start a gSDE run from a fresh network")
+    require(not (ppo.normalise_observations and init is not None), PolicyConfigError,
+            "normalise_observations with a warm start (--init): the warm start's network was fitted to raw "
+            "observations, which the scaler would begin to standardise under it; start such a run from a fresh "
+            "network")
     require(not (run_dir / "state.json").exists() and not run_state.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
     controller = None  # (a residual run records the controller it corrects: today's, or its --init export's)
@@ -244,7 +248,12 @@ def _plan_resume(run_dir: Path, n_envs: int | None, changes: dict) -> _Plan:
 
 def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
     """Train the current lesson of ``plan`` to its budget (or to ``stop``); returns (model, stopped early)."""
-    from xt28_policy.callbacks import CriticWarmupCallback, CurriculumCallback, TorchThreadsCallback
+    from xt28_policy.callbacks import (
+        CriticWarmupCallback,
+        CurriculumCallback,
+        ObservationScalerCallback,
+        TorchThreadsCallback,
+    )
     from xt28_policy.model import bfloat16_warning, minibatch_note, set_learning_rate, set_update_dtype
 
     run_dir, ppo, run, state = plan.run_dir, plan.ppo, plan.run, plan.state
@@ -275,6 +284,8 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
         remaining = state.lesson_end_timesteps - model.num_timesteps
         if remaining > 0:
             callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
+            if ppo.normalise_observations:  # (first: the scaling is updated before the evaluation and checkpoint)
+                callbacks.insert(0, ObservationScalerCallback())
             if state.index == 0 and ppo.critic_warmup_steps > 0:
                 callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
             if saved is not None:
