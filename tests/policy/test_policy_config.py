@@ -123,6 +123,7 @@ def test_observation_scaling_lives_in_the_network_and_its_export(tmp_path):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from xt28_policy.envs import make_env
+    from xt28_policy.errors import ExportError
     from xt28_policy.export import NETWORK_KEYS, load_exported, save_exported
     from xt28_policy.model import make_ppo
     from xt28_sim.observation import N_PROPRIOCEPTIVE
@@ -152,7 +153,21 @@ def test_observation_scaling_lives_in_the_network_and_its_export(tmp_path):
         exported = load_exported(path)
         assert json.loads(path.with_suffix(".json").read_text())["network"]["normalise_observations"] is True
         assert float(exported.module.features_extractor.net.scaler.count) == 500.0
-        assert np.allclose(exported(obs[0]), model.predict(obs, deterministic=True)[0][0], atol=1e-6)
+        assert np.array_equal(exported(obs[0]), model.predict(obs, deterministic=True)[0][0])  # bit for bit
+        with torch.no_grad():
+            value = model.policy.predict_values(raw)[0, 0]
+        assert exported.value(obs[0]) == float(value)
+        # a hostile file: negative variances (the actions would be NaN), the flag without the statistics
+        state = model.policy.state_dict()
+        network = {k: getattr(cfg, k) for k in NETWORK_KEYS}
+        for key, bad in (("features_extractor.net.scaler.var", -1.0), ("features_extractor.net.scaler.count", -5.0)):
+            hostile = {**state, key: torch.full_like(state[key], bad)}
+            with pytest.raises(ExportError, match="variances and count must be >= 0"):
+                load_exported(save_exported(tmp_path / "hostile.pt", hostile, network, dict(lesson=1, num_timesteps=0)))
+        unscaled = save_exported(tmp_path / "flag.pt", plain.policy.state_dict(),
+                                 {k: getattr(cfg, k) for k in NETWORK_KEYS}, dict(lesson=1, num_timesteps=0))
+        with pytest.raises(ExportError, match="do not load"):
+            load_exported(unscaled)
         old = save_exported(tmp_path / "old.pt", plain.policy.state_dict(),
                             {k: getattr(PPOConfig(), k) for k in NETWORK_KEYS}, dict(lesson=1, num_timesteps=0))
         meta = json.loads(old.with_suffix(".json").read_text())
@@ -163,6 +178,41 @@ def test_observation_scaling_lives_in_the_network_and_its_export(tmp_path):
         venv.close()
     with pytest.raises(PolicyConfigError, match="normalise_observations must be a bool"):
         PPOConfig().replace(normalise_observations=1)
+
+
+def test_a_rollout_and_the_update_on_it_see_one_observation_scaling():
+    """The scaler takes in a rollout's observations after the update on it: during each update the statistics are
+    those the rollout was collected with (the buffer's log-probabilities and values are the policy's on its
+    observations), and they grow by a rollout per update."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from xt28_policy.callbacks import ObservationScalerCallback
+    from xt28_policy.envs import make_env
+    from xt28_policy.model import make_ppo
+
+    venv = DummyVecEnv([lambda: make_env(1, 0)])
+    try:
+        model = make_ppo(venv, PPOConfig().replace(n_envs=1, n_steps=32, batch_size=32, n_epochs=1,
+                                                   normalise_observations=True))
+        scaler, seen, train = model.policy.features_extractor.net.scaler, [], model.train
+
+        def checked_train():
+            buffer = model.rollout_buffer
+            obs = torch.as_tensor(buffer.observations.reshape(-1, buffer.observations.shape[-1]))
+            actions = torch.as_tensor(buffer.actions.reshape(-1, buffer.actions.shape[-1]))
+            with torch.no_grad():
+                values, log_prob, _ = model.policy.evaluate_actions(obs, actions)
+            seen.append((float(scaler.count), float((log_prob - torch.as_tensor(buffer.log_probs.ravel())).abs().max()),
+                         float((values.ravel() - torch.as_tensor(buffer.values.ravel())).abs().max())))
+            train()
+
+        model.train = checked_train
+        model.learn(96, callback=[ObservationScalerCallback()])
+    finally:
+        venv.close()
+    assert [count for count, *_ in seen] == [0.0, 32.0, 64.0] and float(scaler.count) == 96.0
+    assert all(dlp < 1e-4 and dv < 1e-4 for _, dlp, dv in seen), seen
 
 
 def test_bfloat16_updates_on_a_cpu_that_emulates_them_are_warned_of(monkeypatch):

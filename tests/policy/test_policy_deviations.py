@@ -97,6 +97,10 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert rows(parts) == rows(whole) and len(rows(whole)) == 2
     a, b = run_state.load(whole)["best_policy"]["state_dict"], run_state.load(parts)["best_policy"]["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+    # its export (scaled observations) cannot start a run without the scaling: refused when planned, no folder left
+    assert main(["--run-dir", str(tmp_path / "unscaled"), "--lessons", "1", "--init",
+                 str(whole / "lesson1" / "best_policy.pt"), "--no-progress-bar"]) != 0
+    assert not (tmp_path / "unscaled").exists()
 
 
 def test_a_heading_scale_shapes_the_training_reward_only():
@@ -252,7 +256,7 @@ def test_residual_run_starts_at_zero_and_exports_an_actor_that_adds_the_controll
     assert not (tmp_path / "sde").exists()
     assert main(["--run-dir", str(tmp_path / "scaled"), "--init", "classical", "--normalise-observations",
                  "--no-progress-bar"]) != 0
-    assert "normalise_observations with a warm start" in capsys.readouterr().err  # (fitted to raw observations)
+    assert "normalise_observations with a warm start (--init classical)" in capsys.readouterr().err
     assert not (tmp_path / "scaled").exists()
     # published correcting the wheel torques only: the actor ignores the rest of its network's action, and the
     # published evaluation is that actor's, run again on the run's evaluation episodes

@@ -212,6 +212,9 @@ def load_exported(path: Path | str) -> ExportedActor:
     bad = [k for k, v in module.state_dict().items() if not torch.isfinite(v).all()]
     require(not bad, ExportError, f"weights '{weights_path}': tensor '{bad[0] if bad else ''}' holds NaN or inf "
                                   f"({len(bad)} tensors non-finite)")
+    scaler = module.features_extractor.net.scaler
+    require(scaler is None or (bool((scaler.var >= 0).all()) and float(scaler.count) >= 0), ExportError,
+            f"weights '{weights_path}': the observation scaler's variances and count must be >= 0")
     return ExportedActor(module, meta, weights_path, classical_config)
 
 

@@ -29,7 +29,8 @@ class ObservationScaler(nn.Module):
     observations, but inside the network, so that the exported actor carries its statistics and takes the raw
     observations.  The height map is left as it is (one scale for every cell keeps the CNN's view of shapes).
 
-    The statistics are buffers (float64: mean, var, count; saved with the weights), the identity until the first
+    The statistics are buffers (mean, var, count; float64 in the network and the run's state, float32 in an
+    export, which is what the float32 forward uses in either case), the identity until the first
     :meth:`update` (count 0).  The trainer updates them between rollouts only
     (:class:`xt28_policy.callbacks.ObservationScalerCallback`), so that a rollout and the update on it see one scaling.
     """

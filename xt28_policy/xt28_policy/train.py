@@ -182,15 +182,16 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "use_sde (gSDE) with a warm start (--init): the warm start sets a state-independent sigma "
             "(--init-log-std), which under gSDE would be the log sigma of its noise weights, several times the "
             "action sigma meant; start a gSDE run from a fresh network")
-    require(not (ppo.normalise_observations and init is not None), PolicyConfigError,
-            "normalise_observations with a warm start (--init): the warm start's network was fitted to raw "
+    require(not (ppo.normalise_observations and init == "classical"), PolicyConfigError,
+            "normalise_observations with a warm start (--init classical): the clone is fitted to raw "
             "observations, which the scaler would begin to standardise under it; start such a run from a fresh "
-            "network")
+            "network or from an export trained with it")
     require(not (run_dir / "state.json").exists() and not run_state.path(run_dir).exists(), CheckpointError,
             f"'{run_dir}' already holds a run; pass --resume to continue it or choose another --run-dir")
     controller = None  # (a residual run records the controller it corrects: today's, or its --init export's)
     if init not in (None, "classical"):  # (refused now, not after the envs are made, and no run folder left)
-        exported = _check_init_export(Path(init), run.residual, run.residual_channels, run.residual_on)
+        exported = _check_init_export(Path(init), run.residual, run.residual_channels, run.residual_on,
+                                      ppo.normalise_observations)
         controller = exported.base.config if exported.base is not None else None
     lessons = tuple(lessons)
     require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
@@ -388,7 +389,7 @@ def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, sub
 
 
 def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, ...] | None = None,
-                       on: str = "actions"):
+                       on: str = "actions", scaled: bool = False):
     """The exported policy at ``path``, refused where its network would mean another thing in this run (checked
     when a run is planned, before any env is made, and again where it is loaded)."""
     from xt28_policy.export import load_exported
@@ -404,6 +405,10 @@ def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, 
     require(not residual or exported.on == on, CheckpointError,
             f"'{path}' corrects the controller's {exported.on} and this run its {on} (--residual-on): its network "
             f"would mean another thing here")
+    has = exported.module.features_extractor.net.scaler is not None
+    require(has == scaled, CheckpointError,
+            f"'{path}' was trained {'with' if has else 'without'} observation scaling and this run is "
+            f"{'' if scaled else 'not '}(--normalise-observations): its network would mean another thing here")
     return exported
 
 
@@ -412,7 +417,7 @@ def _start_from_export(model, path: Path, imitation, residual: bool = False,
     """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
     import torch
 
-    exported = _check_init_export(path, residual, channels, on)
+    exported = _check_init_export(path, residual, channels, on, model.policy.features_extractor.net.scaler is not None)
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
