@@ -69,7 +69,7 @@ class PPOConfig:
         normalise_observations: standardise the 34 proprioceptive observations by running statistics of the
             training rollouts inside the network (:class:`xt28_policy.networks.ObservationScaler`, updated
             between rollouts; our deviation, off by default: the paper is silent); the exported actor carries
-            the statistics and takes raw observations.  Not with a warm start (``--init``).
+            the statistics and takes raw observations.  Not with ``--init classical`` (a clone of raw observations).
         update_dtype: precision of the height-map CNN during PPO updates: "float32" (the paper's) or
             "bfloat16" (CPU autocast of the convolutions and FC 64 only, ~3x faster on CPUs with AVX-512 BF16,
             ~9x slower where torch emulates it: :func:`xt28_policy.model.native_bfloat16`;
