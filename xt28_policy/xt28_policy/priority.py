@@ -70,7 +70,12 @@ def autogroup(pid: int | str = "self") -> tuple[str, int] | None:
     """(name, niceness) of the autogroup that weighs process ``pid`` against other sessions (e.g.
     ``("/autogroup-20", 0)``), or None where none does: autogroups off, not Linux, the process in the root
     autogroup (its own niceness then counts against every group) or in a CPU cgroup, or gone."""
-    if not autogroups_on() or _in_cpu_cgroup(pid):
+    return _autogroup(pid) if autogroups_on() else None
+
+
+def _autogroup(pid: int | str) -> tuple[str, int] | None:
+    """:func:`autogroup` where the kernel has autogroups on (checked once by the caller)."""
+    if _in_cpu_cgroup(pid):
         return None
     try:
         name, _, nice = Path(f"/proc/{pid}/autogroup").read_text().split()
@@ -130,10 +135,11 @@ def cpu_ticks(pid: int) -> tuple[int, int] | None:
     return None if fields is None else (int(fields[11]), int(fields[12]))
 
 
-def _standing(pid: int | str, nice: int) -> tuple[str, int]:
-    """What weighs process ``pid`` (niceness ``nice``) against other groups: its autogroup (name, niceness), or
-    ("", its own niceness) where no autogroup does (every such process shares the root group)."""
-    group = autogroup(pid)
+def _standing(pid: int | str, nice: int, on: bool) -> tuple[str, int]:
+    """What weighs process ``pid`` (niceness ``nice``) against other groups (``on``: the kernel has autogroups on):
+    its autogroup (name, niceness), or ("", its own niceness) where no autogroup does (every such process shares
+    the root group)."""
+    group = _autogroup(pid) if on else None
     return group if group is not None else ("", nice)
 
 
@@ -142,9 +148,10 @@ def others(me: int | str = "self") -> dict[int, tuple[bool, bool]]:
     counts its user time as "nice", gives way: it weighs less than ``me``).  In one group (an autogroup, or the
     root group) a positive niceness gives way; between groups the groups' niceness decides, so a process niced in
     another session whose autogroup is not does not give way, and one at nice 0 in a niced autogroup does."""
+    on = autogroups_on()
     me_pid = os.getpid() if me == "self" else int(me)
     own = _stat(me_pid)
-    mine = _standing(me_pid, int(own[16]) if own is not None else 0)
+    mine = _standing(me_pid, int(own[16]) if own is not None else 0, on)
     found = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit() or int(entry.name) == me_pid:
@@ -154,7 +161,7 @@ def others(me: int | str = "self") -> dict[int, tuple[bool, bool]]:
         if fields is None:
             continue
         nice = int(fields[16])
-        group = _standing(pid, nice)
+        group = _standing(pid, nice, on)
         gives_way = nice > 0 if group[0] == mine[0] else group[1] > mine[1]
         if nice > 0 or gives_way:
             found[pid] = (nice > 0, gives_way)

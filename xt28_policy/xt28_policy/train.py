@@ -407,8 +407,9 @@ def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, 
             f"would mean another thing here")
     has = exported.module.features_extractor.net.scaler is not None
     require(has == scaled, CheckpointError,
-            f"'{path}' was trained {'with' if has else 'without'} observation scaling and this run is "
-            f"{'' if scaled else 'not '}(--normalise-observations): its network would mean another thing here")
+            f"'{path}' was trained {'with' if has else 'without'} observation scaling and this run "
+            f"{'scales' if scaled else 'does not scale'} them (--normalise-observations): its network would mean "
+            "another thing here")
     return exported
 
 
