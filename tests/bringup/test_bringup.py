@@ -88,7 +88,9 @@ def test_the_bringup_completes_the_route_and_records_it(route_runs, mode):
 def _check_completed_route(result: dict, mcap: Path, mode: str) -> None:
     logs = {n: mcap.with_suffix(f".{n}.log").read_text()[-500:] for n in result.get("returncodes", {})}
     assert result["complete"], logs
-    assert all(rc == 0 for rc in result.get("returncodes", {}).values()), result["returncodes"]
+    unclean = {n: (rc, mcap.with_suffix(f".{n}.log").read_text()[-3000:])  # (a hung clean-up's stacks in its log)
+               for n, rc in result.get("returncodes", {}).items() if rc != 0}
+    assert not unclean, (result["returncodes"], result.get("killed"), unclean)
     _check_recording(mcap)
     if mode == "inproc":
         assert result["events"] == ["reached 0", "reached 1"]

@@ -180,9 +180,10 @@ def test_a_node_whose_supervisor_is_gone_ends_even_if_it_hangs_after_its_clean_u
     assert "returned" in log.read_text()  # (its spin ended, then the hang was cut short)
 
 
-def test_a_node_whose_clean_up_hangs_is_ended_by_the_kernel(tmp_path):
+def test_a_node_whose_clean_up_hangs_is_ended_saying_where(tmp_path):
     """A node ending on SIGTERM whose clean-up hangs in C with the GIL held (as rclpy's destroy_node was seen to,
-    its supervisor gone: no Python thread can act) is ended by SIGALRM, CLEANUP_LIMIT_S later (1 s here)."""
+    its supervisor gone: no Python thread can act) is ended CLEANUP_LIMIT_S later (1 s here) with status 1, its
+    stacks on stderr (the node's log) naming where it hung."""
     import queue
     import signal
     import subprocess
@@ -204,7 +205,7 @@ def make():
     return node
 spin.run_node(make, args=[], prog="stuck", on_exit=hang)
 """
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=lambda: [lines.put(line.strip()) for line in proc.stdout], daemon=True).start()
     try:
@@ -218,8 +219,10 @@ spin.run_node(make, args=[], prog="stuck", on_exit=hang)
             except queue.Empty:
                 assert time.monotonic() < end, "SIGTERM did not end the node's spin"
         t0 = time.monotonic()
-        assert proc.wait(timeout=20) == -signal.SIGALRM
+        assert proc.wait(timeout=20) == 1
         assert time.monotonic() - t0 < 5
+        stacks = proc.stderr.read()
+        assert "Timeout" in stacks and " in hang\n" in stacks and " in run_node\n" in stacks, stacks
     finally:
         proc.kill()
 
@@ -310,3 +313,35 @@ def test_a_full_disk_ends_the_bringup_naming_the_recorder_and_what_it_wrote_is_r
     assert f"{tmp_path / 'run.mcap'} is unfinished" in error and error.count("xt28-mcap-recover") == 1  # (said once)
     assert recover([str(tmp_path / "run.mcap"), "-o", str(tmp_path / "recovered.mcap")]) == 0
     assert sum(counts_mcap(tmp_path / "recovered.mcap").values()) > 100
+
+
+def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named():
+    """The stop of a --processes run: a node that ignores its SIGINT is SIGKILLed after the wait, reaped (its
+    exit status -9, not None) and named, and the bring-up's warning says so; one that exits is left alone."""
+    import signal
+    import subprocess
+    import sys
+
+    from xt28_policy import bringup
+
+    deaf = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    procs = {"waypoints": subprocess.Popen([sys.executable, "-c", deaf], stdout=subprocess.PIPE, text=True),
+             "sim": subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
+                                     stdout=subprocess.PIPE, text=True)}
+    try:
+        for proc in procs.values():
+            assert proc.stdout.readline().strip() == "up"  # (its handlers in place)
+        killed: list[str] = []
+        bringup._stop(procs, ["waypoints", "sim"], set(), 1.0, killed)
+        assert killed == ["waypoints"]
+        assert procs["waypoints"].returncode == -signal.SIGKILL and procs["sim"].returncode != 0
+    finally:
+        for proc in procs.values():
+            proc.kill()
+            proc.wait()
+    result = {"returncodes": {"recorder": 0, "waypoints": -9, "sim": 1, "policy": -9}, "killed": ["waypoints"],
+              "exited": {"policy": (-9, "")}}
+    assert bringup._unclean_stops(result) == {
+        "waypoints": f"did not exit within {bringup.NODE_EXIT_WAIT_S:g} s of its SIGINT and was killed",
+        "sim": f"exited with code 1 when stopped (its clean-up took over {bringup.CLEANUP_LIMIT_S} s; its threads' "
+               "stacks are in its log)"}

@@ -94,6 +94,9 @@ class Pose2D:
 #: set by a supervisor of node processes (xt28-bringup --processes) to its pid: each node ends itself once that
 #: process is gone (xt28_msgs_py.spin.watch_parent)
 PARENT_PID_ENV = "XT28_PARENT_PID"
+#: how long a node's clean-up may take, and a node whose supervisor is gone may live on [s] (xt28_msgs_py.spin);
+#: a supervisor waits longer than this for a node it stopped, so that a hung one says where it hung first
+CLEANUP_LIMIT_S = 20
 
 
 # ------------------------------------------------------------------ config fields

@@ -12,16 +12,21 @@ for, which one forest-route run in about ten was seen to miss (its waypoint
 node kept spinning, orphaned, and ended at once on a SIGTERM sent by hand).
 
 A node's clean-up (its ``on_exit``, ``destroy_node``, rclpy's shutdown) has
-:data:`CLEANUP_LIMIT_S` once the node is ending, and so has a node whose
-supervisor is gone: then the kernel ends the process (SIGALRM, whose default
-action needs no Python).  A waypoint node under the test suite's load was found
-still alive ten minutes after its supervisor was SIGKILLed, spinning at half a
-core inside rclpy's ``Node.destroy_node`` (``destroy_when_not_in_use``, DDS's
-tear-down) with the GIL held, so that no Python thread of it could act.
+:data:`CLEANUP_LIMIT_S` once the node is ending: then faulthandler's watchdog
+(a C thread, which needs no GIL) writes every thread's Python stack to stderr,
+the node's log, and ends the process with status 1, so that a hung clean-up
+says where it hung.  A node whose supervisor is gone has as long; then the
+kernel ends it (SIGALRM, whose default action needs no Python), and that limit
+stands behind the watchdog too.  A waypoint node under the test suite's load
+was found still alive ten minutes after its supervisor was SIGKILLed, spinning
+at half a core inside rclpy's ``Node.destroy_node`` (``destroy_when_not_in_use``,
+DDS's tear-down) with the GIL held, so that no Python thread of it could act;
+another, under the suite's load, did not end within 20 s of its SIGINT.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -34,12 +39,12 @@ from rclpy.exceptions import NotInitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from xt28_msgs_py.layout import PARENT_PID_ENV
+from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV
 
 #: how often a node looks whether its supervisor is still there, and resends SIGTERM until it has ended
 PARENT_POLL_S, RESEND_S = 0.5, 5.0
-#: how long a node's clean-up may take, and a node whose supervisor is gone may live on [s] (then SIGALRM)
-CLEANUP_LIMIT_S = 20
+#: how much later the kernel's SIGALRM ends a clean-up that the watchdog did not [s]
+CLEANUP_ALARM_AFTER_S = 2
 
 
 #: set once the parent watch has found the supervisor gone: the process then ends within CLEANUP_LIMIT_S, whatever
@@ -102,8 +107,10 @@ def run_node(
         print(f"{prog}: {e}", file=sys.stderr)
         sys.exit(2)
     finally:
+        # a clean-up that hangs (in C, the GIL held) is ended, saying where: the stacks to stderr, status 1
+        faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)  # (fd 2: the node's log)
         if not _SUPERVISOR_GONE.is_set():  # (else the watch's limit stands)
-            signal.alarm(CLEANUP_LIMIT_S)  # a clean-up that hangs (in C, the GIL held) is ended by the kernel
+            signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)  # (the kernel's, should the watchdog not end it)
         try:
             if node is not None:
                 if on_exit is not None:
@@ -111,5 +118,6 @@ def run_node(
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:
+            faulthandler.cancel_dump_traceback_later()
             if not _SUPERVISOR_GONE.is_set():
                 signal.alarm(0)  # (done: a caller that goes on, a test's process, is not ended later)

@@ -41,7 +41,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from xt28_msgs_py.layout import PARENT_PID_ENV
+from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV
 from xt28_msgs_py.mcap_schema import RecordingError
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
@@ -56,6 +56,9 @@ CRASH_GRACE_S = 1.5
 #: at the end of a --processes run: how long the policy gets to exit before the others are stopped [s] (less
 #: than SimConfig.policy_lost_s)
 POLICY_EXIT_WAIT_S = 1.0
+#: how long a stopped node gets to exit before it is killed [s]: beyond its own clean-up limit, after which it
+#: writes its stacks to its log and exits with status 1 (xt28_msgs_py.spin)
+NODE_EXIT_WAIT_S = CLEANUP_LIMIT_S + 5.0
 
 #: ``--processes``: the policy starts once the recorder has matched the simulator's and the waypoint node's
 #: streams, or after this long [s wall] with a warning
@@ -302,6 +305,7 @@ class _NodeProcesses:
         }
         self.logs = {name: cfg.out.with_suffix(f".{name}.log") for name in self.commands}
         self.procs: dict[str, subprocess.Popen] = {}
+        self.killed: list[str] = []  # the nodes that did not exit within NODE_EXIT_WAIT_S of their SIGINT
         # (the nodes also watch for this process to go; and are matched at once, not at the next announcement)
         self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)}
 
@@ -323,10 +327,10 @@ class _NodeProcesses:
         others go once the policy has exited or after POLICY_EXIT_WAIT_S (a slow clean-up: its spin has ended
         at the signal, and a lockstep simulator left waiting for policy_lost_s would run on without it)."""
         signalled: set[str] = set()
-        _stop(self.procs, ["policy"], signalled, POLICY_EXIT_WAIT_S, kill=False)
-        _stop(self.procs, ["waypoints", "sim"], signalled, 20.0)
-        _stop(self.procs, ["recorder"], signalled, 20.0)
-        _stop(self.procs, ["policy"], signalled, 20.0)  # (its clean-up, if it is still at it: signalled once)
+        _stop(self.procs, ["policy"], signalled, POLICY_EXIT_WAIT_S, killed=None)
+        _stop(self.procs, ["waypoints", "sim"], signalled, NODE_EXIT_WAIT_S, self.killed)
+        _stop(self.procs, ["recorder"], signalled, NODE_EXIT_WAIT_S, self.killed)
+        _stop(self.procs, ["policy"], signalled, NODE_EXIT_WAIT_S, self.killed)  # (its clean-up, if still at it)
 
 
 def _start_in_order(nodes: _NodeProcesses, progress) -> None:
@@ -397,7 +401,7 @@ def _processes_result(cfg: BringupConfig, nodes: _NodeProcesses, complete: bool,
     from xt28_msgs_py.run_log import load_run
 
     result = {"complete": complete, "returncodes": {n: p.returncode for n, p in nodes.procs.items()},
-              "exited": exited, "interrupted": interrupted}
+              "exited": exited, "interrupted": interrupted, "killed": list(nodes.killed)}
     try:
         run = load_run(cfg.out)
     except (RecordingError, OSError) as e:  # (a recorder that could not write it: a full disk, no such file)
@@ -406,6 +410,20 @@ def _processes_result(cfg: BringupConfig, nodes: _NodeProcesses, complete: bool,
     result["wall_s"] = time.perf_counter() - wall
     return {**result, "messages": sum(run.counts.values()), "steps": run.counts.get("/xt28/cmd", 0),
             **({} if run.finished else {"recording_error": _unfinished(cfg.out)})}
+
+
+def _unclean_stops(result: dict) -> dict[str, str]:
+    """The nodes of a --processes run that did not end cleanly when they were stopped: name -> what happened."""
+    out = {}
+    for name, rc in (result.get("returncodes") or {}).items():
+        if name in (result.get("exited") or {}) or rc == 0:
+            continue
+        if name in (result.get("killed") or ()):
+            out[name] = f"did not exit within {NODE_EXIT_WAIT_S:g} s of its SIGINT and was killed"
+        else:
+            hung = f" (its clean-up took over {CLEANUP_LIMIT_S} s; its threads' stacks are in its log)"
+            out[name] = f"exited with code {rc} when stopped" + (hung if rc == 1 else "")
+    return out
 
 
 def _text(log: Path) -> str:
@@ -422,9 +440,10 @@ def _last_line(log: Path) -> str:
     return lines[-1][:300] if lines else ""
 
 
-def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kill: bool = True) -> None:
+def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, killed: list[str] | None) -> None:
     """SIGINT to the named processes still running and not ``signalled`` yet (added to it), then wait up to
-    ``wait_s`` for each; ``kill``: SIGKILL one that is still there."""
+    ``wait_s`` for each; with a ``killed`` list: SIGKILL one that is still there, reap it (its exit status then
+    -9) and add its name to the list."""
     for name in names:
         proc = procs.get(name)
         if proc is not None and proc.poll() is None and name not in signalled:
@@ -437,8 +456,10 @@ def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kil
         try:
             proc.wait(timeout=wait_s)
         except subprocess.TimeoutExpired:
-            if kill:
+            if killed is not None:
                 proc.kill()
+                proc.wait()
+                killed.append(name)
 
 
 def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_s: float) -> list[str]:
@@ -581,6 +602,8 @@ def main(argv: list[str] | None = None) -> int:
         f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
         f"after {result.get('steps', 0) * constants.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall"
     )
+    for name, why in _unclean_stops(result).items():
+        print(f"xt28-bringup: warning: node '{name}' {why} ({cfg.out.with_suffix(f'.{name}.log')})", file=sys.stderr)
     from xt28_policy import recording_report as report
 
     # the route as loaded above, the terrain from this process's cache (terrain_spec): neither is read again
