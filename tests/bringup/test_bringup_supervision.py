@@ -325,9 +325,11 @@ def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named():
     from xt28_policy import bringup
 
     deaf = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    # (the other takes SIGINT as Python does by default, also where it was started ignoring it: in the background)
+    hears = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); print('up', flush=True); "
+             "time.sleep(60)")
     procs = {"waypoints": subprocess.Popen([sys.executable, "-c", deaf], stdout=subprocess.PIPE, text=True),
-             "sim": subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
-                                     stdout=subprocess.PIPE, text=True)}
+             "sim": subprocess.Popen([sys.executable, "-c", hears], stdout=subprocess.PIPE, text=True)}
     try:
         for proc in procs.values():
             assert proc.stdout.readline().strip() == "up"  # (its handlers in place)
