@@ -4,7 +4,9 @@ split over worker processes (``xt28-train --eval-workers``), with the same episo
 The network is the shipped policy's (a residual on the classical controller, so its episodes are full-length
 drives to the target, as a trained network's are); the episodes are those of
 ``xt28_policy.evaluate.network_episodes``, each worker process started anew, as in training.  It prints the
-wall time of each way, the speed-up, and whether the episodes were equal.
+wall time of each way, the speed-up, and whether the episodes were equal.  A worker count given twice
+(``--workers 1 2 2``) times a training's later evaluations: the first pool also starts the forkserver, which
+imports torch and the env once (``xt28_policy.parallel.forkserver``); the later pools' workers are forked from it.
 
     python benchmarks/bench_eval.py [--lesson 1] [--episodes 20] [--workers 1 2]
 """

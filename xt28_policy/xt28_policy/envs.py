@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT
+from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT, forkserver
 
 #: at most this many training terrains, so that their seeds stay below the evaluation seeds
 MAX_TRAIN_ENVS = 1000
@@ -240,6 +240,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
 
         venv = RayVecEnv(fns, ray, envs_per_actor, transport=ray_transport)
     elif subprocess and n_envs > 1:
+        forkserver()  # (its server preloads what the envs' processes import)
         venv = SubprocVecEnv(fns, start_method="forkserver")
     else:
         venv = DummyVecEnv(fns)

@@ -31,12 +31,12 @@ import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
 
 import numpy as np
 
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
+from xt28_policy.parallel import forkserver
 
 
 @dataclass(frozen=True)
@@ -211,7 +211,7 @@ def collect(lesson: int | tuple[int, ...], config: ImitationConfig, n_envs: int,
     t0 = time.monotonic()
     parts = []
     workers = max(1, min(workers, n_envs))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) if workers > 1 else \
+    with ProcessPoolExecutor(max_workers=workers, mp_context=forkserver()) if workers > 1 else \
             _InProcess() as ex:
         for k, part in enumerate(ex.map(_collect_worker, jobs), start=1):
             parts.append(part)

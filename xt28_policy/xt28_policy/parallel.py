@@ -4,7 +4,7 @@ The experiments and the evaluation cut their episodes into tasks whose results
 do not depend on where or in which order they run (an episode's numbers depend
 on its seed, start and target only), so each backend gives the same numbers:
 
-* ``Workers(n)``: ``n`` local processes (``forkserver``; 1: in this process);
+* ``Workers(n)``: ``n`` local processes (``forkserver``, :func:`forkserver`; 1: in this process);
 * ``Workers(n, ray="")``: Ray started embedded on this machine (``n`` CPUs);
 * ``Workers(ray="auto" | "ray://HOST:10001" | "HOST:6379")``: join a running
   Ray cluster (``ray start --head`` ...); its CPUs decide how many run at once.
@@ -23,7 +23,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import context, get_context
 from typing import Any
 
 from xt28_policy.errors import Xt28PolicyError
@@ -40,6 +40,22 @@ RAY_TRANSPORTS = (DEFAULT_RAY_TRANSPORT, "calls", "compiled")
 #: as the local process pool does, unless the variable is set; a cluster's nodes take it from their ``ray start``
 #: environment (docker/compose.ray.yaml sets it).
 RAY_NICENESS_ENV, RAY_WORKER_NICENESS = "RAY_worker_niceness", "0"
+
+
+#: what the forkserver imports once, when a process first starts worker processes, so that each worker forked
+#: from it starts with them imported (torch alone is 2-3 CPU-s a process here): the episode and evaluation
+#: workers, the training envs' subprocesses and the demonstrations' collectors.  ``__main__`` is
+#: multiprocessing's own default; a module that fails to import is left out by multiprocessing.
+FORKSERVER_PRELOAD = ("__main__", "torch", "stable_baselines3", "xt28_sim.env", "xt28_policy.envs",
+                      "xt28_policy.evaluate", "xt28_policy.experiments.common", "xt28_policy.imitation")
+
+
+def forkserver() -> context.ForkServerContext:
+    """multiprocessing's ``forkserver`` context, its server (started at its first use) preloading
+    :data:`FORKSERVER_PRELOAD`; every local worker process of the package is started through it."""
+    ctx = get_context("forkserver")
+    ctx.set_forkserver_preload(list(FORKSERVER_PRELOAD))  # (read when the server starts; later calls change nothing)
+    return ctx
 
 
 class ParallelError(Xt28PolicyError, RuntimeError):
@@ -87,7 +103,7 @@ class Workers:
             return ray_map(fn, args, self.ray, self.n)
         if self.n <= 1 or len(args) <= 1:
             return [fn(*a) for a in args]
-        with ProcessPoolExecutor(min(self.n, len(args)), mp_context=get_context("forkserver")) as pool:
+        with ProcessPoolExecutor(min(self.n, len(args)), mp_context=forkserver()) as pool:
             return list(pool.map(fn, *zip(*args, strict=True)))
 
 
