@@ -315,8 +315,9 @@ def test_a_full_disk_ends_the_bringup_naming_the_recorder_and_what_it_wrote_is_r
     assert sum(counts_mcap(tmp_path / "recovered.mcap").values()) > 100
 
 
-def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named():
-    """The stop of a --processes run: a node that ignores its SIGINT is SIGKILLed after the wait, reaped (its
+def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named(monkeypatch):
+    """The stop of a --processes run: a node that missed its SIGINT ends on the SIGTERM sent again after
+    RESEND_S; one that ends on neither is asked for its stacks (to its log), SIGKILLed after the wait, reaped (its
     exit status -9, not None) and named, and the bring-up's warning says so; one that exits is left alone."""
     import signal
     import subprocess
@@ -324,19 +325,28 @@ def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named():
 
     from xt28_policy import bringup
 
-    deaf = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    monkeypatch.setattr(bringup, "RESEND_S", 0.3)
+    deaf = ("import faulthandler, signal, sys, time; faulthandler.register(signal.SIGUSR1, file=2, all_threads=True); "
+            "[signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)]; print('up', flush=True); "
+            "time.sleep(60)")
+    missed = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); "
+              "time.sleep(60)")
     # (the other takes SIGINT as Python does by default, also where it was started ignoring it: in the background)
     hears = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); print('up', flush=True); "
              "time.sleep(60)")
-    procs = {"waypoints": subprocess.Popen([sys.executable, "-c", deaf], stdout=subprocess.PIPE, text=True),
-             "sim": subprocess.Popen([sys.executable, "-c", hears], stdout=subprocess.PIPE, text=True)}
+    procs = {name: subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True)
+             for name, code in (("waypoints", deaf), ("policy", missed), ("sim", hears))}
     try:
         for proc in procs.values():
             assert proc.stdout.readline().strip() == "up"  # (its handlers in place)
         killed: list[str] = []
-        bringup._stop(procs, ["waypoints", "sim"], set(), 1.0, killed)
+        bringup._stop(procs, ["waypoints", "policy", "sim"], set(), 2.0, killed)
         assert killed == ["waypoints"]
-        assert procs["waypoints"].returncode == -signal.SIGKILL and procs["sim"].returncode != 0
+        assert procs["waypoints"].returncode == -signal.SIGKILL
+        assert procs["policy"].returncode == -signal.SIGTERM and procs["sim"].returncode != 0
+        stacks = procs["waypoints"].stderr.read()
+        assert "Current thread" in stacks and "<module>" in stacks, stacks  # (what it was doing, in its log)
     finally:
         for proc in procs.values():
             proc.kill()
@@ -344,6 +354,37 @@ def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named():
     result = {"returncodes": {"recorder": 0, "waypoints": -9, "sim": 1, "policy": -9}, "killed": ["waypoints"],
               "exited": {"policy": (-9, "")}}
     assert bringup._unclean_stops(result) == {
-        "waypoints": f"did not exit within {bringup.NODE_EXIT_WAIT_S:g} s of its SIGINT and was killed",
+        "waypoints": f"did not exit within {bringup.NODE_EXIT_WAIT_S:g} s of its SIGINT (SIGTERM sent again every "
+                     "0.3 s) and was killed; its threads' stacks are in its log",
         "sim": f"exited with code 1 when stopped (its clean-up took over {bringup.CLEANUP_LIMIT_S} s; its threads' "
                "stacks are in its log)"}
+
+
+def test_a_node_writes_its_stacks_on_the_stacks_signal_and_goes_on():
+    """What the bring-up asks of a node that has not ended: its threads' stacks on stderr (its log); the node
+    spins on and then ends on SIGINT as usual."""
+    import signal
+    import subprocess
+    import sys
+
+    from xt28_msgs_py.layout import STACKS_SIGNAL
+
+    code = ("import rclpy.node; from xt28_msgs_py import spin; "
+            "make = lambda: (n := rclpy.node.Node('stacks'), print('up', flush=True))[0]; "
+            "spin.run_node(make, args=[], prog='stacks'); print('ended', flush=True)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        proc.send_signal(STACKS_SIGNAL)
+        stacks = ""
+        while "in run_node" not in stacks:  # (the handler writes it at once; read it line by line)
+            line = proc.stderr.readline()
+            assert line, stacks
+            stacks += line
+        assert proc.poll() is None  # it goes on
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "ended" in out
+    finally:
+        proc.kill()
+        proc.wait()

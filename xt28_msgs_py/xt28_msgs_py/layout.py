@@ -10,6 +10,7 @@ and the trainer use it without rclpy.
 from __future__ import annotations
 
 import dataclasses
+import signal
 from dataclasses import dataclass
 from typing import Any
 
@@ -97,6 +98,12 @@ PARENT_PID_ENV = "XT28_PARENT_PID"
 #: how long a node's clean-up may take, and a node whose supervisor is gone may live on [s] (xt28_msgs_py.spin);
 #: a supervisor waits longer than this for a node it stopped, so that a hung one says where it hung first
 CLEANUP_LIMIT_S = 20
+#: a node that should be ending is sent SIGTERM again this often until it has (its supervisor's stop, the parent
+#: watch): rclpy was seen to miss a signal, and a node already ending takes another as the first [s]
+RESEND_S = 5.0
+#: on this signal a node run by xt28_msgs_py.spin writes every thread's Python stack to stderr (its log) and goes
+#: on: what a supervisor asks of a node that has not ended, before it kills it
+STACKS_SIGNAL = signal.SIGUSR1
 
 
 # ------------------------------------------------------------------ config fields

@@ -5,6 +5,11 @@ then the node's own clean-up, ``destroy_node`` and ``rclpy.try_shutdown`` in
 ``finally``.  A configuration error the node declares fatal is printed as one
 line naming the program and exits with status 2.
 
+On SIGUSR1 (:data:`~xt28_msgs_py.layout.STACKS_SIGNAL`) a node writes every
+thread's Python stack to stderr and goes on (faulthandler's C handler, which
+needs no GIL): what ``xt28-bringup`` asks of a node that has not ended when it
+is stopped, before it kills it.
+
 A node started by a supervisor that sets ``XT28_PARENT_PID`` to its own pid
 (``xt28-bringup --processes``) also ends itself, as on SIGTERM, once that
 process is gone: beside the parent-death signal the supervisor asks the kernel
@@ -21,7 +26,10 @@ stands behind the watchdog too.  A waypoint node under the test suite's load
 was found still alive ten minutes after its supervisor was SIGKILLed, spinning
 at half a core inside rclpy's ``Node.destroy_node`` (``destroy_when_not_in_use``,
 DDS's tear-down) with the GIL held, so that no Python thread of it could act;
-another, under the suite's load, did not end within 20 s of its SIGINT.
+others, under the suite's load, did not end within 20-25 s of their SIGINT,
+their logs showing no clean-up begun (so ``xt28-bringup`` sends a stopped node
+SIGTERM again every :data:`~xt28_msgs_py.layout.RESEND_S`, and asks for its
+stacks before it kills it).
 """
 
 from __future__ import annotations
@@ -39,10 +47,10 @@ from rclpy.exceptions import NotInitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV
+from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV, RESEND_S, STACKS_SIGNAL
 
-#: how often a node looks whether its supervisor is still there, and resends SIGTERM until it has ended
-PARENT_POLL_S, RESEND_S = 0.5, 5.0
+#: how often a node looks whether its supervisor is still there (then SIGTERM every RESEND_S until it has ended)
+PARENT_POLL_S = 0.5
 #: how much later the kernel's SIGALRM ends a clean-up that the watchdog did not [s]
 CLEANUP_ALARM_AFTER_S = 2
 
@@ -93,6 +101,7 @@ def run_node(
         on_exit: clean-up before ``destroy_node`` (closing a recording, a simulation).
     """
     rclpy.init(args=args)
+    faulthandler.register(STACKS_SIGNAL, file=2, all_threads=True)  # (a C handler: answers with the GIL held too)
     watch_parent()
     node = None
     try:
@@ -119,5 +128,6 @@ def run_node(
             rclpy.try_shutdown()
         finally:
             faulthandler.cancel_dump_traceback_later()
+            faulthandler.unregister(STACKS_SIGNAL)
             if not _SUPERVISOR_GONE.is_set():
                 signal.alarm(0)  # (done: a caller that goes on, a test's process, is not ended later)

@@ -41,7 +41,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV
+from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV, RESEND_S, STACKS_SIGNAL
 from xt28_msgs_py.mcap_schema import RecordingError
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
@@ -59,6 +59,8 @@ POLICY_EXIT_WAIT_S = 1.0
 #: how long a stopped node gets to exit before it is killed [s]: beyond its own clean-up limit, after which it
 #: writes its stacks to its log and exits with status 1 (xt28_msgs_py.spin)
 NODE_EXIT_WAIT_S = CLEANUP_LIMIT_S + 5.0
+#: how long a node that has not ended gets to write its stacks to its log before it is killed [s]
+STACKS_WAIT_S = 1.0
 
 #: ``--processes``: the policy starts once the recorder has matched the simulator's and the waypoint node's
 #: streams, or after this long [s wall] with a warning
@@ -419,7 +421,8 @@ def _unclean_stops(result: dict) -> dict[str, str]:
         if name in (result.get("exited") or {}) or rc == 0:
             continue
         if name in (result.get("killed") or ()):
-            out[name] = f"did not exit within {NODE_EXIT_WAIT_S:g} s of its SIGINT and was killed"
+            out[name] = (f"did not exit within {NODE_EXIT_WAIT_S:g} s of its SIGINT (SIGTERM sent again every "
+                         f"{RESEND_S:g} s) and was killed; its threads' stacks are in its log")
         else:
             hung = f" (its clean-up took over {CLEANUP_LIMIT_S} s; its threads' stacks are in its log)"
             out[name] = f"exited with code {rc} when stopped" + (hung if rc == 1 else "")
@@ -442,8 +445,10 @@ def _last_line(log: Path) -> str:
 
 def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, killed: list[str] | None) -> None:
     """SIGINT to the named processes still running and not ``signalled`` yet (added to it), then wait up to
-    ``wait_s`` for each; with a ``killed`` list: SIGKILL one that is still there, reap it (its exit status then
-    -9) and add its name to the list."""
+    ``wait_s`` for each, sending one still there SIGTERM every RESEND_S (a node under load was seen to miss its
+    SIGINT; one already ending takes another as the first); with a ``killed`` list: one still there after that
+    is asked for its threads' stacks (STACKS_SIGNAL: they go to its log), SIGKILLed, reaped (its exit status
+    then -9) and named in the list."""
     for name in names:
         proc = procs.get(name)
         if proc is not None and proc.poll() is None and name not in signalled:
@@ -453,13 +458,24 @@ def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kil
         proc = procs.get(name)
         if proc is None:
             continue
-        try:
-            proc.wait(timeout=wait_s)
-        except subprocess.TimeoutExpired:
-            if killed is not None:
-                proc.kill()
-                proc.wait()
-                killed.append(name)
+        end = time.monotonic() + wait_s
+        while proc.poll() is None:
+            left = end - time.monotonic()
+            try:
+                proc.wait(timeout=max(0.0, min(RESEND_S, left)))
+            except subprocess.TimeoutExpired:
+                if left > RESEND_S:
+                    proc.send_signal(signal.SIGTERM)
+                    continue
+                if killed is not None:
+                    proc.send_signal(STACKS_SIGNAL)
+                    try:
+                        proc.wait(timeout=STACKS_WAIT_S)
+                    except subprocess.TimeoutExpired:
+                        proc.kill()
+                        proc.wait()
+                        killed.append(name)
+                break
 
 
 def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_s: float) -> list[str]:
