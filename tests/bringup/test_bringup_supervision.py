@@ -315,7 +315,7 @@ def test_a_full_disk_ends_the_bringup_naming_the_recorder_and_what_it_wrote_is_r
     assert sum(counts_mcap(tmp_path / "recovered.mcap").values()) > 100
 
 
-def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named(monkeypatch):
+def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named(monkeypatch, tmp_path):
     """The stop of a --processes run: a node that missed its SIGINT ends on the SIGTERM sent again after
     RESEND_S; one that ends on neither is asked for its stacks (to its log), SIGKILLed after the wait, reaped (its
     exit status -9, not None) and named, and the bring-up's warning says so; one that exits is left alone."""
@@ -351,13 +351,18 @@ def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named(monkeypatc
         for proc in procs.values():
             proc.kill()
             proc.wait()
-    result = {"returncodes": {"recorder": 0, "waypoints": -9, "sim": 1, "policy": -9}, "killed": ["waypoints"],
-              "exited": {"policy": (-9, "")}}
-    assert bringup._unclean_stops(result) == {
-        "waypoints": f"did not exit within {bringup.NODE_EXIT_WAIT_S:g} s of its SIGINT (SIGTERM sent again every "
+    out = tmp_path / "run.mcap"
+    out.with_suffix(".sim.log").write_text("Timeout (0:00:20)!\nThread 0x1 (most recent call first):\n")
+    out.with_suffix(".recorder.log").write_text("Traceback (most recent call last):\nOSError: disk full\n")
+    result = {"returncodes": {"recorder": 1, "waypoints": -9, "sim": 1, "policy": -9, "extra": -10},
+              "killed": ["waypoints"], "exited": {"policy": (-9, "")}}
+    assert bringup._unclean_stops(result, out) == {
+        "waypoints": f"did not exit within {bringup.NODE_EXIT_WAIT_S:g} s of being stopped (SIGTERM sent again every "
                      "0.3 s) and was killed; its threads' stacks are in its log",
-        "sim": f"exited with code 1 when stopped (its clean-up took over {bringup.CLEANUP_LIMIT_S} s; its threads' "
-               "stacks are in its log)"}
+        "sim": f"exited with code 1 when stopped: its clean-up took over {bringup.CLEANUP_LIMIT_S} s; its threads' "
+               "stacks are in its log",
+        "recorder": "exited with code 1 when stopped (see its log)",
+        "extra": "ended on the stacks signal: it hung outside its node's run, where no stacks are written"}
 
 
 def test_a_node_writes_its_stacks_on_the_stacks_signal_and_goes_on():

@@ -17,4 +17,16 @@ def test_worker_processes_start_with_torch_and_the_env_imported():
 
     names = ("torch", "stable_baselines3", "xt28_sim.env", "xt28_policy.evaluate")
     assert parallel.Workers(2).map(_imported, [(n,) for n in names]) == [True] * len(names)
-    assert set(names) <= set(parallel.FORKSERVER_PRELOAD)
+
+
+def test_a_module_that_fails_to_import_is_left_out_with_a_warning(tmp_path, monkeypatch, capsys):
+    """Not the forkserver's end (its own preload catches only ImportError): the others are imported, and the
+    warning names the module and its error."""
+    from xt28_policy import preload
+
+    (tmp_path / "broken_for_preload.py").write_text("raise RuntimeError('half edited')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "colorsys", raising=False)
+    assert preload.load(("broken_for_preload", "colorsys")) == ["broken_for_preload"]
+    assert "colorsys" in sys.modules
+    assert "xt28 forkserver: broken_for_preload not preloaded: RuntimeError: half edited" in capsys.readouterr().err

@@ -20,9 +20,9 @@ A node's clean-up (its ``on_exit``, ``destroy_node``, rclpy's shutdown) has
 :data:`CLEANUP_LIMIT_S` once the node is ending: then faulthandler's watchdog
 (a C thread, which needs no GIL) writes every thread's Python stack to stderr,
 the node's log, and ends the process with status 1, so that a hung clean-up
-says where it hung.  A node whose supervisor is gone has as long; then the
-kernel ends it (SIGALRM, whose default action needs no Python), and that limit
-stands behind the watchdog too.  A waypoint node under the test suite's load
+says where it hung; the kernel's SIGALRM, whose default action needs no
+Python, stands 2 s behind it.  A node whose supervisor is gone has as long
+from the moment its watch finds it gone.  A waypoint node under the test suite's load
 was found still alive ten minutes after its supervisor was SIGKILLed, spinning
 at half a core inside rclpy's ``Node.destroy_node`` (``destroy_when_not_in_use``,
 DDS's tear-down) with the GIL held, so that no Python thread of it could act;
@@ -73,7 +73,8 @@ def watch_parent() -> threading.Thread | None:
         while os.getppid() == parent:
             time.sleep(PARENT_POLL_S)
         _SUPERVISOR_GONE.set()
-        signal.alarm(CLEANUP_LIMIT_S)  # (the kernel's, should this process hang where no Python thread can run)
+        faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)  # (its stacks, then status 1)
+        signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)  # (the kernel's, should the watchdog not end it)
         while True:
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(RESEND_S)
@@ -99,9 +100,15 @@ def run_node(
         prog: the program's name for error messages.
         fatal: exceptions reported as ``prog: message`` with exit status 2 (bad parameters, files).
         on_exit: clean-up before ``destroy_node`` (closing a recording, a simulation).
+
+    With ``args`` None (a console script: this is the process's main) the stacks signal's handler, the clean-up's
+    watchdog and the kernel's limit stay in place once this returns, over the interpreter's own tear-down (its
+    threads, ``atexit``, DDS's destructors), until the process ends; a caller that passes ``args`` (a test's own
+    process) gets them removed on return.
     """
-    rclpy.init(args=args)
+    process_main = args is None
     faulthandler.register(STACKS_SIGNAL, file=2, all_threads=True)  # (a C handler: answers with the GIL held too)
+    rclpy.init(args=args)
     watch_parent()
     node = None
     try:
@@ -116,9 +123,9 @@ def run_node(
         print(f"{prog}: {e}", file=sys.stderr)
         sys.exit(2)
     finally:
-        # a clean-up that hangs (in C, the GIL held) is ended, saying where: the stacks to stderr, status 1
-        faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)  # (fd 2: the node's log)
-        if not _SUPERVISOR_GONE.is_set():  # (else the watch's limit stands)
+        if not _SUPERVISOR_GONE.is_set():  # (else the watch's limits stand)
+            # a clean-up that hangs (in C, the GIL held) is ended, saying where: the stacks to stderr, status 1
+            faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)  # (fd 2: the node's log)
             signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)  # (the kernel's, should the watchdog not end it)
         try:
             if node is not None:
@@ -127,7 +134,8 @@ def run_node(
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:
-            faulthandler.cancel_dump_traceback_later()
-            faulthandler.unregister(STACKS_SIGNAL)
-            if not _SUPERVISOR_GONE.is_set():
-                signal.alarm(0)  # (done: a caller that goes on, a test's process, is not ended later)
+            if not process_main and not _SUPERVISOR_GONE.is_set():
+                # (done: a caller that goes on, a test's process, is not ended later)
+                faulthandler.cancel_dump_traceback_later()
+                faulthandler.unregister(STACKS_SIGNAL)
+                signal.alarm(0)

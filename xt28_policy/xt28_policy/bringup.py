@@ -307,7 +307,7 @@ class _NodeProcesses:
         }
         self.logs = {name: cfg.out.with_suffix(f".{name}.log") for name in self.commands}
         self.procs: dict[str, subprocess.Popen] = {}
-        self.killed: list[str] = []  # the nodes that did not exit within NODE_EXIT_WAIT_S of their SIGINT
+        self.killed: list[str] = []  # the nodes that did not exit within NODE_EXIT_WAIT_S of their stop
         # (the nodes also watch for this process to go; and are matched at once, not at the next announcement)
         self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)}
 
@@ -414,19 +414,25 @@ def _processes_result(cfg: BringupConfig, nodes: _NodeProcesses, complete: bool,
             **({} if run.finished else {"recording_error": _unfinished(cfg.out)})}
 
 
-def _unclean_stops(result: dict) -> dict[str, str]:
-    """The nodes of a --processes run that did not end cleanly when they were stopped: name -> what happened."""
-    out = {}
+def _unclean_stops(result: dict, out: Path) -> dict[str, str]:
+    """The nodes of a --processes run (recording ``out``, the logs beside it) that did not end cleanly when they
+    were stopped: name -> what happened."""
+    found = {}
     for name, rc in (result.get("returncodes") or {}).items():
         if name in (result.get("exited") or {}) or rc == 0:
             continue
+        log = out.with_suffix(f".{name}.log")
         if name in (result.get("killed") or ()):
-            out[name] = (f"did not exit within {NODE_EXIT_WAIT_S:g} s of its SIGINT (SIGTERM sent again every "
-                         f"{RESEND_S:g} s) and was killed; its threads' stacks are in its log")
+            found[name] = (f"did not exit within {NODE_EXIT_WAIT_S:g} s of being stopped (SIGTERM sent again every "
+                           f"{RESEND_S:g} s) and was killed; its threads' stacks are in its log")
+        elif rc == -STACKS_SIGNAL:
+            found[name] = "ended on the stacks signal: it hung outside its node's run, where no stacks are written"
+        elif rc == 1 and f"Timeout (0:00:{CLEANUP_LIMIT_S:02d})!" in _text(log):
+            found[name] = (f"exited with code 1 when stopped: its clean-up took over {CLEANUP_LIMIT_S} s; its threads' "
+                           "stacks are in its log")
         else:
-            hung = f" (its clean-up took over {CLEANUP_LIMIT_S} s; its threads' stacks are in its log)"
-            out[name] = f"exited with code {rc} when stopped" + (hung if rc == 1 else "")
-    return out
+            found[name] = f"exited with code {rc} when stopped (see its log)"
+    return found
 
 
 def _text(log: Path) -> str:
@@ -473,8 +479,11 @@ def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kil
                         proc.wait(timeout=STACKS_WAIT_S)
                     except subprocess.TimeoutExpired:
                         proc.kill()
-                        proc.wait()
                         killed.append(name)
+                        try:
+                            proc.wait(timeout=5.0)
+                        except subprocess.TimeoutExpired:  # (in uninterruptible sleep: reaped when it can be)
+                            pass
                 break
 
 
@@ -594,6 +603,8 @@ def main(argv: list[str] | None = None) -> int:
     except (Xt28WaypointsError, RecordingError, OSError, ValueError) as exc:  # (file errors are ValueErrors)
         print(f"xt28-bringup: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    for name, why in _unclean_stops(result, cfg.out).items():  # (whatever else ended the run)
+        print(f"xt28-bringup: warning: node '{name}' {why} ({cfg.out.with_suffix(f'.{name}.log')})", file=sys.stderr)
     recording = (f"the recording: {result['recording_error']}" if result.get("recording_error")
                  else f"recording finished: {cfg.out}")
     said = " ".join(str(v) for v in (result.get("crashed") or ())) + str(result.get("exited") or "")
@@ -618,8 +629,6 @@ def main(argv: list[str] | None = None) -> int:
         f"xt28-bringup: {'route complete' if result['complete'] else 'route NOT complete'} "
         f"after {result.get('steps', 0) * constants.RATES.control_dt_s:.1f} s simulated, {result['wall_s']:.1f} s wall"
     )
-    for name, why in _unclean_stops(result).items():
-        print(f"xt28-bringup: warning: node '{name}' {why} ({cfg.out.with_suffix(f'.{name}.log')})", file=sys.stderr)
     from xt28_policy import recording_report as report
 
     # the route as loaded above, the terrain from this process's cache (terrain_spec): neither is read again

@@ -42,12 +42,9 @@ RAY_TRANSPORTS = (DEFAULT_RAY_TRANSPORT, "calls", "compiled")
 RAY_NICENESS_ENV, RAY_WORKER_NICENESS = "RAY_worker_niceness", "0"
 
 
-#: what the forkserver imports once, when a process first starts worker processes, so that each worker forked
-#: from it starts with them imported (torch alone is 2-3 CPU-s a process here): the episode and evaluation
-#: workers, the training envs' subprocesses and the demonstrations' collectors.  ``__main__`` is
-#: multiprocessing's own default; a module that fails to import is left out by multiprocessing.
-FORKSERVER_PRELOAD = ("__main__", "torch", "stable_baselines3", "xt28_sim.env", "xt28_policy.envs",
-                      "xt28_policy.evaluate", "xt28_policy.experiments.common", "xt28_policy.imitation")
+#: what the forkserver imports when a process first starts worker processes (``__main__``: multiprocessing's own
+#: default; :mod:`xt28_policy.preload`: torch, SB3 and the env, each left out with a warning if it fails)
+FORKSERVER_PRELOAD = ("__main__", "xt28_policy.preload")
 
 
 def forkserver() -> context.ForkServerContext:
