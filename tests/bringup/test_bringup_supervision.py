@@ -374,12 +374,13 @@ def test_a_node_writes_its_stacks_on_the_stacks_signal_and_goes_on():
 
     from xt28_msgs_py.layout import STACKS_SIGNAL
 
+    # (it says 'spinning' from a timer: the signals below come once it spins, not while rclpy is still starting)
     code = ("import rclpy.node; from xt28_msgs_py import spin; "
-            "make = lambda: (n := rclpy.node.Node('stacks'), print('up', flush=True))[0]; "
-            "spin.run_node(make, args=[], prog='stacks'); print('ended', flush=True)")
+            "make = lambda: (n := rclpy.node.Node('stacks'), n.create_timer(0.2, lambda: print('spinning', "
+            "flush=True)))[0]; spin.run_node(make, args=[], prog='stacks'); print('ended', flush=True)")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert proc.stdout.readline().strip() == "up"
+        assert proc.stdout.readline().strip() == "spinning"
         proc.send_signal(STACKS_SIGNAL)
         stacks = ""
         while "in run_node" not in stacks:  # (the handler writes it at once; read it line by line)
@@ -388,8 +389,8 @@ def test_a_node_writes_its_stacks_on_the_stacks_signal_and_goes_on():
             stacks += line
         assert proc.poll() is None  # it goes on
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
-        assert proc.returncode == 0 and "ended" in out
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "ended" in out, (proc.returncode, out[-500:], err[-2000:])
     finally:
         proc.kill()
         proc.wait()
