@@ -60,6 +60,14 @@ CLEANUP_ALARM_AFTER_S = 2
 _SUPERVISOR_GONE = threading.Event()
 
 
+def _arm_limits() -> None:
+    """End this process CLEANUP_LIMIT_S from now, saying where it hung: faulthandler's watchdog writes every
+    thread's stack to fd 2 (the node's log) and exits with status 1, even with the GIL held; the kernel's SIGALRM,
+    whose default action needs no Python, CLEANUP_ALARM_AFTER_S behind it."""
+    faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)
+    signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)
+
+
 def watch_parent() -> threading.Thread | None:
     """With ``XT28_PARENT_PID`` set: a daemon thread that sends this process SIGTERM (then again every RESEND_S)
     once its parent is no longer that process (it died, and the process was given to another parent), and has the
@@ -73,8 +81,7 @@ def watch_parent() -> threading.Thread | None:
         while os.getppid() == parent:
             time.sleep(PARENT_POLL_S)
         _SUPERVISOR_GONE.set()
-        faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)  # (its stacks, then status 1)
-        signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)  # (the kernel's, should the watchdog not end it)
+        _arm_limits()
         while True:
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(RESEND_S)
@@ -124,9 +131,7 @@ def run_node(
         sys.exit(2)
     finally:
         if not _SUPERVISOR_GONE.is_set():  # (else the watch's limits stand)
-            # a clean-up that hangs (in C, the GIL held) is ended, saying where: the stacks to stderr, status 1
-            faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)  # (fd 2: the node's log)
-            signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)  # (the kernel's, should the watchdog not end it)
+            _arm_limits()
         try:
             if node is not None:
                 if on_exit is not None:

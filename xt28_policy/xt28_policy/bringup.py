@@ -61,6 +61,8 @@ POLICY_EXIT_WAIT_S = 1.0
 NODE_EXIT_WAIT_S = CLEANUP_LIMIT_S + 5.0
 #: how long a node that has not ended gets to write its stacks to its log before it is killed [s]
 STACKS_WAIT_S = 1.0
+#: the first line faulthandler's watchdog writes when a node's clean-up outlives CLEANUP_LIMIT_S (xt28_msgs_py.spin)
+_WATCHDOG_HEADER = f"Timeout ({CLEANUP_LIMIT_S // 3600}:{CLEANUP_LIMIT_S // 60 % 60:02d}:{CLEANUP_LIMIT_S % 60:02d})!"
 
 #: ``--processes``: the policy starts once the recorder has matched the simulator's and the waypoint node's
 #: streams, or after this long [s wall] with a warning
@@ -427,7 +429,7 @@ def _unclean_stops(result: dict, out: Path) -> dict[str, str]:
                            f"{RESEND_S:g} s) and was killed; its threads' stacks are in its log")
         elif rc == -STACKS_SIGNAL:
             found[name] = "ended on the stacks signal: it hung outside its node's run, where no stacks are written"
-        elif rc == 1 and f"Timeout (0:00:{CLEANUP_LIMIT_S:02d})!" in _text(log):
+        elif rc == 1 and _WATCHDOG_HEADER in _text(log):
             found[name] = (f"exited with code 1 when stopped: its clean-up took over {CLEANUP_LIMIT_S} s; its threads' "
                            "stacks are in its log")
         else:

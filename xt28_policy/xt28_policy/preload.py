@@ -15,7 +15,6 @@ MODULES = ("torch", "stable_baselines3", "xt28_sim.env", "xt28_policy.envs", "xt
            "xt28_policy.experiments.common", "xt28_policy.imitation")
 
 
-
 def load(modules: tuple[str, ...] = MODULES) -> list[str]:
     """Import ``modules``; those that failed (each said on stderr)."""
     failed = []
