@@ -85,8 +85,10 @@ def test_sigterm_and_sigint_finish_the_recording(tmp_path, domain, signame, proc
 
 
 def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
-    """A terminal's Ctrl-C is SIGINT to the whole foreground process group: the --processes bring-up and its four
-    nodes get it at once, and the recording is finished all the same, no node left behind."""
+    """A terminal's Ctrl-C is SIGINT to the whole foreground process group: the --processes bring-up gets it, its four
+    nodes (each in a session of its own) do not, so the bring-up stops them in order, each once: every node exits
+    cleanly (before, in the group, each got the Ctrl-C and then the bring-up's SIGINT in its clean-up, and died of
+    it: exit status -2, four warnings), the recording is finished, no node left behind."""
     import signal
 
     proc, log = _start(tmp_path, "--processes", own_group=True)
@@ -94,7 +96,7 @@ def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
     try:
         _wait_for(_recording(tmp_path), 120, "the recording to grow")
         children = _children(proc.pid)
-        assert len(children) == 4 and all(os.getpgid(c) == proc.pid for c in children)  # (one group)
+        assert len(children) == 4 and all(os.getsid(c) == c != proc.pid for c in children)  # (sessions of their own)
         if not any(os.environ.get(name) for name in conventions.FASTDDS_PROFILE_ENVS):  # (the nodes' discovery)
             assert all(f"FASTRTPS_DEFAULT_PROFILES_FILE={conventions.FASTDDS_PROFILE}"
                        in Path(f"/proc/{c}/environ").read_bytes().decode().split("\0") for c in children)
@@ -106,7 +108,9 @@ def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
         for c in children:
             if _alive(c):
                 os.kill(c, signal.SIGKILL)
-    assert "stopped by SIGINT; recording finished" in log.read_text()
+    text = log.read_text()
+    assert "stopped by SIGINT; recording finished" in text
+    assert "warning" not in text, text[-2000:]  # (each node exited with 0: no unclean stop)
     assert finished(tmp_path / "run.mcap") and counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
 
 
@@ -318,7 +322,9 @@ def test_a_full_disk_ends_the_bringup_naming_the_recorder_and_what_it_wrote_is_r
 def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named(monkeypatch, tmp_path):
     """The stop of a --processes run: a node that missed its SIGINT ends on the SIGTERM sent again after
     RESEND_S; one that ends on neither is asked for its stacks (to its log), SIGKILLed after the wait, reaped (its
-    exit status -9, not None) and named, and the bring-up's warning says so; one that exits is left alone."""
+    exit status -9, not None) and named, and the bring-up's warning says so; one that exits is left alone.  The
+    nodes of one stop are waited for together: three that end on nothing get the stacks signal at the same time
+    (waited for one after the other, each would have come a wait and a stacks wait after the one before)."""
     import signal
     import subprocess
     import sys
@@ -334,19 +340,27 @@ def test_a_stopped_node_that_does_not_exit_is_killed_reaped_and_named(monkeypatc
     # (the other takes SIGINT as Python does by default, also where it was started ignoring it: in the background)
     hears = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); print('up', flush=True); "
              "time.sleep(60)")
+    # (deaf too, and says when the stacks signal came: on the system's monotonic clock, the same in every process)
+    timed = ("import signal, sys, time; [signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)]; "
+             "signal.signal(signal.SIGUSR1, lambda *_: print('stacks', time.monotonic(), file=sys.stderr, "
+             "flush=True)); "
+             "print('up', flush=True); [time.sleep(60) for _ in range(2)]")
     procs = {name: subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     text=True)
-             for name, code in (("waypoints", deaf), ("policy", missed), ("sim", hears))}
+             for name, code in (("waypoints", deaf), ("policy", missed), ("sim", hears), ("recorder", timed),
+                                ("extra", timed))}
     try:
         for proc in procs.values():
             assert proc.stdout.readline().strip() == "up"  # (its handlers in place)
         killed: list[str] = []
-        bringup._stop(procs, ["waypoints", "policy", "sim"], set(), 2.0, killed)
-        assert killed == ["waypoints"]
-        assert procs["waypoints"].returncode == -signal.SIGKILL
+        bringup._stop(procs, ["waypoints", "policy", "sim", "recorder", "extra"], set(), 2.0, killed)
+        assert killed == ["waypoints", "recorder", "extra"]
+        assert all(procs[name].returncode == -signal.SIGKILL for name in killed)
         assert procs["policy"].returncode == -signal.SIGTERM and procs["sim"].returncode != 0
         stacks = procs["waypoints"].stderr.read()
         assert "Current thread" in stacks and "<module>" in stacks, stacks  # (what it was doing, in its log)
+        came = [float(procs[name].stderr.read().split()[1]) for name in ("recorder", "extra")]
+        assert abs(came[0] - came[1]) < 1.0, came  # (one after the other: 3 s apart)
     finally:
         for proc in procs.values():
             proc.kill()

@@ -61,6 +61,8 @@ POLICY_EXIT_WAIT_S = 1.0
 NODE_EXIT_WAIT_S = CLEANUP_LIMIT_S + 5.0
 #: how long a node that has not ended gets to write its stacks to its log before it is killed [s]
 STACKS_WAIT_S = 1.0
+#: how often a stop looks whether its nodes have exited [s]
+_STOP_POLL_S = 0.05
 #: the first line faulthandler's watchdog writes when a node's clean-up outlives CLEANUP_LIMIT_S (xt28_msgs_py.spin)
 _WATCHDOG_HEADER = f"Timeout ({CLEANUP_LIMIT_S // 3600}:{CLEANUP_LIMIT_S // 60 % 60:02d}:{CLEANUP_LIMIT_S % 60:02d})!"
 
@@ -319,8 +321,12 @@ class _NodeProcesses:
         installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
         command = [installed] if installed else [sys.executable, "-m", module]
         with open(self.logs[name], "w") as log:
+            # (a session of its own: a terminal's Ctrl-C reaches the bring-up alone, which stops the nodes in
+            # order, each once; in the terminal's process group each node got it too, at once, and then the
+            # bring-up's own SIGINT in the middle of its clean-up)
             self.procs[name] = subprocess.Popen([*command, *_ros_args(params)], stdout=log,
-                                                stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, env=self._env)
+                                                stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, env=self._env,
+                                                start_new_session=True)
 
     def exited(self) -> dict[str, int]:
         """The nodes that have exited: name -> exit status."""
@@ -453,40 +459,45 @@ def _last_line(log: Path) -> str:
 
 def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, killed: list[str] | None) -> None:
     """SIGINT to the named processes still running and not ``signalled`` yet (added to it), then wait up to
-    ``wait_s`` for each, sending one still there SIGTERM every RESEND_S (a node under load was seen to miss its
-    SIGINT; one already ending takes another as the first); with a ``killed`` list: one still there after that
-    is asked for its threads' stacks (STACKS_SIGNAL: they go to its log), SIGKILLed, reaped (its exit status
-    then -9) and named in the list."""
+    ``wait_s`` for all of them together, sending each one still there SIGTERM every RESEND_S (a node under load
+    was seen to miss its SIGINT; one already ending takes another as the first); with a ``killed`` list: those
+    still there after that are asked for their threads' stacks (STACKS_SIGNAL: they go to their logs), SIGKILLed
+    after STACKS_WAIT_S, reaped (their exit status then -9) and named in the list."""
     for name in names:
         proc = procs.get(name)
         if proc is not None and proc.poll() is None and name not in signalled:
             proc.send_signal(signal.SIGINT)
             signalled.add(name)
-    for name in names:
-        proc = procs.get(name)
-        if proc is None:
-            continue
-        end = time.monotonic() + wait_s
-        while proc.poll() is None:
-            left = end - time.monotonic()
-            try:
-                proc.wait(timeout=max(0.0, min(RESEND_S, left)))
-            except subprocess.TimeoutExpired:
-                if left > RESEND_S:
-                    proc.send_signal(signal.SIGTERM)
-                    continue
-                if killed is not None:
-                    proc.send_signal(STACKS_SIGNAL)
-                    try:
-                        proc.wait(timeout=STACKS_WAIT_S)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
-                        killed.append(name)
-                        try:
-                            proc.wait(timeout=5.0)
-                        except subprocess.TimeoutExpired:  # (in uninterruptible sleep: reaped when it can be)
-                            pass
-                break
+    waiting = [name for name in names if procs.get(name) is not None]
+    start = time.monotonic()
+    end, resend = start + wait_s, start + RESEND_S
+    while True:
+        waiting = [name for name in waiting if procs[name].poll() is None]
+        now = time.monotonic()
+        if not waiting or now >= end:
+            break
+        if now >= resend:
+            for name in waiting:
+                procs[name].send_signal(signal.SIGTERM)
+            resend += RESEND_S
+        time.sleep(min(_STOP_POLL_S, max(0.0, min(resend, end) - now)))
+    if killed is None or not waiting:
+        return
+    for name in waiting:
+        procs[name].send_signal(STACKS_SIGNAL)
+    end = time.monotonic() + STACKS_WAIT_S
+    while time.monotonic() < end and any(procs[name].poll() is None for name in waiting):
+        time.sleep(_STOP_POLL_S)
+    for name in waiting:
+        proc = procs[name]
+        if proc.poll() is None:
+            proc.kill()
+            killed.append(name)
+    for name in waiting:
+        try:
+            procs[name].wait(timeout=5.0)
+        except subprocess.TimeoutExpired:  # (in uninterruptible sleep: reaped when it can be)
+            pass
 
 
 def _wait_for_recorder(log: Path, procs: dict, topics: tuple[str, ...], timeout_s: float) -> list[str]:
