@@ -133,6 +133,44 @@ def test_a_heading_scale_shapes_the_training_reward_only():
             RunConfig(reward_k_d_m=bad)
 
 
+def test_a_target_bonus_shapes_the_training_reward_only(tmp_path):
+    """``--reward-target-bonus``: the training envs' target bonus (and the maximum return their episodes are
+    normalised by) is that share; the evaluation's env, made without it, keeps the paper's 5 %; the run's label
+    in the comparison of runs says so."""
+    from xt28_policy.config import RunConfig
+    from xt28_policy.envs import make_env, make_vec_env
+    from xt28_policy.report import _run_label
+    from xt28_policy.train import _training_reward
+    from xt28_sim.reward import PAPER
+
+    assert RunConfig().reward_target_bonus == PAPER.target_bonus_fraction == 0.05
+    big = _training_reward(RunConfig(reward_target_bonus=0.25))
+    assert big == PAPER.replace(target_bonus_fraction=0.25)
+    both = _training_reward(RunConfig(reward_target_bonus=0.25, reward_k_d_m=15.0))
+    assert both == PAPER.replace(target_bonus_fraction=0.25, k_d_m=15.0)
+    venv = make_vec_env(1, 1, subprocess=False, reward=big)
+    try:
+        assert venv.get_attr("reward_config") == [big]
+    finally:
+        venv.close()
+    shares = []
+    for reward in (None, big):
+        env = make_env(1, 0, reward=reward)
+        try:
+            _, info = env.reset(seed=5)
+            shares.append(env.unwrapped.k_tar / info["max_return"])
+        finally:
+            env.close()
+    assert shares == [pytest.approx(0.05), pytest.approx(0.25)]
+    for bad in (1.0, -0.01, True):
+        with pytest.raises(PolicyConfigError, match=r"reward_target_bonus must be a share of the maximum return"):
+            RunConfig(reward_target_bonus=bad)
+    run_dir = tmp_path / "ab_bonus"
+    run_dir.mkdir()
+    (run_dir / "run.json").write_text(json.dumps({"ppo": {}, "run": {"reward_target_bonus": 0.25}}))
+    assert "target bonus 25 %" in _run_label(run_dir)
+
+
 def test_residual_env_adds_the_policy_action_to_the_classical_controllers():
     """With zero actions the residual env drives exactly as the classical controller; a correction is added and
     the sum clipped."""

@@ -87,6 +87,10 @@ def test_max_return_and_target_bonus():
     assert rewards.target_bonus(20.0) == pytest.approx(0.05 / 0.95 * 240.0)
     assert rewards.max_return(20.0) == pytest.approx(240.0 + 0.05 / 0.95 * 240.0)
     assert rewards.target_bonus(20.0) / rewards.max_return(20.0) == pytest.approx(0.05)
+    # another share (a training deviation): k_tar = 0.25 / 0.75 * 240, and still that share of the maximum
+    assert rewards.target_bonus(20.0, 0.25) == pytest.approx(80.0)
+    assert rewards.max_return(20.0, 0.25) == pytest.approx(320.0)
+    assert rewards.target_bonus(20.0, 0.0) == 0.0 and rewards.max_return(20.0, 0.0) == pytest.approx(240.0)
 
 
 def test_target_reached_needs_distance_and_heading():
@@ -217,6 +221,10 @@ def test_reward_config_defaults_are_the_papers_and_a_change_reaches_only_its_ter
     assert {k: v for k, v in soft.items() if k != "r_slip_par"} == {k: v for k, v in paper.items() if k != "r_slip_par"}
     with pytest.raises(ValueError, match="k_slip"):
         rewards.RewardConfig(k_slip=0.0)
+    assert cfg.target_bonus_fraction == 0.05
+    for bad in (1.0, -0.1, float("nan"), True):
+        with pytest.raises(ValueError, match=r"target_bonus_fraction must be a share of the return in \[0, 1\)"):
+            rewards.RewardConfig(target_bonus_fraction=bad)
 
 
 def test_env_computes_its_reward_with_its_config():
@@ -233,3 +241,20 @@ def test_env_computes_its_reward_with_its_config():
         env.close()
     assert terms[0]["r_energy"] < 0 and terms[1]["r_energy"] == 0.0
     assert terms[0]["r_prog"] == terms[1]["r_prog"]  # the same physics, only the weight differs
+
+
+def test_env_takes_its_target_bonus_and_maximum_return_from_its_config():
+    """A larger target bonus: the episode's k_tar (what r_tar pays for a target reached) and the maximum return
+    its return is normalised by both follow the config's share."""
+    from xt28_sim.env import Xt28Env
+
+    found = []
+    for config in (rewards.PAPER, rewards.PAPER.replace(target_bonus_fraction=0.25)):
+        env = Xt28Env(lesson=1, reward=config)
+        _, info = env.reset(seed=0)
+        found.append((env.k_tar, info["max_return"], env.d0))
+        env.close()
+    (k_paper, max_paper, d0), (k_big, max_big, d0_big) = found
+    assert d0 == d0_big  # (the same episode)
+    assert k_paper == pytest.approx(0.05 * max_paper) and max_paper == pytest.approx(rewards.max_return(d0))
+    assert k_big == pytest.approx(0.25 * max_big) and max_big == pytest.approx(d0 * 12.0 / 0.75)

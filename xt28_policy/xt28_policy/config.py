@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_sim.reward import K_D_M
+from xt28_sim.reward import K_D_M, K_TAR_FRACTION
 
 LESSONS = (1, 2, 3, 4)
 
@@ -172,6 +172,13 @@ class RunConfig:
             5 m a 14 deg error costs r_head 8 % at 3 m from the target, with 15 m 53 % (our deviation: the
             policies learnt from a random network miss the target pose off its line, README).  The training
             episodes' returns in the metrics are of that reward; the evaluation's are the paper's.
+        reward_target_bonus: the training reward's target bonus as a share of the maximum return
+            (``xt28_sim.reward.RewardConfig.target_bonus_fraction``; the paper's 0.05).  With 0.05 a target
+            reached adds 0.05 to a normalised return of ~0.4, passing it by a metre costs no more than that: a
+            larger share makes the last 0.3 m and 9 deg worth driving for (our deviation: the policies learnt
+            from a random network pass the target off its line at ~1 m/s, README).  The training episodes'
+            returns in the metrics are of that reward (normalised by its own maximum); the evaluation's are the
+            paper's.
         residual: the policy's action is added to the classical controller's (``xt28_policy.envs.
             ResidualOnClassical``, the sum clipped to [-1, 1]); a fresh network's action head starts at zero,
             so the run starts where the controller is (our deviation: residual RL; the paper's policy acts
@@ -196,6 +203,7 @@ class RunConfig:
     action_rate_penalty: float = 0.0
     action_delay_steps: int = option(0, flag="--action-delay")
     reward_k_d_m: float = K_D_M
+    reward_target_bonus: float = K_TAR_FRACTION
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
     residual_on: str = option("actions", choices=RESIDUAL_TARGETS)
@@ -213,6 +221,9 @@ class RunConfig:
         k = self.reward_k_d_m
         require(isinstance(k, (int, float)) and not isinstance(k, bool) and 0 < k < 1e3, PolicyConfigError,
                 f"reward_k_d_m must be a heading scale in (0, 1000) m, got {k!r}")
+        b = self.reward_target_bonus
+        require(isinstance(b, (int, float)) and not isinstance(b, bool) and 0 <= b < 1, PolicyConfigError,
+                f"reward_target_bonus must be a share of the maximum return in [0, 1), got {b!r}")
         require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
         require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")

@@ -126,10 +126,12 @@ def _run_label(run_dir: Path) -> str:
                       ("domain_randomisation", "domain randomisation")):
         if run.get(key):
             parts.append(text if run[key] is True else f"{text} {run[key]:g}")
-    from xt28_sim.reward import K_D_M
+    from xt28_sim.reward import K_D_M, K_TAR_FRACTION
 
     if run.get("reward_k_d_m") not in (None, K_D_M):
         parts.append(f"heading scale {run['reward_k_d_m']:g} m")
+    if run.get("reward_target_bonus") not in (None, K_TAR_FRACTION):
+        parts.append(f"target bonus {100 * run['reward_target_bonus']:g} %")
     return f"{run_dir.name} ({', '.join(parts) or 'the paper'})"
 
 

@@ -328,10 +328,14 @@ def _lesson_envs(plan: _Plan, session: Session, first_step: int):
 
 
 def _training_reward(run: RunConfig):
-    """The training envs' reward: the paper's, with the run's heading scale (the evaluation's stays the paper's)."""
+    """The training envs' reward: the paper's, with the run's heading scale and target bonus (the evaluation's
+    stays the paper's)."""
     from xt28_sim.reward import PAPER
 
-    return PAPER if run.reward_k_d_m == PAPER.k_d_m else PAPER.replace(k_d_m=float(run.reward_k_d_m))
+    changes = {name: float(v) for name, v in (("k_d_m", run.reward_k_d_m),
+                                              ("target_bonus_fraction", run.reward_target_bonus))
+               if v != getattr(PAPER, name)}
+    return PAPER.replace(**changes) if changes else PAPER
 
 
 def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, subprocess: bool = True):

@@ -302,8 +302,8 @@ class Xt28Env(gym.Env):
         self.d0 = self._d
         # (a target closer than the tolerance would make the maximum return ~0: floor d0 there)
         d0 = max(self.d0, rewards.TARGET_DISTANCE_M)
-        self.k_tar = rewards.target_bonus(d0)
-        self.max_return = rewards.max_return(d0)
+        self.k_tar = rewards.target_bonus(d0, self.reward_config.target_bonus_fraction)
+        self.max_return = rewards.max_return(d0, self.reward_config.target_bonus_fraction)
         self.steps = 0
         self.episode_return = 0.0
         return self._observe()

@@ -39,8 +39,9 @@ class RewardConfig:
 
     A deviation (e.g. a softer slip factor for a training experiment) is a changed copy,
     ``PAPER.replace(k_slip=0.5)``, passed to ``Xt28Env(reward=...)``; the target criteria
-    (0.3 m, 9 deg) and the target bonus (5 % of the maximum return) define the task, not its
-    shaping, and stay fixed.
+    (0.3 m, 9 deg) define the task, not its shaping, and stay fixed.  The target bonus is
+    shaping too: its share of the maximum return (the paper's 5 %) sets both k_tar and the
+    maximum return the episode's return is normalised by, so a return stays within [.., 1].
 
     Attributes:
         k_d_m: heading term's distance scale [m] (r_head's width is d / k_d).
@@ -51,6 +52,7 @@ class RewardConfig:
         k_slip: r_slip_par's width per wheel [-].
         k_alpha: r_slip_perp's frequency (slip angles clipped to +-pi / k_alpha) [-].
         k_energy: weight of the work term [-]; k_sidewall: reward per sidewall contact [-].
+        target_bonus_fraction: k_tar's share of the maximum undiscounted return [-] (the paper's 0.05).
     """
 
     k_d_m: float = K_D_M
@@ -63,6 +65,7 @@ class RewardConfig:
     k_alpha: float = K_ALPHA
     k_energy: float = K_ENERGY
     k_sidewall: float = K_SIDEWALL
+    target_bonus_fraction: float = K_TAR_FRACTION
 
     def __post_init__(self):
         for name in ("k_d_m", "k_roll_rad", "k_forces", "k_slip", "k_alpha"):
@@ -73,6 +76,9 @@ class RewardConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"RewardConfig.{name} must be a finite number, got {v!r}")
+        f = self.target_bonus_fraction
+        if not (isinstance(f, (int, float)) and not isinstance(f, bool) and 0.0 <= f < 1.0):
+            raise ValueError(f"RewardConfig.target_bonus_fraction must be a share of the return in [0, 1), got {f!r}")
 
     def replace(self, **changes) -> RewardConfig:
         return dataclasses.replace(self, **changes)
@@ -203,14 +209,14 @@ def compute(i: RewardInputs, config: RewardConfig = PAPER) -> tuple[float, dict[
     return total, t
 
 
-def max_return(d0_m: float) -> float:
-    """Maximum undiscounted return: d_0 f_control + k_tar, with k_tar 5 % of it."""
-    return d0_m * RATES.control_hz / (1.0 - K_TAR_FRACTION)
+def max_return(d0_m: float, fraction: float = K_TAR_FRACTION) -> float:
+    """Maximum undiscounted return: d_0 f_control + k_tar, with k_tar ``fraction`` of it (the paper's 5 %)."""
+    return d0_m * RATES.control_hz / (1.0 - fraction)
 
 
-def target_bonus(d0_m: float) -> float:
-    """k_tar = 0.05 / 0.95 * d_0 * f_control."""
-    return K_TAR_FRACTION * max_return(d0_m)
+def target_bonus(d0_m: float, fraction: float = K_TAR_FRACTION) -> float:
+    """k_tar = fraction / (1 - fraction) * d_0 * f_control (the paper's: 0.05 / 0.95)."""
+    return fraction * max_return(d0_m, fraction)
 
 
 def target_reached(d_m: float, heading_error_rad: float) -> bool:
