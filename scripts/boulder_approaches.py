@@ -11,9 +11,10 @@ otherwise.
 A target's final approach is the vehicle's outline standing straight at the target pose: from its nose 2.1 m
 ahead of the reference point to the rear frame's end 7.8 m behind it, 1.45 m either side of the target line (half
 the real machine's 2.9 m over the tyres).  A boulder blocks it when it is taller than the frames' ground clearance
-(0.78 m: the vehicle cannot pass over it) and a point of its footprint lies in that outline.  A blocked target is
-not unreachable: with the frames bent at the articulation joints the vehicle can stand at the target pose with its
-rear frames beside such a boulder, arriving on a curve.
+(0.78 m: the vehicle cannot pass over it) and a point of its cross-section at that height (the semi-ellipsoid's
+footprint scaled by sqrt(1 - (clearance / height)^2)) lies in that outline.  A blocked target is not unreachable:
+with the frames bent at the articulation joints the vehicle can stand at the target pose with its rear frames beside
+such a boulder, arriving on a curve.
 """
 
 from __future__ import annotations
@@ -28,15 +29,19 @@ import numpy as np
 
 from xt28_sim import constants, episode
 
-#: the vehicle's outline standing straight at the target, in the target's frame [m]: along (rear end, nose), half width
-OUTLINE_ALONG_M = (-7.8, 2.1)
+#: the vehicle's outline standing straight at the target, in the target's frame [m]: along (rear frame's end, nose)
+OUTLINE_ALONG_M = (constants.FRAME_BOX_M["rear"][0] - constants.REFERENCE_X_M,
+                   constants.FRAME_BOX_M["front"][1] - constants.REFERENCE_X_M)
+#: ... and its half width [m]: half the real machine's width over the tyres (constants.TRACK_WIDTH_M's note)
 OUTLINE_HALF_WIDTH_M = 1.45
 DEFAULT_RESULTS = ("docs/results/boulders/classical/episodes.csv", "docs/results/boulders/policy/episodes.csv")
 
 
-def _footprint(b, rings: int = 6, points: int = 36) -> np.ndarray:
-    """(n, 2) points of a boulder's elliptic footprint, its outline and inside, in the world [m]."""
-    r = np.repeat(np.linspace(0.0, 1.0, rings), points)
+def _section(b, at_m: float, rings: int = 6, points: int = 36) -> np.ndarray:
+    """(n, 2) points of a boulder's cross-section ``at_m`` above its base, its outline and inside, in the world [m]
+    (the semi-ellipsoid's footprint scaled by sqrt(1 - (at / height)^2))."""
+    scale = math.sqrt(max(0.0, 1.0 - (at_m / b.height) ** 2))
+    r = scale * np.repeat(np.linspace(0.0, 1.0, rings), points)
     t = np.tile(np.linspace(0.0, 2.0 * math.pi, points, endpoint=False), rings)
     ex, ey = r * b.semi_a * np.cos(t), r * b.semi_b * np.sin(t)
     c, s = math.cos(b.yaw), math.sin(b.yaw)
@@ -44,14 +49,14 @@ def _footprint(b, rings: int = 6, points: int = 36) -> np.ndarray:
 
 
 def blockers(target: episode.Pose2D, boulders, min_height_m: float = constants.GROUND_CLEARANCE_M) -> list:
-    """The boulders taller than ``min_height_m`` with a point of their footprint in the vehicle's straight outline
-    at ``target`` (:data:`OUTLINE_ALONG_M`, :data:`OUTLINE_HALF_WIDTH_M`)."""
+    """The boulders taller than ``min_height_m`` with a point of their cross-section at that height in the
+    vehicle's straight outline at ``target`` (:data:`OUTLINE_ALONG_M`, :data:`OUTLINE_HALF_WIDTH_M`)."""
     hx, hy = math.cos(target.heading), math.sin(target.heading)
     found = []
     for b in boulders:
         if b.height <= min_height_m:
             continue
-        pts = _footprint(b) - (target.x, target.y)
+        pts = _section(b, min_height_m) - (target.x, target.y)
         along, lateral = pts @ (hx, hy), pts @ (-hy, hx)
         inside = ((along >= OUTLINE_ALONG_M[0]) & (along <= OUTLINE_ALONG_M[1])
                   & (np.abs(lateral) <= OUTLINE_HALF_WIDTH_M))

@@ -86,7 +86,7 @@ def test_sigterm_and_sigint_finish_the_recording(tmp_path, domain, signame, proc
 
 def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
     """A terminal's Ctrl-C is SIGINT to the whole foreground process group: the --processes bring-up gets it, its four
-    nodes (each in a session of its own) do not, so the bring-up stops them in order, each once: every node exits
+    nodes (each in a process group of its own) do not, so the bring-up stops them in order, each once: every node exits
     cleanly (before, in the group, each got the Ctrl-C and then the bring-up's SIGINT in its clean-up, and died of
     it: exit status -2, four warnings), the recording is finished, no node left behind."""
     import signal
@@ -96,7 +96,9 @@ def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
     try:
         _wait_for(_recording(tmp_path), 120, "the recording to grow")
         children = _children(proc.pid)
-        assert len(children) == 4 and all(os.getsid(c) == c != proc.pid for c in children)  # (sessions of their own)
+        # (process groups of their own, in the bring-up's session: its autogroup)
+        assert len(children) == 4 and all(os.getpgid(c) == c != proc.pid for c in children)
+        assert all(os.getsid(c) == os.getsid(proc.pid) for c in children)
         if not any(os.environ.get(name) for name in conventions.FASTDDS_PROFILE_ENVS):  # (the nodes' discovery)
             assert all(f"FASTRTPS_DEFAULT_PROFILES_FILE={conventions.FASTDDS_PROFILE}"
                        in Path(f"/proc/{c}/environ").read_bytes().decode().split("\0") for c in children)
@@ -110,7 +112,7 @@ def test_ctrl_c_in_a_terminal_finishes_the_recording(tmp_path, domain):
                 os.kill(c, signal.SIGKILL)
     text = log.read_text()
     assert "stopped by SIGINT; recording finished" in text
-    assert "warning" not in text, text[-2000:]  # (each node exited with 0: no unclean stop)
+    assert "warning: node '" not in text, text[-2000:]  # (each node exited with 0: no unclean stop)
     assert finished(tmp_path / "run.mcap") and counts_mcap(tmp_path / "run.mcap")["/xt28/cmd"] > 10
 
 

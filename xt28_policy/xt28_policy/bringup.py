@@ -61,6 +61,8 @@ POLICY_EXIT_WAIT_S = 1.0
 NODE_EXIT_WAIT_S = CLEANUP_LIMIT_S + 5.0
 #: how long a node that has not ended gets to write its stacks to its log before it is killed [s]
 STACKS_WAIT_S = 1.0
+#: how long the nodes killed at the end of a stop get, all together, to be reaped [s]
+REAP_WAIT_S = 5.0
 #: how often a stop looks whether its nodes have exited [s]
 _STOP_POLL_S = 0.05
 #: the first line faulthandler's watchdog writes when a node's clean-up outlives CLEANUP_LIMIT_S (xt28_msgs_py.spin)
@@ -321,12 +323,13 @@ class _NodeProcesses:
         installed = shutil.which(exe) or (str(bindir / exe) if (bindir / exe).is_file() else None)
         command = [installed] if installed else [sys.executable, "-m", module]
         with open(self.logs[name], "w") as log:
-            # (a session of its own: a terminal's Ctrl-C reaches the bring-up alone, which stops the nodes in
-            # order, each once; in the terminal's process group each node got it too, at once, and then the
-            # bring-up's own SIGINT in the middle of its clean-up)
+            # (a process group of its own: a terminal's Ctrl-C reaches the bring-up alone, which stops the nodes
+            # in order, each once; in the terminal's group each node got it too, at once, and then the bring-up's
+            # own SIGINT in the middle of its clean-up.  The same session, so the same autogroup: a niced
+            # bring-up's nodes give way with it, where sessions of their own would weigh as one session each)
             self.procs[name] = subprocess.Popen([*command, *_ros_args(params)], stdout=log,
                                                 stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, env=self._env,
-                                                start_new_session=True)
+                                                process_group=0)
 
     def exited(self) -> dict[str, int]:
         """The nodes that have exited: name -> exit status."""
@@ -479,7 +482,7 @@ def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kil
         if now >= resend:
             for name in waiting:
                 procs[name].send_signal(signal.SIGTERM)
-            resend += RESEND_S
+            resend = now + RESEND_S  # (after a stall: one resend, not a burst to catch up)
         time.sleep(min(_STOP_POLL_S, max(0.0, min(resend, end) - now)))
     if killed is None or not waiting:
         return
@@ -493,9 +496,10 @@ def _stop(procs: dict, names: list[str], signalled: set[str], wait_s: float, kil
         if proc.poll() is None:
             proc.kill()
             killed.append(name)
+    end = time.monotonic() + REAP_WAIT_S
     for name in waiting:
         try:
-            procs[name].wait(timeout=5.0)
+            procs[name].wait(timeout=max(0.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:  # (in uninterruptible sleep: reaped when it can be)
             pass
 
