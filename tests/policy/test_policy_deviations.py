@@ -103,22 +103,29 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert not (tmp_path / "unscaled").exists()
 
 
+def _training_envs_reward(reward) -> list:
+    """The reward configs of a vector env of training envs made with ``reward``."""
+    from xt28_policy.envs import make_vec_env
+
+    venv = make_vec_env(1, 1, subprocess=False, reward=reward)
+    try:
+        return venv.get_attr("reward_config")
+    finally:
+        venv.close()
+
+
 def test_a_heading_scale_shapes_the_training_reward_only():
     """``--reward-k-d-m``: the training envs' r_head narrows (the same step, a smaller heading term); the
     evaluation's env, made without it, keeps the paper's reward."""
     from xt28_policy.config import RunConfig
-    from xt28_policy.envs import make_env, make_vec_env
+    from xt28_policy.envs import make_env
     from xt28_policy.train import _training_reward
     from xt28_sim.reward import PAPER
 
     assert RunConfig().reward_k_d_m == PAPER.k_d_m == 5.0 and _training_reward(RunConfig()) is PAPER
     wide = _training_reward(RunConfig(reward_k_d_m=15.0))
     assert wide == PAPER.replace(k_d_m=15.0)
-    venv = make_vec_env(1, 1, subprocess=False, reward=wide)
-    try:
-        assert venv.get_attr("reward_config") == [wide]
-    finally:
-        venv.close()
+    assert _training_envs_reward(wide) == [wide]
     heads = []
     for reward in (None, wide):
         env = make_env(1, 0, reward=reward)
@@ -138,7 +145,7 @@ def test_a_target_bonus_shapes_the_training_reward_only(tmp_path):
     normalised by) is that share; the evaluation's env, made without it, keeps the paper's 5 %; the run's label
     in the comparison of runs says so."""
     from xt28_policy.config import RunConfig
-    from xt28_policy.envs import make_env, make_vec_env
+    from xt28_policy.envs import make_env
     from xt28_policy.report import _run_label
     from xt28_policy.train import _training_reward
     from xt28_sim.reward import PAPER
@@ -148,11 +155,7 @@ def test_a_target_bonus_shapes_the_training_reward_only(tmp_path):
     assert big == PAPER.replace(target_bonus_fraction=0.25)
     both = _training_reward(RunConfig(reward_target_bonus=0.25, reward_k_d_m=15.0))
     assert both == PAPER.replace(target_bonus_fraction=0.25, k_d_m=15.0)
-    venv = make_vec_env(1, 1, subprocess=False, reward=big)
-    try:
-        assert venv.get_attr("reward_config") == [big]
-    finally:
-        venv.close()
+    assert _training_envs_reward(big) == [big]
     shares = []
     for reward in (None, big):
         env = make_env(1, 0, reward=reward)
