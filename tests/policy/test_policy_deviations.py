@@ -1,5 +1,6 @@
 """The documented deviations from the paper, each switchable: action delay, action-rate penalty, return
-normalisation, state-dependent exploration; and a run with all of them on still resumes exactly."""
+normalisation, state-dependent exploration, the training reward's shaping, a curriculum on the target criterion;
+and a run with all of them on still resumes exactly."""
 
 from __future__ import annotations
 
@@ -69,7 +70,8 @@ ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "6
         "--eval-every", "128", "--eval-episodes", "1", "--eval-max-steps", "100", "--threads", "1", "--no-progress-bar",
         "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns", "--use-sde",
         "--log-std-init", "-2.5",  # (gSDE's weights drawn once per rollout: the saved ones drive the resumed rollout)
-        "--reward-k-d-m", "15", "--normalise-observations"]
+        "--reward-k-d-m", "15", "--normalise-observations", "--train-target-tolerance", "2", "30",
+        "--train-target-tolerance-steps", "192"]
 
 
 def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
@@ -89,6 +91,7 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1
     assert info["ppo"]["use_sde"] is True and info["ppo"]["sde_sample_freq"] == -1
     assert info["run"]["reward_k_d_m"] == 15.0 and info["ppo"]["normalise_observations"] is True
+    assert info["run"]["train_target_tolerance"] == [2.0, 30.0] and info["run"]["train_target_tolerance_steps"] == 192
     assert stopped["model"]["noise"]["matrices"].shape == (1, 128, 14)  # (gSDE's weights drawn for the rollout)
 
     def rows(d):
@@ -413,3 +416,49 @@ def test_a_residual_export_says_so_where_its_start_is_described():
     assert init_line({"init": {"kind": "random"}}) == "a randomly initialised network (the paper's start)"
     assert "controller's, on the pistons and wheels only (residual" in init_line(
         {"residual": "classical", "residual_channels": ["pistons", "wheels"]})
+
+
+def test_a_target_criterion_curriculum_loosens_the_training_envs_only(tmp_path):
+    """``--train-target-tolerance D DEG --train-target-tolerance-steps N``: the training envs count a target
+    reached within D m and DEG deg at the lesson's start, shrinking linearly to the paper's 0.3 m and 9 deg over
+    N steps, set at each rollout's start; an env made for an evaluation keeps the paper's."""
+    import math
+
+    from xt28_policy.callbacks import TargetToleranceCallback
+    from xt28_policy.config import PPOConfig, RunConfig
+    from xt28_policy.envs import make_env, make_vec_env
+    from xt28_policy.model import make_ppo
+    from xt28_sim.reward import TARGET_DISTANCE_M, TARGET_HEADING_RAD
+
+    paper = (TARGET_DISTANCE_M, float(TARGET_HEADING_RAD))
+    assert not RunConfig().loosens_target and RunConfig().target_tolerance(0) == paper
+    run = RunConfig(train_target_tolerance=(2.1, 29.0), train_target_tolerance_steps=200)
+    assert run.loosens_target and run.target_tolerance(0) == pytest.approx((2.1, math.radians(29.0)))
+    assert run.target_tolerance(100) == pytest.approx((1.2, math.radians(19.0)))
+    assert run.target_tolerance(200) == paper and run.target_tolerance(10**6) == paper  # (exactly the paper's)
+    fixed = RunConfig(train_target_tolerance=(1.0, 15.0))  # (0 steps: as given for the whole lesson)
+    assert fixed.target_tolerance(10**6) == pytest.approx((1.0, math.radians(15.0)))
+    for bad in ((0.2, 9.0), (1.0, 8.0), (1.0, 181.0), (float("inf"), 20.0), (1.0,)):
+        with pytest.raises(PolicyConfigError, match="train_target_tolerance must be"):
+            RunConfig(train_target_tolerance=bad)
+    with pytest.raises(PolicyConfigError, match="train_target_tolerance_steps must be"):
+        RunConfig(train_target_tolerance_steps=-1)
+
+    venv = make_vec_env(1, 1, subprocess=False)
+    try:
+        model = make_ppo(venv, PPOConfig().replace(n_envs=1, n_steps=64, batch_size=64, n_epochs=1), lesson=1)
+        callback = TargetToleranceCallback(run, lesson_start_timesteps=-28)  # (the lesson began before this session)
+        model.learn(192, callback=callback)
+        # rollouts started at steps 0, 64 and 128: the envs have the criterion of the last, 156 into the lesson
+        assert venv.get_attr("target_tolerance") == [run.target_tolerance(156)] == [callback.tolerance]
+    finally:
+        venv.close()
+    evaluation = make_env(1, 0)
+    try:
+        assert evaluation.unwrapped.target_tolerance == paper
+    finally:
+        evaluation.close()
+    from xt28_policy.report import _run_label
+
+    (tmp_path / "run.json").write_text(json.dumps({"ppo": {}, "run": run.to_dict()}))
+    assert "target within 2.1 m, 29 deg to the paper's over 0.2 k steps" in _run_label(tmp_path)

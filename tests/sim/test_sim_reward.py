@@ -258,3 +258,32 @@ def test_env_takes_its_target_bonus_and_maximum_return_from_its_config():
     assert d0 == d0_big  # (the same episode)
     assert k_paper == pytest.approx(0.05 * max_paper) and max_paper == pytest.approx(rewards.max_return(d0))
     assert k_big == pytest.approx(0.25 * max_big) and max_big == pytest.approx(d0 * 12.0 / 0.75)
+
+
+def test_a_looser_target_criterion_counts_a_pose_the_papers_does_not():
+    """``Xt28Env.set_target_tolerance`` (a training curriculum's criterion): the same step 1 m short of the target
+    is running under the paper's 0.3 m and 9 deg, and reached within 1.5 m and 20 deg; looser only."""
+    from xt28_sim.env import Xt28Env
+    from xt28_sim.episode import Pose2D
+    from xt28_sim.errors import ConfigError
+
+    assert rewards.target_reached(1.2, math.radians(15.0), 1.5, math.radians(20.0))
+    assert not rewards.target_reached(1.2, math.radians(21.0), 1.5, math.radians(20.0))
+    ends = []
+    for tolerance in (None, (1.5, math.radians(20.0))):
+        env = Xt28Env(lesson=1, start=Pose2D(0.0, 0.0, 0.0), target=Pose2D(1.0, 0.0, 0.0))
+        try:
+            assert env.target_tolerance == (rewards.TARGET_DISTANCE_M, float(rewards.TARGET_HEADING_RAD))
+            env.reset(seed=0)
+            if tolerance is not None:
+                env.set_target_tolerance(*tolerance)
+                assert env.target_tolerance == tolerance
+            _, _, terminated, _, info = env.step(env.hold_action())
+            assert 0.5 < info["distance_m"] < 1.5 and abs(info["heading_error_rad"]) < math.radians(9.0), info
+            ends.append((info["reason"], terminated, info["reward_terms"]["r_tar"] > 0))
+            for bad in ((0.29, 1.0), (1.0, math.radians(8.9)), (float("nan"), 1.0), (1.0, 4.0), (True, 1.0)):
+                with pytest.raises(ConfigError, match="set_target_tolerance"):
+                    env.set_target_tolerance(*bad)
+        finally:
+            env.close()
+    assert ends == [("running", False, False), ("target_reached", True, True)]

@@ -305,3 +305,23 @@ class TorchThreadsCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class TargetToleranceCallback(BaseCallback):
+    """The training envs' target criterion, set at every rollout's start from the run's curriculum on it
+    (:meth:`xt28_policy.config.RunConfig.target_tolerance`, counted from the lesson's first step), so that a
+    resumed run sets the one an uninterrupted run has there.  The evaluation's envs keep the paper's."""
+
+    def __init__(self, run: RunConfig, lesson_start_timesteps: int):
+        super().__init__()
+        self.run, self.lesson_start = run, lesson_start_timesteps
+        self.tolerance: tuple[float, float] | None = None  # the one the envs have (None: not set yet)
+
+    def _on_rollout_start(self) -> None:
+        tolerance = self.run.target_tolerance(self.model.num_timesteps - self.lesson_start)
+        if tolerance != self.tolerance:
+            self.training_env.env_method("set_target_tolerance", *tolerance)
+            self.tolerance = tolerance
+
+    def _on_step(self) -> bool:
+        return True

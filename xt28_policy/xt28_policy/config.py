@@ -10,12 +10,13 @@ smaller minibatch when ``n_steps * n_envs`` is not a multiple of 800.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_sim.reward import K_D_M, K_TAR_FRACTION
+from xt28_sim.reward import K_D_M, K_TAR_FRACTION, TARGET_DISTANCE_M, TARGET_HEADING_RAD
 
 LESSONS = (1, 2, 3, 4)
 
@@ -179,6 +180,13 @@ class RunConfig:
             from a random network pass the target off its line at ~1 m/s, README).  The training episodes'
             returns in the metrics are of that reward (normalised by its own maximum); the evaluation's are the
             paper's.
+        train_target_tolerance: the training envs' target criterion at each lesson's start, distance [m] and
+            heading [deg] (each at least the paper's 0.3 m and 9 deg, the default); it shrinks linearly to the
+            paper's over ``train_target_tolerance_steps`` (our deviation, a curriculum on the task: the policies
+            learnt from a random network pass the target ~2 m off its line, README).  The training episodes'
+            success in the metrics is by that criterion; the evaluation's is the paper's.
+        train_target_tolerance_steps: the lesson's steps over which ``train_target_tolerance`` shrinks to the
+            paper's criterion (0: it stays as given for the whole lesson).
         residual: the policy's action is added to the classical controller's (``xt28_policy.envs.
             ResidualOnClassical``, the sum clipped to [-1, 1]); a fresh network's action head starts at zero,
             so the run starts where the controller is (our deviation: residual RL; the paper's policy acts
@@ -204,6 +212,8 @@ class RunConfig:
     action_delay_steps: int = option(0, flag="--action-delay")
     reward_k_d_m: float = K_D_M
     reward_target_bonus: float = K_TAR_FRACTION
+    train_target_tolerance: tuple[float, float] = (TARGET_DISTANCE_M, 9.0)
+    train_target_tolerance_steps: int = 0
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
     residual_on: str = option("actions", choices=RESIDUAL_TARGETS)
@@ -224,6 +234,15 @@ class RunConfig:
         b = self.reward_target_bonus
         require(isinstance(b, (int, float)) and not isinstance(b, bool) and 0 <= b < 1, PolicyConfigError,
                 f"reward_target_bonus must be a share of the maximum return in [0, 1), got {b!r}")
+        tol = self.train_target_tolerance
+        require(isinstance(tol, tuple) and len(tol) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in tol)
+                and tol[0] >= TARGET_DISTANCE_M and 9.0 <= tol[1] <= 180.0, PolicyConfigError,
+                f"train_target_tolerance must be (distance m >= {TARGET_DISTANCE_M}, heading deg in 9..180), "
+                f"got {tol!r:.60}")
+        n = self.train_target_tolerance_steps
+        require(isinstance(n, int) and not isinstance(n, bool) and n >= 0, PolicyConfigError,
+                f"train_target_tolerance_steps must be an int >= 0, got {n!r}")
         require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
         require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")
@@ -240,6 +259,22 @@ class RunConfig:
 
     def replace(self, **overrides) -> RunConfig:
         return _replace(self, overrides)
+
+    def target_tolerance(self, lesson_steps: int) -> tuple[float, float]:
+        """The training envs' target criterion ``lesson_steps`` into a lesson: (distance [m], heading [rad]),
+        from :attr:`train_target_tolerance` linearly to the paper's (0.3 m, 9 deg) over
+        :attr:`train_target_tolerance_steps`."""
+        d0, deg0 = self.train_target_tolerance
+        n = self.train_target_tolerance_steps
+        left = 1.0 if n == 0 else max(0.0, 1.0 - lesson_steps / n)  # the share of the loosening still in effect
+        paper_psi = float(TARGET_HEADING_RAD)
+        return (max(TARGET_DISTANCE_M, TARGET_DISTANCE_M + left * (d0 - TARGET_DISTANCE_M)),
+                max(paper_psi, paper_psi + left * (math.radians(deg0) - paper_psi)))
+
+    @property
+    def loosens_target(self) -> bool:
+        """The training envs' target criterion is not the paper's at some step (:meth:`target_tolerance`)."""
+        return tuple(self.train_target_tolerance) != (TARGET_DISTANCE_M, 9.0)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

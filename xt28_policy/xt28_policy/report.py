@@ -132,6 +132,11 @@ def _run_label(run_dir: Path) -> str:
         parts.append(f"heading scale {run['reward_k_d_m']:g} m")
     if run.get("reward_target_bonus") not in (None, K_TAR_FRACTION):
         parts.append(f"target bonus {100 * run['reward_target_bonus']:g} %")
+    tolerance = run.get("train_target_tolerance")
+    if tolerance is not None and tuple(tolerance) != (0.3, 9.0):
+        over = run.get("train_target_tolerance_steps") or 0
+        parts.append(f"target within {tolerance[0]:g} m, {tolerance[1]:g} deg"
+                     + (f" to the paper's over {over / 1000:g} k steps" if over else ""))
     return f"{run_dir.name} ({', '.join(parts) or 'the paper'})"
 
 

@@ -17,6 +17,7 @@ rollout boundary with it saved.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import sys
@@ -253,6 +254,7 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
         CriticWarmupCallback,
         CurriculumCallback,
         ObservationScalerCallback,
+        TargetToleranceCallback,
         TorchThreadsCallback,
     )
     from xt28_policy.model import bfloat16_warning, minibatch_note, set_learning_rate, set_update_dtype
@@ -287,6 +289,10 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
             callbacks = [callback, TorchThreadsCallback(run.torch_threads)]
             if ppo.normalise_observations:  # (first: the scaling is updated before the evaluation and checkpoint)
                 callbacks.insert(0, ObservationScalerCallback())
+            if run.loosens_target:
+                callbacks.append(TargetToleranceCallback(run, state.lesson_start_timesteps))
+                print(f"[train] {_target_tolerance_note(run, model.num_timesteps - state.lesson_start_timesteps)}",
+                      flush=True)
             if state.index == 0 and ppo.critic_warmup_steps > 0:
                 callbacks.append(CriticWarmupCallback(state.lesson_start_timesteps + ppo.critic_warmup_steps))
             if saved is not None:
@@ -325,6 +331,15 @@ def _lesson_envs(plan: _Plan, session: Session, first_step: int):
 
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=plan.ppo.gamma)
     return venv
+
+
+def _target_tolerance_note(run: RunConfig, lesson_steps: int) -> str:
+    """What the training envs count as a target reached ``lesson_steps`` into the lesson, in words."""
+    d, psi = run.target_tolerance(lesson_steps)
+    note = f"the training envs count a target reached within {d:.2f} m and {math.degrees(psi):.1f} deg now"
+    if run.train_target_tolerance_steps:
+        note += f", the paper's 0.3 m and 9 deg from the lesson's step {run.train_target_tolerance_steps} on"
+    return note + " (the evaluation counts the paper's)"
 
 
 def _training_reward(run: RunConfig):

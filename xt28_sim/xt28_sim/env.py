@@ -208,6 +208,8 @@ class Xt28Env(gym.Env):
         self._work_max_j = POWER_BOUND_W * constants.RATES.control_dt_s
         self.start = self.target = None
         self.snapshot: VehicleSnapshot | None = None
+        #: the target criterion, (distance [m], heading [rad]): the paper's unless set (set_target_tolerance)
+        self.target_tolerance = (rewards.TARGET_DISTANCE_M, float(rewards.TARGET_HEADING_RAD))
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -287,6 +289,19 @@ class Xt28Env(gym.Env):
         a[constants.ACTION_ARTICULATION] = v.q[constants.ACTION_ARTICULATION] / constants.ARTICULATION_LIMIT_RAD
         a[constants.ACTION_SUSPENSION] = suspension.piston_action(v.servo_reference)
         return np.clip(a, -1.0, 1.0)
+
+    def set_target_tolerance(self, distance_m: float, heading_rad: float) -> None:
+        """Count the target as reached closer than ``distance_m`` [m] and within ``heading_rad`` [rad] of its
+        heading, from the next step on (a training curriculum's looser criterion; each at least the paper's
+        0.3 m and 9 deg, which an env starts with and the evaluations keep)."""
+        for name, v, least in (("distance_m", distance_m, rewards.TARGET_DISTANCE_M),
+                               ("heading_rad", heading_rad, float(rewards.TARGET_HEADING_RAD))):
+            require(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= least,
+                    ConfigError, f"set_target_tolerance: {name} must be a finite number >= the paper's {least:.4g}, "
+                                 f"got {v!r}")
+        require(heading_rad <= math.pi, ConfigError,
+                f"set_target_tolerance: heading_rad must be at most pi (any heading), got {heading_rad!r}")
+        self.target_tolerance = (float(distance_m), float(heading_rad))
 
     def set_target(self, target: episode.Pose2D) -> np.ndarray:
         """Start a new episode towards ``target`` from where the vehicle is now (no drop, no settling).
@@ -370,7 +385,7 @@ class Xt28Env(gym.Env):
         d_prev = self._d
         local, psi, d = episode.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)
         self._d = d
-        reached = rewards.target_reached(d, psi)
+        reached = rewards.target_reached(d, psi, *self.target_tolerance)
         inputs = rewards.RewardInputs(
             d_prev_m=d_prev, d_m=d, heading_error_rad=psi, reached=reached, roll_rad=snap.roll,
             speed_mps=snap.speed, wheel_loads=snap.wheel_load, slip=snap.slip, slip_angle=snap.slip_angle,

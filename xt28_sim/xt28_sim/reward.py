@@ -219,5 +219,8 @@ def target_bonus(d0_m: float, fraction: float = K_TAR_FRACTION) -> float:
     return fraction * max_return(d0_m, fraction)
 
 
-def target_reached(d_m: float, heading_error_rad: float) -> bool:
-    return d_m < TARGET_DISTANCE_M and abs(heading_error_rad) < TARGET_HEADING_RAD
+def target_reached(d_m: float, heading_error_rad: float, distance_m: float = TARGET_DISTANCE_M,
+                   heading_rad: float = TARGET_HEADING_RAD) -> bool:
+    """The target pose is reached: closer than ``distance_m`` and within ``heading_rad`` of its heading (the
+    paper's criterion, 0.3 m and 9 deg, unless a training curriculum loosens it: ``Xt28Env.set_target_tolerance``)."""
+    return d_m < distance_m and abs(heading_error_rad) < heading_rad
