@@ -74,11 +74,24 @@ ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "6
         "--train-target-tolerance-steps", "192"]
 
 
-def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
+def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path, monkeypatch):
+    from xt28_sim.env import Xt28Env
+
     whole, parts = tmp_path / "whole", tmp_path / "parts"
+    # every target criterion set on an env of this process, with the env's step count then (the training env is
+    # the only one in this process, --n-envs 1: any other env would be one evaluating)
+    criteria: list = []
+    set_tolerance = Xt28Env.set_target_tolerance
+
+    def recorded(env, distance_m, heading_rad):
+        criteria.append((id(env), env.steps, distance_m, heading_rad))
+        set_tolerance(env, distance_m, heading_rad)
+
+    monkeypatch.setattr(Xt28Env, "set_target_tolerance", recorded)
     # (the whole run evaluates through --eval-workers' path, the exported actor (with one episode in this process;
     # across processes: test_policy_evaluate.py), the interrupted one first through SB3's own: the same run)
     assert main(["--run-dir", str(whole), "--steps-per-lesson", "256", *ARGS, "--eval-workers", "2"]) == 0
+    whole_criteria, criteria[:] = list(criteria), []
     assert main(["--run-dir", str(parts), "--steps-per-lesson", "256", "--stop-at-step", "128", *ARGS,
                  "--eval-workers", "1"]) == 0
     stopped = run_state.load(parts)
@@ -86,6 +99,19 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path):
     # (the observation scaler has taken in both rollouts before the checkpoint at step 128: nothing pending)
     assert float(stopped["model"]["policy"]["features_extractor.net.scaler.count"]) == 128.0
     assert main(["--run-dir", str(parts), "--resume", "--no-progress-bar", "--eval-workers", "2"]) == 0
+    # the criterion of each rollout (64 steps) set before its first step, the resumed session's first one at its
+    # first step: as the uninterrupted run's, shrinking from 2 m and 30 deg to the paper's at step 192
+    from xt28_policy.config import RunConfig
+
+    schedule = RunConfig(train_target_tolerance=(2.0, 30.0), train_target_tolerance_steps=192)
+    expected = [schedule.target_tolerance(t) for t in (0, 64, 128, 192)]
+
+    def in_effect(calls):  # (the stopped session set step 128's too, at the rollout start it stopped at)
+        return [c[2:] for k, c in enumerate(calls) if k == 0 or c[2:] != calls[k - 1][2:]]
+
+    assert in_effect(whole_criteria) == in_effect(criteria) == expected and len(whole_criteria) == 4
+    assert criteria[3][1] == whole_criteria[2][1]  # (the resumed env set it at the same step of its episode)
+    assert len({c[0] for c in whole_criteria}) == 1 and len({c[0] for c in criteria[:2]}) == 1  # one env each
     info = json.loads((whole / "run.json").read_text())
     assert info["ppo"]["normalise_returns"] is True
     assert info["run"]["action_delay_steps"] == 1 and info["run"]["action_rate_penalty"] == 0.1
@@ -421,12 +447,12 @@ def test_a_residual_export_says_so_where_its_start_is_described():
 def test_a_target_criterion_curriculum_loosens_the_training_envs_only(tmp_path):
     """``--train-target-tolerance D DEG --train-target-tolerance-steps N``: the training envs count a target
     reached within D m and DEG deg at the lesson's start, shrinking linearly to the paper's 0.3 m and 9 deg over
-    N steps, set at each rollout's start; an env made for an evaluation keeps the paper's."""
+    N steps, set at each rollout's start (that no other env gets one: the all-deviations run above)."""
     import math
 
     from xt28_policy.callbacks import TargetToleranceCallback
     from xt28_policy.config import PPOConfig, RunConfig
-    from xt28_policy.envs import make_env, make_vec_env
+    from xt28_policy.envs import make_vec_env
     from xt28_policy.model import make_ppo
     from xt28_sim.reward import TARGET_DISTANCE_M, TARGET_HEADING_RAD
 
@@ -443,6 +469,8 @@ def test_a_target_criterion_curriculum_loosens_the_training_envs_only(tmp_path):
             RunConfig(train_target_tolerance=bad)
     with pytest.raises(PolicyConfigError, match="train_target_tolerance_steps must be"):
         RunConfig(train_target_tolerance_steps=-1)
+    with pytest.raises(PolicyConfigError, match="shrinks a loosened criterion"):
+        RunConfig(train_target_tolerance_steps=1000)  # (nothing to shrink: refused, not ignored)
 
     venv = make_vec_env(1, 1, subprocess=False)
     try:
@@ -453,11 +481,6 @@ def test_a_target_criterion_curriculum_loosens_the_training_envs_only(tmp_path):
         assert venv.get_attr("target_tolerance") == [run.target_tolerance(156)] == [callback.tolerance]
     finally:
         venv.close()
-    evaluation = make_env(1, 0)
-    try:
-        assert evaluation.unwrapped.target_tolerance == paper
-    finally:
-        evaluation.close()
     from xt28_policy.report import _run_label
 
     (tmp_path / "run.json").write_text(json.dumps({"ppo": {}, "run": run.to_dict()}))

@@ -281,6 +281,8 @@ def test_a_looser_target_criterion_counts_a_pose_the_papers_does_not():
             _, _, terminated, _, info = env.step(env.hold_action())
             assert 0.5 < info["distance_m"] < 1.5 and abs(info["heading_error_rad"]) < math.radians(9.0), info
             ends.append((info["reason"], terminated, info["reward_terms"]["r_tar"] > 0))
+            env.reset(seed=1)  # (a training env's next episodes keep it: it is set once a rollout)
+            assert env.target_tolerance == (tolerance or env.target_tolerance)
             for bad in ((0.29, 1.0), (1.0, math.radians(8.9)), (float("nan"), 1.0), (1.0, 4.0), (True, 1.0)):
                 with pytest.raises(ConfigError, match="set_target_tolerance"):
                     env.set_target_tolerance(*bad)

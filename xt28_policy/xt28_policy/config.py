@@ -181,12 +181,14 @@ class RunConfig:
             returns in the metrics are of that reward (normalised by its own maximum); the evaluation's are the
             paper's.
         train_target_tolerance: the training envs' target criterion at each lesson's start, distance [m] and
-            heading [deg] (each at least the paper's 0.3 m and 9 deg, the default); it shrinks linearly to the
-            paper's over ``train_target_tolerance_steps`` (our deviation, a curriculum on the task: the policies
-            learnt from a random network pass the target ~2 m off its line, README).  The training episodes'
-            success in the metrics is by that criterion; the evaluation's is the paper's.
-        train_target_tolerance_steps: the lesson's steps over which ``train_target_tolerance`` shrinks to the
-            paper's criterion (0: it stays as given for the whole lesson).
+            heading [deg] (each at least the paper's 0.3 m and 9 deg, the default), set anew at every rollout's
+            start, so that it shrinks linearly to the paper's over the lesson's first
+            --train-target-tolerance-steps, one step a rollout (our deviation, a curriculum on the task: the
+            policies learnt from a random network pass the target ~2 m off its line, README).  The training
+            episodes' success in the metrics is by that criterion; the evaluation's is the paper's.
+        train_target_tolerance_steps: the lesson's steps over which --train-target-tolerance shrinks to the
+            paper's criterion, in effect from the first rollout that starts at or after them (0: the criterion
+            stays as given for the whole lesson).
         residual: the policy's action is added to the classical controller's (``xt28_policy.envs.
             ResidualOnClassical``, the sum clipped to [-1, 1]); a fresh network's action head starts at zero,
             so the run starts where the controller is (our deviation: residual RL; the paper's policy acts
@@ -212,8 +214,8 @@ class RunConfig:
     action_delay_steps: int = option(0, flag="--action-delay")
     reward_k_d_m: float = K_D_M
     reward_target_bonus: float = K_TAR_FRACTION
-    train_target_tolerance: tuple[float, float] = (TARGET_DISTANCE_M, 9.0)
-    train_target_tolerance_steps: int = 0
+    train_target_tolerance: tuple[float, float] = option((TARGET_DISTANCE_M, 9.0), metavar=("D", "DEG"))
+    train_target_tolerance_steps: int = option(0, metavar="N")
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
     residual_on: str = option("actions", choices=RESIDUAL_TARGETS)
@@ -243,6 +245,9 @@ class RunConfig:
         n = self.train_target_tolerance_steps
         require(isinstance(n, int) and not isinstance(n, bool) and n >= 0, PolicyConfigError,
                 f"train_target_tolerance_steps must be an int >= 0, got {n!r}")
+        require(n == 0 or self.loosens_target, PolicyConfigError,
+                f"train_target_tolerance_steps {n} shrinks a loosened criterion, but train_target_tolerance is the "
+                f"paper's {tol!r}: give the one to start from (--train-target-tolerance D DEG)")
         require(isinstance(self.action_delay_steps, int) and 0 <= self.action_delay_steps <= 12, PolicyConfigError,
                 f"action_delay_steps must be an int in 0..12, got {self.action_delay_steps!r}")
         require(isinstance(self.residual, bool), PolicyConfigError, f"residual must be a bool, got {self.residual!r}")

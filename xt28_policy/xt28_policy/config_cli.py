@@ -13,6 +13,7 @@ Field metadata understood (:func:`option`):
 
 * ``flag``: the option's name where it is not ``--`` + the field's name with dashes;
 * ``choices``: the allowed values;
+* ``metavar``: the value's name in the help (a tuple: one per value) where the field's own would not say it;
 * ``resume``: True where ``xt28-train --resume`` may change the field of a running run
   (the others are fixed at the run's creation).
 """
@@ -27,9 +28,11 @@ import typing
 from typing import Any
 
 
-def option(default: Any, *, flag: str | None = None, choices: tuple | None = None, resume: bool = False):
+def option(default: Any, *, flag: str | None = None, choices: tuple | None = None, resume: bool = False,
+           metavar: str | tuple[str, ...] | None = None):
     """A dataclass field with the metadata :func:`add_config_options` reads (see the module docstring)."""
-    metadata = {k: v for k, v in dict(flag=flag, choices=choices, resume=resume or None).items() if v is not None}
+    metadata = {k: v for k, v in dict(flag=flag, choices=choices, resume=resume or None, metavar=metavar).items()
+                if v is not None}
     return dataclasses.field(default=default, metadata=metadata)
 
 
@@ -106,6 +109,8 @@ def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
                 kwargs["nargs"] = nargs
             if choices is not None:
                 kwargs["choices"] = list(choices)  # argparse shows them in place of a metavar
+            elif f.metadata.get("metavar") is not None:
+                kwargs["metavar"] = f.metadata["metavar"]
             elif isinstance(nargs, int):
                 kwargs["metavar"] = tuple(f"{f.name[0].upper()}{i + 1}" for i in range(nargs))
             else:

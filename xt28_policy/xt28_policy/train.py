@@ -338,7 +338,8 @@ def _target_tolerance_note(run: RunConfig, lesson_steps: int) -> str:
     d, psi = run.target_tolerance(lesson_steps)
     note = f"the training envs count a target reached within {d:.2f} m and {math.degrees(psi):.1f} deg now"
     if run.train_target_tolerance_steps:
-        note += f", the paper's 0.3 m and 9 deg from the lesson's step {run.train_target_tolerance_steps} on"
+        note += (f", shrinking at every rollout's start to the paper's 0.3 m and 9 deg by the lesson's step "
+                 f"{run.train_target_tolerance_steps}")
     return note + " (the evaluation counts the paper's)"
 
 

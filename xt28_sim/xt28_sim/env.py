@@ -35,7 +35,8 @@ reset builds the vehicle body anew, so that a seed gives the same episode in a
 fresh env and after any other episodes.
 
 ## Episode End
-Terminated: ``target_reached`` (0.3 m, 9 deg), ``passed_target``,
+Terminated: ``target_reached`` (0.3 m, 9 deg, or a training curriculum's looser
+criterion: :meth:`Xt28Env.set_target_tolerance`), ``passed_target``,
 ``roll_limit`` (> 25 deg), ``chassis_contact``, ``fell_through`` (through the
 height field), ``off_terrain``.  Truncated: ``time_limit`` (400 steps, 500 in
 lesson 4).  ``info["reason"]`` says which.
@@ -292,8 +293,10 @@ class Xt28Env(gym.Env):
 
     def set_target_tolerance(self, distance_m: float, heading_rad: float) -> None:
         """Count the target as reached closer than ``distance_m`` [m] and within ``heading_rad`` [rad] of its
-        heading, from the next step on (a training curriculum's looser criterion; each at least the paper's
-        0.3 m and 9 deg, which an env starts with and the evaluations keep)."""
+        heading, from the next step on, over resets (a training curriculum's looser criterion; each at least the
+        paper's 0.3 m and 9 deg, which an env starts with and the evaluations keep).  An episode still ends as
+        ``passed_target`` 0.3 m beyond the target's line, so a pose farther past it does not count.  (Looser
+        only: an episode that would end under the paper's criterion ends under this one as well.)"""
         for name, v, least in (("distance_m", distance_m, rewards.TARGET_DISTANCE_M),
                                ("heading_rad", heading_rad, float(rewards.TARGET_HEADING_RAD))):
             require(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= least,
