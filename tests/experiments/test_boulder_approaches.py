@@ -1,5 +1,6 @@
 """scripts/boulder_approaches.py: a tall boulder in the vehicle's straight outline at the target blocks its approach;
-one beside the outline, behind it or too low to stop the frames does not; the committed results are counted."""
+one beside the outline, behind it or too low to stop the frames does not; where the vehicle can stand bent at a
+blocked target; the committed results are counted."""
 
 from __future__ import annotations
 
@@ -43,6 +44,22 @@ def test_a_tall_boulder_in_the_straight_outline_at_the_target_blocks_its_approac
     assert found == [on_line, grazing]
 
 
+def test_where_the_vehicle_can_stand_bent_at_a_target_among_boulders():
+    """With no boulder it stands at every bend; a tall one under the front frame leaves it nowhere (not within the
+    target criterion either); one on the line behind the target blocks the straight vehicle, not every bend."""
+    s = _script()
+    target = episode.Pose2D(10.0, 10.0, math.pi / 2)  # (heading +y: behind the target is -y)
+    n_bends = len(s._angles(2.0)) ** 2
+    assert len(s.standing_bends(target, [])) == n_bends == 31 * 31
+    under_the_cabin = _boulder(10.0, 10.5, 1.2)
+    assert s.standing_bends(target, [under_the_cabin]) == [] and s.standing_poses(target, [under_the_cabin]) == 0
+    assert s.standing_bends(target, [_boulder(10.0, 10.5, 0.5)]) != []  # (low: the frames pass over it)
+    behind = _boulder(10.0, 3.5, 1.2, semi=0.5)  # 6.5 m behind: under the rear frame when straight
+    bends = s.standing_bends(target, [behind])
+    assert s.blockers(target, [behind]) == [behind] and (0.0, 0.0) not in bends and 0 < len(bends) < n_bends
+    assert s.standing_poses(target, [behind], first=True) == 1
+
+
 def test_it_counts_the_committed_boulders_results_by_approach(capsys, monkeypatch):
     """The counts the README quotes (update both when the results are made again)."""
     s = _script()
@@ -50,6 +67,10 @@ def test_it_counts_the_committed_boulders_results_by_approach(capsys, monkeypatc
     if not all(Path(x).is_file() for x in s.DEFAULT_RESULTS):
         pytest.skip("no committed boulders results")
     assert s.main([]) == 0
-    summaries = [line.strip() for line in capsys.readouterr().out.splitlines() if "approaches:" in line]
-    assert summaries == 2 * ["blocked approaches: 22 of 40: chassis_contact 2, passed_target 8, target_reached 12",
-                             "clear approaches: 18 of 40: target_reached 18"]
+    summaries = [line.strip() for line in capsys.readouterr().out.splitlines() if "approaches:" in line or "of the blocked" in line]
+    assert summaries == 2 * [
+        "blocked approaches: 22 of 40: chassis_contact 2, passed_target 8, target_reached 12",
+        "clear approaches: 18 of 40: target_reached 18",
+        "of the blocked, the vehicle can stand bent at the target: 18 of 40: chassis_contact 2, passed_target 4, "
+        "target_reached 12",
+        "of the blocked, it can stand nowhere at the target: 4 of 40: passed_target 4"]
