@@ -67,7 +67,8 @@ def test_it_counts_the_committed_boulders_results_by_approach(capsys, monkeypatc
     if not all(Path(x).is_file() for x in s.DEFAULT_RESULTS):
         pytest.skip("no committed boulders results")
     assert s.main([]) == 0
-    summaries = [line.strip() for line in capsys.readouterr().out.splitlines() if "approaches:" in line or "of the blocked" in line]
+    summaries = [line.strip() for line in capsys.readouterr().out.splitlines()
+                 if "approaches:" in line or "of the blocked" in line]
     assert summaries == 2 * [
         "blocked approaches: 22 of 40: chassis_contact 2, passed_target 8, target_reached 12",
         "clear approaches: 18 of 40: target_reached 18",

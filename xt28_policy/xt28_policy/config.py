@@ -171,21 +171,21 @@ class RunConfig:
         reward_k_d_m: the training reward's heading scale (``xt28_sim.reward.RewardConfig.k_d_m``: r_head's
             width is d / k_d; the paper's 5 m).  A larger one counts the heading error from farther out: with
             5 m a 14 deg error costs r_head 8 % at 3 m from the target, with 15 m 53 % (our deviation: the
-            policies learnt from a random network miss the target pose off its line, README).  The training
-            episodes' returns in the metrics are of that reward; the evaluation's are the paper's.
+            policies learnt from a random network miss the target pose off its line, docs/training_log.md).
+            The training episodes' returns in the metrics are of that reward; the evaluation's are the paper's.
         reward_target_bonus: the training reward's target bonus as a share of the maximum return
             (``xt28_sim.reward.RewardConfig.target_bonus_fraction``; the paper's 0.05).  With 0.05 a target
             reached adds 0.05 to a normalised return of ~0.4, passing it by a metre costs no more than that: a
             larger share makes the last 0.3 m and 9 deg worth driving for (our deviation: the policies learnt
-            from a random network pass the target off its line at ~1 m/s, README).  The training episodes'
+            from a random network pass the target off its line at ~1 m/s, docs/training_log.md).  The training episodes'
             returns in the metrics are of that reward (normalised by its own maximum); the evaluation's are the
             paper's.
         train_target_tolerance: the training envs' target criterion at each lesson's start, distance [m] and
             heading [deg] (each at least the paper's 0.3 m and 9 deg, the default), set anew at every rollout's
             start, so that it shrinks linearly to the paper's over the lesson's first
             --train-target-tolerance-steps, one step a rollout (our deviation, a curriculum on the task: the
-            policies learnt from a random network pass the target ~2 m off its line, README).  The training
-            episodes' success in the metrics is by that criterion; the evaluation's is the paper's.
+            policies learnt from a random network pass the target ~2 m off its line, docs/training_log.md).
+            The training episodes' success in the metrics is by that criterion; the evaluation's is the paper's.
         train_target_tolerance_steps: the lesson's steps over which --train-target-tolerance shrinks to the
             paper's criterion, in effect from the first rollout that starts at or after them (0: the criterion
             stays as given for the whole lesson).
