@@ -31,6 +31,9 @@ CAVEATS = (
     "every reset); they do not depend on `--workers`.",
     "The setup choices the paper leaves open (start/target sets, boulder layout, route, bump width) are listed "
     "under each experiment and in the docstrings of `xt28_policy.experiments`.",
+    "Procedural boulders: at 4 of the 40 targets the vehicle can stand at no pose within the 0.3 m / 9 deg "
+    "criterion clear of the boulders, its joints bent as they may be (`python scripts/boulder_approaches.py`): "
+    "36 of 40, the paper's 90 %, is this layout's ceiling for any controller.",
 )
 
 
