@@ -14,6 +14,7 @@ import csv
 import json
 import os
 import shutil
+import textwrap
 from pathlib import Path
 
 METRICS_FIELDS = (
@@ -78,8 +79,9 @@ def plot_learning_curve(metrics_csv: Path, png: Path) -> None:
     _save_curves(fig, ax1, ax2, "Xt28 PPO: evaluation on a held-out terrain", png)
 
 
-def _save_curves(fig, ax1, ax2, title: str, png: Path) -> None:
-    """Label the success (top) and return (bottom) axes over training steps; write the PNG atomically."""
+def _save_curves(fig, ax1, ax2, title: str, png: Path, bottom: float = 0.0) -> None:
+    """Label the success (top) and return (bottom) axes over training steps; write the PNG atomically
+    (``bottom``: the share of the figure's height kept free below the axes, for a legend there)."""
     import matplotlib.pyplot as plt
 
     ax1.set_ylabel("success [%]")
@@ -89,7 +91,7 @@ def _save_curves(fig, ax1, ax2, title: str, png: Path) -> None:
     ax1.set_title(title)
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, bottom, 1.0, 1.0))
     tmp = png.with_name(f".{png.stem}.tmp.png")
     fig.savefig(tmp, dpi=90)
     plt.close(fig)
@@ -148,13 +150,16 @@ def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    # the legend goes below the plots, a line or two per run (the labels name each run's deviations)
+    labels = [textwrap.fill(_run_label(d), 120) for d in run_dirs]
+    legend_in = 0.17 * sum(label.count("\n") + 1 for label in labels) + 0.3
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5.5 + legend_in), sharex=True)
     summary = []
     for run_dir in run_dirs:
         rows = read_metrics(run_dir / "metrics.csv")
         if not rows:
             raise FileNotFoundError(f"'{run_dir}' has no metrics.csv with evaluations (is it a run folder?)")
-        label = _run_label(run_dir)
+        label = labels[len(summary)]
         t = [float(r["timesteps"]) / 1e6 for r in rows]
         succ = [100 * float(r["success_rate"]) for r in rows]
         ret = [float(r["normalised_return_mean"]) for r in rows]
@@ -162,15 +167,16 @@ def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
         ax2.plot(t, ret, "o-", ms=2.5, lw=1.2, color=line.get_color())
         best = [r for r in rows if r.get("is_best") == "1"][-1:] or rows[-1:]  # the run's own choice
         best = best[0]
-        summary.append(dict(run=label, steps=int(rows[-1]["timesteps"]),
+        summary.append(dict(run=_run_label(run_dir), steps=int(rows[-1]["timesteps"]),
                             train_wall_h=float(rows[-1]["train_wall_s"]) / 3600, best_steps=int(best["timesteps"]),
                             best_success=float(best["success_rate"]),
                             best_return=float(best["normalised_return_mean"]),
                             last_success=float(rows[-1]["success_rate"]),
                             last_return=float(rows[-1]["normalised_return_mean"])))
     ax1.axhline(90, color="grey", lw=0.8, ls=":")
-    ax1.legend(loc="center right", fontsize=7)
-    _save_curves(fig, ax1, ax2, "Xt28 PPO runs: deterministic evaluation on the held-out terrain (20 episodes)", png)
+    fig.legend(*ax1.get_legend_handles_labels(), loc="lower left", fontsize=7, frameon=False)
+    _save_curves(fig, ax1, ax2, "Xt28 PPO runs: deterministic evaluation on the held-out terrain (20 episodes)", png,
+                 bottom=legend_in / (5.5 + legend_in))
     return summary
 
 
