@@ -79,16 +79,18 @@ def blockers(target: episode.Pose2D, boulders, min_height_m: float = constants.G
 #: half the track either side), and where the next joint sits on it.
 _FRONT = dict(along=(constants.FRAME_BOX_M["front"][0] - constants.REFERENCE_X_M,
                      constants.FRAME_BOX_M["front"][1] - constants.REFERENCE_X_M),
+              half_width=constants.FRAME_BOX_M["front"][2],
               axle=constants.AXLE_X_M["front"] - constants.REFERENCE_X_M,
               joint=constants.ARTICULATION_X_M["articulation_front"] - constants.REFERENCE_X_M)
 _MIDDLE = dict(along=(constants.FRAME_BOX_M["middle"][0] - constants.ARTICULATION_X_M["articulation_front"],
                       constants.FRAME_BOX_M["middle"][1] - constants.ARTICULATION_X_M["articulation_front"]),
+               half_width=constants.FRAME_BOX_M["middle"][2],
                axle=constants.AXLE_X_M["middle"] - constants.ARTICULATION_X_M["articulation_front"],
                joint=constants.ARTICULATION_X_M["articulation_rear"] - constants.ARTICULATION_X_M["articulation_front"])
 _REAR = dict(along=(constants.FRAME_BOX_M["rear"][0] - constants.ARTICULATION_X_M["articulation_rear"],
                     constants.FRAME_BOX_M["rear"][1] - constants.ARTICULATION_X_M["articulation_rear"]),
+             half_width=constants.FRAME_BOX_M["rear"][2],
              axle=constants.AXLE_X_M["rear"] - constants.ARTICULATION_X_M["articulation_rear"], joint=None)
-_BOX_HALF_WIDTH_M = constants.FRAME_BOX_M["front"][2]
 
 
 def _frame_hits(box_pts: np.ndarray, wheel_pts: np.ndarray, origin: np.ndarray, headings: np.ndarray,
@@ -99,7 +101,7 @@ def _frame_hits(box_pts: np.ndarray, wheel_pts: np.ndarray, origin: np.ndarray, 
     c, s = np.cos(headings)[:, None], np.sin(headings)[:, None]  # (k, 1)
     d = box_pts - origin
     a, lat = c * d[:, 0] + s * d[:, 1], c * d[:, 1] - s * d[:, 0]  # (k, n)
-    hit = ((a >= frame["along"][0]) & (a <= frame["along"][1]) & (np.abs(lat) <= _BOX_HALF_WIDTH_M)).any(axis=1)
+    hit = ((a >= frame["along"][0]) & (a <= frame["along"][1]) & (np.abs(lat) <= frame["half_width"])).any(axis=1)
     d = wheel_pts - origin
     a, lat = c * d[:, 0] + s * d[:, 1], c * d[:, 1] - s * d[:, 0]
     half_track = 0.5 * constants.TRACK_WIDTH_M
@@ -118,6 +120,7 @@ def standing_poses(target: episode.Pose2D, boulders, step_deg: float = 2.0, firs
     """How many (pose, bend) the vehicle can stand at that count as the target reached: the poses of
     :data:`POSE_OFFSETS_M` x :data:`POSE_HEADINGS_DEG` around the target, each with :func:`standing_bends`
     (``first``: 1 at the first one found, 0 if there is none)."""
+    points = _boulder_points(target, boulders)
     c, s = math.cos(target.heading), math.sin(target.heading)
     n = 0
     for along in POSE_OFFSETS_M:
@@ -125,7 +128,7 @@ def standing_poses(target: episode.Pose2D, boulders, step_deg: float = 2.0, firs
             for dh in POSE_HEADINGS_DEG:
                 pose = episode.Pose2D(target.x + along * c - across * s, target.y + along * s + across * c,
                                       target.heading + math.radians(dh))
-                n += len(standing_bends(pose, boulders, step_deg))
+                n += len(_bends(pose, *points, step_deg))
                 if first and n:
                     return 1
     return n
@@ -137,14 +140,25 @@ def standing_bends(target: episode.Pose2D, boulders, step_deg: float = 2.0) -> l
     on it, heading its heading) clear of every boulder taller than the frames' ground clearance: no frame box
     over the boulder's cross-section at the clearance and no wheel against its section at the wheel centres'
     height (a wheel may ride on a boulder's lower flank)."""
+    return _bends(target, *_boulder_points(target, boulders), step_deg)
+
+
+def _boulder_points(target: episode.Pose2D, boulders) -> tuple[np.ndarray, np.ndarray]:
+    """The points of the boulders taller than the clearance that the vehicle at ``target`` (within 0.3 m of it) can
+    reach: their sections at the clearance (for the frame boxes) and at the wheel centres' height (the wheels)."""
     tall = [b for b in boulders if b.height > constants.GROUND_CLEARANCE_M]
     reach = -_FRONT["joint"] - _MIDDLE["joint"] - _REAR["along"][0] + 2.0  # (beyond it no part of the vehicle)
 
-    def near(pts):
-        return pts[np.hypot(pts[:, 0] - target.x, pts[:, 1] - target.y) <= reach] if len(pts) else pts
+    def near(height_m: float) -> np.ndarray:
+        pts = np.concatenate([_section(b, height_m) for b in tall] or [np.empty((0, 2))])
+        return pts[np.hypot(pts[:, 0] - target.x, pts[:, 1] - target.y) <= reach]
 
-    box_pts = near(np.concatenate([_section(b, constants.GROUND_CLEARANCE_M, ) for b in tall] or [np.empty((0, 2))]))
-    wheel_pts = near(np.concatenate([_section(b, constants.WHEEL_RADIUS_M, ) for b in tall] or [np.empty((0, 2))]))
+    return near(constants.GROUND_CLEARANCE_M), near(constants.WHEEL_RADIUS_M)
+
+
+def _bends(target: episode.Pose2D, box_pts: np.ndarray, wheel_pts: np.ndarray,
+           step_deg: float) -> list[tuple[float, float]]:
+    """:func:`standing_bends` against the boulder points of :func:`_boulder_points`."""
     origin, h = np.array([target.x, target.y]), target.heading
     if _frame_hits(box_pts, wheel_pts, origin, np.array([h]), _FRONT)[0]:
         return []

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_sim.reward import K_D_M, K_TAR_FRACTION, TARGET_DISTANCE_M, TARGET_HEADING_RAD
+from xt28_sim.reward import K_D_M, K_TAR_FRACTION, PAPER_TARGET_TOLERANCE, TARGET_DISTANCE_M
 
 LESSONS = (1, 2, 3, 4)
+#: the paper's target criterion as ``--train-target-tolerance`` takes it: (distance [m], heading [deg])
+PAPER_TARGET_TOLERANCE_DEG = (TARGET_DISTANCE_M, 9.0)
 
 
 @dataclass(frozen=True)
@@ -214,7 +216,7 @@ class RunConfig:
     action_delay_steps: int = option(0, flag="--action-delay")
     reward_k_d_m: float = K_D_M
     reward_target_bonus: float = K_TAR_FRACTION
-    train_target_tolerance: tuple[float, float] = option((TARGET_DISTANCE_M, 9.0), metavar=("D", "DEG"))
+    train_target_tolerance: tuple[float, float] = option(PAPER_TARGET_TOLERANCE_DEG, metavar=("D", "DEG"))
     train_target_tolerance_steps: int = option(0, metavar="N")
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
@@ -236,11 +238,11 @@ class RunConfig:
         b = self.reward_target_bonus
         require(isinstance(b, (int, float)) and not isinstance(b, bool) and 0 <= b < 1, PolicyConfigError,
                 f"reward_target_bonus must be a share of the maximum return in [0, 1), got {b!r}")
-        tol = self.train_target_tolerance
+        tol, (least_m, least_deg) = self.train_target_tolerance, PAPER_TARGET_TOLERANCE_DEG
         require(isinstance(tol, tuple) and len(tol) == 2
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in tol)
-                and tol[0] >= TARGET_DISTANCE_M and 9.0 <= tol[1] <= 180.0, PolicyConfigError,
-                f"train_target_tolerance must be (distance m >= {TARGET_DISTANCE_M}, heading deg in 9..180), "
+                and tol[0] >= least_m and least_deg <= tol[1] <= 180.0, PolicyConfigError,
+                f"train_target_tolerance must be (distance m >= {least_m}, heading deg in {least_deg:g}..180), "
                 f"got {tol!r:.60}")
         n = self.train_target_tolerance_steps
         require(isinstance(n, int) and not isinstance(n, bool) and n >= 0, PolicyConfigError,
@@ -272,14 +274,14 @@ class RunConfig:
         d0, deg0 = self.train_target_tolerance
         n = self.train_target_tolerance_steps
         left = 1.0 if n == 0 else max(0.0, 1.0 - lesson_steps / n)  # the share of the loosening still in effect
-        paper_psi = float(TARGET_HEADING_RAD)
-        return (max(TARGET_DISTANCE_M, TARGET_DISTANCE_M + left * (d0 - TARGET_DISTANCE_M)),
+        paper_d, paper_psi = PAPER_TARGET_TOLERANCE
+        return (max(paper_d, paper_d + left * (d0 - paper_d)),
                 max(paper_psi, paper_psi + left * (math.radians(deg0) - paper_psi)))
 
     @property
     def loosens_target(self) -> bool:
         """The training envs' target criterion is not the paper's at some step (:meth:`target_tolerance`)."""
-        return tuple(self.train_target_tolerance) != (TARGET_DISTANCE_M, 9.0)
+        return tuple(self.train_target_tolerance) != PAPER_TARGET_TOLERANCE_DEG
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

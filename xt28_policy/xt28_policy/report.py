@@ -134,8 +134,10 @@ def _run_label(run_dir: Path) -> str:
         parts.append(f"heading scale {run['reward_k_d_m']:g} m")
     if run.get("reward_target_bonus") not in (None, K_TAR_FRACTION):
         parts.append(f"target bonus {100 * run['reward_target_bonus']:g} %")
+    from xt28_policy.config import PAPER_TARGET_TOLERANCE_DEG
+
     tolerance = run.get("train_target_tolerance")
-    if tolerance is not None and tuple(tolerance) != (0.3, 9.0):
+    if tolerance is not None and tuple(tolerance) != PAPER_TARGET_TOLERANCE_DEG:
         over = run.get("train_target_tolerance_steps") or 0
         parts.append(f"target within {tolerance[0]:g} m, {tolerance[1]:g} deg"
                      + (f" to the paper's over {over / 1000:g} k steps" if over else ""))
@@ -151,8 +153,8 @@ def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
     import matplotlib.pyplot as plt
 
     # the legend goes below the plots, a line or two per run (the labels name each run's deviations)
-    labels = [textwrap.fill(_run_label(d), 120) for d in run_dirs]
-    legend_in = 0.17 * sum(label.count("\n") + 1 for label in labels) + 0.3
+    labels = [_run_label(d) for d in run_dirs]
+    legend_in = 0.17 * sum(len(textwrap.wrap(label, 120)) for label in labels) + 0.3
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5.5 + legend_in), sharex=True)
     summary = []
     for run_dir in run_dirs:
@@ -163,11 +165,11 @@ def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
         t = [float(r["timesteps"]) / 1e6 for r in rows]
         succ = [100 * float(r["success_rate"]) for r in rows]
         ret = [float(r["normalised_return_mean"]) for r in rows]
-        (line,) = ax1.plot(t, succ, "o-", ms=2.5, lw=1.2, label=label)
+        (line,) = ax1.plot(t, succ, "o-", ms=2.5, lw=1.2, label=textwrap.fill(label, 120))
         ax2.plot(t, ret, "o-", ms=2.5, lw=1.2, color=line.get_color())
         best = [r for r in rows if r.get("is_best") == "1"][-1:] or rows[-1:]  # the run's own choice
         best = best[0]
-        summary.append(dict(run=_run_label(run_dir), steps=int(rows[-1]["timesteps"]),
+        summary.append(dict(run=label, steps=int(rows[-1]["timesteps"]),
                             train_wall_h=float(rows[-1]["train_wall_s"]) / 3600, best_steps=int(best["timesteps"]),
                             best_success=float(best["success_rate"]),
                             best_return=float(best["normalised_return_mean"]),

@@ -210,7 +210,7 @@ class Xt28Env(gym.Env):
         self.start = self.target = None
         self.snapshot: VehicleSnapshot | None = None
         #: the target criterion, (distance [m], heading [rad]): the paper's unless set (set_target_tolerance)
-        self.target_tolerance = (rewards.TARGET_DISTANCE_M, float(rewards.TARGET_HEADING_RAD))
+        self.target_tolerance = rewards.PAPER_TARGET_TOLERANCE
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -297,8 +297,8 @@ class Xt28Env(gym.Env):
         paper's 0.3 m and 9 deg, which an env starts with and the evaluations keep).  An episode still ends as
         ``passed_target`` 0.3 m beyond the target's line, so a pose farther past it does not count.  (Looser
         only: an episode that would end under the paper's criterion ends under this one as well.)"""
-        for name, v, least in (("distance_m", distance_m, rewards.TARGET_DISTANCE_M),
-                               ("heading_rad", heading_rad, float(rewards.TARGET_HEADING_RAD))):
+        for name, v, least in zip(("distance_m", "heading_rad"), (distance_m, heading_rad),
+                                  rewards.PAPER_TARGET_TOLERANCE, strict=True):
             require(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= least,
                     ConfigError, f"set_target_tolerance: {name} must be a finite number >= the paper's {least:.4g}, "
                                  f"got {v!r}")

@@ -20,6 +20,8 @@ from xt28_sim.constants import RATES
 
 TARGET_DISTANCE_M = 0.3  # target reached: closer than 0.3 m ...
 TARGET_HEADING_RAD = np.radians(9.0)  # ... and 9 deg
+#: the paper's target criterion as (distance [m], heading [rad]): what an env starts with (Xt28Env.target_tolerance)
+PAPER_TARGET_TOLERANCE = (TARGET_DISTANCE_M, float(TARGET_HEADING_RAD))
 K_TAR_FRACTION = 0.05  # k_tar = 5 % of the maximum undiscounted return
 K_D_M = 5.0
 ROLL_FREE_RAD = np.radians(5.0)
