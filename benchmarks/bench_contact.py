@@ -13,7 +13,8 @@ ground, not only at rest.  For each scenario this drives the classical controlle
   sum dev   the largest |sum of loads - 1| over the steps
   r_slip_par, r_slip_perp, r_forces  the reward factors, means over the steps
   env/s     Xt28Env.step rate (control steps per wall second, one core) and
-  bare/s    the rate of stepSimulation alone, timed inside the same run
+  bare/s    the rate of stepSimulation alone, timed inside the same run (without the compiled sub-step
+            loop's own time there: xt28_sim.native)
   episode ends   how the episodes ended
 
 Scenarios: flat rest (10 s, torque 0, pistons held); flat ground at 0.5 and
@@ -36,7 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_env import _TimedPyBullet  # noqa: E402  (the same timed stepSimulation as the env benchmark)
+from bench_env import _plugin_seconds, _TimedPyBullet  # noqa: E402  (the env benchmark's timed stepSimulation)
 
 from xt28_policy.classical import ClassicalConfig, ClassicalController  # noqa: E402
 from xt28_policy.experiments.common import build_terrain  # noqa: E402
@@ -109,9 +110,11 @@ def run(sc: Scenario, episodes: int, seed: int = 0) -> dict:
             hold = _hold_action(env)
             while True:
                 action = ctrl(obs) if sc.speed_mps is not None else hold
+                before = _plugin_seconds(env)
                 t = time.perf_counter()
                 obs, _, terminated, truncated, info = env.step(action)
                 step_time += time.perf_counter() - t
+                timed.seconds -= _plugin_seconds(env) - before  # (the compiled sub-step loop's time is the env's)
                 snap = env.snapshot
                 ep_loads.append(snap.wheel_load.copy())
                 slips.append(snap.slip.copy())

@@ -4,7 +4,9 @@ For lessons 1 and 3 it runs episodes of random actions and reports
   * env rate: control steps per wall second of ``Xt28Env.step`` (resets excluded),
   * bare physics rate: control steps per second of ``stepSimulation`` alone
     (5 sub-steps per control step), timed inside the same run, on the same
-    states, so the ratio is the share of the step that is physics,
+    states, so the ratio is the share of the step that is physics (where the
+    compiled sub-step loop runs inside ``stepSimulation``, ``xt28_sim.native``,
+    the time it reports spending there counts as the env's, not the physics'),
   * the ratio env / bare (target >= 75 %), and the process's resident memory
     (target < 400 MB),
   * the wall time of making the env (its terrain, height field and vehicle) in
@@ -36,6 +38,7 @@ import numpy as np
 import psutil
 import pybullet
 
+from xt28_sim import native
 from xt28_sim import vehicle as vehicle_module
 from xt28_sim.env import Xt28Env
 
@@ -61,6 +64,11 @@ class _TimedPyBullet(types.SimpleNamespace):
         self.stepSimulation = timed_step
 
 
+def _plugin_seconds(env: Xt28Env) -> float:
+    block = env.vehicle._block
+    return 0.0 if block is None else float(block.seconds[0])
+
+
 def run(lesson: int, steps: int, seed: int = 0) -> dict:
     t = time.perf_counter()
     env = Xt28Env(lesson=lesson, terrain_seed=seed)
@@ -74,10 +82,13 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
         timed.seconds = 0.0
         step_time = 0.0
         resets, reset_s = 0, 0.0
+        in_plugin = 0.0  # the compiled sub-step loop's time inside stepSimulation
         for a in actions:
+            before = _plugin_seconds(env)
             t = time.perf_counter()
             _, _, terminated, truncated, _ = env.step(a)
             step_time += time.perf_counter() - t
+            in_plugin += _plugin_seconds(env) - before
             if terminated or truncated:
                 physics = timed.seconds
                 t = time.perf_counter()
@@ -89,8 +100,8 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
         return {
             "lesson": lesson,
             "env_steps_per_s": steps / step_time,
-            "bare_steps_per_s": steps / timed.seconds,
-            "ratio": timed.seconds / step_time,
+            "bare_steps_per_s": steps / (timed.seconds - in_plugin),
+            "ratio": (timed.seconds - in_plugin) / step_time,
             "episodes": resets,
             "rss_mb": rss_mb,
             "make_s": make_s,
@@ -114,7 +125,9 @@ def main() -> None:
         parser.error(f"--steps and --repeats must be at least 1; got {args.steps} and {args.repeats}")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
-    print(f"median of {args.repeats} runs of {args.steps} steps; env/bare range in brackets")
+    loop = "compiled (xt28_sim.native)" if native.library() is not None else "Python"
+    print(f"median of {args.repeats} runs of {args.steps} steps; env/bare range in brackets; the {loop} sub-step loop"
+          f" ({native.MODE_ENV}={native.mode()})")
     print(
         f"{'lesson':>6} {'env steps/s':>12} {'bare physics steps/s':>21} {'env/bare':>9} {'(range)':>13} {'RSS MB':>7}"
         f" {'make s':>7} {'again s':>8} {'reset s':>8}"

@@ -4,7 +4,9 @@
 section below is a function or PyBullet call wrapped by a timer for the run (a wrapper adds about 0.3 us a
 call, so the sections read a little high and the step a little slower than in bench_env.py); the figures are
 microseconds per control step, and the share of the whole step.  Indented sections are parts of the one above
-them (the PyBullet calls: of the vehicle's step, and of the env's measuring).
+them (the PyBullet calls: of the vehicle's step, and of the env's measuring).  Where the sub-step loop runs
+compiled inside ``stepSimulation`` (``xt28_sim.native``; ``XT28_SUBSTEPS=python`` times the Python loop), its
+own clock's share is shown under the physics and counted as the env's.
 
     python benchmarks/bench_env_sections.py [--steps 3000]
 """
@@ -21,13 +23,17 @@ import numpy as np
 import pybullet
 
 from xt28_sim import env as env_module
+from xt28_sim import native
 from xt28_sim import vehicle as vehicle_module
 from xt28_sim.env import Xt28Env
 
+#: the compiled sub-step loop's own time inside stepSimulation (xt28_sim.native; it keeps the sum itself)
+PLUGIN = "compiled sub-step loop, inside it"
 #: (owner, attribute, label, depth): the sections, in the order printed
 SECTIONS = (
     ("vehicle", "Vehicle.step", "vehicle step (the sub-step loop)", 1),
     ("pb", "stepSimulation", "physics (stepSimulation)", 2),
+    (None, None, PLUGIN, 3),
     ("vehicle", "Vehicle._sense", "sensing at each sub-step", 2),
     ("pb", "getContactPoints", "getContactPoints", 3),
     ("pb", "getLinkStates", "getLinkStates", 3),
@@ -64,12 +70,19 @@ def _wrap(owner, name: str, label: str, seconds: Counter, calls: Counter) -> Non
     setattr(owner, name, timed)
 
 
+def _plugin_seconds(env: Xt28Env) -> float:
+    block = env.vehicle._block
+    return 0.0 if block is None else float(block.seconds[0])
+
+
 def run(steps: int, seed: int = 0) -> tuple[float, Counter, Counter]:
     """Seconds of ``steps`` env steps (resets left out) and the seconds and calls of each section."""
     seconds, calls = Counter(), Counter()
     timed_pybullet = types.SimpleNamespace(**vars(pybullet))  # (installed in the vehicle module only)
     roots = {"pb": timed_pybullet, "vehicle": vehicle_module, "env": env_module}
     for root, path, label, _ in SECTIONS:
+        if root is None:  # (not a wrapper: PLUGIN)
+            continue
         *owners, name = path.split(".")
         owner = roots[root]
         for attribute in owners:
@@ -83,9 +96,11 @@ def run(steps: int, seed: int = 0) -> tuple[float, Counter, Counter]:
     calls.clear()
     total = 0.0
     for a in actions:
+        before = _plugin_seconds(env)
         t = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(a)
         total += time.perf_counter() - t
+        seconds[PLUGIN] += _plugin_seconds(env) - before
         if terminated or truncated:
             kept, kept_calls = seconds.copy(), calls.copy()
             env.reset()
@@ -105,14 +120,15 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
     total, seconds, calls = run(args.steps)
     step_us = 1e6 * total / args.steps
-    print(f"lesson 1, {args.steps} steps of random actions: {step_us:.0f} us per Xt28Env.step "
+    loop = "compiled" if native.library() is not None else "Python"
+    print(f"lesson 1, the {loop} sub-step loop, {args.steps} steps of random actions: {step_us:.0f} us a step "
           f"({args.steps / total:.0f} steps/s with the timers)")
     print(f"{'section':<44} {'us/step':>8} {'share':>7} {'calls/step':>11}")
     for _, _, label, depth in SECTIONS:
         us = 1e6 * seconds[label] / args.steps
         name = "  " * (depth - 1) + label
         print(f"{name:<44} {us:>8.1f} {100 * us / step_us:>6.1f}% {calls[label] / args.steps:>11.1f}")
-    physics = 1e6 * seconds["physics (stepSimulation)"] / args.steps
+    physics = 1e6 * (seconds["physics (stepSimulation)"] - seconds[PLUGIN]) / args.steps  # (the plugin's is the env's)
     vehicle = 1e6 * seconds["vehicle step (the sub-step loop)"] / args.steps
     print(f"the vehicle's step alone against its physics: {100 * physics / vehicle:.1f} %; the whole step: "
           f"{100 * physics / step_us:.1f} % (bench_env.py measures the latter without timers)")

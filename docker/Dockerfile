@@ -18,13 +18,14 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PYTHONUNBUFFERED=1
 
 # ROS parts beyond ros-core, and the system libraries of the Python wheels
-# (open3d: libusb-1.0-0, libgl1, libgomp1).
+# (open3d: libusb-1.0-0, libgl1, libgomp1), and a C compiler for the simulator's sub-step plugin.
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-venv python3-pip \
         ros-jazzy-rmw-fastrtps-cpp \
         ros-jazzy-common-interfaces ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs \
         ros-jazzy-ros2bag ros-jazzy-rosbag2-storage-mcap \
         libusb-1.0-0 libgl1 libgomp1 \
+        gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/xt28
@@ -49,6 +50,10 @@ RUN source /opt/ros/jazzy/setup.bash \
     && python -m colcon build --event-handlers console_cohesion+ \
     && rm -rf build log \
     && python -m colcon list --base-paths src | grep -c '(ros.ament_python)' | grep -qx 4
+
+# The vehicle's sub-step loop in compiled code (xt28_sim.native), built once into the image for every user.
+ENV XT28_CACHE_DIR=/opt/xt28/native
+RUN source /opt/ros/jazzy/setup.bash && source ros2_ws/install/setup.bash && python -m xt28_sim.native && chmod -R a+rX /opt/xt28/native
 
 # Routes for the waypoint node, the Fast DDS profile, the entrypoint.
 COPY xt28_waypoints/xt28_waypoints/data/routes /opt/xt28/routes

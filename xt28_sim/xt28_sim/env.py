@@ -64,16 +64,7 @@ from xt28_sim import reward as rewards
 from xt28_sim.errors import ActionError, ConfigError, require
 from xt28_sim.lessons import Lesson, get_lesson
 from xt28_sim.terrain import Terrain, boulders_between
-from xt28_sim.vehicle import (
-    CONTACT_DISTANCE_M,
-    CP_DISTANCE,
-    CP_LINK_A,
-    CP_POSITION_ON_A,
-    POWER_BOUND_W,
-    StepReadings,
-    Vehicle,
-    VehicleParams,
-)
+from xt28_sim.vehicle import POWER_BOUND_W, StepReadings, Vehicle, VehicleParams
 
 SETTLE_S = 0.5  # braked drop before the suspension controller
 SUSPENSION_WARMUP_S = 1.0  # [P V] the simple suspension controller acts for 1 s
@@ -199,7 +190,6 @@ class Xt28Env(gym.Env):
         self._terrain_boulder_bodies = self.world.boulder_bodies
         self._boulder_bodies: list[int] = []
         self.vehicle = Vehicle(self.cid, self.params, shapes=self.world.vehicle_shapes)
-        self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         self._weight_n = self.params.total_mass_kg * constants.GRAVITY_MPS2
         # one terrain query per step: the height map's cells, the wheels and the reference point
         n_query = sensors.HEIGHTMAP_CELLS + constants.N_WHEELS + 1
@@ -256,8 +246,6 @@ class Xt28Env(gym.Env):
         self.vehicle.remove()
         p.performCollisionDetection(physicsClientId=self.cid)
         self.vehicle = Vehicle(self.cid, self.params, shapes=self.world.vehicle_shapes)
-        # (a bunk load is a link of its own: the wheels' link indices depend on whether there is one)
-        self._wheel_index = {link: k for k, link in enumerate(self.vehicle.wheel_links)}
         boulders = []
         for group in self.lesson.boulders if self._lesson_terrain else ():
             boulders += boulders_between(
@@ -466,16 +454,8 @@ class Xt28Env(gym.Env):
         wheels = v.take_wheel_readings()  # loads, slip, slip angle: means over the sub-steps
         centre_rows, axles = v.last_wheel_frames
         centres = np.array(centre_rows)
-        # sidewall contacts: of the last sub-step's contact points, per wheel with one
-        side_pts, side_idx = [], []
-        wheel_index = self._wheel_index
-        for cp in v.last_contacts:
-            if cp[CP_DISTANCE] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
-                continue
-            k = wheel_index.get(cp[CP_LINK_A])
-            if k is not None:
-                side_pts.append(cp[CP_POSITION_ON_A])
-                side_idx.append(k)
+        # sidewall contacts: of the last sub-step's touching wheel contact points, per wheel with one
+        side_pts, side_idx = v.wheel_contact_points()
         n_side = 0
         if side_pts:
             flags = sensors.is_sidewall(side_pts, [centre_rows[k] for k in side_idx], [axles[k] for k in side_idx])

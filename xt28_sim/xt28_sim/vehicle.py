@@ -35,6 +35,11 @@ Sensing (:meth:`Vehicle.take_wheel_readings`): wheel loads, longitudinal slip an
 slip angle are read at every physics sub-step from the contact points (normal
 forces and normals) and the wheels' 3-D velocities (definitions in
 :mod:`xt28_sim.sensors`), and reported as their means over the control period.
+
+The sub-step loop (suspension law, wheel motors, joint reads, work, sensing) runs as
+compiled code inside PyBullet's step where a C compiler has built it
+(:mod:`xt28_sim.native`): the arithmetic of :meth:`Vehicle._step_python`, which
+stays the reference, to the last bit.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from xt28_sim import constants, sensors, suspension
+from xt28_sim import constants, native, sensors, suspension
 from xt28_sim.errors import ConfigError, require
 
 BASE = -1
@@ -232,9 +237,15 @@ class Vehicle:
         self._piston_length = suspension.piston_length(self.q[2:8])
         self._arm_states = [(0.0, 0.0)] * constants.N_WHEELS
         self._clear_sensing()
-        self.last_contacts: tuple = ()
+        # the last sensing (a physics step's): the Python loop keeps PyBullet's tuples and derives the rest when
+        # asked; the plugin gives the derived parts
+        self._last_contacts: tuple = ()
         self._last_links: tuple = ()
         self._last_axles: list = []
+        self._last_frames: tuple[list, list] | None = ([], [])
+        self._last_points: tuple[list, list] | None = ([], [])
+        #: the block of the compiled sub-step loop (:mod:`xt28_sim.native`), or None: the Python loop runs
+        self._block = self._native_block()
 
     # ------------------------------------------------------------------ build
     def _build(self) -> int:
@@ -545,7 +556,14 @@ class Vehicle:
         return torques
 
     def step(self, substeps: int = constants.RATES.substeps) -> StepReadings:
-        """Advance ``substeps`` physics steps under the current commands.
+        """Advance ``substeps`` physics steps under the current commands (:meth:`_step_python`, or the
+        same in compiled code, :meth:`_step_native`, where :mod:`xt28_sim.native` has it)."""
+        if self._block is not None:
+            return self._step_native(substeps)
+        return self._step_python(substeps)
+
+    def _step_python(self, substeps: int) -> StepReadings:
+        """Advance ``substeps`` physics steps under the current commands: the reference loop.
 
         At every physics step: the suspension law sets the arms' torques
         (:meth:`_suspension_torques`); the wheel motors are set (a wheel already
@@ -595,6 +613,77 @@ class Vehicle:
             self._store_readings(states, tau)
         self.applied_wheel_torque = self.tau[8:14].copy()
         return StepReadings(work_j=work, max_wheel_speed_radps=max_w)
+
+    def _native_block(self) -> native.Block | None:
+        """This vehicle's block for the compiled sub-step loop, its constants filled in and the client's plugin
+        pointed at it; None where the Python loop runs (:func:`xt28_sim.native.library`)."""
+        if native.library() is None:
+            return None
+        b = native.Block()
+        cid, body = self.cid, self.body
+        b.body[0] = body
+        b.joints[:] = self.joints
+        b.arm_dofs[:] = [p.getJointInfo(body, j, physicsClientId=cid)[4] for j in self.arm_links]
+        b.wheel_dofs[:] = [p.getJointInfo(body, j, physicsClientId=cid)[4] for j in self.wheel_links]
+        b.wheel_links[:] = self.wheel_links
+        b.chassis_links[:] = self.chassis_links
+        b.spring[0], b.damper[0], b.force_limit[0] = _K_SPRING, _C_DAMPER, constants.ACTUATOR_FORCE_LIMIT_N
+        b.piston_step_max[0], b.piston_gain_dt[0] = _PISTON_STEP_MAX_M, _PISTON_GAIN_DT
+        b.pin_cx[0], b.pin_cz[0], b.pin_a[0] = _PIN_CX, _PIN_CZ, _PIN_A
+        b.dt[0] = constants.RATES.physics_dt_s
+        b.speed_limit[0], b.torque_limit[0] = constants.WHEEL_SPEED_LIMIT_RADPS, constants.WHEEL_TORQUE_LIMIT_NM
+        b.contact_distance[0], b.radius[0] = CONTACT_DISTANCE_M, constants.WHEEL_RADIUS_M
+        b.slip_guard[0] = sensors.SLIP_SPEED_GUARD_MPS
+        b.hold[:] = self._hold
+        native.attach(cid, b)
+        return b
+
+    def _step_native(self, substeps: int) -> StepReadings:
+        """:meth:`_step_python` in the client's sub-step plugin (``substeps.c``): the same inputs go into this
+        vehicle's block, PyBullet steps ``substeps`` times, the same results come back."""
+        b, cid = self._block, self.cid
+        if not native.attached(cid, b):  # (another vehicle in this client was built since)
+            native.attach(cid, b)
+        braked = self.braked
+        self._apply_joint_controllers()
+        arm = self._arm_states
+        b.speeds[:] = self.qd[8:14]
+        b.arm_q[:] = [s[0] for s in arm]
+        b.arm_qd[:] = [s[1] for s in arm]
+        b.servo_ref[:] = self._servo_ref
+        b.piston_target[:] = self._piston_target
+        b.wheel_torque[:] = self._wheel_torque
+        b.wheel_force[:] = constants.WHEEL_TORQUE_LIMIT_NM if braked else 0.0
+        b.braked[0] = braked
+        b.load[:], b.slip[:], b.angle[:] = self._acc_load, self._acc_slip, self._acc_angle
+        b.readings[0], b.chassis[0] = self._acc_n, self._acc_chassis
+        b.work[0] = b.max_speed[0] = 0.0
+        b.armed[0] = native.NEW_PERIOD
+        step_sim = p.stepSimulation
+        try:
+            for _ in range(substeps):
+                step_sim(physicsClientId=cid)
+        finally:
+            b.armed[0] = 0.0
+        if substeps > 0:
+            self._servo_ref = b.servo_ref.tolist()
+            self._acc_load, self._acc_slip, self._acc_angle = b.load.tolist(), b.slip.tolist(), b.angle.tolist()
+            self._acc_n, self._acc_chassis = int(b.readings[0]), bool(b.chassis[0])
+            q, qd, tau = b.q.copy(), b.qd.copy(), b.tau.copy()
+            tau[2:8] = b.arm_torque
+            tau[8:14][~(b.wheel_force > 0.0)] = 0.0  # (a motor with zero force reports its last torque)
+            self._arm_states = list(zip(q[2:8].tolist(), qd[2:8].tolist(), strict=True))
+            self.q, self.qd, self.tau = q, qd, tau
+            self._piston_length = suspension.piston_length(q[2:8])
+            self._last_frames = (b.centre.reshape(-1, 3).tolist(), b.axle.reshape(-1, 3).tolist())
+            n = int(b.n_points[0])
+            if n <= native.MAX_POINTS:
+                points = b.point_xyz[: 3 * n].reshape(-1, 3).tolist()
+                self._last_points = (points, b.point_wheel[:n].astype(int).tolist())
+            else:  # (more than the block keeps: read them again, the world has not moved since)
+                self._last_contacts, self._last_points = self.contacts(), None
+        self.applied_wheel_torque = self.tau[8:14].copy()
+        return StepReadings(work_j=float(b.work[0]), max_wheel_speed_radps=float(b.max_speed[0]))
 
     # ---------------------------------------------------------------- sensing
     def _clear_sensing(self) -> None:
@@ -646,13 +735,31 @@ class Vehicle:
         self._acc_n += 1
         if chassis:
             self._acc_chassis = True
-        self.last_contacts = contacts
-        self._last_links, self._last_axles = links, axles
+        self._last_contacts, self._last_links, self._last_axles = contacts, links, axles
+        self._last_frames = self._last_points = None
 
     @property
     def last_wheel_frames(self) -> tuple[list, list]:
         """The wheels at the last sensing: centres and unit axles (world frame, one (x, y, z) per wheel)."""
-        return [st[0] for st in self._last_links], self._last_axles
+        if self._last_frames is None:
+            self._last_frames = ([st[0] for st in self._last_links], self._last_axles)
+        return self._last_frames
+
+    def wheel_contact_points(self) -> tuple[list, list]:
+        """The last sensing's touching wheel contact points: their positions on the wheels (world frame,
+        (x, y, z) each) and their wheels' indices (wheel order)."""
+        if self._last_points is None:
+            points, wheels = [], []
+            wheel_index = self._wheel_index
+            for cp in self._last_contacts:
+                if cp[CP_DISTANCE] > CONTACT_DISTANCE_M:  # within PyBullet's margin, but not touching
+                    continue
+                k = wheel_index.get(cp[CP_LINK_A])
+                if k is not None:
+                    points.append(cp[CP_POSITION_ON_A])
+                    wheels.append(k)
+            self._last_points = (points, wheels)
+        return self._last_points
 
     def sense_now(self) -> None:
         """Start the wheel readings afresh from the vehicle as it is now (after a reset or settling)."""

@@ -1,0 +1,137 @@
+"""The compiled sub-step loop (``xt28_sim/substeps.c``, a PyBullet plugin) drives exactly as the Python loop it
+stands in for: the same observations, rewards, joint readings and wheel readings to the last bit, driving on rough
+ground and among boulders, loaded, braked, parked on a slope and in control periods cut into parts.  And its
+set-up says what is wrong: an unknown mode, no compiler, a block of another layout.
+
+Which loop a vehicle runs is read when it is built (``XT28_SUBSTEPS``), so each test builds one world per loop.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from xt28_sim import constants, native
+from xt28_sim.dem import Dem, save_dem
+from xt28_sim.env import Xt28Env
+from xt28_sim.sim_core import SimConfig, SimCore
+from xt28_sim.terrain import plane_terrain
+from xt28_sim.vehicle import VehicleParams
+
+needs_compiler = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                                    reason="no C compiler to build the sub-step plugin")
+
+
+def _episodes(monkeypatch, loop: str, lesson: int, steps: int, params: VehicleParams) -> dict:
+    """Random actions for ``steps`` control steps (episodes restarted as they end) with the ``loop`` sub-step loop."""
+    monkeypatch.setenv(native.MODE_ENV, loop)
+    env = Xt28Env(lesson=lesson, terrain_seed=2, friction=params.friction, load_kg=params.load_kg)
+    try:
+        assert (env.vehicle._block is not None) == (loop == "native")
+        rng = np.random.default_rng(lesson)
+        obs, _ = env.reset(seed=5)
+        rows, vehicle_rows = [obs], []
+        for _ in range(steps):
+            obs, r, terminated, truncated, info = env.step(rng.uniform(-1, 1, 14).astype(np.float32))
+            v = env.vehicle
+            rows.append(np.concatenate([obs, [r], list(info["reward_terms"].values())]))
+            vehicle_rows.append(np.concatenate([v.q, v.qd, v.tau, v.piston_lengths, v.servo_reference,
+                                                np.ravel(v.last_wheel_frames)]))
+            if terminated or truncated:
+                obs, _ = env.reset()
+                rows.append(obs)
+        return {"env": np.concatenate(rows), "vehicle": np.concatenate(vehicle_rows)}
+    finally:
+        env.close()
+
+
+@needs_compiler
+@pytest.mark.parametrize("lesson, params", [
+    (1, VehicleParams()),  # Perlin ground
+    (3, VehicleParams(friction=0.4, load_kg=constants.MAX_BUNK_LOAD_KG)),  # hills and boulders, loaded, slippery
+])
+def test_the_compiled_loop_drives_as_the_python_loop_to_the_last_bit(monkeypatch, lesson, params):
+    python = _episodes(monkeypatch, "python", lesson, 90, params)
+    compiled = _episodes(monkeypatch, "native", lesson, 90, params)
+    for part in ("env", "vehicle"):
+        assert python[part].shape == compiled[part].shape
+        assert np.array_equal(python[part], compiled[part]), \
+            f"{part}: largest difference {np.abs(python[part] - compiled[part]).max():.3g}"
+
+
+def _parked_on_a_slope(monkeypatch, tmp_path, loop: str) -> np.ndarray:
+    """The simulator's core on an 18 deg plane, loaded: driving across it, then the watchdog's stop (braked,
+    then parked); its control periods are cut into parts (a sub-step at a time while a command is late)."""
+    monkeypatch.setenv(native.MODE_ENV, loop)
+    terrain = plane_terrain(18.0, size_m=60.0)
+    dem = save_dem(tmp_path / f"plane-{loop}.npz", Dem(terrain.heights, terrain.resolution_m, (0.0, 0.0)))
+    core = SimCore(SimConfig(terrain=str(dem), load_kg=constants.MAX_BUNK_LOAD_KG, start_heading=math.pi / 2,
+                             target_x=0.0, target_y=20.0, target_heading=math.pi / 2))
+    try:
+        assert (core.env.vehicle._block is not None) == (loop == "native")
+        action = core._hold_action()
+        action[constants.ACTION_WHEELS] = 0.3
+        rows = []
+        for k in range(4 * int(constants.RATES.control_hz)):
+            if k < 12:
+                core.submit(action)
+            state = core.advance()[0]
+            rows.append(np.concatenate([state.position, state.qd, [state.braked, state.speed]]))
+        assert rows[-1][-2] == 1.0  # braked by the watchdog at the end
+        return np.array(rows)
+    finally:
+        core.close()
+
+
+@needs_compiler
+def test_the_compiled_loop_brakes_and_parks_as_the_python_loop(monkeypatch, tmp_path):
+    python = _parked_on_a_slope(monkeypatch, tmp_path, "python")
+    compiled = _parked_on_a_slope(monkeypatch, tmp_path, "native")
+    assert np.array_equal(python, compiled), f"largest difference {np.abs(python - compiled).max():.3g}"
+
+
+def test_an_unknown_mode_is_refused_naming_the_variable(monkeypatch):
+    monkeypatch.setenv(native.MODE_ENV, "fast")
+    with pytest.raises(Exception, match=rf"{native.MODE_ENV} must be one of auto, native, python, got 'fast'"):
+        native.mode()
+
+
+def test_without_a_compiler_auto_runs_the_python_loop_and_native_says_why(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(native, "_library", None)
+    monkeypatch.setattr(native, "_unavailable", None)
+    monkeypatch.setenv(native.CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv(native.MODE_ENV, "auto")
+    assert native.library() is None
+    assert "the Python sub-step loop runs" in capsys.readouterr().err
+    monkeypatch.setenv(native.MODE_ENV, "native")
+    with pytest.raises(RuntimeError, match="XT28_SUBSTEPS=native, but the sub-step plugin is not available"):
+        native.library()
+
+
+@needs_compiler
+def test_the_plugin_is_built_once_and_kept_under_its_sources_hash(monkeypatch, tmp_path):
+    first = native.build(tmp_path)
+    stamp = first.stat().st_mtime_ns
+    assert native.build(tmp_path) == first and first.stat().st_mtime_ns == stamp  # not built again
+    assert first.name.startswith("substeps-") and first.suffix == ".so"
+    assert [f.name for f in tmp_path.iterdir()] == [first.name]  # no temporary file left behind
+
+
+@needs_compiler
+def test_a_block_of_another_layout_is_refused(monkeypatch):
+    import pybullet as p
+
+    monkeypatch.setenv(native.MODE_ENV, "native")
+    cid = p.connect(p.DIRECT)
+    try:
+        block = native.Block()
+        assert native.attach(cid, block) and native.attached(cid, block)
+        monkeypatch.setattr(native, "LAYOUT", native.LAYOUT[:-1] + (("seconds", 2),))
+        with pytest.raises(RuntimeError, match="refused the vehicle's block"):
+            native.attach(cid, native.Block())
+    finally:
+        p.disconnect(cid)
