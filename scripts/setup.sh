@@ -45,9 +45,10 @@ SITE=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["pur
 for pkg in xt28_msgs_py xt28_sim xt28_policy xt28_waypoints; do echo "$ROOT/$pkg"; done > "$SITE/xt28_paths.pth"
 # 3. The vehicle's sub-step loop in compiled code (a PyBullet plugin, xt28_sim/native.py), built now rather than
 # by the first simulation (cached under the hash of its source; without a C compiler the Python loop runs).
-if built=$("$VENV/bin/python" -m xt28_sim.native 2>/dev/null | tail -n 1); then
-  say "compiled sub-step loop: $built"
+if built=$("$VENV/bin/python" -m xt28_sim.native 2>&1); then
+  say "compiled sub-step loop: $(tail -n 1 <<<"$built")"
 else
-  say "no compiled sub-step loop (no C compiler?): the simulator runs its Python loop, about a fifth slower"
+  say "no compiled sub-step loop: the simulator runs its Python loop, about a sixth slower; why:"
+  tail -n 5 <<<"$built" >&2
 fi
 say "ready: $VENV"

@@ -1,7 +1,8 @@
 """The compiled sub-step loop (``xt28_sim/substeps.c``, a PyBullet plugin) drives exactly as the Python loop it
 stands in for: the same observations, rewards, joint readings and wheel readings to the last bit, driving on rough
-ground and among boulders, loaded, braked, parked on a slope and in control periods cut into parts.  And its
-set-up says what is wrong: an unknown mode, no compiler, a block of another layout.
+ground and among boulders, loaded, braked (the starts' settling), parked on a slope, in control periods cut into
+parts, two vehicles in one world, more touching contact points than the plugin keeps.  And its set-up says what is
+wrong: an unknown mode, no compiler, a plugin PyBullet does not load, a block of another layout.
 
 Which loop a vehicle runs is read when it is built (``XT28_SUBSTEPS``), so each test builds one world per loop.
 """
@@ -9,20 +10,38 @@ Which loop a vehicle runs is read when it is built (``XT28_SUBSTEPS``), so each 
 from __future__ import annotations
 
 import math
-import shutil
 
 import numpy as np
+import pybullet as p
 import pytest
 
-from xt28_sim import constants, native
+from xt28_sim import constants, native, world
 from xt28_sim.dem import Dem, save_dem
 from xt28_sim.env import Xt28Env
+from xt28_sim.lessons import get_lesson
 from xt28_sim.sim_core import SimConfig, SimCore
 from xt28_sim.terrain import plane_terrain
-from xt28_sim.vehicle import VehicleParams
+from xt28_sim.vehicle import StepReadings, Vehicle, VehicleParams
 
-needs_compiler = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
-                                    reason="no C compiler to build the sub-step plugin")
+
+def _builds() -> bool:
+    try:
+        native.build()
+        return True
+    except RuntimeError:
+        return False
+
+
+needs_compiler = pytest.mark.skipif(not _builds(), reason="the sub-step plugin does not build here (no C compiler?)")
+
+
+def _readings(v: Vehicle, step: StepReadings | None = None) -> np.ndarray:
+    """Everything a vehicle keeps after a step: joints, pistons, servo references, the last sensing's wheel frames
+    and touching wheel contact points (and the step's work and fastest wheel)."""
+    points, wheels = v.wheel_contact_points()
+    done = [] if step is None else [step.work_j, step.max_wheel_speed_radps]
+    return np.concatenate([v.q, v.qd, v.tau, v.piston_lengths, v.servo_reference, np.ravel(v.last_wheel_frames),
+                           np.ravel(points), wheels, done])
 
 
 def _episodes(monkeypatch, loop: str, lesson: int, steps: int, params: VehicleParams) -> dict:
@@ -38,8 +57,7 @@ def _episodes(monkeypatch, loop: str, lesson: int, steps: int, params: VehiclePa
             obs, r, terminated, truncated, info = env.step(rng.uniform(-1, 1, 14).astype(np.float32))
             v = env.vehicle
             rows.append(np.concatenate([obs, [r], list(info["reward_terms"].values())]))
-            vehicle_rows.append(np.concatenate([v.q, v.qd, v.tau, v.piston_lengths, v.servo_reference,
-                                                np.ravel(v.last_wheel_frames)]))
+            vehicle_rows.append(_readings(v))
             if terminated or truncated:
                 obs, _ = env.reset()
                 rows.append(obs)
@@ -63,13 +81,22 @@ def test_the_compiled_loop_drives_as_the_python_loop_to_the_last_bit(monkeypatch
 
 
 def _parked_on_a_slope(monkeypatch, tmp_path, loop: str) -> np.ndarray:
-    """The simulator's core on an 18 deg plane, loaded: driving across it, then the watchdog's stop (braked,
-    then parked); its control periods are cut into parts (a sub-step at a time while a command is late)."""
+    """The simulator's core on an 18 deg plane, loaded: driving across it, then the watchdog's stop (the parking
+    brake), which cuts the control period it trips in into two parts."""
     monkeypatch.setenv(native.MODE_ENV, loop)
+    parts = []
+    step = Vehicle.step
+
+    def counted(self, substeps=constants.RATES.substeps):
+        parts.append(substeps)
+        return step(self, substeps)
+
+    monkeypatch.setattr(Vehicle, "step", counted)
     terrain = plane_terrain(18.0, size_m=60.0)
     dem = save_dem(tmp_path / f"plane-{loop}.npz", Dem(terrain.heights, terrain.resolution_m, (0.0, 0.0)))
     core = SimCore(SimConfig(terrain=str(dem), load_kg=constants.MAX_BUNK_LOAD_KG, start_heading=math.pi / 2,
-                             target_x=0.0, target_y=20.0, target_heading=math.pi / 2))
+                             target_x=0.0, target_y=20.0, target_heading=math.pi / 2,
+                             watchdog_timeout_s=0.3))  # (3.6 periods: the watchdog trips inside one)
     try:
         assert (core.env.vehicle._block is not None) == (loop == "native")
         action = core._hold_action()
@@ -81,6 +108,7 @@ def _parked_on_a_slope(monkeypatch, tmp_path, loop: str) -> np.ndarray:
             state = core.advance()[0]
             rows.append(np.concatenate([state.position, state.qd, [state.braked, state.speed]]))
         assert rows[-1][-2] == 1.0  # braked by the watchdog at the end
+        assert any(0 < n < constants.RATES.substeps for n in parts), parts  # a period in parts
         return np.array(rows)
     finally:
         core.close()
@@ -90,6 +118,46 @@ def _parked_on_a_slope(monkeypatch, tmp_path, loop: str) -> np.ndarray:
 def test_the_compiled_loop_brakes_and_parks_as_the_python_loop(monkeypatch, tmp_path):
     python = _parked_on_a_slope(monkeypatch, tmp_path, "python")
     compiled = _parked_on_a_slope(monkeypatch, tmp_path, "native")
+    assert np.array_equal(python, compiled), f"largest difference {np.abs(python - compiled).max():.3g}"
+
+
+def _two_vehicles(monkeypatch, loop: str, max_points: int) -> np.ndarray:
+    """Two vehicles in one world, stepped in turn with random actions for random numbers of sub-steps (0-5)."""
+    monkeypatch.setenv(native.MODE_ENV, loop)
+    monkeypatch.setattr(native, "MAX_POINTS", max_points)  # (0: every step reads its contact points again)
+    cid = world.connect()
+    try:
+        world.build_heightfield(cid, get_lesson(1).seeded_terrain(4))
+        vehicles = [Vehicle(cid, VehicleParams()), Vehicle(cid, VehicleParams(load_kg=5000.0))]
+        for k, v in enumerate(vehicles):
+            assert (v._block is not None) == (loop == "native")
+            v.reset(np.array([0.0, 6.0 * k, 2.5]), 0.3 * k)
+            v.set_brake(True)
+        rng = np.random.default_rng(7)
+        rows = []
+        for t in range(120):
+            v = vehicles[t % 2]
+            if t == 24:
+                v.set_brake(False)
+                vehicles[1].set_brake(False)
+            v.set_action(rng.uniform(-1, 1, 14))
+            done = v.step(int(rng.integers(0, constants.RATES.substeps + 1)))
+            rows.append(_readings(v, done))
+            if t % 5 == 4:
+                readings = v.take_wheel_readings()
+                rows.append(np.concatenate([readings.load_n, readings.slip, readings.slip_angle,
+                                            [readings.chassis_contact]]))
+        return np.concatenate(rows)
+    finally:
+        p.disconnect(cid)
+
+
+@needs_compiler
+@pytest.mark.parametrize("max_points", [native.MAX_POINTS, 0])
+def test_two_vehicles_in_one_world_step_alike_by_either_loop(monkeypatch, max_points):
+    python = _two_vehicles(monkeypatch, "python", max_points)
+    compiled = _two_vehicles(monkeypatch, "native", max_points)
+    assert python.shape == compiled.shape
     assert np.array_equal(python, compiled), f"largest difference {np.abs(python - compiled).max():.3g}"
 
 
@@ -123,8 +191,6 @@ def test_the_plugin_is_built_once_and_kept_under_its_sources_hash(monkeypatch, t
 
 @needs_compiler
 def test_a_block_of_another_layout_is_refused(monkeypatch):
-    import pybullet as p
-
     monkeypatch.setenv(native.MODE_ENV, "native")
     cid = p.connect(p.DIRECT)
     try:
@@ -135,3 +201,23 @@ def test_a_block_of_another_layout_is_refused(monkeypatch):
             native.attach(cid, native.Block())
     finally:
         p.disconnect(cid)
+
+
+def test_a_plugin_pybullet_does_not_load_leaves_auto_on_the_python_loop(monkeypatch, tmp_path, capsys):
+    """A file under the plugin's name that is no plugin (a cache on a noexec mount, another machine's build): under
+    ``auto`` the env runs the Python loop, saying why once; under ``native`` building a vehicle raises."""
+    monkeypatch.setattr(native, "_library", tmp_path / "substeps-broken.so")
+    monkeypatch.setattr(native, "_unavailable", None)
+    (tmp_path / "substeps-broken.so").write_bytes(b"not a shared library")
+    monkeypatch.setenv(native.MODE_ENV, "native")
+    with pytest.raises(RuntimeError, match="PyBullet did not load the sub-step plugin"):
+        Xt28Env(lesson=1)
+    monkeypatch.setenv(native.MODE_ENV, "auto")
+    env = Xt28Env(lesson=1)
+    try:
+        assert env.vehicle._block is None
+        assert "the Python sub-step loop runs: PyBullet did not load" in capsys.readouterr().err
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+    finally:
+        env.close()

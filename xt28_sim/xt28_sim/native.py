@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -51,11 +53,16 @@ LAYOUT = (
     ("load", 6), ("slip", 6), ("angle", 6), ("readings", 1), ("chassis", 1),
     ("work", 1), ("max_speed", 1), ("q", 14), ("qd", 14), ("tau", 14), ("arm_torque", 6), ("wheel_force", 6),
     ("centre", 18), ("axle", 18), ("n_points", 1), ("point_wheel", 64), ("point_xyz", 192), ("seconds", 1),
+    ("error", 1),
 )
 #: the plugin keeps this many touching wheel contact points of a step (more are counted, not kept)
 MAX_POINTS = 64
 #: ``armed``: the plugin works at every physics step while this is set; NEW_PERIOD also starts a control period
 ARMED, NEW_PERIOD = 1.0, 2.0
+#: ``error``: what failed in the plugin (0: nothing); it stops working on the block until Python clears it
+ERRORS = {1.0: "a PyBullet command returned no status", 2.0: "reading a joint state failed",
+          3.0: "reading a wheel's link state failed"}
+#: ``seconds``: the wall time the plugin spent working on the block (benchmarks count it as the env's)
 
 
 def _layout_text() -> str:
@@ -93,27 +100,41 @@ def cache_dir() -> Path:
     return Path(base) / "xt28"
 
 
-def _library_name() -> str:
-    digest = hashlib.sha256(SOURCE.read_bytes() + str(p.getAPIVersion()).encode()).hexdigest()[:16]
-    return f"substeps-{digest}.so"
+#: the compiler's flags: shared, position-independent, only the plugin's entry points exported; no fused
+#: multiply-adds and no sin/cos merged into sincos, so that each operation rounds as Python's float operations and
+#: its math module's functions do
+FLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off", "-fno-builtin-sin",
+         "-fno-builtin-cos")
+
+
+def _compiler() -> list[str] | None:
+    if os.environ.get("CC"):
+        return shlex.split(os.environ["CC"])
+    found = shutil.which("cc") or shutil.which("gcc")
+    return [found] if found else None
+
+
+def _library_name(compiler: list[str]) -> str:
+    """The built file's name: a hash of what makes it (source, PyBullet's API version, compiler, flags, machine)."""
+    recipe = "\n".join([str(p.getAPIVersion()), platform.machine(), *compiler, *FLAGS]).encode()
+    return f"substeps-{hashlib.sha256(SOURCE.read_bytes() + recipe).hexdigest()[:16]}.so"
 
 
 def build(folder: Path | None = None) -> Path:
     """The plugin, compiled into ``folder`` (default :func:`cache_dir`) unless it is there already.
 
     Raises RuntimeError naming the compiler and its output when there is no compiler or it fails."""
-    folder = cache_dir() if folder is None else Path(folder)
-    target = folder / _library_name()
-    if target.exists():
-        return target
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    compiler = _compiler()
     if not compiler:
         raise RuntimeError("no C compiler (cc or gcc on PATH, or $CC) to build the sub-step plugin")
+    folder = cache_dir() if folder is None else Path(folder)
+    target = folder / _library_name(compiler)
+    if target.exists():
+        return target
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=target.stem + ".", suffix=".so", dir=folder)  # (then renamed: atomic)
     os.close(fd)
-    command = [compiler, "-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off",
-               f"-DXT28_API_VERSION={p.getAPIVersion()}", "-o", tmp, str(SOURCE), "-ldl", "-lm"]
+    command = [*compiler, *FLAGS, f"-DXT28_API_VERSION={p.getAPIVersion()}", "-o", tmp, str(SOURCE), "-ldl", "-lm"]
     try:
         done = subprocess.run(command, capture_output=True, text=True, timeout=120)
         if done.returncode != 0:
@@ -136,7 +157,7 @@ _attached: dict[int, Block] = {}
 def library() -> Path | None:
     """The built plugin, or None where this process runs the Python loop (:func:`mode`; under ``auto`` a
     failed build is said once on stderr and the Python loop runs)."""
-    global _library, _unavailable
+    global _library
     chosen = mode()
     if chosen == "python":
         return None
@@ -144,12 +165,31 @@ def library() -> Path | None:
         try:
             _library = build()
         except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-            _unavailable = str(exc)
-            if chosen == "auto":
-                print(f"[xt28_sim] the Python sub-step loop runs: {exc}", file=sys.stderr)
+            _give_up(str(exc))
     if _library is None and chosen == "native":
         raise RuntimeError(f"{MODE_ENV}=native, but the sub-step plugin is not available: {_unavailable}")
     return _library
+
+
+def _give_up(why: str) -> None:
+    """From now on this process runs the Python loop (said once, under ``auto``)."""
+    global _library, _unavailable
+    _library, _unavailable = None, why
+    if mode() == "auto":
+        print(f"[xt28_sim] the Python sub-step loop runs: {why}", file=sys.stderr)
+
+
+def start(cid: int, block: Block) -> bool:
+    """Point client ``cid``'s plugin at ``block`` (:func:`attach`); False where the Python loop runs: under
+    ``python``, where the plugin is not available, or, under ``auto``, where PyBullet does not load it (this
+    process then runs the Python loop from here on); under ``native`` that raises."""
+    try:
+        return attach(cid, block)
+    except RuntimeError as exc:
+        if mode() != "auto":
+            raise
+        _give_up(str(exc))
+        return False
 
 
 def _signed(v: int) -> int:
@@ -158,10 +198,14 @@ def _signed(v: int) -> int:
 
 def attach(cid: int, block: Block) -> bool:
     """Point client ``cid``'s plugin at ``block`` (PyBullet loads a plugin once a client: a second load of the
-    same file gives its id); False where the Python loop runs."""
+    same file gives its id); False where the Python loop runs (the plugin is not available, or the client's
+    physics server is not in this process).  The plugin runs once a ``stepSimulation`` (``numSubSteps`` 0, as
+    :func:`xt28_sim.world.configure` sets it)."""
     path = library()
     if path is None:
         return False
+    if p.getConnectionInfo(physicsClientId=cid).get("connectionMethod") not in (p.DIRECT, p.GUI):
+        return False  # (the block's address means something only to a physics server in this process)
     plugin = p.loadPlugin(str(path), POSTFIX, physicsClientId=cid)
     if plugin < 0 or p.executePluginCommand(plugin, p.__file__, [0], physicsClientId=cid) != 0:
         raise RuntimeError(f"PyBullet did not load the sub-step plugin {path} (client {cid})")

@@ -17,7 +17,8 @@
  *
  * Only PyBullet's public C API is called, its functions looked up in the pybullet module that Python has
  * loaded (its path is the first command's text).  Build: -ffp-contract=off (no fused multiply-adds: each
- * operation rounds as Python's floats do); math functions from the same libm as Python's math module.
+ * operation rounds as Python's floats do) and -fno-builtin-sin/-cos (no sincos: the cos and sin that Python's math
+ * module calls, from the same libm).
  */
 #include <dlfcn.h>
 #include <math.h>
@@ -127,7 +128,11 @@ static int bind_api(const char *path) {
     X(radius, 1) X(slip_guard, 1) X(hold, 6) X(armed, 1) X(braked, 1) X(piston_target, 6) X(wheel_torque, 6) \
     X(servo_ref, 6) X(arm_q, 6) X(arm_qd, 6) X(speeds, 6) X(load, 6) X(slip, 6) X(angle, 6) X(readings, 1)   \
     X(chassis, 1) X(work, 1) X(max_speed, 1) X(q, 14) X(qd, 14) X(tau, 14) X(arm_torque, 6)                 \
-    X(wheel_force, 6) X(centre, 18) X(axle, 18) X(n_points, 1) X(point_wheel, 64) X(point_xyz, 192) X(seconds, 1)
+    X(wheel_force, 6) X(centre, 18) X(axle, 18) X(n_points, 1) X(point_wheel, 64) X(point_xyz, 192) X(seconds, 1)   \
+    X(error, 1)
+
+/* the block's error (xt28_sim.native.ERRORS): the plugin stops working on a block with one, Python raises it */
+enum { NO_STATUS = 1, NO_JOINT_STATE = 2, NO_LINK_STATE = 3 };
 
 typedef struct {
 #define X(name, size) double name[size];
@@ -215,7 +220,7 @@ static void set_suspension(Client client, Block *b) {
         b->arm_torque[i] = force * lever;
         control_force(command, (int)b->arm_dofs[i], b->arm_torque[i]);
     }
-    submit(client, command);
+    if (!submit(client, command)) b->error[0] = NO_STATUS;
 }
 
 static void set_wheels(Client client, Plugin *plugin, Block *b) {
@@ -241,7 +246,7 @@ static void set_wheels(Client client, Plugin *plugin, Block *b) {
         control_kd(command, dof, 1.0);
         control_max_force(command, dof, b->wheel_force[i]);
     }
-    submit(client, command);
+    if (!submit(client, command)) b->error[0] = NO_STATUS;
     memcpy(plugin->clamped, clamped, sizeof clamped);
     plugin->sent = 1;
 }
@@ -249,7 +254,7 @@ static void set_wheels(Client client, Plugin *plugin, Block *b) {
 EXPORT int preTickPluginCallback_xt28(struct PluginContext *context) {
     Plugin *plugin = (Plugin *)context->user;
     Block *b = plugin ? plugin->block : NULL;
-    if (!b || b->armed[0] == 0.0) return 0;
+    if (!b || b->armed[0] == 0.0 || b->error[0] != 0.0) return 0;
     if (b->armed[0] == 2.0) { /* a new control period: the wheel motors are set afresh at its first step */
         plugin->sent = 0;
         b->armed[0] = 1.0;
@@ -301,9 +306,16 @@ static void read_step(Client client, Block *b) {
     Command command = state_init(client, body);
     state_link_velocity(command, 1);
     Status status = submit(client, command);
+    if (!status) {
+        b->error[0] = NO_STATUS;
+        return;
+    }
     struct JointState js;
     for (int j = 0; j < N_JOINTS; j++) {
-        joint_state(client, status, (int)b->joints[j], &js);
+        if (!joint_state(client, status, (int)b->joints[j], &js)) {
+            b->error[0] = NO_JOINT_STATE;
+            return;
+        }
         b->q[j] = js.position;
         b->qd[j] = js.velocity;
         b->tau[j] = js.motor_torque;
@@ -326,10 +338,17 @@ static void read_step(Client client, Block *b) {
 
     /* the wheels' sensing (Vehicle._sense) */
     struct LinkState links[N_WHEELS];
-    for (int k = 0; k < N_WHEELS; k++) link_state(client, status, (int)b->wheel_links[k], &links[k]);
+    for (int k = 0; k < N_WHEELS; k++)
+        if (!link_state(client, status, (int)b->wheel_links[k], &links[k])) {
+            b->error[0] = NO_LINK_STATE;
+            return;
+        }
     command = contacts_init(client);
     contacts_body_a(command, body);
-    submit(client, command);
+    if (!submit(client, command)) {
+        b->error[0] = NO_STATUS;
+        return;
+    }
     struct ContactInformation info;
     contacts_get(client, &info);
     double load[N_WHEELS] = {0}, nx[N_WHEELS] = {0}, ny[N_WHEELS] = {0}, nz[N_WHEELS] = {0};
@@ -381,7 +400,7 @@ static void read_step(Client client, Block *b) {
 EXPORT int postTickPluginCallback_xt28(struct PluginContext *context) {
     Plugin *plugin = (Plugin *)context->user;
     Block *b = plugin ? plugin->block : NULL;
-    if (!b || b->armed[0] == 0.0) return 0;
+    if (!b || b->armed[0] == 0.0 || b->error[0] != 0.0) return 0;
     const double start = now();
     read_step(context->client, b);
     b->seconds[0] += now() - start;

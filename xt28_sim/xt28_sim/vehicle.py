@@ -635,8 +635,7 @@ class Vehicle:
         b.contact_distance[0], b.radius[0] = CONTACT_DISTANCE_M, constants.WHEEL_RADIUS_M
         b.slip_guard[0] = sensors.SLIP_SPEED_GUARD_MPS
         b.hold[:] = self._hold
-        native.attach(cid, b)
-        return b
+        return b if native.start(cid, b) else None
 
     def _step_native(self, substeps: int) -> StepReadings:
         """:meth:`_step_python` in the client's sub-step plugin (``substeps.c``): the same inputs go into this
@@ -657,7 +656,7 @@ class Vehicle:
         b.braked[0] = braked
         b.load[:], b.slip[:], b.angle[:] = self._acc_load, self._acc_slip, self._acc_angle
         b.readings[0], b.chassis[0] = self._acc_n, self._acc_chassis
-        b.work[0] = b.max_speed[0] = 0.0
+        b.work[0] = b.max_speed[0] = b.error[0] = 0.0
         b.armed[0] = native.NEW_PERIOD
         step_sim = p.stepSimulation
         try:
@@ -665,6 +664,8 @@ class Vehicle:
                 step_sim(physicsClientId=cid)
         finally:
             b.armed[0] = 0.0
+        if b.error[0]:
+            raise RuntimeError(f"the sub-step plugin stopped: {native.ERRORS.get(float(b.error[0]), b.error[0])}")
         if substeps > 0:
             self._servo_ref = b.servo_ref.tolist()
             self._acc_load, self._acc_slip, self._acc_angle = b.load.tolist(), b.slip.tolist(), b.angle.tolist()
