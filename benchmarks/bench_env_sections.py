@@ -127,7 +127,8 @@ def main() -> None:
     for _, _, label, depth in SECTIONS:
         us = 1e6 * seconds[label] / args.steps
         name = "  " * (depth - 1) + label
-        print(f"{name:<44} {us:>8.1f} {100 * us / step_us:>6.1f}% {calls[label] / args.steps:>11.1f}")
+        per_step = "-" if label == PLUGIN else f"{calls[label] / args.steps:.1f}"  # (its own clock: no calls counted)
+        print(f"{name:<44} {us:>8.1f} {100 * us / step_us:>6.1f}% {per_step:>11}")
     physics = 1e6 * (seconds["physics (stepSimulation)"] - seconds[PLUGIN]) / args.steps  # (the plugin's is the env's)
     vehicle = 1e6 * seconds["vehicle step (the sub-step loop)"] / args.steps
     print(f"the vehicle's step alone against its physics: {100 * physics / vehicle:.1f} %; the whole step: "
