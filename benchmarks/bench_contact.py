@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_env import _plugin_seconds, _TimedPyBullet  # noqa: E402  (the env benchmark's timed stepSimulation)
+from bench_env import _TimedPyBullet  # noqa: E402  (the same timed stepSimulation as the env benchmark)
 
 from xt28_policy.classical import ClassicalConfig, ClassicalController  # noqa: E402
 from xt28_policy.experiments.common import build_terrain  # noqa: E402
@@ -110,11 +110,11 @@ def run(sc: Scenario, episodes: int, seed: int = 0) -> dict:
             hold = _hold_action(env)
             while True:
                 action = ctrl(obs) if sc.speed_mps is not None else hold
-                before = _plugin_seconds(env)
+                before = env.vehicle.compiled_loop_seconds
                 t = time.perf_counter()
                 obs, _, terminated, truncated, info = env.step(action)
                 step_time += time.perf_counter() - t
-                timed.seconds -= _plugin_seconds(env) - before  # (the compiled sub-step loop's time is the env's)
+                timed.seconds -= env.vehicle.compiled_loop_seconds - before  # (the compiled loop: the env's time)
                 snap = env.snapshot
                 ep_loads.append(snap.wheel_load.copy())
                 slips.append(snap.slip.copy())

@@ -64,11 +64,6 @@ class _TimedPyBullet(types.SimpleNamespace):
         self.stepSimulation = timed_step
 
 
-def _plugin_seconds(env: Xt28Env) -> float:
-    block = env.vehicle._block
-    return 0.0 if block is None else float(block.seconds[0])
-
-
 def run(lesson: int, steps: int, seed: int = 0) -> dict:
     t = time.perf_counter()
     env = Xt28Env(lesson=lesson, terrain_seed=seed)
@@ -84,11 +79,11 @@ def run(lesson: int, steps: int, seed: int = 0) -> dict:
         resets, reset_s = 0, 0.0
         in_plugin = 0.0  # the compiled sub-step loop's time inside stepSimulation
         for a in actions:
-            before = _plugin_seconds(env)
+            before = env.vehicle.compiled_loop_seconds
             t = time.perf_counter()
             _, _, terminated, truncated, _ = env.step(a)
             step_time += time.perf_counter() - t
-            in_plugin += _plugin_seconds(env) - before
+            in_plugin += env.vehicle.compiled_loop_seconds - before
             if terminated or truncated:
                 physics = timed.seconds
                 t = time.perf_counter()

@@ -41,7 +41,7 @@ SECTIONS = (
     ("vehicle", "Vehicle._suspension_torques", "suspension law", 2),
     ("pb", "setJointMotorControlArray", "motor commands", 2),
     ("vehicle", "_actuator_power", "actuator power", 2),
-    ("vehicle", "Vehicle._store_readings", "joint readings kept", 2),
+    ("vehicle", "Vehicle._end_period", "joint readings kept", 2),
     ("vehicle", "Vehicle.set_action", "action -> targets", 1),
     ("env", "Xt28Env._measure", "measuring (snapshot)", 1),
     ("env", "Terrain.height_at", "height query (641 points)", 2),
@@ -70,11 +70,6 @@ def _wrap(owner, name: str, label: str, seconds: Counter, calls: Counter) -> Non
     setattr(owner, name, timed)
 
 
-def _plugin_seconds(env: Xt28Env) -> float:
-    block = env.vehicle._block
-    return 0.0 if block is None else float(block.seconds[0])
-
-
 def run(steps: int, seed: int = 0) -> tuple[float, Counter, Counter]:
     """Seconds of ``steps`` env steps (resets left out) and the seconds and calls of each section."""
     seconds, calls = Counter(), Counter()
@@ -96,11 +91,11 @@ def run(steps: int, seed: int = 0) -> tuple[float, Counter, Counter]:
     calls.clear()
     total = 0.0
     for a in actions:
-        before = _plugin_seconds(env)
+        before = env.vehicle.compiled_loop_seconds
         t = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(a)
         total += time.perf_counter() - t
-        seconds[PLUGIN] += _plugin_seconds(env) - before
+        seconds[PLUGIN] += env.vehicle.compiled_loop_seconds - before
         if terminated or truncated:
             kept, kept_calls = seconds.copy(), calls.copy()
             env.reset()

@@ -40,9 +40,12 @@ SOURCE = Path(__file__).with_name("substeps.c")
 #: the plugin's function names end in this (PyBullet's ``loadPlugin`` postfix)
 POSTFIX = "_xt28"
 
+#: the plugin keeps this many touching wheel contact points of a step (more are counted, not kept)
+MAX_POINTS = 64
 #: The block's fields in order, (name, number of doubles): the same list as FIELDS in ``substeps.c`` (the plugin
 #: refuses a block whose list differs).  Constants (set once), inputs of a control period, the state carried
-#: from one physics step to the next, and outputs.
+#: from one physics step to the next, and outputs; ``seconds`` is the wall time the plugin spent working on the
+#: block (benchmarks count it as the env's), ``error`` what failed there (:data:`ERRORS`).
 LAYOUT = (
     ("body", 1), ("joints", 14), ("arm_dofs", 6), ("wheel_dofs", 6), ("wheel_links", 6), ("chassis_links", 3),
     ("spring", 1), ("damper", 1), ("force_limit", 1), ("piston_step_max", 1), ("piston_gain_dt", 1),
@@ -52,17 +55,15 @@ LAYOUT = (
     ("servo_ref", 6), ("arm_q", 6), ("arm_qd", 6), ("speeds", 6),
     ("load", 6), ("slip", 6), ("angle", 6), ("readings", 1), ("chassis", 1),
     ("work", 1), ("max_speed", 1), ("q", 14), ("qd", 14), ("tau", 14), ("arm_torque", 6), ("wheel_force", 6),
-    ("centre", 18), ("axle", 18), ("n_points", 1), ("point_wheel", 64), ("point_xyz", 192), ("seconds", 1),
-    ("error", 1),
+    ("centre", 18), ("axle", 18), ("n_points", 1), ("point_wheel", MAX_POINTS), ("point_xyz", 3 * MAX_POINTS),
+    ("seconds", 1), ("error", 1),
 )
-#: the plugin keeps this many touching wheel contact points of a step (more are counted, not kept)
-MAX_POINTS = 64
-#: ``armed``: the plugin works at every physics step while this is set; NEW_PERIOD also starts a control period
-ARMED, NEW_PERIOD = 1.0, 2.0
+#: ``armed``: the plugin works at every physics step while it is not 0 (1); this value also starts a control
+#: period (the plugin sets it to 1 at the period's first step)
+NEW_PERIOD = 2.0
 #: ``error``: what failed in the plugin (0: nothing); it stops working on the block until Python clears it
 ERRORS = {1.0: "a PyBullet command returned no status", 2.0: "reading a joint state failed",
           3.0: "reading a wheel's link state failed"}
-#: ``seconds``: the wall time the plugin spent working on the block (benchmarks count it as the env's)
 
 
 def _layout_text() -> str:

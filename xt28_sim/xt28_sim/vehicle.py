@@ -489,14 +489,14 @@ class Vehicle:
     def read_joints(self) -> None:
         """Refresh joint positions, speeds and motor torques (ACTUATED_JOINTS order)."""
         states = p.getJointStates(self.body, self.joints, physicsClientId=self.cid)
-        self._store_readings(states, [s[3] for s in states])
+        self._keep_joints([s[0] for s in states], [s[1] for s in states], [s[3] for s in states])
 
-    def _store_readings(self, states: list, tau: list) -> None:
-        """Keep joint positions, speeds and the motor torques ``tau``, and the piston lengths at those
-        positions (the controllers and the observation both need them)."""
-        self._arm_states = [(s[0], s[1]) for s in states[2:8]]
-        self.q = np.array([s[0] for s in states])
-        self.qd = np.array([s[1] for s in states])
+    def _keep_joints(self, q: list, qd: list, tau: list) -> None:
+        """Keep joint positions, speeds and torques (lists of floats, ACTUATED_JOINTS order), and the piston
+        lengths at those positions (the controllers and the observation both need them)."""
+        self._arm_states = list(zip(q[2:8], qd[2:8], strict=True))
+        self.q = np.array(q)
+        self.qd = np.array(qd)
         self.tau = np.array(tau)
         self._piston_length = suspension.piston_length(self.q[2:8])
 
@@ -605,14 +605,27 @@ class Vehicle:
                 max_w = fastest
             self._sense()
         if states is not None:
-            tau = [s[3] for s in states]
-            tau[2:8] = arm_torques
-            for k, f in enumerate(wheels.forces, start=8):
-                if not f > 0.0:  # (a motor with zero force reports its last torque: count it as zero)
-                    tau[k] = 0.0
-            self._store_readings(states, tau)
+            self._end_period([s[0] for s in states], [s[1] for s in states], [s[3] for s in states], arm_torques,
+                             wheels.forces)
         self.applied_wheel_torque = self.tau[8:14].copy()
         return StepReadings(work_j=work, max_wheel_speed_radps=max_w)
+
+    def _end_period(self, q: list, qd: list, motor_tau: list, arm_torques: list, wheel_forces: list) -> None:
+        """Keep the joints as the period's last physics step left them: positions, speeds, and the torques the
+        actuators applied (the articulation's motors as they report, the arms' as set, a wheel's as its motor
+        reports unless its force limit was zero)."""
+        tau = list(motor_tau)
+        tau[2:8] = arm_torques
+        for k, f in enumerate(wheel_forces, start=8):
+            if not f > 0.0:  # (a motor with zero force reports its last torque: count it as zero)
+                tau[k] = 0.0
+        self._keep_joints(q, qd, tau)
+
+    @property
+    def compiled_loop_seconds(self) -> float:
+        """Wall time the compiled sub-step loop has spent on this vehicle inside PyBullet's steps [s] (0 where the
+        Python loop runs; benchmarks count it as the env's time, not the physics')."""
+        return 0.0 if self._block is None else float(self._block.seconds[0])
 
     def _native_block(self) -> native.Block | None:
         """This vehicle's block for the compiled sub-step loop, its constants filled in and the client's plugin
@@ -670,12 +683,8 @@ class Vehicle:
             self._servo_ref = b.servo_ref.tolist()
             self._acc_load, self._acc_slip, self._acc_angle = b.load.tolist(), b.slip.tolist(), b.angle.tolist()
             self._acc_n, self._acc_chassis = int(b.readings[0]), bool(b.chassis[0])
-            q, qd, tau = b.q.copy(), b.qd.copy(), b.tau.copy()
-            tau[2:8] = b.arm_torque
-            tau[8:14][~(b.wheel_force > 0.0)] = 0.0  # (a motor with zero force reports its last torque)
-            self._arm_states = list(zip(q[2:8].tolist(), qd[2:8].tolist(), strict=True))
-            self.q, self.qd, self.tau = q, qd, tau
-            self._piston_length = suspension.piston_length(q[2:8])
+            self._end_period(b.q.tolist(), b.qd.tolist(), b.tau.tolist(), b.arm_torque.tolist(),
+                             b.wheel_force.tolist())
             self._last_frames = (b.centre.reshape(-1, 3).tolist(), b.axle.reshape(-1, 3).tolist())
             n = int(b.n_points[0])
             if n <= native.MAX_POINTS:
