@@ -65,10 +65,20 @@ def _same(a, b) -> bool:
     return True
 
 
+def _local() -> list:
+    """The episodes in local processes (computed once: :func:`equal` and :func:`kill_worker` compare with them)."""
+    global _LOCAL
+    if _LOCAL is None:
+        _LOCAL = run_groups("classical", [(ENV, EPISODES)], parallel.Workers(2), chunk=1)
+    return _LOCAL
+
+
+_LOCAL = None
+
+
 def equal() -> dict:
-    local = run_groups("classical", [(ENV, EPISODES)], parallel.Workers(2), chunk=1)
     remote = run_groups("classical", [(ENV, EPISODES)], parallel.Workers(2, ray=""), chunk=1)
-    return {"n": len(remote), "equal": _same(local, remote)}
+    return {"n": len(remote), "equal": _same(_local(), remote)}
 
 
 def _kill_first_task_worker(killed: list) -> None:
@@ -87,7 +97,7 @@ def _kill_first_task_worker(killed: list) -> None:
 
 
 def kill_worker() -> dict:
-    local = run_groups("classical", [(ENV, EPISODES)], parallel.Workers(1), chunk=2)
+    local = _local()  # (an episode does not depend on how episodes are cut into tasks: test_experiments_parts.py)
     parallel.connect("", 2)
     killed: list[int] = []
     killer = threading.Thread(target=_kill_first_task_worker, args=(killed,), daemon=True)

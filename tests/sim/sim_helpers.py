@@ -12,11 +12,17 @@ from xt28_sim.vehicle import Vehicle, VehicleParams
 MID_PISTON = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
 
 
+#: the worlds :func:`make_vehicle` opened, by client id, for :func:`disconnect` to hand back to the pool
+_opened: dict[int, world.World] = {}
+
+
 def make_vehicle(terrain: Terrain | None = None, yaw: float = 0.0, xy=(0.0, 0.0), **params) -> tuple[int, Vehicle]:
-    """A world with ``terrain`` (flat by default) and the vehicle dropped, braked, settled at ``xy``."""
+    """A world with ``terrain`` (flat by default; a kept world of it if this process has one, as an env's) and the
+    vehicle dropped, braked, settled at ``xy``."""
     terrain = terrain or flat_terrain(size_m=40.0)
-    cid = world.connect()
-    world.build_heightfield(cid, terrain)
+    opened = world.open_world(terrain)
+    cid = opened.cid
+    _opened[cid] = opened
     v = Vehicle(cid, VehicleParams(**params))
     z = (
         float(terrain.height_at(*xy))
@@ -48,4 +54,9 @@ def roll_pitch_yaw(v: Vehicle) -> tuple[float, float, float]:
 
 
 def disconnect(cid: int) -> None:
-    p.disconnect(cid)
+    """Done with the world of :func:`make_vehicle` (kept for the next one of its terrain), or with any other client."""
+    opened = _opened.pop(cid, None)
+    if opened is not None:
+        world.close_world(opened)
+    else:
+        p.disconnect(cid)

@@ -4,7 +4,9 @@ ground and among boulders, loaded, braked (the starts' settling), parked on a sl
 parts, two vehicles in one world, more touching contact points than the plugin keeps.  And its set-up says what is
 wrong: an unknown mode, no compiler, a plugin PyBullet does not load, a block of another layout.
 
-Which loop a vehicle runs is read when it is built (``XT28_SUBSTEPS``), so each test builds one world per loop.
+Which loop a vehicle runs is read when it is built (``XT28_SUBSTEPS``), so each test builds one vehicle per loop, in
+a kept world of its terrain where the process has one (xt28_sim.world's pool): a plugin loaded into a client runs
+only for the vehicle that armed its block.
 """
 
 from __future__ import annotations
@@ -125,9 +127,9 @@ def _two_vehicles(monkeypatch, loop: str, max_points: int) -> np.ndarray:
     """Two vehicles in one world, stepped in turn with random actions for random numbers of sub-steps (0-5)."""
     monkeypatch.setenv(native.MODE_ENV, loop)
     monkeypatch.setattr(native, "MAX_POINTS", max_points)  # (0: every step reads its contact points again)
-    cid = world.connect()
+    opened = world.open_world(get_lesson(1).seeded_terrain(4))  # (the other loop's world, kept, if it ran first)
+    cid = opened.cid
     try:
-        world.build_heightfield(cid, get_lesson(1).seeded_terrain(4))
         vehicles = [Vehicle(cid, VehicleParams()), Vehicle(cid, VehicleParams(load_kg=5000.0))]
         for k, v in enumerate(vehicles):
             assert (v._block is not None) == (loop == "native")
@@ -149,7 +151,7 @@ def _two_vehicles(monkeypatch, loop: str, max_points: int) -> np.ndarray:
                                             [readings.chassis_contact]]))
         return np.concatenate(rows)
     finally:
-        p.disconnect(cid)
+        world.close_world(opened)
 
 
 @needs_compiler
