@@ -12,6 +12,7 @@ only for the vehicle that armed its block.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pybullet as p
@@ -189,6 +190,22 @@ def test_the_plugin_is_built_once_and_kept_under_its_sources_hash(monkeypatch, t
     assert native.build(tmp_path) == first and first.stat().st_mtime_ns == stamp  # not built again
     assert first.name.startswith("substeps-") and first.suffix == ".so"
     assert [f.name for f in tmp_path.iterdir()] == [first.name]  # no temporary file left behind
+
+
+@needs_compiler
+def test_a_new_build_keeps_the_newest_builds_of_other_versions_only(monkeypatch, tmp_path):
+    """Checkouts of other versions share the cache: a new build keeps the KEEP_BUILDS newest of the others."""
+    olds = [tmp_path / f"substeps-{k:016x}.so" for k in range(native.KEEP_BUILDS + 2)]
+    for age, path in enumerate(olds):  # olds[0] the newest
+        path.write_bytes(b"an older build")
+        os.utime(path, ns=(10**18 - age * 10**9,) * 2)
+    in_progress = tmp_path / "substeps-0000000000000000.x1y2z3.so"  # (another process's build, not yet renamed)
+    in_progress.write_bytes(b"")
+    other = tmp_path / "notes.txt"
+    other.write_text("not a build")
+    built = native.build(tmp_path)
+    left = {f.name for f in tmp_path.iterdir()}
+    assert left == {built.name, in_progress.name, other.name, *(f.name for f in olds[:native.KEEP_BUILDS])}
 
 
 @needs_compiler

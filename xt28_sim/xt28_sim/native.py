@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import re
 import shlex
 import shutil
 import subprocess
@@ -121,8 +122,15 @@ def _library_name(compiler: list[str]) -> str:
     return f"substeps-{hashlib.sha256(SOURCE.read_bytes() + recipe).hexdigest()[:16]}.so"
 
 
+#: builds of other versions (sources, PyBullet, compiler) kept beside a new one, the most recently built first: a
+#: few checkouts of different versions share one cache; older ones are removed when a new build is written
+KEEP_BUILDS = 4
+_BUILD_NAME = re.compile(r"substeps-[0-9a-f]{16}\.so")
+
+
 def build(folder: Path | None = None) -> Path:
-    """The plugin, compiled into ``folder`` (default :func:`cache_dir`) unless it is there already.
+    """The plugin, compiled into ``folder`` (default :func:`cache_dir`) unless it is there already; a new build
+    removes the folder's builds beyond the :data:`KEEP_BUILDS` newest (a process that loaded one keeps it loaded).
 
     Raises RuntimeError naming the compiler and its output when there is no compiler or it fails."""
     compiler = _compiler()
@@ -145,7 +153,25 @@ def build(folder: Path | None = None) -> Path:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+    _prune(folder, target)
     return target
+
+
+def _prune(folder: Path, new: Path) -> None:
+    """Remove the builds in ``folder`` beyond the :data:`KEEP_BUILDS` newest besides ``new`` (only finished builds:
+    another process's build in progress is a temporary file of another name)."""
+    others = []
+    for path in folder.iterdir():
+        if path != new and _BUILD_NAME.fullmatch(path.name):
+            try:
+                others.append((path.stat().st_mtime_ns, path))
+            except OSError:  # (removed meanwhile)
+                continue
+    for _, path in sorted(others, reverse=True)[KEEP_BUILDS:]:
+        try:
+            path.unlink()
+        except OSError:
+            pass
 
 
 _library: Path | None = None
