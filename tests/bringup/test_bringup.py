@@ -131,6 +131,16 @@ def test_the_same_seed_gives_the_same_recording(route_runs, other):
     assert len(a["/xt28/cmd"]) > 200 and len(a["/xt28/route/progress"]) == 2
 
 
+def test_the_node_processes_start_with_malloc_on_huge_pages(tmp_path, monkeypatch):
+    """--processes: each node's environment has glibc's malloc on huge pages added (xt28_sim.world), the rest kept."""
+    from xt28_policy.bringup import _NodeProcesses
+
+    monkeypatch.delenv("GLIBC_TUNABLES", raising=False)
+    monkeypatch.setenv("XT28_SOMETHING_OF_THE_CALLERS", "kept")
+    env = _NodeProcesses(_config(tmp_path, "env"))._env
+    assert env["GLIBC_TUNABLES"] == "glibc.malloc.hugetlb=1" and env["XT28_SOMETHING_OF_THE_CALLERS"] == "kept"
+
+
 def test_bad_route_file_fails_clearly(tmp_path, capsys, domain):
     bad = tmp_path / "bad.yaml"
     bad.write_text("waypoints:\n  - {x: 1.0, heading_deg: 0}\n")

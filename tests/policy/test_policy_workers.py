@@ -19,6 +19,24 @@ def test_worker_processes_start_with_torch_and_the_env_imported():
     assert parallel.Workers(2).map(_imported, [(n,) for n in names]) == [True] * len(names)
 
 
+def test_the_forkserver_starts_with_malloc_on_huge_pages_leaving_the_callers_environment(monkeypatch):
+    """glibc reads GLIBC_TUNABLES when a process starts: the server (whose forks are the workers) starts with
+    xt28_sim.world.MALLOC_HUGE_PAGES added; this process's environment is as it was."""
+    import os
+
+    from xt28_policy import parallel
+
+    seen = []
+    monkeypatch.setattr(parallel.mp_forkserver, "ensure_running", lambda: seen.append(os.environ.get("GLIBC_TUNABLES")))
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.arena_max=2")
+    parallel.forkserver()
+    assert seen == ["glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"]
+    assert os.environ["GLIBC_TUNABLES"] == "glibc.malloc.arena_max=2"
+    monkeypatch.delenv("GLIBC_TUNABLES")
+    parallel.forkserver()
+    assert seen[-1] == "glibc.malloc.hugetlb=1" and "GLIBC_TUNABLES" not in os.environ
+
+
 def test_a_module_that_fails_to_import_is_left_out_with_a_warning(tmp_path, monkeypatch, capsys):
     """Not the forkserver's end (its own preload catches only ImportError): the others are imported, and the
     warning names the module and its error."""

@@ -47,6 +47,7 @@ from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
 from xt28_sim import constants
 from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
+from xt28_sim.world import with_huge_pages
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
 #: after the policy exits early, the others run until the simulator says its watchdog has braked the vehicle,
@@ -315,7 +316,8 @@ class _NodeProcesses:
         self.procs: dict[str, subprocess.Popen] = {}
         self.killed: list[str] = []  # the nodes that did not exit within NODE_EXIT_WAIT_S of their stop
         # (the nodes also watch for this process to go; and are matched at once, not at the next announcement)
-        self._env = {**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)}
+        # (the nodes' malloc on huge pages: the simulator builds its height field faster, xt28_sim.world)
+        self._env = with_huge_pages({**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)})
 
     def start(self, name: str) -> None:
         exe, module, params = self.commands[name]

@@ -18,7 +18,9 @@ cluster every node needs the project installed (the container image does).
 
 from __future__ import annotations
 
+import multiprocessing.forkserver as mp_forkserver
 import os
+import threading
 from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -48,11 +50,34 @@ FORKSERVER_PRELOAD = ("__main__", "xt28_policy.preload")
 
 
 def forkserver() -> context.ForkServerContext:
-    """multiprocessing's ``forkserver`` context, its server (started at its first use) preloading
-    :data:`FORKSERVER_PRELOAD`; every local worker process of the package is started through it."""
+    """multiprocessing's ``forkserver`` context, its server running (started here if it is not), preloading
+    :data:`FORKSERVER_PRELOAD`, with glibc's malloc on huge pages (:func:`xt28_sim.world.with_huge_pages`: glibc
+    reads that when a process starts, and the workers are forked from the server); every local worker process of
+    the package is started through it."""
     ctx = get_context("forkserver")
     ctx.set_forkserver_preload(list(FORKSERVER_PRELOAD))  # (read when the server starts; later calls change nothing)
+    _ensure_server_with_huge_pages()
     return ctx
+
+
+_server_lock = threading.Lock()
+
+
+def _ensure_server_with_huge_pages() -> None:
+    """Start the forkserver if it is not running, with :data:`xt28_sim.world.MALLOC_HUGE_PAGES` in its environment
+    (this process's own environment as it was afterwards)."""
+    from xt28_sim.world import TUNABLES_ENV, with_huge_pages
+
+    with _server_lock:
+        before = os.environ.get(TUNABLES_ENV)
+        os.environ[TUNABLES_ENV] = with_huge_pages(os.environ)[TUNABLES_ENV]
+        try:
+            mp_forkserver.ensure_running()
+        finally:
+            if before is None:
+                del os.environ[TUNABLES_ENV]
+            else:
+                os.environ[TUNABLES_ENV] = before
 
 
 class ParallelError(Xt28PolicyError, RuntimeError):
