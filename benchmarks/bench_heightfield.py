@@ -2,7 +2,7 @@
 
 PyBullet builds a height field's collision shape in one call; for a lesson's 700 x 700 grid it touches about 1 GB of
 fresh memory on the way (its edge table, grown by doubling).  Each way runs in a fresh process (glibc reads
-``GLIBC_TUNABLES`` when a process starts): without the tunable, and with ``xt28_sim.world.MALLOC_HUGE_PAGES``.  For
+``GLIBC_TUNABLES`` when a process starts): without the tunable, and with ``xt28_sim.malloc.MALLOC_HUGE_PAGES``.  For
 each it prints, per build of a lesson-1 terrain (seeds 0..N-1, each in a new client), the wall time, the process's
 user and system CPU time, its minor page faults, and the process's peak resident memory.
 
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.builds < 1:
         ap.error(f"--builds must be at least 1, got {a.builds}")
-    from xt28_sim.world import MALLOC_HUGE_PAGES
+    from xt28_sim.malloc import MALLOC_HUGE_PAGES
 
     try:
         thp = open("/sys/kernel/mm/transparent_hugepage/enabled").read().strip()

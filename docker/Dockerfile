@@ -56,7 +56,7 @@ ENV XT28_CACHE_DIR=/opt/xt28/native
 RUN source /opt/ros/jazzy/setup.bash && source ros2_ws/install/setup.bash && python -m xt28_sim.native && chmod -R a+rX /opt/xt28/native
 
 # glibc's malloc on huge pages in every process of the image (read when a process starts; a height field builds in
-# half the time: xt28_sim.world.MALLOC_HUGE_PAGES; a no-op where the host's transparent huge pages are "never").
+# half the time: xt28_sim.malloc.MALLOC_HUGE_PAGES; a no-op where the host's transparent huge pages are "never").
 ENV GLIBC_TUNABLES=glibc.malloc.hugetlb=1
 
 # Routes for the waypoint node, the Fast DDS profile, the entrypoint.

@@ -19,22 +19,25 @@ def test_worker_processes_start_with_torch_and_the_env_imported():
     assert parallel.Workers(2).map(_imported, [(n,) for n in names]) == [True] * len(names)
 
 
-def test_the_forkserver_starts_with_malloc_on_huge_pages_leaving_the_callers_environment(monkeypatch):
+def test_the_forkserver_starts_with_malloc_on_huge_pages_leaving_the_callers_environment():
     """glibc reads GLIBC_TUNABLES when a process starts: the server (whose forks are the workers) starts with
-    xt28_sim.world.MALLOC_HUGE_PAGES added; this process's environment is as it was."""
+    xt28_sim.malloc.MALLOC_HUGE_PAGES added to the caller's tunables; the caller's environment is as it was.  In a
+    process of its own (this one's server may be running already; the suite's script exports the tunable), its
+    server preloading nothing (what is checked is the environment)."""
+    import json
     import os
+    import subprocess
 
-    from xt28_policy import parallel
-
-    seen = []
-    monkeypatch.setattr(parallel.mp_forkserver, "ensure_running", lambda: seen.append(os.environ.get("GLIBC_TUNABLES")))
-    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.arena_max=2")
-    parallel.forkserver()
-    assert seen == ["glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"]
-    assert os.environ["GLIBC_TUNABLES"] == "glibc.malloc.arena_max=2"
-    monkeypatch.delenv("GLIBC_TUNABLES")
-    parallel.forkserver()
-    assert seen[-1] == "glibc.malloc.hugetlb=1" and "GLIBC_TUNABLES" not in os.environ
+    probe = ("import json, os\n"
+             "from xt28_policy import parallel\n"
+             "parallel.FORKSERVER_PRELOAD = ('__main__',)\n"
+             "seen = parallel.Workers(2).map(os.getenv, [('GLIBC_TUNABLES',)] * 2)\n"
+             "print(json.dumps([seen, os.environ.get('GLIBC_TUNABLES')]))\n")
+    env = {**os.environ, "GLIBC_TUNABLES": "glibc.malloc.arena_max=2"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True).stdout
+    workers, own = json.loads(out.strip().splitlines()[-1])
+    assert workers == ["glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"] * 2
+    assert own == "glibc.malloc.arena_max=2"
 
 
 def test_a_module_that_fails_to_import_is_left_out_with_a_warning(tmp_path, monkeypatch, capsys):

@@ -186,8 +186,10 @@ def test_without_a_compiler_auto_runs_the_python_loop_and_native_says_why(monkey
 @needs_compiler
 def test_the_plugin_is_built_once_and_kept_under_its_sources_hash(monkeypatch, tmp_path):
     first = native.build(tmp_path)
-    stamp = first.stat().st_mtime_ns
-    assert native.build(tmp_path) == first and first.stat().st_mtime_ns == stamp  # not built again
+    inode = first.stat().st_ino
+    os.utime(first, ns=(10**18, 10**18))
+    assert native.build(tmp_path) == first and first.stat().st_ino == inode  # not built again (a new file each build)
+    assert first.stat().st_mtime_ns > 10**18  # marked used: the prune keeps the builds used last
     assert first.name.startswith("substeps-") and first.suffix == ".so"
     assert [f.name for f in tmp_path.iterdir()] == [first.name]  # no temporary file left behind
 
@@ -206,6 +208,21 @@ def test_a_new_build_keeps_the_newest_builds_of_other_versions_only(monkeypatch,
     built = native.build(tmp_path)
     left = {f.name for f in tmp_path.iterdir()}
     assert left == {built.name, in_progress.name, other.name, *(f.name for f in olds[:native.KEEP_BUILDS])}
+
+
+@needs_compiler
+def test_a_build_pruned_from_the_cache_is_built_again_when_a_vehicle_needs_it(monkeypatch, tmp_path):
+    """Another version's build removed this process's plugin from the shared cache: the next attach builds it again."""
+    monkeypatch.setenv(native.MODE_ENV, "native")
+    built = native.build(tmp_path)
+    monkeypatch.setattr(native, "_library", built)
+    built.unlink()
+    cid = p.connect(p.DIRECT)
+    try:
+        block = native.Block()
+        assert native.attach(cid, block) and native.attached(cid, block) and built.is_file()
+    finally:
+        p.disconnect(cid)
 
 
 @needs_compiler

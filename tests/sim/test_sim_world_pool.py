@@ -132,13 +132,3 @@ def test_bad_pool_size_and_terrain_seed_are_refused_when_the_env_is_made(monkeyp
     with pytest.raises(ConfigError, match=r"terrain_seed must be a whole number >= 0 or None, got 1.5"):
         Xt28Env(lesson=1, terrain_seed=1.5)
 
-
-def test_child_processes_get_malloc_on_huge_pages_after_the_tunables_set():
-    """world.with_huge_pages: GLIBC_TUNABLES for the processes the package starts (the caller's mapping unchanged)."""
-    assert world.with_huge_pages({})["GLIBC_TUNABLES"] == "glibc.malloc.hugetlb=1"
-    mine = {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2", "HOME": "/nowhere"}
-    assert world.with_huge_pages(mine) == {"GLIBC_TUNABLES": "glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1",
-                                           "HOME": "/nowhere"}
-    assert mine["GLIBC_TUNABLES"] == "glibc.malloc.arena_max=2"
-    off = {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}  # (a choice of the caller's own is kept)
-    assert world.with_huge_pages(off) == off

@@ -46,8 +46,8 @@ from xt28_msgs_py.mcap_schema import RecordingError
 from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
 from xt28_sim import constants
+from xt28_sim.malloc import with_huge_pages
 from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
-from xt28_sim.world import with_huge_pages
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
 #: after the policy exits early, the others run until the simulator says its watchdog has braked the vehicle,

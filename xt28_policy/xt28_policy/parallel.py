@@ -51,7 +51,7 @@ FORKSERVER_PRELOAD = ("__main__", "xt28_policy.preload")
 
 def forkserver() -> context.ForkServerContext:
     """multiprocessing's ``forkserver`` context, its server running (started here if it is not), preloading
-    :data:`FORKSERVER_PRELOAD`, with glibc's malloc on huge pages (:func:`xt28_sim.world.with_huge_pages`: glibc
+    :data:`FORKSERVER_PRELOAD`, with glibc's malloc on huge pages (:func:`xt28_sim.malloc.with_huge_pages`: glibc
     reads that when a process starts, and the workers are forked from the server); every local worker process of
     the package is started through it."""
     ctx = get_context("forkserver")
@@ -61,18 +61,24 @@ def forkserver() -> context.ForkServerContext:
 
 
 _server_lock = threading.Lock()
+_server_started_by: int | None = None  # the process that started the server through here
 
 
 def _ensure_server_with_huge_pages() -> None:
-    """Start the forkserver if it is not running, with :data:`xt28_sim.world.MALLOC_HUGE_PAGES` in its environment
-    (this process's own environment as it was afterwards)."""
-    from xt28_sim.world import TUNABLES_ENV, with_huge_pages
+    """Start the forkserver if it is not running, with :data:`xt28_sim.malloc.MALLOC_HUGE_PAGES` in its environment
+    (this process's own environment as it was afterwards).  Once per process: the environment is changed only for
+    the start (a server that died is started again by multiprocessing itself, without the tunable)."""
+    global _server_started_by
+    from xt28_sim.malloc import TUNABLES_ENV, with_huge_pages
 
     with _server_lock:
+        if _server_started_by == os.getpid():
+            return
         before = os.environ.get(TUNABLES_ENV)
         os.environ[TUNABLES_ENV] = with_huge_pages(os.environ)[TUNABLES_ENV]
         try:
             mp_forkserver.ensure_running()
+            _server_started_by = os.getpid()
         finally:
             if before is None:
                 del os.environ[TUNABLES_ENV]

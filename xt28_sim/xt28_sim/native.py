@@ -122,15 +122,17 @@ def _library_name(compiler: list[str]) -> str:
     return f"substeps-{hashlib.sha256(SOURCE.read_bytes() + recipe).hexdigest()[:16]}.so"
 
 
-#: builds of other versions (sources, PyBullet, compiler) kept beside a new one, the most recently built first: a
-#: few checkouts of different versions share one cache; older ones are removed when a new build is written
+#: builds of other versions (sources, PyBullet, compiler) kept beside a new one, the most recently used first (a
+#: process that finds its build in the cache marks it used): a few checkouts of different versions share one cache;
+#: older ones are removed when a new build is written
 KEEP_BUILDS = 4
 _BUILD_NAME = re.compile(r"substeps-[0-9a-f]{16}\.so")
 
 
 def build(folder: Path | None = None) -> Path:
-    """The plugin, compiled into ``folder`` (default :func:`cache_dir`) unless it is there already; a new build
-    removes the folder's builds beyond the :data:`KEEP_BUILDS` newest (a process that loaded one keeps it loaded).
+    """The plugin, compiled into ``folder`` (default :func:`cache_dir`) unless it is there already (then marked used);
+    a new build removes the folder's builds beyond the :data:`KEEP_BUILDS` most recently used (a process whose build
+    was removed builds it again when it next loads it, :func:`attach`).
 
     Raises RuntimeError naming the compiler and its output when there is no compiler or it fails."""
     compiler = _compiler()
@@ -139,6 +141,10 @@ def build(folder: Path | None = None) -> Path:
     folder = cache_dir() if folder is None else Path(folder)
     target = folder / _library_name(compiler)
     if target.exists():
+        try:
+            os.utime(target)  # (used now: the prune keeps the most recently used)
+        except OSError:  # (a cache this user cannot write, as the image's)
+            pass
         return target
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=target.stem + ".", suffix=".so", dir=folder)  # (then renamed: atomic)
@@ -233,6 +239,10 @@ def attach(cid: int, block: Block) -> bool:
         return False
     if p.getConnectionInfo(physicsClientId=cid).get("connectionMethod") not in (p.DIRECT, p.GUI):
         return False  # (the block's address means something only to a physics server in this process)
+    if not path.exists():  # (removed from the cache since: a build of another version pruned it)
+        path = _build_again(path)
+        if path is None:
+            return False
     plugin = p.loadPlugin(str(path), POSTFIX, physicsClientId=cid)
     if plugin < 0 or p.executePluginCommand(plugin, p.__file__, [0], physicsClientId=cid) != 0:
         raise RuntimeError(f"PyBullet did not load the sub-step plugin {path} (client {cid})")
@@ -241,6 +251,20 @@ def attach(cid: int, block: Block) -> bool:
         raise RuntimeError("the sub-step plugin refused the vehicle's block (its field list differs from LAYOUT)")
     _attached[cid] = block
     return True
+
+
+def _build_again(removed: Path) -> Path | None:
+    """This process's plugin built again after ``removed`` left the cache; None where it cannot be (said once under
+    ``auto``, raised under ``native``: as when it first could not be built)."""
+    global _library
+    try:
+        _library = build(removed.parent)
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        _give_up(f"the sub-step plugin {removed} was removed from its cache and could not be built again: {exc}")
+        if mode() == "native":
+            raise RuntimeError(f"{MODE_ENV}=native, but the sub-step plugin is not available: {_unavailable}") from exc
+        return None
+    return _library
 
 
 def attached(cid: int, block: Block) -> bool:
