@@ -7,5 +7,5 @@ bash scripts/setup.sh
 . "${XT28_VENV:-.venv}/bin/activate"
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
 # glibc's malloc on huge pages (read when a process starts: xt28_sim.malloc.MALLOC_HUGE_PAGES)
-case "${GLIBC_TUNABLES:-}" in *glibc.malloc.hugetlb=*) ;; *) export GLIBC_TUNABLES="${GLIBC_TUNABLES:+$GLIBC_TUNABLES:}glibc.malloc.hugetlb=1" ;; esac
+export GLIBC_TUNABLES="$(python -m xt28_sim.malloc)"
 xt28-bringup "$@"

@@ -7,7 +7,7 @@ bash scripts/setup.sh
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$VIRTUAL_ENV}"
 # glibc's malloc on huge pages in every process of the suite (read when a process starts; a lesson's height field
 # builds in half the time: xt28_sim.malloc.MALLOC_HUGE_PAGES; the suite's first phase 300 -> 288 s, one A/B pair)
-case "${GLIBC_TUNABLES:-}" in *glibc.malloc.hugetlb=*) ;; *) export GLIBC_TUNABLES="${GLIBC_TUNABLES:+$GLIBC_TUNABLES:}glibc.malloc.hugetlb=1" ;; esac
+export GLIBC_TUNABLES="$(python -m xt28_sim.malloc)"
 ruff check .
 # Two phases.  1: pytest-xdist, the test files over XT28_TEST_WORKERS processes (default 3 on 2 cores: many
 # tests wait on ROS, Ray or subprocesses); a file's tests stay together (its module fixtures are built once), the

@@ -132,7 +132,7 @@ def test_the_same_seed_gives_the_same_recording(route_runs, other):
 
 
 def test_the_node_processes_start_with_malloc_on_huge_pages(tmp_path, monkeypatch):
-    """--processes: each node's environment has glibc's malloc on huge pages added (xt28_sim.world), the rest kept."""
+    """--processes: each node's environment has glibc's malloc on huge pages added (xt28_sim.malloc), the rest kept."""
     from xt28_policy.bringup import _NodeProcesses
 
     monkeypatch.delenv("GLIBC_TUNABLES", raising=False)

@@ -15,6 +15,7 @@ Each prints one JSON line with what it found; the test asserts on it.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import json
 import os
@@ -65,15 +66,10 @@ def _same(a, b) -> bool:
     return True
 
 
+@functools.cache
 def _local() -> list:
     """The episodes in local processes (computed once: :func:`equal` and :func:`kill_worker` compare with them)."""
-    global _LOCAL
-    if _LOCAL is None:
-        _LOCAL = run_groups("classical", [(ENV, EPISODES)], parallel.Workers(2), chunk=1)
-    return _LOCAL
-
-
-_LOCAL = None
+    return run_groups("classical", [(ENV, EPISODES)], parallel.Workers(2), chunk=1)
 
 
 def equal() -> dict:

@@ -24,3 +24,17 @@ def test_the_bringup_imports_no_physics_for_its_nodes_environment():
     probe = "import sys, xt28_policy.bringup; print(sorted({'pybullet', 'torch'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_the_scripts_ask_the_module_for_the_tunables():
+    """``python -m xt28_sim.malloc`` (what scripts/test.sh and scripts/demo.sh export): the shell's tunables, with
+    malloc on huge pages added once."""
+    import os
+
+    for given, expected in (("", "glibc.malloc.hugetlb=1"),
+                            ("glibc.malloc.arena_max=2", "glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"),
+                            ("glibc.malloc.hugetlb=1", "glibc.malloc.hugetlb=1")):
+        env = {**os.environ, "GLIBC_TUNABLES": given}
+        out = subprocess.run([sys.executable, "-m", "xt28_sim.malloc"], env=env, capture_output=True, text=True,
+                             check=True).stdout
+        assert out.strip() == expected, given

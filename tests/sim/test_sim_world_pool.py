@@ -131,4 +131,3 @@ def test_bad_pool_size_and_terrain_seed_are_refused_when_the_env_is_made(monkeyp
     monkeypatch.delenv(world.POOL_WORLDS_ENV)
     with pytest.raises(ConfigError, match=r"terrain_seed must be a whole number >= 0 or None, got 1.5"):
         Xt28Env(lesson=1, terrain_seed=1.5)
-

@@ -316,7 +316,7 @@ class _NodeProcesses:
         self.procs: dict[str, subprocess.Popen] = {}
         self.killed: list[str] = []  # the nodes that did not exit within NODE_EXIT_WAIT_S of their stop
         # (the nodes also watch for this process to go; and are matched at once, not at the next announcement)
-        # (the nodes' malloc on huge pages: the simulator builds its height field faster, xt28_sim.world)
+        # (the nodes' malloc on huge pages: the simulator builds its height field faster, xt28_sim.malloc)
         self._env = with_huge_pages({**os.environ, PARENT_PID_ENV: str(os.getpid()), **fastdds_env(os.environ)})
 
     def start(self, name: str) -> None:

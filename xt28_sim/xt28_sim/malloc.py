@@ -1,8 +1,12 @@
 """glibc's malloc settings for the processes the package starts (no import of PyBullet or torch here: the bring-up's
-parent process takes them too)."""
+parent process takes them too).
+
+    export GLIBC_TUNABLES="$(python -m xt28_sim.malloc)"   # this shell's tunables with malloc on huge pages added
+"""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 
 #: glibc's tunable that has malloc back its large blocks with transparent huge pages (glibc >= 2.35, THP
@@ -23,3 +27,13 @@ def with_huge_pages(environ: Mapping[str, str]) -> dict[str, str]:
     if "glibc.malloc.hugetlb=" not in tunables:
         env[TUNABLES_ENV] = f"{tunables}:{MALLOC_HUGE_PAGES}" if tunables else MALLOC_HUGE_PAGES
     return env
+
+
+def main() -> None:
+    """``python -m xt28_sim.malloc``: print this environment's ``GLIBC_TUNABLES`` with :data:`MALLOC_HUGE_PAGES`
+    added (the scripts export it for every process they start)."""
+    print(with_huge_pages(os.environ)[TUNABLES_ENV])
+
+
+if __name__ == "__main__":
+    main()

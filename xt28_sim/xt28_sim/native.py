@@ -164,8 +164,9 @@ def build(folder: Path | None = None) -> Path:
 
 
 def _prune(folder: Path, new: Path) -> None:
-    """Remove the builds in ``folder`` beyond the :data:`KEEP_BUILDS` newest besides ``new`` (only finished builds:
-    another process's build in progress is a temporary file of another name)."""
+    """Remove the builds in ``folder`` beyond the :data:`KEEP_BUILDS` most recently used besides ``new`` (by their
+    modification time, which a cache hit renews; only finished builds: another process's build in progress is a
+    temporary file of another name)."""
     others = []
     for path in folder.iterdir():
         if path != new and _BUILD_NAME.fullmatch(path.name):
@@ -261,10 +262,7 @@ def _build_again(removed: Path) -> Path | None:
         _library = build(removed.parent)
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         _give_up(f"the sub-step plugin {removed} was removed from its cache and could not be built again: {exc}")
-        if mode() == "native":
-            raise RuntimeError(f"{MODE_ENV}=native, but the sub-step plugin is not available: {_unavailable}") from exc
-        return None
-    return _library
+    return library()
 
 
 def attached(cid: int, block: Block) -> bool:
