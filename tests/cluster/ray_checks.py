@@ -5,6 +5,7 @@
     python ray_checks.py training DIR  # on one embedded Ray: vec-env and train
     python ray_checks.py equal         # episodes: local processes vs embedded Ray, equal results
     python ray_checks.py niceness      # the embedded Ray's workers run at this process's priority
+    python ray_checks.py malloc        # the embedded Ray's workers start with glibc's malloc on huge pages
     python ray_checks.py kill-worker   # a Ray worker killed mid-task: its task runs again, nothing lost or doubled
     python ray_checks.py train DIR     # a short training through Ray actors (stopped and resumed) vs subprocesses
     python ray_checks.py vec-env       # RayVecEnv: the same steps by each transport; a dead actor ends it
@@ -314,9 +315,31 @@ def niceness() -> dict:
     return {"driver": os.nice(0), "workers": sorted(set(parallel.ray_map(_niceness, [(k,) for k in range(4)], "")))}
 
 
+def _start_tunables(_) -> str | None:
+    """glibc's tunables in the environment this process started with (what its malloc read)."""
+    from pathlib import Path
+
+    start = dict(v.split("=", 1) for v in Path("/proc/self/environ").read_text().split("\0") if "=" in v)
+    return start.get("GLIBC_TUNABLES")
+
+
+def malloc(caller: str | None) -> dict:
+    """The tunables the embedded Ray's workers started with, and this process's own afterwards (``caller``: as it
+    was before Ray started)."""
+    from xt28_sim.malloc import TUNABLES_ENV
+
+    return {"workers": sorted(set(parallel.ray_map(_start_tunables, [(k,) for k in range(4)], ""))),
+            "caller": caller, "caller_after": os.environ.get(TUNABLES_ENV)}
+
+
 def episodes() -> dict:
-    """:func:`equal`, :func:`kill_worker` and :func:`niceness` on one embedded Ray (one start)."""
-    return {"equal": equal(), "kill-worker": kill_worker(), "niceness": niceness()}
+    """:func:`equal`, :func:`kill_worker`, :func:`niceness` and :func:`malloc` on one embedded Ray (one start),
+    started from an environment without glibc's tunables (scripts/test.sh exports them)."""
+    from xt28_sim.malloc import TUNABLES_ENV
+
+    os.environ.pop(TUNABLES_ENV, None)  # (as a caller without them)
+    return {"equal": equal(), "kill-worker": kill_worker(), "niceness": niceness(),
+            "malloc": malloc(os.environ.get(TUNABLES_ENV))}
 
 
 def training(folder: str) -> dict:
@@ -332,6 +355,7 @@ def embedded(folder: str) -> dict:
 
 if __name__ == "__main__":
     checks = {"equal": equal, "kill-worker": kill_worker, "niceness": niceness, "vec-env": vec_env,
+              "malloc": lambda: malloc(os.environ.get("GLIBC_TUNABLES")),
               "two-nodes": two_nodes, "train": train, "episodes": episodes, "training": training,
               "embedded": embedded}
     try:

@@ -51,6 +51,15 @@ def test_ray_workers_run_at_the_callers_priority(embedded):
     assert embedded["niceness"]["workers"] == [embedded["niceness"]["driver"]], embedded["niceness"]
 
 
+def test_ray_workers_start_with_malloc_on_huge_pages_leaving_the_callers_environment(embedded):
+    """An embedded Ray's raylet, and so each worker, starts with xt28_sim.malloc's tunable (height fields build in
+    half the time); the caller's own environment is as it was."""
+    from xt28_sim.malloc import MALLOC_HUGE_PAGES
+
+    found = embedded["malloc"]
+    assert found["workers"] == [MALLOC_HUGE_PAGES] and found["caller"] is None and found["caller_after"] is None, found
+
+
 # ------------------------------------------------------------------ training envs in Ray actors (same Ray)
 def test_training_through_ray_actors_takes_the_same_steps_and_resumes(ray_checks):
     found = ray_checks["training"]["train"]

@@ -18,11 +18,12 @@ cluster every node needs the project installed (the container image does).
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing.forkserver as mp_forkserver
 import os
 import threading
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import context, get_context
@@ -69,21 +70,29 @@ def _ensure_server_with_huge_pages() -> None:
     (this process's own environment as it was afterwards).  Once per process: the environment is changed only for
     the start (a server that died is started again by multiprocessing itself, without the tunable)."""
     global _server_started_by
-    from xt28_sim.malloc import TUNABLES_ENV, with_huge_pages
-
     with _server_lock:
         if _server_started_by == os.getpid():
             return
-        before = os.environ.get(TUNABLES_ENV)
-        os.environ[TUNABLES_ENV] = with_huge_pages(os.environ)[TUNABLES_ENV]
-        try:
+        with _huge_pages_while_starting():
             mp_forkserver.ensure_running()
-            _server_started_by = os.getpid()
-        finally:
-            if before is None:
-                del os.environ[TUNABLES_ENV]
-            else:
-                os.environ[TUNABLES_ENV] = before
+        _server_started_by = os.getpid()
+
+
+@contextlib.contextmanager
+def _huge_pages_while_starting() -> Iterator[None]:
+    """This process's environment with :data:`xt28_sim.malloc.MALLOC_HUGE_PAGES` added while the processes that
+    are started inside it take it (the forkserver, an embedded Ray's raylet and so its workers), then as it was."""
+    from xt28_sim.malloc import TUNABLES_ENV, with_huge_pages
+
+    before = os.environ.get(TUNABLES_ENV)
+    os.environ[TUNABLES_ENV] = with_huge_pages(os.environ)[TUNABLES_ENV]
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ[TUNABLES_ENV]
+        else:
+            os.environ[TUNABLES_ENV] = before
 
 
 class ParallelError(Xt28PolicyError, RuntimeError):
@@ -145,16 +154,21 @@ def connect(address: str, cpus: int | None = None) -> None:
         return
     # (embedded, the workers inherit this process's environment: they import the xt28 packages as it does)
     kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    starting = contextlib.nullcontext()
     if address == "":
         kwargs.update(num_cpus=cpus or os.cpu_count() or 1)
         os.environ.setdefault(RAY_NICENESS_ENV, RAY_WORKER_NICENESS)  # (read by the raylet ray.init starts)
         temp = os.environ.get("XT28_RAY_TMPDIR")
         if temp:
             kwargs["_temp_dir"] = temp
+        # the raylet ray.init starts, and so every worker it starts, with glibc's malloc on huge pages (a cluster's
+        # nodes take their tunables from their own environment: the image sets them)
+        starting = _huge_pages_while_starting()
     else:
         kwargs["address"] = address
     try:
-        ray.init(**kwargs)
+        with starting:
+            ray.init(**kwargs)
     except Exception as e:  # ConnectionError, TimeoutError, ValueError (bad address), ...
         where = "embedded" if address == "" else f"at '{address}'"
         raise ParallelError(f"Ray {where} cannot be started or reached: {' '.join(str(e).split())[:300]}") from e
