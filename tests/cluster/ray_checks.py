@@ -199,10 +199,10 @@ def train(folder: str) -> dict:
 
 
 def _idle_actor_cores(seconds: float = 1.0) -> float:
-    """Cores used by the ``_EnvHost`` actors' processes (Ray titles them ``ray::_EnvHost``) over ``seconds``."""
+    """Cores used by the ``EnvHost`` actors' processes (Ray titles them ``ray::EnvHost``) over ``seconds``."""
     import psutil
 
-    procs = [p for p in psutil.process_iter(["cmdline"]) if any("ray::_EnvHost" in part
+    procs = [p for p in psutil.process_iter(["cmdline"]) if any("ray::EnvHost" in part
                                                                 for part in (p.info["cmdline"] or []))]
 
     def used() -> dict[int, float]:
@@ -293,11 +293,11 @@ def _fallback(action: np.ndarray) -> str:
     def refuse(address, token):
         raise ConnectionRefusedError(f"{address}: refused by the check")
 
-    real, ray_vec_env._Channel.connect = ray_vec_env._Channel.connect, refuse
+    real, ray_vec_env.Channel.connect = ray_vec_env.Channel.connect, refuse
     try:
         venv = ray_vec_env.RayVecEnv([_small_env(0)], "")
     finally:
-        ray_vec_env._Channel.connect = real
+        ray_vec_env.Channel.connect = real
     try:
         venv.reset()
         venv.step(action)

@@ -1,4 +1,4 @@
-"""The direct connection between a training driver and its envs' Ray actors (``ray_vec_env._Channel``, the actor's
+"""The direct connection between a training driver and its envs' Ray actors (``ray_env_host.Channel``, the actor's
 serving loop), without Ray: framed messages both ways, a connection without the token refused and a silent one
 not holding the port, an ended connection noticed, failed requests answered with the stream kept in step."""
 
@@ -11,15 +11,15 @@ import threading
 import numpy as np
 import pytest
 
-from xt28_policy import ray_vec_env
-from xt28_policy.ray_vec_env import _accept, _Channel
+from xt28_policy import ray_env_host
+from xt28_policy.ray_env_host import Channel, EnvHost, accept
 
 
-def _send(channel: _Channel, obj) -> None:
-    channel.send_encoded(_Channel.encode(obj))
+def _send(channel: Channel, obj) -> None:
+    channel.send_encoded(Channel.encode(obj))
 
 
-def _recv(channel: _Channel):
+def _recv(channel: Channel):
     return pickle.loads(channel.recv_bytes())
 
 
@@ -30,7 +30,7 @@ def _server() -> tuple[socket.socket, tuple[str, int]]:
 
 def _accept_in_thread(server: socket.socket, token: bytes) -> tuple[threading.Thread, list]:
     got: list = []
-    thread = threading.Thread(target=lambda: got.append(_accept(server, token)), daemon=True)
+    thread = threading.Thread(target=lambda: got.append(accept(server, token)), daemon=True)
     thread.start()
     return thread, got
 
@@ -38,9 +38,9 @@ def _accept_in_thread(server: socket.socket, token: bytes) -> tuple[threading.Th
 def test_messages_go_both_ways_whole_large_or_small():
     server, address = _server()
     thread, got = _accept_in_thread(server, b"t" * 16)
-    driver = _Channel.connect(address, b"t" * 16)
+    driver = Channel.connect(address, b"t" * 16)
     thread.join(5)
-    actor = _Channel(got[0])
+    actor = Channel(got[0])
     messages = ["step", {"obs": np.arange(300_000, dtype=np.float32), "info": [{"reason": "target_reached"}]},
                 (True, [1, 2.5, None])]  # (the second 1.2 MB)
     echo = threading.Thread(target=lambda: [_send(actor, _recv(actor)) for _ in messages], daemon=True)
@@ -69,17 +69,17 @@ def test_a_connection_without_the_token_is_refused_and_the_driver_still_gets_in(
     stranger.settimeout(5)
     assert stranger.recv(1) == b""  # closed on it
     stranger.close()
-    driver = _Channel.connect(address, token)
+    driver = Channel.connect(address, token)
     thread.join(5)
     assert got and got[0] is not None
     _send(driver, "hello")
-    assert _recv(_Channel(got[0])) == "hello"
+    assert _recv(Channel(got[0])) == "hello"
     driver.close()
     server.close()
 
 
 def test_an_actor_waits_only_so_long_for_its_driver(monkeypatch):
-    monkeypatch.setattr(ray_vec_env, "ACCEPT_WINDOW_S", 0.3)
+    monkeypatch.setattr(ray_env_host, "ACCEPT_WINDOW_S", 0.3)
     server, _ = _server()
     thread, got = _accept_in_thread(server, b"z" * 16)
     thread.join(5)
@@ -88,16 +88,16 @@ def test_an_actor_waits_only_so_long_for_its_driver(monkeypatch):
 
 
 def test_a_stray_connection_that_says_nothing_does_not_hold_the_port(monkeypatch):
-    monkeypatch.setattr(ray_vec_env, "TOKEN_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(ray_env_host, "TOKEN_TIMEOUT_S", 0.3)
     server, address = _server()
     token = b"s" * 16
     thread, got = _accept_in_thread(server, token)
     stray = socket.create_connection(address)  # (a port scan: connects, sends nothing)
-    driver = _Channel.connect(address, token)
+    driver = Channel.connect(address, token)
     thread.join(5)
     assert got and got[0] is not None
     _send(driver, "in")
-    assert _recv(_Channel(got[0])) == "in"
+    assert _recv(Channel(got[0])) == "in"
     for sock in (stray, driver, server):
         sock.close()
 
@@ -115,17 +115,17 @@ class _Env:
 def test_an_actor_answers_every_request_even_one_that_fails_and_stays_in_step():
     """A call that raises, a result that does not pickle, a request that does not unpickle: each answered with its
     error, and the next call answered as usual; close ends the actor's thread."""
-    host = ray_vec_env._EnvHost.__new__(ray_vec_env._EnvHost)
+    host = EnvHost.__new__(EnvHost)
     host.envs = [_Env()]
     server, address = _server()
     token = b"e" * 16
     serving = threading.Thread(target=host._serve, args=(server, token), daemon=True)
     serving.start()
-    driver = _Channel.connect(address, token)
+    driver = Channel.connect(address, token)
     driver.sock.settimeout(10)
 
     def ask(request):
-        driver.send_encoded(request if isinstance(request, bytes) else _Channel.encode(request))
+        driver.send_encoded(request if isinstance(request, bytes) else Channel.encode(request))
         return _recv(driver)
 
     assert ask(("get_attr", ("x", [0]))) == (True, [7])
@@ -141,3 +141,16 @@ def test_an_actor_answers_every_request_even_one_that_fails_and_stays_in_step():
     serving.join(5)
     assert not serving.is_alive()
     driver.close()
+
+
+def test_an_actor_imports_neither_sb3_nor_torch():
+    """What a Ray actor imports to host a lesson's env (its class's module and the package's env factory): not the
+    learner's SB3 and torch, about 2 CPU-s and 200 MB a process."""
+    import subprocess
+    import sys
+
+    probe = ("import sys; import xt28_policy.ray_env_host, xt28_policy.envs; "
+             "xt28_policy.ray_env_host.EnvHost([lambda: xt28_policy.envs.make_env(1, 0)]).close(); "
+             "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.split("\n")[-2] == "[]", out.stdout + out.stderr

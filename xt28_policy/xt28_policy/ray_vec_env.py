@@ -33,233 +33,25 @@ The rates of each: ``benchmarks/bench_ray.py``.
 
 An actor that dies ends the run with an error (``ParallelError``); the run's
 state of the last checkpoint is on disk and ``--resume`` continues from it.
+The actor's side (its envs, the connection it serves) is
+:mod:`xt28_policy.ray_env_host`, which imports neither SB3 nor torch: an actor
+starts ~1.5 CPU-s sooner and ~200 MB smaller than with the learner's imports.
 """
 
 from __future__ import annotations
 
-import hmac
 import os
 import pickle
 import secrets
-import socket
-import struct
-import threading
-import time
-import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
-from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT, RAY_TRANSPORTS, ParallelError, connect
-
-#: seconds the driver waits for one connection to an actor's port to be made
-CONNECT_TIMEOUT_S = 10.0
-#: seconds an actor's port stays open for the driver, from the actor's ``listen`` (the actors finish building
-#: their envs at different times, and the driver connects once all have)
-ACCEPT_WINDOW_S = 600.0
-#: seconds a connection to an actor's port has to present the token before it is dropped
-TOKEN_TIMEOUT_S = 5.0
-_TOKEN_BYTES = 16
-
-
-class _Channel:
-    """Length-prefixed pickles over one TCP connection, one message each way per call.
-
-    ``TCP_NODELAY`` (a step is one small message each way: no waiting for the last one's acknowledgement) and
-    keep-alive probes (a node that vanishes without closing an idle connection is noticed within ~25 s).
-    Messages are pickled before any byte is sent and read whole before they are unpickled, so that a message
-    that does not pickle or unpickle leaves the stream in step."""
-
-    _HEADER = struct.Struct("!Q")
-
-    def __init__(self, sock: socket.socket):
-        sock.settimeout(None)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
-        for name, value in (("TCP_KEEPIDLE", 10), ("TCP_KEEPINTVL", 5), ("TCP_KEEPCNT", 3)):
-            if hasattr(socket, name):  # (Linux)
-                sock.setsockopt(socket.IPPROTO_TCP, getattr(socket, name), value)
-        self.sock = sock
-
-    @classmethod
-    def connect(cls, address: tuple[str, int], token: bytes) -> _Channel:
-        sock = socket.create_connection(address, timeout=CONNECT_TIMEOUT_S)
-        try:
-            sock.sendall(token)
-        except OSError:
-            sock.close()
-            raise
-        return cls(sock)
-
-    @staticmethod
-    def encode(obj: Any) -> bytes:
-        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-        return _Channel._HEADER.pack(len(data)) + data
-
-    def send_encoded(self, message: bytes) -> None:
-        self.sock.sendall(message)
-
-    def recv_bytes(self) -> bytes:
-        """One whole message, still pickled."""
-        (n,) = self._HEADER.unpack(self._exactly(self._HEADER.size))
-        return self._exactly(n)
-
-    def _exactly(self, n: int) -> bytes:
-        buf = bytearray(n)
-        view, got = memoryview(buf), 0
-        while got < n:
-            k = self.sock.recv_into(view[got:])
-            if k == 0:
-                raise EOFError("the connection was closed")
-            got += k
-        return bytes(buf)
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-def _accept(server: socket.socket, token: bytes) -> socket.socket | None:
-    """The first connection to ``server`` that presents ``token`` within ACCEPT_WINDOW_S (None: none did); each
-    connection has TOKEN_TIMEOUT_S to present it, so that a stray one (a port scan) cannot hold the port."""
-    end = time.monotonic() + ACCEPT_WINDOW_S
-    while (left := end - time.monotonic()) > 0:
-        server.settimeout(left)
-        try:
-            conn, _ = server.accept()
-        except OSError:  # (socket.timeout is one)
-            return None
-        try:
-            conn.settimeout(TOKEN_TIMEOUT_S)
-            got = b""
-            while len(got) < len(token):
-                part = conn.recv(len(token) - len(got))
-                if not part:
-                    break
-                got += part
-            if hmac.compare_digest(got, token):
-                return conn
-        except OSError:
-            pass
-        conn.close()  # not the driver: wait on
-    return None
-
-
-def _error_reply(error: Exception) -> bytes:
-    """The encoded reply of a failed call: ``error`` itself where it survives pickling both ways, else a
-    RuntimeError with its traceback's text."""
-    try:
-        pickle.loads(pickle.dumps(error, protocol=pickle.HIGHEST_PROTOCOL))
-        return _Channel.encode((False, error))
-    except Exception:
-        return _Channel.encode((False, RuntimeError("".join(traceback.format_exception(error)).strip())))
-
-
-class _EnvHost:
-    """A Ray actor's environments; each method acts on the environments it is given the local indices of."""
-
-    def __init__(self, env_fns: list[Callable[[], gym.Env]]):
-        self.envs = [_patch_env(fn()) for fn in env_fns]
-
-    def spaces(self):
-        return self.envs[0].observation_space, self.envs[0].action_space
-
-    def node(self) -> str:
-        """The Ray node this actor runs on."""
-        import ray
-
-        return ray.get_runtime_context().get_node_id()
-
-    def listen(self, token: bytes) -> tuple[str, int]:
-        """Open a port on this node's address for the driver's connection (the first that sends ``token``, within
-        ACCEPT_WINDOW_S) and serve this actor's methods on it, one call after another, until it closes."""
-        import ray
-
-        host = ray.util.get_node_ip_address()
-        server = socket.create_server((host, 0))
-        threading.Thread(target=self._serve, args=(server, token), name="xt28-env-channel", daemon=True).start()
-        return host, server.getsockname()[1]
-
-    def _serve(self, server: socket.socket, token: bytes) -> None:
-        with server:
-            conn = _accept(server, token)
-        if conn is None:  # no driver came (it uses ordinary calls)
-            return
-        channel = _Channel(conn)
-        try:
-            while True:
-                request, method = channel.recv_bytes(), None
-                try:  # (a request that does not unpickle, a call that raises, a result that does not pickle:
-                    # each answered as an error, the stream kept in step)
-                    method, args = pickle.loads(request)
-                    reply = _Channel.encode((True, getattr(self, method)(*args)))
-                except Exception as e:
-                    reply = _error_reply(e)
-                channel.send_encoded(reply)
-                if method == "close":
-                    return
-        except (EOFError, OSError):  # the driver went
-            return
-        finally:
-            channel.close()
-
-    def step(self, actions: np.ndarray) -> bytes:
-        """:meth:`step_results` pickled: a compiled graph's channel buffers are reused by its next execution, so
-        no array may stay a view of one."""
-        return pickle.dumps(self.step_results(actions), protocol=pickle.HIGHEST_PROTOCOL)
-
-    def step_results(self, actions: np.ndarray) -> list[tuple]:
-        """Step each environment (auto-reset as SB3's): (obs, reward, done, info, reset_info) each; the actions
-        are copied (wrappers keep them, and a compiled graph reuses their buffer)."""
-        out = []
-        for env, action in zip(self.envs, np.array(actions, copy=True), strict=True):
-            obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            info["TimeLimit.truncated"] = truncated and not terminated
-            reset_info: dict = {}
-            if done:
-                info["terminal_observation"] = obs
-                obs, reset_info = env.reset()
-            out.append((obs, reward, done, info, reset_info))
-        return out
-
-    def reset(self, seeds: list, options: list) -> list[tuple]:
-        out = []
-        for env, seed, opts in zip(self.envs, seeds, options, strict=True):
-            out.append(env.reset(seed=seed, **({"options": opts} if opts else {})))
-        return out
-
-    def get_attr(self, name: str, local: list[int]) -> list:
-        return [self.envs[i].get_wrapper_attr(name) for i in local]
-
-    def has_attr(self, name: str, local: list[int]) -> list[bool]:
-        found = []
-        for i in local:
-            try:
-                self.envs[i].get_wrapper_attr(name)
-                found.append(True)
-            except AttributeError:
-                found.append(False)
-        return found
-
-    def set_attr(self, name: str, value: Any, local: list[int]) -> None:
-        for i in local:
-            setattr(self.envs[i], name, value)
-
-    def env_method(self, name: str, args: tuple, kwargs: dict, local: list[int]) -> list:
-        return [self.envs[i].get_wrapper_attr(name)(*args, **kwargs) for i in local]
-
-    def is_wrapped(self, wrapper_class: type, local: list[int]) -> list[bool]:
-        from stable_baselines3.common.env_util import is_wrapped
-
-        return [is_wrapped(self.envs[i], wrapper_class) for i in local]
-
-    def close(self) -> None:
-        for env in self.envs:
-            env.close()
+from xt28_policy.ray_env_host import TOKEN_BYTES, Channel, EnvHost
 
 
 def default_envs_per_actor(n_envs: int, cpus: int) -> int:
@@ -297,7 +89,7 @@ class RayVecEnv(VecEnv):
         self.envs_per_actor = envs_per_actor
 
         self._ray = ray
-        host = ray.remote(num_cpus=1, max_restarts=0, enable_task_events=False)(_EnvHost)
+        host = ray.remote(num_cpus=1, max_restarts=0, enable_task_events=False)(EnvHost)
         #: per actor: the global indices of its environments
         self._slots = [list(range(i, min(i + envs_per_actor, n))) for i in range(0, n, envs_per_actor)]
         self._actors = [host.remote([env_fns[i] for i in slot]) for slot in self._slots]
@@ -326,14 +118,14 @@ class RayVecEnv(VecEnv):
                   f"{' '.join(str(e).split())[:160]})", flush=True)
             return None
 
-    def _open_channels(self) -> list[_Channel] | None:
+    def _open_channels(self) -> list[Channel] | None:
         """A connection to every actor's port (module docstring), or None where one cannot be made."""
-        token = secrets.token_bytes(_TOKEN_BYTES)
+        token = secrets.token_bytes(TOKEN_BYTES)
         addresses = self._get([actor.listen.remote(token) for actor in self._actors])
-        channels: list[_Channel] = []
+        channels: list[Channel] = []
         try:
             for address in addresses:
-                channels.append(_Channel.connect(tuple(address), token))
+                channels.append(Channel.connect(tuple(address), token))
         except OSError as e:  # (the actors that got no connection stop waiting after ACCEPT_WINDOW_S)
             for channel in channels:
                 channel.close()
@@ -357,7 +149,7 @@ class RayVecEnv(VecEnv):
         if self._channels is None:
             return [getattr(self._actors[a], method).remote(*args) for a, method, args in calls]
         self._usable()
-        messages = [_Channel.encode((method, args)) for _, method, args in calls]
+        messages = [Channel.encode((method, args)) for _, method, args in calls]
         try:
             for (a, _, _), message in zip(calls, messages, strict=True):
                 self._channels[a].send_encoded(message)
