@@ -146,11 +146,13 @@ def _progress(message: str) -> None:
 
 def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int],
             terrain: PackedTerrain | None = None) -> list[Episode]:
-    import torch
-
     from xt28_policy.actor import load_packed
 
-    torch.set_num_threads(1)
+    actor = load_packed(packed)
+    if "torch" in sys.modules:  # (a network's actor imported it: one thread a worker; the controller needs none)
+        import torch
+
+        torch.set_num_threads(1)
     if terrain is not None:
         from xt28_sim.env import Xt28Env
 
@@ -158,7 +160,7 @@ def _worker(packed: PackedActor, lesson: int, terrain_seed: int, seeds: list[int
     else:
         env = make_env(lesson, terrain_seed, eval_patch=True)
     try:
-        return run_episodes(load_packed(packed), env, seeds)
+        return run_episodes(actor, env, seeds)
     finally:
         env.close()
 
