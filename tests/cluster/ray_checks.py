@@ -198,8 +198,9 @@ def train(folder: str) -> dict:
             "weights_equal": all(torch.equal(sa[k], sb[k]) for k in sa), "steps": [a.num_timesteps, b.num_timesteps]}
 
 
-def _idle_actor_cores(seconds: float = 1.0) -> float:
-    """Cores used by the ``EnvHost`` actors' processes (Ray titles them ``ray::EnvHost``) over ``seconds``."""
+def _idle_actor_cores(seconds: float = 1.0) -> tuple[int, float]:
+    """The ``EnvHost`` actors' processes (Ray titles them ``ray::EnvHost``) and the cores they use over
+    ``seconds``."""
     import psutil
 
     procs = [p for p in psutil.process_iter(["cmdline"]) if any("ray::EnvHost" in part
@@ -217,7 +218,7 @@ def _idle_actor_cores(seconds: float = 1.0) -> float:
     before, t = used(), time.perf_counter()
     time.sleep(seconds)
     after = used()
-    return sum(after[pid] - before[pid] for pid in after.keys() & before.keys()) / (time.perf_counter() - t)
+    return len(procs), sum(after[pid] - before[pid] for pid in after.keys() & before.keys()) / (time.perf_counter() - t)
 
 
 def _small_env(seed: int):
@@ -261,7 +262,7 @@ def vec_env() -> dict:
         venv.set_attr("max_steps", 77, [1])
         calls.append(venv.get_attr("max_steps"))
         runs[transport] = (np.array(obs), np.array(rews), calls)
-        found[f"idle_cores_{transport}"] = _idle_actor_cores()
+        found[f"idle_actors_{transport}"], found[f"idle_cores_{transport}"] = _idle_actor_cores()
         if transport != "calls":
             # (ray.kill returns before the actor's process is gone: over a direct connection the actor may answer
             # a step or two more; the first step after its death raises)
@@ -288,16 +289,16 @@ def vec_env() -> dict:
 def _fallback(action: np.ndarray) -> str:
     """The transport of a RayVecEnv whose driver cannot connect to its actor (as a Ray Client outside the
     cluster), and whether it steps: "calls, stepped"."""
-    from xt28_policy import ray_vec_env
+    from xt28_policy import ray_env_host, ray_vec_env
 
     def refuse(address, token):
         raise ConnectionRefusedError(f"{address}: refused by the check")
 
-    real, ray_vec_env.Channel.connect = ray_vec_env.Channel.connect, refuse
+    real, ray_env_host.Channel.connect = ray_env_host.Channel.connect, refuse
     try:
         venv = ray_vec_env.RayVecEnv([_small_env(0)], "")
     finally:
-        ray_vec_env.Channel.connect = real
+        ray_env_host.Channel.connect = real
     try:
         venv.reset()
         venv.step(action)
@@ -323,23 +324,25 @@ def _start_tunables(_) -> str | None:
     return start.get("GLIBC_TUNABLES")
 
 
-def malloc(caller: str | None) -> dict:
-    """The tunables the embedded Ray's workers started with, and this process's own afterwards (``caller``: as it
-    was before Ray started)."""
+def malloc() -> dict:
+    """The tunables the embedded Ray's workers started with, and this process's own afterwards."""
     from xt28_sim.malloc import TUNABLES_ENV
 
     return {"workers": sorted(set(parallel.ray_map(_start_tunables, [(k,) for k in range(4)], ""))),
-            "caller": caller, "caller_after": os.environ.get(TUNABLES_ENV)}
+            "caller_after": os.environ.get(TUNABLES_ENV)}
 
 
 def episodes() -> dict:
     """:func:`equal`, :func:`kill_worker`, :func:`niceness` and :func:`malloc` on one embedded Ray (one start),
-    started from an environment without glibc's tunables (scripts/test.sh exports them)."""
+    started from an environment without glibc's tunables (scripts/test.sh exports them: put back afterwards)."""
     from xt28_sim.malloc import TUNABLES_ENV
 
-    os.environ.pop(TUNABLES_ENV, None)  # (as a caller without them)
-    return {"equal": equal(), "kill-worker": kill_worker(), "niceness": niceness(),
-            "malloc": malloc(os.environ.get(TUNABLES_ENV))}
+    exported = os.environ.pop(TUNABLES_ENV, None)  # (as a caller without them)
+    try:
+        return {"equal": equal(), "kill-worker": kill_worker(), "niceness": niceness(), "malloc": malloc()}
+    finally:
+        if exported is not None:
+            os.environ[TUNABLES_ENV] = exported
 
 
 def training(folder: str) -> dict:
@@ -355,7 +358,7 @@ def embedded(folder: str) -> dict:
 
 if __name__ == "__main__":
     checks = {"equal": equal, "kill-worker": kill_worker, "niceness": niceness, "vec-env": vec_env,
-              "malloc": lambda: malloc(os.environ.get("GLIBC_TUNABLES")),
+              "malloc": malloc,
               "two-nodes": two_nodes, "train": train, "episodes": episodes, "training": training,
               "embedded": embedded}
     try:

@@ -144,13 +144,17 @@ def test_an_actor_answers_every_request_even_one_that_fails_and_stays_in_step():
 
 
 def test_an_actor_imports_neither_sb3_nor_torch():
-    """What a Ray actor imports to host a lesson's env (its class's module and the package's env factory): not the
-    learner's SB3 and torch, about 2 CPU-s and 200 MB a process."""
+    """What a Ray actor imports to host a training env (its class, unpickled by reference as Ray sends it, and the
+    training's own env factory): not the learner's SB3 and torch, ~1.5 CPU-s and ~195 MB a process."""
     import subprocess
     import sys
 
-    probe = ("import sys; import xt28_policy.ray_env_host, xt28_policy.envs; "
-             "xt28_policy.ray_env_host.EnvHost([lambda: xt28_policy.envs.make_env(1, 0)]).close(); "
+    probe = ("import sys, cloudpickle; host, fns = cloudpickle.loads(sys.stdin.buffer.read()); host(fns).close(); "
              "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120)
-    assert out.stdout.split("\n")[-2] == "[]", out.stdout + out.stderr
+    import cloudpickle
+
+    from xt28_policy.envs import _env_fn
+
+    sent = cloudpickle.dumps((EnvHost, [_env_fn(1, 0, True)]))
+    out = subprocess.run([sys.executable, "-c", probe], input=sent, capture_output=True, check=True, timeout=120)
+    assert out.stdout.decode().split("\n")[-2] == "[]", out.stdout + out.stderr

@@ -57,7 +57,7 @@ def test_ray_workers_start_with_malloc_on_huge_pages_leaving_the_callers_environ
     from xt28_sim.malloc import MALLOC_HUGE_PAGES
 
     found = embedded["malloc"]
-    assert found["workers"] == [MALLOC_HUGE_PAGES] and found["caller"] is None and found["caller_after"] is None, found
+    assert found["workers"] == [MALLOC_HUGE_PAGES] and found["caller_after"] is None, found
 
 
 # ------------------------------------------------------------------ training envs in Ray actors (same Ray)
@@ -69,7 +69,7 @@ def test_training_through_ray_actors_takes_the_same_steps_and_resumes(ray_checks
 
 def test_the_ray_vec_env_steps_alike_by_every_transport_and_ends_on_a_dead_actor(ray_checks):
     found = dict(ray_checks["training"]["vec-env"])
-    idle = {k: found.pop(k) for k in list(found) if k.startswith("idle_cores_")}
+    idle = {k: found.pop(k) for k in list(found) if k.startswith(("idle_cores_", "idle_actors_"))}
     died = "a training env's Ray actor died"
     assert found == {"default": "socket", "transport_socket": "socket", "transport_calls": "calls",
                      "transport_compiled": "compiled", "equal": True, "envs_per_actor": 2,
@@ -78,4 +78,6 @@ def test_the_ray_vec_env_steps_alike_by_every_transport_and_ends_on_a_dead_actor
                      "closed_socket": True, "closed_calls": True, "closed_compiled": True,
                      "fallback": "calls, stepped"}  # a driver that cannot reach its actors: ordinary calls
     # direct connections and ordinary calls: idle actors wait without a core (a compiled graph's poll may hold one)
+    # (each transport's two actors found by their process title, so that the cores are theirs)
+    assert all(idle[f"idle_actors_{t}"] == 2 for t in ("socket", "calls", "compiled")), idle
     assert idle["idle_cores_socket"] < 0.2 and idle["idle_cores_calls"] < 0.2, idle

@@ -72,16 +72,18 @@ def test_classical_episode_is_deterministic():
     assert a.episodes == b.episodes and a.terrain_seed == 10_001
 
 
-def test_a_worker_of_the_classical_controller_does_not_import_torch():
-    """An evaluation worker of the controller (each of ``xt28-evaluate classical --workers N``) goes without torch
-    (~1.5 CPU-s a process); a network's worker imports it with the actor."""
+@pytest.mark.parametrize(("actor", "expected"), [("classical", "False"), ("shipped", "1")])
+def test_an_evaluation_worker_imports_torch_only_for_a_network_and_runs_it_on_one_thread(actor, expected):
+    """The controller's episodes go without torch (~1.5 CPU-s a process where it is not preloaded: a Ray task's
+    worker, ``--workers 1``); a network's worker imports it with the actor and runs it on one thread."""
     import subprocess
     import sys
 
     probe = ("import sys; from xt28_policy.actor import pack_actor; from xt28_policy.evaluate import _worker; "
-             "_worker(pack_actor('classical'), 1, 0, []); print('torch' in sys.modules)")
+             f"_worker(pack_actor({actor!r}), 1, 0, []); torch = sys.modules.get('torch'); "
+             "print(torch.get_num_threads() if torch else False)")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120)
-    assert out.stdout.split("\n")[-2] == "False", out.stdout + out.stderr
+    assert out.stdout.split("\n")[-2] == expected, out.stdout + out.stderr
 
 
 def test_cli_writes_json_csv_md(tmp_path, capsys):

@@ -78,21 +78,25 @@ def _ensure_server_with_huge_pages() -> None:
         _server_started_by = os.getpid()
 
 
+_environ_lock = threading.Lock()  # (two starts at once in two threads would each take the other's change as theirs)
+
+
 @contextlib.contextmanager
 def _huge_pages_while_starting() -> Iterator[None]:
     """This process's environment with :data:`xt28_sim.malloc.MALLOC_HUGE_PAGES` added while the processes that
     are started inside it take it (the forkserver, an embedded Ray's raylet and so its workers), then as it was."""
     from xt28_sim.malloc import TUNABLES_ENV, with_huge_pages
 
-    before = os.environ.get(TUNABLES_ENV)
-    os.environ[TUNABLES_ENV] = with_huge_pages(os.environ)[TUNABLES_ENV]
-    try:
-        yield
-    finally:
-        if before is None:
-            del os.environ[TUNABLES_ENV]
-        else:
-            os.environ[TUNABLES_ENV] = before
+    with _environ_lock:
+        before = os.environ.get(TUNABLES_ENV)
+        os.environ[TUNABLES_ENV] = with_huge_pages(os.environ)[TUNABLES_ENV]
+        try:
+            yield
+        finally:
+            if before is None:
+                os.environ.pop(TUNABLES_ENV, None)
+            else:
+                os.environ[TUNABLES_ENV] = before
 
 
 class ParallelError(Xt28PolicyError, RuntimeError):

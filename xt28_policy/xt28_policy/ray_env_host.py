@@ -2,7 +2,7 @@
 direct connection it serves them on (the module docstring of :mod:`xt28_policy.ray_vec_env`).
 
 Apart from the driver's VecEnv so that an actor imports only what its environments need: neither SB3 nor torch
-(about 2 CPU-s and 200 MB a process, which an actor never uses: the learner is the driver's).
+(~1.5 CPU-s and ~195 MB a process, which an actor never uses: the learner is the driver's).
 """
 
 from __future__ import annotations

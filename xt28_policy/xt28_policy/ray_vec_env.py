@@ -35,7 +35,7 @@ An actor that dies ends the run with an error (``ParallelError``); the run's
 state of the last checkpoint is on disk and ``--resume`` continues from it.
 The actor's side (its envs, the connection it serves) is
 :mod:`xt28_policy.ray_env_host`, which imports neither SB3 nor torch: an actor
-starts ~1.5 CPU-s sooner and ~200 MB smaller than with the learner's imports.
+starts ~1.5 CPU-s sooner and ~195 MB smaller than with the learner's imports.
 """
 
 from __future__ import annotations
