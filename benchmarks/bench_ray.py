@@ -47,13 +47,11 @@ def main() -> int:
     ap.add_argument("--envs-per-actor", type=int, default=None,
                     help="envs per Ray actor (default as xt28-train --ray: spread evenly over the CPUs)")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the VecEnv part")
-    ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
+    loopback.add_here_option(ap)
     a = ap.parse_args()
-    if not a.here:
-        status = loopback.rerun_here_in_private_network(
-            ap.error, "needs unshare -n (root) and ip, or --here to let Ray bind the machine's address")
-        if status is not None:
-            return status
+    status = loopback.rerun_unless_here(ap, a)
+    if status is not None:
+        return status
 
     from xt28_policy import parallel
     from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, run_groups

@@ -28,13 +28,11 @@ def main() -> int:
     ap.add_argument("--lesson", type=int, default=1)
     ap.add_argument("--actors", type=int, default=2, help="actors of one env each")
     ap.add_argument("--steps", type=int, default=20, help="VecEnv steps after the reset")
-    ap.add_argument("--here", action="store_true", help="do not move into a private network namespace")
+    loopback.add_here_option(ap)
     a = ap.parse_args()
-    if not a.here:
-        status = loopback.rerun_here_in_private_network(
-            ap.error, "needs unshare -n (root) and ip, or --here to let Ray bind the machine's address")
-        if status is not None:
-            return status
+    status = loopback.rerun_unless_here(ap, a)
+    if status is not None:
+        return status
 
     import psutil
 

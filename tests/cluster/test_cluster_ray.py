@@ -16,12 +16,27 @@ import sys
 import pytest
 from cluster_helpers import in_private_network, needs_private_network, ray_check
 
+from xt28_policy import loopback
+
 pytestmark = needs_private_network
 
 
 def test_the_private_network_has_only_loopback():
     probe = "from xt28_policy import loopback; print(loopback.only_loopback())"
     assert in_private_network([sys.executable, "-c", probe]).strip() == "True"
+
+
+def test_a_ray_script_moves_into_a_private_network_unless_told_here(tmp_path):
+    """A script of ``loopback.add_here_option`` re-runs itself where only loopback exists; with ``--here`` it stays."""
+    import subprocess
+
+    script = tmp_path / "where.py"
+    script.write_text("import argparse, sys\nfrom xt28_policy import loopback\nap = argparse.ArgumentParser()\n"
+                      "loopback.add_here_option(ap)\na = ap.parse_args()\nstatus = loopback.rerun_unless_here(ap, a)\n"
+                      "if status is not None:\n    sys.exit(status)\nprint(loopback.only_loopback())\n")
+    moved, here = (subprocess.run([sys.executable, str(script), *extra], capture_output=True, text=True, check=True,
+                                  timeout=60).stdout.strip() for extra in ([], ["--here"]))
+    assert moved == "True" and here == str(loopback.only_loopback()), (moved, here)  # (here: as this process sees)
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,9 @@ Ray binds the machine's primary network address, never a loopback one, where a
 network interface exists.  In a new network namespace (``unshare -n``, which
 needs root or CAP_SYS_ADMIN) with only ``lo`` up it binds 127.0.0.1, so a test
 or a benchmark that starts Ray on this machine sends nothing off it.  The test
-suite (``tests/cluster``), ``benchmarks/bench_ray.py`` and ``bench_train.py --vec-env ray`` run their Ray parts
-so (the scripts through :func:`rerun_here_in_private_network`).
+suite (``tests/cluster``), ``benchmarks/bench_ray.py``, ``bench_ray_actor.py`` and ``bench_train.py --vec-env ray``
+run their Ray parts so (the scripts through :func:`rerun_here_in_private_network`; with a ``--here`` that keeps them
+where they are: :func:`add_here_option`, :func:`rerun_unless_here`).
 
     if loopback.available():
         subprocess.run(loopback.command([sys.executable, "script.py"]), env={**os.environ, **loopback.ray_env(tmp)})
@@ -13,6 +14,7 @@ so (the scripts through :func:`rerun_here_in_private_network`).
 
 from __future__ import annotations
 
+import argparse
 import os
 import shutil
 import socket
@@ -65,3 +67,18 @@ def rerun_here_in_private_network(error: Callable[[str], None], unavailable: str
     with tempfile.TemporaryDirectory(prefix="xt28ray", dir="/tmp") as tmp:  # (short: Ray's socket paths)
         env = {**os.environ, **ray_env(tmp), _MOVED_ENV: "1"}
         return subprocess.call(command([sys.executable, *sys.argv]), env=env)
+
+
+def add_here_option(parser: argparse.ArgumentParser) -> None:
+    """A script's ``--here``: run Ray where the script is, letting it bind the machine's address (see
+    :func:`rerun_unless_here`)."""
+    parser.add_argument("--here", action="store_true", help="do not move into a private network namespace")
+
+
+def rerun_unless_here(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int | None:
+    """For a script with :func:`add_here_option`: None to go on in this process (``--here``, or only loopback seen);
+    else the exit status of the script re-run in a private network (:func:`rerun_here_in_private_network`)."""
+    if args.here:
+        return None
+    return rerun_here_in_private_network(
+        parser.error, "needs unshare -n (root) and ip, or --here to let Ray bind the machine's address")
