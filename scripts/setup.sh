@@ -29,7 +29,11 @@ stamp_src=$(cat requirements.txt constraints.txt xt28_*/setup.py scripts/setup.s
 STAMP="$VENV/.xt28-setup-$stamp_src"
 if [ ! -f "$STAMP" ]; then
   say "installing pinned requirements (first run takes a few minutes)"
-  "$VENV/bin/python" -m pip install -q torch==2.13.0
+  # torch's CPU build, from its own index as the Dockerfile takes it (PyPI's default Linux build brings several GB of
+  # CUDA libraries), or from a local wheel folder: pip prefers 2.13.0+cpu where it finds it, else takes PyPI's; one
+  # retry, so that a machine without that index (offline, local mirrors) waits seconds, not minutes
+  "$VENV/bin/python" -m pip install -q --retries 1 --extra-index-url https://download.pytorch.org/whl/cpu \
+      torch==2.13.0 -c constraints.txt
   "$VENV/bin/python" -m pip install -q -r requirements.txt -c constraints.txt
   say "installing the xt28 packages (editable)"
   for pkg in xt28_msgs_py xt28_sim xt28_policy xt28_waypoints; do
