@@ -31,8 +31,9 @@ if [ ! -f "$STAMP" ]; then
   say "installing pinned requirements (first run takes a few minutes)"
   # torch's CPU build, from its own index as the Dockerfile takes it (PyPI's default Linux build brings several GB of
   # CUDA libraries), or from a local wheel folder: pip prefers 2.13.0+cpu where it finds it, else takes PyPI's; one
-  # retry, so that a machine without that index (offline, local mirrors) waits seconds, not minutes
-  "$VENV/bin/python" -m pip install -q --retries 1 --extra-index-url https://download.pytorch.org/whl/cpu \
+  # retry and no warnings (-qq: errors only), so that a machine without that index (offline, local mirrors) waits
+  # seconds, not minutes, and says nothing of it
+  "$VENV/bin/python" -m pip install -qq --retries 1 --extra-index-url https://download.pytorch.org/whl/cpu \
       torch==2.13.0 -c constraints.txt
   "$VENV/bin/python" -m pip install -q -r requirements.txt -c constraints.txt
   say "installing the xt28 packages (editable)"
