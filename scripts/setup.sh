@@ -31,10 +31,17 @@ if [ ! -f "$STAMP" ]; then
   say "installing pinned requirements (first run takes a few minutes)"
   # torch's CPU build, from its own index as the Dockerfile takes it (PyPI's default Linux build brings several GB of
   # CUDA libraries), or from a local wheel folder: pip prefers 2.13.0+cpu where it finds it, else takes PyPI's; one
-  # retry and no warnings (-qq: errors only), so that a machine without that index (offline, local mirrors) waits
-  # seconds, not minutes, and says nothing of it
-  "$VENV/bin/python" -m pip install -qq --retries 1 --extra-index-url https://download.pytorch.org/whl/cpu \
-      torch==2.13.0 -c constraints.txt
+  # retry, so that a machine without that index (offline, local mirrors) waits seconds, not minutes, and one line
+  # instead of pip's warning for each package it looked up there
+  pip_err=$(mktemp)
+  "$VENV/bin/python" -m pip install -q --retries 1 --extra-index-url https://download.pytorch.org/whl/cpu \
+      torch==2.13.0 -c constraints.txt 2> "$pip_err" || { cat "$pip_err" >&2; rm -f "$pip_err"; exit 1; }
+  if grep -q '^WARNING: Retrying' "$pip_err"; then
+    say "PyTorch's CPU index (download.pytorch.org) not reachable: torch $("$VENV/bin/python" -m pip show torch \
+      | sed -n 's/^Version: //p') taken from the other indexes and wheel folders pip knows"
+  fi
+  grep -v '^WARNING: Retrying' "$pip_err" >&2 || true
+  rm -f "$pip_err"
   "$VENV/bin/python" -m pip install -q -r requirements.txt -c constraints.txt
   say "installing the xt28 packages (editable)"
   for pkg in xt28_msgs_py xt28_sim xt28_policy xt28_waypoints; do
