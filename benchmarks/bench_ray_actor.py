@@ -38,6 +38,7 @@ def main() -> int:
 
     from xt28_policy import parallel
     from xt28_policy.envs import _env_fn
+    from xt28_policy.ray_env_host import PROCESS_TITLE
     from xt28_policy.ray_vec_env import RayVecEnv
     from xt28_sim.constants import N_ACTIONS
 
@@ -50,7 +51,7 @@ def main() -> int:
         for _ in range(a.steps):
             venv.step(np.zeros((a.actors, N_ACTIONS), dtype=np.float32))
         actors = [p for p in psutil.process_iter(["cmdline"])
-                  if any(part.startswith("ray::") and "EnvHost" in part for part in (p.info["cmdline"] or []))]
+                  if any(PROCESS_TITLE in part for part in (p.info["cmdline"] or []))]
         print(f"lesson {a.lesson}: {a.actors} actors of one env each, made in {made_s:.1f} s, "
               f"{a.steps} steps after the reset")
         for proc in actors:

@@ -199,11 +199,13 @@ def train(folder: str) -> dict:
 
 
 def _idle_actor_cores(seconds: float = 1.0) -> tuple[int, float]:
-    """The ``EnvHost`` actors' processes (Ray titles them ``ray::EnvHost``) and the cores they use over
-    ``seconds``."""
+    """The ``EnvHost`` actors' processes (by their title, ``ray_env_host.PROCESS_TITLE``) and the cores they use
+    over ``seconds``."""
     import psutil
 
-    procs = [p for p in psutil.process_iter(["cmdline"]) if any("ray::EnvHost" in part
+    from xt28_policy.ray_env_host import PROCESS_TITLE
+
+    procs = [p for p in psutil.process_iter(["cmdline"]) if any(PROCESS_TITLE in part
                                                                 for part in (p.info["cmdline"] or []))]
 
     def used() -> dict[int, float]:

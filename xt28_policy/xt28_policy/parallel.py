@@ -158,20 +158,18 @@ def connect(address: str, cpus: int | None = None) -> None:
         return
     # (embedded, the workers inherit this process's environment: they import the xt28 packages as it does)
     kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
-    starting = contextlib.nullcontext()
     if address == "":
         kwargs.update(num_cpus=cpus or os.cpu_count() or 1)
         os.environ.setdefault(RAY_NICENESS_ENV, RAY_WORKER_NICENESS)  # (read by the raylet ray.init starts)
         temp = os.environ.get("XT28_RAY_TMPDIR")
         if temp:
             kwargs["_temp_dir"] = temp
-        # the raylet ray.init starts, and so every worker it starts, with glibc's malloc on huge pages (a cluster's
-        # nodes take their tunables from their own environment: the image sets them)
-        starting = _huge_pages_while_starting()
     else:
         kwargs["address"] = address
+    # embedded: the raylet ray.init starts, and so every worker it starts, with glibc's malloc on huge pages (a
+    # cluster's nodes take their tunables from their own environment: the image sets them)
     try:
-        with starting:
+        with _huge_pages_while_starting() if address == "" else contextlib.nullcontext():
             ray.init(**kwargs)
     except Exception as e:  # ConnectionError, TimeoutError, ValueError (bad address), ...
         where = "embedded" if address == "" else f"at '{address}'"

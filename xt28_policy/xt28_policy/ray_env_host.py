@@ -227,6 +227,10 @@ class EnvHost:
             env.close()
 
 
+#: the title Ray gives an actor's process (``ray::`` and the actor's class), by which a check or a benchmark finds it
+PROCESS_TITLE = f"ray::{EnvHost.__name__}"
+
+
 def _gymnasium(env) -> gym.Env:
     """``env`` as a Gymnasium env: itself (as this package's are), else converted by SB3's own patch (which imports
     SB3 then), as ``SubprocVecEnv`` takes it."""
