@@ -160,6 +160,29 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
                 os.kill(pid, 9)
 
 
+@pytest.mark.parametrize("shut_down", [True, False], ids=["shut-down-follows", "no-shut-down"])
+def test_an_error_of_spin_while_rclpy_shuts_down_is_a_clean_stop(shut_down):
+    """A take that fails while rclpy's signal thread is still shutting the context down (``rclpy.ok()`` true when the
+    error arrives; seen once: a policy node stopped by SIGINT under the suite's load exited 1 with pybind11's
+    "Unable to convert call argument") ends the node as a stop, status 0; without a shutdown the error is the
+    node's own and raised once SHUTDOWN_RACE_S (1 s here) has passed."""
+    import subprocess
+    import sys
+
+    code = ("import threading, rclpy, rclpy.node; from xt28_msgs_py import spin; spin.SHUTDOWN_RACE_S = 1.0\n"
+            "def spin_failing(node):\n"
+            f"    if {shut_down}: threading.Timer(0.2, rclpy.shutdown).start()\n"
+            "    raise RuntimeError('Unable to convert call argument')\n"
+            "rclpy.spin = spin_failing\n"
+            "spin.run_node(lambda: rclpy.node.Node('racing'), args=[], prog='racing'); print('returned', flush=True)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    if shut_down:
+        assert (r.returncode, r.stdout.strip()) == (0, "returned"), r.stderr[-2000:]
+    else:
+        assert r.returncode == 1 and "RuntimeError: Unable to convert call argument" in r.stderr, r.stderr[-2000:]
+        assert "returned" not in r.stdout
+
+
 def test_a_node_whose_supervisor_is_gone_ends_even_if_it_hangs_after_its_clean_up(tmp_path):
     """Once the supervisor is gone the kernel's limit stands: a node process that hangs after ``run_node`` has
     returned (in its interpreter's teardown, say) is still ended, CLEANUP_LIMIT_S on (3 s here)."""

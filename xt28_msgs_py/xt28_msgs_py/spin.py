@@ -53,6 +53,10 @@ from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV, RESEND_S, STACK
 PARENT_POLL_S = 0.5
 #: how much later the kernel's SIGALRM ends a clean-up that the watchdog did not [s]
 CLEANUP_ALARM_AFTER_S = 2
+#: how long an error of ``spin`` waits for rclpy's shutdown before it counts as the node's own [s]: a stop signal's
+#: shutdown runs in rclpy's signal thread, and a take in the executor's thread can fail while it is under way,
+#: before ``rclpy.ok()`` turns false (a policy node stopped by SIGINT under the suite's load, seen once)
+SHUTDOWN_RACE_S = 2.0
 
 
 #: set once the parent watch has found the supervisor gone: the process then ends within CLEANUP_LIMIT_S, whatever
@@ -66,6 +70,16 @@ def _arm_limits() -> None:
     whose default action needs no Python, CLEANUP_ALARM_AFTER_S behind it."""
     faulthandler.dump_traceback_later(CLEANUP_LIMIT_S, exit=True, file=2)
     signal.alarm(CLEANUP_LIMIT_S + CLEANUP_ALARM_AFTER_S)
+
+
+def _shut_down_within(limit_s: float) -> bool:
+    """Whether rclpy's default context is shut down, or is within ``limit_s``."""
+    end = time.monotonic() + limit_s
+    while rclpy.ok():
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def watch_parent() -> threading.Thread | None:
@@ -124,7 +138,7 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RuntimeError, NotInitializedException):  # a take, or the node's making, while a signal shuts rclpy down
-        if rclpy.ok():
+        if not _shut_down_within(SHUTDOWN_RACE_S):
             raise
     except fatal as e:
         print(f"{prog}: {e}", file=sys.stderr)
