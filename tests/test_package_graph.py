@@ -32,6 +32,7 @@ THIRD_PARTY = {
     "numpy": ("python3-numpy", "numpy"),
     "scipy": ("python3-scipy", "scipy"),
     "matplotlib": ("python3-matplotlib", "matplotlib"),
+    "psutil": ("python3-psutil", "psutil"),
     "yaml": ("python3-yaml", "PyYAML"),
     "pybullet": ("python3-pybullet-pip", "pybullet"),
     "gymnasium": ("python3-gymnasium-pip", "gymnasium"),

@@ -7,14 +7,18 @@ import json
 from xt28_policy.report import METRICS_FIELDS, WALL_FIELDS, append_metrics, main, read_metrics
 
 
-def _run(folder, run_json: dict, evaluations: list[tuple[int, float, float, int]]):
-    """A run folder with run.json and one metrics row per (steps, success, return, is_best)."""
+def _run(folder, run_json: dict, evaluations: list[tuple[int, float, float, int]], cpu_from: int | None = None):
+    """A run folder with run.json and one metrics row per (steps, success, return, is_best); with ``cpu_from`` a
+    state.json saying where its CPU time began, and 1.5 CPU-s per step in the rows (else none counted)."""
     folder.mkdir()
     (folder / "run.json").write_text(json.dumps(run_json))
+    if cpu_from is not None:
+        (folder / "state.json").write_text(json.dumps({"cpu_from_timesteps": cpu_from}))
     for steps, success, ret, best in evaluations:
         row = dict.fromkeys(METRICS_FIELDS, "")
         row.update(lesson=1, timesteps=steps, lesson_timesteps=steps, train_wall_s=steps / 100, success_rate=success,
-                   normalised_return_mean=ret, normalised_return_std=0.05, is_best=best)
+                   normalised_return_mean=ret, normalised_return_std=0.05, is_best=best,
+                   train_cpu_s="" if cpu_from is None else 1.5 * (steps - cpu_from))
         append_metrics(folder / "metrics.csv", row)
     return folder
 
@@ -26,16 +30,20 @@ def test_runs_are_compared_in_one_plot_and_a_table(tmp_path, capsys):
                                             "gamma": 0.995, "gae_lambda": 0.95, "use_sde": True,
                                             "sde_sample_freq": 8},
                                     "run": {"action_delay_steps": 1, "reward_k_d_m": 15.0}, "init": "classical"},
-                [(0, 0.85, 0.79, 1), (25_600, 0.8, 0.78, 0)])
+                [(0, 0.85, 0.79, 1), (25_600, 0.8, 0.78, 0)], cpu_from=0)
+    later = _run(tmp_path / "later", {}, [(48_000, 0.1, 0.3, 1)], cpu_from=24_000)
     png = tmp_path / "curves.png"
-    assert main([str(paper), str(warm), "--out", str(png)]) == 0
+    assert main([str(paper), str(warm), str(later), "--out", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = capsys.readouterr().out.splitlines()
-    assert out[2] == "| paper (the paper) | 76,800 | 0.21 h | 35 %, 0.200 (51,200) | 15 %, 0.190 |"
+    assert out[0] == "| run | steps | training wall time | CPU time | best evaluation (at step) | last evaluation |"
+    assert out[2] == "| paper (the paper) | 76,800 | 0.21 h | not counted | 35 %, 0.200 (51,200) | 15 %, 0.190 |"
     assert out[3] == ("| warm (init classical, normalised returns, critic warm-up 50 k, gSDE every 8 steps, "
                       "gamma 0.995, action delay 1, heading scale 15 m) "
                       "| 25,600 | "
-                      "0.07 h | 85 %, 0.790 (0) | 80 %, 0.780 |")
+                      "0.07 h | 10.67 CPU-h | 85 %, 0.790 (0) | 80 %, 0.780 |")
+    assert out[4] == ("| later (the paper) | 48,000 | 0.13 h | 10.00 CPU-h from step 24,000 | 10 %, 0.300 (48,000) "
+                      "| 10 %, 0.300 |")
 
 
 def test_a_folder_without_evaluations_is_one_line(tmp_path, capsys):
@@ -50,5 +58,24 @@ def test_metrics_without_the_machines_columns_are_the_runs_own(tmp_path):
     rows, runs_own = read_metrics(run / "metrics.csv"), read_metrics(run / "metrics.csv", wall=False)
     assert [r["train_wall_s"] for r in rows] == ["256.0", "512.0"]
     assert runs_own == [{k: v for k, v in r.items() if k not in WALL_FIELDS} for r in rows]
-    assert set(rows[0]) - set(runs_own[0]) == {"train_wall_s", "steps_per_s"}
+    assert set(rows[0]) - set(runs_own[0]) == {"train_wall_s", "train_cpu_s", "steps_per_s"}
     assert read_metrics(tmp_path / "none.csv") == []
+
+
+def test_metrics_of_an_earlier_version_take_the_new_columns(tmp_path):
+    """A metrics.csv written before ``train_cpu_s`` (a run resumed by today's version): its header is rewritten
+    with today's columns, its rows keep their values with the new column empty, and the new row has it."""
+    import csv
+
+    old_fields = [k for k in METRICS_FIELDS if k != "train_cpu_s"] + ["retired"]
+    path = tmp_path / "metrics.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old_fields)
+        w.writeheader()
+        w.writerow({**dict.fromkeys(old_fields, "x"), "timesteps": "25600", "retired": "kept"})
+    append_metrics(path, {**dict.fromkeys(METRICS_FIELDS, "y"), "timesteps": "51200", "train_cpu_s": "12.5"})
+    header = path.read_text().splitlines()[0].split(",")
+    assert header == [*METRICS_FIELDS, "retired"]
+    old, new = read_metrics(path)
+    assert (old["timesteps"], old["train_cpu_s"], old["retired"], old["lesson"]) == ("25600", "", "kept", "x")
+    assert (new["timesteps"], new["train_cpu_s"], new["retired"], new["lesson"]) == ("51200", "12.5", "", "y")

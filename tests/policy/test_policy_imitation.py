@@ -126,6 +126,7 @@ def test_run_from_a_warm_start_records_it(warm_run):
     meta = load_exported(curriculum.lesson_dir(folder, 1) / "best_policy.pt").metadata
     assert meta["init"]["kind"] == "behaviour_cloning" and meta["init"]["teacher"] == "classical"
     assert curriculum.load_state(folder).train_wall_s >= warm["wall_s"]
+    assert curriculum.load_state(folder).train_cpu_s >= warm["cpu_s"] > 0  # (the demonstrations' workers' too)
     assert "behaviour cloning of the classical controller" in (folder / "pub" / "evaluation.md").read_text()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -114,6 +115,30 @@ def test_resume_with_other_n_envs_starts_fresh_episodes(interrupted, tmp_path, c
     assert "episodes start anew" in capsys.readouterr().out
 
 
+def test_a_run_from_before_cpu_time_was_counted_counts_it_from_its_resume(interrupted, tmp_path, capsys):
+    """A run whose state and metrics.csv are of a version that counted no CPU time: resumed, it counts from the
+    step it resumes at, says so, and its metrics take the new column (empty in the rows before)."""
+    run_dir = _copy_at_384(interrupted, tmp_path)
+    payload = run_state.load(run_dir)
+    for key in ("train_cpu_s", "cpu_from_timesteps"):
+        del payload["curriculum"][key]
+    run_state.save(run_dir, payload)
+    state = json.loads((run_dir / "state.json").read_text())
+    (run_dir / "state.json").write_text(json.dumps({k: v for k, v in state.items() if not k.startswith(("train_cpu",
+                                                                                                        "cpu_"))}))
+    rows = _metrics(run_dir)
+    with open(run_dir / "metrics.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[k for k in rows[0] if k != "train_cpu_s"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    train(run_dir, resume=True, session=QUIET)
+    assert "its CPU time counts from step 384" in capsys.readouterr().out
+    done = curriculum.load_state(run_dir)
+    assert done.finished and done.cpu_from_timesteps == 384 and done.train_cpu_s > 0
+    cpu = [r["train_cpu_s"] for r in read_metrics(run_dir / "metrics.csv")]
+    assert len(cpu) > len(rows) and cpu[:len(rows)] == [""] * len(rows) and all(float(c) > 0 for c in cpu[len(rows):])
+
+
 def test_broken_run_state_is_one_clear_error(interrupted, tmp_path):
     run_dir = _copy_at_384(interrupted, tmp_path)
     run_state.path(run_dir).write_bytes(run_state.path(run_dir).read_bytes()[:1000])
@@ -175,6 +200,12 @@ def test_run_writes_logs_checkpoints_and_exports(trained):
     assert payload["model"] is None and payload["best_policy"]["lesson"] == 2
     assert curriculum.state_from_dict(payload["curriculum"]) == state
     assert state.lesson_start_timesteps == model.num_timesteps  # lesson 2 continued lesson 1's step count
+    # CPU time, counted from the run's first step: at least that of this process's training, which ran on 1 thread
+    cpu = [float(r["train_cpu_s"]) for r in rows]
+    assert state.cpu_from_timesteps == 0 and 0 < cpu[0] <= cpu[-1] <= state.train_cpu_s
+    assert state.train_cpu_s <= state.train_wall_s * (os.cpu_count() or 1)
+    best = load_exported(curriculum.lesson_dir(run_dir, 2) / "best_policy.pt").metadata
+    assert 0 < best["train_cpu_s"] <= state.train_cpu_s and best["cpu_from_timesteps"] == 0
 
 
 def test_published_artefacts(trained):
@@ -186,6 +217,7 @@ def test_published_artefacts(trained):
     assert actor.metadata["lesson"] == 2 and actor.metadata["layout_version"] == 1
     assert actor(make_obs(2)).shape == (2, 14)
     assert json.loads((pub / "evaluation.json").read_text())["lesson"] == 2
+    assert " h training wall time, " in (md := (pub / "evaluation.md").read_text()) and " CPU-hours, " in md
 
 
 def test_best_export_equals_best_policy_of_the_run_state(trained):

@@ -21,6 +21,7 @@ from xt28_policy import curriculum, run_state
 from xt28_policy.actor import CLASSICAL
 from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
+from xt28_policy.cpu_time import tree_cpu_s
 from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, network_episodes, run_episodes
 from xt28_policy.export import NETWORK_KEYS, actor_state_dict, save_exported
@@ -67,6 +68,7 @@ class CurriculumCallback(BaseCallback):
         self._eval_env = None
         self._session_t0 = time.monotonic()
         self._wall0 = state.train_wall_s
+        self._session_cpu0, self._cpu0 = tree_cpu_s(), state.train_cpu_s
         self._last_ckpt = -1
 
     # ----------------------------------------------------------- bookkeeping
@@ -74,12 +76,20 @@ class CurriculumCallback(BaseCallback):
         """Training wall time of all sessions of this run so far [s]."""
         return self._wall0 + time.monotonic() - self._session_t0
 
+    def cpu_s(self) -> float:
+        """CPU time of all sessions of this run so far, from step ``state.cpu_from_timesteps`` [s]."""
+        return self._cpu0 + tree_cpu_s() - self._session_cpu0
+
     def _save_state(self) -> None:
-        self.state = self.state.with_(train_wall_s=self.wall_s())
+        self.state = self.state.with_(train_wall_s=self.wall_s(), train_cpu_s=self.cpu_s())
         curriculum.save_state(self.run_dir, self.state)
 
     def _on_training_start(self) -> None:
         self._t_start = self.model.num_timesteps
+        if self.state.cpu_from_timesteps is None:  # (a run from before CPU time was counted: from now on)
+            self.state = self.state.with_(cpu_from_timesteps=self.model.num_timesteps)
+            print(f"[train] the run's state holds no CPU time (a run from before it was counted): its CPU time "
+                  f"counts from step {self.model.num_timesteps}", flush=True)
         self._last_ckpt = self.model.num_timesteps
         if self.evaluate_first:
             self.evaluate()
@@ -151,7 +161,7 @@ class CurriculumCallback(BaseCallback):
         elapsed = max(time.monotonic() - self._session_t0, 1e-9)
         rate = (t - self._t_start) / elapsed
         row = dict(lesson=self.lesson, timesteps=t, lesson_timesteps=summary["lesson_timesteps"],
-                   train_wall_s=f"{self.wall_s():.1f}", steps_per_s=f"{rate:.1f}",
+                   train_wall_s=f"{self.wall_s():.1f}", train_cpu_s=f"{self.cpu_s():.1f}", steps_per_s=f"{rate:.1f}",
                    success_rate=f"{result.success_rate:.4f}", normalised_return_mean=f"{result.return_mean:.4f}",
                    normalised_return_std=f"{result.return_std:.4f}", mean_steps=f"{summary['mean_steps']:.1f}",
                    reasons=";".join(f"{k}:{v}" for k, v in result.reasons.items()),
@@ -186,7 +196,8 @@ class CurriculumCallback(BaseCallback):
         network = {k: getattr(self.ppo, k) for k in NETWORK_KEYS}
         short = {k: v for k, v in summary.items() if k != "episodes"}
         save_exported(self.dir / "best_policy.pt", self.model.policy.state_dict(), network, dict(
-            lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1), n_envs=self.n_envs,
+            lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1),
+            train_cpu_s=round(self.cpu_s(), 1), cpu_from_timesteps=self.state.cpu_from_timesteps, n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
             **self._residual_metadata(),
             init=_init_summary(self.init)))

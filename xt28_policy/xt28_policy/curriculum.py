@@ -6,8 +6,8 @@ Run directory::
                                 (:mod:`xt28_policy.run_state`)
     run.json                    lessons, steps per lesson, n_envs, PPOConfig, RunConfig, init (fixed at creation)
     init.json                   the behaviour-cloning warm start, when the run began with one
-    state.json                  current lesson, its first timestep, training wall time so far, best per lesson
-                                (a readable copy of what run_state.pt holds)
+    state.json                  current lesson, its first timestep, training wall and CPU time so far, best per
+                                lesson (a readable copy of what run_state.pt holds)
     metrics.csv                 one row per evaluation (all lessons)
     learning_curve.png          its plot (``xt28_policy.report.plot_learning_curve``)
     tb/                         TensorBoard events (SB3 logger + evaluations)
@@ -41,6 +41,10 @@ class CurriculumState:
         index: position in ``lessons`` of the current lesson (== len(lessons) when finished).
         lesson_start_timesteps: SB3 ``num_timesteps`` when the current lesson began.
         train_wall_s: training wall time of all sessions up to the last save [s].
+        train_cpu_s: CPU time of all sessions' processes up to the last save [s] (:mod:`xt28_policy.cpu_time`),
+            counted from step ``cpu_from_timesteps``.
+        cpu_from_timesteps: where ``train_cpu_s`` began: 0, the whole run; a run from before CPU time was counted
+            starts counting at the step its next session begins (None until then).
         last_eval_timesteps: ``num_timesteps`` of the last evaluation of the current lesson.
         best: per lesson (str key), the best evaluation so far: timesteps, success_rate, normalised_return_mean.
     """
@@ -51,6 +55,8 @@ class CurriculumState:
     lesson_start_timesteps: int = 0
     train_wall_s: float = 0.0
     last_eval_timesteps: int = 0
+    train_cpu_s: float = 0.0
+    cpu_from_timesteps: int | None = 0
     best: dict = field(default_factory=dict)
 
     @property
@@ -91,7 +97,9 @@ def state_dict(state: CurriculumState) -> dict:
 
 
 def state_from_dict(d: dict) -> CurriculumState:
-    return CurriculumState(**{**d, "lessons": tuple(d["lessons"]), "best": dict(d.get("best") or {})})
+    """The state of :func:`state_dict` (a run's from before CPU time was counted: ``cpu_from_timesteps`` None)."""
+    counted = {} if "train_cpu_s" in d else {"cpu_from_timesteps": None}
+    return CurriculumState(**{**d, **counted, "lessons": tuple(d["lessons"]), "best": dict(d.get("best") or {})})
 
 
 def save_state(run_dir: Path, state: CurriculumState) -> None:

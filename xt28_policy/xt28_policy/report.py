@@ -18,25 +18,46 @@ import textwrap
 from pathlib import Path
 
 METRICS_FIELDS = (
-    "lesson", "timesteps", "lesson_timesteps", "train_wall_s", "steps_per_s", "success_rate",
+    "lesson", "timesteps", "lesson_timesteps", "train_wall_s", "train_cpu_s", "steps_per_s", "success_rate",
     "normalised_return_mean", "normalised_return_std", "mean_steps", "reasons", "train_success_rate",
     "train_normalised_return_mean", "train_episode_return_mean", "is_best",
 )
 
 
 def append_metrics(path: Path, row: dict) -> None:
-    """Append one evaluation row to ``metrics.csv`` (header written when new)."""
+    """Append one evaluation row to ``metrics.csv`` (header written when new).  A file written by an earlier
+    version, without some of today's columns, is first rewritten with today's header, its rows as they were and
+    the new columns empty (``train_cpu_s`` came in the thirty-third session)."""
+    fields = METRICS_FIELDS
+    if path.is_file():
+        with open(path, newline="") as f:
+            header = next(csv.reader(f), None)
+        if header is not None:  # (columns no longer written stay, after today's)
+            fields += tuple(k for k in header if k not in METRICS_FIELDS)
+            if tuple(header) != fields:
+                _rewrite(path, read_metrics(path), fields)
     new = not path.is_file()
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=METRICS_FIELDS, extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore", restval="")
         if new:
             w.writeheader()
         w.writerow(row)
 
 
-#: the columns of metrics.csv that measure the machine (wall time, its rate), not the run: two runs of the same
-#: seeds agree in every other column (resumed = uninterrupted, Ray actors = subprocesses)
-WALL_FIELDS = ("train_wall_s", "steps_per_s")
+def _rewrite(path: Path, rows: list[dict], fields: tuple[str, ...]) -> None:
+    from xt28_sim.files import write_atomically
+
+    def write(f) -> None:
+        w = csv.DictWriter(f, fieldnames=fields, restval="")
+        w.writeheader()
+        w.writerows(rows)
+
+    write_atomically(path, write, binary=False)
+
+
+#: the columns of metrics.csv that measure the machine (wall and CPU time, the rate), not the run: two runs of the
+#: same seeds agree in every other column (resumed = uninterrupted, Ray actors = subprocesses)
+WALL_FIELDS = ("train_wall_s", "train_cpu_s", "steps_per_s")
 
 
 def read_metrics(path: Path, wall: bool = True) -> list[dict]:
@@ -144,6 +165,17 @@ def _run_label(run_dir: Path) -> str:
     return f"{run_dir.name} ({', '.join(parts) or 'the paper'})"
 
 
+def cpu_text(run_dir: Path, rows: list[dict]) -> str:
+    """A run's CPU time in words, from its last metrics row (``train_cpu_s``) and where its state says the count
+    began: "1.23 CPU-h", "0.40 CPU-h from step 552,960" (a run from before CPU time was counted), or "not counted"."""
+    cpu = rows[-1].get("train_cpu_s") if rows else None
+    if not cpu:
+        return "not counted"
+    state = Path(run_dir) / "state.json"
+    since = json.loads(state.read_text()).get("cpu_from_timesteps") if state.is_file() else None
+    return f"{float(cpu) / 3600:.2f} CPU-h" + (f" from step {since:,}" if since else "")
+
+
 def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
     """One plot of the runs' evaluation curves (success, normalised return) over training steps, and a summary
     per run: steps, training wall time, best and last evaluation."""
@@ -170,7 +202,8 @@ def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
         best = [r for r in rows if r.get("is_best") == "1"][-1:] or rows[-1:]  # the run's own choice
         best = best[0]
         summary.append(dict(run=label, steps=int(rows[-1]["timesteps"]),
-                            train_wall_h=float(rows[-1]["train_wall_s"]) / 3600, best_steps=int(best["timesteps"]),
+                            train_wall_h=float(rows[-1]["train_wall_s"]) / 3600, cpu=cpu_text(run_dir, rows),
+                            best_steps=int(best["timesteps"]),
                             best_success=float(best["success_rate"]),
                             best_return=float(best["normalised_return_mean"]),
                             last_success=float(rows[-1]["success_rate"]),
@@ -197,10 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, KeyError) as e:
         print(f"compare: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
-    print("| run | steps | training wall time | best evaluation (at step) | last evaluation |")
-    print("|---|---|---|---|---|")
+    print("| run | steps | training wall time | CPU time | best evaluation (at step) | last evaluation |")
+    print("|---|---|---|---|---|---|")
     for s in summary:
-        print(f"| {s['run']} | {s['steps']:,} | {s['train_wall_h']:.2f} h | {100 * s['best_success']:.0f} %, "
+        print(f"| {s['run']} | {s['steps']:,} | {s['train_wall_h']:.2f} h | {s['cpu']} | "
+              f"{100 * s['best_success']:.0f} %, "
               f"{s['best_return']:.3f} ({s['best_steps']:,}) | {100 * s['last_success']:.0f} %, "
               f"{s['last_return']:.3f} |")
     print(f"wrote {a.out}")
@@ -319,12 +353,22 @@ def init_line(meta: dict) -> str:
             f"{float(init.get('wall_s', 0)) / 60:.1f} min), then PPO")
 
 
+def _cpu_words(meta: dict) -> str:
+    """", 1.23 CPU-hours" (" from step N" where the run began counting later) from an export's metadata; "" where
+    it has none (an export from before CPU time was counted)."""
+    if meta.get("train_cpu_s") is None:
+        return ""
+    since = meta.get("cpu_from_timesteps")
+    return f", {float(meta['train_cpu_s']) / 3600:.2f} CPU-hours" + (f" from step {since}" if since else "")
+
+
 def _evaluation_md(meta: dict, ev: dict) -> str:
     reasons = ", ".join(f"{k} {v}" for k, v in ev.get("reasons", {}).items())
     return (
         "# Shipped Xt28 PPO policy\n\n"
         f"- lesson {meta.get('lesson')}, {meta.get('num_timesteps')} PPO training steps, "
-        f"{float(meta.get('train_wall_s', 0)) / 3600:.2f} h training wall time, {meta.get('n_envs')} envs, "
+        f"{float(meta.get('train_wall_s', 0)) / 3600:.2f} h training wall time{_cpu_words(meta)}, "
+        f"{meta.get('n_envs')} envs, "
         f"{meta.get('cores', '?')} CPU cores\n"
         f"- started from {init_line(meta)}\n"
         f"- evaluation: lesson {ev.get('lesson')}, terrain seed {ev.get('terrain_seed')} (not used in training), "

@@ -305,7 +305,8 @@ def _run_lesson(plan: _Plan, session: Session, stop: StopRequest):
         if callback.stopped:
             plan.state = state
             return model, True
-        state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s())
+        state = state.next_lesson(model.num_timesteps).with_(train_wall_s=callback.wall_s(),
+                                                              train_cpu_s=callback.cpu_s())
         run_state.save(run_dir, run_state.between_lessons(curriculum.state_dict(state), plan.info, plan.best_policy))
         curriculum.save_state(run_dir, state)
         plan.state = state
@@ -392,7 +393,8 @@ def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, sub
         warm = warm_start(model, lesson, plan.imitation, plan.n_envs, workers=workers, seed=run.seed,
                           network=network)
         curriculum.save_init(run_dir, warm)
-        plan.state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"])
+        plan.state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"],
+                                 train_cpu_s=state.train_cpu_s + warm["cpu_s"])
         curriculum.save_state(run_dir, plan.state)
         return model, "a behaviour-cloning warm start", warm
     if plan.init is not None:
