@@ -160,23 +160,26 @@ def test_a_node_ends_itself_once_its_supervisor_is_gone(tmp_path, domain):
                 os.kill(pid, 9)
 
 
-@pytest.mark.parametrize("shut_down", [True, False], ids=["shut-down-follows", "no-shut-down"])
-def test_an_error_of_spin_while_rclpy_shuts_down_is_a_clean_stop(shut_down):
+@pytest.mark.parametrize("stop", ["shutdown", "sigint", None], ids=["shut-down-follows", "sigint-follows", "none"])
+def test_an_error_of_spin_while_rclpy_shuts_down_is_a_clean_stop(stop):
     """A take that fails while rclpy's signal thread is still shutting the context down (``rclpy.ok()`` true when the
     error arrives; seen once: a policy node stopped by SIGINT under the suite's load exited 1 with pybind11's
-    "Unable to convert call argument") ends the node as a stop, status 0; without a shutdown the error is the
-    node's own and raised once SHUTDOWN_RACE_S (1 s here) has passed."""
+    "Unable to convert call argument") ends the node as a stop, status 0, also where the Ctrl-C itself reaches Python
+    while it waits; without a shutdown the error is the node's own and raised once SHUTDOWN_RACE_S (1 s here) has
+    passed."""
     import subprocess
     import sys
 
-    code = ("import threading, rclpy, rclpy.node; from xt28_msgs_py import spin; spin.SHUTDOWN_RACE_S = 1.0\n"
+    then = {"shutdown": "rclpy.shutdown", "sigint": "lambda: os.kill(os.getpid(), signal.SIGINT)", None: None}[stop]
+    code = ("import os, signal, threading, rclpy, rclpy.node; from xt28_msgs_py import spin\n"
+            f"spin.SHUTDOWN_RACE_S = {5.0 if stop else 1.0}\n"
             "def spin_failing(node):\n"
-            f"    if {shut_down}: threading.Timer(0.2, rclpy.shutdown).start()\n"
+            f"    if {then is not None}: threading.Timer(0.2, {then}).start()\n"
             "    raise RuntimeError('Unable to convert call argument')\n"
             "rclpy.spin = spin_failing\n"
             "spin.run_node(lambda: rclpy.node.Node('racing'), args=[], prog='racing'); print('returned', flush=True)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    if shut_down:
+    if stop:
         assert (r.returncode, r.stdout.strip()) == (0, "returned"), r.stderr[-2000:]
     else:
         assert r.returncode == 1 and "RuntimeError: Unable to convert call argument" in r.stderr, r.stderr[-2000:]

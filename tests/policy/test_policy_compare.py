@@ -73,9 +73,23 @@ def test_metrics_of_an_earlier_version_take_the_new_columns(tmp_path):
         w = csv.DictWriter(f, fieldnames=old_fields)
         w.writeheader()
         w.writerow({**dict.fromkeys(old_fields, "x"), "timesteps": "25600", "retired": "kept"})
+    with open(path, "a") as f:  # (a row with a value more than its header has: kept without it)
+        f.write(",".join(["z"] * (len(old_fields) + 1)) + "\r\n")
     append_metrics(path, {**dict.fromkeys(METRICS_FIELDS, "y"), "timesteps": "51200", "train_cpu_s": "12.5"})
     header = path.read_text().splitlines()[0].split(",")
     assert header == [*METRICS_FIELDS, "retired"]
-    old, new = read_metrics(path)
+    old, odd, new = read_metrics(path)
     assert (old["timesteps"], old["train_cpu_s"], old["retired"], old["lesson"]) == ("25600", "", "kept", "x")
+    assert odd["lesson"] == "z" and odd["train_cpu_s"] == "" and None not in odd
     assert (new["timesteps"], new["train_cpu_s"], new["retired"], new["lesson"]) == ("51200", "12.5", "", "y")
+    inode = path.stat().st_ino
+    append_metrics(path, {**dict.fromkeys(METRICS_FIELDS, "w"), "train_cpu_s": "13.0"})  # rewritten once only
+    assert path.stat().st_ino == inode and [r["lesson"] for r in read_metrics(path)] == ["x", "z", "y", "w"]
+
+
+def test_a_broken_state_of_a_run_is_one_line_naming_it(tmp_path, capsys):
+    run = _run(tmp_path / "run", {}, [(25_600, 0.1, 0.2, 1)], cpu_from=0)
+    (run / "state.json").write_text("{")
+    assert main([str(run), "--out", str(tmp_path / "x.png")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("compare: error: ") and f"'{run / 'state.json'}' is not a run's state" in err, err

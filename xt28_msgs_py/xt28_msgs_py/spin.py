@@ -73,12 +73,16 @@ def _arm_limits() -> None:
 
 
 def _shut_down_within(limit_s: float) -> bool:
-    """Whether rclpy's default context is shut down, or is within ``limit_s``."""
+    """Whether rclpy's default context is shut down, or is within ``limit_s`` (a Ctrl-C meanwhile, which rclpy passes
+    on to Python as KeyboardInterrupt, is a shutdown too)."""
     end = time.monotonic() + limit_s
-    while rclpy.ok():
-        if time.monotonic() >= end:
-            return False
-        time.sleep(0.01)
+    try:
+        while rclpy.ok():
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.01)
+    except KeyboardInterrupt:
+        pass
     return True
 
 

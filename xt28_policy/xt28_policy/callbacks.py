@@ -21,7 +21,7 @@ from xt28_policy import curriculum, run_state
 from xt28_policy.actor import CLASSICAL
 from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
-from xt28_policy.cpu_time import tree_cpu_s
+from xt28_policy.cpu_time import TreeCpuMeter
 from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, network_episodes, run_episodes
 from xt28_policy.export import NETWORK_KEYS, actor_state_dict, save_exported
@@ -68,7 +68,8 @@ class CurriculumCallback(BaseCallback):
         self._eval_env = None
         self._session_t0 = time.monotonic()
         self._wall0 = state.train_wall_s
-        self._session_cpu0, self._cpu0 = tree_cpu_s(), state.train_cpu_s
+        self._cpu_meter = TreeCpuMeter()
+        self._session_cpu0, self._cpu0 = self._cpu_meter.read(), state.train_cpu_s
         self._last_ckpt = -1
 
     # ----------------------------------------------------------- bookkeeping
@@ -78,7 +79,7 @@ class CurriculumCallback(BaseCallback):
 
     def cpu_s(self) -> float:
         """CPU time of all sessions of this run so far, from step ``state.cpu_from_timesteps`` [s]."""
-        return self._cpu0 + tree_cpu_s() - self._session_cpu0
+        return self._cpu0 + self._cpu_meter.read() - self._session_cpu0
 
     def _save_state(self) -> None:
         self.state = self.state.with_(train_wall_s=self.wall_s(), train_cpu_s=self.cpu_s())
@@ -88,8 +89,8 @@ class CurriculumCallback(BaseCallback):
         self._t_start = self.model.num_timesteps
         if self.state.cpu_from_timesteps is None:  # (a run from before CPU time was counted: from now on)
             self.state = self.state.with_(cpu_from_timesteps=self.model.num_timesteps)
-            print(f"[train] the run's state holds no CPU time (a run from before it was counted): its CPU time "
-                  f"counts from step {self.model.num_timesteps}", flush=True)
+            print(f"[train] the state of {self.run_dir} holds no CPU time (a run from before it was counted): its "
+                  f"CPU time counts from step {self.model.num_timesteps}", flush=True)
         self._last_ckpt = self.model.num_timesteps
         if self.evaluate_first:
             self.evaluate()

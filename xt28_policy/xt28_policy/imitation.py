@@ -278,10 +278,11 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     model's config (needed for the DAgger rounds, whose workers rebuild the clone)."""
     import torch
 
-    from xt28_policy.cpu_time import tree_cpu_s
+    from xt28_policy.cpu_time import TreeCpuMeter
     from xt28_policy.export import actor_state_dict
 
-    t0, cpu0 = time.monotonic(), tree_cpu_s()
+    cpu = TreeCpuMeter()
+    t0, cpu0 = time.monotonic(), cpu.read()
     lessons = tuple(config.lessons) if config.lessons else (lesson,)
     demos = collect(lessons, config, n_envs, workers, seed)
     teacher_success, teacher_return = demos.success_rate, demos.normalised_return_mean
@@ -304,4 +305,4 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     # PPO's optimiser keeps no state from the pretraining (its own Adam starts fresh)
     return dict(teacher="classical", lesson=lesson, lessons=list(lessons), steps=len(demos), episodes=demos.episodes,
                 teacher_success_rate=teacher_success, teacher_return=teacher_return, dagger=rounds,
-                wall_s=time.monotonic() - t0, cpu_s=tree_cpu_s() - cpu0, config=config.to_dict(), **losses)
+                wall_s=time.monotonic() - t0, cpu_s=cpu.read() - cpu0, config=config.to_dict(), **losses)

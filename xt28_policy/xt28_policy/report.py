@@ -34,8 +34,8 @@ def append_metrics(path: Path, row: dict) -> None:
             header = next(csv.reader(f), None)
         if header is not None:  # (columns no longer written stay, after today's)
             fields += tuple(k for k in header if k not in METRICS_FIELDS)
-            if tuple(header) != fields:
-                _rewrite(path, read_metrics(path), fields)
+            if tuple(header) != fields:  # (a row's values beyond its header, under csv's key None, have no column)
+                _rewrite(path, [{k: v for k, v in r.items() if k is not None} for r in read_metrics(path)], fields)
     new = not path.is_file()
     with open(path, "a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore", restval="")
@@ -171,9 +171,17 @@ def cpu_text(run_dir: Path, rows: list[dict]) -> str:
     cpu = rows[-1].get("train_cpu_s") if rows else None
     if not cpu:
         return "not counted"
+    try:
+        hours = float(cpu) / 3600
+    except ValueError:
+        raise ValueError(f"'{Path(run_dir) / 'metrics.csv'}': train_cpu_s {cpu!r} in its last row is no "
+                         "number") from None
     state = Path(run_dir) / "state.json"
-    since = json.loads(state.read_text()).get("cpu_from_timesteps") if state.is_file() else None
-    return f"{float(cpu) / 3600:.2f} CPU-h" + (f" from step {since:,}" if since else "")
+    try:
+        since = json.loads(state.read_text()).get("cpu_from_timesteps") if state.is_file() else None
+    except (json.JSONDecodeError, AttributeError) as e:
+        raise ValueError(f"'{state}' is not a run's state ({e})") from None
+    return f"{hours:.2f} CPU-h" + (f" from step {since:,}" if since else "")
 
 
 def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
@@ -359,7 +367,7 @@ def _cpu_words(meta: dict) -> str:
     if meta.get("train_cpu_s") is None:
         return ""
     since = meta.get("cpu_from_timesteps")
-    return f", {float(meta['train_cpu_s']) / 3600:.2f} CPU-hours" + (f" from step {since}" if since else "")
+    return f", {float(meta['train_cpu_s']) / 3600:.2f} CPU-hours" + (f" from step {since:,}" if since else "")
 
 
 def _evaluation_md(meta: dict, ev: dict) -> str:
