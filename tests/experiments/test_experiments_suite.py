@@ -183,6 +183,16 @@ def test_missing_terrain_is_refused(tmp_path, capsys):
     assert "no_such_patch" in err
 
 
+def test_a_terrain_for_an_experiment_that_drives_on_its_own_is_refused(tmp_path, capsys):
+    """``--terrain`` replaces the scanned experiments' terrain; for one that drives on its own it is an error, not
+    an option dropped without a word."""
+    rc = cli.main(["run", "slopes", "--actor", "classical", "--quick", "--terrain", "rough",
+                   "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--terrain replaces the terrain of rough, route, domain only; 'slopes' drives on its own" in err
+    assert not (tmp_path / "r").exists()
+
+
 def test_report_without_results_is_refused(tmp_path, capsys):
     assert cli.main(["report", "--results", str(tmp_path / "empty"), "--out", str(tmp_path / "R.md")]) == 2
     assert "empty" in capsys.readouterr().err

@@ -9,7 +9,7 @@ from xt28_sim import constants, sensors, suspension, world
 from xt28_sim.terrain import Terrain, flat_terrain
 from xt28_sim.vehicle import Vehicle, VehicleParams
 
-MID_PISTON = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
+MID_PISTON = suspension.PISTON_MID_M
 
 
 #: the worlds :func:`make_vehicle` opened, by client id, for :func:`disconnect` to hand back to the pool

@@ -47,6 +47,7 @@ from xt28_policy.actor import SHIPPED, SHIPPED_POLICY
 from xt28_policy.errors import ExportError
 from xt28_sim import constants
 from xt28_sim.malloc import with_huge_pages
+from xt28_sim.scan.shipped import role_name
 from xt28_sim.terrain_spec import SPEC_HELP, load_terrain_spec
 from xt28_waypoints.route import Xt28WaypointsError, check_on_terrain, load_route, routes_dir
 
@@ -74,7 +75,7 @@ _WATCHDOG_HEADER = f"Timeout ({CLEANUP_LIMIT_S // 3600}:{CLEANUP_LIMIT_S // 60 %
 RECORDER_MATCH_TIMEOUT_S = 60.0
 
 DEFAULT_ROUTE = "forest_route.yaml"
-DEFAULT_TERRAIN = "forest_route"
+DEFAULT_TERRAIN = role_name("route")
 
 
 #: The actor the bring-up drives with by default: the shipped policy (``xt28_policy/data/policy/policy.pt``).

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_sim.reward import K_D_M, K_TAR_FRACTION, PAPER_TARGET_TOLERANCE, TARGET_DISTANCE_M
+from xt28_sim.reward import K_D_M, K_TAR_FRACTION, PAPER_TARGET_TOLERANCE, TARGET_DISTANCE_M, TARGET_HEADING_RAD
 
 LESSONS = (1, 2, 3, 4)
 #: the paper's target criterion as ``--train-target-tolerance`` takes it: (distance [m], heading [deg])
-PAPER_TARGET_TOLERANCE_DEG = (TARGET_DISTANCE_M, 9.0)
+PAPER_TARGET_TOLERANCE_DEG = (TARGET_DISTANCE_M, round(math.degrees(TARGET_HEADING_RAD), 9))
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from xt28_sim import constants
-from xt28_sim.episode import Pose2D
+from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_sim.errors import Xt28SimError
 
 
@@ -64,9 +64,10 @@ def run(actor_spec: str, seed: int, out: Path) -> dict:
     from xt28_sim.scan.shipped import load_shipped
 
     actor = load_actor(actor_spec)
-    terrain = load_shipped("forest_route")
+    terrain = load_shipped("route")
     start = Pose2D(-15.0, 0.0, 0.0)
-    target = Pose2D(start.x + 20 * math.cos(0.3), start.y + 20 * math.sin(0.3), 0.6)
+    r0 = TARGET_DISTANCE_DEFAULT_M
+    target = Pose2D(start.x + r0 * math.cos(0.3), start.y + r0 * math.sin(0.3), 0.6)
     env = Xt28Env(lesson=4, terrain=terrain, start=start, target=target, render_mode="rgb_array")
     print(f"xt28-demo: terrain '{terrain.name}' ({terrain.source.splitlines()[0] if terrain.source else ''})")
     print(f"xt28-demo: actor: {actor.name}")

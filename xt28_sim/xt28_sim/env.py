@@ -327,8 +327,7 @@ class Xt28Env(gym.Env):
         z = max(ground) + constants.WHEEL_RADIUS_M + drop + 0.05
         v.reset(np.array([start.x, start.y, z]), start.heading)
         v.set_brake(True)
-        mid = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
-        v.set_targets(np.zeros(2), np.full(constants.N_WHEELS, mid), np.zeros(constants.N_WHEELS))
+        v.set_targets(np.zeros(2), np.full(constants.N_WHEELS, suspension.PISTON_MID_M), np.zeros(constants.N_WHEELS))
         for _ in range(int(SETTLE_S * constants.RATES.control_hz)):
             v.step()
         # the simple suspension controller: level roll about a random ride height and attitude
@@ -339,7 +338,7 @@ class Xt28Env(gym.Env):
             roll, _, _ = sensors.roll_pitch_yaw(R)
             # roll > 0 lifts the left side: extend the right, retract the left
             level = -0.5 * constants.TRACK_WIDTH_M * math.sin(roll) * left
-            v.set_targets(np.zeros(2), mid + offset + 0.5 * level, np.zeros(constants.N_WHEELS))
+            v.set_targets(np.zeros(2), suspension.PISTON_MID_M + offset + 0.5 * level, np.zeros(constants.N_WHEELS))
             v.step()
         for _ in range(int(SETTLE_AFTER_WARMUP_S * constants.RATES.control_hz)):  # the sprung mass comes to rest
             v.step()

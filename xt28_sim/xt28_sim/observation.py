@@ -75,7 +75,6 @@ OBS_SIZE = sum(f.size for f in FIELDS)
 N_PROPRIOCEPTIVE = SLICES["heightmap"].start  # 34 values before the height map
 assert OBS_SIZE == 634, OBS_SIZE
 
-PISTON_MID_M = 0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M)
 #: (name, slice, size) of each field, in order
 _PLACES = tuple((f.name, SLICES[f.name], f.size) for f in FIELDS)
 # assemble() builds its parts in this order: keep it FIELDS' order
@@ -113,7 +112,7 @@ def assemble(
         np.asarray(linear_velocity, dtype=float),
         np.asarray(roll_pitch, dtype=float),
         np.asarray(articulation, dtype=float) / constants.ARTICULATION_LIMIT_RAD,
-        (np.asarray(piston_length, dtype=float) - PISTON_MID_M) / (0.5 * suspension.PISTON_STROKE_M),
+        suspension.piston_displacement(piston_length),
         np.asarray(slip, dtype=float),
         np.asarray(slip_angle, dtype=float),
         np.asarray(wheel_load, dtype=float),

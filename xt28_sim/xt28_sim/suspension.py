@@ -45,6 +45,7 @@ if not np.all(np.diff(_S_TABLE) > 0):
 PISTON_MIN_M = float(_S_TABLE[0])  # fully retracted: wheel at its highest
 PISTON_MAX_M = float(_S_TABLE[-1])  # fully extended: wheel at its lowest
 PISTON_STROKE_M = PISTON_MAX_M - PISTON_MIN_M
+PISTON_MID_M = 0.5 * (PISTON_MIN_M + PISTON_MAX_M)  # mid stroke: action 0, observation 0
 
 
 def arm_angle(s: np.ndarray | float) -> np.ndarray:
@@ -53,8 +54,18 @@ def arm_angle(s: np.ndarray | float) -> np.ndarray:
 
 
 def piston_action(length_m: np.ndarray | float) -> np.ndarray:
-    """The normalised action [-1, 1] that commands piston length ``length_m`` [m] (-1 retracted, 1 extended)."""
+    """The normalised action [-1, 1] that commands piston length ``length_m`` [m] (-1 retracted, 1 extended).
+
+    The observation's piston field (:func:`piston_displacement`) is the same value, computed from mid stroke: the
+    two differ by at most one rounding (2.2e-16), and each keeps its arithmetic so that recorded trajectories stay
+    bit for bit what they were."""
     return 2.0 * (np.asarray(length_m, dtype=float) - PISTON_MIN_M) / PISTON_STROKE_M - 1.0
+
+
+def piston_displacement(length_m: np.ndarray | float) -> np.ndarray:
+    """The observation's piston field: displacement from mid stroke over half the stroke (-1 retracted, +1
+    extended; the value of :func:`piston_action`, up to one rounding)."""
+    return (np.asarray(length_m, dtype=float) - PISTON_MID_M) / (0.5 * PISTON_STROKE_M)
 
 
 def piston_length_of_action(action: np.ndarray | float) -> np.ndarray:

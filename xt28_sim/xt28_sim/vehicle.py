@@ -118,6 +118,8 @@ SOLVER_CONTACT_DISTANCE_M = 0.01
 #: Fields of a PyBullet contact point (``getContactPoints``): body A's link, the point on A, the normal on B
 #: (out of B, towards A), the distance (negative: penetration) and the normal force.
 CP_LINK_A, CP_POSITION_ON_A, CP_NORMAL_ON_B, CP_DISTANCE, CP_NORMAL_FORCE = 3, 5, 7, 8, 9
+#: Fields of a PyBullet joint's info (``getJointInfo``): its name (bytes) and its first velocity DoF's index (uIndex)
+JI_NAME, JI_VELOCITY_INDEX = 1, 4
 # The cylinder pin geometry (suspension module), for the per-step law on floats.
 _PIN_CX, _PIN_CZ = constants.ACTUATOR_CHASSIS_PIN_M
 _PIN_A = constants.ACTUATOR_ARM_PIN_M
@@ -205,7 +207,7 @@ class Vehicle:
         # renumbers links depth-first: map creation order -> link index.
         order = {}
         for j in range(p.getNumJoints(self.body, physicsClientId=cid)):
-            name = p.getJointInfo(self.body, j, physicsClientId=cid)[1].decode()
+            name = p.getJointInfo(self.body, j, physicsClientId=cid)[JI_NAME].decode()
             order[int(name.removeprefix("joint")) - 1] = j
         #: link/joint indices in ACTUATED_JOINTS order (2 articulation, 6 arms, 6 wheels)
         self.joints = tuple(order[k] for k in range(14))
@@ -636,8 +638,8 @@ class Vehicle:
         cid, body = self.cid, self.body
         b.body[0] = body
         b.joints[:] = self.joints
-        b.arm_dofs[:] = [p.getJointInfo(body, j, physicsClientId=cid)[4] for j in self.arm_links]
-        b.wheel_dofs[:] = [p.getJointInfo(body, j, physicsClientId=cid)[4] for j in self.wheel_links]
+        b.arm_dofs[:] = [p.getJointInfo(body, j, physicsClientId=cid)[JI_VELOCITY_INDEX] for j in self.arm_links]
+        b.wheel_dofs[:] = [p.getJointInfo(body, j, physicsClientId=cid)[JI_VELOCITY_INDEX] for j in self.wheel_links]
         b.wheel_links[:] = self.wheel_links
         b.chassis_links[:] = self.chassis_links
         b.spring[0], b.damper[0], b.force_limit[0] = _K_SPRING, _C_DAMPER, constants.ACTUATOR_FORCE_LIMIT_N

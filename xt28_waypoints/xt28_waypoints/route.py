@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from xt28_msgs_py.layout import RATES
 from xt28_sim.episode import Pose2D, passed_target, target_in_frame
 from xt28_sim.reward import TARGET_DISTANCE_M, TARGET_HEADING_RAD
 
@@ -55,8 +56,10 @@ OPTIONAL = ("tolerance_m", "tolerance_deg")
 REACHED = "reached"
 MISSED = "missed"
 TIMED_OUT = "timed_out"
-#: default time a waypoint may stay current: the route experiment's truncation of a leg, 400 control steps
-DEFAULT_TIMEOUT_S = 400 / 12.0
+#: the route experiment's truncation of a leg [control steps]
+LEG_STEPS = 400
+#: default time a waypoint may stay current: a leg's truncation, in sim time
+DEFAULT_TIMEOUT_S = LEG_STEPS / RATES.control_hz
 #: limits of a route file (module docstring)
 MAX_ROUTE_BYTES = 1 << 20
 MAX_WAYPOINTS = 10_000

@@ -99,6 +99,14 @@ def _run(a: argparse.Namespace) -> int:
     # the terrain of one's own read once, here (a bad one fails before any experiment runs): every experiment and
     # actor of this run drives on the same, and the episodes carry it to wherever they run
     own_terrain = user_terrain(a.terrain) if a.terrain is not None else None
+    kept = [name for name in names if name not in SCANNED_EXPERIMENTS]
+    if a.terrain is not None and a.cmd == "run" and kept:
+        print(f"{PROG}: error: --terrain replaces the terrain of {', '.join(SCANNED_EXPERIMENTS)} only; '{a.name}' "
+              "drives on its own (leave --terrain out)", file=sys.stderr)
+        return 2
+    if a.terrain is not None and kept:
+        print(f"{PROG}: --terrain {a.terrain} for {', '.join(n for n in names if n in SCANNED_EXPERIMENTS)}; "
+              f"{', '.join(kept)} drive on their own terrains", flush=True)
     for spec in _actors(a.actor, a.cmd):
         t_actor = time.perf_counter()
         info = describe_actor(spec)  # a bad actor fails here, named as given

@@ -27,9 +27,10 @@ from xt28_policy.experiments.common import (
     success_pct,
 )
 from xt28_policy.experiments.slopes import ring_set
+from xt28_sim.scan.shipped import role_name
 
 BOULDER_TERRAIN_SEED = 3
-ROUGH_TERRAIN = "rough_bcts_4"
+ROUGH_TERRAIN = role_name("rough")
 
 
 @dataclass(frozen=True)

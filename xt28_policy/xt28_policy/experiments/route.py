@@ -33,11 +33,12 @@ from xt28_policy.experiments.common import (
 )
 from xt28_sim import constants, episode
 from xt28_sim import reward as rewards
-from xt28_waypoints.route import load_route, routes_dir
+from xt28_sim.scan.shipped import role_name
+from xt28_waypoints.route import LEG_STEPS, load_route, routes_dir
 
 NAME = "route"
 TITLE = "Forest route (9 waypoints)"
-ROUTE_TERRAIN = "forest_route"
+ROUTE_TERRAIN = role_name("route")
 FATAL = (episode.ROLL_LIMIT, episode.CHASSIS_CONTACT, episode.FELL_THROUGH, episode.OFF_TERRAIN)
 
 
@@ -52,7 +53,7 @@ class RouteConfig:
     """Attributes: n_waypoints: how many of :data:`WAYPOINTS` to drive; max_steps_per_leg: truncation of a leg."""
 
     n_waypoints: int = len(WAYPOINTS)
-    max_steps_per_leg: int = 400
+    max_steps_per_leg: int = LEG_STEPS
 
 
 FULL = RouteConfig()

@@ -41,6 +41,17 @@ def manifest() -> dict:
 ROLES = ("route", "rough")
 
 
+def role_name(role: str) -> str:
+    """The name (file stem) of the shipped terrain of ``role`` (:data:`ROLES`), as the manifest has it:
+    ``"forest_route"`` for ``"route"``.
+
+    Raises:
+        TerrainError: ``role`` is none of :data:`ROLES`.
+    """
+    require(role in ROLES, TerrainError, f"role must be one of {', '.join(ROLES)}, got {role!r}")
+    return Path(manifest()[role]["file"]).stem
+
+
 def shipped_names() -> list[str]:
     """Names (file stems) of every shipped terrain: route, rough, train and eval patches."""
     m = manifest()
