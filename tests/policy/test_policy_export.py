@@ -118,7 +118,7 @@ def test_bfloat16_updates_keep_float32_rollouts_and_export(tmp_path):
     from xt28_policy.envs import make_env
     from xt28_policy.model import make_ppo
 
-    venv = DummyVecEnv([lambda: make_env(1, 1)])
+    venv = DummyVecEnv([lambda: make_env(1, 0)])  # (small_model's terrain: its kept world)
     try:
         model = make_ppo(venv, PPOConfig(update_dtype="bfloat16").replace(n_steps=64, batch_size=64, n_epochs=1))
         assert model.policy.features_extractor.update_bfloat16
@@ -144,7 +144,7 @@ def test_a_quiet_model_learns_without_writing_a_log_folder(tmp_path, monkeypatch
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.delenv("SB3_LOGDIR", raising=False)
-    venv = DummyVecEnv([lambda: make_env(1, 1)])
+    venv = DummyVecEnv([lambda: make_env(1, 0)])  # (small_model's terrain: its kept world)
     try:
         model = make_ppo(venv, PPOConfig().replace(n_steps=32, batch_size=32, n_epochs=1))
         model.learn(32)

@@ -27,6 +27,15 @@ def _make_env(**overrides) -> Xt28Env:
     return Xt28Env(**kwargs)
 
 
+@pytest.fixture(scope="module")
+def flat_env():
+    """One env of :func:`_make_env`'s defaults for the module's tests that take it as it is: each resets it first
+    (the vehicle is rebuilt at every reset, so a seed gives the same episode whatever a test before did to it)."""
+    env = _make_env()
+    yield env
+    env.close()
+
+
 def _run_until_end(env: Xt28Env, action: np.ndarray, limit: int = 400) -> dict:
     for _ in range(limit):
         _, _, terminated, truncated, info = env.step(action)
@@ -95,7 +104,7 @@ def test_boulder_taller_than_the_clearance_ends_with_a_chassis_contact():
     env.close()
 
 
-def test_wheel_pressed_against_a_vertical_face_counts_sidewall_contacts():
+def test_wheel_pressed_against_a_vertical_face_counts_sidewall_contacts(flat_env):
     heights = np.zeros_like(FLAT.heights)
     ys = FLAT.origin_xy[1] + FLAT.resolution_m * np.arange(heights.shape[0])
     heights[ys < -1.72, :] = 1.5  # a wall just touching the right wheels' flanks
@@ -105,19 +114,15 @@ def test_wheel_pressed_against_a_vertical_face_counts_sidewall_contacts():
     assert max(counts) >= 1
     env.close()
     # and none on open ground
-    env = _make_env()
-    env.reset(seed=0)
-    assert max(env.step(DRIVE)[4]["n_sidewall"] for _ in range(12)) == 0
-    env.close()
+    flat_env.reset(seed=0)
+    assert max(flat_env.step(DRIVE)[4]["n_sidewall"] for _ in range(12)) == 0
 
 
-def test_falling_through_the_terrain_is_detected():
-    env = _make_env()
-    env.reset(seed=0)
-    env.vehicle.reset(np.array([0.0, 0.0, -3.0]), 0.0)  # as if it had tunnelled through the height field
-    _, _, terminated, _, info = env.step(np.zeros(14, dtype=np.float32))
+def test_falling_through_the_terrain_is_detected(flat_env):
+    flat_env.reset(seed=0)
+    flat_env.vehicle.reset(np.array([0.0, 0.0, -3.0]), 0.0)  # as if it had tunnelled through the height field
+    _, _, terminated, _, info = flat_env.step(np.zeros(14, dtype=np.float32))
     assert terminated and info["reason"] == episode.FELL_THROUGH
-    env.close()
 
 
 def test_target_reached_and_passed_target_end_the_episode():
@@ -172,19 +177,17 @@ def test_local_height_map_follows_heading():
     env.close()
 
 
-def test_observation_layout_is_634_values_in_documented_order():
+def test_observation_layout_is_634_values_in_documented_order(flat_env):
     assert observation.OBS_SIZE == 634 and observation.N_PROPRIOCEPTIVE == 34
     assert [f.name for f in observation.FIELDS] == ["target_xy", "target_heading", "linear_velocity", "roll_pitch",
                                           "articulation", "piston", "slip", "slip_angle", "wheel_load",
                                           "heightmap"]
-    env = _make_env()
-    obs, _ = env.reset(seed=0)
+    obs, _ = flat_env.reset(seed=0)
     f = observation.split(obs)
-    ref = env.snapshot.ref_xyz
+    ref = flat_env.snapshot.ref_xyz
     assert f["target_xy"][0] == pytest.approx((20.0 - ref[0]) / 20.0, abs=0.01)
     assert f["wheel_load"].sum() == pytest.approx(1.0, abs=0.05)
     assert np.all(np.abs(f["piston"]) <= 1.0 + 1e-6)
-    env.close()
 
 
 def test_target_sampling_follows_the_paper():
@@ -208,12 +211,10 @@ def test_target_sampling_follows_the_paper():
     "action, match",
     [(np.zeros(13), r"shape \(14,\)"), (np.full(14, np.nan), "finite"), (np.r_[np.zeros(13), np.inf], "finite")],
 )
-def test_bad_actions_are_refused(action, match):
-    env = _make_env()
-    env.reset(seed=0)
+def test_bad_actions_are_refused(flat_env, action, match):
+    flat_env.reset(seed=0)
     with pytest.raises(ActionError, match=match):
-        env.step(action)
-    env.close()
+        flat_env.step(action)
 
 
 def test_bad_configuration_is_refused_by_name():
