@@ -1,4 +1,5 @@
-"""The package graph: acyclic, every import of a package declared in its package.xml, each package importable alone.
+"""The package graph: acyclic, every import of a package declared in its package.xml and every declaration used,
+each package importable alone.
 
 xt28_msgs_py is the ground floor (it depends on no other package of the stack), xt28_sim builds on it,
 xt28_waypoints on both, xt28_policy on all three.  Beyond the stack, every module a package imports is declared
@@ -147,6 +148,20 @@ def test_every_third_party_import_is_declared_and_pinned(package):
         if dist.lower().replace("_", "-") not in pins:
             problems.append(f"{module}: requirements.txt does not pin {dist}")
     assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_every_declared_dependency_is_used(package):
+    """The other way round: each dependency in the package.xml is imported by the package, or is a ROS message
+    package it uses by its types' names (a recorder subscribes to "diagnostic_msgs/msg/DiagnosticArray"), or is
+    listed in RUNTIME_ONLY: no stale declarations."""
+    source = "".join(path.read_text() for path in modules(package))
+    used = set(imported(package)) | {module if module in ROS_PACKAGES else THIRD_PARTY[module][0]
+                                     for module in imported(package, stack=False)
+                                     if module in ROS_PACKAGES or module in THIRD_PARTY}
+    used |= {key for pkg, key, _ in RUNTIME_ONLY if pkg == package}
+    stale = sorted(key for key in all_declared(package) - used if f"{key}/" not in source)
+    assert not stale, f"{package}/package.xml declares what it does not use: {stale}"
 
 
 @pytest.mark.parametrize(("package", "key", "dist"), RUNTIME_ONLY)
