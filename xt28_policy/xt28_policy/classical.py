@@ -283,8 +283,8 @@ class ClassicalController:
     def steer(self, curvature: float, heightmap01: np.ndarray, distance_m: float) -> tuple[float, bool]:
         """The curvature to drive: ``curvature`` if its corridor is clear, else the closest clear one,
         else (blocked) the one closest to ``curvature`` of those that run longest before they meet an obstacle
-        (beside a boulder every arc meets it at once: then ``curvature`` itself, not the first candidate, the
-        tightest right turn, which drove the vehicle in circles: 18 -> 22 of 40 boulder episodes).
+        (beside a boulder every arc meets it at once: then ``curvature`` itself; why, with the measurements:
+        ``docs/design_notes.md``, "Classical controller").
 
         Returns (curvature [1/m], blocked: no candidate is clear).
         """

@@ -142,8 +142,8 @@ def set_update_dtype(model: PPO, update_dtype: str) -> None:
 
 def native_bfloat16() -> bool:
     """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX), as torch sees it.  Elsewhere torch
-    emulates it: the CNN's update then runs slower than in float32, not faster (measured on an AVX2-only AMD
-    EPYC, one thread, a minibatch of 800 height maps forward and back: 5.63 s against 0.65 s)."""
+    emulates it: the CNN's update then runs slower than in float32, not faster (the measurements:
+    ``docs/design_notes.md``, "What a PPO minibatch costs")."""
     probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # (torch.cpu's own, private: absent -> no)
     return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
 
