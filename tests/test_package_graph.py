@@ -153,14 +153,17 @@ def test_every_third_party_import_is_declared_and_pinned(package):
 @pytest.mark.parametrize("package", PACKAGES)
 def test_every_declared_dependency_is_used(package):
     """The other way round: each dependency in the package.xml is imported by the package, or is a ROS message
-    package it uses by its types' names (a recorder subscribes to "diagnostic_msgs/msg/DiagnosticArray"), or is
-    listed in RUNTIME_ONLY: no stale declarations."""
-    source = "".join(path.read_text() for path in modules(package))
+    package whose types it names in a string of the code (a recorder subscribes to
+    "diagnostic_msgs/msg/DiagnosticArray"; not in a comment or docstring), or is listed in RUNTIME_ONLY: no stale
+    declarations."""
+    literals = {node.value for path in modules(package) for node in ast.walk(ast.parse(path.read_text()))
+                if isinstance(node, ast.Constant) and isinstance(node.value, str)}
+    by_name = {text.split("/")[0] for text in literals if re.fullmatch(r"\w+/(msg/|srv/)?[A-Z]\w*", text)}
     used = set(imported(package)) | {module if module in ROS_PACKAGES else THIRD_PARTY[module][0]
                                      for module in imported(package, stack=False)
                                      if module in ROS_PACKAGES or module in THIRD_PARTY}
     used |= {key for pkg, key, _ in RUNTIME_ONLY if pkg == package}
-    stale = sorted(key for key in all_declared(package) - used if f"{key}/" not in source)
+    stale = sorted(all_declared(package) - used - by_name)
     assert not stale, f"{package}/package.xml declares what it does not use: {stale}"
 
 

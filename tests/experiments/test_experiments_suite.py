@@ -59,7 +59,16 @@ def test_every_experiment_writes_its_table_figures_and_summary(quick_all):
         for fig in FIGURES[name]:
             assert (folder / fig).stat().st_size > 1000, (name, fig)
         assert s["command"].startswith(f"xt28-experiments run {name} --actor classical")
-    assert json.loads((quick_all / "suite.json").read_text())["wall_s"] > 0
+    suite = json.loads((quick_all / "suite.json").read_text())
+    assert suite["wall_s"] > 0
+    assert suite["command"] == "xt28-experiments all --actor classical --quick --workers 1 --seed 0"
+
+
+def test_the_suite_file_names_a_terrain_and_ray_given():
+    a = cli._parser().parse_args(["all", "--quick", "--terrain", "rough", "--ray", "--workers", "2"])
+    assert cli.suite_command(a, "x.pt") == "xt28-experiments all --quick --workers 2 --seed 0 --terrain rough --ray"
+    a = cli._parser().parse_args(["all", "--actor", "x.pt", "--ray", "auto", "--workers", "3"])
+    assert cli.suite_command(a, "x.pt") == "xt28-experiments all --actor x.pt --workers 3 --seed 0 --ray auto"
 
 
 @pytest.mark.parametrize("name", ["boulders", "rough"])
@@ -189,7 +198,8 @@ def test_a_terrain_for_an_experiment_that_drives_on_its_own_is_refused(tmp_path,
     rc = cli.main(["run", "slopes", "--actor", "classical", "--quick", "--terrain", "rough",
                    "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
-    assert rc == 2 and "--terrain replaces the terrain of rough, route, domain only; 'slopes' drives on its own" in err
+    assert rc == 2 and ("--terrain rough: --terrain replaces the terrain of rough, route, domain only; 'slopes' "
+                        "drives on its own") in err
     assert not (tmp_path / "r").exists()
 
 

@@ -338,7 +338,7 @@ def test_broken_dem(case, tmp_path, capsys, monkeypatch):
     assert says in _report_refuses("terrain", path, tmp_path, capsys)
     line = _node_refuses(sim_node, "sim_node", "terrain", path, monkeypatch, capsys)
     assert str(path) in line and says in line
-    assert experiments(["run", "slopes", "--terrain", str(path), "--out", str(tmp_path / "exp")]) == 2
+    assert experiments(["run", "rough", "--terrain", str(path), "--out", str(tmp_path / "exp")]) == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("xt28-experiments: error:") and str(path) in line and says in line
 

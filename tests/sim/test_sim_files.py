@@ -20,6 +20,39 @@ def test_written_file_has_the_umask_mode(tmp_path, umask):
         os.umask(old)
 
 
+def test_a_temporary_name_already_taken_is_drawn_again(tmp_path, monkeypatch):
+    """Another writer's temporary beside the file (a name drawn twice) is left alone: a new name is drawn."""
+    import secrets
+
+    names = iter(["taken", "taken", "free"])
+    monkeypatch.setattr(secrets, "token_hex", lambda n: next(names))
+    (tmp_path / ".a.txt.taken.tmp").write_text("another writer's")
+    write_atomically(tmp_path / "a.txt", lambda f: f.write("mine"), binary=False)
+    assert (tmp_path / "a.txt").read_text() == "mine"
+    assert (tmp_path / ".a.txt.taken.tmp").read_text() == "another writer's"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".a.txt.taken.tmp", "a.txt"]
+
+
+def test_the_umask_is_read_without_proc_too(monkeypatch):
+    """Where /proc/self/status cannot be read, the mode comes from setting the umask and back, which leaves it."""
+    import builtins
+
+    real_open = builtins.open
+
+    def no_proc(file, *args, **kwargs):
+        if str(file).startswith("/proc/"):
+            raise OSError("no /proc here")
+        return real_open(file, *args, **kwargs)
+
+    old = os.umask(0o027)
+    try:
+        with_proc = user_file_mode()
+        monkeypatch.setattr(builtins, "open", no_proc)
+        assert user_file_mode() == with_proc == 0o640 and os.umask(0o027) == 0o027
+    finally:
+        os.umask(old)
+
+
 def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
     path = tmp_path / "a.bin"
     path.write_bytes(b"old")

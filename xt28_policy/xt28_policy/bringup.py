@@ -38,7 +38,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from xt28_msgs_py.layout import CLEANUP_LIMIT_S, PARENT_PID_ENV, RESEND_S, STACKS_SIGNAL
@@ -75,7 +75,12 @@ _WATCHDOG_HEADER = f"Timeout ({CLEANUP_LIMIT_S // 3600}:{CLEANUP_LIMIT_S // 60 %
 RECORDER_MATCH_TIMEOUT_S = 60.0
 
 DEFAULT_ROUTE = "forest_route.yaml"
-DEFAULT_TERRAIN = role_name("route")
+
+
+def default_terrain() -> str:
+    """The terrain the bring-up drives on by default: the shipped route terrain, by the name its manifest gives it
+    (read when asked, not when this module is imported)."""
+    return role_name("route")
 
 
 #: The actor the bring-up drives with by default: the shipped policy (``xt28_policy/data/policy/policy.pt``).
@@ -97,7 +102,7 @@ class BringupConfig:
     """What to run: the route, the terrain, the actor, the recording and how."""
 
     route: Path
-    terrain: str = DEFAULT_TERRAIN
+    terrain: str = field(default_factory=default_terrain)
     policy: str = DEFAULT_POLICY  # "shipped", "classical", "classical:FILE.json" or an exported actor file
     out: Path = Path("out/route.mcap")
     mode: str = "lockstep"
@@ -578,7 +583,7 @@ def _check_route_on_terrain(route, cfg: BringupConfig) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--route", type=Path, default=routes_dir() / DEFAULT_ROUTE, help="route file")
-    parser.add_argument("--terrain", default=DEFAULT_TERRAIN,
+    parser.add_argument("--terrain", default=default_terrain(),
                         help=f"the terrain: {SPEC_HELP}")
     parser.add_argument("--policy", default=DEFAULT_POLICY,
                         help="'shipped' (default: the shipped PPO actor), 'classical' (the classical controller), "

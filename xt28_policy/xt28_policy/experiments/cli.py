@@ -84,6 +84,14 @@ def _actors(arg: str | None, cmd: str) -> list[str]:
     return ["classical", *([str(policy)] if policy else [])]
 
 
+def suite_command(a: argparse.Namespace, actor: str) -> str:
+    """The command line of an ``all`` run as its suite file records it: every option that changes its numbers."""
+    return " ".join([PROG, "all", *(["--actor", actor] if a.actor else []), *(["--quick"] if a.quick else []),
+                     "--workers", str(a.workers), "--seed", str(a.seed),
+                     *(["--terrain", a.terrain] if a.terrain is not None else []),
+                     *(["--ray", *([a.ray] if a.ray else [])] if a.ray is not None else [])])
+
+
 def _run(a: argparse.Namespace) -> int:
     names = [a.name] if a.cmd == "run" else list(EXPERIMENTS)
     if a.cmd == "run" and a.name not in EXPERIMENTS:
@@ -96,17 +104,18 @@ def _run(a: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]
     per_actor = {}
-    # the terrain of one's own read once, here (a bad one fails before any experiment runs): every experiment and
-    # actor of this run drives on the same, and the episodes carry it to wherever they run
-    own_terrain = user_terrain(a.terrain) if a.terrain is not None else None
     kept = [name for name in names if name not in SCANNED_EXPERIMENTS]
     if a.terrain is not None and a.cmd == "run" and kept:
-        print(f"{PROG}: error: --terrain replaces the terrain of {', '.join(SCANNED_EXPERIMENTS)} only; '{a.name}' "
-              "drives on its own (leave --terrain out)", file=sys.stderr)
+        print(f"{PROG}: error: --terrain {a.terrain}: --terrain replaces the terrain of "
+              f"{', '.join(SCANNED_EXPERIMENTS)} only; '{a.name}' drives on its own (leave --terrain out)",
+              file=sys.stderr)
         return 2
     if a.terrain is not None and kept:
         print(f"{PROG}: --terrain {a.terrain} for {', '.join(n for n in names if n in SCANNED_EXPERIMENTS)}; "
               f"{', '.join(kept)} drive on their own terrains", flush=True)
+    # the terrain of one's own read once, here (a bad one fails before any experiment runs): every experiment and
+    # actor of this run drives on the same, and the episodes carry it to wherever they run
+    own_terrain = user_terrain(a.terrain) if a.terrain is not None else None
     for spec in _actors(a.actor, a.cmd):
         t_actor = time.perf_counter()
         info = describe_actor(spec)  # a bad actor fails here, named as given
@@ -123,8 +132,7 @@ def _run(a: argparse.Namespace) -> int:
               flush=True)
     wall = time.perf_counter() - t0
     if a.cmd == "all":
-        cmd = " ".join([PROG, "all", *(["--actor", info["spec"]] if a.actor else []), *(["--quick"] if a.quick else []),
-                        "--workers", str(a.workers), "--seed", str(a.seed)])
+        cmd = suite_command(a, info["spec"])
         a.out.mkdir(parents=True, exist_ok=True)
         (a.out / report.SUITE_FILE).write_text(json.dumps({
             "command": cmd, "wall_s": round(wall, 1), "wall_s_per_actor": per_actor, "cpus": os.cpu_count(),

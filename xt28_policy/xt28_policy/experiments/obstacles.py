@@ -30,7 +30,8 @@ from xt28_policy.experiments.slopes import ring_set
 from xt28_sim.scan.shipped import role_name
 
 BOULDER_TERRAIN_SEED = 3
-ROUGH_TERRAIN = role_name("rough")
+#: the shipped terrain of the rough-patch experiment, by its role (its name is the manifest's)
+ROUGH_ROLE = "rough"
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,6 @@ def run_boulders(ctx: Context) -> Outcome:
 
 
 def run_rough(ctx: Context) -> Outcome:
-    return _run(ctx, "rough", ctx.scanned_terrain(ROUGH_TERRAIN),
+    return _run(ctx, "rough", ctx.scanned_terrain(role_name(ROUGH_ROLE)),
                 {"success": "70 %", "return": "0.48 ± 0.14", "reasons": "mostly chassis contacts"},
                 "scanned rough patch")

@@ -38,7 +38,8 @@ from xt28_waypoints.route import LEG_STEPS, load_route, routes_dir
 
 NAME = "route"
 TITLE = "Forest route (9 waypoints)"
-ROUTE_TERRAIN = role_name("route")
+#: the shipped terrain of the route experiment, by its role (its name is the manifest's)
+ROUTE_ROLE = "route"
 FATAL = (episode.ROLL_LIMIT, episode.CHASSIS_CONTACT, episode.FELL_THROUGH, episode.OFF_TERRAIN)
 
 
@@ -101,7 +102,7 @@ def drive_route(env, actor, start: episode.Pose2D, waypoints: tuple[episode.Pose
 
 def run(ctx: Context) -> Outcome:
     cfg = QUICK if ctx.quick else FULL
-    key, dem = ctx.scanned_terrain(ROUTE_TERRAIN)
+    key, dem = ctx.scanned_terrain(role_name(ROUTE_ROLE))
     env = make_env(EnvSpec(key, max_steps=cfg.max_steps_per_leg, dem=dem))
     terrain = build_terrain(key)  # (cached)
     waypoints = WAYPOINTS[: cfg.n_waypoints]
