@@ -1,0 +1,37 @@
+"""scripts/reward_terms.py: the reward terms' means of an actor's episodes, its speed and wheel action, as a table."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+_SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "reward_terms.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("reward_terms", _SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_classical_controllers_terms_and_a_table_of_them(capsys):
+    script = _script()
+    found = script.actor_terms("classical", 1, [0])
+    assert {"r_prog", "r_speed", "r_forces", "r_slip_par", "r_slip_perp", "r_energy"} <= set(found["terms"])
+    (reason, ret), = found["ends"]
+    # the controller holds its cruise speed under the reward's 0.8 m/s limit: the speed factor is 1 throughout
+    assert reason == "target_reached" and ret > 0.8 and found["terms"]["r_speed"] == pytest.approx(1.0)
+    assert 0.5 < found["speed_mps"] < 0.8 and abs(found["wheel_action"]) < 0.1
+    text = script.table({"classical": found})
+    header, rule, row = text.splitlines()
+    assert header.startswith("| actor | episodes (end, return) | speed m/s | wheel action | r_tar |")
+    assert row.startswith(f"| classical | target_reached {ret:.3f} | ") and rule.count("|---") == header.count("|") - 1
+
+
+def test_no_episodes_is_refused(capsys):
+    with pytest.raises(SystemExit):
+        _script().main(["classical", "--episodes", "0"])
+    assert "--episodes must be >= 1, got 0" in capsys.readouterr().err
