@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
+from script_helpers import load_script
 
 from xt28_sim.env import Xt28Env
 
-_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "trajectory_digest.py"
-
 
 def _load():
-    spec = importlib.util.spec_from_file_location("trajectory_digest", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("trajectory_digest")
 
 
 def test_digest_is_reproducible_and_tells_episodes_apart():

@@ -4,24 +4,20 @@ blocked target; the committed results are counted."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
 import pytest
+from script_helpers import load_script
 
 from xt28_sim import constants, episode
 from xt28_sim.terrain import Boulder
 
 _ROOT = Path(__file__).resolve().parents[2]
-_SCRIPT = _ROOT / "scripts" / "boulder_approaches.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("boulder_approaches", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("boulder_approaches")
 
 
 def _boulder(x: float, y: float, height: float, semi: float = 1.0) -> Boulder:
