@@ -172,7 +172,7 @@ def cpu_text(run_dir: Path, rows: list[dict]) -> str:
     if not cpu:
         return "not counted"
     try:
-        hours = float(cpu) / 3600
+        cpu_s = float(cpu)
     except ValueError:
         raise ValueError(f"'{Path(run_dir) / 'metrics.csv'}': train_cpu_s {cpu!r} in its last row is no "
                          "number") from None
@@ -181,7 +181,12 @@ def cpu_text(run_dir: Path, rows: list[dict]) -> str:
         since = json.loads(state.read_text()).get("cpu_from_timesteps") if state.is_file() else None
     except (json.JSONDecodeError, AttributeError) as e:
         raise ValueError(f"'{state}' is not a run's state ({e})") from None
-    return f"{hours:.2f} CPU-h" + (f" from step {since:,}" if since else "")
+    return _cpu_hours(cpu_s, since, "CPU-h")
+
+
+def _cpu_hours(cpu_s: float, since: int | None, unit: str) -> str:
+    """"1.23 CPU-h", with " from step N" where the run began counting at N (a run from before CPU time was counted)."""
+    return f"{cpu_s / 3600:.2f} {unit}" + (f" from step {since:,}" if since else "")
 
 
 def compare_runs(run_dirs: list[Path], png: Path) -> list[dict]:
@@ -366,8 +371,7 @@ def _cpu_words(meta: dict) -> str:
     it has none (an export from before CPU time was counted)."""
     if meta.get("train_cpu_s") is None:
         return ""
-    since = meta.get("cpu_from_timesteps")
-    return f", {float(meta['train_cpu_s']) / 3600:.2f} CPU-hours" + (f" from step {since:,}" if since else "")
+    return ", " + _cpu_hours(float(meta["train_cpu_s"]), meta.get("cpu_from_timesteps"), "CPU-hours")
 
 
 def _evaluation_md(meta: dict, ev: dict) -> str:
