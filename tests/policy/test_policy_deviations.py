@@ -1,6 +1,6 @@
 """The documented deviations from the paper, each switchable: action delay, action-rate penalty, return
-normalisation, state-dependent exploration, the training reward's shaping, a curriculum on the target criterion;
-and a run with all of them on still resumes exactly."""
+normalisation, state-dependent exploration, the training reward's shaping, a curriculum on the target criterion,
+wheel speed commands (test_policy_wheel_speed.py); and a run with all of them on still resumes exactly."""
 
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ ARGS = ["--lessons", "1", "--n-envs", "1", "--n-steps", "64", "--batch-size", "6
         "--action-delay", "1", "--action-rate-penalty", "0.1", "--normalise-returns", "--use-sde",
         "--log-std-init", "-2.5",  # (gSDE's weights drawn once per rollout: the saved ones drive the resumed rollout)
         "--reward-k-d-m", "15", "--normalise-observations", "--train-target-tolerance", "2", "30",
-        "--train-target-tolerance-steps", "192"]
+        "--train-target-tolerance-steps", "192", "--wheel-actions", "speed"]
 
 
 def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path, monkeypatch):
@@ -119,6 +119,17 @@ def test_run_with_all_deviations_records_them_and_resumes_exactly(tmp_path, monk
     assert info["run"]["reward_k_d_m"] == 15.0 and info["ppo"]["normalise_observations"] is True
     assert info["run"]["train_target_tolerance"] == [2.0, 30.0] and info["run"]["train_target_tolerance_steps"] == 192
     assert stopped["model"]["noise"]["matrices"].shape == (1, 128, 14)  # (gSDE's weights drawn for the rollout)
+    assert info["run"]["wheel_actions"] == "speed"
+    # its export turns its network's wheel actions, speed commands, into torque actions by the training envs' law
+    from xt28_policy.export import load_exported
+    from xt28_policy.wheel_speed import torque_actions
+
+    actor = load_exported(whole / "lesson1" / "best_policy.pt")
+    obs = np.zeros((2, 634), np.float32)
+    obs[:, 34:], obs[:, 3] = 0.5, [0.1, 0.6]
+    with torch.no_grad():
+        raw = actor.module(torch.from_numpy(obs)).numpy()
+    assert actor.metadata["wheel_actions"] == "speed" and np.array_equal(actor(obs), torque_actions(obs, raw))
 
     def rows(d):
         return read_metrics(d / "metrics.csv", wall=False)

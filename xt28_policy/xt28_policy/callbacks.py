@@ -22,7 +22,7 @@ from xt28_policy.actor import CLASSICAL
 from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.cpu_time import TreeCpuMeter
-from xt28_policy.envs import ResidualOnClassical, eval_terrain_seed, make_env
+from xt28_policy.envs import ResidualOnClassical, WheelSpeedCommands, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, network_episodes, run_episodes
 from xt28_policy.export import NETWORK_KEYS, actor_state_dict, save_exported
 from xt28_policy.report import append_metrics, plot_learning_curve, publish
@@ -139,13 +139,15 @@ class CurriculumCallback(BaseCallback):
         if self.eval_workers > 1:
             episodes = network_episodes({k: getattr(self.ppo, k) for k in NETWORK_KEYS},
                                         actor_state_dict(self.model.policy.state_dict()), self.lesson, ts, seeds,
-                                        self.eval_workers, max_steps, self._residual_metadata())
+                                        self.eval_workers, max_steps, self._actor_metadata())
         else:
             if self._eval_env is None:
                 self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=max_steps)
                 if self.run.residual:
                     self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
                                                          self.run.residual_on, self.controller_config)
+                if self.run.wheel_actions == "speed":
+                    self._eval_env = WheelSpeedCommands(self._eval_env)
             episodes = run_episodes(self._actor, self._eval_env, seeds)
         result = LessonResult(self.lesson, ts, tuple(episodes))
         t = self.model.num_timesteps
@@ -184,10 +186,12 @@ class CurriculumCallback(BaseCallback):
               f"eval took {time.monotonic() - t0:.1f} s", flush=True)
         return result
 
-    def _residual_metadata(self) -> dict:
-        """What an export of this run's network says of the controller it corrects (a plain run: residual None)."""
+    def _actor_metadata(self) -> dict:
+        """What an export of this run's network says of what its action passes through: the controller it corrects
+        (a plain run: residual None) and, with speed commands, ``"wheel_actions": "speed"`` (absent: torques)."""
+        speed = {"wheel_actions": "speed"} if self.run.wheel_actions == "speed" else {}
         if not self.run.residual:
-            return {"residual": None}
+            return {"residual": None, **speed}
         return {"residual": CLASSICAL, "residual_channels": list(self.run.residual_channels),
                 "residual_on": self.run.residual_on, "classical_config": config_dict(self.controller_config)}
 
@@ -200,7 +204,7 @@ class CurriculumCallback(BaseCallback):
             lesson=self.lesson, num_timesteps=t, train_wall_s=round(self.wall_s(), 1),
             train_cpu_s=round(self.cpu_s(), 1), cpu_from_timesteps=self.state.cpu_from_timesteps, n_envs=self.n_envs,
             cores=os.cpu_count(), hyperparameters=self.ppo.to_dict(), run=self.run.to_dict(), evaluation=short,
-            **self._residual_metadata(),
+            **self._actor_metadata(),
             init=_init_summary(self.init)))
         (self.dir / "best.json").write_text(json.dumps(summary, indent=1) + "\n")
         best = dict(self.state.best)

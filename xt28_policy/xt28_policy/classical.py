@@ -252,6 +252,22 @@ def ground_plane(heightmap01: np.ndarray) -> np.ndarray:
     return _PLANE_PINV @ _heights_m(heightmap01).ravel()
 
 
+def forward_grade(heightmap01: np.ndarray) -> np.ndarray:
+    """dh/dx (forward) of the least-squares planes of (scaled, [0, 1]) height maps (..., 30, 20) or (..., 600): the
+    ground's slope along the heading, batched (:func:`ground_plane`'s first coefficient)."""
+    h = np.asarray(heightmap01, dtype=float)
+    h = h.reshape(*h.shape[:-2], -1) if h.shape[-2:] == _HM_X.shape else h
+    return ((h * 2.0 - 1.0) * sensors.HEIGHTMAP_RANGE_M) @ _PLANE_PINV[0]
+
+
+def slope_torque_action(grade):
+    """The wheel torque action holding the vehicle on ground of slope ``grade`` (dh/dx along the heading), its
+    weight shared by the six wheels: the feed-forward of the controller's speed law (float or array)."""
+    return grade / np.sqrt(1.0 + grade * grade) * (
+        constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2 * constants.WHEEL_RADIUS_M / constants.N_WHEELS
+    ) / constants.WHEEL_TORQUE_LIMIT_NM
+
+
 def obstacle_cells(heightmap01: np.ndarray, cfg: ClassicalConfig) -> np.ndarray:
     """(30, 20) bool: cells of the (scaled, [0, 1]) height map that are obstacles (high above its plane, steep)."""
     h = _heights_m(heightmap01)
@@ -397,10 +413,8 @@ class ClassicalController:
             v_des = min(v_des, cfg.blocked_speed_mps)
         if tx < 0:  # target missed (behind us, we cannot reverse): creep on past it rather than stall
             v_des = cfg.min_speed_mps
-        slope_ff = grade / math.sqrt(1.0 + grade * grade) * (
-            constants.TOTAL_MASS_KG * constants.GRAVITY_MPS2 * constants.WHEEL_RADIUS_M / constants.N_WHEELS)
         torque = min(max(cfg.speed_gain * (v_des - v_fwd), -cfg.torque_limit), cfg.torque_limit)
-        torque += slope_ff / constants.WHEEL_TORQUE_LIMIT_NM
+        torque += float(slope_torque_action(grade))
         split = min(max(curvature * 0.5 * constants.TRACK_WIDTH_M, -0.5), 0.5)
         # traction control cuts the drive torque of a spinning wheel (slip < 0), never the braking
         # (cutting it downhill lets the vehicle run away), nor near standstill (slip is ill-conditioned)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from xt28_policy.classical import RESIDUAL_CHANNELS, RESIDUAL_TARGETS, is_channel_selection
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
+from xt28_policy.wheel_speed import WHEEL_ACTIONS
+from xt28_policy.wheel_speed import require_mode as require_wheel_actions
 from xt28_sim.reward import K_D_M, K_TAR_FRACTION, PAPER_TARGET_TOLERANCE, TARGET_DISTANCE_M, TARGET_HEADING_RAD
 
 LESSONS = (1, 2, 3, 4)
@@ -201,6 +203,11 @@ class RunConfig:
         residual_on: what a residual run's policy corrects: "actions" (the controller's action) or
             "setpoints" (its target articulation angle, ride heights and wheel torques, which are not
             integrated; ``ClassicalController.__call__``) (our choice).
+        wheel_actions: what the policy's six wheel actions mean: "torque" (the paper's: x 20 kN m) or "speed"
+            (a forward speed command, x the wheels' 0.975 m/s at their limit, turned into the torque action by a
+            P law on the observed forward speed, ``xt28_policy.wheel_speed``; our deviation: without rolling
+            resistance the speed is a step function of the torque action, flat where exploring actions lie).
+            The exported actor applies the same law, so the simulator and the ROS command still take torques.
     """
 
     steps_per_lesson: int = option(5_000_000, resume=True)
@@ -221,6 +228,7 @@ class RunConfig:
     residual: bool = False
     residual_channels: tuple[str, ...] = option(RESIDUAL_CHANNELS, choices=RESIDUAL_CHANNELS)
     residual_on: str = option("actions", choices=RESIDUAL_TARGETS)
+    wheel_actions: str = option("torque", choices=WHEEL_ACTIONS)
 
     def __post_init__(self):
         for name in ("steps_per_lesson", "eval_every_steps", "eval_episodes", "checkpoint_every_steps",
@@ -263,6 +271,10 @@ class RunConfig:
                 f"residual_on must be one of {list(RESIDUAL_TARGETS)}, got {self.residual_on!r:.40}")
         require(self.residual or self.residual_on == "actions", PolicyConfigError,
                 f"residual_on {self.residual_on!r} needs a residual run (--residual)")
+        require_wheel_actions(self.wheel_actions)
+        require(not (self.residual and self.wheel_actions == "speed"), PolicyConfigError,
+                "wheel_actions 'speed' with a residual run (--residual): a residual corrects the controller's "
+                "torque actions; choose one of the two")
 
     def replace(self, **overrides) -> RunConfig:
         return _replace(self, overrides)

@@ -188,10 +188,33 @@ class ResidualOnClassical(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class WheelSpeedCommands(gym.Wrapper):
+    """The policy's wheel actions are speed commands, turned into torque actions for the latest observation by
+    :func:`xt28_policy.wheel_speed.torque_actions` (our deviation, ``RunConfig.wheel_actions`` "speed"; the
+    paper's are torques).  Deterministic, so :class:`EpisodeReplay` outside it replays an episode exactly."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        from xt28_policy.wheel_speed import torque_actions
+
+        require(self._obs is not None, PolicyConfigError, "step before the first reset")
+        obs, reward, terminated, truncated, info = self.env.step(torque_actions(self._obs, action))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
 def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
             action_delay_steps: int = 0, residual: bool = False,
             residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
-            classical_config=None, reward=None) -> Callable[[], gym.Env]:
+            classical_config=None, reward=None, wheel_actions: str = "torque") -> Callable[[], gym.Env]:
     def _make() -> gym.Env:
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
@@ -204,6 +227,8 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
             env = ActionRatePenalty(env, action_rate_penalty)
         if residual:  # (outside the delay and the penalty: they act on what the vehicle is sent)
             env = ResidualOnClassical(env, residual_channels, residual_on, classical_config)
+        if wheel_actions == "speed":  # (likewise: the speed law is part of the actor)
+            env = WheelSpeedCommands(env)
         return EpisodeReplay(env)  # outermost: it records the actions the policy sent
 
     return _make
@@ -214,7 +239,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
                  envs_per_actor: int | None = None, ray_transport: str = DEFAULT_RAY_TRANSPORT,
                  residual: bool = False,
                  residual_channels: tuple[str, ...] | None = None, residual_on: str = "actions",
-                 classical_config=None, reward=None):
+                 classical_config=None, reward=None, wheel_actions: str = "torque"):
     """``n_envs`` training envs (terrain seeds 0..n_envs-1) in a ``VecMonitor``; one process each if subprocess,
     or in Ray actors of ``envs_per_actor`` each with ``ray`` ("": embedded, else a cluster address), the driver
     talking to them by ``ray_transport`` (:class:`~xt28_policy.ray_vec_env.RayVecEnv`: "socket", "calls" or
@@ -224,6 +249,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     ``action_delay_steps``: :class:`ActionRatePenalty`, :class:`ActionDelay` (0: off, the paper's);
     ``residual``: :class:`ResidualOnClassical` on ``residual_channels`` (None: all), correcting ``residual_on``
     of the controller configured by ``classical_config`` (None: today's defaults) (off: the paper's);
+    ``wheel_actions``: "speed" wraps each in :class:`WheelSpeedCommands` ("torque": the paper's);
     ``reward``: the envs' ``xt28_sim.reward.RewardConfig`` (None: the paper's).
 
     Episode seeds: SB3 seeds env ``i`` with ``seed + i`` at the first reset.  Each env is wrapped in
@@ -234,7 +260,7 @@ def make_vec_env(lesson: int, n_envs: int, seed: int = 0, subprocess: bool = Tru
     require(isinstance(n_envs, int) and 0 < n_envs <= MAX_TRAIN_ENVS, PolicyConfigError,
             f"n_envs must be an int in 1..{MAX_TRAIN_ENVS}, got {n_envs!r}")
     fns = [_env_fn(lesson, i, randomise, action_rate_penalty, action_delay_steps, residual, residual_channels,
-                   residual_on, classical_config, reward) for i in range(n_envs)]
+                   residual_on, classical_config, reward, wheel_actions) for i in range(n_envs)]
     if ray is not None:
         from xt28_policy.ray_vec_env import RayVecEnv
 

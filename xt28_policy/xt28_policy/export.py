@@ -17,6 +17,9 @@ adds that mean to the classical controller's action and clips the sum; with
 ``"classical_config"`` (the :class:`~xt28_policy.classical.ClassicalConfig` fields, written by training and by
 a publish that evaluates again) is the controller it runs on, so that a change of the controller's defaults
 leaves a published policy as it was; an export without it runs on today's defaults.
+An actor trained with speed commands (``"wheel_actions": "speed"``, ``RunConfig.wheel_actions``) turns its wheel
+actions into torque actions by :func:`xt28_policy.wheel_speed.torque_actions`; absent or ``"torque"``: the
+paper's torques.
 
 Loading checks everything a file from elsewhere could get wrong, each failure one
 :class:`ExportError` naming the file and the field: sizes (metadata at most 1 MiB
@@ -38,6 +41,7 @@ import torch
 from xt28_policy.actor import CLASSICAL  # (the metadata's "residual": the actor a residual is added to)
 from xt28_policy.errors import ExportError, LayoutVersionError, require
 from xt28_policy.networks import ActorCritic
+from xt28_policy.wheel_speed import WHEEL_ACTIONS, torque_actions
 from xt28_sim import constants
 from xt28_sim.files import write_atomically
 from xt28_sim.observation import LAYOUT_VERSION, N_PROPRIOCEPTIVE, OBS_SIZE
@@ -107,6 +111,10 @@ class ExportedActor:
         self.channels: tuple[str, ...] = ()
         #: what the network's action corrects: the controller's "actions" or its "setpoints" (metadata residual_on)
         self.on = ""
+        #: what the network's wheel actions mean: "torque" or "speed" (metadata "wheel_actions", torque if absent)
+        self.wheel_actions = metadata.get("wheel_actions") or "torque"
+        if self.wheel_actions == "speed":
+            self.name += " (wheel speed commands)"
         if metadata.get("residual") == CLASSICAL:
             from xt28_policy.classical import RESIDUAL_CHANNELS, ClassicalConfig, ClassicalController
 
@@ -132,6 +140,8 @@ class ExportedActor:
             act = self.module(x).numpy().astype(np.float32)
         if self.base is not None:
             act = self.base.corrected(x.numpy(), act, self.channels, self.on)
+        if self.wheel_actions == "speed":
+            act = torque_actions(x.numpy(), act)
         return act[0] if single else act
 
     def value(self, obs: np.ndarray) -> np.ndarray | float:
@@ -184,6 +194,10 @@ def load_exported(path: Path | str) -> ExportedActor:
                     ExportError,
                     f"'{meta_path}': field '{key}' must be a list of distinct names of {list(RESIDUAL_CHANNELS)} "
                     f"(with \"residual\": \"{CLASSICAL}\"), got {channels!r:.80}")
+    wheel_actions = meta.get("wheel_actions")
+    require(wheel_actions in (None, *WHEEL_ACTIONS) and not (wheel_actions == "speed" and residual), ExportError,
+            f"'{meta_path}': field 'wheel_actions' must be null or one of {list(WHEEL_ACTIONS)} (\"speed\" not "
+            f"with \"residual\"), got {wheel_actions!r:.80}")
     classical_config = None
     if meta.get("classical_config") is not None:
         from xt28_policy.classical import config_from_dict

@@ -162,6 +162,8 @@ def _run_label(run_dir: Path) -> str:
         over = run.get("train_target_tolerance_steps") or 0
         parts.append(f"target within {tolerance[0]:g} m, {tolerance[1]:g} deg"
                      + (f" to the paper's over {over / 1000:g} k steps" if over else ""))
+    if run.get("wheel_actions") == "speed":
+        parts.append("wheel speed commands")
     return f"{run_dir.name} ({', '.join(parts) or 'the paper'})"
 
 

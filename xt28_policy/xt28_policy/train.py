@@ -179,6 +179,10 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "init 'classical' (a clone of the classical controller) does not fit a residual run, which adds its "
             "actions to the controller's: start it from a fresh network (--init random; its action head starts "
             "at zero) or from a residual export")
+    require(not (run.wheel_actions == "speed" and init == "classical"), PolicyConfigError,
+            "init 'classical' (a clone of the classical controller's torque actions) does not fit wheel_actions "
+            "'speed' (--wheel-actions), whose wheel actions are speed commands: start it from a fresh network or "
+            "from an export trained with speed commands")
     require(not (ppo.use_sde and init is not None), PolicyConfigError,
             "use_sde (gSDE) with a warm start (--init): the warm start sets a state-independent sigma "
             "(--init-log-std), which under gSDE would be the log sigma of its noise weights, several times the "
@@ -192,7 +196,7 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
     controller = None  # (a residual run records the controller it corrects: today's, or its --init export's)
     if init not in (None, "classical"):  # (refused now, not after the envs are made, and no run folder left)
         exported = _check_init_export(Path(init), run.residual, run.residual_channels, run.residual_on,
-                                      ppo.normalise_observations)
+                                      ppo.normalise_observations, run.wheel_actions)
         controller = exported.base.config if exported.base is not None else None
     lessons = tuple(lessons)
     require(len(lessons) > 0 and all(L in LESSONS for L in lessons), PolicyConfigError,
@@ -326,7 +330,8 @@ def _lesson_envs(plan: _Plan, session: Session, first_step: int):
                         envs_per_actor=session.envs_per_actor, ray_transport=session.ray_transport,
                         residual=run.residual,
                         residual_channels=run.residual_channels, residual_on=run.residual_on,
-                        classical_config=plan.classical_config, reward=_training_reward(run))
+                        classical_config=plan.classical_config, reward=_training_reward(run),
+                        wheel_actions=run.wheel_actions)
     if plan.ppo.normalise_returns:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -399,7 +404,7 @@ def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, sub
         return model, "a behaviour-cloning warm start", warm
     if plan.init is not None:
         warm = _start_from_export(model, Path(plan.init), plan.imitation, run.residual, run.residual_channels,
-                                  run.residual_on)
+                                  run.residual_on, run.wheel_actions)
         curriculum.save_init(run_dir, warm)
         return model, f"the exported policy {plan.init}", warm
     if run.residual:
@@ -411,7 +416,7 @@ def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, sub
 
 
 def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, ...] | None = None,
-                       on: str = "actions", scaled: bool = False):
+                       on: str = "actions", scaled: bool = False, wheel_actions: str = "torque"):
     """The exported policy at ``path``, refused where its network would mean another thing in this run (checked
     when a run is planned, before any env is made, and again where it is loaded)."""
     from xt28_policy.export import load_exported
@@ -432,15 +437,20 @@ def _check_init_export(path: Path, residual: bool = False, channels: tuple[str, 
             f"'{path}' was trained {'with' if has else 'without'} observation scaling and this run "
             f"{'scales' if scaled else 'does not scale'} them (--normalise-observations): its network would mean "
             "another thing here")
+    require(exported.wheel_actions == wheel_actions, CheckpointError,
+            f"'{path}' was trained with {exported.wheel_actions} wheel actions and this run's are {wheel_actions} "
+            f"(--wheel-actions): its network would mean another thing here")
     return exported
 
 
 def _start_from_export(model, path: Path, imitation, residual: bool = False,
-                       channels: tuple[str, ...] | None = None, on: str = "actions") -> dict:
+                       channels: tuple[str, ...] | None = None, on: str = "actions",
+                       wheel_actions: str = "torque") -> dict:
     """Load an exported policy's actor and critic into a fresh SB3 model; returns what init.json records."""
     import torch
 
-    exported = _check_init_export(path, residual, channels, on, model.policy.features_extractor.net.scaler is not None)
+    exported = _check_init_export(path, residual, channels, on, model.policy.features_extractor.net.scaler is not None,
+                                  wheel_actions)
     missing, unexpected = model.policy.load_state_dict(exported.module.state_dict(), strict=False)
     require(not unexpected and all(k == "log_std" or k.startswith(("pi_features_extractor.", "vf_features_extractor."))
                                    for k in missing), CheckpointError,
