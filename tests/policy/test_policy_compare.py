@@ -29,10 +29,9 @@ def test_runs_are_compared_in_one_plot_and_a_table(tmp_path, capsys):
     warm = _run(tmp_path / "warm", {"ppo": {"critic_warmup_steps": 50_000, "normalise_returns": True,
                                             "gamma": 0.995, "gae_lambda": 0.95, "use_sde": True,
                                             "sde_sample_freq": 8},
-                                    "run": {"action_delay_steps": 1, "reward_k_d_m": 15.0, "wheel_actions": "speed"},
-                                    "init": "classical"},
+                                    "run": {"action_delay_steps": 1, "reward_k_d_m": 15.0}, "init": "classical"},
                 [(0, 0.85, 0.79, 1), (25_600, 0.8, 0.78, 0)], cpu_from=0)
-    later = _run(tmp_path / "later", {}, [(48_000, 0.1, 0.3, 1)], cpu_from=24_000)
+    later = _run(tmp_path / "later", {"run": {"wheel_actions": "speed"}}, [(48_000, 0.1, 0.3, 1)], cpu_from=24_000)
     png = tmp_path / "curves.png"
     assert main([str(paper), str(warm), str(later), "--out", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -40,11 +39,11 @@ def test_runs_are_compared_in_one_plot_and_a_table(tmp_path, capsys):
     assert out[0] == "| run | steps | training wall time | CPU time | best evaluation (at step) | last evaluation |"
     assert out[2] == "| paper (the paper) | 76,800 | 0.21 h | not counted | 35 %, 0.200 (51,200) | 15 %, 0.190 |"
     assert out[3] == ("| warm (init classical, normalised returns, critic warm-up 50 k, gSDE every 8 steps, "
-                      "gamma 0.995, action delay 1, heading scale 15 m, wheel speed commands) "
+                      "gamma 0.995, action delay 1, heading scale 15 m) "
                       "| 25,600 | "
                       "0.07 h | 10.67 CPU-h | 85 %, 0.790 (0) | 80 %, 0.780 |")
-    assert out[4] == ("| later (the paper) | 48,000 | 0.13 h | 10.00 CPU-h from step 24,000 | 10 %, 0.300 (48,000) "
-                      "| 10 %, 0.300 |")
+    assert out[4] == ("| later (wheel speed commands) | 48,000 | 0.13 h | 10.00 CPU-h from step 24,000 "
+                      "| 10 %, 0.300 (48,000) | 10 %, 0.300 |")
 
 
 def test_a_folder_without_evaluations_is_one_line(tmp_path, capsys):

@@ -205,9 +205,12 @@ class RunConfig:
             integrated; ``ClassicalController.__call__``) (our choice).
         wheel_actions: what the policy's six wheel actions mean: "torque" (the paper's: x 20 kN m) or "speed"
             (a forward speed command, x the wheels' 0.975 m/s at their limit, turned into the torque action by a
-            P law on the observed forward speed, ``xt28_policy.wheel_speed``; our deviation: without rolling
+            P law on the observed forward speed plus a slope feed-forward, ``xt28_policy.wheel_speed``; our
+            deviation: without rolling
             resistance the speed is a step function of the torque action, flat where exploring actions lie).
-            The exported actor applies the same law, so the simulator and the ROS command still take torques.
+            The exported actor applies the same law, so the simulator and the ROS command still take torques;
+            an action delay and an action-rate penalty act on the torque actions it makes (what the vehicle is
+            sent), as with a residual.
     """
 
     steps_per_lesson: int = option(5_000_000, resume=True)

@@ -194,9 +194,10 @@ def network_episodes(network: dict, state: dict, lesson: int, terrain_seed: int,
     copy of the lesson's evaluation env (``make_env(lesson, terrain_seed, eval_patch=True, max_steps)``).
 
     ``network``: the architecture (``xt28_policy.export.NETWORK_KEYS``); ``state``: its actor-critic weights
-    (``xt28_policy.export.actor_state_dict``); ``residual``: for a residual network, what its export's metadata
-    says of its controller (``{"residual": "classical", "residual_channels", "residual_on", "classical_config"}``,
-    the last as ``xt28_policy.classical.config_dict`` writes it), else None.  The actor is the
+    (``xt28_policy.export.actor_state_dict``); ``residual``: what its export's metadata says of what its action
+    passes through: for a residual network its controller (``{"residual": "classical", "residual_channels",
+    "residual_on", "classical_config"}``, the last as ``xt28_policy.classical.config_dict`` writes it), for one of
+    speed commands ``{"residual": None, "wheel_actions": "speed"}``; None: a plain network of torques.  The actor is the
     exported one (:class:`~xt28_policy.export.ExportedActor`), whose action is SB3's deterministic one bit for
     bit, so the episodes are those the network drives in the trainer's process; nothing in this process draws
     from a random generator.

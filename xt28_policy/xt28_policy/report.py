@@ -362,7 +362,9 @@ def init_line(meta: dict) -> str:
                 f"classical controller's{on} (residual RL, our deviation: at the start it drives as the "
                 f"controller)")
     if init.get("kind") != "behaviour_cloning":
-        return f"{via}a randomly initialised network (the paper's start)"
+        speed = (", its wheel actions speed commands (our deviation, xt28_policy.wheel_speed)"
+                 if meta.get("wheel_actions") == "speed" else "")
+        return f"{via}a randomly initialised network (the paper's start){speed}"
     return (f"{via}a warm start: behaviour cloning of the {init.get('teacher')} controller on {init.get('steps')} "
             f"labelled steps ({init.get('episodes')} episodes, DAgger rounds included; "
             f"{float(init.get('wall_s', 0)) / 60:.1f} min), then PPO")

@@ -8,9 +8,9 @@ policies drive at the limit, 0.93-1.30 m/s against the reward's 0.8 m/s, while t
 0.71 m/s with a mean wheel action of 0.008 (``scripts/reward_terms.py``, docs/training_log.md).
 
 With speed commands a wheel action ``a`` asks for the forward speed ``a * SPEED_LIMIT_MPS`` (the wheels' 1.5 rad/s
-times their radius), and the classical controller's speed law (a P law on the vehicle's forward speed plus the
-feed-forward holding it on the height map's slope; without the controller's cap, turn split and traction
-control) turns it into that wheel's torque action::
+times their radius), and a law of the classical controller's form (a P law on the vehicle's forward speed plus the
+feed-forward holding it on the height map's slope; its own gain, without the controller's cap, turn split and
+traction control) turns it into that wheel's torque action::
 
     torque action = clip(GAIN_PER_MPS * (a * SPEED_LIMIT_MPS - v_forward) + slope_torque_action(grade), -1, 1)
 
@@ -34,9 +34,13 @@ WHEEL_ACTIONS = ("torque", "speed")
 #: the forward speed a wheel action of 1 asks for [m/s]: the wheels' speed limit at their rim
 SPEED_LIMIT_MPS = constants.WHEEL_SPEED_LIMIT_RADPS * constants.WHEEL_RADIUS_M
 #: torque action per m/s of speed error.  Full torque on all six wheels accelerates the 16.8 t vehicle by up to
-#: ~11 m/s^2, so the loop's time constant is ~1 / (11 GAIN) s; at 12 Hz a gain of 1 (0.09 s) stays well damped,
-#: where the classical controller's 2 (with its cap of 0.3) would be close to overshooting every period
-GAIN_PER_MPS = 1.0
+#: ~11 m/s^2, so the loop's time constant is ~1 / (11 GAIN) s, and at 12 Hz a latency of a few control periods
+#: (``--action-delay``, a real command path) counts.  Measured on a lesson-1 terrain, a command of 0.585 m/s
+#: through ActionDelay (peak speed; the last 2 s): gain 1 settles with no delay, overshoots to 0.76 m/s with 1
+#: and oscillates (0.10-1.00 m/s) with 2; gain 0.5 peaks at 0.62, 0.64, 0.79 and 0.95 m/s with 0-3 steps and
+#: settles at 0.55-0.62 m/s in each.  On a rough scanned 18 deg slope it holds 0.43 m/s for that command (gain 1:
+#: 0.49): the feed-forward reads the slope from the height map, the rest is left to the P law and to the policy
+GAIN_PER_MPS = 0.5
 _FORWARD = SLICES["linear_velocity"].start  # (the observation's forward speed [m/s], unscaled)
 
 
