@@ -44,6 +44,22 @@ def test_demonstrations_label_the_classical_action(demos):
         np.testing.assert_allclose(demos.actions[i], teacher(demos.obs[i]), atol=1e-6)
 
 
+def test_demonstrations_for_speed_commands_label_the_commands_that_drive_as_the_teacher(demos):
+    """Under --wheel-actions speed the wheel labels are the speed commands the law turns into the teacher's torques,
+    and the teacher's clean episode, driven through the law, stays close to the torque one: apart from the start,
+    whose torques lie beyond the commands' reach at that speed, the law gives back the teacher's torques."""
+    from xt28_policy.wheel_speed import speed_commands
+
+    speed = collect(1, ImitationConfig(steps=300, noise_std=0.2), n_envs=1, workers=1, progress=False,
+                    wheel_actions="speed")
+    teacher = ClassicalController()
+    for i in (0, len(speed) // 2, len(speed) - 1):
+        np.testing.assert_allclose(speed.actions[i], speed_commands(speed.obs[i], teacher(speed.obs[i])), atol=1e-6)
+    assert np.abs(speed.actions[:, 8:]).max() <= 1.0 and np.ptp(speed.actions[:, 8:]) > 0.1  # (commands, varied)
+    apart = np.abs(speed.obs[:60] - demos.obs[:60]).max(axis=1)  # the first episode's first 5 s
+    assert apart.max() < 0.2 and np.median(apart) < 0.01, apart  # (0.12 at the start, 0.002-0.01 after it)
+
+
 def test_pretraining_fits_the_teacher(small_model, demos):
     policy = type(small_model.policy)(**small_model.policy._get_constructor_parameters())
     policy.load_state_dict(small_model.policy.state_dict())
@@ -112,6 +128,25 @@ def warm_run(tmp_path_factory):
     train(folder, PPOConfig().replace(**SMALL), run, lessons=(1,), init="classical", imitation=imitation,
           session=Session(progress_bar=False, subprocess=False, publish_dir=folder / "pub"))
     return folder, run
+
+
+def test_a_warm_start_of_speed_commands_collects_them(tmp_path, monkeypatch):
+    """``--init classical --wheel-actions speed``: the run's demonstrations (and DAgger rounds) are collected in
+    speed commands (what those are: the test of demonstrations for speed commands above)."""
+    from xt28_policy import imitation
+
+    asked = []
+
+    def spy(*args, **kwargs):
+        asked.append(kwargs.get("wheel_actions"))
+        raise KeyboardInterrupt  # (enough: the run need not go on)
+
+    monkeypatch.setattr(imitation, "collect", spy)
+    run = RunConfig(steps_per_lesson=64, torch_threads=1, wheel_actions="speed")
+    with pytest.raises(KeyboardInterrupt):
+        train(tmp_path / "run", PPOConfig().replace(**{**SMALL, "n_envs": 1}), run, lessons=(1,), init="classical",
+              imitation=ImitationConfig(steps=64), session=QUIET)
+    assert asked == ["speed"]
 
 
 def test_run_from_a_warm_start_records_it(warm_run):

@@ -15,7 +15,7 @@ from xt28_policy.config import RunConfig
 from xt28_policy.envs import ActionDelay, WheelSpeedCommands, make_env
 from xt28_policy.errors import ExportError, PolicyConfigError
 from xt28_policy.train import main
-from xt28_policy.wheel_speed import GAIN_PER_MPS, SPEED_LIMIT_MPS, torque_actions
+from xt28_policy.wheel_speed import GAIN_PER_MPS, SPEED_LIMIT_MPS, speed_commands, torque_actions
 from xt28_sim import constants, sensors
 
 WHEELS = constants.ACTION_WHEELS
@@ -51,6 +51,19 @@ def test_the_law_turns_speed_commands_into_torque_actions_on_the_wheels_only():
         constants.WHEEL_RADIUS_M / constants.N_WHEELS / constants.WHEEL_TORQUE_LIMIT_NM
     assert hold == pytest.approx(0.276, abs=1e-3) and float(slope_torque_action(slope)) == pytest.approx(hold)
     assert np.allclose(uphill[0, WHEELS], hold, atol=1e-4)
+
+
+def test_the_inverse_law_gives_the_commands_of_given_torques():
+    rng = np.random.default_rng(1)
+    obs = _level_obs(50, rng.uniform(-0.2, 0.9, 50), math.tan(math.radians(10.0)))
+    torque = rng.uniform(-0.4, 0.6, (50, 14)).astype(np.float32)
+    command = speed_commands(obs, torque)
+    assert np.array_equal(command[:, :8], torque[:, :8])
+    inside = np.abs(command[:, WHEELS]) < 1.0
+    assert 0.3 < inside.mean() < 1.0  # (both kinds among them)
+    again = torque_actions(obs, command)[:, WHEELS]
+    assert np.allclose(again[inside], torque[:, WHEELS][inside], atol=1e-6)
+    assert np.allclose(np.abs(command[:, WHEELS][~inside]), 1.0)  # the rest at the range's end, the torque beyond
 
 
 def _drive(env, wheel_action: float, steps: int = 96) -> tuple[np.ndarray, np.ndarray]:
@@ -111,15 +124,11 @@ def test_the_training_envs_take_speed_commands_only_when_asked():
             venv.close()
 
 
-def test_speed_commands_refuse_what_would_mean_another_thing(tmp_path, capsys):
+def test_speed_commands_refuse_what_would_mean_another_thing():
     with pytest.raises(PolicyConfigError, match="wheel_actions must be one of"):
         RunConfig(wheel_actions="fast")
     with pytest.raises(PolicyConfigError, match="with a residual run"):
         RunConfig(residual=True, wheel_actions="speed")
-    assert main(["--run-dir", str(tmp_path / "clone"), "--wheel-actions", "speed", "--init", "classical",
-                 "--no-progress-bar"]) != 0
-    assert "does not fit wheel_actions 'speed'" in capsys.readouterr().err
-    assert not (tmp_path / "clone").exists()
 
 
 def test_an_export_names_its_wheel_actions_or_is_refused(tmp_path, small_model, capsys):

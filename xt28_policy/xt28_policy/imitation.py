@@ -21,6 +21,10 @@ instead, and PPO then optimises the paper's reward from there:
    controller never goes: close to the target, 0.3 m and 9 deg decide.
    Then set the Gaussian's log sigma to ``log_std``.
 
+Under ``--wheel-actions speed`` the actions above are in the policy's terms: the wheel labels are the speed
+commands that :mod:`xt28_policy.wheel_speed`'s law turns into the controller's torques, and what drives goes
+through the law, as in the run's training envs.
+
 ``xt28-train --init classical`` runs both before lesson 1 and records it in the
 run's ``run.json`` and in every exported policy's metadata (``"init"``).
 """
@@ -136,11 +140,15 @@ def _student(spec: tuple):
 
 
 def _collect_worker(args: tuple) -> tuple:
-    lesson, terrain_seed, steps, noise_std, gamma, seed, student = args
+    lesson, terrain_seed, steps, noise_std, gamma, seed, student, wheel_actions = args
     from xt28_policy.classical import ClassicalController
-    from xt28_policy.envs import make_env
+    from xt28_policy.envs import WheelSpeedCommands, make_env
+    from xt28_policy.wheel_speed import speed_commands
 
     env = make_env(lesson, terrain_seed)
+    speed = wheel_actions == "speed"
+    if speed:  # (the labels and the driving in the policy's terms: speed commands, through the law)
+        env = WheelSpeedCommands(env)
     teacher = ClassicalController()
     behaviour = _student(student) if student is not None else None
     rng = np.random.default_rng(seed)
@@ -153,6 +161,8 @@ def _collect_worker(args: tuple) -> tuple:
             o_ep, a_ep, r_ep = [], [], []
             while True:
                 label = np.asarray(teacher(obs), dtype=np.float32)
+                if speed:
+                    label = speed_commands(obs, label)
                 act = label if behaviour is None else np.asarray(behaviour(obs), dtype=np.float32)
                 if noisy:
                     act = act + rng.normal(0.0, noise_std, act.shape).astype(np.float32)
@@ -194,19 +204,23 @@ class _InProcess:
 
 
 def collect(lesson: int | tuple[int, ...], config: ImitationConfig, n_envs: int, workers: int, seed: int = 0,
-            progress: bool = True, student: tuple | None = None, steps: int | None = None) -> Demonstrations:
+            progress: bool = True, student: tuple | None = None, steps: int | None = None,
+            wheel_actions: str = "torque") -> Demonstrations:
     """Rollouts on the training terrains 0..n_envs-1 of ``lesson`` (or of each of several lessons, the steps
     split evenly), labelled by the classical controller.
 
     ``student``: None to drive with the controller itself, else (network kwargs, ActorCritic state dict) of the
-    clone that drives (a DAgger round); ``steps``: how many (default ``config.steps``).
+    clone that drives (a DAgger round); ``steps``: how many (default ``config.steps``).  ``wheel_actions``
+    "speed" (``RunConfig.wheel_actions``): the wheel labels are the speed commands that the law turns into the
+    controller's torque actions (``xt28_policy.wheel_speed.speed_commands``), and what drives (the controller's
+    label, the clone's action, with the noise) goes through the law, as in the run's training envs.
     """
     require(isinstance(n_envs, int) and n_envs > 0, PolicyConfigError, f"n_envs must be a positive int, got {n_envs!r}")
     lessons = (lesson,) if isinstance(lesson, int) else tuple(lesson)
     per_env = math.ceil((config.steps if steps is None else steps) / (n_envs * len(lessons)))
     # (one lesson: the seeds of the single-lesson version, so that its runs stay reproducible)
     jobs = [(L, i, per_env, config.noise_std, config.gamma, seed * 1000 + (100 * L if len(lessons) > 1 else 0) + i,
-             student) for L in lessons for i in range(n_envs)]
+             student, wheel_actions) for L in lessons for i in range(n_envs)]
     n_envs = len(jobs)
     t0 = time.monotonic()
     parts = []
@@ -272,10 +286,11 @@ def _merge(a: Demonstrations, b: Demonstrations) -> Demonstrations:
 
 
 def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers: int, seed: int = 0,
-               network: dict | None = None) -> dict:
+               network: dict | None = None, wheel_actions: str = "torque") -> dict:
     """Collect classical demonstrations, pretrain ``model.policy`` on them, run the DAgger rounds and set
     sigma; returns what to record.  ``network``: the :data:`~xt28_policy.export.NETWORK_KEYS` of the
-    model's config (needed for the DAgger rounds, whose workers rebuild the clone)."""
+    model's config (needed for the DAgger rounds, whose workers rebuild the clone); ``wheel_actions``: the run's
+    (:func:`collect`)."""
     import torch
 
     from xt28_policy.cpu_time import TreeCpuMeter
@@ -284,7 +299,7 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     cpu = TreeCpuMeter()
     t0, cpu0 = time.monotonic(), cpu.read()
     lessons = tuple(config.lessons) if config.lessons else (lesson,)
-    demos = collect(lessons, config, n_envs, workers, seed)
+    demos = collect(lessons, config, n_envs, workers, seed, wheel_actions=wheel_actions)
     teacher_success, teacher_return = demos.success_rate, demos.normalised_return_mean
     print(f"[imitation] {len(demos)} steps in {demos.episodes} episodes: teacher success "
           f"{teacher_success:.0%} (noisy half included), return {teacher_return:.3f}", flush=True)
@@ -292,7 +307,8 @@ def warm_start(model, lesson: int, config: ImitationConfig, n_envs: int, workers
     rounds = []
     for k in range(config.dagger_rounds if network is not None else 0):
         student = (network, actor_state_dict(model.policy.state_dict()))
-        new = collect(lessons, config, n_envs, workers, seed + 1 + k, student=student, steps=config.dagger_steps)
+        new = collect(lessons, config, n_envs, workers, seed + 1 + k, student=student, steps=config.dagger_steps,
+                      wheel_actions=wheel_actions)
         rounds.append(dict(steps=len(new), episodes=new.episodes, clone_success_rate=new.success_rate,
                            clone_return=new.normalised_return_mean))
         print(f"[imitation] DAgger round {k + 1}: the clone drove {len(new)} steps, success "

@@ -179,10 +179,6 @@ def _plan_new(run_dir: Path, ppo: PPOConfig, run: RunConfig, lessons, n_envs, in
             "init 'classical' (a clone of the classical controller) does not fit a residual run, which adds its "
             "actions to the controller's: start it from a fresh network (--init random; its action head starts "
             "at zero) or from a residual export")
-    require(not (run.wheel_actions == "speed" and init == "classical"), PolicyConfigError,
-            "init 'classical' (a clone of the classical controller's torque actions) does not fit wheel_actions "
-            "'speed' (--wheel-actions), whose wheel actions are speed commands: start it from a fresh network or "
-            "from an export trained with speed commands")
     require(not (ppo.use_sde and init is not None), PolicyConfigError,
             "use_sde (gSDE) with a warm start (--init): the warm start sets a state-independent sigma "
             "(--init-log-std), which under gSDE would be the log sigma of its noise weights, several times the "
@@ -396,7 +392,7 @@ def _starting_model(plan: _Plan, venv, first_step: int, legacy: Path | None, sub
         network = {k: getattr(ppo, k) for k in NETWORK_KEYS}
         workers = (os.cpu_count() or 1) if subprocess else 1  # (the same demonstrations either way)
         warm = warm_start(model, lesson, plan.imitation, plan.n_envs, workers=workers, seed=run.seed,
-                          network=network)
+                          network=network, wheel_actions=run.wheel_actions)
         curriculum.save_init(run_dir, warm)
         plan.state = state.with_(train_wall_s=state.train_wall_s + warm["wall_s"],
                                  train_cpu_s=state.train_cpu_s + warm["cpu_s"])

@@ -49,13 +49,29 @@ def require_mode(mode: object) -> None:
             f"wheel_actions must be one of {list(WHEEL_ACTIONS)}, got {mode!r:.40}")
 
 
+def _speed_and_hold(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(forward speed [m/s], the slope's torque action) of observations (..., 634), each (..., 1)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    return obs[..., _FORWARD][..., None], slope_torque_action(forward_grade(split(obs)["heightmap"]))[..., None]
+
+
 def torque_actions(obs: np.ndarray, action: np.ndarray) -> np.ndarray:
     """``action`` (14,) or (n, 14) with its wheel entries, speed commands for observations ``obs`` ((634,) or
     (n, 634)), replaced by the torque actions of the P law (module docstring); float32, the rest unchanged."""
     out = np.array(action, dtype=np.float32, copy=True)
-    obs = np.asarray(obs, dtype=np.float64)
-    v, grade = obs[..., _FORWARD], forward_grade(split(obs)["heightmap"])
+    v, hold = _speed_and_hold(obs)
     wheels = np.clip(out[..., constants.ACTION_WHEELS].astype(np.float64), -1.0, 1.0)
-    torque = GAIN_PER_MPS * (wheels * SPEED_LIMIT_MPS - v[..., None]) + slope_torque_action(grade)[..., None]
-    out[..., constants.ACTION_WHEELS] = np.clip(torque, -1.0, 1.0)
+    out[..., constants.ACTION_WHEELS] = np.clip(GAIN_PER_MPS * (wheels * SPEED_LIMIT_MPS - v) + hold, -1.0, 1.0)
+    return out
+
+
+def speed_commands(obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`torque_actions`: ``action`` with its wheel entries, torque actions, replaced by the
+    speed commands the law turns into them (clipped to [-1, 1]; where unclipped, exactly those torques but for
+    rounding), so that a clone of a torque controller (``xt28_policy.imitation`` under ``--wheel-actions speed``)
+    learns commands that drive as it does; float32, the rest unchanged."""
+    out = np.array(action, dtype=np.float32, copy=True)
+    v, hold = _speed_and_hold(obs)
+    torque = out[..., constants.ACTION_WHEELS].astype(np.float64)
+    out[..., constants.ACTION_WHEELS] = np.clip((v + (torque - hold) / GAIN_PER_MPS) / SPEED_LIMIT_MPS, -1.0, 1.0)
     return out
