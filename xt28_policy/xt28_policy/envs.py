@@ -149,13 +149,37 @@ class ActionDelay(gym.Wrapper):
         return self.env.step(self._queue.pop(0))
 
 
-class ResidualOnClassical(gym.Wrapper):
+class _OnLatestObservation(gym.Wrapper):
+    """A wrapper that sends the env :meth:`_act` of the latest observation and the policy's action (the composition
+    that is part of the actor, as its export does it): deterministic, so :class:`EpisodeReplay` outside it replays
+    an episode exactly."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._obs: np.ndarray | None = None
+
+    def _act(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        require(self._obs is not None, PolicyConfigError, "step before the first reset")
+        obs, reward, terminated, truncated, info = self.env.step(self._act(self._obs, action))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
+class ResidualOnClassical(_OnLatestObservation):
     """The env applies the classical controller's action for the latest observation plus the policy's, clipped
     to [-1, 1]: the policy learns a correction of the controller (residual RL; our deviation, the
     paper's policy acts alone), on the action groups ``channels`` (``xt28_policy.classical.RESIDUAL_CHANNELS``;
-    on the others the controller's action alone).  Deterministic, so :class:`EpisodeReplay` outside it replays an
-    episode exactly.  ``config``: the controller's :class:`~xt28_policy.classical.ClassicalConfig` (None: today's
-    defaults; a training run passes the one it recorded at its creation, ``run.json`` "classical_config").
+    on the others the controller's action alone).  ``config``: the controller's
+    :class:`~xt28_policy.classical.ClassicalConfig` (None: today's defaults; a training run passes the one it
+    recorded at its creation, ``run.json`` "classical_config").
     """
 
     def __init__(self, env: gym.Env, channels: tuple[str, ...] | None = None, on: str = "actions", config=None):
@@ -173,42 +197,20 @@ class ResidualOnClassical(gym.Wrapper):
         self.on = on
         residual_mask(self.channels)  # (a bad selection fails here, not at the first step)
         require_target(on)
-        self._obs: np.ndarray | None = None
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._obs = obs
-        return obs, info
-
-    def step(self, action):
-        require(self._obs is not None, PolicyConfigError, "step before the first reset")
-        action = self.controller.corrected(self._obs, action, self.channels, self.on)
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self._obs = obs
-        return obs, reward, terminated, truncated, info
+    def _act(self, obs, action):
+        return self.controller.corrected(obs, action, self.channels, self.on)
 
 
-class WheelSpeedCommands(gym.Wrapper):
+class WheelSpeedCommands(_OnLatestObservation):
     """The policy's wheel actions are speed commands, turned into torque actions for the latest observation by
     :func:`xt28_policy.wheel_speed.torque_actions` (our deviation, ``RunConfig.wheel_actions`` "speed"; the
-    paper's are torques).  Deterministic, so :class:`EpisodeReplay` outside it replays an episode exactly."""
+    paper's are torques)."""
 
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        self._obs: np.ndarray | None = None
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._obs = obs
-        return obs, info
-
-    def step(self, action):
+    def _act(self, obs, action):
         from xt28_policy.wheel_speed import torque_actions
 
-        require(self._obs is not None, PolicyConfigError, "step before the first reset")
-        obs, reward, terminated, truncated, info = self.env.step(torque_actions(self._obs, action))
-        self._obs = obs
-        return obs, reward, terminated, truncated, info
+        return torque_actions(obs, action)
 
 
 def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
