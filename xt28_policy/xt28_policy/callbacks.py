@@ -22,7 +22,7 @@ from xt28_policy.actor import CLASSICAL
 from xt28_policy.classical import config_dict
 from xt28_policy.config import PPOConfig, RunConfig
 from xt28_policy.cpu_time import TreeCpuMeter
-from xt28_policy.envs import ResidualOnClassical, WheelSpeedCommands, eval_terrain_seed, make_env
+from xt28_policy.envs import actor_wrappers, eval_terrain_seed, make_env
 from xt28_policy.evaluate import LessonResult, network_episodes, run_episodes
 from xt28_policy.export import NETWORK_KEYS, actor_state_dict, save_exported
 from xt28_policy.report import append_metrics, plot_learning_curve, publish
@@ -142,12 +142,9 @@ class CurriculumCallback(BaseCallback):
                                         self.eval_workers, max_steps, self._actor_metadata())
         else:
             if self._eval_env is None:
-                self._eval_env = make_env(self.lesson, ts, eval_patch=True, max_steps=max_steps)
-                if self.run.residual:
-                    self._eval_env = ResidualOnClassical(self._eval_env, self.run.residual_channels,
-                                                         self.run.residual_on, self.controller_config)
-                if self.run.wheel_actions == "speed":
-                    self._eval_env = WheelSpeedCommands(self._eval_env)
+                self._eval_env = actor_wrappers(make_env(self.lesson, ts, eval_patch=True, max_steps=max_steps),
+                                                self.run.residual, self.run.residual_channels, self.run.residual_on,
+                                                self.controller_config, self.run.wheel_actions)
             episodes = run_episodes(self._actor, self._eval_env, seeds)
         result = LessonResult(self.lesson, ts, tuple(episodes))
         t = self.model.num_timesteps

@@ -207,10 +207,25 @@ class WheelSpeedCommands(_OnLatestObservation):
     :func:`xt28_policy.wheel_speed.torque_actions` (our deviation, ``RunConfig.wheel_actions`` "speed"; the
     paper's are torques)."""
 
-    def _act(self, obs, action):
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
         from xt28_policy.wheel_speed import torque_actions
 
-        return torque_actions(obs, action)
+        self._law = torque_actions  # (imported once, not at every step)
+
+    def _act(self, obs, action):
+        return self._law(obs, action)
+
+
+def actor_wrappers(env: gym.Env, residual: bool = False, residual_channels: tuple[str, ...] | None = None,
+                   residual_on: str = "actions", classical_config=None, wheel_actions: str = "torque") -> gym.Env:
+    """``env`` wrapped in what a run's policy acts through (``RunConfig``'s residual and wheel actions), as its
+    export does it: the training envs (outside their delay and penalty) and the in-process evaluation."""
+    if residual:
+        env = ResidualOnClassical(env, residual_channels, residual_on, classical_config)
+    if wheel_actions == "speed":
+        env = WheelSpeedCommands(env)
+    return env
 
 
 def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty: float = 0.0,
@@ -227,10 +242,8 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
             env = ActionDelay(env, action_delay_steps)
         if action_rate_penalty:
             env = ActionRatePenalty(env, action_rate_penalty)
-        if residual:  # (outside the delay and the penalty: they act on what the vehicle is sent)
-            env = ResidualOnClassical(env, residual_channels, residual_on, classical_config)
-        if wheel_actions == "speed":  # (likewise: the speed law is part of the actor)
-            env = WheelSpeedCommands(env)
+        # (outside the delay and the penalty: they act on what the vehicle is sent)
+        env = actor_wrappers(env, residual, residual_channels, residual_on, classical_config, wheel_actions)
         return EpisodeReplay(env)  # outermost: it records the actions the policy sent
 
     return _make

@@ -27,7 +27,7 @@ import numpy as np
 from xt28_policy.classical import forward_grade, slope_torque_action
 from xt28_policy.errors import PolicyConfigError, require
 from xt28_sim import constants
-from xt28_sim.observation import SLICES, split
+from xt28_sim.observation import SLICES
 
 #: the wheel actions' meanings: "torque" (the paper's: x 20 kN m) or "speed" (a speed command, module docstring)
 WHEEL_ACTIONS = ("torque", "speed")
@@ -42,6 +42,7 @@ SPEED_LIMIT_MPS = constants.WHEEL_SPEED_LIMIT_RADPS * constants.WHEEL_RADIUS_M
 #: 0.49): the feed-forward reads the slope from the height map, the rest is left to the P law and to the policy
 GAIN_PER_MPS = 0.5
 _FORWARD = SLICES["linear_velocity"].start  # (the observation's forward speed [m/s], unscaled)
+_HEIGHTMAP = SLICES["heightmap"]
 
 
 def require_mode(mode: object) -> None:
@@ -52,7 +53,7 @@ def require_mode(mode: object) -> None:
 def _speed_and_hold(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(forward speed [m/s], the slope's torque action) of observations (..., 634), each (..., 1)."""
     obs = np.asarray(obs, dtype=np.float64)
-    return obs[..., _FORWARD][..., None], slope_torque_action(forward_grade(split(obs)["heightmap"]))[..., None]
+    return obs[..., _FORWARD][..., None], slope_torque_action(forward_grade(obs[..., _HEIGHTMAP]))[..., None]
 
 
 def torque_actions(obs: np.ndarray, action: np.ndarray) -> np.ndarray:
