@@ -69,11 +69,11 @@ def load(run_dir: Path) -> dict | None:
     Raises:
         CheckpointError: the file is not a readable run state of this format.
     """
-    import torch
-
     src = path(run_dir)
     if not src.is_file():
         return None
+    import torch  # (here: a folder without a run state is answered without torch's 2 s import)
+
     try:
         with zipfile.ZipFile(src) as z:
             payload = torch.load(io.BytesIO(z.read(_MEMBER)), weights_only=True, map_location="cpu")

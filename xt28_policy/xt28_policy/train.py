@@ -140,8 +140,6 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         CheckpointError: resume without a run there, or a new run where one already is.
         PolicyConfigError: ``changes`` for a new run (its configs hold them), or a field that cannot change.
     """
-    import torch
-
     run_dir = Path(run_dir)
     changes = dict(changes or {})
     unknown = sorted(set(changes) - set(RESUME_CHANGES))
@@ -154,6 +152,8 @@ def train(run_dir: Path, ppo: PPOConfig | None = None, run: RunConfig | None = N
         plan = _plan_resume(run_dir, session.n_envs, changes)
     else:
         plan = _plan_new(run_dir, ppo or PPOConfig(), run or RunConfig(), lessons, session.n_envs, init, imitation)
+    import torch  # (after the plan: a run directory that is not one is refused without torch's 2 s import)
+
     torch.set_num_threads(plan.run.torch_threads)
     stop = session.stop or StopRequest()
     model = None
