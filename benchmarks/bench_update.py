@@ -28,9 +28,10 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from xt28_msgs_py import observation
 from xt28_policy.config import PPOConfig
 from xt28_policy.model import make_ppo, native_bfloat16
-from xt28_sim import constants, observation
+from xt28_sim import constants
 
 
 class _Spaces(gym.Env):

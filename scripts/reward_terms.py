@@ -19,9 +19,10 @@ import numpy as np
 def actor_terms(spec: str, lesson: int, seeds: list[int]) -> dict:
     """Means over every step of the episodes ``seeds`` of ``spec``: each reward term, the speed [m/s] and the wheel
     action; and how each episode ended (reason, normalised return)."""
+    from xt28_msgs_py import observation
     from xt28_policy.actor import load_actor
     from xt28_policy.envs import eval_terrain_seed, make_env
-    from xt28_sim import constants, observation
+    from xt28_sim import constants
 
     actor = load_actor(spec)
     env = make_env(lesson, eval_terrain_seed(lesson), eval_patch=True)

@@ -171,3 +171,39 @@ def test_every_declared_dependency_is_used(package):
 def test_runtime_only_dependencies_are_declared_and_pinned(package, key, dist):
     assert key in all_declared(package), f"{package}/package.xml lacks <exec_depend>{key}"
     assert dist in pinned(), f"requirements.txt does not pin {dist}"
+
+
+#: names that the ground floor and a package above it both define at module level, each for its own thing: a
+#: command's ``main``, a package's ``require`` (raising its own errors) and ``__all__``; ``roll_pitch_yaw`` of a
+#: quaternion in a recording (xt28_msgs_py.run_log) and of a rotation matrix in the simulator's sensors
+OWN_NAMES = {"main", "require", "__all__", "roll_pitch_yaw"}
+
+
+def module_level_names(package: str) -> dict[str, list[str]]:
+    """Per name: the modules of ``package`` that define it at module level (a function, class or assignment)."""
+    found: dict[str, list[str]] = {}
+    for path in modules(package):
+        for node in ast.parse(path.read_text(), str(path)).body:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names = [node.name]
+            elif isinstance(node, ast.Assign):
+                names = [t.id for t in node.targets if isinstance(t, ast.Name)]
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                names = [node.target.id]
+            else:
+                names = []
+            for name in names:
+                found.setdefault(name, []).append(str(path.relative_to(ROOT)))
+    return found
+
+
+def test_the_ground_floors_facts_have_no_second_home_above_it():
+    """What xt28_msgs_py defines (the observation layout, the piston conversion, rates, joint order, command
+    codes, topic names, ...) is only imported (or re-exported) above it, never defined again."""
+    floor = module_level_names("xt28_msgs_py")
+    for name in ("OBS_SIZE", "FIELDS", "assemble", "scale_heightmap", "piston_action", "piston_length",
+                 "PISTON_STROKE_M", "ARTICULATION_LIMIT_RAD", "TARGET_DISTANCE_DEFAULT_M", "CONTROL_PERIOD_NS"):
+        assert name in floor, f"{name} is not defined on the ground floor"
+    again = {p: {n: where for n, where in module_level_names(p).items() if n in floor and n not in OWN_NAMES}
+             for p in PACKAGES[1:]}
+    assert not any(again.values()), f"defined again above xt28_msgs_py: {again}"

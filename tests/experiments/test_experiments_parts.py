@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from xt28_msgs_py import observation
 from xt28_policy.classical import ClassicalController, obstacle_cells
 from xt28_policy.experiments import common, figures, slopes
 from xt28_policy.experiments.common import EpisodeResult, ExperimentError
-from xt28_sim import observation, sensors
+from xt28_sim import sensors
 from xt28_sim.episode import Pose2D
 
 START, TARGET = Pose2D(0.0, 0.0, 0.0), Pose2D(20.0, 0.0, 0.0)
@@ -105,7 +106,7 @@ def test_paths_figure_with_and_without_the_critic(tmp_path):
 
 
 def _heightmap01(h_m: np.ndarray) -> np.ndarray:
-    return np.asarray(sensors.scale_heightmap(h_m))
+    return np.asarray(observation.scale_heightmap(h_m))
 
 
 def _grid() -> tuple[np.ndarray, np.ndarray]:

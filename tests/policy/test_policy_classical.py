@@ -112,10 +112,10 @@ def test_a_shorter_look_ahead_on_the_last_metres_settles_on_the_target_line():
 
 def _boulder_heightmap01(cells: np.ndarray) -> np.ndarray:
     """A height map, scaled as observed, that is level but for a 1.5 m boulder on ``cells``."""
-    from xt28_sim import sensors
+    from xt28_msgs_py import observation
 
     heights = np.where(cells, 1.5, 0.0)
-    return (heights + sensors.HEIGHTMAP_RANGE_M) / (2 * sensors.HEIGHTMAP_RANGE_M)
+    return (heights + observation.HEIGHTMAP_RANGE_M) / (2 * observation.HEIGHTMAP_RANGE_M)
 
 
 def test_at_the_nose_an_obstacle_every_arc_meets_steers_where_it_was_going():

@@ -122,11 +122,11 @@ def test_observation_scaling_lives_in_the_network_and_its_export(tmp_path):
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    from xt28_msgs_py.observation import N_PROPRIOCEPTIVE
     from xt28_policy.envs import make_env
     from xt28_policy.errors import ExportError
     from xt28_policy.export import NETWORK_KEYS, load_exported, save_exported
     from xt28_policy.model import make_ppo
-    from xt28_sim.observation import N_PROPRIOCEPTIVE
 
     assert PPOConfig().normalise_observations is False  # the paper's raw observations
     venv = DummyVecEnv([lambda: make_env(1, 0)])

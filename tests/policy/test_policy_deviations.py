@@ -272,10 +272,10 @@ def test_a_residual_on_the_setpoints_shifts_the_pose_where_one_on_the_actions_in
     """A constant piston correction of 0.1 for 4 s: added to the controller's actions (increments on the measured
     lengths) it drives the pistons most of the way to their end (0.27 -> 0.92 measured); added to its ride-height
     setpoints they settle 0.1 higher (0.35 measured after 4 s). Zero corrections are the controller either way."""
+    from xt28_msgs_py import observation
     from xt28_policy.classical import ClassicalController
     from xt28_policy.config import RunConfig
     from xt28_policy.envs import ResidualOnClassical, make_env
-    from xt28_sim import observation
 
     correction = np.zeros(14, np.float32)
     correction[2:8] = 0.1

@@ -9,11 +9,11 @@ import pytest
 import torch
 from policy_helpers import make_obs
 
+from xt28_msgs_py.observation import LAYOUT_VERSION
 from xt28_policy.actor import Actor, load_actor
 from xt28_policy.config import PPOConfig
 from xt28_policy.errors import ExportError, LayoutVersionError, Xt28PolicyError
 from xt28_policy.export import NETWORK_KEYS, load_exported, save_exported
-from xt28_sim.observation import LAYOUT_VERSION
 
 
 def _export(model, tmp_path, name="actor"):

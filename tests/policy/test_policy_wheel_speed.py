@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from xt28_msgs_py import observation
 from xt28_policy.classical import slope_torque_action
 from xt28_policy.config import RunConfig
 from xt28_policy.envs import ActionDelay, WheelSpeedCommands, make_env
@@ -25,7 +26,7 @@ def _level_obs(n: int, speeds_mps, grade: float = 0.0) -> np.ndarray:
     """(n, 634) observations on a plane of slope ``grade`` (dh/dx along the heading) at forward ``speeds_mps``."""
     x, _ = np.meshgrid(sensors.HEIGHTMAP_X_M, sensors.HEIGHTMAP_Y_M, indexing="ij")
     obs = np.zeros((n, 634), np.float32)
-    obs[:, 34:] = ((grade * x / sensors.HEIGHTMAP_RANGE_M + 1.0) / 2.0).ravel()
+    obs[:, 34:] = ((grade * x / observation.HEIGHTMAP_RANGE_M + 1.0) / 2.0).ravel()
     obs[:, 3] = speeds_mps
     return obs
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from xt28_msgs_py import pistons
 from xt28_policy.policy_core import CONTROL_PERIOD_NS, PolicyConfig, PolicyCore, PolicyNodeError, hold_action
-from xt28_sim import constants, suspension
+from xt28_sim import constants
 
 P = CONTROL_PERIOD_NS
 OBS = np.full(634, 0.5, dtype=np.float32)
@@ -43,9 +44,9 @@ def test_hold_action_holds_the_measured_joints():
     a = hold_action(q)
     np.testing.assert_allclose(a[0:2], np.array([0.1, -0.2]) / constants.ARTICULATION_LIMIT_RAD)
     piston = (
-        suspension.PISTON_MIN_M + 0.5 * (a[constants.ACTION_SUSPENSION] + 1.0) * suspension.PISTON_STROKE_M
+        pistons.PISTON_MIN_M + 0.5 * (a[constants.ACTION_SUSPENSION] + 1.0) * pistons.PISTON_STROKE_M
     )  # Vehicle.set_action's map
-    np.testing.assert_allclose(piston, suspension.piston_length(q[constants.ACTION_SUSPENSION]))
+    np.testing.assert_allclose(piston, pistons.piston_length(q[constants.ACTION_SUSPENSION]))
     assert np.all(a[constants.ACTION_WHEELS] == 0.0)
     assert np.all(hold_action(None)[constants.ACTION_WHEELS] == 0.0)
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
+from xt28_msgs_py import pistons
 from xt28_sim import constants, sensors, suspension, world
 from xt28_sim.terrain import Terrain, flat_terrain
 from xt28_sim.vehicle import Vehicle, VehicleParams
 
-MID_PISTON = suspension.PISTON_MID_M
+MID_PISTON = pistons.PISTON_MID_M
 
 
 #: the worlds :func:`make_vehicle` opened, by client id, for :func:`disconnect` to hand back to the pool

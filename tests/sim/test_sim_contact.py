@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from sim_helpers import MID_PISTON, roll_pitch_yaw
 
+from xt28_msgs_py import pistons
 from xt28_sim import constants, suspension
 from xt28_sim import vehicle as vehicle_module
 from xt28_sim.env import Xt28Env
@@ -28,7 +29,7 @@ SPEED_MPS = 0.5
 def _straight_action(env: Xt28Env) -> np.ndarray:
     """The action of :func:`_drive`'s controller for the env's latest snapshot."""
     snap = env.snapshot
-    observed = suspension.piston_action(snap.piston_length)
+    observed = pistons.piston_action(snap.piston_length)
     hold = observed + 0.1 * (0.0 - observed)
     torque = float(np.clip(2.0 * (SPEED_MPS - snap.body_velocity[0]), -0.3, 0.3))
     # on a slope, hold the grade: m g sin(pitch) R / 6 per wheel
@@ -97,7 +98,7 @@ def test_at_rest_on_level_ground_every_wheel_carries_its_static_load_steadily():
     try:
         env.reset(seed=0, options={"start": Pose2D(0, 0, 0), "target": Pose2D(20, 0, 0)})
         hold = np.zeros(constants.N_ACTIONS, dtype=np.float32)
-        hold[constants.ACTION_SUSPENSION] = suspension.piston_action(env.vehicle.servo_reference)
+        hold[constants.ACTION_SUSPENSION] = pistons.piston_action(env.vehicle.servo_reference)
         loads = []
         for _ in range(60):
             env.step(hold)
@@ -191,12 +192,12 @@ def _level_across(incline_deg: float, load_kg: float, gain: float, seconds: floa
         for _ in range(int(seconds * constants.RATES.control_hz)):
             roll = roll_pitch_yaw(v)[0]
             offset = float(
-                np.clip(offset + gain * roll, -0.5 * suspension.PISTON_STROKE_M, 0.5 * suspension.PISTON_STROKE_M)
+                np.clip(offset + gain * roll, -0.5 * pistons.PISTON_STROKE_M, 0.5 * pistons.PISTON_STROKE_M)
             )
             v.set_targets(np.zeros(2), MID_PISTON - offset * left, np.zeros(constants.N_WHEELS))
             v.step()
-        assert np.all(v.piston_lengths > suspension.PISTON_MIN_M - 0.01) and np.all(
-            v.piston_lengths < suspension.PISTON_MAX_M + 0.01
+        assert np.all(v.piston_lengths > pistons.PISTON_MIN_M - 0.01) and np.all(
+            v.piston_lengths < pistons.PISTON_MAX_M + 0.01
         )
         return v.take_wheel_readings(), math.degrees(roll_pitch_yaw(v)[0])
     finally:

@@ -10,7 +10,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import xt28_sim  # noqa: F401  (registers Xt28-v0)
-from xt28_sim import constants, episode, observation
+from xt28_msgs_py import observation
+from xt28_sim import constants, episode
 from xt28_sim import reward as rewards
 from xt28_sim.env import Xt28Env
 from xt28_sim.errors import ActionError, ConfigError, TerrainError

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from sim_helpers import MID_PISTON, disconnect, make_vehicle, roll_pitch_yaw
 
-from xt28_sim import constants, suspension
+from xt28_msgs_py import pistons
+from xt28_sim import constants
 from xt28_sim.terrain import plane_terrain
 
 LEFT = np.array([1.0 if w.endswith("left") else -1.0 for w in constants.WHEEL_POSITIONS])
@@ -23,7 +24,7 @@ def level_on_side_slope(incline_deg: float, seconds: float = 10.0) -> float:
         roll, _, _ = roll_pitch_yaw(v)
         # an integrator on roll; a gain of 0.5 per step made the sprung chassis (about 2 Hz) oscillate +-5 deg
         offset = float(
-            np.clip(offset + 0.2 * roll, -0.5 * suspension.PISTON_STROKE_M, 0.5 * suspension.PISTON_STROKE_M)
+            np.clip(offset + 0.2 * roll, -0.5 * pistons.PISTON_STROKE_M, 0.5 * pistons.PISTON_STROKE_M)
         )
         v.set_targets(np.zeros(2), MID_PISTON - offset * LEFT, np.zeros(constants.N_WHEELS))
         v.step()

@@ -9,6 +9,7 @@ import pybullet as p
 import pytest
 from sim_helpers import MID_PISTON, disconnect, make_vehicle, roll_pitch_yaw, run, wheel_loads
 
+from xt28_msgs_py import pistons
 from xt28_sim import constants, suspension
 from xt28_sim.errors import ConfigError
 from xt28_sim.vehicle import Vehicle, VehicleParams
@@ -123,25 +124,25 @@ def test_piston_reaches_its_target_within_limits(flat):
         a[constants.ACTION_SUSPENSION] = command
         v.set_action(a)
         run(v, 6.0)
-        target = suspension.PISTON_MIN_M + 0.5 * (command + 1.0) * suspension.PISTON_STROKE_M
+        target = pistons.PISTON_MIN_M + 0.5 * (command + 1.0) * pistons.PISTON_STROKE_M
         lengths = v.piston_lengths
-        assert np.all(lengths >= suspension.PISTON_MIN_M - 0.01) and np.all(lengths <= suspension.PISTON_MAX_M + 0.01)
+        assert np.all(lengths >= pistons.PISTON_MIN_M - 0.01) and np.all(lengths <= pistons.PISTON_MAX_M + 0.01)
         assert np.allclose(lengths, target, atol=0.02), (command, lengths, target)
 
 
 def test_suspension_torque_limit_follows_the_lever_arm():
     theta = np.linspace(constants.ARM_ANGLE_MIN_RAD, constants.ARM_ANGLE_MAX_RAD, 7)
     # virtual work: torque = F ds/dtheta, checked against a finite difference
-    ds = (suspension.piston_length(theta + 1e-6) - suspension.piston_length(theta - 1e-6)) / 2e-6
+    ds = (pistons.piston_length(theta + 1e-6) - pistons.piston_length(theta - 1e-6)) / 2e-6
     assert np.allclose(suspension.torque_limit(theta), 270e3 * np.abs(ds), rtol=1e-5)
-    assert np.allclose(suspension.arm_angle(suspension.piston_length(theta)), theta, atol=1e-4)
+    assert np.allclose(pistons.arm_angle(pistons.piston_length(theta)), theta, atol=1e-4)
 
 
 def test_geometry_allows_levelling_to_27_5_degrees():
     travel = constants.ARM_LENGTH_M * (math.sin(constants.ARM_ANGLE_MAX_RAD) - math.sin(constants.ARM_ANGLE_MIN_RAD))
     assert math.degrees(math.atan(travel / constants.TRACK_WIDTH_M)) == pytest.approx(27.5, abs=1e-6)
     assert 0.9 < travel < 1.3  # "about 1 m" [P III-A]
-    assert MID_PISTON == pytest.approx(0.5 * (suspension.PISTON_MIN_M + suspension.PISTON_MAX_M))
+    assert MID_PISTON == pytest.approx(0.5 * (pistons.PISTON_MIN_M + pistons.PISTON_MAX_M))
 
 
 @pytest.mark.parametrize("bad", [dict(friction=-0.1), dict(friction=float("nan")), dict(load_kg=-1.0),

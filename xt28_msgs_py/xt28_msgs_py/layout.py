@@ -1,5 +1,7 @@
 """The ROS-free facts every package of the stack agrees on: rates, joint names and order, the height
-map's shape, the control period, command outcomes, a horizontal pose and the documented config field.
+map's shape, the scales of the articulation and the target distance, the control period, command outcomes, a
+horizontal pose and the documented config field (the observation's layout: :mod:`xt28_msgs_py.observation`; the
+suspension's arm angle <-> piston <-> action conversion: :mod:`xt28_msgs_py.pistons`).
 
 This is the ground floor of the package graph (``xt28_msgs_py`` depends on no other package of the
 stack; ``xt28_sim``, ``xt28_waypoints`` and ``xt28_policy`` import these from here, ``xt28_sim.constants``
@@ -10,6 +12,7 @@ and the trainer use it without rclpy.
 from __future__ import annotations
 
 import dataclasses
+import math
 import signal
 from dataclasses import dataclass
 from typing import Any
@@ -62,6 +65,13 @@ ACTION_WHEELS = slice(8, 14)
 
 #: The local height map: 30 x 20 cells of 0.5 m (15 m along the heading, 10 m across) [P III-B, Fig. 1].
 HEIGHTMAP_SHAPE = (30, 20)
+
+# ------------------------------------------------------------------ scales of the actions and the observation
+#: Each articulation joint turns +-30 deg [E] (~6.3 m turning radius): an articulation action of +-1 asks for
+#: it, and the observation gives the angles over it.
+ARTICULATION_LIMIT_RAD = math.radians(30.0)
+#: r_0, the distance of an episode's target from its start [S §6]; the observation gives the target's x, y over it.
+TARGET_DISTANCE_DEFAULT_M = 20.0
 
 # ------------------------------------------------------------------ command outcomes
 ACCEPTED = "accepted"

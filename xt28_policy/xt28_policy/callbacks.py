@@ -274,7 +274,7 @@ class ObservationScalerCallback(BaseCallback):
         self._pending = None
 
     def _on_rollout_end(self) -> None:  # (before the update: the buffer holds the rollout's raw observations)
-        from xt28_sim.observation import N_PROPRIOCEPTIVE
+        from xt28_msgs_py.observation import N_PROPRIOCEPTIVE
 
         obs = self.model.rollout_buffer.observations
         self._pending = np.array(obs.reshape(-1, obs.shape[-1])[:, :N_PROPRIOCEPTIVE], dtype=np.float64)

@@ -36,7 +36,8 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from xt28_sim import constants, observation, sensors
+from xt28_msgs_py import observation
+from xt28_sim import constants, sensors
 from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
 
 _LEFT = np.array(constants.WHEEL_LEFT_SIGN)
@@ -244,7 +245,7 @@ def _arc_reach(cfg: ClassicalConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _heights_m(heightmap01: np.ndarray) -> np.ndarray:
-    return (np.asarray(heightmap01, dtype=float).reshape(_HM_X.shape) * 2.0 - 1.0) * sensors.HEIGHTMAP_RANGE_M
+    return (np.asarray(heightmap01, dtype=float).reshape(_HM_X.shape) * 2.0 - 1.0) * observation.HEIGHTMAP_RANGE_M
 
 
 def ground_plane(heightmap01: np.ndarray) -> np.ndarray:
@@ -257,7 +258,7 @@ def forward_grade(heightmap01: np.ndarray) -> np.ndarray:
     ground's slope along the heading, batched (:func:`ground_plane`'s first coefficient)."""
     h = np.asarray(heightmap01, dtype=float)
     h = h.reshape(*h.shape[:-2], -1) if h.shape[-2:] == _HM_X.shape else h
-    return ((h * 2.0 - 1.0) * sensors.HEIGHTMAP_RANGE_M) @ _PLANE_PINV[0]
+    return ((h * 2.0 - 1.0) * observation.HEIGHTMAP_RANGE_M) @ _PLANE_PINV[0]
 
 
 def slope_torque_action(grade):

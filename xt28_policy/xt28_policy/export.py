@@ -38,13 +38,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from xt28_msgs_py.observation import LAYOUT_VERSION, N_PROPRIOCEPTIVE, OBS_SIZE
 from xt28_policy.actor import CLASSICAL  # (the metadata's "residual": the actor a residual is added to)
 from xt28_policy.errors import ExportError, LayoutVersionError, require
 from xt28_policy.networks import ActorCritic
 from xt28_policy.wheel_speed import WHEEL_ACTIONS, torque_actions
 from xt28_sim import constants
 from xt28_sim.files import write_atomically
-from xt28_sim.observation import LAYOUT_VERSION, N_PROPRIOCEPTIVE, OBS_SIZE
 
 FORMAT = "xt28-actor"
 FORMAT_VERSION = 1
@@ -96,7 +96,7 @@ def save_exported(path: Path | str, policy_state: dict[str, torch.Tensor], netwo
 class ExportedActor:
     """The deterministic actor of an exported file: ``actor(obs) -> action``, ``actor.value(obs) -> value``.
 
-    ``obs``: (634,) or (n, 634) float observations (layout ``xt28_sim.observation``).
+    ``obs``: (634,) or (n, 634) float observations (layout ``xt28_msgs_py.observation``).
     Returns (14,) or (n, 14) float32 actions in [-1, 1]; ``value`` returns a float or (n,) float32.
     """
 

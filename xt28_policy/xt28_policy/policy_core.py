@@ -16,11 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from xt28_msgs_py import pistons
 from xt28_msgs_py.layout import CONTROL_PERIOD_NS, param
+from xt28_msgs_py.observation import OBS_SIZE
 from xt28_policy.actor import Actor, load_actor
 from xt28_policy.errors import Xt28PolicyError, require
-from xt28_sim import constants, suspension
-from xt28_sim.observation import OBS_SIZE
+from xt28_sim import constants
 
 
 class PolicyNodeError(Xt28PolicyError, ValueError):
@@ -66,8 +67,8 @@ def hold_action(q: np.ndarray | None) -> np.ndarray:
     if q is not None:
         q = np.asarray(q, dtype=float)
         a[constants.ACTION_ARTICULATION] = q[constants.ACTION_ARTICULATION] / constants.ARTICULATION_LIMIT_RAD
-        piston = suspension.piston_length(q[constants.ACTION_SUSPENSION])
-        a[constants.ACTION_SUSPENSION] = suspension.piston_action(piston)
+        piston = pistons.piston_length(q[constants.ACTION_SUSPENSION])
+        a[constants.ACTION_SUSPENSION] = pistons.piston_action(piston)
     a = np.where(np.isfinite(a), a, 0.0)
     return np.clip(a, -1.0, 1.0)
 

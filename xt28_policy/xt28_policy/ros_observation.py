@@ -1,6 +1,6 @@
 """The observation assembler: the latest messages -> the exact (634,) vector of :class:`xt28_sim.env.Xt28Env`.
 
-It goes through the one shared layout, :func:`xt28_sim.observation.assemble`,
+It goes through the one shared layout, :func:`xt28_msgs_py.observation.assemble`,
 with the same physical inputs the environment uses:
 
 =================  =================================================================
@@ -11,7 +11,7 @@ target x, y, Psi   target (map) and odometry pose (odom == map), via
 linear velocity    odometry twist (base_link) [m/s]
 roll, pitch        IMU orientation, via :func:`xt28_sim.sensors.roll_pitch_yaw`
 articulation       joint_states positions 0-1 [rad]
-piston             joint_states suspension-arm angles -> :func:`xt28_sim.suspension.piston_length`
+piston             joint_states suspension-arm angles -> :func:`xt28_msgs_py.pistons.piston_length`
 slip, slip angle   wheel_contact position, velocity
 wheel load         wheel_contact effort (fraction of the weight)
 height map         elevation Image (30, 20) [m]
@@ -27,8 +27,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image, Imu, JointState
 
-from xt28_msgs_py import convert
-from xt28_sim import constants, observation, sensors, suspension
+from xt28_msgs_py import convert, observation, pistons
+from xt28_sim import constants, sensors
 from xt28_sim.episode import target_in_frame
 
 
@@ -45,11 +45,11 @@ class ObservationInputs:
 
 
 def assemble_from_messages(inputs: ObservationInputs, out: np.ndarray | None = None) -> np.ndarray:
-    """The (634,) float32 observation of :mod:`xt28_sim.observation` from the latest messages.
+    """The (634,) float32 observation of :mod:`xt28_msgs_py.observation` from the latest messages.
 
     Raises:
         xt28_msgs_py.errors.MessageError: a message breaks the conventions.
-        xt28_sim.observation.ObservationError: a field is non-finite.
+        xt28_msgs_py.observation.ObservationError: a field is non-finite.
     """
     q, _, _ = convert.joint_state_arrays(inputs.joint_states)
     imu_q, _, _ = convert.imu_arrays(inputs.imu)
@@ -66,7 +66,7 @@ def assemble_from_messages(inputs: ObservationInputs, out: np.ndarray | None = N
         linear_velocity=v_body,
         roll_pitch=np.array([roll, pitch]),
         articulation=q[constants.ACTION_ARTICULATION],
-        piston_length=suspension.piston_length(q[constants.ACTION_SUSPENSION]),
+        piston_length=pistons.piston_length(q[constants.ACTION_SUSPENSION]),
         slip=slip,
         slip_angle=slip_angle,
         wheel_load=load,

@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from xt28_msgs_py.observation import SLICES
 from xt28_policy.classical import forward_grade, slope_torque_action
 from xt28_policy.errors import PolicyConfigError, require
 from xt28_sim import constants
-from xt28_sim.observation import SLICES
 
 #: the wheel actions' meanings: "torque" (the paper's: x 20 kN m) or "speed" (a speed command, module docstring)
 WHEEL_ACTIONS = ("torque", "speed")

@@ -11,9 +11,10 @@ Coordinates: the *layout frame* has its origin at the centre of the middle
 frame at the height of the suspension-arm hinges, x forward, y left, z up
 (REP-103).  The simulator's base link is the front frame, whose link frame is
 the *reference frame* of the paper: 30 cm behind the cabin [P III-A, Fig. 1].
-The rates and the joint names and their order are defined in
-:mod:`xt28_msgs_py.layout`, the ground floor every package agrees on, and
-re-exported here with the rest of the vehicle's numbers.
+The rates, the joint names and their order and the articulation's limit are
+defined in :mod:`xt28_msgs_py.layout`, the suspension's geometry (arm and
+cylinder) in :mod:`xt28_msgs_py.pistons`: the ground floor every package
+agrees on; both are re-exported here with the rest of the vehicle's numbers.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from xt28_msgs_py.layout import (  # noqa: F401 - re-exported: the vehicle's nam
     ACTION_WHEELS,
     ACTUATED_JOINTS,
     ARTICULATION_JOINTS,
+    ARTICULATION_LIMIT_RAD,
     FRAMES,
     N_ACTIONS,
     N_WHEELS,
@@ -34,6 +36,16 @@ from xt28_msgs_py.layout import (  # noqa: F401 - re-exported: the vehicle's nam
     WHEEL_JOINTS,
     WHEEL_POSITIONS,
     Rates,
+)
+from xt28_msgs_py.pistons import (  # noqa: F401 - re-exported: the suspension's geometry
+    ACTUATOR_ARM_PIN_M,
+    ACTUATOR_CHASSIS_PIN_M,
+    ARM_ANGLE_MAX_RAD,
+    ARM_ANGLE_MIN_RAD,
+    ARM_LENGTH_M,
+    LEVELLING_LIMIT_DEG,
+    TRACK_WIDTH_M,
+    WHEEL_TRAVEL_M,
 )
 
 GRAVITY_MPS2 = 9.81
@@ -62,23 +74,15 @@ MAX_BUNK_LOAD_KG = 10000.0  # [P VI-D] domain test: 10 000 kg on the load bunk
 # Dimensions [E].
 # --------------------------------------------------------------------------
 WHEEL_RADIUS_M = 0.65  # [E] 710/45-26.5 forestry tyre: ~1.3 m outer diameter
-TRACK_WIDTH_M = 2.2  # [E] wheel-centre spacing; ~2.9 m over the tyres of the real machine
-LEVELLING_LIMIT_DEG = 27.5  # [P VI-A] max side slope that allows complete levelling
-#: Vertical wheel travel needed to level the chassis on the limit slope:
-#: the wheel centres lie on a plane parallel to the slope, so the left/right
-#: height difference is track * tan(slope).  "about 1 m" in [P III-A].
-WHEEL_TRAVEL_M = TRACK_WIDTH_M * math.tan(math.radians(LEVELLING_LIMIT_DEG))  # 1.145 m
-
-ARM_LENGTH_M = 1.0  # [E] hinge-to-wheel-centre length of the pendulum arm (arms trail)
-ARM_ANGLE_MIN_RAD = math.radians(-25.0)  # [E] arm swung up (wheel above the hinge)
-#: The lower stop follows from the travel: L (sin(max) - sin(min)) = travel.
-ARM_ANGLE_MAX_RAD = math.asin(WHEEL_TRAVEL_M / ARM_LENGTH_M + math.sin(ARM_ANGLE_MIN_RAD))
+# The track width, the levelling limit, the wheel travel and the arm's length and angles: from
+# xt28_msgs_py.pistons (imported above), with the cylinder's pins.
 
 # Axle (wheel-centre) x positions at mid travel, and the frames around them
 # [E]: ~6.8 m front-to-rear axle spacing over three frames.
 AXLE_X_M = {"front": 3.4, "middle": 0.0, "rear": -3.4}
 ARTICULATION_X_M = {"articulation_front": 1.7, "articulation_rear": -1.7}
-ARTICULATION_LIMIT_RAD = math.radians(30.0)  # [E] each joint +-30 deg: ~6.3 m turning radius
+# ARTICULATION_LIMIT_RAD (each joint +-30 deg: ~6.3 m turning radius): from xt28_msgs_py.layout, the scale of
+# the articulation's actions and observations.
 ARTICULATION_MAX_SPEED_RADPS = 0.35  # [E] hydraulic steering, ~3 s lock to lock
 ARTICULATION_GAIN_PER_S = 3.0  # P gain: target speed = gain * angle error
 #: Mechanical end stops of the articulation and suspension joints: the most torque a joint limit
@@ -106,13 +110,10 @@ REFERENCE_X_M = CABIN_X_M[0] - 0.3
 BUNK_LOAD_POSITION_M = (-0.8, 0.0, 1.3)
 
 # --------------------------------------------------------------------------
-# Suspension actuator geometry [E]: a linear hydraulic cylinder from a chassis
-# pin C to a pin on the arm at distance a from the arm hinge.  In the arm's
-# x-z plane (x forward, z up, hinge at the origin), the arm points backwards
-# and down at angle theta: pin A = a * (-cos theta, -sin theta).
+# Suspension actuators [E]: a linear hydraulic cylinder from a chassis pin C to
+# a pin on the arm at distance a from the arm hinge (their geometry, and the
+# conversions arm angle <-> piston length <-> action: xt28_msgs_py.pistons).
 # --------------------------------------------------------------------------
-ACTUATOR_CHASSIS_PIN_M = (-0.2, 0.8)  # C = (x, z) relative to the arm hinge
-ACTUATOR_ARM_PIN_M = 0.5  # a
 ACTUATOR_FORCE_LIMIT_N = 270e3  # [P III-A] linear suspension actuators
 PISTON_MAX_SPEED_MPS = 0.25  # [E] cylinder speed
 PISTON_GAIN_PER_S = 4.0  # P gain: target piston speed = gain * position error

@@ -13,7 +13,7 @@ retracted ... 1 extended), 6 wheel torques (x 20 kN m).  Held for one control
 step (1/12 s = 5 physics steps at 60 Hz).
 
 ## Observation Space
-``Box(-inf, inf, (634,), float32)``; layout in :mod:`xt28_sim.observation`.
+``Box(-inf, inf, (634,), float32)``; layout in :mod:`xt28_msgs_py.observation`.
 
 ## Rewards
 The paper's formula, term by term in :mod:`xt28_sim.reward`; every term is in
@@ -59,7 +59,8 @@ import gymnasium as gym
 import numpy as np
 import pybullet as p
 
-from xt28_sim import constants, episode, observation, sensors, suspension, world
+from xt28_msgs_py import observation, pistons
+from xt28_sim import constants, episode, sensors, suspension, world
 from xt28_sim import reward as rewards
 from xt28_sim.errors import ActionError, ConfigError, require
 from xt28_sim.lessons import Lesson, get_lesson
@@ -192,9 +193,9 @@ class Xt28Env(gym.Env):
         self.vehicle = Vehicle(self.cid, self.params, shapes=self.world.vehicle_shapes)
         self._weight_n = self.params.total_mass_kg * constants.GRAVITY_MPS2
         # one terrain query per step: the height map's cells, the wheels and the reference point
-        n_query = sensors.HEIGHTMAP_CELLS + constants.N_WHEELS + 1
+        n_query = observation.HEIGHTMAP_CELLS + constants.N_WHEELS + 1
         self._query_x, self._query_y = np.empty(n_query), np.empty(n_query)
-        self._query_cells = tuple(q[: sensors.HEIGHTMAP_CELLS].reshape(sensors.HEIGHTMAP_SHAPE)  # views
+        self._query_cells = tuple(q[: observation.HEIGHTMAP_CELLS].reshape(sensors.HEIGHTMAP_SHAPE)  # views
                                   for q in (self._query_x, self._query_y))
         self._work_max_j = POWER_BOUND_W * constants.RATES.control_dt_s
         self.start = self.target = None
@@ -276,7 +277,7 @@ class Xt28Env(gym.Env):
         v = self.vehicle
         a = np.zeros(constants.N_ACTIONS)
         a[constants.ACTION_ARTICULATION] = v.q[constants.ACTION_ARTICULATION] / constants.ARTICULATION_LIMIT_RAD
-        a[constants.ACTION_SUSPENSION] = suspension.piston_action(v.servo_reference)
+        a[constants.ACTION_SUSPENSION] = pistons.piston_action(v.servo_reference)
         return np.clip(a, -1.0, 1.0)
 
     def set_target_tolerance(self, distance_m: float, heading_rad: float) -> None:
@@ -327,7 +328,7 @@ class Xt28Env(gym.Env):
         z = max(ground) + constants.WHEEL_RADIUS_M + drop + 0.05
         v.reset(np.array([start.x, start.y, z]), start.heading)
         v.set_brake(True)
-        v.set_targets(np.zeros(2), np.full(constants.N_WHEELS, suspension.PISTON_MID_M), np.zeros(constants.N_WHEELS))
+        v.set_targets(np.zeros(2), np.full(constants.N_WHEELS, pistons.PISTON_MID_M), np.zeros(constants.N_WHEELS))
         for _ in range(int(SETTLE_S * constants.RATES.control_hz)):
             v.step()
         # the simple suspension controller: level roll about a random ride height and attitude
@@ -338,7 +339,7 @@ class Xt28Env(gym.Env):
             roll, _, _ = sensors.roll_pitch_yaw(R)
             # roll > 0 lifts the left side: extend the right, retract the left
             level = -0.5 * constants.TRACK_WIDTH_M * math.sin(roll) * left
-            v.set_targets(np.zeros(2), suspension.PISTON_MID_M + offset + 0.5 * level, np.zeros(constants.N_WHEELS))
+            v.set_targets(np.zeros(2), pistons.PISTON_MID_M + offset + 0.5 * level, np.zeros(constants.N_WHEELS))
             v.step()
         for _ in range(int(SETTLE_AFTER_WARMUP_S * constants.RATES.control_hz)):  # the sprung mass comes to rest
             v.step()
@@ -356,7 +357,7 @@ class Xt28Env(gym.Env):
         front, left = np.array(constants.WHEEL_FRONT_SIGN), np.array(constants.WHEEL_LEFT_SIGN)
         ride, pitch, roll = rng.uniform(0.0, 0.2), rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03)
         each = rng.uniform(-0.02, 0.02, constants.N_WHEELS)
-        return (ride + pitch * front + roll * left + each) * suspension.PISTON_STROKE_M
+        return (ride + pitch * front + roll * left + each) * pistons.PISTON_STROKE_M
 
     # ------------------------------------------------------------------- step
     def step(self, action):
@@ -461,7 +462,7 @@ class Xt28Env(gym.Env):
             n_side = len({k for k, f in zip(side_idx, flags.tolist(), strict=True) if f})  # wheels with one
         chassis = wheels.chassis_contact
         slip, slip_angle, loads = wheels.slip, wheels.slip_angle, wheels.load_n
-        qx, qy, n_hm = self._query_x, self._query_y, sensors.HEIGHTMAP_CELLS
+        qx, qy, n_hm = self._query_x, self._query_y, observation.HEIGHTMAP_CELLS
         sensors.heightmap_points(pos[:2], yaw, out=self._query_cells)
         qx[n_hm:-1], qy[n_hm:-1] = centres[:, 0], centres[:, 1]
         qx[-1], qy[-1] = pos[0], pos[1]

@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 
-from xt28_msgs_py.layout import Pose2D  # noqa: F401 - re-exported
+from xt28_msgs_py.layout import TARGET_DISTANCE_DEFAULT_M, Pose2D  # noqa: F401 - re-exported (r_0: the layout's)
 from xt28_sim import constants
 from xt28_sim.reward import TARGET_DISTANCE_M
 from xt28_sim.sensors import wrap_angle
 
-TARGET_DISTANCE_DEFAULT_M = 20.0  # r_0
 START_BOX_M = 1.0  # x0, y0 in [-1, 1] m around the terrain centre
 
 

@@ -38,10 +38,9 @@ SLIP_SPEED_GUARD_MPS = 0.1  # v_eps
 _COS2_SIDEWALL = float(np.cos(constants.SIDEWALL_ANGLE_RAD) ** 2)
 Z_UP = np.array([0.0, 0.0, 1.0])
 
-# Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells.
-HEIGHTMAP_CELLS = HEIGHTMAP_SHAPE[0] * HEIGHTMAP_SHAPE[1]
+# Local height map [P III-B]: 15 m along the heading x 10 m across, 30 x 20 cells (its scaling into the
+# observation: xt28_msgs_py.observation.scale_heightmap).
 HEIGHTMAP_CELL_M = 0.5
-HEIGHTMAP_RANGE_M = 2.5  # heights clipped to +-2.5 m (the 5 m terrain height range), then mapped to [0, 1]
 #: Cell-centre offsets in the vehicle's heading frame: row i is x = 7.25 - 0.5 i
 #: (front row first), column j is y = 4.75 - 0.5 j (left column first).
 HEIGHTMAP_X_M = (HEIGHTMAP_SHAPE[0] - 1) / 2 * HEIGHTMAP_CELL_M - HEIGHTMAP_CELL_M * np.arange(HEIGHTMAP_SHAPE[0])
@@ -132,11 +131,6 @@ def heightmap_points(
     y += ref_xy[1]
     y += c * _HM_Y
     return x, y
-
-
-def scale_heightmap(relative_m: np.ndarray) -> np.ndarray:
-    """Relative heights [m] -> [0, 1]: clip to +-2.5 m, map linearly (0.5 = level with the vehicle)."""
-    return (clip(relative_m, -HEIGHTMAP_RANGE_M, HEIGHTMAP_RANGE_M) + HEIGHTMAP_RANGE_M) / (2 * HEIGHTMAP_RANGE_M)
 
 
 def roll_pitch_yaw(R: np.ndarray) -> tuple[float, float, float]:

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from xt28_msgs_py import pistons
 from xt28_sim import constants, native, sensors, suspension
 from xt28_sim.errors import ConfigError, require
 
@@ -70,7 +71,7 @@ _FRAME_ORIGIN = {  # link-frame origins in the layout frame
 }
 
 # Per-joint power bounds for W_max (the energy term's normaliser): motor limit x top speed.
-_ARM_SPEED_MAX = constants.PISTON_MAX_SPEED_MPS / float(np.min(np.abs(suspension.lever_arm(suspension._THETA_TABLE))))
+_ARM_SPEED_MAX = constants.PISTON_MAX_SPEED_MPS / float(np.min(np.abs(pistons.lever_arm(pistons._THETA_TABLE))))
 POWER_BOUND_W = (
     2 * constants.ARTICULATION_TORQUE_LIMIT_NM * constants.ARTICULATION_MAX_SPEED_RADPS
     + constants.N_WHEELS * constants.ACTUATOR_FORCE_LIMIT_N * constants.PISTON_MAX_SPEED_MPS
@@ -137,7 +138,7 @@ def suspension_step_margin(dt_s: float = constants.RATES.physics_dt_s) -> float:
     inertia = (
         constants.MASS_WHEEL_KG * constants.ARM_LENGTH_M**2 + constants.MASS_ARM_KG * constants.ARM_LENGTH_M**2 / 3.0
     )
-    lever = suspension.lever_arm(suspension._THETA_TABLE)
+    lever = pistons.lever_arm(pistons._THETA_TABLE)
     a = constants.SUSPENSION_STIFFNESS_N_PER_M * lever**2 * dt_s**2 / inertia
     b = constants.SUSPENSION_DAMPING_N_S_PER_M * lever**2 * dt_s / inertia
     if np.any(b >= 2.0):
@@ -220,7 +221,7 @@ class Vehicle:
         self._configure()
         self.action = np.zeros(constants.N_ACTIONS)
         self._art_target = np.zeros(2)
-        self._piston_target = np.full(constants.N_WHEELS, suspension.piston_length(constants.ARM_ANGLE_MID_RAD))
+        self._piston_target = np.full(constants.N_WHEELS, pistons.piston_length(constants.ARM_ANGLE_MID_RAD))
         #: the cylinders' servo references s_ref [m] (module docstring), one per wheel
         self._servo_ref = self._piston_target.tolist()
         #: (N_i - m_hang g) L per wheel: the hold torque is this times cos(theta) [N m]
@@ -236,7 +237,7 @@ class Vehicle:
         self.q = np.zeros(14)
         self.qd = np.zeros(14)
         self.tau = np.zeros(14)
-        self._piston_length = suspension.piston_length(self.q[2:8])
+        self._piston_length = pistons.piston_length(self.q[2:8])
         self._arm_states = [(0.0, 0.0)] * constants.N_WHEELS
         self._clear_sensing()
         # the last sensing (a physics step's): the Python loop keeps PyBullet's tuples and derives the rest when
@@ -423,12 +424,12 @@ class Vehicle:
         p.resetBasePositionAndOrientation(body, com.tolist(), quat, physicsClientId=cid)
         p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
         piston = (
-            np.full(constants.N_WHEELS, suspension.piston_length(constants.ARM_ANGLE_MID_RAD))
+            np.full(constants.N_WHEELS, pistons.piston_length(constants.ARM_ANGLE_MID_RAD))
             if piston is None
             else piston
         )
         q0 = np.zeros(14)
-        q0[constants.ACTION_SUSPENSION] = suspension.arm_angle(piston)
+        q0[constants.ACTION_SUSPENSION] = pistons.arm_angle(piston)
         for k, j in enumerate(self.joints):
             p.resetJointState(body, j, float(q0[k]), 0.0, physicsClientId=cid)
         self._art_target[:] = 0.0
@@ -444,7 +445,7 @@ class Vehicle:
         a = sensors.clip(action, -1.0, 1.0)
         self.action = a
         self._art_target = a[constants.ACTION_ARTICULATION] * constants.ARTICULATION_LIMIT_RAD
-        self._piston_target = suspension.piston_length_of_action(a[constants.ACTION_SUSPENSION])
+        self._piston_target = pistons.piston_length_of_action(a[constants.ACTION_SUSPENSION])
         self._wheel_torque = a[constants.ACTION_WHEELS] * constants.WHEEL_TORQUE_LIMIT_NM
 
     def set_targets(self, articulation_rad: np.ndarray, piston_m: np.ndarray, wheel_torque_nm: np.ndarray) -> None:
@@ -452,7 +453,7 @@ class Vehicle:
         self._art_target = np.clip(
             articulation_rad, -constants.ARTICULATION_LIMIT_RAD, constants.ARTICULATION_LIMIT_RAD
         )
-        self._piston_target = np.clip(piston_m, suspension.PISTON_MIN_M, suspension.PISTON_MAX_M)
+        self._piston_target = np.clip(piston_m, pistons.PISTON_MIN_M, pistons.PISTON_MAX_M)
         self._wheel_torque = np.clip(wheel_torque_nm, -constants.WHEEL_TORQUE_LIMIT_NM, constants.WHEEL_TORQUE_LIMIT_NM)
 
     def set_brake(self, on: bool, park: bool = False) -> None:
@@ -500,7 +501,7 @@ class Vehicle:
         self.q = np.array(q)
         self.qd = np.array(qd)
         self.tau = np.array(tau)
-        self._piston_length = suspension.piston_length(self.q[2:8])
+        self._piston_length = pistons.piston_length(self.q[2:8])
 
     def _apply_joint_controllers(self) -> None:
         """The articulation's P controller, from the latest joint readings (and the wheel brakes).

@@ -1,4 +1,5 @@
-"""The 634-value observation: its one layout (order, units, scaling), shared by env and ROS.
+"""The 634-value observation: its one layout (order, units, scaling), shared by the simulator's env and the
+policy's ROS side (the ground floor of the package graph: no simulator, no ROS here).
 
 Layout version 1.  Each field is given in physical units to :func:`assemble`,
 which scales it as listed and writes it at its place:
@@ -23,7 +24,8 @@ index  field                  size   physical input                  stored as
                                                                      first, left column first)
 =====  =====================  =====  ==============================  =========================
 
-3 + 3 + 2 + 2 + 6 + 6 + 6 + 6 + 600 = 634.  Wheel order: constants.WHEEL_POSITIONS.
+3 + 3 + 2 + 2 + 6 + 6 + 6 + 6 + 600 = 634.  Wheel order: :data:`xt28_msgs_py.layout.WHEEL_POSITIONS`; the
+piston field through :func:`xt28_msgs_py.pistons.piston_displacement`.
 """
 
 from __future__ import annotations
@@ -32,12 +34,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xt28_sim import constants, suspension
-from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
-from xt28_sim.errors import Xt28SimError
-from xt28_sim.sensors import HEIGHTMAP_CELLS, HEIGHTMAP_SHAPE, scale_heightmap
+from xt28_msgs_py import pistons
+from xt28_msgs_py.errors import Xt28MsgsError
+from xt28_msgs_py.layout import ARTICULATION_LIMIT_RAD, HEIGHTMAP_SHAPE, TARGET_DISTANCE_DEFAULT_M
 
 LAYOUT_VERSION = 1
+
+HEIGHTMAP_CELLS = HEIGHTMAP_SHAPE[0] * HEIGHTMAP_SHAPE[1]
+HEIGHTMAP_RANGE_M = 2.5  # heights clipped to +-2.5 m (the 5 m terrain height range), then mapped to [0, 1]
 
 
 @dataclass(frozen=True)
@@ -83,7 +87,7 @@ if tuple(f.name for f in FIELDS) != ("target_xy", "target_heading", "linear_velo
     raise AssertionError("observation FIELDS changed order: update assemble() (and LAYOUT_VERSION)")
 
 
-class ObservationError(Xt28SimError, ValueError):
+class ObservationError(Xt28MsgsError, ValueError):
     """An observation part has the wrong shape or is not finite."""
 
 
@@ -111,8 +115,8 @@ def assemble(
         np.asarray([target_heading], dtype=float) / np.pi,
         np.asarray(linear_velocity, dtype=float),
         np.asarray(roll_pitch, dtype=float),
-        np.asarray(articulation, dtype=float) / constants.ARTICULATION_LIMIT_RAD,
-        suspension.piston_displacement(piston_length),
+        np.asarray(articulation, dtype=float) / ARTICULATION_LIMIT_RAD,
+        pistons.piston_displacement(piston_length),
         np.asarray(slip, dtype=float),
         np.asarray(slip_angle, dtype=float),
         np.asarray(wheel_load, dtype=float),
@@ -128,6 +132,12 @@ def assemble(
         bad = [f.name for f in FIELDS if not np.isfinite(obs[SLICES[f.name]]).all()]
         raise ObservationError(f"observation has non-finite values in {bad}")
     return obs
+
+
+def scale_heightmap(relative_m: np.ndarray) -> np.ndarray:
+    """Relative heights [m] -> [0, 1]: clip to +-2.5 m, map linearly (0.5 = level with the vehicle)."""
+    clipped = np.minimum(np.maximum(relative_m, -HEIGHTMAP_RANGE_M), HEIGHTMAP_RANGE_M)  # (np.clip's values)
+    return (clipped + HEIGHTMAP_RANGE_M) / (2 * HEIGHTMAP_RANGE_M)
 
 
 def split(obs: np.ndarray) -> dict[str, np.ndarray]:
