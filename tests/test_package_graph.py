@@ -179,6 +179,17 @@ def test_runtime_only_dependencies_are_declared_and_pinned(package, key, dist):
 OWN_NAMES = {"main", "require", "__all__", "roll_pitch_yaw"}
 
 
+def _bound(target: ast.expr) -> list[str]:
+    """The names an assignment's target binds: a name, or those a tuple or list unpacks into."""
+    if isinstance(target, ast.Name):
+        return [target.id]
+    if isinstance(target, (ast.Tuple, ast.List)):
+        return [name for element in target.elts for name in _bound(element)]
+    if isinstance(target, ast.Starred):
+        return _bound(target.value)
+    return []  # (an attribute or an item: nothing new bound)
+
+
 def module_level_names(package: str) -> dict[str, list[str]]:
     """Per name: the modules of ``package`` that define it at module level (a function, class or assignment)."""
     found: dict[str, list[str]] = {}
@@ -187,7 +198,7 @@ def module_level_names(package: str) -> dict[str, list[str]]:
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
                 names = [node.name]
             elif isinstance(node, ast.Assign):
-                names = [t.id for t in node.targets if isinstance(t, ast.Name)]
+                names = [name for target in node.targets for name in _bound(target)]
             elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
                 names = [node.target.id]
             else:

@@ -3,7 +3,7 @@
 <package format="3">
   <name>xt28_msgs_py</name>
   <version>0.1.0</version>
-  <description>The conventions both sides of the Xt28 stack agree on: topics, QoS, frames, joint order and conversions between numpy and ROS messages.</description>
+  <description>The conventions both sides of the Xt28 stack agree on: topics, QoS, frames, joint order, the observation layout, the piston conversion and conversions between numpy and ROS messages.</description>
   <maintainer email="maintainers@xt28.dev">XT28 maintainers</maintainer>
   <license>Apache-2.0</license>
 

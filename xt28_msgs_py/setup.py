@@ -16,7 +16,7 @@ setup(
     zip_safe=False,
     maintainer="XT28 maintainers",
     maintainer_email="maintainers@xt28.dev",
-    description="The conventions both sides of the Xt28 stack agree on: topics, QoS, frames, joint order and numpy <-> ROS message conversions.",
+    description="The conventions both sides of the Xt28 stack agree on: topics, QoS, frames, joint order, the observation layout, the piston conversion and numpy <-> ROS message conversions.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

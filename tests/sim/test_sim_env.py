@@ -14,7 +14,7 @@ from xt28_msgs_py import observation
 from xt28_sim import constants, episode
 from xt28_sim import reward as rewards
 from xt28_sim.env import Xt28Env
-from xt28_sim.errors import ActionError, ConfigError, TerrainError
+from xt28_sim.errors import ActionError, ConfigError, StateError, TerrainError, Xt28SimError
 from xt28_sim.terrain import Boulder, Terrain, flat_terrain, plane_terrain
 
 FLAT = flat_terrain(size_m=50.0)
@@ -189,6 +189,19 @@ def test_observation_layout_is_634_values_in_documented_order(flat_env):
     assert f["target_xy"][0] == pytest.approx((20.0 - ref[0]) / 20.0, abs=0.01)
     assert f["wheel_load"].sum() == pytest.approx(1.0, abs=0.05)
     assert np.all(np.abs(f["piston"]) <= 1.0 + 1e-6)
+
+
+def test_a_state_that_cannot_be_observed_is_this_packages_error_naming_the_field(flat_env, monkeypatch):
+    """A non-finite value of the simulated state (diverged physics) ends a step with an Xt28SimError, as every
+    error of xt28_sim (the layout's own error, raised on the ground floor, is its cause)."""
+    from dataclasses import replace
+
+    flat_env.reset(seed=0)
+    bad = replace(flat_env.snapshot, slip=np.full(6, np.nan))
+    monkeypatch.setattr(flat_env, "snapshot", bad)
+    with pytest.raises(Xt28SimError, match=r"cannot be observed: observation has non-finite values in \['slip'\]") as e:
+        flat_env._observe()
+    assert isinstance(e.value, StateError) and isinstance(e.value.__cause__, observation.ObservationError)
 
 
 def test_target_sampling_follows_the_paper():

@@ -4,7 +4,11 @@ It depends on no other package of the stack; ``xt28_sim`` builds on it, ``xt28_w
 ``xt28_policy`` on all three (tested: ``tests/test_package_graph.py``).
 
 * :mod:`xt28_msgs_py.layout`: the ROS-free facts: rates, joint names and order, the control period,
-  command outcomes, the height map's shape, ``Pose2D``, the documented config field;
+  command outcomes, the height map's shape, the articulation's limit, the target distance r_0, ``Pose2D``,
+  the documented config field;
+* :mod:`xt28_msgs_py.observation`: the 634-value observation's layout (no ROS);
+* :mod:`xt28_msgs_py.pistons`: the suspension's arm angle <-> piston length <-> action conversion and its
+  geometry (no ROS);
 * :mod:`xt28_msgs_py.conventions`: topic and frame names, QoS profiles, joint order;
 * :mod:`xt28_msgs_py.convert`: numpy <-> sensor_msgs / nav_msgs / geometry_msgs messages;
 * :mod:`xt28_msgs_py.mcap_record`, :mod:`~xt28_msgs_py.recorder_node`, :mod:`~xt28_msgs_py.recovery`,

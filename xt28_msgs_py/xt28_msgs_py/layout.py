@@ -70,7 +70,8 @@ HEIGHTMAP_SHAPE = (30, 20)
 #: Each articulation joint turns +-30 deg [E] (~6.3 m turning radius): an articulation action of +-1 asks for
 #: it, and the observation gives the angles over it.
 ARTICULATION_LIMIT_RAD = math.radians(30.0)
-#: r_0, the distance of an episode's target from its start [S §6]; the observation gives the target's x, y over it.
+#: r_0, the distance of an episode's target from its start [P V; docs/specification.md §8]; the observation gives the
+#: target's x, y over it.
 TARGET_DISTANCE_DEFAULT_M = 20.0
 
 # ------------------------------------------------------------------ command outcomes

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-# ------------------------------------------------------------------ the arm's travel [E]
+# ------------------------------------------------------------------ the wheel's travel and the arm
 TRACK_WIDTH_M = 2.2  # [E] wheel-centre spacing; ~2.9 m over the tyres of the real machine
 LEVELLING_LIMIT_DEG = 27.5  # [P VI-A] max side slope that allows complete levelling
 #: Vertical wheel travel needed to level the chassis on the limit slope:
@@ -56,9 +56,10 @@ def lever_arm(theta: np.ndarray | float) -> np.ndarray:
     return (-dx * _A * np.sin(theta) + dz * _A * np.cos(theta)) / np.hypot(dx, dz)
 
 
-# A dense table inverts s(theta) (monotone over the range, checked below).
-_THETA_TABLE = np.linspace(ARM_ANGLE_MIN_RAD, ARM_ANGLE_MAX_RAD, 2001)
-_S_TABLE = piston_length(_THETA_TABLE)
+#: The arm's range in 2001 angles [rad]: a dense table that inverts s(theta) (monotone over the range, checked
+#: below), and the angles over which the simulator takes the lever arm's extremes.
+ARM_ANGLE_TABLE_RAD = np.linspace(ARM_ANGLE_MIN_RAD, ARM_ANGLE_MAX_RAD, 2001)
+_S_TABLE = piston_length(ARM_ANGLE_TABLE_RAD)
 if not np.all(np.diff(_S_TABLE) > 0):
     raise AssertionError("suspension geometry: piston length must grow with arm angle over the range")
 
@@ -70,7 +71,7 @@ PISTON_MID_M = 0.5 * (PISTON_MIN_M + PISTON_MAX_M)  # mid stroke: action 0, obse
 
 def arm_angle(s: np.ndarray | float) -> np.ndarray:
     """Arm angle [rad] for piston length ``s`` [m], clipped to the stroke."""
-    return np.interp(np.asarray(s, dtype=float), _S_TABLE, _THETA_TABLE)
+    return np.interp(np.asarray(s, dtype=float), _S_TABLE, ARM_ANGLE_TABLE_RAD)
 
 
 def piston_action(length_m: np.ndarray | float) -> np.ndarray:

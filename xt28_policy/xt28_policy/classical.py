@@ -37,8 +37,8 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from xt28_msgs_py import observation
+from xt28_msgs_py.layout import TARGET_DISTANCE_DEFAULT_M
 from xt28_sim import constants, sensors
-from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M
 
 _LEFT = np.array(constants.WHEEL_LEFT_SIGN)
 _FRONT = np.array(constants.WHEEL_FRONT_SIGN)

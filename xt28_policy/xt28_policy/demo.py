@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from xt28_msgs_py.layout import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_sim import constants
-from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_sim.errors import Xt28SimError
 
 

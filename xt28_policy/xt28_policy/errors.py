@@ -16,7 +16,7 @@ class ExportError(Xt28PolicyError, ValueError):
 
 
 class LayoutVersionError(ExportError):
-    """An exported actor was trained on another observation layout than this xt28_sim's."""
+    """An exported actor was trained on another observation layout than this xt28_msgs_py's."""
 
 
 class CheckpointError(Xt28PolicyError, ValueError):

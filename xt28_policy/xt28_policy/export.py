@@ -170,7 +170,8 @@ def load_exported(path: Path | str) -> ExportedActor:
     found = meta.get("layout_version")
     require(found == LAYOUT_VERSION, LayoutVersionError,
             f"exported actor '{meta_path}' was trained on observation layout version {found!r}, "
-            f"this xt28_sim expects version {LAYOUT_VERSION}; retrain or export for layout {LAYOUT_VERSION}")
+            f"this stack (xt28_msgs_py.observation) expects version {LAYOUT_VERSION}; retrain or export for layout "
+            f"{LAYOUT_VERSION}")
     require(meta.get("obs_size") == OBS_SIZE and meta.get("action_size") == constants.N_ACTIONS, ExportError,
             f"'{meta_path}': obs/action size {meta.get('obs_size')}/{meta.get('action_size')}, "
             f"expected {OBS_SIZE}/{constants.N_ACTIONS}")

@@ -17,8 +17,8 @@ import contextlib
 import torch
 from torch import nn
 
+from xt28_msgs_py.layout import HEIGHTMAP_SHAPE
 from xt28_msgs_py.observation import N_PROPRIOCEPTIVE, OBS_SIZE
-from xt28_sim.sensors import HEIGHTMAP_SHAPE
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 

@@ -62,7 +62,7 @@ import pybullet as p
 from xt28_msgs_py import observation, pistons
 from xt28_sim import constants, episode, sensors, suspension, world
 from xt28_sim import reward as rewards
-from xt28_sim.errors import ActionError, ConfigError, require
+from xt28_sim.errors import ActionError, ConfigError, StateError, require
 from xt28_sim.lessons import Lesson, get_lesson
 from xt28_sim.terrain import Terrain, boulders_between
 from xt28_sim.vehicle import POWER_BOUND_W, StepReadings, Vehicle, VehicleParams
@@ -481,12 +481,15 @@ class Xt28Env(gym.Env):
         """The observation of the latest snapshot; ``target_local``: the target in its frame, if computed."""
         snap = self.snapshot
         local, psi = target_local or episode.target_in_frame(self.target, snap.ref_xyz[:2], snap.yaw)[:2]
-        return observation.assemble(
-            target_xy=local, target_heading=psi, linear_velocity=snap.body_velocity,
-            roll_pitch=np.array([snap.roll, snap.pitch]), articulation=snap.articulation,
-            piston_length=snap.piston_length, slip=snap.slip, slip_angle=snap.slip_angle,
-            wheel_load=snap.wheel_load, heightmap_m=snap.heightmap_m,
-        )
+        try:
+            return observation.assemble(
+                target_xy=local, target_heading=psi, linear_velocity=snap.body_velocity,
+                roll_pitch=np.array([snap.roll, snap.pitch]), articulation=snap.articulation,
+                piston_length=snap.piston_length, slip=snap.slip, slip_angle=snap.slip_angle,
+                wheel_load=snap.wheel_load, heightmap_m=snap.heightmap_m,
+            )
+        except observation.ObservationError as e:  # (the ground floor's error, as this package's: Xt28SimError)
+            raise StateError(f"the simulated state cannot be observed: {e}") from e
 
     # -------------------------------------------------------------- rendering
     def render(self):

@@ -17,6 +17,10 @@ class ActionError(Xt28SimError, ValueError):
     """An action has the wrong shape or non-finite values."""
 
 
+class StateError(Xt28SimError, ValueError):
+    """The simulated vehicle's state cannot be observed: a value of it is not finite (the physics diverged)."""
+
+
 def require(condition: bool, exc: type[Xt28SimError], message: str) -> None:
     """Raise ``exc(message)`` unless ``condition`` holds."""
     if not condition:

@@ -34,11 +34,12 @@ from xt28_msgs_py.layout import (  # noqa: F401 - the command outcomes are re-ex
     REJECT_NAMES,
     REJECT_NONFINITE,
     REJECT_STALE,
+    TARGET_DISTANCE_DEFAULT_M,
+    Pose2D,
     param,
 )
 from xt28_sim import constants
 from xt28_sim.env import Xt28Env
-from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_sim.errors import ConfigError, Xt28SimError, require
 from xt28_sim.lessons import LESSONS
 from xt28_sim.terrain_spec import load_terrain_spec  # noqa: F401 - re-exported (the one parser)

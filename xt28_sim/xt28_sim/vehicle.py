@@ -71,7 +71,8 @@ _FRAME_ORIGIN = {  # link-frame origins in the layout frame
 }
 
 # Per-joint power bounds for W_max (the energy term's normaliser): motor limit x top speed.
-_ARM_SPEED_MAX = constants.PISTON_MAX_SPEED_MPS / float(np.min(np.abs(pistons.lever_arm(pistons._THETA_TABLE))))
+_ARM_SPEED_MAX = constants.PISTON_MAX_SPEED_MPS / float(
+    np.min(np.abs(pistons.lever_arm(pistons.ARM_ANGLE_TABLE_RAD))))
 POWER_BOUND_W = (
     2 * constants.ARTICULATION_TORQUE_LIMIT_NM * constants.ARTICULATION_MAX_SPEED_RADPS
     + constants.N_WHEELS * constants.ACTUATOR_FORCE_LIMIT_N * constants.PISTON_MAX_SPEED_MPS
@@ -121,7 +122,7 @@ SOLVER_CONTACT_DISTANCE_M = 0.01
 CP_LINK_A, CP_POSITION_ON_A, CP_NORMAL_ON_B, CP_DISTANCE, CP_NORMAL_FORCE = 3, 5, 7, 8, 9
 #: Fields of a PyBullet joint's info (``getJointInfo``): its name (bytes) and its first velocity DoF's index (uIndex)
 JI_NAME, JI_VELOCITY_INDEX = 1, 4
-# The cylinder pin geometry (suspension module), for the per-step law on floats.
+# The cylinder pin geometry (xt28_msgs_py.pistons), for the per-step law on floats.
 _PIN_CX, _PIN_CZ = constants.ACTUATOR_CHASSIS_PIN_M
 _PIN_A = constants.ACTUATOR_ARM_PIN_M
 _PISTON_GAIN_DT = constants.PISTON_GAIN_PER_S * constants.RATES.physics_dt_s  # the P controller per physics step
@@ -138,7 +139,7 @@ def suspension_step_margin(dt_s: float = constants.RATES.physics_dt_s) -> float:
     inertia = (
         constants.MASS_WHEEL_KG * constants.ARM_LENGTH_M**2 + constants.MASS_ARM_KG * constants.ARM_LENGTH_M**2 / 3.0
     )
-    lever = pistons.lever_arm(pistons._THETA_TABLE)
+    lever = pistons.lever_arm(pistons.ARM_ANGLE_TABLE_RAD)
     a = constants.SUSPENSION_STIFFNESS_N_PER_M * lever**2 * dt_s**2 / inertia
     b = constants.SUSPENSION_DAMPING_N_S_PER_M * lever**2 * dt_s / inertia
     if np.any(b >= 2.0):

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from xt28_msgs_py.layout import TARGET_DISTANCE_DEFAULT_M, Pose2D
 from xt28_policy.experiments import figures
 from xt28_policy.experiments.base import Context, Metric, Outcome
 from xt28_policy.experiments.common import EnvSpec, EpisodeSpec, actor_in_process, episode_seed, make_env, rollout
 from xt28_sim import constants
-from xt28_sim.episode import TARGET_DISTANCE_DEFAULT_M, Pose2D
 
 NAME = "bump"
 TITLE = "Gaussian bump (1 m)"
