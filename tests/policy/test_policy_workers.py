@@ -51,3 +51,48 @@ def test_a_module_that_fails_to_import_is_left_out_with_a_warning(tmp_path, monk
     assert preload.load(("broken_for_preload", "colorsys")) == ["broken_for_preload"]
     assert "colorsys" in sys.modules
     assert "xt28 forkserver: broken_for_preload not preloaded: RuntimeError: half edited" in capsys.readouterr().err
+
+
+def test_the_trainers_workers_go_on_through_ctrl_c_where_others_pass_it_on():
+    """Ctrl-C reaches the whole process group: a worker of ``Workers(ignore_interrupts=True)`` (the trainer's
+    evaluations and warm start, whose session then ends at its next rollout boundary) goes on with its task; any
+    other raises KeyboardInterrupt into its caller, as a plain loop would (xt28-evaluate, xt28-experiments)."""
+    import signal
+
+    import pytest
+
+    from xt28_policy import parallel
+
+    interrupt = [(signal.SIGINT,)] * 2
+    assert parallel.Workers(2, ignore_interrupts=True).map(signal.raise_signal, interrupt) == [None, None]
+    with pytest.raises(KeyboardInterrupt):
+        parallel.Workers(2).map(signal.raise_signal, interrupt)
+
+
+def test_the_training_evaluation_and_the_warm_start_start_workers_that_ignore_ctrl_c(monkeypatch):
+    """(A training run stopped by Ctrl-C during an evaluation ended with a traceback, its rollout lost.)"""
+    import pytest
+
+    from xt28_policy import evaluate, imitation, parallel
+
+    seen = []
+
+    class Recording(parallel.Workers):
+        def map(self, fn, args):
+            seen.append(self.ignore_interrupts)
+            return [[] for _ in args]
+
+    monkeypatch.setattr(evaluate, "Workers", Recording)
+    assert evaluate.network_episodes({}, {}, 1, 0, [0, 1], workers=2) == [] and seen == [True]
+
+    class Refused(Exception):
+        pass
+
+    def pool(**kwargs):
+        seen.append(kwargs.get("initializer"))
+        raise Refused
+
+    monkeypatch.setattr(imitation, "ProcessPoolExecutor", pool)
+    with pytest.raises(Refused):
+        imitation.collect(1, imitation.ImitationConfig(), n_envs=2, workers=2, progress=False)
+    assert seen[-1] is parallel.ignore_interrupts

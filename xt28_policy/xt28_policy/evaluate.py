@@ -204,8 +204,9 @@ def network_episodes(network: dict, state: dict, lesson: int, terrain_seed: int,
     """
     n = max(1, min(int(workers), len(seeds)))
     chunks = [list(seeds[i::n]) for i in range(n)]
-    parts = Workers(n).map(_network_worker, [(network, state, residual or {}, lesson, terrain_seed, chunk, max_steps)
-                                             for chunk in chunks])
+    # (the trainer's own processes: a Ctrl-C ends its session at the next rollout boundary, after these episodes)
+    parts = Workers(n, ignore_interrupts=True).map(
+        _network_worker, [(network, state, residual or {}, lesson, terrain_seed, chunk, max_steps) for chunk in chunks])
     return sorted((e for part in parts for e in part), key=lambda e: e.seed)
 
 

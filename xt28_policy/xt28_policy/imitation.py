@@ -40,7 +40,7 @@ import numpy as np
 
 from xt28_policy.config_cli import option
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_policy.parallel import forkserver
+from xt28_policy.parallel import forkserver, ignore_interrupts
 
 
 @dataclass(frozen=True)
@@ -225,8 +225,9 @@ def collect(lesson: int | tuple[int, ...], config: ImitationConfig, n_envs: int,
     t0 = time.monotonic()
     parts = []
     workers = max(1, min(workers, n_envs))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=forkserver()) if workers > 1 else \
-            _InProcess() as ex:
+    # (the trainer's processes: a Ctrl-C ends its session at the next rollout boundary, after the collection)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=forkserver(), initializer=ignore_interrupts) \
+            if workers > 1 else _InProcess() as ex:
         for k, part in enumerate(ex.map(_collect_worker, jobs), start=1):
             parts.append(part)
             if progress:

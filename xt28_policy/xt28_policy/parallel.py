@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing.forkserver as mp_forkserver
 import os
+import signal
 import threading
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
@@ -110,10 +111,13 @@ class Workers:
     Attributes:
         n: local processes, or the CPUs of an embedded Ray; with a cluster address: ignored.
         ray: None (no Ray), "" (Ray embedded on this machine) or a cluster address.
+        ignore_interrupts: the local processes ignore SIGINT (:func:`ignore_interrupts`): for the tasks of a
+            trainer, which ends its session at its next rollout boundary on a signal.
     """
 
     n: int = 1
     ray: str | None = None
+    ignore_interrupts: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and self.n >= 1):
@@ -144,8 +148,18 @@ class Workers:
             return ray_map(fn, args, self.ray, self.n)
         if self.n <= 1 or len(args) <= 1:
             return [fn(*a) for a in args]
-        with ProcessPoolExecutor(min(self.n, len(args)), mp_context=forkserver()) as pool:
+        initializer = ignore_interrupts if self.ignore_interrupts else None
+        with ProcessPoolExecutor(min(self.n, len(args)), mp_context=forkserver(), initializer=initializer) as pool:
             return list(pool.map(fn, *zip(*args, strict=True)))
+
+
+def ignore_interrupts() -> None:
+    """A worker process's initializer: SIGINT ignored.  Ctrl-C in a terminal reaches the whole foreground process
+    group; a trainer takes it as "end this session at the next rollout boundary, state saved"
+    (:class:`xt28_policy.stop.StopRequest`), so the workers it started (its evaluations', its warm start's) go on
+    with their tasks instead of raising KeyboardInterrupt into it (the run then stopped with a traceback, its last
+    rollout lost)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def connect(address: str, cpus: int | None = None) -> None:
