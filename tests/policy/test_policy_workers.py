@@ -56,17 +56,27 @@ def test_a_module_that_fails_to_import_is_left_out_with_a_warning(tmp_path, monk
 def test_the_trainers_workers_go_on_through_ctrl_c_where_others_pass_it_on():
     """Ctrl-C reaches the whole process group: a worker of ``Workers(ignore_interrupts=True)`` (the trainer's
     evaluations and warm start, whose session then ends at its next rollout boundary) goes on with its task; any
-    other raises KeyboardInterrupt into its caller, as a plain loop would (xt28-evaluate, xt28-experiments)."""
+    other raises KeyboardInterrupt into its caller, as a plain loop would (xt28-evaluate, xt28-experiments).  In a
+    process of its own that starts with SIGINT as a terminal's command does, with a forkserver of its own (a
+    pytest-xdist worker's server, started earlier by another test, had workers that did not raise on a fresh clone:
+    a server started while SIGINT is ignored passes that on), preloading nothing (what is checked is the signal)."""
+    import json
     import signal
+    import subprocess
 
-    import pytest
-
-    from xt28_policy import parallel
-
-    interrupt = [(signal.SIGINT,)] * 2
-    assert parallel.Workers(2, ignore_interrupts=True).map(signal.raise_signal, interrupt) == [None, None]
-    with pytest.raises(KeyboardInterrupt):
-        parallel.Workers(2).map(signal.raise_signal, interrupt)
+    probe = ("import json, signal\n"
+             "from xt28_policy import parallel\n"
+             "parallel.FORKSERVER_PRELOAD = ('__main__',)\n"
+             "interrupt = [(signal.SIGINT,)] * 2\n"
+             "found = {'ignoring': parallel.Workers(2, ignore_interrupts=True).map(signal.raise_signal, interrupt)}\n"
+             "try:\n"
+             "    found['passing'] = parallel.Workers(2).map(signal.raise_signal, interrupt)\n"
+             "except KeyboardInterrupt:\n"
+             "    found['passing'] = 'KeyboardInterrupt'\n"
+             "print(json.dumps(found))\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == {"ignoring": [None, None], "passing": "KeyboardInterrupt"}
 
 
 def test_the_training_evaluation_and_the_warm_start_start_workers_that_ignore_ctrl_c(monkeypatch):
