@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import copy
 import multiprocessing
-import signal
 from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
 
 from xt28_policy.errors import PolicyConfigError, require
-from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT, forkserver
+from xt28_policy.parallel import DEFAULT_RAY_TRANSPORT, forkserver, ignore_interrupts
 
 #: at most this many training terrains, so that their seeds stay below the evaluation seeds
 MAX_TRAIN_ENVS = 1000
@@ -236,7 +235,7 @@ def _env_fn(lesson: int, terrain_seed: int, randomise: bool, action_rate_penalty
         if multiprocessing.parent_process() is not None:
             # an env process: Ctrl-C reaches the whole process group, but only the trainer decides when to stop
             # (at a rollout boundary, state saved); the env processes end when it closes them
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            ignore_interrupts()
         env = make_env(lesson, terrain_seed, randomise=randomise, reward=reward)
         if action_delay_steps:
             env = ActionDelay(env, action_delay_steps)
